@@ -1,0 +1,5 @@
+import sys
+
+from loc2d.cli import main
+
+sys.exit(main())

@@ -1,0 +1,85 @@
+"""The ``loc2d`` command line. Thin: parses arguments, calls experiments, prints, writes files.
+
+Each subcommand lives in its own module ``loc2d.cli.<name>`` exposing ``register(subparsers)``;
+the ``reproduce`` and ``simulate`` groups collect modules exposing ``register_reproduce`` or
+``register_simulate``. A `Loc2dError` becomes a one-line message and exit code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from types import ModuleType
+
+from loc2d import __version__
+from loc2d.errors import Loc2dError
+
+#: Subcommand modules, in the order they appear in ``--help``.
+COMMAND_MODULES = ("demo", "reproduce", "simulate", "localize", "mapping", "evaluate", "bench")
+#: Modules that add to the ``reproduce`` and ``simulate`` groups.
+REPRODUCE_MODULES = ("teslic", "hanebeck")
+SIMULATE_MODULES = ("simulate_ekf",)
+
+
+def _optional_module(name: str) -> ModuleType | None:
+    full = f"loc2d.cli.{name}"
+    try:
+        return importlib.import_module(full)
+    except ModuleNotFoundError as exc:
+        if exc.name == full:
+            return None
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="loc2d",
+        description="2D mobile-robot localization against a known map.",
+    )
+    parser.add_argument("--version", action="version", version=f"loc2d {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        if name == "reproduce":
+            group = sub.add_parser("reproduce", help="reproduce a paper's published results")
+            gsub = group.add_subparsers(dest="paper", metavar="PAPER", required=True)
+            for mod_name in REPRODUCE_MODULES:
+                mod = _optional_module(mod_name)
+                if mod is not None:
+                    mod.register_reproduce(gsub)
+            continue
+        if name == "simulate":
+            group = sub.add_parser("simulate", help="simulated runs with ground truth")
+            gsub = group.add_subparsers(dest="what", metavar="WHAT", required=True)
+            for mod_name in SIMULATE_MODULES:
+                mod = _optional_module(mod_name)
+                if mod is not None:
+                    mod.register_simulate(gsub)
+            continue
+        mod = _optional_module(name)
+        if mod is not None:
+            mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 2
+    try:
+        rc = func(args)
+    except Loc2dError as exc:
+        print(f"loc2d: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("loc2d: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""loc2d.sensors."""
