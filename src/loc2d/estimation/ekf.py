@@ -76,7 +76,7 @@ def update(
     ph_t = p @ h.T
     s = h @ ph_t + r
     s = 0.5 * (s + s.T)
-    k = np.linalg.solve(s, ph_t.T).T
+    k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
     ikh = np.eye(x.shape[0]) - k @ h
     p_new = ikh @ p @ ikh.T + k @ r @ k.T
     d2 = float(nu @ np.linalg.solve(s, nu))
