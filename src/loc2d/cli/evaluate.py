@@ -1,0 +1,100 @@
+"""``loc2d evaluate``: errors of an estimated trajectory against a reference trajectory or relations."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from loc2d.cli._common import add_json_arg, format_table, write_json
+from loc2d.errors import InputError
+
+REFERENCE_FORMATS = ("auto", "tum", "relations", "carmen")
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "evaluate",
+        help="errors of a trajectory against a reference (TUM, CARMEN log poses) or Kümmerle relations",
+    )
+    p.add_argument("--estimate", required=True, metavar="TRAJ", help="estimated trajectory (TUM)")
+    p.add_argument(
+        "--reference",
+        required=True,
+        metavar="TRAJ|RELATIONS",
+        help="reference: TUM trajectory, .relations file, or a CARMEN log (its laser poses)",
+    )
+    p.add_argument("--reference-format", choices=REFERENCE_FORMATS, default="auto")
+    p.add_argument(
+        "--time-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="added to the reference stamps before matching (default 0)",
+    )
+    p.add_argument("--max-dt", type=float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)")
+    p.add_argument("--interpolate", action="store_true", help="interpolate the estimate at reference stamps")
+    add_json_arg(p)
+    p.set_defaults(func=run)
+
+
+def reference_format(path: str) -> str:
+    name = Path(path).name.lower()
+    if name.endswith(".relations"):
+        return "relations"
+    if name.endswith((".log", ".clf", ".log.gz", ".clf.gz", ".log.bz2", ".clf.bz2")):
+        return "carmen"
+    return "tum"
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from loc2d.io.carmen import read_carmen
+    from loc2d.io.relations import pose_errors, read_relations, relation_error
+    from loc2d.io.tum import read_tum
+
+    if not args.max_dt >= 0:
+        raise InputError(f"--max-dt must be >= 0, got {args.max_dt}")
+    t_est, p_est = read_tum(args.estimate)
+    if t_est.size == 0:
+        raise InputError(f"{args.estimate}: the estimate has no poses")
+    fmt = reference_format(args.reference) if args.reference_format == "auto" else args.reference_format
+    out: dict[str, Any] = {"estimate": args.estimate, "reference": args.reference, "format": fmt}
+    if fmt == "relations":
+        rel = read_relations(args.reference)
+        if args.time_offset:
+            from loc2d.io.relations import Relations
+
+            rel = Relations(rel.t1 + args.time_offset, rel.t2 + args.time_offset, rel.delta)
+        err = relation_error(t_est, p_est, rel, max_dt=args.max_dt)
+        s = err.summary()
+        rows = [
+            ("relations used", s["n_used"]),
+            ("relations missing", s["n_missing"]),
+            ("translational error mean [m]", s.get("trans_m_mean", float("nan"))),
+            ("translational error std [m]", s.get("trans_m_std", float("nan"))),
+            ("rotational error mean [deg]", s.get("rot_deg_mean", float("nan"))),
+            ("rotational error std [deg]", s.get("rot_deg_std", float("nan"))),
+        ]
+        out["relations"] = s
+        used = int(s["n_used"])
+    else:
+        if fmt == "carmen":
+            log = read_carmen(args.reference, odometry=False)
+            t_ref, p_ref = log.scan_stamps, log.scan_poses
+        else:
+            t_ref, p_ref = read_tum(args.reference)
+        t_ref = np.asarray(t_ref) + args.time_offset
+        perr = pose_errors(t_est, p_est, t_ref, p_ref, max_dt=args.max_dt, interpolate=args.interpolate)
+        s = perr.summary()
+        rows = [(k, v) for k, v in s.items()]
+        out["pose_errors"] = s
+        used = perr.n_used
+    print(format_table(["figure", "value"], rows))
+    write_json(args.json, out)
+    if used == 0:
+        raise InputError(
+            "no reference stamp matched the estimate's stamps (check --time-offset and --max-dt)"
+        )
+    return 0

@@ -1,0 +1,762 @@
+"""The line-map EKF localizer of Teslić et al. 2010 §2.1 (eqs. (1)–(8)).
+
+One cycle: predict the pose with odometry (eqs. (1)–(2), `loc2d.sensors.odometry`); extract the scan's
+line segments with their (r, ψ) covariances (§2.2–2.4, `loc2d.features.extract`); transform the map's
+lines into the predicted sensor frame (eq. (4), generalised to the scanner's mounting pose, with the
+sign flip when the sensor is on the other side of a line); match each extracted segment to the map
+segments by overlapping rate (Garulli et al. 2005, which the paper adopts) plus a χ² gate on the
+line innovation; stack the matched lines into ``z = [r1, ψ1, …]`` with block-diagonal R (eq. (8))
+and correct in Joseph form (eqs. (6)–(7)).
+
+Matching rule (documented choice): an extracted segment is paired with the map segment that (a)
+covers at least ``overlap_min`` of the extracted segment's length when the extracted segment is
+projected on the map segment (both in the predicted sensor frame), and (b) has the smallest line
+Mahalanobis distance ``νᵀ S⁻¹ ν`` among those, provided it is below the χ²₂ gate. Each extracted
+line gets at most one map line; unmatched lines are reported (``matches = -1``), not used.
+
+Extraction (`extract`): the §2.2 segmentation and the ragged cLSQ/oLSQ fitter, then
+``trim_points`` points are dropped at each end of a segment (corner points of the neighbouring wall
+bias a fit) and segments under ``min_points`` are not used. ``line_cov_scale`` (default 1) scales
+every R_i: the paper's LSQ fits carry a small bias for walls seen at varying incidence that repeats
+from scan to scan; a simulation that corrects at a high rate needs it > 1 to stay consistent
+(`loc2d.experiments.ekf_sim`).
+
+Two implementations of the correction exist and are tested equal: `correct` (one compiled kernel:
+transform, match, gate and Joseph update) and `correct_reference` (numpy + `ekf.update`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, NamedTuple, Protocol
+
+import numpy as np
+from numba import njit
+from scipy import stats
+
+from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian, _joseph_into, predict, update
+from loc2d.features.linefit import fit_ranges
+from loc2d.features.segmentation import SegmentationConfig, segment_scan
+from loc2d.geometry.angles import wrap_angle
+from loc2d.geometry.lines import line_in_frame, line_in_frame_jacobian
+from loc2d.geometry.poses import as_poses, compose_poses, compose_poses_jacobians, inverse_transform_points
+from loc2d.maps.linemap import LineMap
+from loc2d.sensors.odometry import DiffDrive, PoseIncrement, WheelTick, predict_motion
+
+Method = Literal["clsq", "olsq"]
+
+
+class _FitsLike(Protocol):
+    @property
+    def r(self) -> FloatArray: ...
+    @property
+    def psi(self) -> FloatArray: ...
+    @property
+    def cov(self) -> FloatArray: ...
+    @property
+    def ok(self) -> BoolArray: ...
+
+
+class LinesLike(Protocol):
+    """What `correct` needs of extracted lines (`loc2d.features.extract.ExtractedLines` fits)."""
+
+    @property
+    def fits(self) -> _FitsLike: ...
+
+    @property
+    def endpoints(self) -> FloatArray: ...
+
+
+@dataclass(frozen=True, eq=False)
+class ObservedLines:
+    """Extracted lines in the sensor frame: a minimal stand-alone `LinesLike`.
+
+    ``fits`` carries ``r``, ``psi`` (K,), ``cov`` (K, 2, 2), ``ok`` (K,); ``endpoints`` (K, 2, 2).
+    """
+
+    fits: _Fits
+    endpoints: FloatArray
+
+    @classmethod
+    def from_arrays(
+        cls,
+        r: ArrayLike,
+        psi: ArrayLike,
+        cov: ArrayLike,
+        endpoints: ArrayLike,
+        ok: ArrayLike | None = None,
+    ) -> ObservedLines:
+        r_ = np.ascontiguousarray(r, dtype=np.float64).reshape(-1)
+        k = r_.shape[0]
+        psi_ = np.ascontiguousarray(psi, dtype=np.float64).reshape(k)
+        cov_ = np.ascontiguousarray(cov, dtype=np.float64).reshape(k, 2, 2)
+        end = np.ascontiguousarray(endpoints, dtype=np.float64).reshape(k, 2, 2)
+        ok_ = np.ones(k, dtype=bool) if ok is None else np.asarray(ok, dtype=bool).reshape(k)
+        return cls(_Fits(r_, psi_, cov_, ok_), end)
+
+    def __len__(self) -> int:
+        return int(self.fits.r.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class _Fits:
+    r: FloatArray
+    psi: FloatArray
+    cov: FloatArray
+    ok: BoolArray
+
+
+@dataclass(frozen=True)
+class LineEkfConfig:
+    """Configuration of the line-map EKF.
+
+    Attributes
+    ----------
+    method : {"clsq", "olsq"}
+        Line fit (Teslić §2.3–2.4).
+    overlap_min : float
+        Minimum overlapping rate (fraction of the extracted segment covered by the map segment).
+    gate_prob : float
+        Probability of the χ²₂ gate on each line's innovation (0.999 → d² ≤ 13.8).
+    covariance : {"propagated", "paper"}
+        Line-covariance formula passed to the fits (`loc2d.features.linefit`).
+    a_priori_sigmas : bool
+        Use the scanner's σd, σθ for the line covariances (eqs. 21–23 / 28–30); else estimate from
+        the residuals (eq. 17 / eq. 31).
+    segmentation : SegmentationConfig or None
+        §2.2 segmentation parameters; None = the defaults with ``max_range`` set to the scanner's.
+    trim_points : int
+        Points dropped at each end of a segment before its fit: the end points of a segment next
+        to a corner are often the other wall's (a biased line the covariance does not explain).
+    min_points : int
+        Segments with fewer points (after trimming) are not used for the correction.
+    line_cov_scale : float
+        Factor on every line covariance R_i (eq. 8) in the gate and the update (1 = the fits'
+        covariances as they are); > 1 accounts for fit errors the covariance does not model and
+        that repeat from scan to scan (see the module notes).
+    """
+
+    method: Method = "clsq"
+    overlap_min: float = 0.5
+    gate_prob: float = 0.999
+    covariance: Literal["propagated", "paper"] = "propagated"
+    a_priori_sigmas: bool = True
+    segmentation: SegmentationConfig | None = None
+    trim_points: int = 2
+    min_points: int = 10
+    line_cov_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.line_cov_scale) and self.line_cov_scale > 0):
+            raise InputError(f"line_cov_scale must be positive, got {self.line_cov_scale}")
+        if self.trim_points < 0 or self.min_points < 3:
+            raise InputError("trim_points must be ≥ 0 and min_points ≥ 3")
+        if self.method not in ("clsq", "olsq"):
+            raise InputError(f"method must be 'clsq' or 'olsq', got {self.method!r}")
+        if not 0.0 <= self.overlap_min <= 1.0:
+            raise InputError(f"overlap_min must be in [0, 1], got {self.overlap_min}")
+        if not 0.0 < self.gate_prob < 1.0:
+            raise InputError(f"gate_prob must be in (0, 1), got {self.gate_prob}")
+
+    @property
+    def gate_d2(self) -> float:
+        """The χ²₂ gate on a line's Mahalanobis distance squared."""
+        return float(stats.chi2.ppf(self.gate_prob, 2))
+
+
+@dataclass(frozen=True, eq=False)
+class LineEkfModel:
+    """The localizer's fixed inputs: the map's segments and lines, the scanner's mounting and noise.
+
+    Build with `LineEkfModel.create`.
+    """
+
+    segments: FloatArray  # (M, 2, 2) world
+    r: FloatArray  # (M,)
+    psi: FloatArray  # (M,)
+    mounting_pose: FloatArray  # (3,) sensor in robot frame
+    sigma_d: float
+    sigma_theta: float
+    max_range: float
+    config: LineEkfConfig
+    gate_d2: float
+    segmentation: SegmentationConfig
+    map_table: FloatArray
+    drive: DiffDrive | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def create(
+        cls,
+        line_map: LineMap,
+        *,
+        mounting_pose: ArrayLike = (0.0, 0.0, 0.0),
+        sigma_d: float = 0.03,
+        sigma_theta: float = 0.0,
+        max_range: float = math.inf,
+        config: LineEkfConfig | None = None,
+        drive: DiffDrive | None = None,
+    ) -> LineEkfModel:
+        """A model from a `LineMap` and the scanner's mounting pose (3,) and noise (σd [m], σθ [rad])."""
+        cfg = config or LineEkfConfig()
+        mount = as_poses(mounting_pose, "mounting_pose").reshape(3).copy()
+        if not (math.isfinite(sigma_d) and sigma_d >= 0 and math.isfinite(sigma_theta) and sigma_theta >= 0):
+            raise InputError("sigma_d and sigma_theta must be finite and non-negative")
+        if cfg.a_priori_sigmas and sigma_d == 0 and sigma_theta == 0:
+            raise InputError("a-priori line covariances need sigma_d > 0 or sigma_theta > 0")
+        seg = np.ascontiguousarray(line_map.segments, dtype=np.float64).reshape(-1, 2, 2)
+        return cls(
+            seg,
+            np.ascontiguousarray(line_map.r, dtype=np.float64),
+            np.ascontiguousarray(line_map.psi, dtype=np.float64),
+            mount,
+            float(sigma_d),
+            float(sigma_theta),
+            float(max_range),
+            cfg,
+            cfg.gate_d2,
+            cfg.segmentation or SegmentationConfig(max_range=float(max_range)),
+            _map_table(
+                seg, np.asarray(line_map.r, dtype=np.float64), np.asarray(line_map.psi, dtype=np.float64)
+            ),
+            drive,
+            {"map": line_map.name},
+        )
+
+    @classmethod
+    def for_scanner(
+        cls,
+        line_map: LineMap,
+        scanner: Any,
+        *,
+        config: LineEkfConfig | None = None,
+        drive: DiffDrive | None = None,
+    ) -> LineEkfModel:
+        """A model for a `loc2d.sensors.lrf.LaserScanner` (mounting pose, σd, σθ, max range)."""
+        return cls.create(
+            line_map,
+            mounting_pose=scanner.mounting_pose,
+            sigma_d=float(scanner.sigma_d),
+            sigma_theta=float(scanner.sigma_theta),
+            max_range=float(scanner.max_range),
+            config=config,
+            drive=drive,
+        )
+
+    def __len__(self) -> int:
+        return int(self.segments.shape[0])
+
+
+# ------------------------------------------------------------------------------ measurement model
+def map_lines_in_sensor(
+    model: LineEkfModel, pose_robot_in_world: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The map's lines seen from the sensor at robot pose (3,): Teslić eq. (4) generalised.
+
+    Returns ``r̂`` (M,), ``ψ̂`` (M,) and ``H = ∂(r̂, ψ̂)/∂pose`` (M, 2, 3) (eq. (6)), with the sensor
+    pose ``pose ⊕ mounting`` (for the LMS200, mounting yaw −π/2 gives the paper's φ − π/2).
+    """
+    pose = as_poses(pose_robot_in_world, "pose_robot_in_world").reshape(3)
+    sensor = compose_poses(pose, model.mounting_pose)
+    r_hat, psi_hat = line_in_frame(model.r, model.psi, sensor)
+    j_line = line_in_frame_jacobian(model.r, model.psi, sensor)  # (M, 2, 3) wrt sensor pose
+    j_mount, _ = compose_poses_jacobians(pose, model.mounting_pose)  # (3, 3)
+    return r_hat, psi_hat, np.asarray(j_line @ j_mount)
+
+
+def map_segments_in_sensor(model: LineEkfModel, pose_robot_in_world: ArrayLike) -> FloatArray:
+    """The map's segment end points in the sensor frame at robot pose (3,), shape (M, 2, 2)."""
+    sensor = compose_poses(as_poses(pose_robot_in_world).reshape(3), model.mounting_pose)
+    return inverse_transform_points(sensor, model.segments.reshape(-1, 2)).reshape(-1, 2, 2)
+
+
+def overlap_rate(extracted: ArrayLike, map_segments: ArrayLike) -> FloatArray:
+    """Overlapping rate of extracted segments (K, 2, 2) with map segments (M, 2, 2) → (K, M).
+
+    The length of the extracted segment's projection onto the map segment that falls inside it,
+    over the extracted segment's length (0 for a zero-length extracted segment).
+    """
+    e = np.asarray(extracted, dtype=np.float64)[:, None]
+    m = np.asarray(map_segments, dtype=np.float64)[None]
+    d = m[..., 1, :] - m[..., 0, :]
+    length = np.hypot(d[..., 0], d[..., 1])
+    u = d / np.where(length > 0, length, 1.0)[..., None]
+    t = np.einsum("...ki,...i->...k", e - m[..., :1, :], u)
+    lo = np.maximum(t.min(axis=-1), 0.0)
+    hi = np.minimum(t.max(axis=-1), length)
+    de = e[..., 1, :] - e[..., 0, :]
+    le = np.hypot(de[..., 0], de[..., 1])
+    return np.asarray(np.where(le > 0, np.maximum(hi - lo, 0.0) / np.where(le > 0, le, 1.0), 0.0))
+
+
+# ------------------------------------------------------------------------------ correction result
+class Correction(NamedTuple):
+    """The result of one correction (a record for logging and plotting); an immutable value.
+
+    (A named tuple rather than a frozen dataclass: it is built at the scan rate and is 10× cheaper.)
+
+    Attributes
+    ----------
+    belief : Gaussian
+        Corrected belief (the prior when nothing matched).
+    prior : Gaussian
+        Predicted belief the correction started from.
+    matches : ndarray of int, shape (K,)
+        Map segment index of each extracted line, −1 when unmatched (or its fit failed).
+    innovations : ndarray, shape (K, 2)
+        ``(r − r̂, ψ − ψ̂)`` of each line against its matched map line (zeros when unmatched).
+    nis_lines : ndarray, shape (K,)
+        Each matched line's ``νᵀ S⁻¹ ν`` (2 dof); ``inf`` for lines without a candidate.
+    overlap : ndarray, shape (K,)
+        Best overlapping rate found for each line.
+    nis : float
+        Normalised innovation squared of the stacked update (``2 · n_matched`` dof); 0 when none.
+    n_matched : int
+    reason : str
+        ``"ok"``, ``"no lines"`` or ``"no matches"``.
+    """
+
+    belief: Gaussian
+    prior: Gaussian
+    matches: IntArray
+    innovations: FloatArray
+    nis_lines: FloatArray
+    overlap: FloatArray
+    nis: float
+    n_matched: int
+    reason: str
+
+    def __bool__(self) -> bool:
+        return self.n_matched > 0
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of `nis`."""
+        return 2 * self.n_matched
+
+    @property
+    def n_unmatched(self) -> int:
+        return int(self.matches.shape[0]) - self.n_matched
+
+
+# ------------------------------------------------------------------------------ compiled kernel
+# map table columns (precomputed once per model, world frame)
+_AX, _AY, _UX, _UY, _LEN, _COS, _SIN, _R, _PSI = range(9)
+
+
+def _map_table(segments: FloatArray, r: FloatArray, psi: FloatArray) -> FloatArray:
+    """Per map segment: start point, unit direction, length, cos ψ, sin ψ, r, ψ → (M, 9)."""
+    d = segments[:, 1] - segments[:, 0]
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.where(length > 0, length, 1.0)[:, None]
+    return np.ascontiguousarray(
+        np.column_stack([segments[:, 0], u, length, np.cos(psi), np.sin(psi), r, psi]), dtype=np.float64
+    )
+
+
+@njit(cache=True)
+def _wrap(a: float) -> float:  # pragma: no cover - compiled
+    """Wrap to [-π, π) (branches for the usual case, modulo otherwise)."""
+    if -math.pi <= a < math.pi:
+        return a
+    if math.pi <= a < 3.0 * math.pi:
+        return a - 2.0 * math.pi
+    if -3.0 * math.pi <= a < -math.pi:
+        return a + 2.0 * math.pi
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return w - 2.0 * math.pi if w >= math.pi else w
+
+
+@njit(cache=True)
+def _line_model(
+    mapd: FloatArray, j: int, xs: float, ys: float, ths: float, dxs_dth: float, dys_dth: float
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """Map line j in the sensor frame (eq. 4) and row 0 of H (eq. 6); row 1 is (0, 0, −1)."""
+    cp = mapd[j, _COS]
+    sp = mapd[j, _SIN]
+    cc = mapd[j, _R] - xs * cp - ys * sp
+    sgn = -1.0 if cc < 0.0 else 1.0
+    ph = mapd[j, _PSI] - ths + (math.pi if cc < 0.0 else 0.0)
+    ph = _wrap(ph)
+    return abs(cc), ph, -sgn * cp, -sgn * sp, -sgn * (cp * dxs_dth + sp * dys_dth)
+
+
+@njit(cache=True)
+def _correct_kernel(
+    x: FloatArray,
+    p: FloatArray,
+    mount: FloatArray,
+    mapd: FloatArray,
+    z_r: FloatArray,
+    z_psi: FloatArray,
+    z_cov: FloatArray,
+    z_ok: BoolArray,
+    z_end: FloatArray,
+    overlap_min: float,
+    gate_d2: float,
+    cov_scale: float,
+    out: FloatArray,
+) -> tuple[float, int, int]:  # pragma: no cover - compiled
+    """Transform, match, gate and update. ``out`` (12 + 5K): x⁺ (3), P⁺ (9), matches (K), ν (2K),
+    d² (K), overlap (K). Returns ``(nis, n_matched, status)``: status 0 ok, 1 non-finite belief,
+    2 S not positive definite."""
+    for i in range(3):
+        if not math.isfinite(x[i]):
+            return 0.0, 0, 1
+        for j in range(3):
+            if not math.isfinite(p[i, j]):
+                return 0.0, 0, 1
+    m_map = mapd.shape[0]
+    k_lines = z_r.shape[0]
+    o_m = 12
+    o_nu = o_m + k_lines
+    o_d2 = o_nu + 2 * k_lines
+    o_ov = o_d2 + k_lines
+    c0 = math.cos(x[2])
+    s0 = math.sin(x[2])
+    xs = x[0] + c0 * mount[0] - s0 * mount[1]
+    ys = x[1] + s0 * mount[0] + c0 * mount[1]
+    ths = x[2] + mount[2]
+    dxs_dth = -s0 * mount[0] - c0 * mount[1]
+    dys_dth = c0 * mount[0] - s0 * mount[1]
+    cs = math.cos(ths)
+    ss = math.sin(ths)
+    flip = np.zeros(k_lines, dtype=np.bool_)
+    match = np.full(k_lines, -1, dtype=np.int64)
+    n_match = 0
+    for k in range(k_lines):
+        out[o_nu + 2 * k] = 0.0
+        out[o_nu + 2 * k + 1] = 0.0
+        out[o_d2 + k] = np.inf
+        out[o_ov + k] = 0.0
+        if not z_ok[k]:
+            continue
+        # the extracted end points in the world at the predicted pose (overlap is rigid-invariant)
+        w0x = xs + cs * z_end[k, 0, 0] - ss * z_end[k, 0, 1]
+        w0y = ys + ss * z_end[k, 0, 0] + cs * z_end[k, 0, 1]
+        w1x = xs + cs * z_end[k, 1, 0] - ss * z_end[k, 1, 1]
+        w1y = ys + ss * z_end[k, 1, 0] + cs * z_end[k, 1, 1]
+        le = math.hypot(w1x - w0x, w1y - w0y)
+        if not le > 0.0:
+            continue
+        rr = cov_scale * z_cov[k, 0, 0]
+        rp = cov_scale * 0.5 * (z_cov[k, 0, 1] + z_cov[k, 1, 0])
+        pp = cov_scale * z_cov[k, 1, 1]
+        best = np.inf
+        best_ov = 0.0
+        for j in range(m_map):
+            ux = mapd[j, _UX]
+            uy = mapd[j, _UY]
+            t0 = (w0x - mapd[j, _AX]) * ux + (w0y - mapd[j, _AY]) * uy
+            t1 = (w1x - mapd[j, _AX]) * ux + (w1y - mapd[j, _AY]) * uy
+            lo = max(min(t0, t1), 0.0)
+            hi = min(max(t0, t1), mapd[j, _LEN])
+            ov = max(hi - lo, 0.0) / le
+            if ov > best_ov:
+                best_ov = ov
+            if ov < overlap_min:
+                continue
+            r_hat, psi_hat, h0, h1, h2 = _line_model(mapd, j, xs, ys, ths, dxs_dth, dys_dth)
+            nr = z_r[k] - r_hat
+            npsi = _wrap(z_psi[k] - psi_hat)
+            fl = False
+            if abs(npsi) > 0.5 * math.pi:  # the same line with the opposite normal: (−r, ψ + π)
+                fl = True
+                nr = -z_r[k] - r_hat
+                npsi = _wrap(npsi + math.pi)
+            rps = -rp if fl else rp
+            # S = H P Hᵀ + R, H = [h0 h1 h2; 0 0 −1]
+            hp0 = h0 * p[0, 0] + h1 * p[1, 0] + h2 * p[2, 0]
+            hp1 = h0 * p[0, 1] + h1 * p[1, 1] + h2 * p[2, 1]
+            hp2 = h0 * p[0, 2] + h1 * p[1, 2] + h2 * p[2, 2]
+            s00 = hp0 * h0 + hp1 * h1 + hp2 * h2 + rr
+            s01 = -hp2 + rps
+            s11 = p[2, 2] + pp
+            det = s00 * s11 - s01 * s01
+            if not det > 0.0:
+                continue
+            d2 = (s11 * nr * nr - 2.0 * s01 * nr * npsi + s00 * npsi * npsi) / det
+            if d2 < best:
+                best = d2
+                if d2 <= gate_d2:
+                    match[k] = j
+                    out[o_nu + 2 * k] = nr
+                    out[o_nu + 2 * k + 1] = npsi
+                    flip[k] = fl
+        out[o_d2 + k] = best
+        out[o_ov + k] = best_ov
+        if match[k] >= 0:
+            n_match += 1
+    for k in range(k_lines):
+        out[o_m + k] = match[k]
+        if match[k] < 0:
+            out[o_nu + 2 * k] = 0.0
+            out[o_nu + 2 * k + 1] = 0.0
+    for i in range(3):
+        out[i] = x[i]
+        for j in range(3):
+            out[3 + 3 * i + j] = p[i, j]
+    if n_match == 0:
+        return 0.0, 0, 0
+    m = 2 * n_match
+    nu = np.empty(m)
+    hh = np.zeros((m, 3))
+    rm = np.zeros((m, m))
+    i = 0
+    for k in range(k_lines):
+        j = match[k]
+        if j < 0:
+            continue
+        _r, _p, h0, h1, h2 = _line_model(mapd, j, xs, ys, ths, dxs_dth, dys_dth)
+        nu[2 * i] = out[o_nu + 2 * k]
+        nu[2 * i + 1] = out[o_nu + 2 * k + 1]
+        hh[2 * i, 0] = h0
+        hh[2 * i, 1] = h1
+        hh[2 * i, 2] = h2
+        hh[2 * i + 1, 2] = -1.0
+        rp = cov_scale * 0.5 * (z_cov[k, 0, 1] + z_cov[k, 1, 0])
+        if flip[k]:
+            rp = -rp
+        rm[2 * i, 2 * i] = cov_scale * z_cov[k, 0, 0]
+        rm[2 * i, 2 * i + 1] = rp
+        rm[2 * i + 1, 2 * i] = rp
+        rm[2 * i + 1, 2 * i + 1] = cov_scale * z_cov[k, 1, 1]
+        i += 1
+    x_new = np.empty(3)
+    p_new = np.empty((3, 3))
+    s_work = np.empty((m, m))
+    g_work = np.empty((3, m))
+    d2, ok = _joseph_into(x, p, nu, hh, rm, x_new, p_new, s_work, g_work)
+    if not ok:
+        return 0.0, n_match, 2
+    x_new[2] = _wrap(x_new[2])
+    for i in range(3):
+        out[i] = x_new[i]
+        for j in range(3):
+            out[3 + 3 * i + j] = p_new[i, j]
+    return d2, n_match, 0
+
+
+def _check_belief(prior: Gaussian) -> tuple[FloatArray, FloatArray]:
+    x = np.ascontiguousarray(prior.mean, dtype=np.float64)
+    p = np.ascontiguousarray(prior.cov, dtype=np.float64)
+    if x.shape != (3,) or p.shape != (3, 3):
+        raise InputError(f"belief must be a pose (3,) with covariance (3, 3), got {x.shape}, {p.shape}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(p))):
+        raise InputError("belief must be finite")
+    return x, p
+
+
+def _line_arrays(lines: LinesLike) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, FloatArray]:
+    f = lines.fits
+    if isinstance(lines, ObservedLines):  # built contiguous by `extract` / `from_arrays`
+        return f.r, f.psi, f.cov, f.ok, lines.endpoints
+    k = int(np.size(f.r))
+    return (
+        np.ascontiguousarray(f.r, dtype=np.float64).reshape(k),
+        np.ascontiguousarray(f.psi, dtype=np.float64).reshape(k),
+        np.ascontiguousarray(f.cov, dtype=np.float64).reshape(k, 2, 2),
+        np.ascontiguousarray(f.ok, dtype=np.bool_).reshape(k),
+        np.ascontiguousarray(lines.endpoints, dtype=np.float64).reshape(k, 2, 2),
+    )
+
+
+def correct(model: LineEkfModel, prior: Gaussian, lines: LinesLike) -> Correction:
+    """Match the extracted ``lines`` (sensor frame) to the map and correct ``prior`` (eqs. (4)–(8)).
+
+    One compiled kernel does the transform, the matching, the gate and the Joseph update.
+    Never returns NaN: with no match the prior is returned (``reason="no matches"``); a
+    non-finite belief raises `InputError`.
+    """
+    x = prior.mean
+    p = prior.cov
+    if x.shape != (3,) or p.shape != (3, 3):
+        raise InputError(f"belief must be a pose (3,) with covariance (3, 3), got {x.shape}, {p.shape}")
+    z_r, z_psi, z_cov, z_ok, z_end = _line_arrays(lines)
+    k = z_r.shape[0]
+    out = np.empty(12 + 5 * k)
+    nis, n_match, status = _correct_kernel(
+        np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(p, dtype=np.float64),
+        model.mounting_pose, model.map_table, z_r, z_psi, z_cov, z_ok, z_end,
+        model.config.overlap_min, model.gate_d2, model.config.line_cov_scale, out,
+    )  # fmt: skip
+    if status == 1:
+        raise InputError("correct: the belief is not finite")
+    if status == 2:
+        raise InputError("correct: the innovation covariance is not positive definite")
+    o = 12 + k
+    matches = out[12:o].astype(np.intp)
+    nu = out[o : o + 2 * k].reshape(k, 2)
+    d2l = out[o + 2 * k : o + 3 * k]
+    ov = out[o + 3 * k :]
+    if n_match:
+        belief = Gaussian(out[:3], out[3:12].reshape(3, 3))
+        reason = "ok"
+    else:
+        belief = prior
+        reason = "no lines" if k == 0 else "no matches"
+    return Correction(belief, prior, matches, nu, d2l, ov, float(nis), int(n_match), reason)
+
+
+def correct_reference(model: LineEkfModel, prior: Gaussian, lines: LinesLike) -> Correction:
+    """`correct` written with numpy and `ekf.update` (slow, for tests and as the readable spec)."""
+    x, p = _check_belief(prior)
+    z_r, z_psi, z_cov, z_ok, z_end = _line_arrays(lines)
+    z_cov = z_cov * model.config.line_cov_scale
+    k = z_r.shape[0]
+    matches = np.full(k, -1, dtype=np.intp)
+    nu_all = np.zeros((k, 2))
+    d2_all = np.full(k, np.inf)
+    ov_all = np.zeros(k)
+    if k == 0 or len(model) == 0:
+        return Correction(prior, prior, matches, nu_all, d2_all, ov_all, 0.0, 0,
+                          "no lines" if k == 0 else "no matches")  # fmt: skip
+    r_hat, psi_hat, h = map_lines_in_sensor(model, x)
+    ov = overlap_rate(z_end, map_segments_in_sensor(model, x))  # (K, M)
+    ov_all = ov.max(axis=1)
+    flips = np.zeros(k, dtype=bool)
+    for i in range(k):
+        if not z_ok[i]:
+            ov_all[i] = 0.0
+            continue
+        nr = z_r[i] - r_hat
+        npsi = wrap_angle(z_psi[i] - psi_hat)
+        fl = np.abs(npsi) > 0.5 * np.pi
+        nr = np.where(fl, -z_r[i] - r_hat, nr)
+        npsi = np.where(fl, wrap_angle(npsi + np.pi), npsi)
+        best = np.inf
+        for j in np.flatnonzero(ov[i] >= model.config.overlap_min):
+            rj = z_cov[i].copy()
+            if fl[j]:
+                rj[0, 1] = rj[1, 0] = -0.5 * (z_cov[i, 0, 1] + z_cov[i, 1, 0])
+            s = h[j] @ p @ h[j].T + rj
+            nu = np.array([nr[j], npsi[j]])
+            d2 = float(nu @ np.linalg.solve(s, nu))
+            if d2 < best:
+                best = d2
+                if d2 <= model.gate_d2:
+                    matches[i] = j
+                    nu_all[i] = nu
+                    flips[i] = fl[j]
+        d2_all[i] = best
+    sel = np.flatnonzero(matches >= 0)
+    nu_all[matches < 0] = 0.0
+    if sel.size == 0:
+        return Correction(prior, prior, matches, nu_all, d2_all, ov_all, 0.0, 0, "no matches")
+    blocks = []
+    for idx in sel.tolist():
+        rb = z_cov[idx].copy()
+        if flips[idx]:
+            rb[0, 1] = rb[1, 0] = -rb[0, 1]
+        blocks.append(rb)
+    cov_meas = np.zeros((2 * sel.size, 2 * sel.size))
+    for b, rb in enumerate(blocks):
+        cov_meas[2 * b : 2 * b + 2, 2 * b : 2 * b + 2] = rb
+    u = update(x, p, nu_all[sel].reshape(-1), h[matches[sel]].reshape(-1, 3), cov_meas)
+    mean = u.belief.mean.copy()
+    mean[2] = float(wrap_angle(mean[2]))
+    return Correction(Gaussian(mean, u.belief.cov), prior, matches, nu_all, d2_all, ov_all,
+                      u.mahalanobis2, int(sel.size), "ok")  # fmt: skip
+
+
+# ------------------------------------------------------------------------------ full step
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """One localization cycle: the belief after it, the prediction, the correction record and the lines."""
+
+    belief: Gaussian
+    predicted: Gaussian
+    correction: Correction
+    lines: ObservedLines
+
+
+def predict_odometry(
+    belief: Gaussian,
+    odometry: WheelTick | PoseIncrement | Sequence[WheelTick | PoseIncrement],
+    drive: DiffDrive | None = None,
+) -> Gaussian:
+    """Teslić eq. (2): predict through one odometry sample or a sequence of them."""
+    items = [odometry] if isinstance(odometry, WheelTick | PoseIncrement) else list(odometry)
+    g = belief
+    for item in items:
+        mo = predict_motion(g.mean, item, drive)
+        g = predict(mo.mean_pred, g.cov, mo.jac_state, mo.cov_process)
+    return g
+
+
+@njit(cache=True)
+def _trim_ranges(
+    starts: IntArray, stops: IntArray, trim: int, min_points: int
+) -> tuple[IntArray, IntArray]:  # pragma: no cover - compiled
+    k = 0
+    a = np.empty(starts.shape[0], dtype=np.int64)
+    b = np.empty(starts.shape[0], dtype=np.int64)
+    for i in range(starts.shape[0]):
+        s0 = starts[i] + trim
+        s1 = stops[i] - trim
+        if s1 - s0 >= min_points:
+            a[k] = s0
+            b[k] = s1
+            k += 1
+    return a[:k], b[:k]
+
+
+@njit(cache=True)
+def _project_end_points(
+    x: FloatArray, y: FloatArray, starts: IntArray, stops: IntArray, r: FloatArray, psi: FloatArray
+) -> FloatArray:  # pragma: no cover - compiled
+    """The first and last point of each range projected on its fitted line → (K, 2, 2)."""
+    k = starts.shape[0]
+    ends = np.empty((k, 2, 2))
+    for i in range(k):
+        c = math.cos(psi[i])
+        s = math.sin(psi[i])
+        for e in range(2):
+            j = starts[i] if e == 0 else stops[i] - 1
+            d = x[j] * c + y[j] * s - r[i]
+            ends[i, e, 0] = x[j] - d * c
+            ends[i, e, 1] = y[j] - d * s
+    return ends
+
+
+def extract(model: LineEkfModel, ranges: ArrayLike, angles: ArrayLike) -> ObservedLines:
+    """Extract the scan's lines (sensor frame) with the model's fit method and covariances.
+
+    The §2.2 segmentation kernel and the ragged line fitter (`fit_ranges`), the end points projected
+    on the fitted lines: the same lines as `loc2d.features.extract.extract_lines`, without building
+    its per-segment index tuples (this runs at the scan rate).
+    """
+    seg = segment_scan(ranges, angles, model.segmentation)
+    cfg = model.config
+    x, y = seg.x, seg.y
+    starts, stops = _trim_ranges(seg.starts, seg.stops, cfg.trim_points, cfg.min_points)
+    if cfg.a_priori_sigmas:
+        lr, lpsi, lcov, status = fit_ranges(
+            x, y, starts, stops, cfg.method, model.sigma_d, model.sigma_theta, covariance=cfg.covariance
+        )
+    else:
+        lr, lpsi, lcov, status = fit_ranges(x, y, starts, stops, cfg.method, covariance=cfg.covariance)
+    ends = _project_end_points(x, y, starts, stops, lr, lpsi)
+    return ObservedLines(_Fits(lr, lpsi, lcov, status == 0), ends)
+
+
+def step(
+    model: LineEkfModel,
+    belief: Gaussian,
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    odometry: WheelTick | PoseIncrement | Sequence[WheelTick | PoseIncrement] = (),
+) -> StepResult:
+    """One cycle: predict with the odometry since the last scan, extract the scan's lines, correct.
+
+    ``ranges``, ``angles`` (n,) are the scan in the sensor frame (no-return beams ``inf``). An
+    empty scan (or one without lines) leaves the prediction uncorrected.
+    """
+    predicted = predict_odometry(belief, odometry, model.drive)
+    lines = extract(model, ranges, angles)
+    corr = correct(model, predicted, lines)
+    return StepResult(corr.belief, predicted, corr, lines)

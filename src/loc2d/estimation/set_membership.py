@@ -1,0 +1,813 @@
+"""Set-membership posture tracker fusing every bearing (Hanebeck & Schmidt §4, Fig. 3).
+
+The posture z = (x, y, ψ) is kept in an ellipsoidal bounding set Ω^E = (ẑ^E, C^E) (eq. (7)).
+For every bearing event k:
+
+1. **Propagation** (eqs. (8)–(14)): the dead-reckoning set Ω_k^Δ = (ẑ_k^Δ, C_k^Δ) of the increment since
+   the previous event is added: ``ẑ^P = ẑ^E + B̂ ẑ^Δ``, ``C^P = Ξ/(1−κ) + Γ/κ`` with
+   ``Ξ = J^E C^E J^Eᵀ`` (eq. (12)), ``Γ = B̂ C^Δ B̂ᵀ`` (eq. (10)) and κ minimising a size measure
+   (default the paper's M, eqs. (15)–(17)). The second-order remainder of linearising (9) is bounded
+   and added (a disc in x, y), so the bound stays an outer bound.
+2. **Association**: the bearing is paired with the landmark whose strip is consistent with Ω^P,
+   faces the right way (not the back-projected ray) and is visible from the set's centre. No
+   candidate: inconsistent, skipped and counted; several: ambiguous, skipped and counted. Two
+   bearings of the same scan closer than ``min_separation`` are both skipped (a false bearing next to
+   a true one, or two landmarks in line).
+3. **Measurement** (eqs. (18)–(23)): eq. (18) linearised at the predicted posture gives the strip
+   ``|Dᵀz − r| ≤ e_max`` (eqs. (19)–(20)); the linearisation remainder over Ω^P is bounded and
+   added to e_max (``linearization_margin``).
+4. **Fusion** (eqs. (24)–(30)): Sabater–Thomas bound of Ω^P ∩ strip with λ minimising the volume of
+   the projection onto the x, y plane (eqs. (27)–(28)), scaled by the logistic of the consistency
+   measure (eq. (30)); optionally relinearised around the fused centre (Fig. 3's feedback).
+5. **Re-initialisation**: after ``max_inconsistent`` consecutive inconsistent bearings the tracker is
+   lost (kidnapping); `track` calls the caller's ``reinitialize`` (e.g. H4's interpretation-tree
+   initialisation, §3) and resumes.
+
+The per-event work is one jitted kernel (`tracker_step` / `track`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Literal
+
+import numpy as np
+
+from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.maps.landmarks import LandmarkMap
+from loc2d.sets import _kernels as _k
+from loc2d.sets.ellipsoid import Ellipsoid
+from loc2d.sets.strips import FusionCase as _FusionCase
+from loc2d.sets.strips import Strip, StripFusion, intersect_strip
+
+_jit = _k.jit
+
+
+class EventStatus(IntEnum):
+    """What the tracker did with a bearing event."""
+
+    FUSED = 0  # associated and fused (the set shrank)
+    NO_REDUCTION = 1  # associated; the strip contained the whole set (Fig. 1.1 a)
+    AMBIGUOUS = 2  # several landmarks consistent: skipped
+    SKIPPED = 3  # too close to a neighbouring bearing of the same scan, or not a number: skipped
+    INCONSISTENT = 4  # no landmark consistent: skipped (a false bearing, or the robot is lost)
+    LOST = 5  # the consecutive-inconsistency limit was hit here
+    REINITIALIZED = 6  # the set was replaced by a re-initialisation after this event
+
+
+SizeName = Literal["trace", "M", "volume"]
+CriterionName = Literal["volume", "projection"]
+WeightingName = Literal["none", "logistic"]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Configuration of the set-membership tracker.
+
+    Attributes
+    ----------
+    size : {"trace", "M", "volume"}
+        Size measure minimised by κ in the propagation (§4.1; "M" is eq. (15)).
+    criterion : {"volume", "projection"}
+        λ minimising the volume (26) or the x, y projection's area (27)–(28).
+    weighting : {"none", "logistic"}
+        Consistency weighting of λ (eqs. (29)–(30)).
+    steepness, midpoint : float
+        S and M of eq. (30) (10 and 0.5).
+    clip : bool
+        Narrow each strip to its overlap with the predicted set before fusing (tighter, still valid).
+    n_iterations : int
+        1 = single linearisation; > 1 relinearises eq. (18) around the fused centre (Fig. 3).
+    linearization_margin : bool
+        Add bounds of the linearisation remainders (propagation and measurement).
+    min_separation : float
+        Bearings of one scan closer than this [rad] are skipped as ambiguous.
+    scan_period : float
+        Bearings closer in time than half of this count as the same scan [s].
+    max_inconsistent : int
+        Consecutive inconsistent bearings after which the tracker is lost.
+    lost_rate, lost_beta : float
+        The tracker is also lost when the exponentially weighted rate (factor ``lost_beta``) of
+        inconsistent bearings among the associated-or-inconsistent ones exceeds ``lost_rate``.
+    max_range : float
+        Landmarks farther than this from the set's centre are not candidates [m].
+    """
+
+    size: SizeName = "M"
+    criterion: CriterionName = "projection"
+    weighting: WeightingName = "logistic"
+    steepness: float = 10.0
+    midpoint: float = 0.5
+    clip: bool = True
+    n_iterations: int = 1
+    linearization_margin: bool = True
+    min_separation: float = math.radians(1.0)
+    scan_period: float = 0.05
+    max_inconsistent: int = 8
+    lost_rate: float = 0.35
+    lost_beta: float = 0.1
+    max_range: float = math.inf
+
+    def __post_init__(self) -> None:
+        if self.size not in ("trace", "M", "volume"):
+            raise InputError(f"TrackerConfig.size must be trace, M or volume, got {self.size!r}")
+        if self.criterion not in ("volume", "projection"):
+            raise InputError(f"TrackerConfig.criterion must be volume or projection, got {self.criterion!r}")
+        if self.weighting not in ("none", "logistic"):
+            raise InputError(f"TrackerConfig.weighting must be none or logistic, got {self.weighting!r}")
+        if self.n_iterations < 1:
+            raise InputError("TrackerConfig.n_iterations must be ≥ 1")
+        if self.max_inconsistent < 1:
+            raise InputError("TrackerConfig.max_inconsistent must be ≥ 1")
+        if not (0 < self.lost_beta <= 1 and 0 < self.lost_rate <= 1):
+            raise InputError("TrackerConfig: lost_beta and lost_rate must lie in (0, 1]")
+        if not (self.min_separation >= 0 and self.scan_period > 0 and self.max_range > 0):
+            raise InputError("TrackerConfig: min_separation ≥ 0, scan_period > 0 and max_range > 0 required")
+
+    def _codes(self) -> tuple[int, int, int]:
+        size = {"trace": _k.SIZE_TRACE, "M": _k.SIZE_M, "volume": _k.SIZE_VOLUME}[self.size]
+        crit = _k.CRIT_VOLUME if self.criterion == "volume" else _k.CRIT_PROJECTION
+        weight = _k.WEIGHT_LOGISTIC if self.weighting == "logistic" else _k.WEIGHT_NONE
+        return size, crit, weight
+
+
+# ---------------------------------------------------------------------------------------- kernels
+
+_XY = np.array([0, 1], dtype=np.intp)
+
+
+@_jit
+def _propagate(
+    center: FloatArray, shape: FloatArray, dz: FloatArray, shape_dz: FloatArray, size: int, margin: bool
+) -> tuple[FloatArray, FloatArray]:
+    """Eqs. (9)–(14) with κ by ``size``; returns (ẑ^P, C^P)."""
+    psi = center[2]
+    c, s = math.cos(psi), math.sin(psi)
+    b = np.zeros((3, 3))
+    b[0, 0] = c
+    b[0, 1] = -s
+    b[1, 0] = s
+    b[1, 1] = c
+    b[2, 2] = 1.0
+    dxw = c * dz[0] - s * dz[1]
+    dyw = s * dz[0] + c * dz[1]
+    new_c = np.empty(3)
+    new_c[0] = center[0] + dxw
+    new_c[1] = center[1] + dyw
+    new_c[2] = center[2] + dz[2]
+    # eq. (12): J^E with (x̂^P − x̂^E, ŷ^P − ŷ^E) = B̂ ẑ^Δ
+    j = np.eye(3)
+    j[0, 2] = -dyw
+    j[1, 2] = dxw
+    xi = _k.congruence(j, shape)
+    gamma = _k.congruence(b, shape_dz)
+    if margin:
+        # remainder of linearising B(ψ) z^Δ over the set: ½ wψ² ‖ẑ^Δ_xy‖ + wψ ‖z^Δ − ẑ^Δ‖_xy
+        w_psi = math.sqrt(max(shape[2, 2], 0.0))
+        w_dz = math.sqrt(max(shape_dz[0, 0] + shape_dz[1, 1], 0.0))
+        r_lin = 0.5 * w_psi * w_psi * math.hypot(dz[0], dz[1]) + w_psi * w_dz
+        if r_lin > 0.0:
+            # Γ ⊕ disc(r_lin) bounded with the trace-optimal κ (the disc lies in diag(2r², 2r², 0))
+            t_g = math.sqrt(max(gamma[0, 0] + gamma[1, 1] + gamma[2, 2], 0.0))
+            t_e = 2.0 * r_lin
+            kap = min(max(t_e / (t_g + t_e), 1e-12), 1.0 - 1e-12)
+            f = 1.0 / (1.0 - kap)
+            for i in range(3):
+                for m in range(3):
+                    gamma[i, m] *= f
+            gamma[0, 0] += 2.0 * r_lin * r_lin / kap
+            gamma[1, 1] += 2.0 * r_lin * r_lin / kap
+    new_p, _ = _k.minkowski_shape(xi, gamma, size, _XY, 2)
+    return new_c, new_p
+
+
+@_jit
+def _bearing_strip(
+    lin: FloatArray,
+    center: FloatArray,
+    shape: FloatArray,
+    alpha: float,
+    lx: float,
+    ly: float,
+    shape_lm: FloatArray,
+    bound_alpha: float,
+    margin: bool,
+) -> tuple[float, float, float, float, float]:
+    """Eqs. (18)–(20) linearised at ``lin``: (D_x, D_y, D_ψ, r, e_max) of ``|Dᵀz − r| ≤ e_max``.
+
+    (center, shape) is the set over which the linearisation remainder is bounded.
+    """
+    th = alpha + lin[2]
+    c1 = math.sin(th)
+    c2 = math.cos(th)
+    dx = lx - lin[0]
+    dy = ly - lin[1]
+    c3 = c2 * dx + c1 * dy
+    r = c1 * lx - c2 * ly - c3 * lin[2]
+    v0, v1 = -c1, c2
+    q = v0 * v0 * shape_lm[0, 0] + 2.0 * v0 * v1 * shape_lm[0, 1] + v1 * v1 * shape_lm[1, 1]
+    e_max = math.sqrt(max(q, 0.0))
+    e_max += abs(c3) * bound_alpha
+    if margin:
+        # |R| ≤ ½ δθ² ρ + δθ (|δL| + |δp|) over the set (δθ ≤ wψ + δα, ψ and p relative to ``lin``)
+        w_psi = math.sqrt(max(shape[2, 2], 0.0)) + abs(lin[2] - center[2])
+        dth = w_psi + bound_alpha
+        tr = shape_lm[0, 0] + shape_lm[1, 1]
+        det = shape_lm[0, 0] * shape_lm[1, 1] - shape_lm[0, 1] ** 2
+        r_lm = math.sqrt(max(0.5 * tr + math.sqrt(max(0.25 * tr * tr - det, 0.0)), 0.0))
+        r_p = math.sqrt(max(shape[0, 0] + shape[1, 1], 0.0))
+        r_p += math.hypot(lin[0] - center[0], lin[1] - center[1])
+        rho = math.hypot(dx, dy)
+        e_max += 0.5 * dth * dth * (rho + r_p + r_lm) + dth * (r_lm + r_p)
+    return c1, -c2, -c3, r, e_max
+
+
+@_jit
+def _strip_arrays(
+    lin: FloatArray,
+    center: FloatArray,
+    shape: FloatArray,
+    alpha: float,
+    lx: float,
+    ly: float,
+    shape_lm: FloatArray,
+    bound_alpha: float,
+    margin: bool,
+) -> tuple[FloatArray, float, float]:
+    """`_bearing_strip` as (A (3,), b, e_max) of the strip |Aᵀz − b| ≤ 1 (eq. (23))."""
+    d0, d1, d2, r, e_max = _bearing_strip(lin, center, shape, alpha, lx, ly, shape_lm, bound_alpha, margin)
+    a = np.empty(3)
+    a[0] = d0 / e_max
+    a[1] = d1 / e_max
+    a[2] = d2 / e_max
+    return a, r / e_max, e_max
+
+
+@_jit
+def _visible(px: float, py: float, lx: float, ly: float, walls: FloatArray) -> bool:
+    """No wall properly crosses the sight line from (px, py) to the landmark (a touch at it is fine)."""
+    dx = lx - px
+    dy = ly - py
+    for w in range(walls.shape[0]):
+        ax = walls[w, 0, 0]
+        ay = walls[w, 0, 1]
+        ex = walls[w, 1, 0] - ax
+        ey = walls[w, 1, 1] - ay
+        den = dx * ey - dy * ex
+        if den == 0.0:
+            continue
+        aox = ax - px
+        aoy = ay - py
+        s = (aox * ey - aoy * ex) / den
+        u = (aox * dy - aoy * dx) / den
+        if s > 1e-12 and s < 1.0 - 1e-9 and u >= 0.0 and u <= 1.0:
+            return False
+    return True
+
+
+@_jit
+def _associate(
+    center: FloatArray,
+    shape: FloatArray,
+    alpha: float,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    bound_alpha: float,
+    margin: bool,
+    max_range: float,
+) -> tuple[int, int]:
+    """(landmark index or −1, number of consistent candidates).
+
+    A cheap, conservative angular pre-test (the set's heading half-width plus the angle subtended by
+    its position extent and the landmark bound) skips landmarks that cannot be consistent before the
+    strip test; a candidate must face the bearing and be visible from the set's centre.
+    """
+    best = -1
+    n_cand = 0
+    th = alpha + center[2]
+    ct = math.cos(th)
+    st = math.sin(th)
+    w_psi = math.sqrt(max(shape[2, 2], 0.0))
+    r_p = math.sqrt(max(shape[0, 0] + shape[1, 1], 0.0))
+    for j in range(lm_pos.shape[0]):
+        lx = lm_pos[j, 0]
+        ly = lm_pos[j, 1]
+        dx = lx - center[0]
+        dy = ly - center[1]
+        rng = math.hypot(dx, dy)
+        if rng > max_range or rng == 0.0:
+            continue
+        along = ct * dx + st * dy
+        if along <= 0.0:  # the right direction, not the back-projected ray
+            continue
+        r_lm = math.sqrt(max(lm_shape[j, 0, 0] + lm_shape[j, 1, 1], 0.0))
+        reach = r_p + r_lm
+        if reach < rng:
+            ang = abs(math.atan2(ct * dy - st * dx, along))
+            if ang > 1.5 * (w_psi + bound_alpha + math.asin(reach / rng)) + 1e-9:
+                continue
+        d0, d1, d2, r, e_max = _bearing_strip(
+            center, center, shape, alpha, lx, ly, lm_shape[j], bound_alpha, margin
+        )
+        # G = DᵀPD / e², ε = (r − Dᵀc) / e
+        g = (
+            d0 * (shape[0, 0] * d0 + shape[0, 1] * d1 + shape[0, 2] * d2)
+            + d1 * (shape[1, 0] * d0 + shape[1, 1] * d1 + shape[1, 2] * d2)
+            + d2 * (shape[2, 0] * d0 + shape[2, 1] * d1 + shape[2, 2] * d2)
+        ) / (e_max * e_max)
+        eps = (r - (d0 * center[0] + d1 * center[1] + d2 * center[2])) / e_max
+        if abs(eps) > 1.0 + math.sqrt(max(g, 0.0)):
+            continue
+        if not _visible(center[0], center[1], lx, ly, walls):
+            continue
+        n_cand += 1
+        best = j
+    if n_cand != 1:
+        return -1, n_cand
+    return best, 1
+
+
+@_jit
+def _fuse(
+    pred_c: FloatArray,
+    pred_p: FloatArray,
+    alpha: float,
+    lx: float,
+    ly: float,
+    shape_lm: FloatArray,
+    bound_alpha: float,
+    margin: bool,
+    crit: int,
+    weighting: int,
+    steepness: float,
+    midpoint: float,
+    clip: bool,
+    n_iter: int,
+) -> tuple[FloatArray, FloatArray, int, float, float]:
+    """Fusion (24)–(30) with optional relinearisation; returns (ẑ^E, C^E, case, CM, λ)."""
+    lin = pred_c
+    out_c = pred_c
+    out_p = pred_p
+    case = _k.CASE_NO_REDUCTION
+    cm = 1.0
+    lam = 0.0
+    for _ in range(n_iter):
+        a, b, _ = _strip_arrays(lin, pred_c, pred_p, alpha, lx, ly, shape_lm, bound_alpha, margin)
+        out_c, out_p, lam, _, case, cm = _k.strip_fusion(
+            pred_c, pred_p, a, b, crit, _XY, weighting, steepness, midpoint, clip, -1.0
+        )
+        if case == _k.CASE_INCONSISTENT or case == _k.CASE_NO_REDUCTION:
+            break
+        lin = out_c
+    return out_c, out_p, case, cm, lam
+
+
+@_jit
+def _step(
+    center: FloatArray,
+    shape: FloatArray,
+    dz: FloatArray,
+    shape_dz: FloatArray,
+    alpha: float,
+    skip: bool,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    bound_alpha: float,
+    size: int,
+    crit: int,
+    weighting: int,
+    steepness: float,
+    midpoint: float,
+    clip: bool,
+    n_iter: int,
+    margin: bool,
+    max_range: float,
+) -> tuple[FloatArray, FloatArray, int, int, float]:
+    """One event: propagate, associate, fuse. Returns (ẑ, C, status, landmark, CM)."""
+    pc, pp = _propagate(center, shape, dz, shape_dz, size, margin)
+    if skip or not math.isfinite(alpha):
+        return pc, pp, 3, -1, 0.0
+    j, n_cand = _associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
+    if n_cand == 0:
+        return pc, pp, 4, -1, 0.0
+    if j < 0:
+        return pc, pp, 2, -1, 0.0
+    nc, npp, case, cm, _ = _fuse(
+        pc, pp, alpha, lm_pos[j, 0], lm_pos[j, 1], lm_shape[j], bound_alpha, margin,
+        crit, weighting, steepness, midpoint, clip, n_iter,
+    )
+    if case == _k.CASE_INCONSISTENT:
+        return pc, pp, 4, -1, 0.0
+    # keep ψ wrapped
+    nc[2] = (nc[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return nc, npp, 1 if case == _k.CASE_NO_REDUCTION else 0, j, cm
+
+
+@_jit
+def _repeat_step(
+    n: int,
+    center: FloatArray,
+    shape: FloatArray,
+    dz: FloatArray,
+    shape_dz: FloatArray,
+    alpha: float,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    bound_alpha: float,
+    size: int,
+    crit: int,
+    weighting: int,
+    clip: bool,
+) -> float:
+    """Benchmark helper: ``n`` identical steps from the same state inside jitted code."""
+    acc = 0.0
+    for _ in range(n):
+        c, p, status, j, cm = _step(
+            center, shape, dz, shape_dz, alpha, False, lm_pos, lm_shape, walls, bound_alpha, size, crit,
+            weighting, 10.0, 0.5, clip, 1, True, np.inf,
+        )
+        acc += p[0, 0] + status + j + cm
+    return acc
+
+
+@_jit
+def _track_kernel(
+    center: FloatArray,
+    shape: FloatArray,
+    start: int,
+    alphas: FloatArray,
+    skip: BoolArray,
+    dz: FloatArray,
+    shape_dz: FloatArray,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    bound_alpha: float,
+    size: int,
+    crit: int,
+    weighting: int,
+    steepness: float,
+    midpoint: float,
+    clip: bool,
+    n_iter: int,
+    margin: bool,
+    max_range: float,
+    max_inconsistent: int,
+    lost_rate: float,
+    lost_beta: float,
+    out_c: FloatArray,
+    out_p: FloatArray,
+    out_status: IntArray,
+    out_lm: IntArray,
+    out_cm: FloatArray,
+) -> int:
+    """Run events from ``start``; returns the index where the tracker got lost, or len(alphas)."""
+    c = center.copy()
+    p = shape.copy()
+    n_bad = 0
+    rate = 0.0
+    n_seen = 0
+    for k in range(start, alphas.shape[0]):
+        c, p, status, j, cm = _step(
+            c, p, dz[k], shape_dz[k], alphas[k], skip[k], lm_pos, lm_shape, walls, bound_alpha,
+            size, crit, weighting, steepness, midpoint, clip, n_iter, margin, max_range,
+        )
+        out_c[k] = c
+        out_p[k] = p
+        out_status[k] = status
+        out_lm[k] = j
+        out_cm[k] = cm
+        if status == 4:
+            n_bad += 1
+        elif status == 0 or status == 1:
+            n_bad = 0
+        if status <= 1 or status == 4:
+            n_seen += 1
+            rate = (1.0 - lost_beta) * rate + lost_beta * (1.0 if status == 4 else 0.0)
+        if n_bad >= max_inconsistent or (n_seen >= 2.0 / lost_beta and rate > lost_rate):
+            out_status[k] = 5
+            return k
+    return int(alphas.shape[0])
+
+
+# ------------------------------------------------------------------------------------ public API
+
+
+def _state_arrays(state: Ellipsoid) -> tuple[FloatArray, FloatArray]:
+    if state.dim != 3:
+        raise InputError(f"the posture set must be 3-D (x, y, ψ), got dimension {state.dim}")
+    return np.ascontiguousarray(state.center), np.ascontiguousarray(state.shape)
+
+
+def propagation_jacobians(center: ArrayLike, increment: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """J^E (eq. (12)) and B̂ (eq. (10)) at the posture ``center`` (3,) for the increment (3,).
+
+    J^E = ∂(z ⊕ ẑ^Δ)/∂z at z = ẑ^E; B̂ = ∂(ẑ^E ⊕ z^Δ)/∂z^Δ.
+    """
+    c = np.asarray(center, dtype=np.float64).reshape(3)
+    dz = np.asarray(increment, dtype=np.float64).reshape(3)
+    co, si = math.cos(c[2]), math.sin(c[2])
+    b = np.array([[co, -si, 0.0], [si, co, 0.0], [0.0, 0.0, 1.0]])
+    dxw = co * dz[0] - si * dz[1]
+    dyw = si * dz[0] + co * dz[1]
+    j = np.array([[1.0, 0.0, -dyw], [0.0, 1.0, dxw], [0.0, 0.0, 1.0]])
+    return j, b
+
+
+def propagate(
+    state: Ellipsoid,
+    increment: ArrayLike,
+    shape_increment: ArrayLike,
+    *,
+    size: SizeName = "M",
+    linearization_margin: bool = True,
+) -> Ellipsoid:
+    """Prediction set Ω_k^P (eqs. (9)–(14)) from Ω_{k−1}^E and the dead-reckoning set Ω_k^Δ.
+
+    Parameters
+    ----------
+    state : Ellipsoid
+        Ω_{k−1}^E, 3-D.
+    increment : array_like, shape (3,)
+        ẑ_k^Δ: relative posture in the robot frame at k−1.
+    shape_increment : array_like, shape (3, 3)
+        C_k^Δ.
+    size : {"trace", "M", "volume"}
+        The κ criterion.
+    """
+    c, p = _state_arrays(state)
+    dz = np.ascontiguousarray(increment, dtype=np.float64).reshape(-1)
+    cd = np.ascontiguousarray(shape_increment, dtype=np.float64)
+    if dz.shape != (3,) or cd.shape != (3, 3):
+        raise InputError(f"increment must be (3,) and its shape (3, 3), got {dz.shape} and {cd.shape}")
+    if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
+        raise InputError("increment and its shape matrix must be finite")
+    code = TrackerConfig(size=size)._codes()[0]
+    nc, np_ = _propagate(c, p, dz, cd, code, bool(linearization_margin))
+    return Ellipsoid(nc, np_)
+
+
+def bearing_strip(
+    state: Ellipsoid,
+    bearing: float,
+    landmark_xy: ArrayLike,
+    shape_landmark: ArrayLike,
+    bound_alpha: float,
+    *,
+    linearization_margin: bool = True,
+) -> Strip:
+    """The measurement strip (eqs. (18)–(23)) of one bearing [rad, CCW from the robot's x-axis].
+
+    Linearised at the set's centre; with ``linearization_margin`` the remainder over the set is added
+    to e_max (eq. (20)), so every posture of the set consistent with the bearing lies in the strip.
+    """
+    c, p = _state_arrays(state)
+    lm = np.asarray(landmark_xy, dtype=np.float64).reshape(-1)
+    clm = np.ascontiguousarray(shape_landmark, dtype=np.float64)
+    if lm.shape != (2,) or clm.shape != (2, 2):
+        raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
+    if not (math.isfinite(bearing) and bound_alpha >= 0 and np.all(np.isfinite(lm))):
+        raise InputError("bearing must be finite, bound_alpha ≥ 0 and the landmark finite")
+    a, b, _ = _strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
+                             bool(linearization_margin))
+    return Strip(a, b)
+
+
+def fuse_bearing(
+    state: Ellipsoid,
+    bearing: float,
+    landmark_xy: ArrayLike,
+    shape_landmark: ArrayLike,
+    bound_alpha: float,
+    config: TrackerConfig | None = None,
+) -> StripFusion:
+    """Fuse one associated bearing into the set (eqs. (18)–(30)); falsy when inconsistent."""
+    cfg = config or TrackerConfig()
+    strip = bearing_strip(state, bearing, landmark_xy, shape_landmark, bound_alpha,
+                          linearization_margin=cfg.linearization_margin)
+    out = intersect_strip(
+        state, strip.normal, strip.offset, criterion=cfg.criterion, axes=(0, 1), weighting=cfg.weighting,
+        steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
+    )
+    for _ in range(cfg.n_iterations - 1):
+        if out.case in (_FusionCase.INCONSISTENT, _FusionCase.NO_REDUCTION):
+            break
+        lin = Ellipsoid(out.center, state.shape)
+        strip = bearing_strip(lin, bearing, landmark_xy, shape_landmark, bound_alpha,
+                              linearization_margin=cfg.linearization_margin)
+        out = intersect_strip(
+            state, strip.normal, strip.offset, criterion=cfg.criterion, axes=(0, 1),
+            weighting=cfg.weighting, steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class KernelMap:
+    """A landmark map as contiguous arrays for the jitted kernels."""
+
+    positions: FloatArray
+    shape_bounds: FloatArray
+    walls: FloatArray
+
+    @classmethod
+    def from_map(cls, landmark_map: LandmarkMap) -> KernelMap:
+        if len(landmark_map) == 0:
+            raise InputError("the landmark map is empty")
+        walls = landmark_map.walls if landmark_map.walls.size else np.zeros((0, 2, 2))
+        return cls(
+            np.ascontiguousarray(landmark_map.positions, dtype=np.float64),
+            np.ascontiguousarray(landmark_map.shape_bounds, dtype=np.float64),
+            np.ascontiguousarray(walls, dtype=np.float64),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """One tracker event: the new set, what happened, the landmark used (−1 if none), CM."""
+
+    state: Ellipsoid
+    status: EventStatus
+    landmark: int
+    cm: float
+
+
+def tracker_step(
+    state: Ellipsoid,
+    increment: ArrayLike,
+    shape_increment: ArrayLike,
+    bearing: float,
+    landmark_map: LandmarkMap | KernelMap,
+    bound_alpha: float,
+    config: TrackerConfig | None = None,
+) -> StepResult:
+    """Propagate by one dead-reckoning increment, associate one bearing and fuse it."""
+    cfg = config or TrackerConfig()
+    km = landmark_map if isinstance(landmark_map, KernelMap) else KernelMap.from_map(landmark_map)
+    c, p = _state_arrays(state)
+    size, crit, weight = cfg._codes()
+    dz = np.ascontiguousarray(increment, dtype=np.float64).reshape(3)
+    cd = np.ascontiguousarray(shape_increment, dtype=np.float64).reshape(3, 3)
+    nc, np_, status, j, cm = _step(
+        c, p, dz, cd, float(bearing), False, km.positions, km.shape_bounds, km.walls, float(bound_alpha),
+        size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
+        cfg.linearization_margin, cfg.max_range,
+    )
+    return StepResult(Ellipsoid(nc, np_), EventStatus(int(status)), int(j), float(cm))
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """The tracker's output over K bearing events.
+
+    Attributes
+    ----------
+    centers : ndarray, shape (K, 3)
+        ẑ^E after each event (ψ wrapped).
+    shapes : ndarray, shape (K, 3, 3)
+        C^E after each event.
+    status : ndarray of int, shape (K,)
+        `EventStatus` codes.
+    landmarks : ndarray of int, shape (K,)
+        Associated landmark index, −1 where none.
+    cm : ndarray, shape (K,)
+        Consistency measure of fused events (0 elsewhere).
+    reinit_events : tuple of int
+        Events after which the set was re-initialised.
+    """
+
+    centers: FloatArray
+    shapes: FloatArray
+    status: IntArray
+    landmarks: IntArray
+    cm: FloatArray
+    reinit_events: tuple[int, ...]
+
+    def counts(self) -> dict[str, int]:
+        """Number of events per status name."""
+        return {s.name.lower(): int(np.count_nonzero(self.status == s)) for s in EventStatus}
+
+
+#: ``reinitialize(k)`` is called when the tracker is lost at event k; it returns the new set and the
+#: event index it is valid *after* (the tracker resumes with the following event), or None to go on.
+Reinitializer = Callable[[int], "tuple[Ellipsoid, int] | None"]
+
+
+def close_bearing_mask(
+    bearings: ArrayLike, stamps: ArrayLike, *, min_separation: float, scan_period: float
+) -> BoolArray:
+    """Events (K,) with a neighbour of the same scan closer than ``min_separation`` in angle (bool)."""
+    a = np.asarray(bearings, dtype=np.float64)
+    t = np.asarray(stamps, dtype=np.float64)
+    mask = np.zeros(a.shape[0], dtype=bool)
+    if a.shape[0] < 2 or min_separation <= 0:
+        return mask
+    d = np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+    near = (d < min_separation) & (np.diff(t) < 0.5 * scan_period)
+    mask[1:] |= near
+    mask[:-1] |= near
+    return mask
+
+
+def track(
+    initial: Ellipsoid,
+    bearings: ArrayLike,
+    increments: ArrayLike,
+    shape_increments: ArrayLike,
+    landmark_map: LandmarkMap,
+    bound_alpha: float,
+    *,
+    stamps: ArrayLike | None = None,
+    config: TrackerConfig | None = None,
+    reinitialize: Reinitializer | None = None,
+) -> TrackResult:
+    """Track the posture set over K bearing events.
+
+    Parameters
+    ----------
+    initial : Ellipsoid
+        Ω^E at the instant before the first event (3-D).
+    bearings : array_like, shape (K,)
+        Bearings [rad, CCW from the robot x-axis], in time order.
+    increments : array_like, shape (K, 3)
+        ẑ_k^Δ from the previous event (or the initial instant) to event k.
+    shape_increments : array_like, shape (K, 3, 3)
+        C_k^Δ.
+    landmark_map : LandmarkMap
+    bound_alpha : float
+        δα, the bearing-noise bound [rad].
+    stamps : array_like, shape (K,), optional
+        Event times, used to find bearings of the same scan (``min_separation``).
+    reinitialize : callable, optional
+        Called with the event index where the tracker got lost (see `Reinitializer`).
+    """
+    cfg = config or TrackerConfig()
+    km = KernelMap.from_map(landmark_map)
+    c0, p0 = _state_arrays(initial)
+    alphas = np.ascontiguousarray(bearings, dtype=np.float64).reshape(-1)
+    k_all = alphas.shape[0]
+    dz = np.ascontiguousarray(increments, dtype=np.float64)
+    cd = np.ascontiguousarray(shape_increments, dtype=np.float64)
+    if dz.shape != (k_all, 3) or cd.shape != (k_all, 3, 3):
+        raise InputError(
+            f"increments must be ({k_all}, 3) and shape_increments ({k_all}, 3, 3), "
+            f"got {dz.shape}, {cd.shape}"
+        )
+    if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
+        raise InputError("dead-reckoning increments and shapes must be finite")
+    if not (math.isfinite(bound_alpha) and bound_alpha >= 0):
+        raise InputError(f"bound_alpha must be finite and ≥ 0, got {bound_alpha}")
+    if stamps is None:
+        skip = np.zeros(k_all, dtype=bool)
+    else:
+        t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+        if t.shape != (k_all,):
+            raise InputError(f"stamps must have shape ({k_all},), got {t.shape}")
+        skip = np.asarray(
+            close_bearing_mask(alphas, t, min_separation=cfg.min_separation, scan_period=cfg.scan_period),
+            dtype=bool,
+        )
+    skip = skip | ~np.isfinite(alphas)
+    size, crit, weight = cfg._codes()
+    out_c = np.zeros((k_all, 3))
+    out_p = np.zeros((k_all, 3, 3))
+    out_s = np.zeros(k_all, dtype=np.intp)
+    out_l = np.full(k_all, -1, dtype=np.intp)
+    out_cm = np.zeros(k_all)
+    reinits: list[int] = []
+    start = 0
+    c, p = c0, p0
+    while start < k_all:
+        stop = _track_kernel(
+            c, p, start, alphas, skip, dz, cd, km.positions, km.shape_bounds, km.walls, float(bound_alpha),
+            size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
+            cfg.linearization_margin, cfg.max_range, cfg.max_inconsistent, cfg.lost_rate, cfg.lost_beta,
+            out_c, out_p, out_s, out_l, out_cm,
+        )
+        if stop >= k_all:
+            break
+        res = reinitialize(stop) if reinitialize is not None else None
+        if res is None:
+            c, p = out_c[stop].copy(), out_p[stop].copy()
+            start = stop + 1
+            continue
+        new_set, valid_after = res
+        if not (stop <= valid_after < k_all):
+            raise InputError(f"reinitialize returned event index {valid_after}, expected {stop}…{k_all - 1}")
+        c, p = _state_arrays(new_set)
+        out_c[stop + 1 : valid_after + 1] = c
+        out_p[stop + 1 : valid_after + 1] = p
+        out_s[stop + 1 : valid_after + 1] = EventStatus.SKIPPED
+        out_c[valid_after] = c
+        out_p[valid_after] = p
+        out_s[valid_after] = EventStatus.REINITIALIZED
+        reinits.append(int(valid_after))
+        start = valid_after + 1
+    return TrackResult(out_c, out_p, out_s, out_l, out_cm, tuple(reinits))

@@ -1,0 +1,474 @@
+"""Simulated line-map EKF localization: dead reckoning vs the EKF on the same run (``loc2d simulate ekf``).
+
+A differential-drive robot drives the built-in office's corridor loop; the simulator emits wheel
+readings at the LMS200's 75 Hz and a scan per reading (`loc2d.sim.lrf_run`). Two estimators use the
+same readings: dead reckoning (prediction only) and the EKF (prediction + line correction,
+`loc2d.estimation.line_ekf`). Neither is fed the ground truth: both start from a pose drawn from
+the initial covariance around the true start. The scoring uses the truth at each processed scan:
+absolute trajectory error and NEES (`loc2d.estimation.metrics`).
+
+Correlated line errors: the paper's cLSQ and oLSQ fits are slightly biased for a wall seen at
+varying incidence (the radial range noise moves a point along the wall and across it at once; on a
+wall seen from 20° to 70° the bias is about −0.18 σ_r and +0.26 σ_ψ, for both methods). Consecutive
+scans see the same walls from nearly the same pose, so these errors repeat from scan to scan
+instead of averaging out as the EKF assumes. The default run therefore corrects with every third
+scan (25 Hz) and scales the line covariances by 2 (`LineEkfConfig.line_cov_scale`); with every scan
+at 75 Hz and unscaled covariances the filter is as accurate but over-confident (NEES ≈ 6).
+
+The NEES band: consecutive NEES values of one run are correlated, so the 95 % χ² band of their
+average is computed for the run's *effective* number of independent samples (from the NEES
+series' autocorrelation), not for the raw step count; both counts are reported.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from loc2d._typing import FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_ekf import LineEkfConfig, LineEkfModel, correct, extract
+from loc2d.estimation.metrics import (
+    Consistency,
+    TrajectoryError,
+    absolute_trajectory_error,
+    consistency,
+    effective_sample_size,
+    nees_per_step,
+)
+from loc2d.maps.builtin import BUILTIN_LINE_MAPS, builtin_line_map, office_waypoints
+from loc2d.maps.linemap import LineMap
+from loc2d.sensors.lrf import LaserScanner
+from loc2d.sensors.odometry import DiffDrive, WheelTick, predict_wheels_fused
+from loc2d.sim.lrf_run import LrfRun, clutter_boxes, simulate_lrf_run
+from loc2d.sim.trajectory import waypoint_trajectory
+
+Method = Literal["clsq", "olsq"]
+
+
+@dataclass(frozen=True)
+class EkfSimConfig:
+    """The simulated run and the filter.
+
+    Attributes
+    ----------
+    map : str
+        A built-in map name or a JSON map file; a file needs ``meta.waypoints`` (K, 2).
+    method : {"clsq", "olsq"}
+    seconds : float
+        Length of the run [s].
+    seed : int
+    speed, turn_rate : float
+        Driving speed [m/s] and turning rate in place [rad/s].
+    scan_rate_hz : float
+        Mirror rate = odometry rate (LMS200: 75 Hz).
+    process_every : int
+        Correct with every n-th scan (1 = every scan); odometry is integrated at every tick.
+        Default 3 (25 Hz): see the module notes on correlated line errors.
+    sigma_d, sigma_theta : float
+        Range [m] and bearing [rad] noise of the scanner (Teslić §3: 30 mm; 0).
+    wheel_radius, axle_length, sigma_rate_density, var_slip_per_rad : float
+        The robot and its wheel noise (`DiffDrive`); the filter's model equals the simulated one.
+    radius_left_scale, radius_right_scale : float
+        Systematic wheel-radius errors of the *true* robot (1 = none; the filter does not know them).
+    initial_sigma : (float, float, float)
+        Standard deviations of the initial belief (x [m], y [m], heading [rad]).
+    clutter_boxes : int
+        Number of 0.4 m boxes (not in the map) placed along the course.
+    line_cov_scale, trim_points, min_points, gate_prob :
+        The filter's `LineEkfConfig` options.
+    """
+
+    map: str = "office"
+    method: Method = "clsq"
+    seconds: float = 120.0
+    seed: int = 0
+    speed: float = 0.5
+    turn_rate: float = 0.8
+    scan_rate_hz: float = 75.0
+    process_every: int = 3
+    sigma_d: float = 0.03
+    sigma_theta: float = 0.0
+    wheel_radius: float = 0.1
+    axle_length: float = 0.5
+    sigma_rate_density: float = 0.02
+    var_slip_per_rad: float = 2e-4
+    radius_left_scale: float = 1.0
+    radius_right_scale: float = 1.0
+    initial_sigma: tuple[float, float, float] = (0.05, 0.05, math.radians(2.0))
+    clutter_boxes: int = 0
+    line_cov_scale: float = 2.0
+    trim_points: int = 2
+    min_points: int = 10
+    gate_prob: float = 0.999
+
+    def filter_config(self) -> LineEkfConfig:
+        """The line-EKF configuration of this run."""
+        return LineEkfConfig(
+            method=self.method,
+            gate_prob=self.gate_prob,
+            trim_points=self.trim_points,
+            min_points=self.min_points,
+            line_cov_scale=self.line_cov_scale,
+        )
+
+    def __post_init__(self) -> None:
+        if self.method not in ("clsq", "olsq"):
+            raise InputError(f"method must be 'clsq' or 'olsq', got {self.method!r}")
+        if not (math.isfinite(self.seconds) and self.seconds > 0):
+            raise InputError(f"seconds must be positive, got {self.seconds}")
+        if self.process_every < 1:
+            raise InputError(f"process_every must be ≥ 1, got {self.process_every}")
+        if not (math.isfinite(self.scan_rate_hz) and self.scan_rate_hz > 0):
+            raise InputError(f"scan_rate_hz must be positive, got {self.scan_rate_hz}")
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorTrack:
+    """One estimator's output at the processed scans: means (S, 3), covariances (S, 3, 3), metrics."""
+
+    name: str
+    means: FloatArray
+    covs: FloatArray
+    ate: TrajectoryError
+    consistency: Consistency
+    nees: FloatArray
+    n_effective: int
+
+
+@dataclass(frozen=True, eq=False)
+class EkfSimResult:
+    """Everything a caller needs to print, plot and save a run.
+
+    ``stamps`` (S,), ``truth`` (S, 3) at the processed scans; ``ekf`` and ``dead_reckoning`` tracks;
+    per-scan ``n_lines``, ``n_matched`` (S,), ``nis`` (S,) and ``nis_dof`` (S,); ``filter_seconds``
+    the wall time of the EKF loop (prediction at every tick + extraction + correction).
+    """
+
+    config: EkfSimConfig
+    line_map: LineMap
+    stamps: FloatArray
+    truth: FloatArray
+    ekf: EstimatorTrack
+    dead_reckoning: EstimatorTrack
+    n_lines: IntArray
+    n_matched: IntArray
+    nis: FloatArray
+    nis_dof: IntArray
+    filter_seconds: float
+    n_ticks: int
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def scans_per_second(self) -> float:
+        """Processed scans per second of filter wall time."""
+        return float(self.stamps.shape[0] / self.filter_seconds) if self.filter_seconds > 0 else math.inf
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-ready summary (figures with units in the keys)."""
+        out: dict[str, Any] = {
+            "config": asdict(self.config),
+            "map": self.line_map.name,
+            "n_scans_processed": int(self.stamps.shape[0]),
+            "n_ticks": self.n_ticks,
+            "duration_s": float(self.stamps[-1] - self.stamps[0]) if self.stamps.size else 0.0,
+            "filter_seconds": self.filter_seconds,
+            "scans_per_second": self.scans_per_second,
+            "mean_lines_per_scan": float(np.mean(self.n_lines)) if self.n_lines.size else 0.0,
+            "mean_matched_per_scan": float(np.mean(self.n_matched)) if self.n_matched.size else 0.0,
+            "scans_without_match": int(np.sum(self.n_matched == 0)),
+            "nis_per_dof_mean": float(np.sum(self.nis) / max(int(np.sum(self.nis_dof)), 1)),
+        }
+        for track in (self.ekf, self.dead_reckoning):
+            out[track.name] = {
+                **track.ate.as_dict(),
+                **track.consistency.as_dict(),
+                "n_steps": int(track.nees.shape[0]),
+            }
+        out.update(self.meta)
+        return out
+
+
+def resolve_map(name_or_path: str) -> tuple[LineMap, FloatArray]:
+    """A built-in map by name or a JSON map file, and its waypoint loop (K, 2)."""
+    if name_or_path in BUILTIN_LINE_MAPS:
+        line_map = builtin_line_map(name_or_path)
+        if name_or_path != "office":
+            raise InputError(
+                f"map {name_or_path!r} has no waypoint loop; use 'office' or a map file with meta.waypoints"
+            )
+        return line_map, office_waypoints()
+    path = Path(name_or_path)
+    if not path.exists():
+        raise InputError(
+            f"--map: {name_or_path!r} is neither a built-in map ({', '.join(BUILTIN_LINE_MAPS)}) nor a file"
+        )
+    line_map = LineMap.load(path)
+    wp = line_map.meta.get("waypoints")
+    try:
+        waypoints = np.asarray(wp, dtype=np.float64)
+    except (TypeError, ValueError):
+        waypoints = np.zeros(0)
+    if waypoints.ndim != 2 or waypoints.shape[0] < 2 or waypoints.shape[1] != 2:
+        raise InputError(f"{path}: field 'meta.waypoints' must be a list of ≥ 2 [x, y] points")
+    return line_map, waypoints
+
+
+def simulate_run(config: EkfSimConfig) -> tuple[LineMap, LrfRun]:
+    """The simulated run of ``config`` (seeded): map, trajectory, wheel readings, scans, truth."""
+    line_map, waypoints = resolve_map(config.map)
+    dt = 1.0 / config.scan_rate_hz
+    traj = waypoint_trajectory(
+        waypoints, speed=config.speed, turn_rate=config.turn_rate, dt=dt, duration=config.seconds
+    )
+    scanner = LaserScanner.lms200(sigma_d=config.sigma_d, sigma_theta=config.sigma_theta)
+    drive = DiffDrive.create(
+        wheel_radius=config.wheel_radius,
+        axle_length=config.axle_length,
+        sigma_rate_density=config.sigma_rate_density,
+        var_slip_per_rad=config.var_slip_per_rad,
+    )
+    truth = drive.biased(
+        radius_left_scale=config.radius_left_scale, radius_right_scale=config.radius_right_scale
+    )
+    clutter = None
+    if config.clutter_boxes > 0:
+        # boxes beside the course: 0.6 m to the left of the path at evenly spaced instants
+        idx = np.linspace(0, len(traj), config.clutter_boxes + 2).astype(int)[1:-1]
+        poses = traj.poses[idx]
+        left = np.stack([-np.sin(poses[:, 2]), np.cos(poses[:, 2])], axis=-1)
+        clutter = clutter_boxes(poses[:, :2] + 0.75 * left, 0.2)
+    run = simulate_lrf_run(
+        line_map, traj, scanner, drive, drive_true=truth, scan_every=config.process_every,
+        clutter=clutter, rng=config.seed,
+    )  # fmt: skip
+    return line_map, run
+
+
+def run_filters(
+    line_map: LineMap,
+    run: LrfRun,
+    *,
+    method: Method = "clsq",
+    initial: Gaussian,
+    config: LineEkfConfig | None = None,
+) -> dict[str, Any]:
+    """Run dead reckoning and the EKF over ``run`` from the belief ``initial``.
+
+    Returns the raw per-scan arrays: ``ekf_means``, ``ekf_covs``, ``dr_means``, ``dr_covs``
+    (S, 3[, 3]), ``n_lines``, ``n_matched``, ``nis``, ``nis_dof`` (S,), ``filter_seconds``.
+    """
+    cfg = config or LineEkfConfig(method=method)
+    model = LineEkfModel.for_scanner(line_map, run.scanner, config=cfg, drive=run.drive)
+    s_count = run.n_scans
+    ekf_means = np.empty((s_count, 3))
+    ekf_covs = np.empty((s_count, 3, 3))
+    dr_means = np.empty((s_count, 3))
+    dr_covs = np.empty((s_count, 3, 3))
+    n_lines = np.zeros(s_count, dtype=np.intp)
+    n_matched = np.zeros(s_count, dtype=np.intp)
+    nis = np.zeros(s_count)
+    nis_dof = np.zeros(s_count, dtype=np.intp)
+    drive = run.drive
+    # dead reckoning: prediction only
+    x = np.ascontiguousarray(initial.mean, dtype=np.float64)
+    p = np.ascontiguousarray(initial.cov, dtype=np.float64)
+    scan_at = np.full(run.n_ticks + 1, -1, dtype=np.intp)
+    scan_at[run.scan_ticks] = np.arange(s_count)
+    if scan_at[0] >= 0:
+        dr_means[0], dr_covs[0] = x, p
+    for k in range(run.n_ticks):
+        x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k], float(run.dt[k])), drive)
+        s = scan_at[k + 1]
+        if s >= 0:
+            dr_means[s], dr_covs[s] = x, p
+    # the EKF
+    t0 = time.perf_counter()
+    x = np.ascontiguousarray(initial.mean, dtype=np.float64)
+    p = np.ascontiguousarray(initial.cov, dtype=np.float64)
+    angles_1d = run.angles.ndim == 1
+    for k in range(run.n_ticks + 1):
+        if k > 0:
+            x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k - 1], float(run.dt[k - 1])), drive)
+        s = scan_at[k]
+        if s < 0:
+            continue
+        lines = extract(model, run.ranges[s], run.angles if angles_1d else run.angles[s])
+        c = correct(model, Gaussian(x, p), lines)
+        x = np.ascontiguousarray(c.belief.mean)
+        p = np.ascontiguousarray(c.belief.cov)
+        ekf_means[s], ekf_covs[s] = x, p
+        n_lines[s] = len(lines)
+        n_matched[s] = c.n_matched
+        nis[s] = c.nis
+        nis_dof[s] = c.dof
+    elapsed = time.perf_counter() - t0
+    return {
+        "ekf_means": ekf_means,
+        "ekf_covs": ekf_covs,
+        "dr_means": dr_means,
+        "dr_covs": dr_covs,
+        "n_lines": n_lines,
+        "n_matched": n_matched,
+        "nis": nis,
+        "nis_dof": nis_dof,
+        "filter_seconds": elapsed,
+    }
+
+
+def _track(name: str, means: FloatArray, covs: FloatArray, truth: FloatArray) -> EstimatorTrack:
+    n = nees_per_step(means, covs, truth)
+    n_eff = effective_sample_size(n)
+    return EstimatorTrack(
+        name,
+        means,
+        covs,
+        absolute_trajectory_error(means, truth),
+        consistency(means, covs, truth, n_independent=n_eff),
+        n,
+        n_eff,
+    )
+
+
+def run_ekf_simulation(config: EkfSimConfig | None = None) -> EkfSimResult:
+    """Simulate the run of ``config``, run dead reckoning and the EKF on it, score both."""
+    cfg = config or EkfSimConfig()
+    line_map, run = simulate_run(cfg)
+    rng = np.random.default_rng([cfg.seed, 1])
+    sig = np.asarray(cfg.initial_sigma, dtype=np.float64)
+    if sig.shape != (3,) or not np.all(sig > 0):
+        raise InputError("initial_sigma must be three positive numbers")
+    p0 = np.diag(sig**2)
+    start = run.true_poses[0]
+    x0 = start + sig * rng.standard_normal(3)
+    raw = run_filters(line_map, run, method=cfg.method, initial=Gaussian(x0, p0), config=cfg.filter_config())
+    truth = run.true_poses[run.scan_ticks]
+    stamps = run.stamps[run.scan_ticks]
+    return EkfSimResult(
+        config=cfg,
+        line_map=line_map,
+        stamps=stamps,
+        truth=truth,
+        ekf=_track("ekf", raw["ekf_means"], raw["ekf_covs"], truth),
+        dead_reckoning=_track("dead_reckoning", raw["dr_means"], raw["dr_covs"], truth),
+        n_lines=raw["n_lines"],
+        n_matched=raw["n_matched"],
+        nis=raw["nis"],
+        nis_dof=raw["nis_dof"],
+        filter_seconds=float(raw["filter_seconds"]),
+        n_ticks=run.n_ticks,
+        meta={
+            "decimation": (
+                f"every {cfg.process_every} scan(s) of the {cfg.scan_rate_hz:g} Hz mirror corrected, "
+                f"line covariances x{cfg.line_cov_scale:g}"
+            ),
+            "clutter_segments": int(run.clutter.shape[0]),
+        },
+    )
+
+
+# ------------------------------------------------------------------------------ reporting
+def metrics_rows(result: EkfSimResult) -> list[tuple[Any, ...]]:
+    """Table rows: estimator, position RMS/max [m], heading RMS/max [deg], NEES mean + band, in 3σ."""
+    rows = []
+    for track in (result.dead_reckoning, result.ekf):
+        a, c = track.ate, track.consistency
+        rows.append(
+            (
+                f"{track.name} ({result.config.method})" if track.name == "ekf" else track.name,
+                a.position_rms,
+                a.position_max,
+                math.degrees(a.heading_rms),
+                math.degrees(a.heading_max),
+                c.nees_mean,
+                f"[{c.band[0]:.2f}, {c.band[1]:.2f}]",
+                "yes" if c.inside_band else "no",
+                f"{100 * c.inside_3sigma:.1f}%",
+            )
+        )
+    return rows
+
+
+METRIC_HEADERS = (
+    "estimator",
+    "pos RMS [m]",
+    "pos max [m]",
+    "head RMS [deg]",
+    "head max [deg]",
+    "NEES mean",
+    "95% band (n_eff)",
+    "in band",
+    "in 3σ (xy)",
+)
+
+
+def format_result(result: EkfSimResult) -> str:
+    """A printable report: the run, the metrics table for both estimators, the timing."""
+    s = result.summary()
+    head = (
+        f"map {s['map']}, {s['duration_s']:.1f} s, {s['n_scans_processed']} scans corrected "
+        f"({result.meta['decimation']}), method {result.config.method}, seed {result.config.seed}\n"
+        f"lines per scan {s['mean_lines_per_scan']:.1f}, matched {s['mean_matched_per_scan']:.1f}, "
+        f"scans without a match {s['scans_without_match']}, NIS/dof {s['nis_per_dof_mean']:.3f}\n"
+        f"EKF loop {result.filter_seconds:.2f} s = {result.scans_per_second:.0f} scans/s "
+        f"(odometry at every tick, extraction, fits, matching, update)"
+    )
+    return head + "\n" + _table(METRIC_HEADERS, metrics_rows(result))
+
+
+def _table(headers: tuple[str, ...], rows: list[tuple[Any, ...]]) -> str:
+    def cell(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    cells = [[cell(v) for v in row] for row in rows]
+    widths = [max(len(h), *(len(r[i]) for r in cells)) for i, h in enumerate(headers)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines.extend("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells)
+    return "\n".join(lines)
+
+
+def write_outputs(result: EkfSimResult, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
+    """Write the TUM trajectories (truth, dead reckoning, EKF) and the figures; returns their paths."""
+    from loc2d.io.tum import write_tum
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create folder: {exc.strerror}") from None
+    tag = result.config.method
+    paths: dict[str, Path] = {
+        "tum_truth": write_tum(out / "truth.tum", result.stamps, result.truth, header="ground truth"),
+        "tum_dead_reckoning": write_tum(
+            out / "dead_reckoning.tum", result.stamps, result.dead_reckoning.means, header="dead reckoning"
+        ),
+        "tum_ekf": write_tum(
+            out / f"ekf_{tag}.tum", result.stamps, result.ekf.means, header=f"line EKF ({tag})"
+        ),
+    }
+    if figures:
+        from loc2d.plot.ekf import plot_errors, plot_nees, plot_paths
+
+        paths["fig_paths"] = plot_paths(result, out / f"ekf_{tag}_paths.png")
+        paths["fig_errors"] = plot_errors(result, out / f"ekf_{tag}_errors.png")
+        paths["fig_nees"] = plot_nees(result, out / f"ekf_{tag}_nees.png")
+    return paths
+
+
+def run_demo(
+    out_dir: str | Path, *, seed: int = 0, seconds: float = 120.0, figures: bool = True
+) -> tuple[EkfSimResult, dict[str, Path], str]:
+    """The ``loc2d demo`` run: the default office simulation, its files and its printable report.
+
+    Returns ``(result, paths, text)``; the caller prints ``text`` and the paths.
+    """
+    result = run_ekf_simulation(EkfSimConfig(seed=seed, seconds=seconds))
+    paths = write_outputs(result, out_dir, figures=figures)
+    return result, paths, format_result(result)

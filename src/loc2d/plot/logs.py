@@ -1,0 +1,127 @@
+"""Figures for real logs: a built line map over the scan points, trajectories, error curves.
+
+matplotlib is optional: it is imported inside each function (Agg backend) and every function writes a
+PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from loc2d._typing import ArrayLike
+from loc2d.errors import Loc2dError
+from loc2d.maps.linemap import LineMap
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+    except ImportError:  # pragma: no cover
+        raise Loc2dError("figures need matplotlib: pip install 'loc2d[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _segments(ax: Any, line_map: LineMap, color: str = "C3", lw: float = 1.2) -> None:
+    from matplotlib.collections import LineCollection
+
+    if len(line_map):
+        ax.add_collection(LineCollection(list(line_map.segments), colors=color, linewidths=lw, label="map"))
+
+
+def plot_map(
+    line_map: LineMap,
+    path: str | Path,
+    *,
+    points: ArrayLike | None = None,
+    poses: ArrayLike | None = None,
+    title: str | None = None,
+) -> Path:
+    """The map's segments (red) over scan points ``(N, 2)`` (grey) and the poses ``(K, 3)`` (blue)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 9))
+    if points is not None:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        ax.plot(pts[:, 0], pts[:, 1], ",", color="0.55", alpha=0.6)
+    if poses is not None:
+        ps = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        ax.plot(ps[:, 0], ps[:, 1], "-", color="C0", lw=0.6, label="poses")
+    _segments(ax, line_map)
+    ax.set_aspect("equal")
+    ax.autoscale()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"{line_map.name}: {len(line_map)} segments")
+    ax.legend(loc="upper right")
+    p = Path(path)
+    fig.savefig(p, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return p
+
+
+def plot_trajectories(
+    path: str | Path,
+    estimate: ArrayLike,
+    *,
+    reference: ArrayLike | None = None,
+    odometry: ArrayLike | None = None,
+    line_map: LineMap | None = None,
+    landmarks: ArrayLike | None = None,
+    title: str = "trajectory",
+) -> Path:
+    """Estimated path ``(K, 3)`` with optional reference, raw odometry, map and landmarks ``(M, 2)``."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 9))
+    if line_map is not None:
+        _segments(ax, line_map, color="0.4", lw=0.8)
+    if landmarks is not None:
+        lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
+        ax.plot(lm[:, 0], lm[:, 1], "k^", ms=6, label="landmarks")
+    if odometry is not None:
+        od = np.asarray(odometry, dtype=np.float64).reshape(-1, 3)
+        ax.plot(od[:, 0], od[:, 1], "-", color="C7", lw=0.6, label="odometry")
+    if reference is not None:
+        ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+        ax.plot(ref[:, 0], ref[:, 1], ".", color="C2", ms=2, label="reference")
+    est = np.asarray(estimate, dtype=np.float64).reshape(-1, 3)
+    ax.plot(est[:, 0], est[:, 1], "-", color="C0", lw=0.8, label="estimate")
+    ax.set_aspect("equal")
+    ax.autoscale()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(loc="upper right")
+    p = Path(path)
+    fig.savefig(p, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return p
+
+
+def plot_errors(
+    path: str | Path,
+    stamps: ArrayLike,
+    position_error: ArrayLike,
+    heading_error: ArrayLike,
+    *,
+    title: str = "errors",
+) -> Path:
+    """Position error [m] and |heading error| [deg] against time [s] (from the first stamp)."""
+    plt = _pyplot()
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    t = t - (t.min() if t.size else 0.0)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    axes[0].plot(t, np.asarray(position_error), ".", ms=2)
+    axes[0].set_ylabel("position error [m]")
+    axes[1].plot(t, np.degrees(np.abs(np.asarray(heading_error))), ".", ms=2, color="C1")
+    axes[1].set_ylabel("|heading error| [deg]")
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title(title)
+    p = Path(path)
+    fig.savefig(p, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return p

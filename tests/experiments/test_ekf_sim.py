@@ -1,0 +1,126 @@
+"""The simulated EKF experiment: accuracy on a short office run, reproducibility, outputs, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from loc2d.errors import InputError
+from loc2d.experiments.ekf_sim import (
+    EkfSimConfig,
+    format_result,
+    resolve_map,
+    run_ekf_simulation,
+    write_outputs,
+)
+from loc2d.io.tum import read_tum
+from loc2d.maps.linemap import LineMap
+
+
+@pytest.fixture(scope="module")
+def result():  # type: ignore[no-untyped-def]
+    return run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3))
+
+
+def test_ekf_beats_dead_reckoning_and_meets_accuracy(result) -> None:  # type: ignore[no-untyped-def]
+    ekf, dr = result.ekf.ate, result.dead_reckoning.ate
+    assert ekf.position_rms < 0.02
+    assert np.rad2deg(ekf.heading_rms) < 0.5
+    assert dr.position_rms > 3 * ekf.position_rms
+    assert result.n_matched.min() >= 1
+    assert np.all(np.isfinite(result.ekf.covs))
+    # the filter is not fed the truth: its start differs from the true start
+    assert np.linalg.norm(result.ekf.means[0, :2] - result.truth[0, :2]) > 1e-4
+    s = result.summary()
+    assert s["n_scans_processed"] == 501  # every third scan of 20 s at 75 Hz, plus the first
+    assert s["ekf"]["position_rms_m"] == pytest.approx(ekf.position_rms)
+    text = format_result(result)
+    assert "dead_reckoning" in text
+    assert "ekf (clsq)" in text
+
+
+def test_seeded_and_olsq_comparable(result) -> None:  # type: ignore[no-untyped-def]
+    again = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3))
+    np.testing.assert_array_equal(again.ekf.means, result.ekf.means)
+    olsq = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3, method="olsq"))
+    assert olsq.ekf.ate.position_rms < 0.02
+    assert olsq.ekf.ate.position_rms == pytest.approx(result.ekf.ate.position_rms, rel=0.25)
+
+
+def test_clutter_is_gated_out() -> None:
+    r = run_ekf_simulation(EkfSimConfig(seconds=15.0, seed=2, clutter_boxes=3, process_every=3))
+    assert r.meta["clutter_segments"] == 12
+    assert np.sum(r.n_lines - r.n_matched) > 0
+    assert r.ekf.ate.position_rms < 0.02
+
+
+def test_write_outputs(result, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    paths = write_outputs(result, tmp_path)
+    for key in ("tum_truth", "tum_dead_reckoning", "tum_ekf", "fig_paths", "fig_errors", "fig_nees"):
+        assert paths[key].exists()
+        assert paths[key].stat().st_size > 0
+    t, poses = read_tum(paths["tum_ekf"])
+    np.testing.assert_allclose(t, result.stamps, atol=1e-6)
+    np.testing.assert_allclose(poses, result.ekf.means, atol=1e-6)
+
+
+def test_map_resolution(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="waypoint"):
+        resolve_map("teslic_room")
+    with pytest.raises(InputError, match="neither"):
+        resolve_map(str(tmp_path / "missing.json"))
+    square = [[[0, 0], [6, 0]], [[6, 0], [6, 4]], [[6, 4], [0, 4]], [[0, 4], [0, 0]], [[2, 1.5], [4, 1.5]]]
+    lm = LineMap.from_segments(
+        square, name="room", meta={"waypoints": [[1, 0.75], [5, 0.75], [5, 3], [1, 3]]}
+    )
+    lm.save(tmp_path / "room.json")
+    m, wp = resolve_map(str(tmp_path / "room.json"))
+    assert len(m) == 5
+    assert wp.shape == (4, 2)
+    r = run_ekf_simulation(EkfSimConfig(map=str(tmp_path / "room.json"), seconds=8.0, process_every=2))
+    assert r.ekf.ate.position_rms < 0.02
+    LineMap.from_segments(square, name="nowp").save(tmp_path / "nowp.json")
+    with pytest.raises(InputError, match=r"meta\.waypoints"):
+        resolve_map(str(tmp_path / "nowp.json"))
+
+
+def test_config_validation() -> None:
+    with pytest.raises(InputError):
+        EkfSimConfig(method="foo")  # type: ignore[arg-type]
+    with pytest.raises(InputError):
+        EkfSimConfig(seconds=-1.0)
+    with pytest.raises(InputError):
+        EkfSimConfig(process_every=0)
+
+
+def test_summary_is_json_serialisable(result) -> None:  # type: ignore[no-untyped-def]
+    from loc2d.cli._common import _jsonable
+
+    text = json.dumps(_jsonable(result.summary()))
+    assert "nees_band_95" in text
+
+
+def test_filter_consistency_over_seeds() -> None:
+    """Monte Carlo over 3 seeds × 40 s: the EKF's NEES averages near 3 and ~97 % of poses lie in 3σ."""
+    nees, inside = [], []
+    for seed in (11, 12, 13):
+        r = run_ekf_simulation(EkfSimConfig(seconds=40.0, seed=seed))
+        nees.append(r.ekf.consistency.nees_mean)
+        inside.append(r.ekf.consistency.inside_3sigma)
+        assert r.ekf.ate.position_rms < 0.02
+    # 3 runs × ~25 effective samples each: the 95 % band of the mean is about [2.3, 3.8]; the
+    # wider [2.0, 4.5] leaves room for the residual correlated fit bias (see the module notes)
+    assert 2.0 < float(np.mean(nees)) < 4.5
+    assert float(np.mean(inside)) > 0.9
+
+
+def test_run_demo_helper(tmp_path: Path) -> None:
+    from loc2d.experiments.ekf_sim import run_demo
+
+    res, paths, text = run_demo(tmp_path, seconds=6.0, figures=False)
+    assert "ekf (clsq)" in text
+    assert paths["tum_ekf"].exists()
+    assert res.ekf.ate.position_rms < 0.02

@@ -1,0 +1,70 @@
+"""A short reproduction of Hanebeck & Schmidt §5 pinned to the paper's figures.
+
+Paper (§5, Fig. 4): "Absolute accuracy has found to be about ±2 cm and ±0.5°" at 2 m/s, 20 scans/s,
+δα = 0.02°. Issue 4's goals: set-membership position error max ≤ 2 cm and heading max ≤ 0.5°, RMS
+≤ 1 cm / 0.2°, the true pose inside the bounding set at 100 % of the steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from loc2d.errors import InputError
+from loc2d.experiments.hanebeck import HanebeckConfig, run_hanebeck, score
+
+
+@pytest.fixture(scope="module")
+def one_cycle():  # type: ignore[no-untyped-def]
+    return run_hanebeck(HanebeckConfig(cycles=1, seed=3))
+
+
+def test_one_cycle_meets_the_paper_figures(one_cycle) -> None:  # type: ignore[no-untyped-def]
+    r = one_cycle
+    assert r.init_ok, r.init_reason
+    assert r.init_nodes > 0
+    sm = r.metrics["set_membership"]
+    assert sm["pos_max_m"] <= 0.02  # paper: ±2 cm
+    assert sm["head_max_deg"] <= 0.5  # paper: ±0.5°
+    assert sm["pos_rms_m"] <= 0.01
+    assert sm["head_rms_deg"] <= 0.2
+    assert sm["inside"] == 1.0
+    # the simulated dead-reckoning errors respect their bounds (precondition of the 100 %)
+    dr = r.run.dr
+    m2 = np.einsum("ki,ki->k", dr.errors, np.linalg.solve(dr.shape_bounds, dr.errors[..., None])[..., 0])
+    assert np.all(m2 <= 1.0)
+    # dead reckoning alone drifts far beyond the tracker's errors
+    assert r.metrics["dead_reckoning"]["pos_max_m"] > 5 * sm["pos_max_m"]
+    assert all(r.to_json()["goals"].values())
+
+
+def test_table_and_json(one_cycle) -> None:  # type: ignore[no-untyped-def]
+    rows = one_cycle.table_rows()
+    assert [row[0] for row in rows] == ["dead reckoning", "set-membership", "EKF"]
+    assert all(len(row) == 10 for row in rows)
+    data = one_cycle.to_json()
+    assert data["metrics"]["ekf"]["pos_rms_m"] > 0
+    assert data["init"]["nodes_visited"] == one_cycle.init_nodes
+
+
+def test_score_figures() -> None:
+    truth = np.zeros((4, 3))
+    est = np.array([[0.03, 0.04, 0.0], [0.0, 0.0, math.radians(1.0)], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    shapes = np.broadcast_to(np.diag([0.01**2, 0.01**2, 0.1**2]), (4, 3, 3)).copy()
+    m = score(est, truth, shapes)
+    assert m["pos_max_m"] == pytest.approx(0.05)
+    assert m["head_max_deg"] == pytest.approx(1.0)
+    assert m["inside"] == pytest.approx(0.75)
+    assert m["area_m2"] == pytest.approx(math.pi * 1e-4)
+    assert m["head_width_deg"] == pytest.approx(math.degrees(0.2))
+
+
+def test_bad_config() -> None:
+    with pytest.raises(InputError):
+        HanebeckConfig(cycles=0)
+    with pytest.raises(InputError):
+        HanebeckConfig(speed=-1.0)
+    with pytest.raises(InputError):
+        HanebeckConfig(p_miss=1.5)

@@ -1,0 +1,198 @@
+"""ROS bag reader: tiny ROS 1 / ROS 2 bags written here with the rosbags writers, and the Intel bag."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags", reason="rosbags (the 'logs' extra) is not installed")
+
+from rosbags.typesys import Stores, get_typestore
+
+from loc2d.errors import InputError, LogFormatError
+from loc2d.io.records import LaserRecord, OdometryRecord, ReadReport
+from loc2d.io.rosbag import bag_topics, iter_rosbag, read_rosbag_odometry
+
+N_BEAMS = 11
+# stamps with one glitch (scan 3 is stamped late), as in the Intel bag
+SCAN_STAMPS = [10.0, 10.2, 10.4, 11.5, 10.8, 11.0, 11.2, 11.4, 11.6, 11.8]
+
+
+def _msgs(store: Any, ros1: bool) -> tuple[list[tuple[int, Any]], list[tuple[int, Any]]]:
+    T = store.types
+    Time = T["builtin_interfaces/msg/Time"]
+
+    def header(seq: int, t: float) -> Any:
+        stamp = Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))
+        if ros1:
+            return T["std_msgs/msg/Header"](seq=seq, stamp=stamp, frame_id="laser")
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id="laser")
+
+    scans = []
+    for i, t in enumerate(SCAN_STAMPS):
+        ranges = np.full(N_BEAMS, 2.0 + 0.1 * i, dtype=np.float32)
+        ranges[1] = np.nan
+        ranges[2] = 99.0  # beyond range_max: no return
+        n = N_BEAMS - 1 if i == 6 else N_BEAMS  # scan 6 has a wrong beam count
+        msg = T["sensor_msgs/msg/LaserScan"](
+            header=header(i, t),
+            angle_min=-math.pi / 2,
+            angle_max=math.pi / 2,
+            angle_increment=math.pi / (N_BEAMS - 1),
+            time_increment=0.0,
+            scan_time=0.0,
+            range_min=0.1,
+            range_max=80.0,
+            ranges=ranges[:n] if n != N_BEAMS else ranges,
+            intensities=np.zeros(0, dtype=np.float32),
+        )
+        if i == 6:
+            msg = T["sensor_msgs/msg/LaserScan"](
+                header=msg.header, angle_min=msg.angle_min, angle_max=msg.angle_max,
+                angle_increment=msg.angle_increment / 2, time_increment=0.0, scan_time=0.0,
+                range_min=0.1, range_max=80.0, ranges=ranges, intensities=msg.intensities,
+            )  # fmt: skip
+        scans.append((int(t * 1e9), msg))
+    odo = []
+    Pose = T["geometry_msgs/msg/Pose"]
+    for i in range(20):
+        t = 10.0 + 0.1 * i
+        yaw = 0.05 * i
+        pose = Pose(
+            position=T["geometry_msgs/msg/Point"](x=0.1 * i, y=0.0, z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+        )
+        tw = T["geometry_msgs/msg/Twist"](
+            linear=T["geometry_msgs/msg/Vector3"](x=1.0, y=0.0, z=0.0),
+            angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.5),
+        )
+        msg = T["nav_msgs/msg/Odometry"](
+            header=header(i, t),
+            child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=np.zeros(36)),
+        )
+        odo.append((int(t * 1e9), msg))
+    return scans, odo
+
+
+def _write(path: Path, ros1: bool) -> Path:
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    scans, odo = _msgs(store, ros1)
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        w1 = Writer1(path)
+        w1.open()
+        cs = w1.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=store)
+        co = w1.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
+        events = sorted([(t, cs, m) for t, m in scans] + [(t, co, m) for t, m in odo], key=lambda e: e[0])
+        for t, c, m in events:  # bag time = header stamp: the stamp glitch puts seq out of order
+            w1.write(c, t, store.serialize_ros1(m, c.msgtype))
+        w1.close()
+    else:
+        from rosbags.rosbag2 import Writer as Writer2
+
+        w2 = Writer2(path, version=9)
+        w2.open()
+        cs = w2.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=store)
+        co = w2.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
+        events = sorted([(t, cs, m) for t, m in scans] + [(t, co, m) for t, m in odo], key=lambda e: e[0])
+        for t, c, m in events:
+            w2.write(c, t, store.serialize_cdr(m, c.msgtype))
+        w2.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def ros1_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _write(tmp_path_factory.mktemp("bag1") / "tiny.bag", ros1=True)
+
+
+@pytest.fixture(scope="module")
+def ros2_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _write(tmp_path_factory.mktemp("bag2") / "tiny_ros2", ros1=False)
+
+
+def test_topics(ros1_bag: Path) -> None:
+    topics = {t.topic: (t.msgtype, t.count) for t in bag_topics(ros1_bag)}
+    assert topics["/scan"] == ("sensor_msgs/msg/LaserScan", 10)
+    assert topics["/odom"] == ("nav_msgs/msg/Odometry", 20)
+
+
+def test_ros1_seq_order_skip_and_rep117(ros1_bag: Path) -> None:
+    rep = ReadReport()
+    recs = list(iter_rosbag(ros1_bag, scan_topic="/scan", odom_topic="/odom", report=rep))
+    scans = [r for r in recs if isinstance(r, LaserRecord)]
+    odo = [r for r in recs if isinstance(r, OdometryRecord)]
+    # scan 6 (wrong beam count) skipped and counted; the rest in header.seq order despite the stamp glitch
+    assert [s.seq for s in scans] == [0, 1, 2, 3, 4, 5, 7, 8, 9]
+    assert rep.n_skipped["wrong beam count"] == 1
+    assert rep.n_read["laser"] == 9 and rep.n_read["odometry"] == 20
+    s = scans[0]
+    assert np.isinf(s.ranges[1]) and np.isinf(s.ranges[2])  # NaN and > range_max: no return
+    assert s.ranges[0] == pytest.approx(2.0)
+    np.testing.assert_allclose(s.angles, np.linspace(-math.pi / 2, math.pi / 2, N_BEAMS))
+    assert [o.seq for o in odo] == list(range(20))
+    np.testing.assert_allclose(odo[5].pose, [0.5, 0.0, 0.25], atol=1e-12)
+    np.testing.assert_allclose(odo[5].velocity, [1.0, 0.5])
+    # stamp order instead: the glitched scan 3 moves after scan 8
+    by_stamp = [r.seq for r in iter_rosbag(ros1_bag, odom_topic="", order="stamp") if isinstance(r, LaserRecord)]
+    assert by_stamp == [0, 1, 2, 4, 5, 7, 3, 8, 9]
+
+
+def test_carmen_angles_and_error_policy(ros1_bag: Path) -> None:
+    scans = [r for r in iter_rosbag(ros1_bag, odom_topic="", beam_angles="carmen") if isinstance(r, LaserRecord)]
+    # 11 beams is not a CARMEN special count: spread over 180°
+    np.testing.assert_allclose(scans[0].angles, -math.pi / 2 + np.arange(N_BEAMS) * math.pi / (N_BEAMS - 1))
+    with pytest.raises(LogFormatError, match="beams"):
+        list(iter_rosbag(ros1_bag, on_error="error"))
+
+
+def test_ros2_bag_orders_by_stamp(ros2_bag: Path) -> None:
+    scans = [r for r in iter_rosbag(ros2_bag, odom_topic="") if isinstance(r, LaserRecord)]
+    stamps = [s.stamp for s in scans]
+    assert stamps == sorted(stamps)
+    assert len(scans) == 9
+    with pytest.raises(InputError, match="seq"):
+        list(iter_rosbag(ros2_bag, order="seq"))
+    t, p = read_rosbag_odometry(ros2_bag)
+    assert t.shape == (20,) and p.shape == (20, 3)
+
+
+def test_bad_topics_and_not_a_bag(ros1_bag: Path, tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="no topic"):
+        list(iter_rosbag(ros1_bag, scan_topic="/nope"))
+    with pytest.raises(InputError, match="not a LaserScan"):
+        list(iter_rosbag(ros1_bag, scan_topic="/odom"))
+    junk = tmp_path / "junk.bag"
+    junk.write_text("this is not a bag\n")
+    with pytest.raises(LogFormatError, match="not a readable ROS bag"):
+        list(iter_rosbag(junk))
+    with pytest.raises(LogFormatError, match="no such file"):
+        list(iter_rosbag(tmp_path / "missing.bag"))
+
+
+def test_intel_bag_counts_and_order(datasets_dir: Path) -> None:
+    path = datasets_dir / "intel_lab" / "intel.orig.bag"
+    rep = ReadReport()
+    n_scan = 0
+    last_seq = -1
+    monotone = True
+    first: LaserRecord | None = None
+    for r in iter_rosbag(path, scan_topic="/scan", odom_topic="/odom", report=rep, beam_angles="carmen"):
+        if isinstance(r, LaserRecord):
+            first = first or r
+            n_scan += 1
+            monotone &= r.seq > last_seq
+            last_seq = r.seq
+    # dataset README: 13,631 scans x 180 beams, 26,915 odometry messages; first ranges 1.07 1.07 1.08 ...
+    assert n_scan == 13631 and rep.n_read["odometry"] == 26915
+    assert monotone and rep.total_skipped == 0
+    assert first is not None
+    np.testing.assert_allclose(first.ranges[:5], [1.07, 1.07, 1.08, 1.08, 1.08], atol=1e-6)
+    assert first.stamp == pytest.approx(976052857.337530, abs=1e-5)
