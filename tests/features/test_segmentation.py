@@ -171,7 +171,8 @@ def test_segmentation_wrap_joins_first_and_last_cluster() -> None:
     back = [idx for idx in seg.indices() if np.count_nonzero(owner[idx] == 0) > idx.size // 2]
     assert len(back) == 1
     idx = back[0]
-    assert 0 in idx and sc.n_beams - 1 in idx  # one segment across the wrap
+    assert 0 in idx  # one segment across the wrap
+    assert sc.n_beams - 1 in idx
     assert np.count_nonzero(owner[idx] != 0) <= 2  # the corner beams may go either way
     assert abs(np.count_nonzero(owner == 0) - np.count_nonzero(owner[idx] == 0)) <= 2
     # the same scan without wrap: the back wall is cut in two at the scan start
@@ -191,7 +192,7 @@ def test_segmentation_closed_room_ring_is_opened_at_a_corner() -> None:
         seg = segment_scan(ranges, sc.angles)
         assert len(seg) == 4
         for idx in seg.indices():
-            vals, counts = np.unique(owner[idx], return_counts=True)
+            _, counts = np.unique(owner[idx], return_counts=True)
             assert idx.size - counts.max() <= 2  # a corner beam at either end may go either way
         assert sum(len(i) for i in seg.indices()) == sc.n_beams
 
@@ -227,7 +228,7 @@ def test_segmentation_polyline_pieces_cover_every_point(n_edges: int, seed: int)
     assert len(seg) == n_edges
     assert sum(len(i) for i in seg.indices()) == np.count_nonzero(np.isfinite(ranges))
     for idx in seg.indices():
-        vals, counts = np.unique(owner[idx], return_counts=True)
+        _, counts = np.unique(owner[idx], return_counts=True)
         assert idx.size - counts.max() <= 1
 
 
@@ -276,7 +277,9 @@ def test_segmentation_office_walls_found_once() -> None:
             foreign = idx[owner[idx] != major]
             sp = compose_poses(pose, sc.mounting_pose)
             # points of a wall seen edge-on (< 5° incidence) lie along the beams: not checked
-            foreign = np.array([b for b in foreign if _incidence(office.segments[owner[b]], sp, scan.ranges[b]) > 5])
+            foreign = np.array(
+                [b for b in foreign if _incidence(office.segments[owner[b]], sp, scan.ranges[b]) > 5]
+            )
             if foreign.size:  # foreign points must be within noise of the segment's wall
                 w = office.segments[major]
                 d = w[1] - w[0]
@@ -322,7 +325,7 @@ def test_segmentation_paper_fixed_threshold_splits_grazing_walls() -> None:
     falls apart; the adaptive threshold (default) keeps it whole."""
     walls = [[[-1.0, 0.8], [9.0, 0.8]]]
     scan, _ = _scan(walls, 0.0, 0)
-    fixed = segment_scan(scan.ranges, scan.angles, SegmentationConfig(max_range=8.0, grazing_angle=None))
+    fixed = segment_scan(scan.ranges, scan.angles, SegmentationConfig.paper(max_range=8.0))
     adaptive = segment_scan(scan.ranges, scan.angles, SegmentationConfig(max_range=8.0))
     assert len(adaptive) == 1
     assert adaptive.n_points[0] > fixed.n_points.max()

@@ -13,10 +13,11 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from numba import get_num_threads
 
 from loc2d.bench import BenchRow, time_call
 from loc2d.features.cost import cost_ratio
-from loc2d.features.linefit import fit_line
+from loc2d.features.linefit import PARALLEL_MIN_POINTS, fit_line
 
 GROUP = "features"
 N_POINTS = 36
@@ -33,7 +34,8 @@ def _segments(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cpu_time(func: Callable[[], object], repeats: int) -> float:
-    """Median process CPU time of one call (robust to other jobs on a shared machine)."""
+    """Median process CPU time of one call, summed over threads (robust to other jobs on a shared
+    machine, where wall time measures the machine's load as much as the code)."""
     func()
     samples = []
     for _ in range(repeats):
@@ -47,6 +49,7 @@ def _fit_rows(quick: bool) -> list[BenchRow]:
     batch = 20_000 if quick else 100_000
     repeats = 3 if quick else 9
     x, y = _segments(batch)
+    threads = int(get_num_threads()) if batch * N_POINTS >= PARALLEL_MIN_POINTS else 1
     cases = {
         "clsq_eq17": lambda: fit_line(x, y, "clsq"),
         "clsq_apriori_propagated": lambda: fit_line(x, y, "clsq", sigma_d=SIGMA_D, sigma_theta=SIGMA_THETA),
@@ -79,7 +82,10 @@ def _fit_rows(quick: bool) -> list[BenchRow]:
                 "fits/s",
                 goal=">= 2e6 fits/s" if is_clsq else "",
                 met=(rate >= 2e6) if is_clsq else None,
-                note=f"{notes[name]}; batch {batch}, 1 thread; by CPU time {batch / cpu[name]:.3g}/s",
+                note=(
+                    f"{notes[name]}; batch {batch}, {threads} numba thread(s); "
+                    f"per CPU-second {batch / cpu[name]:.3g}/s"
+                ),
             )
         )
     ratio1 = times["olsq_apriori_theta"] / times["clsq_eq17"]

@@ -96,6 +96,14 @@ def _project_ends(
     return out
 
 
+@functools.lru_cache(maxsize=32)
+def _codes(method: str, no_sigma_d: bool, no_sigma_theta: bool, covariance: str) -> tuple[int, int, str]:
+    """linefit's (method code, covariance mode, covariance label) for the fast path."""
+    code = int(_METHOD_CODE(method))  # type: ignore[misc]
+    mode = int(_MODE_CODE(None if no_sigma_d else 1.0, None if no_sigma_theta else 1.0, covariance))  # type: ignore[misc]
+    return code, mode, str(_COV_LABEL(mode))  # type: ignore[misc]
+
+
 def _fit(
     pts: FloatArray,
     ss: IntArray,
@@ -106,17 +114,23 @@ def _fit(
 ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, str]:
     k = ss.shape[1]
     if _FAST:
-        code = _METHOD_CODE(method)  # type: ignore[misc]
-        mode = _MODE_CODE(sigma_d, sigma_theta, covariance)  # type: ignore[misc]
+        code, mode, label = _codes(method, sigma_d is None, sigma_theta is None, covariance)
         r = np.empty(k)
         psi = np.empty(k)
         cov = np.empty((k, 2, 2))
         status = np.empty(k, dtype=np.int64)
-        sd = np.full(k, 0.0 if sigma_d is None else sigma_d)
-        st = np.full(k, 0.0 if sigma_theta is None else sigma_theta)
+        v_d = 0.0 if sigma_d is None else sigma_d
+        v_t = 0.0 if sigma_theta is None else sigma_theta
+        sd = np.empty(k)  # (np.empty + fill is faster than np.full for small arrays)
+        sd.fill(v_d)
+        if v_t == v_d:
+            st = sd
+        else:
+            st = np.empty(k)
+            st.fill(v_t)
         if k:
             _KERNEL(pts[0], pts[1], ss[0], ss[1], code, mode, sd, st, r, psi, cov, status)  # type: ignore[misc]
-        return r, psi, cov, status, str(_COV_LABEL(mode))  # type: ignore[misc]
+        return r, psi, cov, status, label
     r, psi, cov, status = fit_ranges(
         pts[0], pts[1], ss[0], ss[1], method, sigma_d, sigma_theta, covariance=covariance  # type: ignore[arg-type]
     )

@@ -7,15 +7,15 @@ Pipeline (`segment_scan`)
    beam order.
 2. Cluster consecutive points whose distance is at most a threshold: ``cluster_distance``
    (default 15 cm, the paper's) plus, beyond the paper, the adaptive breakpoint term of Borges &
-   Aldon (2004) ``r sin Δφ / sin(λ − Δφ)``, the spacing of consecutive points on a wall seen at
-   the grazing angle λ (``grazing_angle``, default 10°; None for the paper's fixed threshold),
-   between points of neighbouring beams only (a beam that returned nothing is a gap) — without
-   it a wall seen at grazing incidence far away falls apart into many clusters. A long
-   link is also bridged when skipping one point gives a short one (a single noisy point does
-   not cut a wall; a real gap spans both hops).
-   A scan that wraps around (a 360° scanner, ``wrap``) joins its last and first clusters when
-   they are neighbours across the wrap; a scan whose points all chain together is a closed ring,
-   opened at its farthest point (a corner, for a convex room).
+   Aldon (2004) ``r sin Δφ / sin(λ − Δφ)``: the spacing of consecutive points on a wall seen at
+   the grazing angle λ (``grazing_angle``, default 10°; None for the paper's fixed threshold).
+   It applies between points of neighbouring beams only (a beam that returned nothing is a gap);
+   without it a wall seen at grazing incidence far away falls apart into many clusters. A long
+   link is also bridged when skipping one point gives a short one (a single noisy point does not
+   cut a wall; a real gap spans both hops). A scan that wraps around (a 360° scanner, ``wrap``)
+   joins its last and first clusters when they are neighbours across the wrap; a scan whose
+   points all chain together is a closed ring, opened at its farthest point (a corner, for a
+   convex room).
 3. Drop clusters of fewer than ``n_min`` points (default 5).
 4. Split each cluster at the point farthest from the chord joining its end points while that
    distance exceeds ``split_distance`` (iterative end-point fit). The split point goes to the
@@ -26,12 +26,17 @@ Pipeline (`segment_scan`)
    ``merge_sigma_floor²``). Under the hypothesis "one line" ΔRSS/σ² is about χ²(2), but the split
    point was chosen where the deviation is largest, so the default (30) sits well above the
    χ²(2) 99.9 % point (13.8); on simulated office scans (σd = 30 mm) 13.8 leaves ~3 % of the
-   walls over-split, 30 under 1 %. This rejoins a wall cut by a split at a
-   noise spike, while a corner (ΔRSS ≫ σ̂²) stays cut.
+   walls over-split, 30 under 1 %. This rejoins a wall cut at a noise spike, while a corner
+   (ΔRSS ≫ σ̂²) stays cut.
 6. Trim a part's first or last point when it lies beyond ``split_distance`` from the line of
    the part's other points (a corner point at the very end of a cluster tilts the chord, so the
-   split cannot find it). Drop segments of fewer than ``n_min`` points, and (beyond the paper, ``min_incidence``)
-   segments of a wall seen edge-on: every beam meets its line at less than 5°.
+   split cannot find it). Drop segments of fewer than ``n_min`` points, and (beyond the paper,
+   ``min_incidence``, default 5°) segments of a wall seen edge-on, whose every beam meets the
+   line at a smaller angle.
+
+Limits: a structure whose deviation from a line is below ``split_distance`` (e.g. the 15 cm step
+between a wall and a niche seen nearly edge-on) can end up inside one segment; a wall seen below
+the grazing angle far away may come in two pieces.
 
 The result keeps, per segment, its points as a contiguous range of a (possibly rotated, for a
 wrapped scan) point order together with the beam index of each point.
@@ -118,6 +123,13 @@ class SegmentationConfig:
             raise InputError(f"SegmentationConfig: wrap must be True, False or None, got {self.wrap!r}")
 
 
+    @classmethod
+    def paper(cls, max_range: float = math.inf) -> SegmentationConfig:
+        """The paper's rules only where they differ: a fixed 15 cm clustering threshold and no
+        edge-on filter (the one-point bridging, merge and end trimming stay)."""
+        return cls(max_range=max_range, grazing_angle=None, min_incidence=None)
+
+
 DEFAULT_CONFIG = SegmentationConfig()
 
 
@@ -198,7 +210,9 @@ def _sin_incidence(x: FloatArray, y: FloatArray, ps: FloatArray, i: int, j: int)
 
 
 @njit(cache=True)
-def _residual(x: FloatArray, y: FloatArray, ps: FloatArray, i: int, j: int, k: int) -> float:  # pragma: no cover
+def _residual(
+    x: FloatArray, y: FloatArray, ps: FloatArray, i: int, j: int, k: int
+) -> float:  # pragma: no cover - jitted
     """Distance of point k from the total least-squares line of points [i, j)."""
     n = j - i
     mx = (ps[0, j] - ps[0, i]) / n
@@ -207,7 +221,8 @@ def _residual(x: FloatArray, y: FloatArray, ps: FloatArray, i: int, j: int, k: i
     cyy = (ps[3, j] - ps[3, i]) / n - my * my
     cxy = (ps[4, j] - ps[4, i]) / n - mx * my
     phi = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)  # direction of the line
-    return abs(-(x[k] - mx) * math.sin(phi) + (y[k] - my) * math.cos(phi))
+    d: float = abs(-(x[k] - mx) * math.sin(phi) + (y[k] - my) * math.cos(phi))
+    return d
 
 
 @njit(cache=True)
@@ -296,15 +311,17 @@ def _split_merge(
         part_e[m] = ce
         n_parts = m + 1
     # --- trim end points that lie off the line of the rest (a corner point at a part's end
-    #     tilts the chord, so the split cannot see it)
+    #     tilts the chord, so the split cannot see it); noise alone trims an end point with the
+    #     probability of a > split_distance deviation (≈ 0.1 % at σ = split_distance / 3.3)
+    trim_distance = split_distance
     for q in range(n_parts):
         i = part_s[q]
         j = part_e[q]
         for _ in range(2):
-            if j - i >= 4 and _residual(x, y, ps, i, j - 1, j - 1) > split_distance:
+            if j - i >= 4 and _residual(x, y, ps, i, j - 1, j - 1) > trim_distance:
                 j -= 1
         for _ in range(2):
-            if j - i >= 4 and _residual(x, y, ps, i + 1, j, i) > split_distance:
+            if j - i >= 4 and _residual(x, y, ps, i + 1, j, i) > trim_distance:
                 i += 1
         out_s[n_out] = i
         out_e[n_out] = j
@@ -314,69 +331,46 @@ def _split_merge(
 
 @njit(cache=True)
 def _far(
-    xs: FloatArray,
-    ys: FloatArray,
-    rs: FloatArray,
-    ts: FloatArray,
-    bi: IntArray,
+    x0: float,
+    y0: float,
+    r0: float,
+    t0: float,
+    b0: int,
+    x1: float,
+    y1: float,
+    t1: float,
+    b1: int,
     n_beams: int,
-    i: int,
-    j: int,
     hops: int,
     cd: float,
     lam: float,
 ) -> bool:  # pragma: no cover - jitted
-    """Whether points i and j are farther apart than the clustering threshold.
+    """Whether points 0 and 1 (x, y, range r, angle t, beam index b) are farther apart than the
+    clustering threshold.
 
     The threshold is ``cd``, plus (when ``lam`` > 0) the adaptive breakpoint term
-    ``r_i sin Δφ / sin(λ − Δφ)`` (Borges & Aldon 2004): the spacing of consecutive points on a
+    ``r0 sin Δφ / sin(λ − Δφ)`` (Borges & Aldon 2004): the spacing of consecutive points on a
     wall seen at incidence λ from the wall's direction. The term applies only when the two points
-    are ``hops`` beams apart (no beam between them returned nothing: a no-return is a gap).
+    are at most ``hops`` beams apart (a beam between them that returned nothing is a gap).
+    Scalars only: array arguments would cost reference counting on every call.
     """
+    ex = x1 - x0
+    ey = y1 - y0
+    d2 = ex * ex + ey * ey
+    if d2 <= cd * cd:  # the common case: no need for the adaptive term
+        return False
     thr = cd
     if lam > 0.0:
-        db = bi[j] - bi[i]
+        db = b1 - b0
         if db < 0:
             db += n_beams
         if db <= hops:
-            dphi = abs(ts[j] - ts[i])
+            dphi = abs(t1 - t0)
             if dphi > math.pi:
                 dphi = 2.0 * math.pi - dphi
             if dphi < 0.5 * lam:
-                thr += rs[i] * math.sin(dphi) / math.sin(lam - dphi)
-    ex = xs[j] - xs[i]
-    ey = ys[j] - ys[i]
-    return bool(ex * ex + ey * ey > thr * thr)
-
-
-@njit(cache=True)
-def _is_break(
-    xs: FloatArray,
-    ys: FloatArray,
-    rs: FloatArray,
-    ts: FloatArray,
-    bi: IntArray,
-    n_beams: int,
-    n: int,
-    i: int,
-    j: int,
-    cd: float,
-    lam: float,
-    wrap: bool,
-) -> bool:  # pragma: no cover - jitted
-    """Whether the link between consecutive points i → j (j = i + 1 mod n) cuts the cluster."""
-    if not _far(xs, ys, rs, ts, bi, n_beams, i, j, 1, cd, lam):
-        return False
-    if n < 3:
-        return True
-    ip = i - 1
-    jn = j + 1
-    if wrap:
-        ip %= n
-        jn %= n
-    if ip >= 0 and ip != j and not _far(xs, ys, rs, ts, bi, n_beams, ip, j, 2, cd, lam):
-        return False
-    return not (jn < n and jn != i and not _far(xs, ys, rs, ts, bi, n_beams, i, jn, 2, cd, lam))
+                thr += r0 * math.sin(dphi) / math.sin(lam - dphi)
+    return d2 > thr * thr
 
 
 @njit(cache=True)
@@ -384,7 +378,8 @@ def _segment_kernel(
     ranges: FloatArray, angles: FloatArray, params: FloatArray
 ) -> tuple[FloatArray, IntArray]:  # pragma: no cover - jitted
     """``params`` = (max_range, min_range, cluster_distance, n_min, split_distance, merge_chi2,
-    merge_sigma_floor, wrap, grazing_angle or 0, min_incidence or 0) packed as floats (one array keeps the call overhead low).
+    merge_sigma_floor, wrap (1, 0, or -1 to detect), grazing_angle or 0, min_incidence or 0)
+    packed as floats (one array keeps the call overhead low).
 
     Returns ``pts`` (3, N): rows x, y and the beam index (as float) of the valid points in
     processing order, and ``ss`` (2, K): segment starts and stops into that order. (Two arrays:
@@ -396,10 +391,14 @@ def _segment_kernel(
     split_distance = params[4]
     merge_chi2 = params[5]
     merge_sigma_floor = params[6]
-    wrap = params[7] != 0.0
+    wrap_mode = params[7]  # 1: wraps, 0: does not, -1: detect from the angles
     lam = params[8]
     sin_min_inc = math.sin(params[9])
     n_beams = ranges.shape[0]
+    wrap = wrap_mode > 0.0
+    if wrap_mode < 0.0 and n_beams >= 3:  # detect: the beams cover a full turn
+        step_w = abs((angles[n_beams - 1] - angles[0]) / (n_beams - 1))
+        wrap = step_w > 0.0 and abs(step_w * n_beams - 2.0 * math.pi) <= 0.5 * step_w
     # an evenly spaced beam grid lets cos/sin follow by rotation (much cheaper than n cos + sin)
     grid = n_beams >= 2
     step = 0.0
@@ -423,12 +422,11 @@ def _segment_kernel(
     for i in range(n_beams):
         r = ranges[i]
         t = angles[i]
-        if grid:
-            if i > 0:
-                c, s = c * cs - s * sn, s * cs + c * sn
-                if i % 64 == 0:  # re-anchor against drift
-                    c = math.cos(t)
-                    s = math.sin(t)
+        if grid and i > 0:
+            c, s = c * cs - s * sn, s * cs + c * sn
+            if i % 64 == 0:  # re-anchor against drift
+                c = math.cos(t)
+                s = math.sin(t)
         if math.isfinite(r) and math.isfinite(t) and r > min_range and r <= max_range:
             if grid:
                 xs[n] = r * c
@@ -448,16 +446,45 @@ def _segment_kernel(
     brk = np.zeros(n, dtype=np.bool_)
     n_breaks = 0
     first_break = -1
-    for i in range(1, n):
-        if _is_break(xs, ys, rs, ts, bi, n_beams, n, i - 1, i, cluster_distance, lam, wrap):
-            brk[i] = True
+    wrap_joined = False
+    n_links = n if (wrap and n >= 2) else n - 1
+    for link in range(1, n_links + 1):
+        i = link - 1
+        j = link % n  # link n - 1 -> 0 only for a wrapped scan
+        # (written out here: a helper taking the arrays costs reference counting per call)
+        cut = _far(xs[i], ys[i], rs[i], ts[i], bi[i], xs[j], ys[j], ts[j], bi[j], n_beams, 1,
+                   cluster_distance, lam)
+        if cut and n >= 3:
+            ip = i - 1
+            jn = j + 1
+            if wrap:
+                ip %= n
+                jn %= n
+            short_before = (
+                ip >= 0
+                and ip != j
+                and not _far(xs[ip], ys[ip], rs[ip], ts[ip], bi[ip], xs[j], ys[j], ts[j], bi[j],
+                             n_beams, 2, cluster_distance, lam)
+            )
+            short_after = (
+                jn < n
+                and jn != i
+                and not _far(xs[i], ys[i], rs[i], ts[i], bi[i], xs[jn], ys[jn], ts[jn], bi[jn],
+                             n_beams, 2, cluster_distance, lam)
+            )
+            if short_before or short_after:
+                cut = False
+        if j == 0:
+            wrap_joined = not cut
+        elif cut:
+            brk[j] = True
             n_breaks += 1
             if first_break < 0:
-                first_break = i
+                first_break = j
     # order of processing: rotate for a wrapped scan so the wrap-around cluster is contiguous
     shift = 0
     ring = False
-    if wrap and n >= 2 and not _is_break(xs, ys, rs, ts, bi, n_beams, n, n - 1, 0, cluster_distance, lam, wrap):
+    if wrap_joined:
         if n_breaks == 0:
             ring = True  # open the ring at its farthest point
             best = -1.0
@@ -528,15 +555,6 @@ def _segment_kernel(
 # ----------------------------------------------------------------------------------------------
 
 
-def _detect_wrap(angles: FloatArray) -> bool:
-    """True when the beams cover a full turn (the last beam neighbours the first)."""
-    n = angles.shape[0]
-    if n < 3:
-        return False
-    step = (angles[-1] - angles[0]) / (n - 1)
-    return bool(abs(step) > 0 and abs(abs(step) * n - 2.0 * math.pi) <= 0.5 * abs(step))
-
-
 def as_scan_arrays(ranges: ArrayLike, angles: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Validate ``ranges`` and ``angles`` as 1-D float arrays of equal length."""
     r = np.ascontiguousarray(ranges, dtype=np.float64)
@@ -547,7 +565,7 @@ def as_scan_arrays(ranges: ArrayLike, angles: ArrayLike) -> tuple[FloatArray, Fl
 
 
 @functools.lru_cache(maxsize=64)
-def _params(config: SegmentationConfig, wrap: bool) -> FloatArray:
+def _params(config: SegmentationConfig, wrap: bool | None) -> FloatArray:
     p = np.array(
         [
             config.max_range,
@@ -557,7 +575,7 @@ def _params(config: SegmentationConfig, wrap: bool) -> FloatArray:
             config.split_distance,
             config.merge_chi2,
             config.merge_sigma_floor,
-            1.0 if wrap else 0.0,
+            -1.0 if wrap is None else (1.0 if wrap else 0.0),
             0.0 if config.grazing_angle is None else config.grazing_angle,
             0.0 if config.min_incidence is None else config.min_incidence,
         ]
@@ -571,9 +589,8 @@ def run_segmentation(
 ) -> tuple[FloatArray, IntArray]:
     """The kernel on validated arrays: ``pts`` (3, N) = x, y, beam index; ``ss`` (2, K) =
     segment starts, stops."""
-    wrap = _detect_wrap(a) if config.wrap is None else config.wrap
     out: tuple[FloatArray, IntArray] = _segment_kernel(
-        r, a, _params(config, wrap)
+        r, a, _params(config, config.wrap)
     )
     return out
 

@@ -105,9 +105,10 @@ def plot_scan(
             for k in range(len(lines)):
                 color = cmap(k % 10)
                 cov = np.asarray(fits.cov[k]) * band_scale**2
-                poly = to_plot(
-                    band_polygon(float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma)
+                band = band_polygon(
+                    float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma
                 )
+                poly = to_plot(band)
                 ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.3, lw=0, zorder=2)
                 e = to_plot(np.asarray(lines.endpoints[k]))
                 ax.plot(e[:, 0], e[:, 1], color=color, lw=2.2, zorder=4)
