@@ -379,3 +379,36 @@ def test_run_with_odometry_gap_and_no_scans_recovers() -> None:
     err = g.mean - run.true_poses[run.scan_ticks[-1]]
     assert np.hypot(err[0], err[1]) < 0.02
     assert abs(err[2]) < np.deg2rad(0.5)
+
+
+def test_polar_refinement_removes_the_lsq_bias_and_is_calibrated() -> None:
+    """A wall seen from 20° to 70°: the paper's fits are biased by ≈ −0.18 σ_r; the polar ML is not."""
+    from loc2d.estimation.line_ekf import extract
+    from loc2d.sensors.lrf import LaserScanner, cast_ranges
+
+    scanner = LaserScanner.create(
+        fov_deg=50.0, resolution_deg=0.5, max_range=8.0, start_angle_deg=20.0, sigma_d=0.03
+    )
+    wall = LineMap.from_segments([[[-1.0, 1.25], [6.0, 1.25]]])
+    clean = cast_ranges(scanner, wall, [0.0, 0.0, 0.0])
+    rng = np.random.default_rng(0)
+    noisy = clean + rng.normal(0.0, 0.03, (1500, clean.shape[0]))
+    stats_ = {}
+    for refine in ("none", "polar"):
+        model = LineEkfModel.create(wall, sigma_d=0.03, config=LineEkfConfig(refine=refine, trim_points=0))
+        err, var = [], []
+        for ranges in noisy:
+            lines = extract(model, ranges, scanner.angles)
+            ends = lines.endpoints
+            i = int(np.argmax(np.hypot(*(ends[:, 1] - ends[:, 0]).T)))  # the wall (rarely split by noise)
+            dpsi = float(np.angle(np.exp(1j * (lines.fits.psi[i] - np.pi / 2))))
+            err.append([lines.fits.r[i] - 1.25, dpsi])
+            var.append(np.diag(lines.fits.cov[i]))
+        e, v = np.asarray(err), np.asarray(var).mean(axis=0)
+        stats_[refine] = (e.mean(axis=0) / np.sqrt(v), e.std(axis=0) / np.sqrt(v))
+    bias_none, _ = stats_["none"]
+    bias_polar, spread_polar = stats_["polar"]
+    # 1500 scans: the standard error of a normalised mean is 0.026
+    assert bias_none[0] < -0.1
+    assert np.all(np.abs(bias_polar) < 0.08)
+    np.testing.assert_allclose(spread_polar, 1.0, atol=0.06)

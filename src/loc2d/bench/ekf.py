@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from loc2d.bench import BenchRow, time_call
@@ -30,15 +32,21 @@ def _update_problem(n_lines: int, seed: int = 0) -> tuple[np.ndarray, ...]:
     return x, p, nu, h, r
 
 
+def _best(func: Callable[[], object], repeats: int, rounds: int) -> float:
+    """The lowest of ``rounds`` medians (the machine is shared: the minimum is the least disturbed)."""
+    return min(time_call(func, repeats=repeats) for _ in range(rounds))
+
+
 def run(quick: bool) -> list[BenchRow]:
     repeats = 7 if quick else 25
+    rounds = 1 if quick else 3
     rows: list[BenchRow] = []
     # one EKF update with 6 lines: fused kernel vs the generic numpy update (3 lines as the reference)
     x, p, nu, h, r = _update_problem(6)
-    t_fused = time_call(lambda: update_fused(x, p, nu, h, r), repeats=repeats)
+    t_fused = _best(lambda: update_fused(x, p, nu, h, r), repeats, rounds)
     x3, p3, nu3, h3, r3 = _update_problem(3)
-    t_generic3 = time_call(lambda: update(x3, p3, nu3, h3, r3), repeats=repeats)
-    t_generic6 = time_call(lambda: update(x, p, nu, h, r), repeats=repeats)
+    t_generic3 = _best(lambda: update(x3, p3, nu3, h3, r3), repeats, rounds)
+    t_generic6 = _best(lambda: update(x, p, nu, h, r), repeats, rounds)
     rows.append(
         BenchRow(
             "ekf",
@@ -67,6 +75,18 @@ def run(quick: bool) -> list[BenchRow]:
     drive = DiffDrive.create()
     tick = WheelTick(np.array([5.0, 5.1]), 1.0 / 75.0)
     prior = Gaussian(BENCH_POSE + np.array([0.01, -0.01, 0.003]), np.diag([0.02, 0.02, 0.01]) ** 2)
+    # where an end-to-end scan's time goes: the segmentation and the ragged fits it calls
+    from loc2d.features.linefit import fit_ranges
+    from loc2d.features.segmentation import segment_scan
+
+    seg_model = LineEkfModel.for_scanner(office, scanner)
+    seg = segment_scan(scan.ranges, scan.angles, seg_model.segmentation)
+    t_seg = _best(lambda: segment_scan(scan.ranges, scan.angles, seg_model.segmentation), repeats, rounds)
+    t_fit = _best(lambda: fit_ranges(seg.x, seg.y, seg.starts, seg.stops, "clsq", 0.03, 0.0), repeats, rounds)
+    rows.append(BenchRow("ekf", "  of which: segmentation (features.segmentation)", t_seg * 1e6, "µs"))
+    rows.append(
+        BenchRow("ekf", f"  of which: {len(seg)} ragged cLSQ fits (features.linefit)", t_fit * 1e6, "µs")
+    )
     for method in ("clsq", "olsq"):
         model = LineEkfModel.for_scanner(office, scanner, config=LineEkfConfig(method=method), drive=drive)
         lines = extract(model, scan.ranges, scan.angles)
@@ -79,13 +99,13 @@ def run(quick: bool) -> list[BenchRow]:
         def end_to_end(model: LineEkfModel = model) -> object:
             return correct(model, prior, extract(model, scan.ranges, scan.angles))
 
-        t_step = time_call(step_no_extract, repeats=repeats)
-        t_e2e = time_call(end_to_end, repeats=repeats)
+        t_step = _best(step_no_extract, repeats, rounds)
+        t_e2e = _best(end_to_end, repeats, rounds)
 
         def extract_only(model: LineEkfModel = model) -> object:
             return extract(model, scan.ranges, scan.angles)
 
-        t_extract = time_call(extract_only, repeats=repeats)
+        t_extract = _best(extract_only, repeats, rounds)
         n_match = correct(model, prior, lines).n_matched
         rows.append(
             BenchRow(
@@ -112,6 +132,7 @@ def run(quick: bool) -> list[BenchRow]:
                 note=f"{t_e2e * 1e6:.0f} µs per scan = {1.0 / t_e2e / 75.0:.0f}x the LMS200's 75 Hz",
             )
         )
+    rows.extend(_run_rows(quick))
     if not quick:
         import time
 
@@ -133,6 +154,42 @@ def run(quick: bool) -> list[BenchRow]:
                     f"EKF loop {res.filter_seconds:.2f} s for {res.stamps.size} corrections "
                     f"+ {res.n_ticks} predictions"
                 ),
+            )
+        )
+    return rows
+
+
+def _run_rows(quick: bool) -> list[BenchRow]:
+    """End-to-end over the scans of a simulated office run (every scan different, as in use)."""
+    import time
+
+    from loc2d.experiments.ekf_sim import EkfSimConfig, simulate_run
+
+    line_map, run = simulate_run(EkfSimConfig(seconds=10.0 if quick else 20.0, process_every=1, seed=7))
+    rows = []
+    for method in ("clsq", "olsq"):
+        model = LineEkfModel.for_scanner(
+            line_map, run.scanner, config=LineEkfConfig(method=method), drive=run.drive
+        )
+        best = float("inf")
+        for _ in range(1 if quick else 3):
+            x = run.true_poses[0].copy()
+            p = np.diag([0.02, 0.02, 0.01]) ** 2
+            t0 = time.perf_counter()
+            for s in range(run.n_scans):
+                lines = extract(model, run.ranges[s], run.angles)
+                c = correct(model, Gaussian(x, p), lines)
+                x, p = c.belief.mean, c.belief.cov
+            best = min(best, (time.perf_counter() - t0) / run.n_scans)
+        rows.append(
+            BenchRow(
+                "ekf",
+                f"end-to-end scan → pose {method}, over a run ({run.n_scans} office scans)",
+                1.0 / best,
+                "scans/s",
+                ">= 5000 scans/s",
+                1.0 / best >= 5000,
+                note=f"{best * 1e6:.0f} µs per scan = {1.0 / best / 75.0:.0f}x the LMS200's 75 Hz",
             )
         )
     return rows

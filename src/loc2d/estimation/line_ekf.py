@@ -1,7 +1,7 @@
 """The line-map EKF localizer of Teslić et al. 2010 §2.1 (eqs. (1)–(8)).
 
 One cycle: predict the pose with odometry (eqs. (1)–(2), `loc2d.sensors.odometry`); extract the scan's
-line segments with their (r, ψ) covariances (§2.2–2.4, `loc2d.features.extract`); transform the map's
+line segments with their (r, ψ) covariances (§2.2–2.4, `extract`); transform the map's
 lines into the predicted sensor frame (eq. (4), generalised to the scanner's mounting pose, with the
 sign flip when the sensor is on the other side of a line); match each extracted segment to the map
 segments by overlapping rate (Garulli et al. 2005, which the paper adopts) plus a χ² gate on the
@@ -9,8 +9,8 @@ line innovation; stack the matched lines into ``z = [r1, ψ1, …]`` with block-
 and correct in Joseph form (eqs. (6)–(7)).
 
 Matching rule (documented choice): an extracted segment is paired with the map segment that (a)
-covers at least ``overlap_min`` of the extracted segment's length when the extracted segment is
-projected on the map segment (both in the predicted sensor frame), and (b) has the smallest line
+covers at least ``overlap_min`` of the extracted segment's length when the extracted segment, placed
+in the world at the predicted pose, is projected on the map segment, and (b) has the smallest line
 Mahalanobis distance ``νᵀ S⁻¹ ν`` among those, provided it is below the χ²₂ gate. Each extracted
 line gets at most one map line; unmatched lines are reported (``matches = -1``), not used.
 
@@ -138,6 +138,11 @@ class LineEkfConfig:
         Factor on every line covariance R_i (eq. 8) in the gate and the update (1 = the fits'
         covariances as they are); > 1 accounts for fit errors the covariance does not model and
         that repeat from scan to scan (see the module notes).
+    refine : {"none", "polar"}
+        ``"polar"``: refine each cLSQ/oLSQ line by Gauss-Newton on the range model
+        ``d_i = r / cos(θ_i − ψ)`` (maximum likelihood for the range/bearing noise of eq. (26)),
+        with the covariance ``(Jᵀ W J)⁻¹``. Removes the LSQ fits' bias for walls seen at varying
+        incidence (beyond the paper; ``"none"`` keeps the paper's fits).
     """
 
     method: Method = "clsq"
@@ -149,8 +154,11 @@ class LineEkfConfig:
     trim_points: int = 2
     min_points: int = 10
     line_cov_scale: float = 1.0
+    refine: Literal["none", "polar"] = "none"
 
     def __post_init__(self) -> None:
+        if self.refine not in ("none", "polar"):
+            raise InputError(f"refine must be 'none' or 'polar', got {self.refine!r}")
         if not (math.isfinite(self.line_cov_scale) and self.line_cov_scale > 0):
             raise InputError(f"line_cov_scale must be positive, got {self.line_cov_scale}")
         if self.trim_points < 0 or self.min_points < 3:
@@ -706,6 +714,76 @@ def _trim_ranges(
 
 
 @njit(cache=True)
+def _refine_polar(
+    x: FloatArray,
+    y: FloatArray,
+    starts: IntArray,
+    stops: IntArray,
+    r: FloatArray,
+    psi: FloatArray,
+    cov: FloatArray,
+    status: IntArray,
+    sigma_d: float,
+    sigma_theta: float,
+) -> None:  # pragma: no cover - compiled
+    """Gauss-Newton on ``d_i = r / cos(θ_i − ψ)`` from each fit, in place (r, ψ, cov).
+
+    Each beam's range residual has variance ``σd² + (∂d/∂θ)² σθ²``. A fit is left as it was when a
+    point is (nearly) parallel to the line, when the normal equations are singular, or when the
+    iteration does not settle.
+    """
+    var_d = sigma_d * sigma_d
+    var_t = sigma_theta * sigma_theta
+    for k in range(starts.shape[0]):
+        if status[k] != 0 or stops[k] - starts[k] < 3:
+            continue
+        rk = r[k]
+        pk = psi[k]
+        good = True
+        a00 = a01 = a11 = 0.0
+        for it in range(4):
+            a00 = a01 = a11 = b0 = b1 = 0.0
+            for i in range(starts[k], stops[k]):
+                d = math.hypot(x[i], y[i])
+                th = math.atan2(y[i], x[i])
+                c = math.cos(th - pk)
+                if c < 0.02:
+                    good = False
+                    break
+                sn = math.sin(th - pk)
+                j0 = 1.0 / c
+                j1 = -rk * sn / (c * c)
+                w = 1.0 / (var_d + j1 * j1 * var_t)
+                res = d - rk / c
+                a00 += w * j0 * j0
+                a01 += w * j0 * j1
+                a11 += w * j1 * j1
+                b0 += w * j0 * res
+                b1 += w * j1 * res
+            if not good:
+                break
+            det = a00 * a11 - a01 * a01
+            if not det > 0.0:
+                good = False
+                break
+            dr = (a11 * b0 - a01 * b1) / det
+            dp = (a00 * b1 - a01 * b0) / det
+            rk += dr
+            pk += dp
+            if it == 3 and (abs(dr) > 1e-6 + 1e-6 * abs(rk) or abs(dp) > 1e-6):
+                good = False
+        if not good or rk <= 0.0:
+            continue
+        det = a00 * a11 - a01 * a01
+        r[k] = rk
+        psi[k] = _wrap(pk)
+        cov[k, 0, 0] = a11 / det
+        cov[k, 0, 1] = -a01 / det
+        cov[k, 1, 0] = -a01 / det
+        cov[k, 1, 1] = a00 / det
+
+
+@njit(cache=True)
 def _project_end_points(
     x: FloatArray, y: FloatArray, starts: IntArray, stops: IntArray, r: FloatArray, psi: FloatArray
 ) -> FloatArray:  # pragma: no cover - compiled
@@ -740,6 +818,8 @@ def extract(model: LineEkfModel, ranges: ArrayLike, angles: ArrayLike) -> Observ
         )
     else:
         lr, lpsi, lcov, status = fit_ranges(x, y, starts, stops, cfg.method, covariance=cfg.covariance)
+    if cfg.refine == "polar":
+        _refine_polar(x, y, starts, stops, lr, lpsi, lcov, status, model.sigma_d, model.sigma_theta)
     ends = _project_end_points(x, y, starts, stops, lr, lpsi)
     return ObservedLines(_Fits(lr, lpsi, lcov, status == 0), ends)
 

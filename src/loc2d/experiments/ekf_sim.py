@@ -7,13 +7,15 @@ same readings: dead reckoning (prediction only) and the EKF (prediction + line c
 the initial covariance around the true start. The scoring uses the truth at each processed scan:
 absolute trajectory error and NEES (`loc2d.estimation.metrics`).
 
-Correlated line errors: the paper's cLSQ and oLSQ fits are slightly biased for a wall seen at
-varying incidence (the radial range noise moves a point along the wall and across it at once; on a
-wall seen from 20° to 70° the bias is about −0.18 σ_r and +0.26 σ_ψ, for both methods). Consecutive
-scans see the same walls from nearly the same pose, so these errors repeat from scan to scan
-instead of averaging out as the EKF assumes. The default run therefore corrects with every third
-scan (25 Hz) and scales the line covariances by 2 (`LineEkfConfig.line_cov_scale`); with every scan
-at 75 Hz and unscaled covariances the filter is as accurate but over-confident (NEES ≈ 6).
+Correlated line errors: the lines are unbiased only to first order. The paper's cLSQ and oLSQ fits
+are biased for a wall seen at varying incidence (the radial range noise moves a point along the
+wall and across it at once; on a wall seen from 20° to 70° about −0.18 σ_r and +0.26 σ_ψ, for both
+methods; `LineEkfConfig(refine="polar")` removes this part), and the segmentation's choice of the
+points next to a corner biases the short niche sides by about 0.2 σ in r and ψ. Consecutive scans
+see the same walls from nearly the same pose, so these errors repeat from scan to scan instead of
+averaging out as the EKF assumes. The default run therefore corrects with every third scan (25 Hz)
+and scales the line covariances by 2 (`LineEkfConfig.line_cov_scale`); correcting with every scan
+at 75 Hz with unscaled covariances is as accurate but over-confident (NEES ≈ 6 over 120 s).
 
 The NEES band: consecutive NEES values of one run are correlated, so the 95 % χ² band of their
 average is computed for the run's *effective* number of independent samples (from the NEES
@@ -81,7 +83,7 @@ class EkfSimConfig:
         Standard deviations of the initial belief (x [m], y [m], heading [rad]).
     clutter_boxes : int
         Number of 0.4 m boxes (not in the map) placed along the course.
-    line_cov_scale, trim_points, min_points, gate_prob :
+    line_cov_scale, trim_points, min_points, gate_prob, refine :
         The filter's `LineEkfConfig` options.
     """
 
@@ -107,6 +109,7 @@ class EkfSimConfig:
     trim_points: int = 2
     min_points: int = 10
     gate_prob: float = 0.999
+    refine: Literal["none", "polar"] = "none"
 
     def filter_config(self) -> LineEkfConfig:
         """The line-EKF configuration of this run."""
@@ -116,6 +119,7 @@ class EkfSimConfig:
             trim_points=self.trim_points,
             min_points=self.min_points,
             line_cov_scale=self.line_cov_scale,
+            refine=self.refine,
         )
 
     def __post_init__(self) -> None:
