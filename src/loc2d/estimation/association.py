@@ -277,7 +277,17 @@ def prepare_grid(
     for arr in (pts, rho_w, vis, alpha_hyp, tol, psi_c, half, pair):
         arr.setflags(write=False)
     return VisibilityGrid(
-        pts, rho_w, vis, alpha_hyp, tol, psi_c, half, pair, cfg.angle_bin, float(bound_alpha), cfg,
+        pts,
+        rho_w,
+        vis,
+        alpha_hyp,
+        tol,
+        psi_c,
+        half,
+        pair,
+        cfg.angle_bin,
+        float(bound_alpha),
+        cfg,
         float(max_range),
     )
 
@@ -449,7 +459,7 @@ class _Search:
     n: int
     m: int
     cand: list[list[int]]
-    pair_ok: BoolArray
+    allow: list[list[list[frozenset[int]]]]
     alpha: FloatArray
     lm: FloatArray
     radii: FloatArray
@@ -461,11 +471,18 @@ class _Search:
     walls: FloatArray
     prior_c: FloatArray
     prior_p: FloatArray
+    params: FloatArray
+    no_gate: FloatArray
     nodes: int = 0
     leaves: int = 0
     best_k: int = 0
     best: list[tuple[tuple[int, int, float], list[int], FloatArray]] = field(default_factory=list)
     aborted: bool = False
+
+
+def _position_spread(gain: FloatArray, e: FloatArray) -> float:
+    """Bound on the position error ``|G_xy v|`` for bearing errors ``|v_i| ≤ e_i``, m."""
+    return float(np.sum(np.hypot(gain[0], gain[1]) * e))
 
 
 def _leaf(s: _Search, assign: list[int]) -> None:
@@ -475,13 +492,16 @@ def _leaf(s: _Search, assign: list[int]) -> None:
         return
     s.leaves += 1
     js = np.array([assign[i] for i in idx], dtype=np.intp)
-    status, pose, _gain, e, _pred, _width = _run_hypothesis(s, assign, False)
+    status, pose, gain, e, _pred, _width = _run_hypothesis(s, assign, False)
     if status != _HYP_OK:
         return
     lm_sel = s.lm[js]
     al_sel = s.alpha[idx]
+    margin = _position_spread(gain, e) + float(np.max(s.radii[js])) + s.cfg.bound_position_extra
     d = np.linalg.norm(lm_sel - pose[:2], axis=-1)
-    if np.any(d > s.max_range) or not np.all(line_of_sight(pose[:2], lm_sel, s.walls)):
+    if np.any(d > s.max_range + margin):
+        return
+    if not np.all(line_of_sight(pose[:2], lm_sel, s.walls, margin=margin)):
         return
     r = np.abs(wrap_angle(al_sel - predict_bearings(pose, lm_sel)))
     vis_all = s.landmark_map.visible(pose[:2], max_range=s.max_range)
@@ -513,7 +533,14 @@ def _dfs(
         _leaf(s, assign)
         return
     ordered = s.cfg.ordering == "map"
-    for j in s.cand[i]:
+    allowed: frozenset[int] | set[int] | list[int] = s.cand[i]
+    for ii in range(i):
+        jj = assign[ii]
+        if jj >= 0:
+            allowed = s.allow[ii][i][jj].intersection(allowed)
+            if not allowed:
+                break
+    for j in sorted(allowed) if not isinstance(allowed, list) else allowed:
         if used[j]:
             continue
         new_wrapped = wrapped
@@ -530,14 +557,6 @@ def _dfs(
             dev = abs(s.alpha[i] - pred[j])
             if min(dev, _TWO_PI - dev) > width[j]:
                 continue
-        ok = True
-        for ii in range(i):
-            jj = assign[ii]
-            if jj >= 0 and not s.pair_ok[ii, i, jj, j]:
-                ok = False
-                break
-        if not ok:
-            continue
         assign[i] = j
         used[j] = True
         new_gate = gate
@@ -562,33 +581,27 @@ def _run_hypothesis(
     s: _Search, assign: list[int], want_gate: bool
 ) -> tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     idx = [i for i, j in enumerate(assign) if j >= 0]
-    js = np.array([assign[i] for i in idx], dtype=np.intp)
+    js = [assign[i] for i in idx]
     k = len(idx)
     pose = np.empty(3)
     gain = np.empty((3, k))
     e = np.empty(k)
-    pred = np.empty(s.m)
-    width = np.empty(s.m)
-    params = np.array(
-        [
-            s.bound_alpha,
-            s.cfg.bound_position_extra,
-            s.cfg.bound_heading_extra,
-            s.cfg.residual_slack,
-            s.max_range,
-            1.0 if want_gate else 0.0,
-        ]
-    )
+    if want_gate:
+        pred = np.empty(s.m)
+        width = np.empty(s.m)
+    else:
+        pred = width = s.no_gate
+    s.params[5] = 1.0 if want_gate else 0.0
     status = _hypothesis(
-        np.ascontiguousarray(s.lm[js]),
-        np.ascontiguousarray(s.alpha[idx]),
-        np.ascontiguousarray(s.radii[js]),
+        s.lm[js],
+        s.alpha[idx],
+        s.radii[js],
         s.lm,
         s.radii,
         s.walls,
         s.prior_c,
         s.prior_p,
-        params,
+        s.params,
         pose,
         gain,
         e,
@@ -610,6 +623,22 @@ def _make_gate(s: _Search, assign: list[int]) -> tuple[FloatArray, FloatArray] |
     if status == _HYP_REJECTED:
         return False
     return pred, width
+
+
+def warm_up() -> None:
+    """Load (or compile) the numba kernels of the closed form and the tree search.
+
+    The first call in a process otherwise pays this one-time cost (a few hundred ms); call it
+    before timing `initialize_pose`.
+    """
+    lm = np.array([[4.0, 0.0], [0.0, 4.0], [-4.0, 0.0], [0.0, -4.0], [3.0, 3.0]])
+    landmark_map = LandmarkMap.from_arrays(lm, walls=[[[10.0, -10.0], [10.0, 10.0]]], name="warm-up")
+    pose = np.array([0.3, -0.2, 0.1])
+    al = predict_bearings(pose, lm)
+    prior = Ellipsoid(pose, np.diag([0.5, 0.5, 0.1]))
+    initialize_pose(al, landmark_map, prior, 1e-4, config=InitConfig(grid_spacing=0.5))
+    solve_bearings(lm[:3], al[:3])
+    solve_bearings(lm, al)
 
 
 def initialize_pose(
@@ -687,12 +716,26 @@ def initialize_pose(
     pair_ok = np.transpose(grid.pair_angles[:, :, gbin], (2, 3, 0, 1))  # (nk, nk, M, M)
     pair_ok = pair_ok & vk[:, None, :, None] & vk[None, :, None, :]
     cand = [list(np.flatnonzero(vk[i]).tolist()) for i in range(nk)]
+    m_lm = len(landmark_map)
+    empty: frozenset[int] = frozenset()
+    allow = [
+        [
+            [
+                frozenset(np.flatnonzero(pair_ok[a, b, jj]).tolist()) if vk[a, jj] else empty
+                for jj in range(m_lm)
+            ]
+            if a < b
+            else []
+            for b in range(nk)
+        ]
+        for a in range(nk)
+    ]
 
     s = _Search(
         n=nk,
         m=len(landmark_map),
         cand=cand,
-        pair_ok=pair_ok,
+        allow=allow,
         alpha=al_k,
         lm=landmark_map.positions,
         radii=landmark_map.bound_radii,
@@ -704,6 +747,17 @@ def initialize_pose(
         walls=np.ascontiguousarray(landmark_map.walls),
         prior_c=np.ascontiguousarray(prior.center),
         prior_p=np.ascontiguousarray(prior.shape),
+        params=np.array(
+            [
+                float(bound_alpha),
+                cfg.bound_position_extra,
+                cfg.bound_heading_extra,
+                cfg.residual_slack,
+                float(max_range),
+                0.0,
+            ]
+        ),
+        no_gate=np.empty(len(landmark_map)),
     )
     for max_nulls in range(nk - cfg.min_pairings + 1):
         _dfs(s, 0, 0, [-1] * nk, [False] * s.m, -1, -1, False, None, max_nulls)
@@ -720,9 +774,7 @@ def initialize_pose(
         )
     s.best.sort(key=lambda item: item[0], reverse=True)
     top_score, top_assign, top_pose = s.best[0]
-    ambiguous = any(
-        item[0][:2] == top_score[:2] and item[1] != top_assign for item in s.best[1:]
-    )
+    ambiguous = any(item[0][:2] == top_score[:2] and item[1] != top_assign for item in s.best[1:])
     assign_k = np.array(top_assign, dtype=np.intp)
     assign_k, pose = _complete(s, assign_k, top_pose)
 
@@ -739,7 +791,18 @@ def initialize_pose(
     sol = solve_bearings(lm_sel, al_sel, sigma_bearing=e, refine=3, min_conditioning=1e-6)
     if sol:
         pose = sol.pose
-    centre, shape = _pose_set(pose, lm_sel, al_sel, e)
+    try:
+        centre, shape = _pose_set(pose, lm_sel, al_sel, e)
+        pose_set = Ellipsoid(centre, shape)
+        if not pose_set.is_valid():
+            raise np.linalg.LinAlgError("pose set not positive definite")
+    except (np.linalg.LinAlgError, InputError):
+        return InitFailure(
+            "degenerate geometry of the associated landmarks: no bounded posture set",
+            nodes_visited=s.nodes,
+            leaves_checked=s.leaves,
+            visibility=v_in,
+        )
     sig = np.sqrt((float(bound_alpha) + cfg.bound_heading_extra) ** 2 / 3.0)
     cov_lm = landmark_map.shape_bounds[js] / 4.0
     stoch = solve_bearings(lm_sel, al_sel, sigma_bearing=sig, cov_landmarks=cov_lm, refine=3)
@@ -749,7 +812,7 @@ def initialize_pose(
     return Initialization(
         association=out_assoc,
         pose=centre if sol else pose,
-        pose_set=Ellipsoid(centre, shape),
+        pose_set=pose_set,
         cov=cov,
         nodes_visited=s.nodes,
         leaves_checked=s.leaves,
@@ -773,7 +836,8 @@ def _complete(s: _Search, assign: IntArray, pose: FloatArray) -> tuple[IntArray,
             return out, pose
         pose = sol.pose
         gain = sol.jac_bearings
-        vis = s.landmark_map.visible(pose[:2], max_range=s.max_range)
+        margin = _position_spread(gain, e) + float(np.max(s.radii)) + s.cfg.bound_position_extra
+        vis = s.landmark_map.visible(pose[:2], max_range=s.max_range + margin, margin=margin)
         vis[js] = False
         free = np.flatnonzero(vis)
         nulls = np.flatnonzero(out < 0)
@@ -833,7 +897,7 @@ def _bound_one(
 
 
 @njit(cache=True)
-def _blocked(px: float, py: float, qx: float, qy: float, walls: FloatArray) -> bool:
+def _blocked(px: float, py: float, qx: float, qy: float, walls: FloatArray, margin: float) -> bool:
     dx = qx - px
     dy = qy - py
     for w in range(walls.shape[0]):
@@ -848,7 +912,8 @@ def _blocked(px: float, py: float, qx: float, qy: float, walls: FloatArray) -> b
         aoy = ay - py
         t = (aox * ey - aoy * ex) / den
         u = (aox * dy - aoy * dx) / den
-        if t > 1e-12 and t < 1.0 - 1e-9 and u >= 0.0 and u <= 1.0:
+        lim = margin / max(math.sqrt(ex * ex + ey * ey), 1e-300)
+        if t > 1e-12 and t < 1.0 - 1e-9 and u >= lim and u <= 1.0 - lim:
             return True
     return False
 
@@ -877,7 +942,12 @@ def _hypothesis(
     prior or joint visibility violated).
     """
     bound_alpha, extra_p, extra_h, slack, max_range, want_gate = (
-        params[0], params[1], params[2], params[3], params[4], params[5],
+        params[0],
+        params[1],
+        params[2],
+        params[3],
+        params[4],
+        params[5],
     )
     k = al_sel.shape[0]
     for i in range(k):
@@ -886,8 +956,9 @@ def _hypothesis(
         return _HYP_UNDETERMINED
     for _ in range(2):
         for i in range(k):
-            e[i] = _bound_one(lm_sel[i, 0] - pose[0], lm_sel[i, 1] - pose[1], rad_sel[i], bound_alpha,
-                              extra_p, extra_h)
+            e[i] = _bound_one(
+                lm_sel[i, 0] - pose[0], lm_sel[i, 1] - pose[1], rad_sel[i], bound_alpha, extra_p, extra_h
+            )
         if not _solve_small(lm_sel, al_sel, e, 3, pose, gain):
             return _HYP_UNDETERMINED
     # conditioning guard and spread of the position
@@ -929,9 +1000,23 @@ def _hypothesis(
     d[0] = pose[0] - prior_c[0]
     d[1] = pose[1] - prior_c[1]
     d[2] = (pose[2] - prior_c[2] + math.pi) % (2.0 * math.pi) - math.pi
-    sol = np.linalg.solve(m, d)
-    if d[0] * sol[0] + d[1] * sol[1] + d[2] * sol[2] > 1.0 + 1e-9:
-        return _HYP_REJECTED
+    # dᵀ m⁻¹ d by Cramer's rule (m is SPD)
+    c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+    if det > 0.0:
+        c11 = m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]
+        c12 = m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]
+        c22 = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+        quad = (
+            c00 * d[0] * d[0]
+            + c11 * d[1] * d[1]
+            + c22 * d[2] * d[2]
+            + 2.0 * (c01 * d[0] * d[1] + c02 * d[0] * d[2] + c12 * d[1] * d[2])
+        ) / det
+        if quad > 1.0 + 1e-9:
+            return _HYP_REJECTED
     # joint visibility (only once the position is known to a few centimetres)
     semi = math.sqrt(max(s[0, 0] + s[1, 1], 0.0))
     if semi < 0.05:
@@ -940,7 +1025,7 @@ def _hypothesis(
             dy = lm_sel[i, 1] - pose[1]
             if math.sqrt(dx * dx + dy * dy) > max_range + semi:
                 return _HYP_REJECTED
-            if _blocked(pose[0], pose[1], lm_sel[i, 0], lm_sel[i, 1], walls):
+            if _blocked(pose[0], pose[1], lm_sel[i, 0], lm_sel[i, 1], walls, semi + rad_sel[i] + extra_p):
                 return _HYP_REJECTED
     if want_gate > 0:
         # |A_j δz| ≤ Σ_m |(A_j G)_m| e_m for the box of bearing errors (exact when linearised)

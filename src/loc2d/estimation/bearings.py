@@ -61,7 +61,9 @@ class DegenerateGeometryError(Loc2dError, ValueError):
     """The bearings do not determine the posture (robot on the landmarks' circle, collinear case)."""
 
 
-def _check_inputs(landmarks_xy: ArrayLike, bearings: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def _check_inputs(
+    landmarks_xy: ArrayLike, bearings: ArrayLike, *, check_finite: bool = True
+) -> tuple[FloatArray, FloatArray]:
     lm = np.asarray(landmarks_xy, dtype=np.float64)
     al = np.asarray(bearings, dtype=np.float64)
     if lm.ndim < 2 or lm.shape[-1] != 2:
@@ -73,9 +75,9 @@ def _check_inputs(landmarks_xy: ArrayLike, bearings: ArrayLike) -> tuple[FloatAr
         raise InputError(f"landmarks_xy has {lm.shape[-2]} landmarks but bearings has {n} angles")
     if n < 3:
         raise InputError(f"need at least 3 bearings to fix a posture, got {n}")
-    if not np.all(np.isfinite(al)):
+    if check_finite and not np.all(np.isfinite(al)):
         raise InputError("bearings must be finite (got NaN or inf)")
-    if not np.all(np.isfinite(lm)):
+    if check_finite and not np.all(np.isfinite(lm)):
         raise InputError("landmark positions must be finite (got NaN or inf)")
     batch = np.broadcast_shapes(lm.shape[:-2], al.shape[:-1])
     return (
@@ -85,7 +87,15 @@ def _check_inputs(landmarks_xy: ArrayLike, bearings: ArrayLike) -> tuple[FloatAr
 
 
 def _closed_form(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray, FloatArray]:
-    """Pose (..., 3) and the closed form's row conditioning (...,) in [0, 1]."""
+    """Pose (..., 3) and the closed form's row conditioning (...,) in [0, 1].
+
+    Works in coordinates centred on the landmarks' centroid (translation invariance of the
+    conditioning, better rounding); rows are scaled by the size of the terms they cancel plus
+    ``|s_i s_k| R`` (R the landmarks' spread), so rows of coinciding circles are ~0.
+    """
+    centroid = lm.mean(axis=-2)
+    lm = lm - centroid[..., None, :]
+    spread = np.max(np.linalg.norm(lm, axis=-1), axis=-1)[..., None]
     x, y = lm[..., 0], lm[..., 1]
     x1, y1 = np.roll(x, -1, axis=-1), np.roll(y, -1, axis=-1)
     ca, sa = np.cos(al), np.sin(al)
@@ -106,7 +116,7 @@ def _closed_form(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray
         hx = sk * ux - s * uxk
         hy = sk * uy - s * uyk
         z = sk * w - s * wk
-        scale = np.abs(sk) * nu + np.abs(s) * nuk
+        scale = np.abs(sk) * nu + np.abs(s) * nuk + np.abs(s * sk) * spread
         inv = np.divide(1.0, scale, out=np.zeros_like(scale), where=scale > 0)
         hx, hy, z = hx * inv, hy * inv, z * inv
     elif rows == "follower":
@@ -144,7 +154,7 @@ def _closed_form(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray
     hc = np.sum(dx * ca + dy * sa, axis=-1)
     hs = np.sum(dy * ca - dx * sa, axis=-1)
     psi = np.arctan2(hs, hc)
-    return np.stack([px, py, psi], axis=-1), cond
+    return np.stack([px + centroid[..., 0], py + centroid[..., 1], psi], axis=-1), cond
 
 
 def _closed_form_fast(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray, FloatArray]:
@@ -160,7 +170,8 @@ def _closed_form_fast(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[Float
         _cf3_batch(lm2, al2, out, cond)
     else:
         _cf_batch(lm2, al2, out, cond)
-    out[:, 2] = wrap_angle(out[:, 2])
+    if np.any(cond < 0):
+        raise InputError("bearings and landmark positions must be finite (got NaN or inf)")
     return out.reshape(*batch, 3), cond.reshape(batch)
 
 
@@ -192,9 +203,12 @@ def position_from_bearings(
     ndarray, shape (..., 3)
         ``[x, y, heading]`` of the robot in the world, heading wrapped to [-π, π).
     """
-    lm, al = _check_inputs(landmarks_xy, bearings)
+    # the numba path checks finiteness itself (one pass instead of three)
+    lm, al = _check_inputs(landmarks_xy, bearings, check_finite=rows != "pivot")
     pose, cond = _closed_form_fast(lm, al, rows)
-    bad = ~(cond > _SINGULAR) | ~np.all(np.isfinite(pose), axis=-1)
+    if rows != "pivot":
+        cond = np.where(np.all(np.isfinite(pose), axis=-1), cond, 0.0)
+    bad = ~(cond > _SINGULAR)
     if np.any(bad):
         if on_degenerate == "raise":
             raise DegenerateGeometryError(
@@ -461,8 +475,29 @@ def _coeffs(lm: FloatArray, ca: FloatArray, sa: FloatArray, i: int) -> tuple[flo
 def _cf_one(lm: FloatArray, al: FloatArray, out: FloatArray) -> float:
     """Closed-form pose of one problem into ``out`` (3,); returns the row conditioning."""
     n = al.shape[0]
-    ca = np.cos(al)
-    sa = np.sin(al)
+    return _cf_one_scratch(lm, al, out, np.empty(n), np.empty(n), np.empty((n, 2)))
+
+
+@njit(cache=True)
+def _cf_one_scratch(
+    lm: FloatArray, al: FloatArray, out: FloatArray, ca: FloatArray, sa: FloatArray, lmc: FloatArray
+) -> float:
+    n = al.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(n):
+        cx += lm[i, 0]
+        cy += lm[i, 1]
+    cx /= n
+    cy /= n
+    spread = 0.0
+    for i in range(n):
+        lmc[i, 0] = lm[i, 0] - cx
+        lmc[i, 1] = lm[i, 1] - cy
+        spread = max(spread, math.sqrt(lmc[i, 0] ** 2 + lmc[i, 1] ** 2))
+        ca[i] = math.cos(al[i])
+        sa[i] = math.sin(al[i])
+    lm = lmc
     kbest = 0
     smax = -1.0
     for i in range(n):
@@ -485,7 +520,7 @@ def _cf_one(lm: FloatArray, al: FloatArray, out: FloatArray) -> float:
         hx = sk * ux - s * uxk
         hy = sk * uy - s * uyk
         z = sk * w - s * wk
-        sc = abs(sk) * math.sqrt(ux * ux + uy * uy) + abs(s) * nuk
+        sc = abs(sk) * math.sqrt(ux * ux + uy * uy) + abs(s) * nuk + abs(s * sk) * spread
         if sc > 0.0:
             hx /= sc
             hy /= sc
@@ -515,8 +550,8 @@ def _cf_one(lm: FloatArray, al: FloatArray, out: FloatArray) -> float:
         dy = lm[i, 1] - py
         hc += dx * ca[i] + dy * sa[i]
         hs += dy * ca[i] - dx * sa[i]
-    out[0] = px
-    out[1] = py
+    out[0] = px + cx
+    out[1] = py + cy
     out[2] = math.atan2(hs, hc)
     return cond
 
@@ -524,30 +559,59 @@ def _cf_one(lm: FloatArray, al: FloatArray, out: FloatArray) -> float:
 @njit(cache=True)
 def _cf_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) -> None:
     """Closed form over a batch: lm (B, N, 2), al (B, N) → out (B, 3), cond (B,)."""
+    n = al.shape[1]
+    ca = np.empty(n)
+    sa = np.empty(n)
+    lmc = np.empty((n, 2))
     for b in range(al.shape[0]):
-        cond[b] = _cf_one(lm[b], al[b], out[b])
+        finite = True
+        for i in range(al.shape[1]):
+            if not (math.isfinite(al[b, i]) and math.isfinite(lm[b, i, 0]) and math.isfinite(lm[b, i, 1])):
+                finite = False
+        if not finite:
+            out[b, 0] = math.nan
+            out[b, 1] = math.nan
+            out[b, 2] = math.nan
+            cond[b] = -1.0
+            continue
+        cond[b] = _cf_one_scratch(lm[b], al[b], out[b], ca, sa, lmc)
+        out[b, 2] = (out[b, 2] + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @njit(cache=True)
 def _cf3_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) -> None:
-    """N = 3 specialisation of `_cf_batch`: four sin/cos and one atan2 per solve.
+    """N = 3 specialisation of `_cf_batch`: two tan and one atan2 per solve.
 
     γ_2 = −(γ_0 + γ_1) and the heading rotation e^{−i(α_i − α_0)} come from angle addition.
     """
     for b in range(al.shape[0]):
-        g0 = al[b, 1] - al[b, 0]
-        g1 = al[b, 2] - al[b, 1]
-        sA = math.sin(g0)
-        cA = math.cos(g0)
-        sB = math.sin(g1)
-        cB = math.cos(g1)
+        chk = al[b, 0] + al[b, 1] + al[b, 2]
+        chk += lm[b, 0, 0] + lm[b, 0, 1] + lm[b, 1, 0] + lm[b, 1, 1] + lm[b, 2, 0] + lm[b, 2, 1]
+        if not math.isfinite(chk):
+            out[b, 0] = math.nan
+            out[b, 1] = math.nan
+            out[b, 2] = math.nan
+            cond[b] = -1.0
+            continue
+        # sin and cos of γ_0, γ_1 from tan(γ/2) (two transcendental calls instead of four)
+        t0 = math.tan(0.5 * (al[b, 1] - al[b, 0]))
+        t1 = math.tan(0.5 * (al[b, 2] - al[b, 1]))
+        q0 = 1.0 / (1.0 + t0 * t0)
+        q1 = 1.0 / (1.0 + t1 * t1)
+        sA = 2.0 * t0 * q0
+        cA = (1.0 - t0 * t0) * q0
+        sB = 2.0 * t1 * q1
+        cB = (1.0 - t1 * t1) * q1
         s01 = sA * cB + cA * sB  # sin(α_2 − α_0)
         c01 = cA * cB - sA * sB
         sC = -s01
         cC = c01
-        x0, y0 = lm[b, 0, 0], lm[b, 0, 1]
-        x1, y1 = lm[b, 1, 0], lm[b, 1, 1]
-        x2, y2 = lm[b, 2, 0], lm[b, 2, 1]
+        cx = (lm[b, 0, 0] + lm[b, 1, 0] + lm[b, 2, 0]) / 3.0
+        cy = (lm[b, 0, 1] + lm[b, 1, 1] + lm[b, 2, 1]) / 3.0
+        x0, y0 = lm[b, 0, 0] - cx, lm[b, 0, 1] - cy
+        x1, y1 = lm[b, 1, 0] - cx, lm[b, 1, 1] - cy
+        x2, y2 = lm[b, 2, 0] - cx, lm[b, 2, 1] - cy
+        spread = math.sqrt(max(x0 * x0 + y0 * y0, x1 * x1 + y1 * y1, x2 * x2 + y2 * y2))
         # the three circle equations (pairs 01, 12, 20), eq. (5) · sin γ
         uxA = cA * (y0 - y1) + sA * (x1 + x0)
         uyA = cA * (x1 - x0) + sA * (y1 + y0)
@@ -586,9 +650,9 @@ def _cf3_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray
             cond[b] = 0.0
             continue
         nk = math.sqrt(uxk * uxk + uyk * uyk)
-        sc1 = abs(sk) * math.sqrt(uxp * uxp + uyp * uyp) + abs(sp) * nk
-        sc2 = abs(sk) * math.sqrt(uxq * uxq + uyq * uyq) + abs(sq) * nk
-        cond[b] = abs(det) / max(sc1 * sc2, 1e-300)
+        sc1 = abs(sk) * math.sqrt(uxp * uxp + uyp * uyp) + abs(sp) * nk + abs(sp * sk) * spread
+        sc2 = abs(sk) * math.sqrt(uxq * uxq + uyq * uyq) + abs(sq) * nk + abs(sq * sk) * spread
+        cond[b] = math.sqrt(abs(det) / max(sc1 * sc2, 1e-300))
         px = (z1 * h2y - z2 * h1y) / det
         py = (h1x * z2 - h2x * z1) / det
         dx0, dy0 = x0 - px, y0 - py
@@ -597,8 +661,8 @@ def _cf3_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray
         hc = dx0 + dx1 * cA + dy1 * sA + dx2 * c01 + dy2 * s01
         hs = dy0 + dy1 * cA - dx1 * sA + dy2 * c01 - dx2 * s01
         psi = math.atan2(hs, hc) - al[b, 0]
-        out[b, 0] = px
-        out[b, 1] = py
+        out[b, 0] = px + cx
+        out[b, 1] = py + cy
         out[b, 2] = (psi + math.pi) % (2.0 * math.pi) - math.pi
 
 

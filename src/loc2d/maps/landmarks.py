@@ -32,8 +32,13 @@ BUILTIN_LANDMARK_MAPS = ("hanebeck_office",)
 _SIGHT_END = 1.0 - 1e-9
 
 
-def line_of_sight(origins: ArrayLike, targets: ArrayLike, walls: ArrayLike) -> BoolArray:
+def line_of_sight(
+    origins: ArrayLike, targets: ArrayLike, walls: ArrayLike, *, margin: float = 0.0
+) -> BoolArray:
     """Whether the straight segment from each origin to its target crosses no wall.
+
+    With ``margin`` > 0 (m), a crossing within ``margin`` of a wall's end point does not count —
+    a lenient test for uncertain end points (the sight line may pass the wall's end).
 
     Parameters
     ----------
@@ -64,7 +69,12 @@ def line_of_sight(origins: ArrayLike, targets: ArrayLike, walls: ArrayLike) -> B
     with np.errstate(divide="ignore", invalid="ignore"):
         s = num_s / denom
         u = num_u / denom
-    hit = (denom != 0) & (s > 1e-12) & (s < _SIGHT_END) & (u >= 0.0) & (u <= 1.0)
+    if margin > 0:
+        lim = margin / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-300)
+        u_ok = (u >= lim) & (u <= 1.0 - lim)
+    else:
+        u_ok = (u >= 0.0) & (u <= 1.0)
+    hit = (denom != 0) & (s > 1e-12) & (s < _SIGHT_END) & u_ok
     return np.asarray(~np.any(hit, axis=-1))
 
 
@@ -178,8 +188,18 @@ class LandmarkMap:
         pts = np.concatenate([self.positions, self.walls.reshape(-1, 2)])
         return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
-    def visible(self, points: ArrayLike, *, max_range: float = np.inf, min_range: float = 0.0) -> BoolArray:
+    def visible(
+        self,
+        points: ArrayLike,
+        *,
+        max_range: float = np.inf,
+        min_range: float = 0.0,
+        margin: float = 0.0,
+    ) -> BoolArray:
         """Which landmarks are unoccluded and within range from each point.
+
+        ``margin`` (m): sight lines that cross a wall within ``margin`` of its end still count as
+        unoccluded (for uncertain points).
 
         Parameters
         ----------
@@ -195,7 +215,7 @@ class LandmarkMap:
         origins = p[..., None, :]
         d = np.linalg.norm(self.positions - origins, axis=-1)
         ok = (d <= max_range) & (d >= min_range)
-        return np.asarray(ok & line_of_sight(origins, self.positions, self.walls))
+        return np.asarray(ok & line_of_sight(origins, self.positions, self.walls, margin=margin))
 
     def perturbed(self, rng: RngLike = None, *, scale: float = 1.0) -> LandmarkMap:
         """A "true" map: each landmark moved uniformly within ``scale`` × its bound ellipse.
