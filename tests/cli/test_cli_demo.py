@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from loc2d.cli import main
-from loc2d.cli.demo import run_demo
+from loc2d.experiments.scan_lines import run_scan_lines as run_demo
 from loc2d.plot.scan import band_polygon
 
 
@@ -19,12 +19,21 @@ def test_cli_demo_prints_table_and_writes_png_and_json(
 ) -> None:
     out = tmp_path / "figs"
     js = tmp_path / "demo.json"
-    assert main(["demo", "--seed", "3", "--out", str(out), "--json", str(js)]) == 0
+    assert main(["demo", "--seed", "3", "--seconds", "20", "--out", str(out), "--json", str(js)]) == 0
     text = capsys.readouterr().out
     assert "clsq" in text
     assert "olsq" in text
     assert "sigma_r [mm]" in text
-    data = json.loads(js.read_text())
+    full = json.loads(js.read_text())
+    ekf, dr = full["ekf"]["ekf"], full["ekf"]["dead_reckoning"]
+    # the main job: the EKF localizes to centimetres while dead reckoning drifts
+    assert ekf["position_rms_m"] < 0.02
+    assert ekf["heading_rms_deg"] < 0.5
+    assert dr["position_rms_m"] > 5 * ekf["position_rms_m"]
+    for f in full["ekf"]["files"].values():
+        assert Path(f).is_file()
+    assert "ekf (clsq)" in text
+    data = full["scan_lines"]
     assert data["seed"] == 3
     assert data["scanner"]["n_beams"] == 361
     for method in ("clsq", "olsq"):

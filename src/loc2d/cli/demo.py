@@ -1,123 +1,52 @@
-"""``loc2d demo``: one simulated LMS200 scan of the built-in office → lines with covariances.
+"""``loc2d demo``: the main job on the built-in default, in seconds.
 
-Simulates a Sick LMS200 scan (180°, 0.5°, 8 m mm-mode; σd = 30 mm, σθ = 1.7 mrad as in Teslić §3)
-from a corridor pose of the built-in office, extracts the segments (§2.2 split-and-merge) and fits
-them with classic and orthogonal LSQ (covariances from the sensor model, eqs. 21–30), prints a
-table per method and writes one PNG per method (scan, segments, 3σ bands).
+1. A line-map EKF localization run in the built-in office (Teslić 2010 §2.1): a differential-drive
+   robot with an LMS200 drives a loop for 60 s; dead reckoning and the EKF (cLSQ lines) run on the
+   same simulated data; a metrics table and figures (paths with 3σ ellipses, errors with ±3σ bands,
+   NEES with its χ² band) and TUM trajectories are written.
+2. One LMS200 scan of the office → its lines with both fits and their covariances (§2.2–2.3).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
-from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from loc2d.cli._common import add_json_arg, add_out_arg, ensure_dir, format_table, write_json
 from loc2d.errors import InputError
-from loc2d.features.extract import ExtractedLines, extract_lines
-from loc2d.features.segmentation import SegmentationConfig
-from loc2d.geometry.poses import compose_poses
-from loc2d.maps.builtin import builtin_line_map
-from loc2d.sensors.lrf import LaserScanner, simulate
-
-#: Robot pose of the demo scan: the south corridor, looking east along it towards the end wall.
-DEMO_POSE: tuple[float, float, float] = (20.5, 1.3, 0.25)
-#: Bands are drawn this many times wider than 3σ so they show at the scale of the office.
-BAND_SCALE = 10.0
+from loc2d.experiments.ekf_sim import run_demo as run_ekf_demo
+from loc2d.experiments.scan_lines import BAND_SCALE, DEMO_POSE, run_scan_lines
 
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
-        "demo", help="simulate an LMS200 scan in the built-in office and fit its lines"
+        "demo",
+        help="localize a simulated robot in the built-in office (line-map EKF) and show one scan's lines",
     )
-    p.add_argument("--seed", type=int, default=1, help="random seed of the scan noise (default 1)")
+    p.add_argument("--seed", type=int, default=1, help="random seed of the run (default 1)")
+    p.add_argument("--seconds", type=float, default=60.0, help="simulated driving time (default 60)")
     add_json_arg(p)
     add_out_arg(p, "loc2d_demo")
     p.set_defaults(func=run)
 
 
-def _rows(lines: ExtractedLines) -> list[dict[str, Any]]:
-    f = lines.fits
-    rows = []
-    for k in range(len(lines)):
-        rows.append(
-            {
-                "r_m": float(f.r[k]),
-                "psi_deg": math.degrees(float(f.psi[k])),
-                "sigma_r_mm": 1e3 * float(f.sigma_r[k]),
-                "sigma_psi_deg": math.degrees(float(f.sigma_psi[k])),
-                "cov_r_psi": float(f.cov[k, 0, 1]),
-                "points": int(lines.n_points[k]),
-                "endpoints_sensor_m": lines.endpoints[k].tolist(),
-            }
-        )
-    return rows
-
-
-def run_demo(seed: int, out_dir: str | Path | None) -> dict[str, Any]:
-    """The demo's figures as a dict; writes the PNGs into ``out_dir`` when given."""
-    office = builtin_line_map("office")
-    scanner = LaserScanner.lms200(sigma_d=0.03, sigma_theta=0.0017)
-    pose = np.array(DEMO_POSE)
-    scan = simulate(scanner, office, pose, rng=seed)
-    config = SegmentationConfig(max_range=scanner.max_range)
-    result: dict[str, Any] = {
-        "map": office.name,
-        "seed": seed,
-        "pose_robot_in_world": pose.tolist(),
-        "scanner": {
-            "model": "Sick LMS200",
-            "fov_deg": math.degrees(scanner.fov),
-            "resolution_deg": math.degrees(scanner.resolution),
-            "n_beams": scanner.n_beams,
-            "max_range_m": scanner.max_range,
-            "sigma_d_m": scanner.sigma_d,
-            "sigma_theta_rad": scanner.sigma_theta,
-        },
-        "n_returns": scan.n_returns,
-        "methods": {},
-        "figures": [],
-    }
-    for method in ("clsq", "olsq"):
-        lines = extract_lines(
-            scan.ranges,
-            scan.angles,
-            method=method,
-            sigma_d=scanner.sigma_d,
-            sigma_theta=scanner.sigma_theta,
-            config=config,
-        )
-        result["methods"][method] = {"covariance": lines.fits.covariance, "lines": _rows(lines)}
-        if out_dir is not None:
-            from loc2d.plot.scan import plot_scan
-
-            path = Path(out_dir) / f"demo_scan_{method}.png"
-            plot_scan(
-                path,
-                scan.ranges,
-                scan.angles,
-                lines,
-                pose_sensor_in_world=compose_poses(pose, scanner.mounting_pose),
-                map_segments=office.segments,
-                title=f"LMS200 scan in the office, {method} fits (seed {seed})",
-                band_scale=BAND_SCALE,
-            )
-            result["figures"].append(str(path))
-    return result
-
-
 def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if not args.seconds > 0:
+        raise InputError(f"--seconds must be > 0, got {args.seconds}")
     out = ensure_dir(args.out)
-    result = run_demo(args.seed, out)
-    print(
-        f"LMS200 scan of the built-in office from pose {DEMO_POSE} (seed {args.seed}): "
-        f"{result['n_returns']} of {result['scanner']['n_beams']} beams returned"
-    )
+
+    print("== 1. line-map EKF localization in the built-in office (simulated LMS200 + wheel odometry)")
+    ekf_result, paths, text = run_ekf_demo(out, seed=args.seed, seconds=args.seconds)
+    print(text)
+    print("files:")
+    for p in paths.values():
+        print(f"  {p}")
+
+    print(f"\n== 2. one LMS200 scan from pose {DEMO_POSE}: extracted lines with covariances")
+    result = run_scan_lines(args.seed, out)
+    print(f"{result['n_returns']} of {result['scanner']['n_beams']} beams returned")
     headers = ["#", "r [m]", "psi [deg]", "sigma_r [mm]", "sigma_psi [deg]", "points"]
     for method, res in result["methods"].items():
         print(f"\n{method} ({len(res['lines'])} lines, covariance: {res['covariance']})")
@@ -129,5 +58,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nfigures (3σ bands drawn ×{BAND_SCALE:g}):")
     for f in result["figures"]:
         print(f"  {f}")
-    write_json(args.json, result)
+    summary = ekf_result.summary()
+    summary["files"] = {k: str(v) for k, v in paths.items()}
+    write_json(args.json, {"ekf": summary, "scan_lines": result})
     return 0
