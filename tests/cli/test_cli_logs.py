@@ -23,7 +23,9 @@ def built_map(test_data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     return out
 
 
-def test_map_build(built_map: Path, test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_map_build(
+    built_map: Path, test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = json.loads(built_map.read_text())
     assert data["format"] == "loc2d.linemap/1"
     assert len(data["segments"]) >= 5
@@ -67,12 +69,14 @@ def test_corrupt_log_is_processed_with_count(
     out = capsys.readouterr().out
     assert "skipped 4 corrupt record(s)" in out
     rep = json.loads(js.read_text())["read_report"]
-    assert rep["total_skipped"] == 4 and rep["read"]["laser"] == 12
+    assert rep["total_skipped"] == 4
+    assert rep["read"]["laser"] == 12
     # --strict stops at the first one with a one-line error naming file and line
     rc = main(["map", "build", "--log", str(bad), "--out", str(tmp_path / "m2.json"), "--strict"])
     assert rc == 1
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and f"{bad}:" in err
+    assert err.count("\n") == 0
+    assert f"{bad}:" in err
 
 
 def test_not_a_log_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -81,7 +85,8 @@ def test_not_a_log_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[
     rc = main(["map", "build", "--log", str(junk), "--out", str(tmp_path / "m.json")])
     assert rc == 1
     err = capsys.readouterr().err.strip()
-    assert err.startswith("loc2d: error:") and "\n" not in err
+    assert err.startswith("loc2d: error:")
+    assert "\n" not in err
     rc = main(["localize", "--bag", str(junk), "--map", str(tmp_path / "none.json")])
     assert rc == 1
     assert "\n" not in capsys.readouterr().err.strip()
@@ -97,12 +102,15 @@ def test_localize_log_and_evaluate(
                "--json", str(js), "--no-progress"])  # fmt: skip
     assert rc == 0
     t, p = read_tum(out / "trajectory.tum")
-    assert t.shape == (16,) and np.all(np.isfinite(p))
+    assert t.shape == (16,)
+    assert np.all(np.isfinite(p))
     summary = json.loads(js.read_text())["summary"]
-    assert summary["n_scans"] == 16 and not summary["lost"]
+    assert summary["n_scans"] == 16
+    assert not summary["lost"]
     # this log's odometry is the corrected pose itself, so the estimate must stay on it
     ej = tmp_path / "ev.json"
-    rc = main(["evaluate", "--estimate", str(out / "trajectory.tum"), "--reference", str(test_data_dir / HEAD),
+    est = str(out / "trajectory.tum")
+    rc = main(["evaluate", "--estimate", est, "--reference", str(test_data_dir / HEAD),
                "--json", str(ej)])  # fmt: skip
     assert rc == 0
     pe = json.loads(ej.read_text())["pose_errors"]
@@ -110,7 +118,9 @@ def test_localize_log_and_evaluate(
     assert pe["position_median_m"] < 0.05
 
 
-def test_evaluate_relations_and_tum(tmp_path: Path, test_data_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_evaluate_relations_and_tum(
+    tmp_path: Path, test_data_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from loc2d.io.relations import read_relations
 
     rel = read_relations(test_data_dir / "intel" / "intel-head.relations")
@@ -120,7 +130,8 @@ def test_evaluate_relations_and_tum(tmp_path: Path, test_data_dir: Path, capsys:
     est = tmp_path / "est.tum"
     write_tum(est, stamps, poses)
     js = tmp_path / "e.json"
-    rc = main(["evaluate", "--estimate", str(est), "--reference", str(test_data_dir / "intel" / "intel-head.relations"),
+    relf = str(test_data_dir / "intel" / "intel-head.relations")
+    rc = main(["evaluate", "--estimate", str(est), "--reference", relf,
                "--json", str(js)])  # fmt: skip
     assert rc == 0
     s = json.loads(js.read_text())["relations"]
@@ -129,7 +140,7 @@ def test_evaluate_relations_and_tum(tmp_path: Path, test_data_dir: Path, capsys:
     trans = np.hypot(rel.delta[:, 0], rel.delta[:, 1])
     assert s["trans_m_mean"] == pytest.approx(trans.mean(), rel=1e-6)
     ref = tmp_path / "ref.tum"
-    write_tum(ref, stamps + 100.0, poses + [0.1, 0.0, 0.0])
+    write_tum(ref, stamps + 100.0, poses + np.array([0.1, 0.0, 0.0]))
     rc = main(["evaluate", "--estimate", str(est), "--reference", str(ref), "--time-offset", "-100",
                "--json", str(js)])  # fmt: skip
     assert rc == 0

@@ -46,7 +46,8 @@ def test_beam_angle_rule() -> None:
     np.testing.assert_allclose(np.diff(carmen_beam_angles(181)), math.pi / 180)
     assert carmen_beam_angles(401)[0] == pytest.approx(math.radians(-50))
     a = carmen_beam_angles(91)
-    assert a[0] == pytest.approx(-math.pi / 2) and a[-1] == pytest.approx(math.pi / 2)
+    assert a[0] == pytest.approx(-math.pi / 2)
+    assert a[-1] == pytest.approx(math.pi / 2)
 
 
 @given(st.integers(min_value=2, max_value=2000))
@@ -105,8 +106,10 @@ def test_error_policy_names_file_line_and_field(test_data_dir: Path, tmp_path: P
         list(iter_carmen(path, on_error="error"))
     err = info.value
     assert err.path == str(path)
-    assert err.line is not None and err.line > 0
-    assert err.field is not None and err.field.startswith("ODOM")
+    assert err.line is not None
+    assert err.line > 0
+    assert err.field is not None
+    assert err.field.startswith("ODOM")
     assert "\n" not in str(err)
 
 
@@ -117,7 +120,7 @@ def test_not_a_log_gets_one_line_error(tmp_path: Path) -> None:
         list(iter_carmen(p))
     b = tmp_path / "blob.log"
     b.write_bytes(bytes(range(256)) * 4)
-    with pytest.raises(LogFormatError, match="binary|not a CARMEN"):
+    with pytest.raises(LogFormatError, match=r"binary|not a CARMEN"):
         list(iter_carmen(b))
     with pytest.raises(LogFormatError, match="no such file"):
         list(iter_carmen(tmp_path / "missing.log"))
@@ -135,10 +138,13 @@ def test_robotlaser1_and_plain_text(tmp_path: Path) -> None:
         "1 2 0.5 0.9 2.1 0.4 0 0 0 0 0 123.5 host 123.6"
     )
     p = tmp_path / "rl.log"
-    p.write_text(f"# comment\nPARAM robot_front_laser_max 50 host 0\n{rl}\nODOM 1 2 0.3 0.1 0 0 124 host 124\n")
+    p.write_text(
+        f"# comment\nPARAM robot_front_laser_max 50 host 0\n{rl}\nODOM 1 2 0.3 0.1 0 0 124 host 124\n"
+    )
     rep = ReadReport()
     recs = list(iter_carmen(p, report=rep))
-    assert isinstance(recs[0], LaserRecord) and isinstance(recs[1], OdometryRecord)
+    assert isinstance(recs[0], LaserRecord)
+    assert isinstance(recs[1], OdometryRecord)
     las = recs[0]
     np.testing.assert_allclose(las.angles, -1.5 + 0.75 * np.arange(n))
     np.testing.assert_allclose(las.pose_sensor, [1, 2, 0.5])

@@ -20,14 +20,17 @@ def test_fixture_dataset_and_robot(test_data_dir: Path) -> None:
     assert d.landmarks.subjects.tolist() == list(range(6, 21))
     np.testing.assert_allclose(d.landmarks.positions[0], [0.58842660, -4.28209684])
     r = load_robot(d.folder, 1, d.barcodes)
-    # README: first GT row 1248446182.116 2.2139091 4.2288659 -1.7634; first measurement "…189.249 61 1.682 0.032"
+    # README: first GT row 1248446182.116 2.2139091 4.2288659 -1.7634;
+    # first measurement "…189.249 61 1.682 0.032"
     assert r.groundtruth_stamps[0] == pytest.approx(1248446182.116)
     np.testing.assert_allclose(r.groundtruth[0], [2.2139091, 4.2288659, -1.7634])
     m = r.measurements
     assert m.stamps[0] == pytest.approx(1248446189.249)
     assert (m.barcodes[0], m.subjects[0]) == (61, 14)
-    assert m.ranges[0] == pytest.approx(1.682) and m.bearings[0] == pytest.approx(0.032)
-    assert r.odometry.shape == (2000, 2) and len(m) == 120
+    assert m.ranges[0] == pytest.approx(1.682)
+    assert m.bearings[0] == pytest.approx(0.032)
+    assert r.odometry.shape == (2000, 2)
+    assert len(m) == 120
     assert np.all(np.diff(r.odometry_stamps) >= 0)
 
 
@@ -47,7 +50,12 @@ def test_corrupt_rows_skipped_and_counted(tmp_path: Path) -> None:
     rows = [v for _, v in iter_rows(p, ("t", "v", "w"), report=rep)]
     assert [r[0] for r in rows] == [1.0, 6.0]
     assert rep.total_skipped == 4
-    assert rep.n_skipped == {"truncated": 1, "non-numeric field": 1, "non-finite value": 1, "extra columns": 1}
+    assert rep.n_skipped == {
+        "truncated": 1,
+        "non-numeric field": 1,
+        "non-finite value": 1,
+        "extra columns": 1,
+    }
     with pytest.raises(LogFormatError, match=r"odo\.dat:3"):
         list(iter_rows(p, ("t", "v", "w"), on_error="error"))
 
@@ -55,7 +63,7 @@ def test_corrupt_rows_skipped_and_counted(tmp_path: Path) -> None:
 def test_not_a_table_and_missing_files(tmp_path: Path) -> None:
     p = tmp_path / "x.dat"
     p.write_text("lorem ipsum dolor\nsit amet consectetur\nadipiscing elit sed\nfoo\n")
-    with pytest.raises(LogFormatError, match="not an MRCLAM table|no valid rows"):
+    with pytest.raises(LogFormatError, match=r"not an MRCLAM table|no valid rows"):
         list(iter_rows(p, ("t", "v", "w")))
     with pytest.raises(InputError, match="Barcodes"):
         load_dataset(tmp_path)

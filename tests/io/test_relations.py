@@ -31,7 +31,9 @@ def _random_traj(rng: np.random.Generator, n: int) -> np.ndarray:
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000), st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3))
-def test_metric_zero_for_exact_and_invariant_to_global_frame(seed: int, x: float, y: float, th: float) -> None:
+def test_metric_zero_for_exact_and_invariant_to_global_frame(
+    seed: int, x: float, y: float, th: float
+) -> None:
     rng = np.random.default_rng(seed)
     n = 30
     poses = _random_traj(rng, n)
@@ -40,8 +42,10 @@ def test_metric_zero_for_exact_and_invariant_to_global_frame(seed: int, x: float
     rel = Relations(t[i], t[j], relative_pose(poses[i], poses[j]))
     moved = compose_poses(np.array([x, y, th]), poses)  # the metric ignores the global frame
     err = relation_error(t, moved, rel)
-    assert err.n_used == 40 and err.n_missing == 0
-    assert np.max(err.trans) < 1e-9 and np.max(err.rot) < 1e-9
+    assert err.n_used == 40
+    assert err.n_missing == 0
+    assert np.max(err.trans) < 1e-9
+    assert np.max(err.rot) < 1e-9
 
 
 def test_metric_reference_value() -> None:
@@ -50,7 +54,8 @@ def test_metric_reference_value() -> None:
     est = np.array([[0.0, 0.0, 0.0], [1.1, 0.0, 0.05]])
     rel = Relations(np.array([0.0, 0.0]), np.array([1.0, 5.0]), np.array([[1.0, 0.0, 0.0], [1.0, 0, 0]]))
     err = relation_error(t, est, rel)
-    assert err.n_used == 1 and err.n_missing == 1
+    assert err.n_used == 1
+    assert err.n_missing == 1
     assert err.trans[0] == pytest.approx(0.1)
     assert err.rot[0] == pytest.approx(0.05)
     s = err.summary()
@@ -60,7 +65,8 @@ def test_metric_reference_value() -> None:
 
 def test_match_stamps_and_pose_errors() -> None:
     idx, found = match_stamps([0.0, 1.05, 7.0], [3.0, 1.0, 0.01], max_dt=0.06)
-    assert idx.tolist()[:2] == [2, 1] and found.tolist() == [True, True, False]
+    assert idx.tolist()[:2] == [2, 1]
+    assert found.tolist() == [True, True, False]
     te = np.array([0.0, 1.0, 2.0])
     pe = np.array([[0, 0, 0], [1, 0, 0.1], [2, 0, 0.2]], dtype=float)
     pr = np.array([[0, 0.03, 0], [2.0, 0.04, 0.25]])
@@ -68,7 +74,8 @@ def test_match_stamps_and_pose_errors() -> None:
     np.testing.assert_allclose(e.position, [0.03, 0.04])
     np.testing.assert_allclose(e.heading, [0.0, -0.05])
     ei = pose_errors(te, pe, np.array([0.5]), np.array([[0.5, 0.0, 0.05]]), max_dt=0.6, interpolate=True)
-    assert ei.n_used == 1 and ei.position[0] == pytest.approx(0.0, abs=1e-12)
+    assert ei.n_used == 1
+    assert ei.position[0] == pytest.approx(0.0, abs=1e-12)
     assert pose_errors(te, pe, np.array([9.0]), pr[:1]).n_used == 0
 
 

@@ -27,7 +27,7 @@ def _msgs(store: Any, ros1: bool) -> tuple[list[tuple[int, Any]], list[tuple[int
     Time = T["builtin_interfaces/msg/Time"]
 
     def header(seq: int, t: float) -> Any:
-        stamp = Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))
+        stamp = Time(sec=int(t), nanosec=round((t - int(t)) * 1e9))
         if ros1:
             return T["std_msgs/msg/Header"](seq=seq, stamp=stamp, frame_id="laser")
         return T["std_msgs/msg/Header"](stamp=stamp, frame_id="laser")
@@ -64,7 +64,9 @@ def _msgs(store: Any, ros1: bool) -> tuple[list[tuple[int, Any]], list[tuple[int
         yaw = 0.05 * i
         pose = Pose(
             position=T["geometry_msgs/msg/Point"](x=0.1 * i, y=0.0, z=0.0),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+            orientation=T["geometry_msgs/msg/Quaternion"](
+                x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
+            ),
         )
         tw = T["geometry_msgs/msg/Twist"](
             linear=T["geometry_msgs/msg/Vector3"](x=1.0, y=0.0, z=0.0),
@@ -132,21 +134,27 @@ def test_ros1_seq_order_skip_and_rep117(ros1_bag: Path) -> None:
     # scan 6 (wrong beam count) skipped and counted; the rest in header.seq order despite the stamp glitch
     assert [s.seq for s in scans] == [0, 1, 2, 3, 4, 5, 7, 8, 9]
     assert rep.n_skipped["wrong beam count"] == 1
-    assert rep.n_read["laser"] == 9 and rep.n_read["odometry"] == 20
+    assert rep.n_read["laser"] == 9
+    assert rep.n_read["odometry"] == 20
     s = scans[0]
-    assert np.isinf(s.ranges[1]) and np.isinf(s.ranges[2])  # NaN and > range_max: no return
+    assert np.isinf(s.ranges[1])
+    assert np.isinf(s.ranges[2])
     assert s.ranges[0] == pytest.approx(2.0)
     np.testing.assert_allclose(s.angles, np.linspace(-math.pi / 2, math.pi / 2, N_BEAMS))
     assert [o.seq for o in odo] == list(range(20))
     np.testing.assert_allclose(odo[5].pose, [0.5, 0.0, 0.25], atol=1e-12)
     np.testing.assert_allclose(odo[5].velocity, [1.0, 0.5])
     # stamp order instead: the glitched scan 3 moves after scan 8
-    by_stamp = [r.seq for r in iter_rosbag(ros1_bag, odom_topic="", order="stamp") if isinstance(r, LaserRecord)]
+    by_stamp = [
+        r.seq for r in iter_rosbag(ros1_bag, odom_topic="", order="stamp") if isinstance(r, LaserRecord)
+    ]
     assert by_stamp == [0, 1, 2, 4, 5, 7, 3, 8, 9]
 
 
 def test_carmen_angles_and_error_policy(ros1_bag: Path) -> None:
-    scans = [r for r in iter_rosbag(ros1_bag, odom_topic="", beam_angles="carmen") if isinstance(r, LaserRecord)]
+    scans = [
+        r for r in iter_rosbag(ros1_bag, odom_topic="", beam_angles="carmen") if isinstance(r, LaserRecord)
+    ]
     # 11 beams is not a CARMEN special count: spread over 180°
     np.testing.assert_allclose(scans[0].angles, -math.pi / 2 + np.arange(N_BEAMS) * math.pi / (N_BEAMS - 1))
     with pytest.raises(LogFormatError, match="beams"):
@@ -161,7 +169,8 @@ def test_ros2_bag_orders_by_stamp(ros2_bag: Path) -> None:
     with pytest.raises(InputError, match="seq"):
         list(iter_rosbag(ros2_bag, order="seq"))
     t, p = read_rosbag_odometry(ros2_bag)
-    assert t.shape == (20,) and p.shape == (20, 3)
+    assert t.shape == (20,)
+    assert p.shape == (20, 3)
 
 
 def test_bad_topics_and_not_a_bag(ros1_bag: Path, tmp_path: Path) -> None:
@@ -177,22 +186,5 @@ def test_bad_topics_and_not_a_bag(ros1_bag: Path, tmp_path: Path) -> None:
         list(iter_rosbag(tmp_path / "missing.bag"))
 
 
-def test_intel_bag_counts_and_order(datasets_dir: Path) -> None:
-    path = datasets_dir / "intel_lab" / "intel.orig.bag"
-    rep = ReadReport()
-    n_scan = 0
-    last_seq = -1
-    monotone = True
-    first: LaserRecord | None = None
-    for r in iter_rosbag(path, scan_topic="/scan", odom_topic="/odom", report=rep, beam_angles="carmen"):
-        if isinstance(r, LaserRecord):
-            first = first or r
-            n_scan += 1
-            monotone &= r.seq > last_seq
-            last_seq = r.seq
-    # dataset README: 13,631 scans x 180 beams, 26,915 odometry messages; first ranges 1.07 1.07 1.08 ...
-    assert n_scan == 13631 and rep.n_read["odometry"] == 26915
-    assert monotone and rep.total_skipped == 0
-    assert first is not None
-    np.testing.assert_allclose(first.ranges[:5], [1.07, 1.07, 1.08, 1.08, 1.08], atol=1e-6)
-    assert first.stamp == pytest.approx(976052857.337530, abs=1e-5)
+# The full Intel bag (13,631 scans, 26,915 odometry messages, seq order) is checked once, in
+# tests/experiments/test_intel.py::test_intel_first_scans, to read the 4 MB bag only once per run.

@@ -63,7 +63,9 @@ def test_merge_is_frame_invariant() -> None:
     assert sorted(m1.support.tolist()) == sorted(m2.support.tolist())
     moved = transform_points(pose, m1.segments.reshape(-1, 2)).reshape(-1, 2, 2)
     for s in moved:  # every moved segment matches one of m2 (end points in either order)
-        d = np.minimum(np.abs(m2.segments - s).max(axis=(1, 2)), np.abs(m2.segments[:, ::-1] - s).max(axis=(1, 2)))
+        d = np.minimum(
+            np.abs(m2.segments - s).max(axis=(1, 2)), np.abs(m2.segments[:, ::-1] - s).max(axis=(1, 2))
+        )
         assert d.min() < 1e-6
 
 
@@ -75,7 +77,9 @@ def test_collinear_pieces_merge_into_one(angle: float, length: float, n: int) ->
     segs = np.stack([t[:-1, None] * d, (t[1:, None] + 0.01) * d], axis=1)
     merged = merge_segments(segs)
     assert merged.support.tolist() == [n]
-    assert np.hypot(*(merged.segments[0, 1] - merged.segments[0, 0])) == pytest.approx(length + 0.01, abs=1e-6)
+    assert np.hypot(*(merged.segments[0, 1] - merged.segments[0, 0])) == pytest.approx(
+        length + 0.01, abs=1e-6
+    )
     assert merged.rms_distance[0] < 1e-6
 
 

@@ -38,6 +38,13 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--estimator", choices=("both", "sm", "ekf"), default="both", help="MRCLAM: set-membership, EKF"
     )
+    p.add_argument(
+        "--mrclam-init",
+        choices=("groundtruth", "bearings"),
+        default="groundtruth",
+        help="MRCLAM start: the Vicon pose at the first bearing (tracking only; default) or the "
+        "bearing-window voting initialiser (not reliable on MRCLAM)",
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_arg(p)
@@ -144,7 +151,9 @@ def _run_mrclam(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
     estimators = ("sm", "ekf") if args.estimator == "both" else (args.estimator,)
-    cfg = MrclamConfig(estimators=estimators)
+    cfg = MrclamConfig(estimators=estimators, init=args.mrclam_init)
+    if args.mrclam_init == "groundtruth":
+        print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
     out_dir = ensure_dir(args.out)
     results = run_mrclam(args.mrclam, robots, cfg, progress=not args.no_progress, out_dir=out_dir)
     headers, rows = format_rows(results)

@@ -30,7 +30,7 @@ from loc2d.errors import InputError, LogFormatError
 from loc2d.estimation.ekf import Gaussian
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose, transform_points
-from loc2d.io.carmen import iter_carmen
+from loc2d.io.carmen import iter_carmen, read_carmen
 from loc2d.io.records import (
     LaserRecord,
     OdometryRecord,
@@ -45,8 +45,8 @@ from loc2d.maps.linemap import LineMap
 
 __all__ = [
     "IntelConfig",
-    "LocalizeConfig",
     "LocalizationRun",
+    "LocalizeConfig",
     "MapBuildResult",
     "ScanLog",
     "build_map_from_log",
@@ -348,6 +348,8 @@ class LocalizeConfig:
         line's covariance before matching: a built map is only good to a few cm / a degree, and
         without this term the filter reads the map's small inconsistencies (two corridor walls a
         degree off parallel) as information along a corridor.
+    min_points, trim_points : segments with fewer points after dropping ``trim_points`` at each end
+        are not used (`LineEkfConfig`).
     """
 
     extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
@@ -360,6 +362,8 @@ class LocalizeConfig:
     lost_sigma: float = 1.0
     sigma_map_r: float = 0.04
     sigma_map_psi: float = 0.03
+    min_points: int = 5
+    trim_points: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -453,6 +457,8 @@ def localize(
         overlap_min=cfg.overlap_min,
         gate_prob=cfg.gate_prob,
         segmentation=seg,
+        min_points=cfg.min_points,
+        trim_points=cfg.trim_points,
     )
     model = LineEkfModel.create(
         line_map,
@@ -479,7 +485,6 @@ def localize(
     n_lines = np.zeros(n, dtype=np.intp)
     n_match = np.zeros(n, dtype=np.intp)
     nis = np.zeros(n)
-    indices: Any = range(n)
     bar = None
     if progress:
         try:
@@ -489,7 +494,7 @@ def localize(
         except ImportError:  # pragma: no cover
             bar = None
     t0 = time.perf_counter()
-    for k in indices:
+    for k in range(n):
         if k:
             inc = PoseIncrement.from_odometry_poses(log.odometry[k - 1], log.odometry[k], noise)
             predicted = predict_odometry(belief, inc)
@@ -596,10 +601,6 @@ def run_intel(
     read_s = time.perf_counter() - t0
     if cfg.max_scans is not None:
         log = log.head(cfg.max_scans)
-    ref_t = np.array([0.0])
-    ref_p = mres.poses
-    from loc2d.io.carmen import read_carmen
-
     ref = read_carmen(d / cfg.corrected_log, odometry=False)
     ref_t = ref.scan_stamps + cfg.time_offset
     ref_p = ref.scan_poses

@@ -6,14 +6,20 @@ too: they are false bearings for a landmark map, which the estimators must rejec
 
 - Dead reckoning: (v, ω) held constant between odometry rows and integrated exactly along arcs;
   the increment between two bearing events is ``Δ = o(t_{k−1})⁻¹ ⊕ o(t_k)`` with a box bound
-  ``|δxy| ≤ a·d + b``, ``|δψ| ≤ c·|Δψ| + e·d + f`` (d the distance), as the ellipsoid ``diag(3 b²)``
+  ``|δxy| ≤ a·d + b + g·Δt``, ``|δψ| ≤ c·θ_turned + e·d + f + h·Δt`` (d the distance travelled, θ_turned
+  the angle turned, both integrated along the odometry), as the ellipsoid ``diag(3 b²)``
   around the box (set-membership) or ``diag((b/2)²)`` (EKF).
-- Initialisation with few bearings per frame (camera field of view ≈ ±34°, ≈ 4 frames/s): the bearings
-  of a window of ``init_window`` seconds are tied together by the odometry, and the pose at the window
-  start is found by voting over a grid of poses covering the landmark area (a bearing votes for a pose
-  when some landmark is predicted within ``init_tolerance`` of it), then refined by Gauss–Newton on the
-  nearest associations and carried to the window end. The snapshot interpretation tree
-  (`loc2d.estimation.association`) needs ≥ 3 bearings in one scan, which MRCLAM rarely has.
+- Initialisation (``init="bearings"``) with few bearings per frame (camera field of view ≈ ±34°,
+  ≈ 4 frames/s): the bearings of a window of ``init_window`` seconds are tied together by the
+  odometry, and the pose at the window start is found by voting over a grid of poses covering the
+  landmark area (a bearing votes for a pose when some landmark is predicted within ``init_tolerance``
+  of it), then refined by Gauss–Newton on the nearest associations and carried to the window end.
+  The snapshot interpretation tree (`loc2d.estimation.association`) needs ≥ 3
+  bearings in one scan, which MRCLAM rarely has.
+  On MRCLAM this voting is not selective enough (15 landmarks, several in tight clusters, ≈ 20 %
+  false bearings to other robots, and a camera that misses most landmarks in view, so unseen
+  landmarks are no evidence): the best-voted pose is usually wrong. ``init="groundtruth"`` starts
+  the trackers at the Vicon pose of the first bearing event instead, to measure the tracking alone.
 - Set-membership tracker (`loc2d.estimation.set_membership.track`), re-initialised by the same window
   initialiser when it is lost; EKF baseline (`loc2d.estimation.bearing_ekf.run_bearing_ekf`) from the
   same first initialisation.
@@ -63,25 +69,34 @@ class MrclamConfig:
     use_robot_bearings: bool = True
     max_range: float = 10.0
     bound_trans_per_m: float = 0.15
-    bound_trans_floor: float = 0.01
+    bound_trans_floor: float = 0.005
     bound_rot_per_rad: float = 0.15
     bound_rot_per_m: float = 0.15
-    bound_rot_floor: float = 0.01
+    bound_rot_floor: float = 0.005
+    bound_trans_per_s: float = 0.002
+    bound_rot_per_s: float = 0.01
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
     init_tolerance: float = 0.05
+    fov: float = math.radians(28.0)
+    seen_range: float = 4.0
+    miss_weight: float = 0.0
+    init: str = "bearings"
     init_min_bearings: int = 8
     init_min_fraction: float = 0.6
     init_bound_xy: float = 0.35
     init_bound_heading: float = 0.12
     max_inconsistent: int = 12
+    cluster_radius: float = 0.0
     tracker: Any = None
 
     def __post_init__(self) -> None:
         for e in self.estimators:
             if e not in ("sm", "ekf"):
                 raise InputError(f"estimators must be 'sm' and/or 'ekf', got {e!r}")
+        if self.init not in ("bearings", "groundtruth"):
+            raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
         if not (self.bound_alpha > 0 and self.sigma_bearing > 0 and self.init_window > 0):
             raise InputError("bound_alpha, sigma_bearing and init_window must be > 0")
 
@@ -126,11 +141,29 @@ def odometry_at(stamps: FloatArray, velocity: FloatArray, poses: FloatArray, que
     return out
 
 
-def increment_bounds(increments: FloatArray, cfg: MrclamConfig) -> FloatArray:
-    """Half-widths (k, 3) of the box bounding each increment's error."""
-    d = np.hypot(increments[:, 0], increments[:, 1])
-    bxy = cfg.bound_trans_per_m * d + cfg.bound_trans_floor
-    bth = cfg.bound_rot_per_rad * np.abs(increments[:, 2]) + cfg.bound_rot_per_m * d + cfg.bound_rot_floor
+def turned_and_travelled(
+    stamps: FloatArray, velocity: FloatArray, query: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Cumulative ``∫|ω| dt`` and ``∫|v| dt`` (k,) from the first odometry stamp to each query time."""
+    dt = np.diff(stamps)
+    turn = np.concatenate([[0.0], np.cumsum(np.abs(velocity[:-1, 1]) * dt)])
+    dist = np.concatenate([[0.0], np.cumsum(np.abs(velocity[:-1, 0]) * dt)])
+    i = np.clip(np.searchsorted(stamps, query, side="right") - 1, 0, stamps.shape[0] - 1)
+    rest = np.maximum(query - stamps[i], 0.0)
+    return turn[i] + np.abs(velocity[i, 1]) * rest, dist[i] + np.abs(velocity[i, 0]) * rest
+
+
+def increment_bounds(turn: FloatArray, dist: FloatArray, dt: FloatArray, cfg: MrclamConfig) -> FloatArray:
+    """Half-widths (k, 3) of the box bounding each increment's error, from the angle turned (k,),
+    the distance travelled (k,) and the time (k,) since the previous event (errors of commanded
+    velocities accumulate along the path, not only with the net increment)."""
+    bxy = cfg.bound_trans_per_m * dist + cfg.bound_trans_floor + cfg.bound_trans_per_s * dt
+    bth = (
+        cfg.bound_rot_per_rad * turn
+        + cfg.bound_rot_per_m * dist
+        + cfg.bound_rot_floor
+        + cfg.bound_rot_per_s * dt
+    )
     return np.stack([bxy, bxy, bth], axis=-1)
 
 
@@ -149,9 +182,7 @@ class WindowInit:
         return self.reason == "ok"
 
 
-def _predicted(
-    start: FloatArray, rel: FloatArray, landmarks: FloatArray
-) -> tuple[FloatArray, FloatArray]:
+def _predicted(start: FloatArray, rel: FloatArray, landmarks: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Bearings (…, K, M) and ranges from poses ``start ⊕ rel_k``; start (…, 3), rel (K, 3)."""
     c = np.cos(start[..., 2])[..., None]
     s = np.sin(start[..., 2])[..., None]
@@ -165,10 +196,26 @@ def _predicted(
 
 @njit(cache=True)
 def _vote_kernel(
-    gx: FloatArray, gy: FloatArray, headings: FloatArray, bearings: FloatArray, rel: FloatArray,
-    landmarks: FloatArray, tol: float, max_range: float,
+    gx: FloatArray,
+    gy: FloatArray,
+    headings: FloatArray,
+    bearings: FloatArray,
+    rel: FloatArray,
+    landmarks: FloatArray,
+    tol: float,
+    max_range: float,
+    frame_start: IntArray,
+    fov: float,
+    seen_range: float,
+    miss_weight: float,
 ) -> tuple[IntArray, FloatArray]:  # pragma: no cover - jitted
-    """Votes (H, G) and residual costs of every grid pose (heading h, position g) for the bearings."""
+    """Votes (H, G) and residual costs of every grid pose (heading h, position g) for the bearings.
+
+    A vote is a bearing explained by some landmark within ``tol``; a landmark predicted inside the
+    field of view ``|α| < fov`` and within ``seen_range`` in a frame without a bearing explaining it is
+    a miss and costs ``miss_weight`` votes (negative evidence; 0 disables it: MRCLAM's camera misses
+    most landmarks in view, so misses are not evidence there).
+    ``frame_start`` (F + 1,) indexes the bearings of each frame (same stamp)."""
     n_h = headings.shape[0]
     n_g = gx.shape[0]
     k = bearings.shape[0]
@@ -200,13 +247,37 @@ def _vote_kernel(
                 if best < tol:
                     v += 1
                 cs += best
-            votes[h, g] = v
+            misses = 0
+            n_frames = frame_start.shape[0] - 1 if miss_weight > 0 else 0
+            for f in range(n_frames):
+                i0 = frame_start[f]
+                px = gx[g] + c * rel[i0, 0] - s * rel[i0, 1]
+                py = gy[g] + s * rel[i0, 0] + c * rel[i0, 1]
+                th = th0 + rel[i0, 2]
+                for j in range(m):
+                    dx = landmarks[j, 0] - px
+                    dy = landmarks[j, 1] - py
+                    if dx * dx + dy * dy > seen_range * seen_range:
+                        continue
+                    a = (math.atan2(dy, dx) - th + math.pi) % two_pi - math.pi
+                    if abs(a) > fov:
+                        continue
+                    seen = False
+                    for i in range(i0, frame_start[f + 1]):
+                        e = abs((bearings[i] - a + math.pi) % two_pi - math.pi)
+                        if e < tol:
+                            seen = True
+                            break
+                    if not seen:
+                        misses += 1
+            votes[h, g] = v - round(miss_weight * misses)
             cost[h, g] = cs
     return votes, cost
 
 
 def initialize_window(
     bearings: FloatArray,
+    stamps: FloatArray,
     rel: FloatArray,
     landmarks: FloatArray,
     cfg: MrclamConfig,
@@ -217,7 +288,7 @@ def initialize_window(
     Voting over a grid of poses (`_vote_kernel`), then Gauss–Newton on the nearest associations.
     Returns ``(pose, votes)`` or None when too few bearings agree, when the refined pose explains
     the bearings with fewer than 3 distinct landmarks (an under-determined, e.g. two-landmark,
-    window), or when a distinct pose (> 0.5 m or > 0.3 rad away) gets nearly as many votes.
+    window), or when a distinct pose (> 1 m or > 0.5 rad away) gets nearly as many votes.
     """
     k = bearings.shape[0]
     if k < cfg.init_min_bearings:
@@ -227,20 +298,22 @@ def initialize_window(
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     gx, gy = np.ascontiguousarray(gx.ravel()), np.ascontiguousarray(gy.ravel())
     heads = np.arange(-math.pi, math.pi, cfg.init_heading_step)
+    frame_start = np.flatnonzero(np.r_[True, np.diff(stamps) > 1e-6, True]).astype(np.intp)
     votes, cost = _vote_kernel(
         gx, gy, heads, np.ascontiguousarray(bearings), np.ascontiguousarray(rel),
         np.ascontiguousarray(landmarks), float(cfg.init_tolerance), float(cfg.max_range),
+        frame_start, float(cfg.fov), float(cfg.seen_range), float(cfg.miss_weight),
     )  # fmt: skip
     flat = np.lexsort((cost.ravel(), -votes.ravel()))
     h0, g0 = np.unravel_index(int(flat[0]), votes.shape)
     best_votes = int(votes[h0, g0])
-    if best_votes < max(cfg.init_min_bearings, math.ceil(cfg.init_min_fraction * k)):
+    if best_votes < math.ceil(cfg.init_min_fraction * cfg.init_min_bearings):
         return None
-    far = (np.hypot(gx[None, :] - gx[g0], gy[None, :] - gy[g0]) > 0.5) | (
-        np.abs(wrap_angle(heads[:, None] - heads[h0])) > 0.3
+    far = (np.hypot(gx[None, :] - gx[g0], gy[None, :] - gy[g0]) > 1.0) | (
+        np.abs(wrap_angle(heads[:, None] - heads[h0])) > 0.5
     )
     second = int(votes[far].max()) if np.any(far) else 0
-    if second >= best_votes - max(2, math.ceil(0.1 * best_votes)):
+    if second >= best_votes - max(1, math.floor(0.04 * best_votes)):
         return None
     pose = np.array([gx[g0], gy[g0], heads[h0]])
     j = np.zeros(k, dtype=np.intp)
@@ -296,7 +369,9 @@ class EstimatorResult:
             "n_events": int(pe.size),
             "position_median_m": float(np.median(pe)) if pe.size else float("nan"),
             "position_p90_m": float(np.percentile(pe, 90)) if pe.size else float("nan"),
-            "heading_median_deg": float(np.degrees(np.median(np.abs(self.heading_error)))) if pe.size else float("nan"),
+            "heading_median_deg": float(np.degrees(np.median(np.abs(self.heading_error))))
+            if pe.size
+            else float("nan"),
             "bearings_used": int(np.count_nonzero(used)),
             "association_agreement": agree,
             "inside_set_fraction": float(np.mean(ins)) if ins.size else float("nan"),
@@ -358,7 +433,9 @@ def _score(
     )  # fmt: skip
 
 
-def _first_init(ev: _Events, lm: FloatArray, cfg: MrclamConfig, area: FloatArray, from_event: int) -> WindowInit:
+def _first_init(
+    ev: _Events, lm: FloatArray, cfg: MrclamConfig, area: FloatArray, from_event: int
+) -> WindowInit:
     """Slide a window from ``from_event`` until it initialises; the pose is after the window's last event."""
     k_all = ev.stamps.shape[0]
     i = from_event
@@ -369,7 +446,7 @@ def _first_init(ev: _Events, lm: FloatArray, cfg: MrclamConfig, area: FloatArray
             continue
         rel = relative_pose(ev.odo[i], ev.odo[i : j + 1])
         rel[:, 2] = ev.odo[i : j + 1, 2] - ev.odo[i, 2]
-        got = initialize_window(ev.bearings[i : j + 1], rel, lm, cfg, area)
+        got = initialize_window(ev.bearings[i : j + 1], ev.stamps[i : j + 1], rel, lm, cfg, area)
         if got is not None:
             pose0, votes = got
             end = compose_poses(pose0, rel[-1])
@@ -379,6 +456,32 @@ def _first_init(ev: _Events, lm: FloatArray, cfg: MrclamConfig, area: FloatArray
     return WindowInit(np.zeros(3), k_all, 0, 0, "never initialised")
 
 
+def cluster_landmarks(positions: FloatArray, radius: float) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Group landmarks closer than ``radius`` (greedy, map order) into one landmark at the group's
+    centroid. Returns centroids (C, 2), each group's radius (C,) (largest member distance) and the group
+    of each landmark (M,). ``radius = 0`` keeps every landmark on its own.
+
+    Indistinguishable landmarks a few decimetres apart make every bearing at range ambiguous; as one
+    landmark with a bound covering the group they are associated without ambiguity.
+    """
+    m = positions.shape[0]
+    member = np.full(m, -1, dtype=np.intp)
+    groups: list[list[int]] = []
+    for i in range(m):
+        for g, idx in enumerate(groups):
+            c = positions[idx].mean(axis=0)
+            if math.hypot(*(positions[i] - c)) <= radius:
+                idx.append(i)
+                member[i] = g
+                break
+        else:
+            member[i] = len(groups)
+            groups.append([i])
+    cent = np.array([positions[idx].mean(axis=0) for idx in groups])
+    rad = np.array([float(np.max(np.hypot(*(positions[idx] - cent[g]).T))) for g, idx in enumerate(groups)])
+    return cent, rad, member
+
+
 def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring."""
     from loc2d.estimation.set_membership import TrackerConfig, track
@@ -386,17 +489,32 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
     cfg = config or MrclamConfig()
     ds = load_dataset(folder)
     rob = load_robot(folder, robot, ds.barcodes)
-    lm_pos = ds.landmarks.positions
-    lmap = LandmarkMap.from_arrays(lm_pos, bound_radius=cfg.landmark_radius, name="mrclam7")
+    lm_pos, radius, member = cluster_landmarks(ds.landmarks.positions, cfg.cluster_radius)
+    radius = radius + cfg.landmark_radius
+    lmap = LandmarkMap.from_arrays(
+        lm_pos, shape_bounds=radius[:, None, None] ** 2 * np.eye(2), name="mrclam7"
+    )
     ev = _events(rob, ds.landmarks.subjects, cfg)
+    ev = _Events(ev.stamps, ev.bearings, np.where(ev.truth >= 0, member[ev.truth], -1), ev.odo)
     k_all = ev.stamps.shape[0]
     if k_all < cfg.init_min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
     area = np.stack([lm_pos.min(axis=0) - 0.5, lm_pos.max(axis=0) + 0.5])
     inc = relative_pose(np.vstack([ev.odo[:1], ev.odo[:-1]]), ev.odo)
     inc[:, 2] = np.diff(ev.odo[:, 2], prepend=ev.odo[0, 2])
-    bounds = increment_bounds(inc, cfg)
-    init = _first_init(ev, lm_pos, cfg, area, 0)
+    turn, dist = turned_and_travelled(rob.odometry_stamps, rob.odometry, ev.stamps)
+    bounds = increment_bounds(
+        np.diff(turn, prepend=turn[0]),
+        np.diff(dist, prepend=dist[0]),
+        np.diff(ev.stamps, prepend=ev.stamps[0]),
+        cfg,
+    )
+    if cfg.init == "groundtruth":
+        # fallback that isolates the trackers: the Vicon pose at the first bearing event
+        gt0 = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1])[0]
+        init = WindowInit(gt0, 0, 0, 0)
+    else:
+        init = _first_init(ev, lm_pos, cfg, area, 0)
     if not init:
         raise InputError(f"robot {robot}: the bearings never initialised the pose")
     s0 = init.last
@@ -409,6 +527,8 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         n_sub = k_all - s0 - 1
 
         def reinit(k: int) -> tuple[Ellipsoid, int] | None:
+            if cfg.init != "bearings":
+                return None
             w = _first_init(ev, lm_pos, cfg, area, s0 + 1 + k + 1)
             if not w or w.last - (s0 + 1) >= n_sub:
                 return None
@@ -433,7 +553,9 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         d[:, 2] = wrap_angle(d[:, 2])
         inside_sub = np.einsum("ki,ki->k", d, np.linalg.solve(tr.shapes, d[..., None])[..., 0]) <= 1.0
         inside = np.concatenate([np.full(s0 + 1, np.nan), inside_sub.astype(np.float64)])
-        results.append(_score("set-membership", ev, s0 + 1, poses, rob, assoc, inside, len(tr.reinit_events), sec))
+        results.append(
+            _score("set-membership", ev, s0 + 1, poses, rob, assoc, inside, len(tr.reinit_events), sec)
+        )
     if "ekf" in cfg.estimators:
         from loc2d.estimation.bearing_ekf import run_bearing_ekf
         from loc2d.estimation.ekf import Gaussian
@@ -515,5 +637,3 @@ def format_rows(results: list[RobotResult]) -> tuple[list[str], list[list[Any]]]
                 s["inside_set_fraction"], s["n_reinit"],
             ])  # fmt: skip
     return headers, rows
-
-

@@ -279,7 +279,9 @@ def interpolate_poses(stamps: ArrayLike, poses: ArrayLike, query: ArrayLike) -> 
     if t.shape[0] != p.shape[0] or t.shape[0] == 0:
         raise InputError(f"stamps ({t.shape[0]}) and poses ({p.shape[0]}) must be non-empty and match")
     if np.any(np.diff(t) < 0):
-        raise InputError("interpolate_poses: stamps must be non-decreasing (repair them with monotone_stamps)")
+        raise InputError(
+            "interpolate_poses: stamps must be non-decreasing (repair them with monotone_stamps)"
+        )
     th = np.unwrap(p[:, 2])
     out = np.stack([np.interp(q, t, p[:, 0]), np.interp(q, t, p[:, 1]), np.interp(q, t, th)], axis=-1)
     out[:, 2] = np.mod(out[:, 2] + np.pi, 2 * np.pi) - np.pi

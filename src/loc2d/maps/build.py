@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
@@ -118,66 +119,125 @@ def _from_segments(segments: FloatArray, weights: FloatArray) -> _Items:
     return _Items(w.copy(), w[:, None] * m, s2, segments.copy(), np.ones(len(w), dtype=np.intp))
 
 
-def _greedy(items: _Items, cfg: MapBuildConfig) -> _Items:
-    """One greedy merge pass, longest first."""
-    n = len(items.w)
-    lengths = np.hypot(*(items.ends[:, 1] - items.ends[:, 0]).T)
-    order = np.argsort(-lengths, kind="stable")
-    cap = max(n, 1)
-    w = np.zeros(cap)
-    s1 = np.zeros((cap, 2))
-    s2 = np.zeros((cap, 2, 2))
-    ends = np.zeros((cap, 2, 2))
-    sup = np.zeros(cap, dtype=np.intp)
-    cen = np.zeros((cap, 2))
-    dirs = np.zeros((cap, 2))
-    nrms = np.zeros((cap, 2))
-    tmin = np.zeros(cap)
-    tmax = np.zeros(cap)
+@njit(cache=True)
+def _line_of(w: float, s1: FloatArray, s2: FloatArray) -> tuple[float, float, float, float, float, float]:
+    """Centroid (cx, cy), direction (dx, dy), normal (nx, ny) of pooled moments (closed-form 2×2 eigen)."""
+    cx = s1[0] / w
+    cy = s1[1] / w
+    a = s2[0, 0] / w - cx * cx
+    b = 0.5 * (s2[0, 1] + s2[1, 0]) / w - cx * cy
+    c = s2[1, 1] / w - cy * cy
+    phi = 0.5 * math.atan2(2.0 * b, a - c)
+    dx = math.cos(phi)
+    dy = math.sin(phi)
+    return cx, cy, dx, dy, -dy, dx
+
+
+@njit(cache=True)
+def _greedy_kernel(
+    order: IntArray,
+    w_in: FloatArray,
+    s1_in: FloatArray,
+    s2_in: FloatArray,
+    ends_in: FloatArray,
+    sup_in: IntArray,
+    cos_tol: float,
+    max_distance: float,
+    max_gap: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray]:  # pragma: no cover - jitted
+    n = order.shape[0]
+    w = np.zeros(n)
+    s1 = np.zeros((n, 2))
+    s2 = np.zeros((n, 2, 2))
+    ends = np.zeros((n, 2, 2))
+    sup = np.zeros(n, dtype=np.intp)
+    geo = np.zeros((n, 8))  # cx cy dx dy nx ny tmin tmax
     k = 0
-    cos_tol = math.cos(cfg.max_angle)
-    for i in order:
-        e = items.ends[i]
-        ed = e[1] - e[0]
-        el = math.hypot(ed[0], ed[1])
-        merged = False
-        if k and el > 0:
-            u = ed / el
-            cosang = np.abs(dirs[:k] @ u)
-            dist0 = np.abs(np.einsum("kj,kj->k", e[0][None, :] - cen[:k], nrms[:k]))
-            dist1 = np.abs(np.einsum("kj,kj->k", e[1][None, :] - cen[:k], nrms[:k]))
-            t0 = np.einsum("kj,kj->k", e[0][None, :] - cen[:k], dirs[:k])
-            t1 = np.einsum("kj,kj->k", e[1][None, :] - cen[:k], dirs[:k])
-            lo, hi = np.minimum(t0, t1), np.maximum(t0, t1)
-            gap = np.maximum(lo - tmax[:k], tmin[:k] - hi)
-            ok = (
-                (cosang >= cos_tol)
-                & (dist0 <= cfg.max_distance)
-                & (dist1 <= cfg.max_distance)
-                & (gap <= cfg.max_gap)
-            )
-            if np.any(ok):
-                cand = np.flatnonzero(ok)
-                j = int(cand[np.argmin((dist0 + dist1)[cand])])
-                w[j] += items.w[i]
-                s1[j] += items.s1[i]
-                s2[j] += items.s2[i]
-                sup[j] += items.support[i]
-                c, d, nr, _ = _fit(w[j : j + 1], s1[j : j + 1], s2[j : j + 1])
-                pts = np.concatenate([ends[j], e])
-                t = (pts - c[0]) @ d[0]
-                ends[j] = pts[[int(np.argmin(t)), int(np.argmax(t))]]
-                cen[j], dirs[j], nrms[j] = c[0], d[0], nr[0]
-                tmin[j], tmax[j] = float(t.min()), float(t.max())
-                merged = True
-        if not merged:
-            w[k], s1[k], s2[k], ends[k], sup[k] = items.w[i], items.s1[i], items.s2[i], e, items.support[i]
-            c, d, nr, _ = _fit(w[k : k + 1], s1[k : k + 1], s2[k : k + 1])
-            cen[k], dirs[k], nrms[k] = c[0], d[0], nr[0]
-            t = (e - c[0]) @ d[0]
-            tmin[k], tmax[k] = float(t.min()), float(t.max())
+    for oi in range(n):
+        i = order[oi]
+        e0x = ends_in[i, 0, 0]
+        e0y = ends_in[i, 0, 1]
+        e1x = ends_in[i, 1, 0]
+        e1y = ends_in[i, 1, 1]
+        el = math.hypot(e1x - e0x, e1y - e0y)
+        best = -1
+        best_d = np.inf
+        if el > 0.0:
+            ux = (e1x - e0x) / el
+            uy = (e1y - e0y) / el
+            for j in range(k):
+                cx, cy, dx, dy, nx, ny = geo[j, 0], geo[j, 1], geo[j, 2], geo[j, 3], geo[j, 4], geo[j, 5]
+                if abs(dx * ux + dy * uy) < cos_tol:
+                    continue
+                d0 = abs((e0x - cx) * nx + (e0y - cy) * ny)
+                d1 = abs((e1x - cx) * nx + (e1y - cy) * ny)
+                if d0 > max_distance or d1 > max_distance:
+                    continue
+                t0 = (e0x - cx) * dx + (e0y - cy) * dy
+                t1 = (e1x - cx) * dx + (e1y - cy) * dy
+                lo = min(t0, t1)
+                hi = max(t0, t1)
+                gap = max(lo - geo[j, 7], geo[j, 6] - hi)
+                if gap > max_gap:
+                    continue
+                if d0 + d1 < best_d:
+                    best_d = d0 + d1
+                    best = j
+        if best >= 0:
+            j = best
+            w[j] += w_in[i]
+            s1[j] += s1_in[i]
+            s2[j] += s2_in[i]
+            sup[j] += sup_in[i]
+            cx, cy, dx, dy, nx, ny = _line_of(w[j], s1[j], s2[j])
+            pts = np.empty((4, 2))
+            pts[0] = ends[j, 0]
+            pts[1] = ends[j, 1]
+            pts[2] = ends_in[i, 0]
+            pts[3] = ends_in[i, 1]
+            tmin = np.inf
+            tmax = -np.inf
+            imin = 0
+            imax = 0
+            for q in range(4):
+                t = (pts[q, 0] - cx) * dx + (pts[q, 1] - cy) * dy
+                if t < tmin:
+                    tmin = t
+                    imin = q
+                if t > tmax:
+                    tmax = t
+                    imax = q
+            ends[j, 0] = pts[imin]
+            ends[j, 1] = pts[imax]
+            geo[j, 0], geo[j, 1], geo[j, 2], geo[j, 3], geo[j, 4], geo[j, 5] = cx, cy, dx, dy, nx, ny
+            geo[j, 6] = tmin
+            geo[j, 7] = tmax
+        else:
+            w[k] = w_in[i]
+            s1[k] = s1_in[i]
+            s2[k] = s2_in[i]
+            ends[k] = ends_in[i]
+            sup[k] = sup_in[i]
+            cx, cy, dx, dy, nx, ny = _line_of(w[k], s1[k], s2[k])
+            t0 = (e0x - cx) * dx + (e0y - cy) * dy
+            t1 = (e1x - cx) * dx + (e1y - cy) * dy
+            geo[k, 0], geo[k, 1], geo[k, 2], geo[k, 3], geo[k, 4], geo[k, 5] = cx, cy, dx, dy, nx, ny
+            geo[k, 6] = min(t0, t1)
+            geo[k, 7] = max(t0, t1)
             k += 1
-    return _Items(w[:k], s1[:k], s2[:k], ends[:k], sup[:k])
+    return w[:k].copy(), s1[:k].copy(), s2[:k].copy(), ends[:k].copy(), sup[:k].copy()
+
+
+def _greedy(items: _Items, cfg: MapBuildConfig) -> _Items:
+    """One greedy merge pass, longest first (`_greedy_kernel`)."""
+    lengths = np.hypot(*(items.ends[:, 1] - items.ends[:, 0]).T)
+    order = np.argsort(-lengths, kind="stable").astype(np.intp)
+    w, s1, s2, ends, sup = _greedy_kernel(
+        order, np.ascontiguousarray(items.w), np.ascontiguousarray(items.s1), np.ascontiguousarray(items.s2),
+        np.ascontiguousarray(items.ends), np.ascontiguousarray(items.support, dtype=np.intp),
+        math.cos(cfg.max_angle), float(cfg.max_distance), float(cfg.max_gap),
+    )  # fmt: skip
+    return _Items(w, s1, s2, ends, sup)
 
 
 def merge_segments(

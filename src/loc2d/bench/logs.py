@@ -1,0 +1,110 @@
+"""Real-log figures (issue 5): Intel Research Lab read, map-build and localization times and errors.
+
+The datasets folder is ``$LOC2D_DATASETS`` or ``../shared/datasets`` from the project root; without it
+the rows say so. ``quick`` localizes only the first 3,000 scans.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from loc2d.bench import BenchRow
+
+GROUP = "logs"
+
+
+def datasets_dir() -> Path | None:
+    env = os.environ.get("LOC2D_DATASETS")
+    candidates = [Path(env)] if env else []
+    candidates.append(Path(__file__).resolve().parents[3].parent / "shared" / "datasets")
+    for c in candidates:
+        if (c / "intel_lab" / "intel.orig.bag").is_file():
+            return c
+    return None
+
+
+def run(quick: bool) -> list[BenchRow]:
+    from loc2d.experiments.intel import IntelConfig, run_intel
+
+    d = datasets_dir()
+    if d is None:
+        return [BenchRow(GROUP, "intel", float("nan"), "", note="datasets not found (set LOC2D_DATASETS)")]
+    cfg = IntelConfig(max_scans=3000 if quick else None)
+    # warm-up (numba caches) on a short prefix so the timed run measures the filter, not compilation
+    run_intel(d, IntelConfig(max_scans=50))
+    t0 = time.perf_counter()
+    res = run_intel(d, cfg)
+    total = time.perf_counter() - t0
+    s = res.summary()
+    loc = s["localization"]
+    pe = s["pose_errors"]
+    rel = s["relations"]
+    n = loc["n_scans"]
+    full = n == 13631
+    rows = [
+        BenchRow(GROUP, "intel bag read (13,631 scans + 26,915 odometry)", res.read_seconds, "s"),
+        BenchRow(
+            GROUP,
+            "intel map build (910 corrected scans)",
+            s["map"]["seconds"],
+            "s",
+            note=f"{s['map']['segments']} segments from {s['map']['raw_segments']}",
+        ),
+        BenchRow(
+            GROUP,
+            f"intel localization ({n} scans)",
+            loc["seconds"],
+            "s",
+            "<= 15 s" if full else "",
+            (loc["seconds"] <= 15.0) if full else None,
+            f"{loc['ms_per_scan']:.3f} ms/scan",
+        ),
+        BenchRow(
+            GROUP,
+            "intel never lost (position sigma <= 1 m)",
+            float(not loc["lost"]),
+            "bool",
+            "1",
+            not loc["lost"],
+            f"max sigma {loc['sigma_position_max_m']:.3f} m",
+        ),
+        BenchRow(
+            GROUP,
+            "intel position error median",
+            pe["position_median_m"],
+            "m",
+            "<= 0.05",
+            pe["position_median_m"] <= 0.05 if full else None,
+            f"{pe['n_used']} corrected poses",
+        ),
+        BenchRow(
+            GROUP,
+            "intel position error p95",
+            pe["position_p95_m"],
+            "m",
+            "<= 0.15",
+            pe["position_p95_m"] <= 0.15 if full else None,
+        ),
+        BenchRow(
+            GROUP,
+            "intel heading error median",
+            pe["heading_median_deg"],
+            "deg",
+            "<= 1",
+            pe["heading_median_deg"] <= 1.0 if full else None,
+        ),
+        BenchRow(
+            GROUP,
+            "intel relation error (translational mean)",
+            rel.get("trans_m_mean", float("nan")),
+            "m",
+            note=f"{rel['n_used']} relations",
+        ),
+        BenchRow(
+            GROUP, "intel relation error (rotational mean)", rel.get("rot_deg_mean", float("nan")), "deg"
+        ),
+        BenchRow(GROUP, "intel whole evaluation (map + read + localize + metrics)", total, "s"),
+    ]
+    return rows

@@ -1,0 +1,125 @@
+"""MRCLAM pipeline pieces: dead reckoning from (v, ω), increment bounds, the window initialiser."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from loc2d.errors import InputError
+from loc2d.experiments.mrclam import (
+    MrclamConfig,
+    dead_reckoning,
+    increment_bounds,
+    initialize_window,
+    odometry_at,
+    turned_and_travelled,
+)
+from loc2d.geometry.angles import wrap_angle
+from loc2d.geometry.poses import compose_poses, relative_pose
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-0.5, 0.5), st.floats(-1.0, 1.0), st.integers(2, 200))
+def test_dead_reckoning_constant_velocity_is_an_arc(v: float, w: float, n: int) -> None:
+    t = np.linspace(0.0, 4.0, n)
+    vel = np.tile([v, w], (n, 1))
+    p = dead_reckoning(t, vel)
+    T = 4.0
+    if abs(w) > 1e-9:
+        ref = np.array([v / w * math.sin(w * T), v / w * (1 - math.cos(w * T)), w * T])
+    else:
+        ref = np.array([v * T, 0.0, 0.0])
+    np.testing.assert_allclose(p[-1], ref, atol=1e-7)
+    # between stamps: the arc continued from the last row
+    q = odometry_at(t, vel, p, np.array([T / 3]))
+    a = T / 3
+    ref_a = (
+        np.array([v / w * math.sin(w * a), v / w * (1 - math.cos(w * a)), w * a])
+        if abs(w) > 1e-9
+        else np.array([v * a, 0.0, 0.0])
+    )
+    np.testing.assert_allclose(q[0], ref_a, atol=1e-7)
+
+
+def test_turn_distance_and_bounds() -> None:
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    vel = np.array([[0.2, 0.5], [0.2, -0.5], [0.0, 0.0], [0.0, 0.0]])
+    turn, dist = turned_and_travelled(t, vel, np.array([0.0, 1.0, 2.0, 2.5]))
+    np.testing.assert_allclose(turn, [0.0, 0.5, 1.0, 1.0])  # back and forth: 1 rad turned, 0 net
+    np.testing.assert_allclose(dist, [0.0, 0.2, 0.4, 0.4])
+    cfg = MrclamConfig()
+    b = increment_bounds(np.array([0.0, 1.0]), np.array([0.0, 1.0]), np.array([0.0, 0.0]), cfg)
+    assert b[0, 0] == pytest.approx(cfg.bound_trans_floor)
+    assert b[1, 2] == pytest.approx(cfg.bound_rot_per_rad + cfg.bound_rot_per_m + cfg.bound_rot_floor)
+    with pytest.raises(InputError):
+        MrclamConfig(estimators=("pf",))
+
+
+def test_window_initialiser_recovers_pose() -> None:
+    rng = np.random.default_rng(3)
+    landmarks = np.array([[0.0, 0.0], [6.0, 0.5], [5.5, 5.0], [0.5, 6.0], [3.0, 7.5], [-1.0, 3.0]])
+    start = np.array([2.5, 2.0, 0.4])
+    # the robot drives an arc and turns, seeing every landmark inside ±34° at each frame
+    rel = []
+    for k in range(40):
+        rel.append(np.array([0.05 * k, 0.0, 0.0]) if k < 20 else np.array([1.0, 0.0, 0.15 * (k - 19)]))
+    rel_a = np.array(rel)
+    bearings, stamps, rels = [], [], []
+    for k, r in enumerate(rel_a):
+        pose = compose_poses(start, r)
+        b = wrap_angle(np.arctan2(landmarks[:, 1] - pose[1], landmarks[:, 0] - pose[0]) - pose[2])
+        for bb in b[np.abs(b) < math.radians(34)]:
+            bearings.append(bb + rng.normal(0, 0.003))
+            stamps.append(0.25 * k)
+            rels.append(r)
+    cfg = MrclamConfig(init_grid=0.25, init_heading_step=math.radians(5), init_tolerance=0.02)
+    area = np.array([[-1.0, -1.0], [6.0, 7.5]])
+    got = initialize_window(np.array(bearings), np.array(stamps), np.array(rels), landmarks, cfg, area)
+    assert got is not None
+    pose, votes = got
+    assert votes >= 0.8 * len(bearings)
+    assert np.hypot(*(pose[:2] - start[:2])) < 0.1
+    assert abs(wrap_angle(pose[2] - start[2])) < math.radians(2)
+    # two bearings are not enough
+    assert (
+        initialize_window(
+            np.array(bearings[:2]), np.array(stamps[:2]), np.array(rels[:2]), landmarks, cfg, area
+        )
+        is None
+    )
+
+
+def test_mrclam_dead_reckoning_against_vicon(datasets_dir: Path) -> None:
+    from loc2d.io.mrclam import load_dataset, load_robot
+    from loc2d.io.records import interpolate_poses
+
+    folder = datasets_dir / "mrclam_dataset7"
+    ds = load_dataset(folder)
+    rob = load_robot(folder, 1, ds.barcodes)
+    dr = dead_reckoning(rob.odometry_stamps, rob.odometry)
+    t = rob.odometry_stamps[0] + np.arange(0.0, 60.0, 2.0)
+    odo = odometry_at(rob.odometry_stamps, rob.odometry, dr, t)
+    gt = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, t)
+    # 2-second increments of the commanded-velocity odometry against Vicon: a few cm
+    a = relative_pose(gt[:-1], gt[1:])
+    b = relative_pose(odo[:-1], odo[1:])
+    assert np.median(np.hypot(*(a[:, :2] - b[:, :2]).T)) < 0.05
+
+
+def test_cluster_landmarks_groups_close_ones() -> None:
+    from loc2d.experiments.mrclam import cluster_landmarks
+
+    pos = np.array([[0.0, 0.0], [0.2, 0.0], [5.0, 5.0], [5.0, 5.25], [9.0, 0.0]])
+    cent, rad, member = cluster_landmarks(pos, 0.3)
+    assert member.tolist() == [0, 0, 1, 1, 2]
+    np.testing.assert_allclose(cent, [[0.1, 0.0], [5.0, 5.125], [9.0, 0.0]])
+    np.testing.assert_allclose(rad, [0.1, 0.125, 0.0])
+    cent0, rad0, member0 = cluster_landmarks(pos, 0.0)
+    assert np.all(rad0 == 0.0)
+    assert member0.tolist() == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose(cent0, pos)
