@@ -18,7 +18,7 @@ from loc2d.experiments.hanebeck import HanebeckConfig, run_hanebeck, score
 
 @pytest.fixture(scope="module")
 def one_cycle():  # type: ignore[no-untyped-def]
-    return run_hanebeck(HanebeckConfig(cycles=1, seed=3))
+    return run_hanebeck(HanebeckConfig(cycles=1, seed=3, variants=True))
 
 
 def test_one_cycle_meets_the_paper_figures(one_cycle) -> None:  # type: ignore[no-untyped-def]
@@ -49,6 +49,17 @@ def test_table_and_json(one_cycle) -> None:  # type: ignore[no-untyped-def]
     assert data["init"]["nodes_visited"] == one_cycle.init_nodes
 
 
+def test_tracker_variants_run_on_the_same_data(one_cycle) -> None:  # type: ignore[no-untyped-def]
+    v = one_cycle.variants
+    assert len(v) == 7
+    paper = v["default (logistic weighting, xy-projection λ, κ by trace)"]
+    assert paper["pos_rms_m"] == pytest.approx(one_cycle.metrics["set_membership"]["pos_rms_m"])
+    for m in v.values():  # every variant is a valid bound without outliers
+        assert m["inside"] == 1.0
+    # the x, y-projection criterion gives smaller x, y sets than minimum volume (§4.3)
+    assert paper["area_m2"] < v["minimum-volume λ, eq. (26)"]["area_m2"]
+
+
 def test_score_figures() -> None:
     truth = np.zeros((4, 3))
     est = np.array([[0.03, 0.04, 0.0], [0.0, 0.0, math.radians(1.0)], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
@@ -68,3 +79,11 @@ def test_bad_config() -> None:
         HanebeckConfig(speed=-1.0)
     with pytest.raises(InputError):
         HanebeckConfig(p_miss=1.5)
+
+
+def test_format_percent_never_rounds_up_to_100() -> None:
+    from loc2d.experiments.hanebeck import format_percent
+
+    assert format_percent(0.9999763) == "99.997"
+    assert format_percent(1.0) == "100"
+    assert format_percent(math.nan) == "-"

@@ -74,7 +74,10 @@ def test_bound_contains_sampled_intersection(
     inside = pts[np.abs(pts @ a - b) <= 1.0]
     if out:
         assert np.all(out.contains(inside, tol=1e-8))
-        assert out.volume() <= e.volume() * (1 + 1e-9) or out.case == FusionCase.NO_REDUCTION
+        if criterion == "volume":
+            assert out.volume() <= e.volume() * (1 + 1e-9)
+        else:  # minimal shadow on (x, y): the projection shrinks, the full volume may grow (§4.3)
+            assert out.ellipsoid.project([0, 1]).volume() <= e.project([0, 1]).volume() * (1 + 1e-9)
     else:
         assert inside.shape[0] == 0
 
@@ -111,6 +114,21 @@ def test_projection_lambda_is_minimal_against_numeric_search(seed: int) -> None:
     # the projection criterion never gives a larger xy shadow than the volume criterion
     vol = intersect_strip(e, a, b)
     assert np.linalg.det(out.shape[:2, :2]) <= np.linalg.det(vol.shape[:2, :2]) * (1 + 1e-9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), lam_scale=st.sampled_from([0.3, 1.0, 3.0]))
+def test_bound_lies_in_the_union_eq_25(seed: int, lam_scale: float) -> None:
+    """Eq. (25): Ω^M ∩ Ω^P ⊂ Ω^E ⊂ Ω^M ∪ Ω^P for every λ ≥ 0."""
+    rng = np.random.default_rng(seed)
+    e = Ellipsoid(rng.normal(size=3), _random_spd(rng, 3))
+    a = rng.normal(size=3) * 2.0
+    b = float(a @ e.center + rng.uniform(-0.9, 0.9) * math.sqrt(a @ e.shape @ a))
+    opt = intersect_strip(e, a, b)
+    out = intersect_strip(e, a, b, lam=max(opt.lam_opt, 0.1) * lam_scale)
+    pts = _interior_samples(rng, out.ellipsoid, 3000)
+    in_union = e.contains(pts, tol=1e-9) | (np.abs(pts @ a - b) <= 1.0 + 1e-9)
+    assert np.all(in_union)
 
 
 def test_four_cases_of_fig_1_1() -> None:
@@ -201,3 +219,29 @@ def test_bad_input() -> None:
         intersect_strip(Ellipsoid(np.zeros(2), np.diag([1.0, -1.0])), [1.0, 0.0], 0.0)
     with pytest.raises(InputError):
         Strip.from_bound([1.0, 0.0], 0.0, 0.0)
+
+
+def test_projection_onto_full_space_reduces_to_eq_26() -> None:
+    """With the subspace = the whole space, H = G and L = n: the cubic (27) has the root of (26)."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        e = Ellipsoid(rng.normal(size=3), _random_spd(rng, 3))
+        a = rng.normal(size=3) * 3.0
+        b = float(a @ e.center + rng.uniform(-0.8, 0.8) * math.sqrt(a @ e.shape @ a))
+        full = intersect_strip(e, a, b, criterion="projection", axes=(0, 1, 2))
+        vol = intersect_strip(e, a, b)
+        assert full.lam_opt == pytest.approx(vol.lam_opt, rel=1e-9, abs=1e-12)
+
+
+def test_small_solver_matches_numpy() -> None:
+    from loc2d.sets._kernels import solve_small
+
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 5):
+        a = rng.normal(size=(n, n)) + n * np.eye(n)
+        b = rng.normal(size=(n, 2))
+        x, ok = solve_small(a, b)
+        assert ok
+        np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)
+    _, ok = solve_small(np.zeros((2, 2)), np.ones((2, 1)))
+    assert not ok

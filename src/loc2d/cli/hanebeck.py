@@ -29,6 +29,8 @@ def register_reproduce(sub: Any) -> None:
     p.add_argument("--p-miss", type=float, default=0.0, help="missed-detection probability (e.g. 0.1)")
     p.add_argument("--kidnap-at", type=float, default=None, metavar="SECONDS",
                    help="carry the robot half a cycle along the course at this time (no odometry)")
+    p.add_argument("--variants", action="store_true",
+                   help="also run tracker variants (no consistency weighting, κ/λ choices) on the same data")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     add_json_arg(p)
     add_out_arg(p, "out/hanebeck")
@@ -36,7 +38,7 @@ def register_reproduce(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from loc2d.experiments.hanebeck import TABLE_HEADERS, HanebeckConfig, run_hanebeck
+    from loc2d.experiments.hanebeck import TABLE_HEADERS, HanebeckConfig, format_percent, run_hanebeck
 
     if args.cycles < 1:
         raise InputError(f"--cycles must be >= 1, got {args.cycles}")
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--kidnap-at must be positive, got {args.kidnap_at}")
     cfg = HanebeckConfig(
         cycles=args.cycles, speed=args.speed, seed=args.seed, false_rate=args.false_rate,
-        p_miss=args.p_miss, kidnap_time=args.kidnap_at,
+        p_miss=args.p_miss, kidnap_time=args.kidnap_at, variants=args.variants,
     )
     res = run_hanebeck(cfg)
     run_ = res.run
@@ -76,6 +78,16 @@ def run(args: argparse.Namespace) -> int:
             + (f"recovered after {rec:.2f} s" if rec is not None else "not recovered")
             + f" (re-initialisation nodes {res.reinit_nodes})"
         )
+    if res.variants:
+        print("\ntracker variants on the same run:")
+        headers = ["variant", "pos RMS [cm]", "pos max [cm]", "head max [deg]", "inside [%]", "xy area [cm2]",
+                   "wrong assoc."]
+        rows = [
+            [name, m["pos_rms_m"] * 100, m["pos_max_m"] * 100, m["head_max_deg"], format_percent(m["inside"]),
+             m["area_m2"] * 1e4, int(m["wrong_associations"])]
+            for name, m in res.variants.items()
+        ]
+        print(format_table(headers, rows))
     t = res.timings_s
     print("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()))
     data = res.to_json()

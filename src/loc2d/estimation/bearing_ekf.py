@@ -30,6 +30,7 @@ from loc2d.estimation.set_membership import _visible
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, compose_poses_jacobians
 from loc2d.maps.landmarks import LandmarkMap, line_of_sight
+from loc2d.sets import _kernels as _k
 from loc2d.sets._kernels import jit as _jit
 
 #: χ²(1) quantile at 99.9 %
@@ -247,8 +248,7 @@ def _ekf_kernel(
         mean[0] += c * dx - s * dy
         mean[1] += s * dx + c * dy
         mean[2] += dz[k, 2]
-        cov = ja @ cov @ ja.T + jb @ cq[k] @ jb.T
-        cov = 0.5 * (cov + cov.T)
+        cov = _k.congruence(ja, cov) + _k.congruence(jb, cq[k])
         if (not has_stamps) or t[k] - t_vis >= vis_period:
             for j in range(m):
                 vis[j] = _visible(mean[0], mean[1], lm[j, 0], lm[j, 1], walls)
@@ -292,13 +292,19 @@ def _ekf_kernel(
                     best_ha * best_ha * cl[j, 0, 0] + 2.0 * best_ha * best_hb * cl[j, 0, 1]
                     + best_hb * best_hb * cl[j, 1, 1]
                 )
-                ph = cov @ h
-                sv = float(h @ ph) + r
+                ph = _k.matvec(cov, h)
+                sv = _k.dot(h, ph) + r
                 gain = ph / sv
-                ikh = np.eye(3) - np.outer(gain, h)
-                cov = ikh @ cov @ ikh.T + r * np.outer(gain, gain)
-                cov = 0.5 * (cov + cov.T)
-                mean = mean + gain * best_nu
+                ikh = np.eye(3)
+                for i in range(3):
+                    for q in range(3):
+                        ikh[i, q] -= gain[i] * h[q]
+                cov = _k.congruence(ikh, cov)
+                for i in range(3):
+                    for q in range(3):
+                        cov[i, q] += r * gain[i] * gain[q]
+                for i in range(3):
+                    mean[i] += gain[i] * best_nu
                 assoc[k] = j
                 counts[0] += 1
             elif n_ok == 0:

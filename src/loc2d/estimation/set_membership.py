@@ -6,24 +6,27 @@ For every bearing event k:
 1. **Propagation** (eqs. (8)–(14)): the dead-reckoning set Ω_k^Δ = (ẑ_k^Δ, C_k^Δ) of the increment since
    the previous event is added: ``ẑ^P = ẑ^E + B̂ ẑ^Δ``, ``C^P = Ξ/(1−κ) + Γ/κ`` with
    ``Ξ = J^E C^E J^Eᵀ`` (eq. (12)), ``Γ = B̂ C^Δ B̂ᵀ`` (eq. (10)) and κ minimising a size measure
-   (default the paper's M, eqs. (15)–(17)). The second-order remainder of linearising (9) is bounded
-   and added (a disc in x, y), so the bound stays an outer bound.
+   (trace by default; the paper's M, eqs. (15)–(17), and the volume are options). The second-order
+   remainder of linearising (9) is bounded and added (a disc in x, y), so the bound stays an outer
+   bound.
 2. **Association**: the bearing is paired with the landmark whose strip is consistent with Ω^P,
    faces the right way (not the back-projected ray) and is visible from the set's centre. No
    candidate: inconsistent, skipped and counted; several: ambiguous, skipped and counted. Two
-   bearings of the same scan closer than ``min_separation`` are both skipped (a false bearing next to
-   a true one, or two landmarks in line).
+   bearings of the same scan closer than ``min_separation``, or consecutive ones within
+   ``duplicate_window`` that associate to the same landmark, are both skipped (a false bearing next
+   to a true one, or two landmarks in line).
 3. **Measurement** (eqs. (18)–(23)): eq. (18) linearised at the predicted posture gives the strip
    ``|Dᵀz − r| ≤ e_max`` (eqs. (19)–(20)); the linearisation remainder over Ω^P is bounded and
    added to e_max (``linearization_margin``).
 4. **Fusion** (eqs. (24)–(30)): Sabater–Thomas bound of Ω^P ∩ strip with λ minimising the volume of
    the projection onto the x, y plane (eqs. (27)–(28)), scaled by the logistic of the consistency
    measure (eq. (30)); optionally relinearised around the fused centre (Fig. 3's feedback).
-5. **Re-initialisation**: after ``max_inconsistent`` consecutive inconsistent bearings the tracker is
-   lost (kidnapping); `track` calls the caller's ``reinitialize`` (e.g. H4's interpretation-tree
-   initialisation, §3) and resumes.
+5. **Re-initialisation**: after ``max_inconsistent`` consecutive inconsistent bearings, or when the
+   exponentially weighted rate of inconsistent bearings exceeds ``lost_rate``, the tracker is lost
+   (kidnapping); `track` calls the caller's ``reinitialize`` (e.g. the interpretation-tree
+   initialisation of §3, `loc2d.estimation.association.initialize_pose`) and resumes.
 
-The per-event work is one jitted kernel (`tracker_step` / `track`).
+The per-event work is one jitted kernel (`tracker_step` / `track`): about 5 µs per event.
 """
 
 from __future__ import annotations
@@ -71,7 +74,9 @@ class TrackerConfig:
     Attributes
     ----------
     size : {"trace", "M", "volume"}
-        Size measure minimised by κ in the propagation (§4.1; "M" is eq. (15)).
+        Size measure minimised by κ in the propagation (§4.1; "M" is eq. (15)). Default "trace": on
+        the office runs it gave smaller maximum position errors than the paper's M (1.2–1.9 cm vs
+        1.4–2.8 cm over seeds 0–3, with and without outliers) at similar heading errors.
     criterion : {"volume", "projection"}
         λ minimising the volume (26) or the x, y projection's area (27)–(28).
     weighting : {"none", "logistic"}
@@ -86,6 +91,9 @@ class TrackerConfig:
         Add bounds of the linearisation remainders (propagation and measurement).
     min_separation : float
         Bearings of one scan closer than this [rad] are skipped as ambiguous.
+    duplicate_window : float
+        Two consecutive bearings of one scan within this angle [rad] that associate to the same landmark
+        are both skipped (one is false); 0 disables the check.
     scan_period : float
         Bearings closer in time than half of this count as the same scan [s].
     max_inconsistent : int
@@ -97,7 +105,7 @@ class TrackerConfig:
         Landmarks farther than this from the set's centre are not candidates [m].
     """
 
-    size: SizeName = "M"
+    size: SizeName = "trace"
     criterion: CriterionName = "projection"
     weighting: WeightingName = "logistic"
     steepness: float = 10.0
@@ -106,6 +114,7 @@ class TrackerConfig:
     n_iterations: int = 1
     linearization_margin: bool = True
     min_separation: float = math.radians(1.0)
+    duplicate_window: float = math.radians(10.0)
     scan_period: float = 0.05
     max_inconsistent: int = 8
     lost_rate: float = 0.35
@@ -125,8 +134,10 @@ class TrackerConfig:
             raise InputError("TrackerConfig.max_inconsistent must be ≥ 1")
         if not (0 < self.lost_beta <= 1 and 0 < self.lost_rate <= 1):
             raise InputError("TrackerConfig: lost_beta and lost_rate must lie in (0, 1]")
-        if not (self.min_separation >= 0 and self.scan_period > 0 and self.max_range > 0):
-            raise InputError("TrackerConfig: min_separation ≥ 0, scan_period > 0 and max_range > 0 required")
+        if not (self.min_separation >= 0 and self.duplicate_window >= 0):
+            raise InputError("TrackerConfig: min_separation and duplicate_window must be ≥ 0")
+        if not (self.scan_period > 0 and self.max_range > 0):
+            raise InputError("TrackerConfig: scan_period and max_range must be positive")
 
     def _codes(self) -> tuple[int, int, int]:
         size = {"trace": _k.SIZE_TRACE, "M": _k.SIZE_M, "volume": _k.SIZE_VOLUME}[self.size]
@@ -429,7 +440,7 @@ def _repeat_step(
     """Benchmark helper: ``n`` identical steps from the same state inside jitted code."""
     acc = 0.0
     for _ in range(n):
-        c, p, status, j, cm = _step(
+        _c, p, status, j, cm = _step(
             center, shape, dz, shape_dz, alpha, False, lm_pos, lm_shape, walls, bound_alpha, size, crit,
             weighting, 10.0, 0.5, clip, 1, True, np.inf,
         )
@@ -444,6 +455,7 @@ def _track_kernel(
     start: int,
     alphas: FloatArray,
     skip: BoolArray,
+    next_close: BoolArray,
     dz: FloatArray,
     shape_dz: FloatArray,
     lm_pos: FloatArray,
@@ -468,17 +480,57 @@ def _track_kernel(
     out_lm: IntArray,
     out_cm: FloatArray,
 ) -> int:
-    """Run events from ``start``; returns the index where the tracker got lost, or len(alphas)."""
+    """Run events from ``start``; returns the index where the tracker got lost, or len(alphas).
+
+    ``next_close[k]``: the next bearing belongs to the same scan and lies within the duplicate window;
+    if it associates to the same landmark as bearing k, both are skipped (one of them is false).
+    """
     c = center.copy()
     p = shape.copy()
     n_bad = 0
     rate = 0.0
     n_seen = 0
-    for k in range(start, alphas.shape[0]):
-        c, p, status, j, cm = _step(
-            c, p, dz[k], shape_dz[k], alphas[k], skip[k], lm_pos, lm_shape, walls, bound_alpha,
-            size, crit, weighting, steepness, midpoint, clip, n_iter, margin, max_range,
-        )
+    skip_next = False
+    n_all = alphas.shape[0]
+    for k in range(start, n_all):
+        pc, pp = _propagate(c, p, dz[k], shape_dz[k], size, margin)
+        c, p = pc, pp
+        j = -1
+        cm = 0.0
+        a = alphas[k]
+        if skip_next:
+            status = 2
+            skip_next = False
+        elif skip[k] or not math.isfinite(a):
+            status = 3
+        else:
+            jj, n_cand = _associate(pc, pp, a, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
+            if n_cand == 0:
+                status = 4
+            elif jj < 0:
+                status = 2
+            else:
+                dup = False
+                if next_close[k] and k + 1 < n_all and math.isfinite(alphas[k + 1]):
+                    j2, _ = _associate(pc, pp, alphas[k + 1], lm_pos, lm_shape, walls, bound_alpha, margin,
+                                       max_range)
+                    dup = j2 == jj
+                if dup:
+                    status = 2
+                    skip_next = True
+                else:
+                    nc, npp, case, cm_f, _ = _fuse(
+                        pc, pp, a, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], bound_alpha, margin,
+                        crit, weighting, steepness, midpoint, clip, n_iter,
+                    )
+                    if case == _k.CASE_INCONSISTENT:
+                        status = 4
+                    else:
+                        nc[2] = (nc[2] + math.pi) % (2.0 * math.pi) - math.pi
+                        c, p = nc, npp
+                        status = 1 if case == _k.CASE_NO_REDUCTION else 0
+                        j = jj
+                        cm = cm_f
         out_c[k] = c
         out_p[k] = p
         out_status[k] = status
@@ -494,7 +546,7 @@ def _track_kernel(
         if n_bad >= max_inconsistent or (n_seen >= 2.0 / lost_beta and rate > lost_rate):
             out_status[k] = 5
             return k
-    return int(alphas.shape[0])
+    return int(n_all)
 
 
 # ------------------------------------------------------------------------------------ public API
@@ -526,7 +578,7 @@ def propagate(
     increment: ArrayLike,
     shape_increment: ArrayLike,
     *,
-    size: SizeName = "M",
+    size: SizeName = "trace",
     linearization_margin: bool = True,
 ) -> Ellipsoid:
     """Prediction set Ω_k^P (eqs. (9)–(14)) from Ω_{k−1}^E and the dead-reckoning set Ω_k^Δ.
@@ -764,6 +816,7 @@ def track(
         raise InputError("dead-reckoning increments and shapes must be finite")
     if not (math.isfinite(bound_alpha) and bound_alpha >= 0):
         raise InputError(f"bound_alpha must be finite and ≥ 0, got {bound_alpha}")
+    next_close = np.zeros(k_all, dtype=bool)
     if stamps is None:
         skip = np.zeros(k_all, dtype=bool)
     else:
@@ -774,6 +827,9 @@ def track(
             close_bearing_mask(alphas, t, min_separation=cfg.min_separation, scan_period=cfg.scan_period),
             dtype=bool,
         )
+        if k_all > 1 and cfg.duplicate_window > 0:
+            gap = np.abs((np.diff(alphas) + np.pi) % (2 * np.pi) - np.pi)
+            next_close[:-1] = (gap < cfg.duplicate_window) & (np.diff(t) < 0.5 * cfg.scan_period)
     skip = skip | ~np.isfinite(alphas)
     size, crit, weight = cfg._codes()
     out_c = np.zeros((k_all, 3))
@@ -786,7 +842,8 @@ def track(
     c, p = c0, p0
     while start < k_all:
         stop = _track_kernel(
-            c, p, start, alphas, skip, dz, cd, km.positions, km.shape_bounds, km.walls, float(bound_alpha),
+            c, p, start, alphas, skip, next_close, dz, cd, km.positions, km.shape_bounds, km.walls,
+            float(bound_alpha),
             size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
             cfg.linearization_margin, cfg.max_range, cfg.max_inconsistent, cfg.lost_rate, cfg.lost_beta,
             out_c, out_p, out_s, out_l, out_cm,

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -83,6 +83,8 @@ class HanebeckConfig:
         How far along the course (as a fraction of a cycle) it is carried.
     prior_radius, prior_heading_deg : float
         Half-widths of the coarse initial prior around a perturbed start pose.
+    variants : bool
+        Also run the tracker variants of `tracker_variants` on the same data (no kidnapping only).
     tracker : TrackerConfig
     dead_reckoning : DeadReckoningModel
     """
@@ -99,6 +101,7 @@ class HanebeckConfig:
     kidnap_shift: float = 0.5
     prior_radius: float = 0.5
     prior_heading_deg: float = 10.0
+    variants: bool = False
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     dead_reckoning: DeadReckoningModel = field(default_factory=DeadReckoningModel)
 
@@ -227,7 +230,8 @@ def score(
     if shapes is not None:
         p = shapes * inside_scale
         m2 = np.einsum("ki,ki->k", err, np.linalg.solve(p, err[..., None])[..., 0])
-        det_xy = p[:, 0, 0] * p[:, 1, 1] - p[:, 0, 1] ** 2
+        with np.errstate(over="ignore", invalid="ignore"):  # the dead-reckoning-only set grows without bound
+            det_xy = p[:, 0, 0] * p[:, 1, 1] - p[:, 0, 1] ** 2
         out["inside"] = float(np.mean(m2 <= 1.0 + 1e-9))
         out["area_m2"] = float(np.mean(np.pi * np.sqrt(np.maximum(det_xy, 0.0))))
         out["head_width_deg"] = float(np.degrees(np.mean(2.0 * np.sqrt(p[:, 2, 2]))))
@@ -255,6 +259,7 @@ class HanebeckResult:
     reinit_times_s: list[float]
     timings_s: dict[str, float]
     scored: FloatArray  # bool mask (K,) of events that enter the metrics
+    variants: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def table_rows(self) -> list[list[Any]]:
         """Rows of the CLI table (one per estimator)."""
@@ -268,7 +273,7 @@ class HanebeckResult:
                 name,
                 m["pos_rms_m"] * 100, m["pos_max_m"] * 100,
                 m["head_rms_deg"], m["head_max_deg"],
-                m["inside"] * 100, m["area_m2"] * 1e4, m["head_width_deg"],
+                format_percent(m["inside"]), m["area_m2"] * 1e4, m["head_width_deg"],
                 nodes, t_init,
             ])
         return rows
@@ -294,8 +299,18 @@ class HanebeckResult:
             "reinit_nodes": self.reinit_nodes,
             "reinit_times_s": self.reinit_times_s,
             "timings_s": self.timings_s,
+            "tracker_variants": self.variants,
             "goals": goals(self),
         }
+
+
+def format_percent(fraction: float) -> str:
+    """A fraction as a percentage that never rounds 99.998 up to 100."""
+    if not math.isfinite(fraction):
+        return "-"
+    if fraction >= 1.0:
+        return "100"
+    return f"{math.floor(fraction * 1e5) / 1e3:.3f}"
 
 
 def goals(result: HanebeckResult) -> dict[str, Any]:
@@ -446,6 +461,19 @@ def run_hanebeck(config: HanebeckConfig | None = None, *, progress: bool = False
                                   bound_pos=0.02, bound_head=math.radians(0.5))
         t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
         scored &= ~((run.stamps >= cfg.kidnap_time) & (run.stamps < t_back))
+    variants: dict[str, dict[str, float]] = {}
+    if cfg.variants and cfg.kidnap_time is None:
+        for name, vcfg in tracker_variants(tcfg).items():
+            t0 = time.perf_counter()
+            v = track(
+                init_set, run.bearings, dz, cd, run.nominal_map, bound_alpha, stamps=run.stamps, config=vcfg
+            )
+            m = score(v.centers, truth, v.shapes)
+            m["time_s"] = time.perf_counter() - t0
+            m["wrong_associations"] = float(
+                np.count_nonzero((v.landmarks >= 0) & (v.landmarks != run.landmark_ids))
+            )
+            variants[name] = m
     metrics = {
         "dead_reckoning": score(dr_only.centers[scored], truth[scored], dr_only.shapes[scored]),
         "set_membership": score(sm.centers[scored], truth[scored], sm.shapes[scored]),
@@ -463,8 +491,21 @@ def run_hanebeck(config: HanebeckConfig | None = None, *, progress: bool = False
     )
     return HanebeckResult(
         cfg, run, init_ok, init_reason, init_nodes, init_time, init_set, dr_only, sm, ekf, metrics, counts,
-        recovery, reinit_nodes, reinit_times, timings, scored,
+        recovery, reinit_nodes, reinit_times, timings, scored, variants,
     )
+
+
+def tracker_variants(base: TrackerConfig) -> dict[str, TrackerConfig]:
+    """Ablations of the tracker run on the same data (the Fig. 2 question and the κ/λ choices)."""
+    return {
+        "default (logistic weighting, xy-projection λ, κ by trace)": base,
+        "κ by the paper's M, eqs. (15)-(17)": replace(base, size="M"),
+        "κ by volume": replace(base, size="volume"),
+        "common scheme: no consistency weighting (Fig. 2 top)": replace(base, weighting="none"),
+        "minimum-volume λ, eq. (26)": replace(base, criterion="volume"),
+        "no strip clipping": replace(base, clip=False),
+        "relinearised twice (Fig. 3 feedback)": replace(base, n_iterations=2),
+    }
 
 
 TABLE_HEADERS = (

@@ -109,6 +109,10 @@ def plot_errors(
             eb = np.asarray(ekf_bound)[:, i] * scale[i]
             ax.plot(tt, eb, color="C2", lw=0.5, ls=":", label="EKF 3σ")
             ax.plot(tt, -eb, color="C2", lw=0.5, ls=":")
+        # keep the tracker's band readable when another curve diverges (e.g. the EKF after a kidnapping)
+        lim = 1.5 * max(float(np.percentile(np.abs(e[:, i]), 99.0)), float(np.percentile(b[:, i], 99.0)))
+        if lim > 0 and np.isfinite(lim):
+            ax.set_ylim(-lim * scale[i], lim * scale[i])
         ax.set_ylabel(labels[i])
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)

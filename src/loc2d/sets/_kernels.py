@@ -107,66 +107,87 @@ def _cubic_root(c3: float, c2: float, c1: float, c0: float, lo: float, hi: float
 
 
 @jit
-def _gen_eigvals(xi: FloatArray, gamma: FloatArray) -> FloatArray:
-    """Eigenvalues μ of Ξ⁻¹Γ (Ξ positive definite) via the Cholesky factor of Ξ."""
-    chol = np.linalg.cholesky(xi)
-    n = xi.shape[0]
-    inv = np.linalg.solve(chol, np.eye(n))
-    m = inv @ gamma @ inv.T
-    m = 0.5 * (m + m.T)
-    return np.linalg.eigvalsh(m)  # type: ignore[return-value]
+def solve_small(a: FloatArray, b: FloatArray) -> tuple[FloatArray, bool]:
+    """X with A X = B for a small square A (n, n) and B (n, m): Gaussian elimination, partial pivoting.
+
+    Returns (X, ok); ok is False when A is numerically singular.
+    """
+    n = a.shape[0]
+    m = b.shape[1]
+    w = a.copy()
+    x = b.copy()
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(w[i, j]))
+    if not scale > 0.0:
+        return x, False
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(w[r, col]) > abs(w[piv, col]):
+                piv = r
+        if abs(w[piv, col]) <= 1e-14 * scale:
+            return x, False
+        if piv != col:
+            for j in range(n):
+                t = w[col, j]
+                w[col, j] = w[piv, j]
+                w[piv, j] = t
+            for j in range(m):
+                t = x[col, j]
+                x[col, j] = x[piv, j]
+                x[piv, j] = t
+        for r in range(col + 1, n):
+            f = w[r, col] / w[col, col]
+            if f != 0.0:
+                for j in range(col, n):
+                    w[r, j] -= f * w[col, j]
+                for j in range(m):
+                    x[r, j] -= f * x[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(m):
+            t = x[col, j]
+            for k in range(col + 1, n):
+                t -= w[col, k] * x[k, j]
+            x[col, j] = t / w[col, col]
+    return x, True
 
 
 @jit
-def _is_pd(a: FloatArray) -> bool:
-    n = a.shape[0]
-    # Sylvester-free check: attempt a Cholesky by hand (numba raises on failure otherwise)
-    low = np.zeros((n, n))
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= low[j, k] * low[j, k]
-        if not s > 1e-300:
-            return False
-        low[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            t = a[i, j]
-            for k in range(j):
-                t -= low[i, k] * low[j, k]
-            low[i, j] = t / low[j, j]
-    return True
+def _dlogdet(xi: FloatArray, gamma: FloatArray, k: float) -> tuple[float, bool]:
+    """d/dκ log det(Ξ/(1−κ) + Γ/κ) = tr(C⁻¹ (Ξ/(1−κ)² − Γ/κ²))."""
+    n = xi.shape[0]
+    c = xi / (1.0 - k) + gamma / k
+    dc = xi / (1.0 - k) ** 2 - gamma / (k * k)
+    sol, ok = solve_small(c, dc)
+    t = 0.0
+    for i in range(n):
+        t += sol[i, i]
+    return t, ok
 
 
 @jit
 def kappa_volume(xi: FloatArray, gamma: FloatArray) -> float:
     """κ minimising det(Ξ/(1−κ) + Γ/κ), found numerically.
 
-    With μᵢ the eigenvalues of Ξ⁻¹Γ, d log det/dκ has the sign of Σ (κ² − μᵢ(1−κ)²)/(κ + μᵢ(1−κ)),
-    which rises from −n at κ = 0 to n at κ = 1; its root is found by bisection.
+    d log det/dκ = tr(C⁻¹ dC/dκ) rises from −n at κ → 0 to +n at κ → 1 (in terms of the eigenvalues
+    μᵢ of Ξ⁻¹Γ it has the sign of Σ (κ² − μᵢ(1−κ)²)/(κ + μᵢ(1−κ))); its root is found by bisection.
+    Falls back to the trace κ when C is singular.
     """
-    swap = False
-    if _is_pd(xi):
-        mu = _gen_eigvals(xi, gamma)
-    elif _is_pd(gamma):
-        mu = _gen_eigvals(gamma, xi)
-        swap = True
-    else:
-        return kappa_trace(xi, gamma)
     lo, hi = 0.0, 1.0
-    for _ in range(200):
+    for _ in range(60):
         k = 0.5 * (lo + hi)
-        g = 0.0
-        for m in mu:
-            m = max(m, 0.0)
-            g += (k * k - m * (1.0 - k) ** 2) / (k + m * (1.0 - k))
+        g, ok = _dlogdet(xi, gamma, k)
+        if not ok:
+            return kappa_trace(xi, gamma)
         if g < 0.0:
             lo = k
         else:
             hi = k
         if hi - lo < 1e-15:
             break
-    k = 0.5 * (lo + hi)
-    return 1.0 - k if swap else k
+    return 0.5 * (lo + hi)
 
 
 @jit
@@ -326,7 +347,12 @@ def strip_fusion(
                 v[i] = scale * pa[axes[i]]
                 for j in range(m):
                     sub[i, j] = shape[axes[i], axes[j]]
-            h = dot(v, np.linalg.solve(sub, v))  # type: ignore[arg-type]
+            sol, ok = solve_small(sub, v.reshape((m, 1)))
+            h = 0.0
+            for i in range(m):
+                h += v[i] * sol[i, 0]
+            if not ok:
+                h = g
         lam_opt = lambda_projection(g, h, eps, m, n)
     if lam_fixed >= 0.0:
         lam = lam_fixed
