@@ -6,10 +6,17 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 DATASETS = Path(os.environ.get("LOC2D_DATASETS", PROJECT_ROOT.parent / "shared" / "datasets"))
 TEST_DATA = Path(__file__).resolve().parent / "data"
+
+# No per-example deadline (the first example of a test may JIT-compile numba kernels); under CI the
+# examples are derandomized so a run is repeatable.
+settings.register_profile("dev", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("ci", parent=settings.get_profile("dev"), derandomize=True)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
 @pytest.fixture(scope="session")
