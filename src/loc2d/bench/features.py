@@ -161,6 +161,8 @@ def _scan_rows(quick: bool) -> list[BenchRow]:
                 f"lms200_office_scan_extract_lines{suffix}",
                 t * 1e3,
                 "ms",
+                goal="<= 0.1 ms",
+                met=t * 1e3 <= 0.1,
                 note=(
                     f"361 beams, segmentation + cLSQ fits + {label} covariances; "
                     f"{min(n_lines)}-{max(n_lines)} lines per scan over {len(scans)} poses"
