@@ -13,15 +13,7 @@ from scipy import stats
 
 from loc2d._typing import FloatArray
 from loc2d.estimation.metrics import pose_errors
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from loc2d.plot._mpl import pyplot as _pyplot
 
 
 def ellipse_points(center: FloatArray, cov: FloatArray, n_sigma: float = 3.0, n: int = 60) -> FloatArray:

@@ -8,26 +8,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray
-from loc2d.errors import Loc2dError
 from loc2d.maps.landmarks import LandmarkMap
+from loc2d.plot._mpl import pyplot as _pyplot
 from loc2d.sets.ellipsoid import Ellipsoid
 from loc2d.sets.strips import intersect_strip
-
-
-def _pyplot() -> Any:
-    try:
-        import matplotlib
-    except ImportError:  # pragma: no cover
-        raise Loc2dError("figures need matplotlib: pip install 'loc2d[plot]'") from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _ellipse_xy(center: ArrayLike, shape: ArrayLike, n: int = 100) -> FloatArray:
@@ -100,8 +88,9 @@ def plot_errors(
     labels = ("x error [cm]", "y error [cm]", "heading error [deg]")
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
     for i, ax in enumerate(axes):
-        ax.fill_between(tt, -b[:, i] * scale[i], b[:, i] * scale[i], color="C0", alpha=0.2,
-                        label="set half-width")
+        ax.fill_between(
+            tt, -b[:, i] * scale[i], b[:, i] * scale[i], color="C0", alpha=0.2, label="set half-width"
+        )
         ax.plot(tt, e[:, i] * scale[i], color="C0", lw=0.6, label="set-membership")
         if ekf_error is not None:
             ax.plot(tt, np.asarray(ekf_error)[:, i] * scale[i], color="C2", lw=0.5, alpha=0.8, label="EKF")

@@ -12,19 +12,8 @@ from typing import Any
 import numpy as np
 
 from loc2d._typing import ArrayLike
-from loc2d.errors import Loc2dError
 from loc2d.maps.linemap import LineMap
-
-
-def _pyplot() -> Any:
-    try:
-        import matplotlib
-    except ImportError:  # pragma: no cover
-        raise Loc2dError("figures need matplotlib: pip install 'loc2d[plot]'") from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from loc2d.plot._mpl import pyplot as _pyplot
 
 
 def _segments(ax: Any, line_map: LineMap, color: str = "C3", lw: float = 1.2) -> None:

@@ -13,17 +13,7 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
 from loc2d.geometry.poses import transform_points
-
-
-def _pyplot() -> Any:
-    try:
-        import matplotlib
-    except ImportError:  # pragma: no cover - depends on the installation
-        raise InputError("plotting needs matplotlib: pip install 'loc2d[plot]'") from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from loc2d.plot._mpl import pyplot as _pyplot
 
 
 def band_polygon(

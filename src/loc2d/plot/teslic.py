@@ -8,6 +8,7 @@ import numpy as np
 
 from loc2d._typing import ArrayLike
 from loc2d.errors import InputError
+from loc2d.plot._mpl import pyplot
 
 
 def plot_fig2(
@@ -26,10 +27,7 @@ def plot_fig2(
     n, c_r1, c_r2 : array_like, shape (m,)
     mark_n : a point count to mark on both curves (None: no mark).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n_ = np.asarray(n, dtype=np.float64)
     r1 = np.asarray(c_r1, dtype=np.float64)
