@@ -291,7 +291,7 @@ def test_extract_equals_extract_lines_without_trimming() -> None:
     scanner = LaserScanner.lms200()
     seg_cfg = SegmentationConfig(max_range=scanner.max_range)
     model = LineEkfModel.for_scanner(
-        OFFICE, scanner, config=LineEkfConfig(trim_points=0, min_points=5, segmentation=seg_cfg)
+        OFFICE, scanner, config=LineEkfConfig.paper(trim_points=0, min_points=5, segmentation=seg_cfg)
     )
     scan = simulate(scanner, OFFICE, [8.0, 1.25, 0.05], rng=2)
     mine = extract(model, scan.ranges, scan.angles)
@@ -395,7 +395,9 @@ def test_polar_refinement_removes_the_lsq_bias_and_is_calibrated() -> None:
     noisy = clean + rng.normal(0.0, 0.03, (1500, clean.shape[0]))
     stats_ = {}
     for refine in ("none", "polar"):
-        model = LineEkfModel.create(wall, sigma_d=0.03, config=LineEkfConfig(refine=refine, trim_points=0))
+        model = LineEkfModel.create(
+            wall, sigma_d=0.03, config=LineEkfConfig.paper(refine=refine, trim_points=0)
+        )
         err, var = [], []
         for ranges in noisy:
             lines = extract(model, ranges, scanner.angles)
@@ -412,3 +414,114 @@ def test_polar_refinement_removes_the_lsq_bias_and_is_calibrated() -> None:
     assert bias_none[0] < -0.1
     assert np.all(np.abs(bias_polar) < 0.08)
     np.testing.assert_allclose(spread_polar, 1.0, atol=0.06)
+
+
+# ------------------------------------------------------------------ issue 3: repeatable line errors
+def _batched_wall(r0: float, psi0: float, theta: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, ...]:
+    """``n`` noisy scans (σd = 3 cm) of the line (r0, ψ0) along beams ``theta``, as ragged ranges."""
+    rng = np.random.default_rng(seed)
+    d = r0 / np.cos(theta - psi0) + 0.03 * rng.standard_normal((n, theta.size))
+    x = np.ascontiguousarray((d * np.cos(theta)).ravel())
+    y = np.ascontiguousarray((d * np.sin(theta)).ravel())
+    starts = np.arange(n, dtype=np.int64) * theta.size
+    return x, y, starts, starts + theta.size
+
+
+def _polar_fits(x, y, starts, stops, debias: bool):  # type: ignore[no-untyped-def]
+    from loc2d.estimation.line_ekf import _debias_polar, _refine_polar
+    from loc2d.features.linefit import fit_ranges
+
+    r, psi, cov, st = fit_ranges(x, y, starts, stops, "clsq", 0.03, 0.0)
+    _refine_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
+    if debias:
+        _debias_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
+    assert np.all(st == 0)
+    return r, psi, cov
+
+
+def test_debias_removes_the_second_order_bias_of_a_wall_at_normal_incidence() -> None:
+    """35 beams on a wall 2 m ahead: the ML fit is biased by ≈ −r σψ²/2 ≈ −0.15 σ_r; debiased ≈ 0.
+
+    6000 scans: the standard error of a normalised mean is 0.013.
+    """
+    theta = np.deg2rad(np.arange(-8.5, 8.51, 0.5))
+    x, y, a, b = _batched_wall(2.0, 0.0, theta, 6000, seed=1)
+    for debias, lo, hi in ((False, -0.2, -0.1), (True, -0.05, 0.05)):
+        r, psi, cov = _polar_fits(x, y, a, b, debias)
+        z = (r - 2.0) / np.sqrt(cov[:, 0, 0])
+        assert lo < float(np.mean(z)) < hi
+        assert abs(float(np.mean(psi / np.sqrt(cov[:, 1, 1])))) < 0.05
+
+
+def test_move_cov_to_prediction_identity_and_monte_carlo() -> None:
+    """A 0.5 m segment 2 m away, far from its foot point (a niche side): with the covariance at
+    the fitted line the best-determined innovation component is biased by ≈ +0.3 σ; moved to the
+    true line (`move_cov_to_prediction`) it is unbiased."""
+    from loc2d.estimation.line_ekf import move_cov_to_prediction
+
+    c = np.array([[4e-4, -2e-4], [-2e-4, 2e-4]])
+    ends = np.array([[2.0, 1.25], [2.0, 1.75]])
+    np.testing.assert_allclose(move_cov_to_prediction(c, ends, 0.1, 0.1), c)
+    moved = move_cov_to_prediction(c, ends, 0.0, 0.05)
+    assert np.all(np.linalg.eigvalsh(moved) > 0)
+    assert np.linalg.det(moved) == pytest.approx(np.linalg.det(c))  # a shear: same volume
+    theta = np.arctan(np.linspace(1.25, 1.75, 18) / 2.0)  # 18 beams on x = 2, y ∈ [1.25, 1.75]
+    x, y, a, b = _batched_wall(2.0, 0.0, theta, 6000, seed=2)
+    r, psi, cov = _polar_fits(x, y, a, b, debias=True)
+    ends_all = np.stack([np.stack([x[a], y[a]], -1), np.stack([x[b - 1], y[b - 1]], -1)], axis=1)
+    means = {}
+    for at_truth in (False, True):
+        zs = []
+        for k in range(r.shape[0]):
+            ck = move_cov_to_prediction(cov[k], ends_all[k], psi[k], 0.0) if at_truth else cov[k]
+            g = ck[0, 1] / ck[1, 1]
+            zs.append(((r[k] - 2.0) - g * psi[k]) / np.sqrt(ck[0, 0] - g * ck[0, 1]))
+        means[at_truth] = float(np.mean(zs))
+    assert means[False] > 0.2
+    assert abs(means[True]) < 0.08
+
+
+def test_corner_guard_drops_the_ambiguous_points_of_a_corner() -> None:
+    """Two walls meeting at a corner 2 m ahead: no kept point lies where the two walls' ranges
+    differ by less than 3 σd, and without the guard such points are kept."""
+    from loc2d.estimation.line_ekf import extract
+    from loc2d.sensors.lrf import LaserScanner, cast_ranges
+
+    scanner = LaserScanner.create(
+        fov_deg=120.0, resolution_deg=0.5, max_range=8.0, start_angle_deg=-60.0, sigma_d=0.03
+    )
+    corner = LineMap.from_segments([[[2.0, -3.0], [2.0, 0.5]], [[2.0, 0.5], [-1.0, 2.5]]])
+    clean = cast_ranges(scanner, corner, [0.0, 0.0, 0.0])
+    rng = np.random.default_rng(3)
+    ang = scanner.angles
+
+    def gap(th: np.ndarray) -> np.ndarray:  # |range to wall A − range to wall B| along beams th
+        da = 2.0 / np.cos(th)
+        n = np.array([2.0, 3.0]) / np.hypot(2.0, 3.0)  # wall B: normal n, offset n·(2, 0.5)
+        db = (n @ [2.0, 0.5]) / (n[0] * np.cos(th) + n[1] * np.sin(th))
+        return np.asarray(np.abs(da - db))
+
+    kept_close = {}
+    for guard in (None, 3.0):
+        model = LineEkfModel.create(
+            corner, sigma_d=0.03, config=LineEkfConfig(corner_guard=guard, trim_points=0, min_points=5)
+        )
+        n_close = 0
+        for _ in range(30):
+            ranges = clean + rng.normal(0.0, 0.03, clean.shape)
+            lines = extract(model, ranges, ang)
+            assert len(lines) == 2
+            th_ends = np.arctan2(lines.endpoints[..., 1], lines.endpoints[..., 0])  # (2, 2)
+            n_close += int(np.sum(gap(th_ends) < 2.0 * 0.03))
+        kept_close[guard] = n_close
+    assert kept_close[None] > 20
+    assert kept_close[3.0] == 0
+
+
+def test_paper_config_and_defaults() -> None:
+    d, p = LineEkfConfig(), LineEkfConfig.paper(method="olsq")
+    assert (d.refine, d.corner_guard, d.debias, d.cov_at_prediction) == ("polar", 3.0, True, True)
+    assert (p.refine, p.corner_guard, p.debias, p.cov_at_prediction) == ("none", None, False, False)
+    assert p.method == "olsq"
+    with pytest.raises(InputError):
+        LineEkfConfig(corner_guard=-1.0)

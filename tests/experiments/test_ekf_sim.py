@@ -35,7 +35,7 @@ def test_ekf_beats_dead_reckoning_and_meets_accuracy(result) -> None:  # type: i
     # the filter is not fed the truth: its start differs from the true start
     assert np.linalg.norm(result.ekf.means[0, :2] - result.truth[0, :2]) > 1e-4
     s = result.summary()
-    assert s["n_scans_processed"] == 501  # every third scan of 20 s at 75 Hz, plus the first
+    assert s["n_scans_processed"] == 1501  # every scan of 20 s at 75 Hz, plus the first
     assert s["ekf"]["position_rms_m"] == pytest.approx(ekf.position_rms)
     text = format_result(result)
     assert "dead_reckoning" in text
@@ -111,10 +111,24 @@ def test_filter_consistency_over_seeds() -> None:
         nees.append(r.ekf.consistency.nees_mean)
         inside.append(r.ekf.consistency.inside_3sigma)
         assert r.ekf.ate.position_rms < 0.02
-    # 3 runs × ~25 effective samples each: the 95 % band of the mean is about [2.3, 3.8]; the
-    # wider [2.0, 4.5] leaves room for the residual correlated fit bias (see the module notes)
-    assert 2.0 < float(np.mean(nees)) < 4.5
-    assert float(np.mean(inside)) > 0.9
+    # every scan at 75 Hz, R unscaled (issue 3). 3 runs × ~25 effective samples each: the 95 % band
+    # of the mean is about [2.3, 3.8]; measured 2.35, 2.67, 4.30 (mean 3.1)
+    assert 2.0 < float(np.mean(nees)) < 4.0
+    assert float(np.mean(inside)) > 0.95
+
+
+def test_paper_pipeline_at_the_full_rate_is_over_confident() -> None:
+    """The regression of issue 3: the paper's fits and covariances, every scan, R unscaled → NEES ≫ 3
+    (over 40 s, seed 11: ≈ 8); the default pipeline on the same run is inside [2, 4]."""
+    paper = EkfSimConfig(
+        seconds=40.0, seed=11, refine="none", corner_guard=None, debias=False,
+        cov_at_prediction=False, min_points=10,
+    )  # fmt: skip
+    bad = run_ekf_simulation(paper)
+    good = run_ekf_simulation(EkfSimConfig(seconds=40.0, seed=11))
+    assert bad.ekf.consistency.nees_mean > 5.0
+    assert 2.0 < good.ekf.consistency.nees_mean < 4.0
+    assert good.ekf.ate.position_rms < 0.02
 
 
 def test_run_demo_helper(tmp_path: Path) -> None:

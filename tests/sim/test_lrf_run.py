@@ -74,3 +74,29 @@ def test_clutter_is_seen_by_the_scanner() -> None:
     assert np.nanmin(cluttered.ranges[0]) < 1.0 < np.nanmin(clean.ranges[0][np.isfinite(clean.ranges[0])])
     with pytest.raises(InputError):
         _run(scan_every=0)
+
+
+def test_odometry_covariance_matches_the_simulated_wheel_noise() -> None:
+    """Issue 3: dead reckoning alone over 1 s windows (75 ticks) from the true pose is consistent —
+    the filter's Q is the simulated wheel noise. 4 seeds × 30 windows = 120 NEES values of χ²₃:
+    the standard error of their mean is 0.22."""
+    from loc2d.geometry.angles import wrap_angle
+    from loc2d.sensors.odometry import WheelTick, predict_wheels_fused
+
+    tr = waypoint_trajectory(office_waypoints(), speed=0.5, duration=60.0, dt=1 / 75)
+    drive = DiffDrive.create()
+    vals, per_axis = [], []
+    for seed in range(4):
+        run = simulate_lrf_run(OFFICE, tr, LaserScanner.lms200(), drive, scan_every=100000, rng=seed)
+        for k0 in range(0, run.n_ticks - 75, 150):
+            x = run.true_poses[k0].copy()
+            p = np.zeros((3, 3))
+            for k in range(k0, k0 + 75):
+                x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k], float(run.dt[k])), drive)
+            e = x - run.true_poses[k0 + 75]
+            e[2] = float(wrap_angle(e[2]))
+            vals.append(float(e @ np.linalg.solve(p, e)))
+            per_axis.append(e**2 / np.diag(p))
+    assert len(vals) == 120
+    assert np.mean(vals) == pytest.approx(3.0, abs=0.7)
+    np.testing.assert_allclose(np.mean(per_axis, axis=0), 1.0, atol=0.35)

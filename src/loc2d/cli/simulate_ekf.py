@@ -32,16 +32,16 @@ def register_simulate(sub: Any) -> None:
     p.add_argument(
         "--process-every",
         type=int,
-        default=3,
+        default=1,
         metavar="N",
-        help="correct with every N-th scan of the 75 Hz mirror (default 3 = 25 Hz; 1 = every scan)",
+        help="correct with every N-th scan of the 75 Hz mirror (default 1 = every scan)",
     )
     p.add_argument(
         "--line-cov-scale",
         type=float,
-        default=2.0,
+        default=1.0,
         metavar="F",
-        help="factor on the line covariances (default 2: scan-to-scan correlated fit errors)",
+        help="factor on the line covariances (default 1: the fits' own covariances)",
     )
     p.add_argument(
         "--clutter", type=int, default=0, metavar="K", help="K boxes not in the map along the course"

@@ -14,12 +14,29 @@ in the world at the predicted pose, is projected on the map segment, and (b) has
 Mahalanobis distance ``νᵀ S⁻¹ ν`` among those, provided it is below the χ²₂ gate. Each extracted
 line gets at most one map line; unmatched lines are reported (``matches = -1``), not used.
 
-Extraction (`extract`): the §2.2 segmentation and the ragged cLSQ/oLSQ fitter, then
-``trim_points`` points are dropped at each end of a segment (corner points of the neighbouring wall
-bias a fit) and segments under ``min_points`` are not used. ``line_cov_scale`` (default 1) scales
-every R_i: the paper's LSQ fits carry a small bias for walls seen at varying incidence that repeats
-from scan to scan; a simulation that corrects at a high rate needs it > 1 to stay consistent
-(`loc2d.experiments.ekf_sim`).
+Extraction (`extract`): the §2.2 segmentation and the ragged cLSQ/oLSQ fitter, a corner guard
+(``corner_guard``) where two segments of one chain of points meet, ``trim_points`` points dropped at
+the other ends, segments under ``min_points`` not used; then (defaults, beyond the paper) each line
+is refined by maximum likelihood on the range model (``refine="polar"``) and its second-order bias
+removed (``debias``); in the correction each line's covariance is moved to the predicted line's
+foot point (``cov_at_prediction``). ``line_cov_scale`` (default 1) scales every R_i.
+
+Why (measured on the simulated office run at 75 Hz, against the true pose; issue 3): the EKF
+averages hundreds of scans, so line errors that repeat from scan to scan must be far below 0.1 σ.
+Four such errors were found, each removed at its source:
+
+1. The paper's LSQ fits are biased when the range noise lies along the beam and not across the
+   line (errors in variables): about −0.2 σ_r (up to −0.4 at 45°–70° incidence) → ``refine``.
+2. Any fit of a short or distant segment carries the second-order bias ``≈ −r σψ²/2`` of the
+   (r, ψ) form (−0.15 σ_r for 35 points at 2 m, normal incidence) → ``debias`` (Box 1971).
+3. The covariance of a fit is evaluated at the fitted line: its r–ψ coupling (the along-line
+   distance of the points from the foot point) moves with the fit's own angle error, so R
+   depends on the error it describes; for the 0.5 m niche sides the best-determined component of
+   the innovation was biased by +0.4 σ (the dominant cause of the along-track lag, −1 mm at
+   0.5 m/s) → ``cov_at_prediction`` (`move_cov_to_prediction`).
+4. Points next to a corner whose ranges to the two walls differ by less than the range noise are
+   assigned by their own noise (a selection bias of ~0.2 σ_r on the niche sides) → ``corner_guard``
+   selects them by beam angle instead.
 
 Two implementations of the correction exist and are tested equal: `correct` (one compiled kernel:
 transform, match, gate and Joseph update) and `correct_reference` (numpy + `ekf.update`).
@@ -139,10 +156,20 @@ class LineEkfConfig:
         covariances as they are); > 1 accounts for fit errors the covariance does not model and
         that repeat from scan to scan (see the module notes).
     refine : {"none", "polar"}
-        ``"polar"``: refine each cLSQ/oLSQ line by Gauss-Newton on the range model
+        ``"polar"`` (default): refine each cLSQ/oLSQ line by Gauss-Newton on the range model
         ``d_i = r / cos(θ_i − ψ)`` (maximum likelihood for the range/bearing noise of eq. (26)),
         with the covariance ``(Jᵀ W J)⁻¹``. Removes the LSQ fits' bias for walls seen at varying
-        incidence (beyond the paper; ``"none"`` keeps the paper's fits).
+        incidence (beyond the paper; ``"none"`` keeps the paper's fits). cLSQ and oLSQ then only
+        give the refinement its starting point.
+    corner_guard : float or None
+        Where two consecutive segments of one chain of points meet at a corner, drop the points
+        whose ranges to the two fitted lines differ by less than ``corner_guard`` range standard
+        deviations (default 3; None: the paper's segmentation with ``trim_points`` at every end).
+    debias : bool
+        Subtract the polar fit's second-order bias (Box 1971; only with ``refine="polar"``).
+    cov_at_prediction : bool
+        Move each line's covariance to the foot point of its predicted map line before the gate
+        and the update (`move_cov_to_prediction`).
     """
 
     method: Method = "clsq"
@@ -154,9 +181,16 @@ class LineEkfConfig:
     trim_points: int = 2
     min_points: int = 10
     line_cov_scale: float = 1.0
-    refine: Literal["none", "polar"] = "none"
+    refine: Literal["none", "polar"] = "polar"
+    corner_guard: float | None = 3.0
+    debias: bool = True
+    cov_at_prediction: bool = True
 
     def __post_init__(self) -> None:
+        if self.corner_guard is not None and not (
+            math.isfinite(self.corner_guard) and self.corner_guard >= 0
+        ):
+            raise InputError(f"corner_guard must be None or ≥ 0, got {self.corner_guard}")
         if self.refine not in ("none", "polar"):
             raise InputError(f"refine must be 'none' or 'polar', got {self.refine!r}")
         if not (math.isfinite(self.line_cov_scale) and self.line_cov_scale > 0):
@@ -169,6 +203,15 @@ class LineEkfConfig:
             raise InputError(f"overlap_min must be in [0, 1], got {self.overlap_min}")
         if not 0.0 < self.gate_prob < 1.0:
             raise InputError(f"gate_prob must be in (0, 1), got {self.gate_prob}")
+
+    @classmethod
+    def paper(cls, **kwargs: Any) -> LineEkfConfig:
+        """The paper's pipeline: LSQ fits as they are, fixed end trimming, covariances as fitted."""
+        base: dict[str, Any] = {
+            "refine": "none", "corner_guard": None, "debias": False, "cov_at_prediction": False,
+        }  # fmt: skip
+        base.update(kwargs)
+        return cls(**base)
 
     @property
     def gate_d2(self) -> float:
@@ -301,6 +344,31 @@ def overlap_rate(extracted: ArrayLike, map_segments: ArrayLike) -> FloatArray:
     return np.asarray(np.where(le > 0, np.maximum(hi - lo, 0.0) / np.where(le > 0, le, 1.0), 0.0))
 
 
+def move_cov_to_prediction(
+    cov: ArrayLike, endpoints: ArrayLike, psi_measured: float, psi_predicted: float
+) -> FloatArray:
+    """A line's (r, ψ) covariance (2, 2) re-expressed at the predicted line's foot point.
+
+    The fit's covariance is evaluated at the *fitted* line: its r–ψ coupling is the along-line
+    distance ``s`` of the points from the foot of the perpendicular, which moves with the fit's own
+    angle error (``δs ≈ r δψ``). Used as is, R then depends on the error it describes and the
+    update is biased (for a short segment far from its foot point, e.g. a niche side, by ~0.3–0.5 σ
+    of its best-determined component). With ``q = r − s ψ`` the line's offset at the segment's
+    mid point (between ``endpoints`` (2, 2), sensor frame), ``cov(q, ψ)`` does not depend on the
+    foot; moving it to the predicted line's foot gives ``K cov Kᵀ``, ``K = [[1, s_pred − s_meas],
+    [0, 1]]``. ``psi_measured`` is the fit's ψ in the predicted line's orientation (ψ + π when the
+    fit has the opposite normal, with its r–ψ covariance negated by the caller).
+    """
+    c = np.asarray(cov, dtype=np.float64).reshape(2, 2)
+    e = np.asarray(endpoints, dtype=np.float64).reshape(2, 2)
+    m = e.mean(axis=0)
+    dl = (-m[0] * math.sin(psi_predicted) + m[1] * math.cos(psi_predicted)) - (
+        -m[0] * math.sin(psi_measured) + m[1] * math.cos(psi_measured)
+    )
+    k = np.array([[1.0, dl], [0.0, 1.0]])
+    return np.asarray(k @ c @ k.T)
+
+
 # ------------------------------------------------------------------------------ correction result
 class Correction(NamedTuple):
     """The result of one correction (a record for logging and plotting); an immutable value.
@@ -394,6 +462,18 @@ def _line_model(
 
 
 @njit(cache=True)
+def _foot_shift(z_end: FloatArray, k: int, psi_meas: float, psi_pred: float) -> float:  # pragma: no cover
+    """``s_pred − s_meas``: along-line coordinate of line k's mid point (between its end points)
+    from the foot of the predicted line minus that from the foot of the measured one (ψ in the
+    predicted line's orientation). See `move_cov_to_prediction`."""
+    mx = 0.5 * float(z_end[k, 0, 0] + z_end[k, 1, 0])
+    my = 0.5 * float(z_end[k, 0, 1] + z_end[k, 1, 1])
+    s_meas = -mx * math.sin(psi_meas) + my * math.cos(psi_meas)
+    s_pred = -mx * math.sin(psi_pred) + my * math.cos(psi_pred)
+    return s_pred - s_meas
+
+
+@njit(cache=True)
 def _correct_kernel(
     x: FloatArray,
     p: FloatArray,
@@ -408,6 +488,7 @@ def _correct_kernel(
     gate_d2: float,
     cov_scale: float,
     out: FloatArray,
+    at_prediction: bool = False,
 ) -> tuple[float, int, int]:  # pragma: no cover - compiled
     """Transform, match, gate and update. ``out`` (12 + 5K): x⁺ (3), P⁺ (9), matches (K), ν (2K),
     d² (K), overlap (K). Returns ``(nis, n_matched, status)``: status 0 ok, 1 non-finite belief,
@@ -477,11 +558,16 @@ def _correct_kernel(
                 nr = -z_r[k] - r_hat
                 npsi = _wrap(npsi + math.pi)
             rps = -rp if fl else rp
+            rrs = rr
+            if at_prediction:
+                dl = _foot_shift(z_end, k, z_psi[k] + (math.pi if fl else 0.0), psi_hat)
+                rrs = rr + 2.0 * dl * rps + dl * dl * pp
+                rps = rps + dl * pp
             # S = H P Hᵀ + R, H = [h0 h1 h2; 0 0 −1]
             hp0 = h0 * p[0, 0] + h1 * p[1, 0] + h2 * p[2, 0]
             hp1 = h0 * p[0, 1] + h1 * p[1, 1] + h2 * p[2, 1]
             hp2 = h0 * p[0, 2] + h1 * p[1, 2] + h2 * p[2, 2]
-            s00 = hp0 * h0 + hp1 * h1 + hp2 * h2 + rr
+            s00 = hp0 * h0 + hp1 * h1 + hp2 * h2 + rrs
             s01 = -hp2 + rps
             s11 = p[2, 2] + pp
             det = s00 * s11 - s01 * s01
@@ -519,7 +605,7 @@ def _correct_kernel(
         j = match[k]
         if j < 0:
             continue
-        _r, _p, h0, h1, h2 = _line_model(mapd, j, xs, ys, ths, dxs_dth, dys_dth)
+        _r, psi_hat, h0, h1, h2 = _line_model(mapd, j, xs, ys, ths, dxs_dth, dys_dth)
         nu[2 * i] = out[o_nu + 2 * k]
         nu[2 * i + 1] = out[o_nu + 2 * k + 1]
         hh[2 * i, 0] = h0
@@ -529,10 +615,16 @@ def _correct_kernel(
         rp = cov_scale * 0.5 * (z_cov[k, 0, 1] + z_cov[k, 1, 0])
         if flip[k]:
             rp = -rp
-        rm[2 * i, 2 * i] = cov_scale * z_cov[k, 0, 0]
+        rr = cov_scale * z_cov[k, 0, 0]
+        pp = cov_scale * z_cov[k, 1, 1]
+        if at_prediction:
+            dl = _foot_shift(z_end, k, z_psi[k] + (math.pi if flip[k] else 0.0), psi_hat)
+            rr = rr + 2.0 * dl * rp + dl * dl * pp
+            rp = rp + dl * pp
+        rm[2 * i, 2 * i] = rr
         rm[2 * i, 2 * i + 1] = rp
         rm[2 * i + 1, 2 * i] = rp
-        rm[2 * i + 1, 2 * i + 1] = cov_scale * z_cov[k, 1, 1]
+        rm[2 * i + 1, 2 * i + 1] = pp
         i += 1
     x_new = np.empty(3)
     p_new = np.empty((3, 3))
@@ -591,6 +683,7 @@ def correct(model: LineEkfModel, prior: Gaussian, lines: LinesLike) -> Correctio
         np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(p, dtype=np.float64),
         model.mounting_pose, model.map_table, z_r, z_psi, z_cov, z_ok, z_end,
         model.config.overlap_min, model.gate_d2, model.config.line_cov_scale, out,
+        model.config.cov_at_prediction,
     )  # fmt: skip
     if status == 1:
         raise InputError("correct: the belief is not finite")
@@ -641,6 +734,8 @@ def correct_reference(model: LineEkfModel, prior: Gaussian, lines: LinesLike) ->
             rj = z_cov[i].copy()
             if fl[j]:
                 rj[0, 1] = rj[1, 0] = -0.5 * (z_cov[i, 0, 1] + z_cov[i, 1, 0])
+            if model.config.cov_at_prediction:
+                rj = move_cov_to_prediction(rj, z_end[i], z_psi[i] + (np.pi if fl[j] else 0.0), psi_hat[j])
             s = h[j] @ p @ h[j].T + rj
             nu = np.array([nr[j], npsi[j]])
             d2 = float(nu @ np.linalg.solve(s, nu))
@@ -660,6 +755,10 @@ def correct_reference(model: LineEkfModel, prior: Gaussian, lines: LinesLike) ->
         rb = z_cov[idx].copy()
         if flips[idx]:
             rb[0, 1] = rb[1, 0] = -rb[0, 1]
+        if model.config.cov_at_prediction:
+            rb = move_cov_to_prediction(
+                rb, z_end[idx], z_psi[idx] + (np.pi if flips[idx] else 0.0), psi_hat[matches[idx]]
+            )
         blocks.append(rb)
     cov_meas = np.zeros((2 * sel.size, 2 * sel.size))
     for b, rb in enumerate(blocks):
@@ -714,6 +813,121 @@ def _trim_ranges(
 
 
 @njit(cache=True)
+def _range_on_line(th: float, r: float, psi: float) -> float:  # pragma: no cover - compiled
+    """Range along the beam at angle ``th`` to the line (r, ψ); inf when the beam misses it."""
+    c = math.cos(th - psi)
+    if r <= 0.0 or c <= 1e-9:
+        return math.inf
+    return r / c
+
+
+@njit(cache=True)
+def _corner_clear(
+    th: float, ra: float, pa: float, rb: float, pb: float, side: float, g: float, var_d: float, var_t: float
+) -> bool:  # pragma: no cover - compiled
+    """Whether the beam at ``th`` lies on line A's side of the A/B corner, outside the guard band."""
+    da = _range_on_line(th, ra, pa)
+    db = _range_on_line(th, rb, pb)
+    if not math.isfinite(db):
+        return True
+    if not math.isfinite(da):
+        return False
+    s = da - db
+    if s * side <= 0.0:
+        return False
+    ta = math.tan(th - pa)
+    tb = math.tan(th - pb)
+    dd = max(abs(da * ta), abs(db * tb))
+    return abs(s) >= g * math.sqrt(var_d + dd * dd * var_t)
+
+
+@njit(cache=True)
+def _guard_ranges(
+    x: FloatArray,
+    y: FloatArray,
+    starts: IntArray,
+    stops: IntArray,
+    r: FloatArray,
+    psi: FloatArray,
+    status: IntArray,
+    guard: float,
+    sigma_d: float,
+    sigma_theta: float,
+    trim: int,
+    min_points: int,
+) -> tuple[IntArray, IntArray]:  # pragma: no cover - compiled
+    """Point ranges after the corner guard (see `LineEkfConfig.corner_guard`) and the end trim.
+
+    ``starts``/``stops`` (K,) are the segmentation's ranges, ``r``, ``psi``, ``status`` (K,) the
+    preliminary fits of their trimmed ranges. Two consecutive segments of one chain of points
+    (at most two points between them, end points within 0.5 m) whose lines cross at more than
+    10° meet at a corner: from each side of it the points are dropped up to the first beam whose
+    ranges to the two fitted lines differ by at least ``guard`` standard deviations of a range,
+    and whose range on its own line is on that line's side of the corner. This selects the points
+    by their beam angle and the two fitted lines, not by their own noise. Ends that are not at a
+    corner lose ``trim`` points.
+    """
+    k_seg = starts.shape[0]
+    a = starts.copy()
+    b = stops.copy()
+    guarded_lo = np.zeros(k_seg, dtype=np.bool_)
+    guarded_hi = np.zeros(k_seg, dtype=np.bool_)
+    var_d = sigma_d * sigma_d
+    var_t = sigma_theta * sigma_theta
+    sin_min = math.sin(math.radians(10.0))
+    if guard > 0.0:
+        for k in range(k_seg - 1):
+            if status[k] != 0 or status[k + 1] != 0:
+                continue
+            e0 = stops[k] - 1
+            s1 = starts[k + 1]
+            if s1 - stops[k] > 2 or e0 < starts[k] or s1 >= stops[k + 1]:
+                continue
+            if math.hypot(x[e0] - x[s1], y[e0] - y[s1]) > 0.5:
+                continue
+            if abs(math.sin(psi[k] - psi[k + 1])) < sin_min:
+                continue
+            # the side of line A (segment k) at its middle point, and of line B at its middle
+            ma = (starts[k] + stops[k]) // 2
+            mb = (starts[k + 1] + stops[k + 1]) // 2
+            tha = math.atan2(y[ma], x[ma])
+            thb = math.atan2(y[mb], x[mb])
+            sa = _range_on_line(tha, r[k], psi[k]) - _range_on_line(tha, r[k + 1], psi[k + 1])
+            sb = _range_on_line(thb, r[k + 1], psi[k + 1]) - _range_on_line(thb, r[k], psi[k])
+            if sa != sa or sb != sb or sa == 0.0 or sb == 0.0:  # NaN: both beams miss a line
+                continue
+            side_a = 1.0 if sa > 0.0 else -1.0
+            side_b = 1.0 if sb > 0.0 else -1.0
+            i = stops[k] - 1
+            while i >= starts[k]:
+                th = math.atan2(y[i], x[i])
+                if _corner_clear(th, r[k], psi[k], r[k + 1], psi[k + 1], side_a, guard, var_d, var_t):
+                    break
+                i -= 1
+            b[k] = i + 1
+            guarded_hi[k] = True
+            i = starts[k + 1]
+            while i < stops[k + 1]:
+                th = math.atan2(y[i], x[i])
+                if _corner_clear(th, r[k + 1], psi[k + 1], r[k], psi[k], side_b, guard, var_d, var_t):
+                    break
+                i += 1
+            a[k + 1] = i
+            guarded_lo[k + 1] = True
+    n = 0
+    oa = np.empty(k_seg, dtype=np.int64)
+    ob = np.empty(k_seg, dtype=np.int64)
+    for k in range(k_seg):
+        lo = a[k] if guarded_lo[k] else a[k] + trim
+        hi = b[k] if guarded_hi[k] else b[k] - trim
+        if hi - lo >= min_points:
+            oa[n] = lo
+            ob[n] = hi
+            n += 1
+    return oa[:n], ob[:n]
+
+
+@njit(cache=True)
 def _refine_polar(
     x: FloatArray,
     y: FloatArray,
@@ -730,7 +944,8 @@ def _refine_polar(
 
     Each beam's range residual has variance ``σd² + (∂d/∂θ)² σθ²``. A fit is left as it was when a
     point is (nearly) parallel to the line, when the normal equations are singular, or when the
-    iteration does not settle.
+    iteration does not settle within 4 steps. ``cos(θ − ψ) = (x cos ψ + y sin ψ)/d``: no
+    trigonometry per point.
     """
     var_d = sigma_d * sigma_d
     var_t = sigma_theta * sigma_theta
@@ -739,18 +954,23 @@ def _refine_polar(
             continue
         rk = r[k]
         pk = psi[k]
-        good = True
+        good = False
+        ok = True
         a00 = a01 = a11 = 0.0
-        for it in range(4):
+        for _it in range(4):
+            cp = math.cos(pk)
+            sp = math.sin(pk)
             a00 = a01 = a11 = b0 = b1 = 0.0
             for i in range(starts[k], stops[k]):
-                d = math.hypot(x[i], y[i])
-                th = math.atan2(y[i], x[i])
-                c = math.cos(th - pk)
-                if c < 0.02:
-                    good = False
+                d = math.sqrt(x[i] * x[i] + y[i] * y[i])
+                if not d > 0.0:
+                    ok = False
                     break
-                sn = math.sin(th - pk)
+                c = (x[i] * cp + y[i] * sp) / d
+                if c < 0.02:
+                    ok = False
+                    break
+                sn = (y[i] * cp - x[i] * sp) / d
                 j0 = 1.0 / c
                 j1 = -rk * sn / (c * c)
                 w = 1.0 / (var_d + j1 * j1 * var_t)
@@ -760,19 +980,20 @@ def _refine_polar(
                 a11 += w * j1 * j1
                 b0 += w * j0 * res
                 b1 += w * j1 * res
-            if not good:
+            if not ok:
                 break
             det = a00 * a11 - a01 * a01
             if not det > 0.0:
-                good = False
+                ok = False
                 break
             dr = (a11 * b0 - a01 * b1) / det
             dp = (a00 * b1 - a01 * b0) / det
             rk += dr
             pk += dp
-            if it == 3 and (abs(dr) > 1e-6 + 1e-6 * abs(rk) or abs(dp) > 1e-6):
-                good = False
-        if not good or rk <= 0.0:
+            if abs(dr) <= 1e-6 + 1e-6 * abs(rk) and abs(dp) <= 1e-6:
+                good = True
+                break
+        if not (ok and good) or rk <= 0.0:
             continue
         det = a00 * a11 - a01 * a01
         r[k] = rk
@@ -781,6 +1002,60 @@ def _refine_polar(
         cov[k, 0, 1] = -a01 / det
         cov[k, 1, 0] = -a01 / det
         cov[k, 1, 1] = a00 / det
+
+
+@njit(cache=True)
+def _debias_polar(
+    x: FloatArray,
+    y: FloatArray,
+    starts: IntArray,
+    stops: IntArray,
+    r: FloatArray,
+    psi: FloatArray,
+    cov: FloatArray,
+    status: IntArray,
+    sigma_d: float,
+    sigma_theta: float,
+) -> None:  # pragma: no cover - compiled
+    """Subtract the second-order bias of the polar ML fit, in place (Box 1971).
+
+    For the nonlinear least-squares model ``d_i = f_i(β) = r / cos(θ_i − ψ)``, β = (r, ψ), weights
+    ``w_i`` and ``Σ = (Jᵀ W J)⁻¹`` (the fit's covariance), the estimate's bias to second order is
+    ``b = −½ Σ Jᵀ W a`` with ``a_i = tr(∇²f_i Σ)``. With φ = θ − ψ: ``∂²f/∂r² = 0``,
+    ``∂²f/∂r∂ψ = −sec φ tan φ``, ``∂²f/∂ψ² = r (sec φ tan² φ + sec³ φ)``. This is the ``−r σψ²/2``
+    pull of a line seen at normal incidence (about −0.15 σr for 35 points at 2 m).
+    """
+    var_d = sigma_d * sigma_d
+    var_t = sigma_theta * sigma_theta
+    for k in range(starts.shape[0]):
+        if status[k] != 0:
+            continue
+        rk = r[k]
+        pk = psi[k]
+        s_rr = cov[k, 0, 0]
+        s_rp = cov[k, 0, 1]
+        s_pp = cov[k, 1, 1]
+        b0 = 0.0
+        b1 = 0.0
+        cp = math.cos(pk)
+        sp = math.sin(pk)
+        for i in range(starts[k], stops[k]):
+            d = math.sqrt(x[i] * x[i] + y[i] * y[i])
+            if not d > 0.0:
+                continue
+            c = (x[i] * cp + y[i] * sp) / d
+            if c < 0.02:
+                continue
+            sec = 1.0 / c
+            tn = (y[i] * cp - x[i] * sp) / d * sec
+            j0 = sec
+            j1 = -rk * sec * tn
+            w = 1.0 / (var_d + j1 * j1 * var_t)
+            a = 2.0 * s_rp * (-sec * tn) + s_pp * rk * (sec * tn * tn + sec * sec * sec)
+            b0 += w * j0 * a
+            b1 += w * j1 * a
+        r[k] = rk + 0.5 * (s_rr * b0 + s_rp * b1)
+        psi[k] = _wrap(pk + 0.5 * (s_rp * b0 + s_pp * b1))
 
 
 @njit(cache=True)
@@ -801,25 +1076,48 @@ def _project_end_points(
     return ends
 
 
+def _fit(
+    model: LineEkfModel, x: FloatArray, y: FloatArray, starts: IntArray, stops: IntArray
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
+    """The configured ragged fit (cLSQ/oLSQ, a-priori or residual σ) of point ranges."""
+    cfg = model.config
+    if cfg.a_priori_sigmas:
+        return fit_ranges(
+            x, y, starts, stops, cfg.method, model.sigma_d, model.sigma_theta, covariance=cfg.covariance
+        )
+    return fit_ranges(x, y, starts, stops, cfg.method, covariance=cfg.covariance)
+
+
 def extract(model: LineEkfModel, ranges: ArrayLike, angles: ArrayLike) -> ObservedLines:
     """Extract the scan's lines (sensor frame) with the model's fit method and covariances.
 
     The §2.2 segmentation kernel and the ragged line fitter (`fit_ranges`), the end points projected
-    on the fitted lines: the same lines as `loc2d.features.extract.extract_lines`, without building
-    its per-segment index tuples (this runs at the scan rate).
+    on the fitted lines. With the corner guard (default) the segments' trimmed ranges are fitted
+    once to place the corners (`_guard_ranges`), then the guarded ranges are fitted, refined
+    (``refine``) and debiased (``debias``). With `LineEkfConfig.paper` and ``trim_points = 0`` the
+    lines equal `loc2d.features.extract.extract_lines` (without its per-segment index tuples; this
+    runs at the scan rate).
     """
     seg = segment_scan(ranges, angles, model.segmentation)
     cfg = model.config
     x, y = seg.x, seg.y
-    starts, stops = _trim_ranges(seg.starts, seg.stops, cfg.trim_points, cfg.min_points)
-    if cfg.a_priori_sigmas:
-        lr, lpsi, lcov, status = fit_ranges(
-            x, y, starts, stops, cfg.method, model.sigma_d, model.sigma_theta, covariance=cfg.covariance
-        )
+    if cfg.corner_guard is not None and seg.starts.shape[0] > 1:
+        s0 = np.asarray(seg.starts, dtype=np.int64)
+        s1 = np.asarray(seg.stops, dtype=np.int64)
+        t0 = np.minimum(s0 + cfg.trim_points, s1)
+        t1 = np.maximum(s1 - cfg.trim_points, t0)
+        pr, ppsi, _pc, pst = _fit(model, x, y, t0, t1)
+        starts, stops = _guard_ranges(
+            x, y, s0, s1, pr, ppsi, pst, cfg.corner_guard, model.sigma_d, model.sigma_theta,
+            cfg.trim_points, cfg.min_points,
+        )  # fmt: skip
     else:
-        lr, lpsi, lcov, status = fit_ranges(x, y, starts, stops, cfg.method, covariance=cfg.covariance)
+        starts, stops = _trim_ranges(seg.starts, seg.stops, cfg.trim_points, cfg.min_points)
+    lr, lpsi, lcov, status = _fit(model, x, y, starts, stops)
     if cfg.refine == "polar":
         _refine_polar(x, y, starts, stops, lr, lpsi, lcov, status, model.sigma_d, model.sigma_theta)
+        if cfg.debias:
+            _debias_polar(x, y, starts, stops, lr, lpsi, lcov, status, model.sigma_d, model.sigma_theta)
     ends = _project_end_points(x, y, starts, stops, lr, lpsi)
     return ObservedLines(_Fits(lr, lpsi, lcov, status == 0), ends)
 

@@ -7,15 +7,18 @@ same readings: dead reckoning (prediction only) and the EKF (prediction + line c
 the initial covariance around the true start. The scoring uses the truth at each processed scan:
 absolute trajectory error and NEES (`loc2d.estimation.metrics`).
 
-Correlated line errors: the lines are unbiased only to first order. The paper's cLSQ and oLSQ fits
-are biased for a wall seen at varying incidence (the radial range noise moves a point along the
-wall and across it at once; on a wall seen from 20° to 70° about −0.18 σ_r and +0.26 σ_ψ, for both
-methods; `LineEkfConfig(refine="polar")` removes this part), and the segmentation's choice of the
-points next to a corner biases the short niche sides by about 0.2 σ in r and ψ. Consecutive scans
-see the same walls from nearly the same pose, so these errors repeat from scan to scan instead of
-averaging out as the EKF assumes. The default run therefore corrects with every third scan (25 Hz)
-and scales the line covariances by 2 (`LineEkfConfig.line_cov_scale`); correcting with every scan
-at 75 Hz with unscaled covariances is as accurate but over-confident (NEES ≈ 6 over 120 s).
+Correlated line errors (issue 3): consecutive scans see the same walls from nearly the same
+pose, so any line error that is a function of the geometry repeats from scan to scan instead of
+averaging out as the EKF assumes; at 75 Hz the filter averages hundreds of scans and such errors
+must be far below 0.1 σ. With the paper's pipeline (LSQ fits, fixed end trimming, covariances at
+the fitted line) the run at every scan is over-confident (NEES ≈ 6.5 over 120 s), which earlier
+defaults hid by correcting with every third scan and doubling R. The four causes and their fixes
+are listed in `loc2d.estimation.line_ekf`; dead reckoning alone is consistent (NEES of 1 s windows
+from the true pose 3.0–3.6, per component 0.9–1.1), and the scan and the odometry are aligned on
+the tick. The default run corrects with every scan and unscaled covariances. One model choice
+remains: ``min_points = 15`` — segments of fewer points (0.5 m niche sides seen from 2 m) have a
+non-Gaussian (r, ψ) error whose spread their first-order covariance understates (normalised
+variance 1.15–1.6 for 14–18 points); with 10 the NEES is 3.3–3.9 over five seeds, with 15 2.6–3.3.
 
 The NEES band: consecutive NEES values of one run are correlated, so the 95 % χ² band of their
 average is computed for the run's *effective* number of independent samples (from the NEES
@@ -71,8 +74,8 @@ class EkfSimConfig:
     scan_rate_hz : float
         Mirror rate = odometry rate (LMS200: 75 Hz).
     process_every : int
-        Correct with every n-th scan (1 = every scan); odometry is integrated at every tick.
-        Default 3 (25 Hz): see the module notes on correlated line errors.
+        Correct with every n-th scan (1 = every scan, the default); odometry is integrated at
+        every tick.
     sigma_d, sigma_theta : float
         Range [m] and bearing [rad] noise of the scanner (Teslić §3: 30 mm; 0).
     wheel_radius, axle_length, sigma_rate_density, var_slip_per_rad : float
@@ -83,8 +86,8 @@ class EkfSimConfig:
         Standard deviations of the initial belief (x [m], y [m], heading [rad]).
     clutter_boxes : int
         Number of 0.4 m boxes (not in the map) placed along the course.
-    line_cov_scale, trim_points, min_points, gate_prob, refine :
-        The filter's `LineEkfConfig` options.
+    line_cov_scale, trim_points, min_points, gate_prob, refine, corner_guard, debias, cov_at_prediction :
+        The filter's `LineEkfConfig` options (see the module notes for ``min_points``).
     """
 
     map: str = "office"
@@ -94,7 +97,7 @@ class EkfSimConfig:
     speed: float = 0.5
     turn_rate: float = 0.8
     scan_rate_hz: float = 75.0
-    process_every: int = 3
+    process_every: int = 1
     sigma_d: float = 0.03
     sigma_theta: float = 0.0
     wheel_radius: float = 0.1
@@ -105,11 +108,14 @@ class EkfSimConfig:
     radius_right_scale: float = 1.0
     initial_sigma: tuple[float, float, float] = (0.05, 0.05, math.radians(2.0))
     clutter_boxes: int = 0
-    line_cov_scale: float = 2.0
+    line_cov_scale: float = 1.0
     trim_points: int = 2
-    min_points: int = 10
+    min_points: int = 15
     gate_prob: float = 0.999
-    refine: Literal["none", "polar"] = "none"
+    refine: Literal["none", "polar"] = "polar"
+    corner_guard: float | None = 3.0
+    debias: bool = True
+    cov_at_prediction: bool = True
 
     def filter_config(self) -> LineEkfConfig:
         """The line-EKF configuration of this run."""
@@ -120,6 +126,9 @@ class EkfSimConfig:
             min_points=self.min_points,
             line_cov_scale=self.line_cov_scale,
             refine=self.refine,
+            corner_guard=self.corner_guard,
+            debias=self.debias,
+            cov_at_prediction=self.cov_at_prediction,
         )
 
     def __post_init__(self) -> None:
