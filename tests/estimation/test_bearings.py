@@ -216,3 +216,48 @@ def test_covariance_is_consistent_by_monte_carlo_nees(n: int) -> None:
     mean_nees = float(np.mean(nees(err, sol.cov)))
     # χ²(3): mean 3; 4000 trials → standard error ≈ 0.04; allow first-order bias
     assert 2.8 <= mean_nees <= 3.25, mean_nees
+
+
+def test_threaded_n3_batch_equals_serial_and_stays_exact() -> None:
+    """The N = 3 batch on numba's thread pool gives the serial loop's result, item by item."""
+    from loc2d.estimation.bearings import PARALLEL_MIN_BATCH
+
+    rng = np.random.default_rng(5)
+    b = PARALLEL_MIN_BATCH + 17
+    lm = rng.uniform(-10, 10, (b, 3, 2))
+    pose = np.concatenate([rng.uniform(-3, 3, (b, 2)), rng.uniform(-np.pi, np.pi, (b, 1))], axis=1)
+    al = predict_bearings(pose, lm)
+    al[::7] += 2 * np.pi  # unwrapped input bearings: the heading still comes out wrapped
+    serial = position_from_bearings(lm, al, on_degenerate="nan", threads=False)
+    threaded = position_from_bearings(lm, al, on_degenerate="nan", threads=True)
+    np.testing.assert_array_equal(serial, threaded)
+    ok = np.isfinite(serial[:, 0])
+    assert ok.mean() > 0.9
+    assert np.all((serial[ok, 2] >= -np.pi) & (serial[ok, 2] < np.pi))
+    sol = solve_bearings(lm, al)
+    good = ok & (sol.conditioning > 1e-2)
+    err = _pose_error(serial[good], pose[good])
+    assert err[:, 2].max() <= 1e-8
+    # NaN input in one item of a threaded batch is still reported
+    al[3, 1] = np.nan
+    with pytest.raises(InputError):
+        position_from_bearings(lm, al, on_degenerate="nan")
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.floats(-50.0, 50.0, allow_nan=False), y=st.floats(-1e6, 1e6, allow_nan=False),
+       z=st.floats(-1e6, 1e6, allow_nan=False))
+def test_polynomial_sincos_and_atan2_match_libm(x: float, y: float, z: float) -> None:
+    """The kernel's libm-free sin/cos and atan2 agree with libm to a few ulp."""
+    from loc2d.estimation.bearings import _atan2, _sincos
+
+    s, c = _sincos(x)
+    assert abs(s - np.sin(x)) <= 4e-16 * max(1.0, abs(x))
+    assert abs(c - np.cos(x)) <= 4e-16 * max(1.0, abs(x))
+    a = _atan2(y, z)
+    if y == 0.0:  # signed zeros: libm gives ±0 or ±π by the zeros' signs, the kernel +0 or π
+        assert abs(abs(a) - abs(np.arctan2(y, z))) <= 1e-15 or z == 0.0
+    else:
+        assert abs(a - np.arctan2(y, z)) <= 1e-15
+    for yy, zz in ((0.0, 1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 1.0), (-2.0, -2.0), (0.0, 0.0)):
+        assert abs(_atan2(yy, zz) - np.arctan2(yy, zz)) <= 1e-15

@@ -260,3 +260,62 @@ def test_bad_input() -> None:
     # NaN bearings are skipped, not fused
     res = track(e3, [math.nan], np.zeros((1, 3)), np.eye(3)[None] * 1e-8, nominal, 1e-4)
     assert res.status[0] == EventStatus.SKIPPED
+
+
+def test_false_bearing_matching_an_undetected_landmark_is_not_fused() -> None:
+    """One landmark's real detection is replaced by a false bearing 0.3° off it.
+
+    The false bearing lies inside that landmark's strip and is consistent with the predicted set, so
+    the single-bearing association accepts it; only the landmark's previous bearing can tell.
+    """
+    nominal, course, gonio, stamps, bearings, ids, dr = _short_run(3.0)
+    k = int(np.flatnonzero((stamps > 2.0) & (ids >= 0))[0])
+    bearings = bearings.copy()
+    bearings[k] = wrap_angle(bearings[k] + math.radians(0.3))
+    p0 = course.pose_at(np.array([0.0]))[0]
+    init = Ellipsoid(p0 + np.array([0.02, -0.01, 0.003]), np.diag([0.05**2, 0.05**2, math.radians(1.0) ** 2]))
+    args = (init, bearings, dr.increments, dr.shape_bounds, nominal, gonio.bound_alpha)
+    off = track(*args, stamps=stamps, config=TrackerConfig(temporal="off"))
+    # the single-bearing tests pair it with the landmark whose detection it replaced ...
+    assert off.landmarks[k] == ids[k]
+    assert off.status[k] == EventStatus.FUSED
+    # ... the temporal test against that landmark's bearing of the previous scan does not
+    for mode in ("check", "confirm"):
+        res = track(*args, stamps=stamps, config=TrackerConfig(temporal=mode))
+        assert res.status[k] == EventStatus.UNCONFIRMED
+        assert res.landmarks[k] == -1
+        truth = course.pose_at(stamps)
+        err = res.centers - truth
+        err[:, 2] = angle_diff(res.centers[:, 2], truth[:, 2])
+        m2 = np.einsum("ki,ki->k", err, np.linalg.solve(res.shapes, err[..., None])[..., 0])
+        assert np.all(m2 <= 1.0 + 1e-9)
+        # the next scan's real bearing of that landmark is compared with the false one: deferred once,
+        # then confirmed again
+        later = np.flatnonzero((ids == ids[k]) & (np.arange(len(ids)) > k))[:3]
+        assert res.status[later[-1]] == EventStatus.FUSED
+
+
+def test_temporal_confirmation_keeps_true_bearings() -> None:
+    """No outliers: the temporal test rejects no true bearing that has a previous-scan reference."""
+    nominal, course, gonio, stamps, bearings, ids, dr = _short_run(3.0)
+    p0 = course.pose_at(np.array([0.0]))[0]
+    init = Ellipsoid(p0 + np.array([0.02, -0.01, 0.003]), np.diag([0.05**2, 0.05**2, math.radians(1.0) ** 2]))
+    args = (init, bearings, dr.increments, dr.shape_bounds, nominal, gonio.bound_alpha)
+    check = track(*args, stamps=stamps, config=TrackerConfig(temporal="check"))
+    assert np.count_nonzero(check.status == EventStatus.UNCONFIRMED) == 0
+    confirm = track(*args, stamps=stamps)
+    unconf = confirm.status == EventStatus.UNCONFIRMED
+    # "confirm" defers only bearings without a reference: the landmark's first sighting, or none of
+    # its bearings associated within the last 1.5 scan periods
+    associated = np.isin(
+        confirm.status, [EventStatus.FUSED, EventStatus.NO_REDUCTION, EventStatus.UNCONFIRMED]
+    )
+    age = TrackerConfig().temporal_max_age
+    for k in np.flatnonzero(unconf):
+        ref = (ids == ids[k]) & associated & (stamps < stamps[k]) & (stamps >= stamps[k] - age)
+        assert not np.any(ref)
+    assert np.count_nonzero(unconf) < 0.1 * len(stamps)
+    with pytest.raises(InputError):
+        TrackerConfig(temporal="always")  # type: ignore[arg-type]
+    with pytest.raises(InputError):
+        TrackerConfig(temporal_max_age=0.0)

@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 
+import numba
 import numpy as np
 from numba import njit
 
 from loc2d.bench import BenchRow, time_call
 from loc2d.estimation.association import Initialization, initialize_pose, prepare_grid
-from loc2d.estimation.bearings import _closed_form, position_from_bearings, predict_bearings
+from loc2d.estimation.bearings import (
+    PARALLEL_MIN_BATCH,
+    _closed_form,
+    position_from_bearings,
+    predict_bearings,
+)
 from loc2d.maps.landmarks import builtin_landmark_map, hanebeck_course
 from loc2d.sensors.goniometer import Goniometer, simulate_static_scan
 from loc2d.sets.ellipsoid import Ellipsoid
@@ -43,34 +50,58 @@ def _closed_form_rows(quick: bool) -> list[BenchRow]:
             "reference: one scalar math.tan call (numba loop)",
             t_tan / x.size * 1e9,
             "ns/call",
-            note="the N = 3 solve needs 2 tan + 1 atan2",
+            note="for scale: the N = 3 kernel now uses polynomial sin/cos and atan2 (no libm call)",
         )
     ]
     batch = 50_000 if quick else 200_000
     repeats = 5 if quick else 15
+    threads = numba.get_num_threads()
+    load = os.getloadavg()[0]
     for n, goal in ((3, 100.0), (8, None)):
         lm, al = _problem(n, batch, n)
-        position_from_bearings(lm, al, on_degenerate="nan")  # JIT warm-up
+        serial = position_from_bearings(lm, al, on_degenerate="nan", threads=False)  # JIT warm-up
+        threaded = position_from_bearings(lm, al, on_degenerate="nan", threads=True)
+        same = bool(np.array_equal(serial, threaded, equal_nan=True))
 
-        def solve(lm: np.ndarray = lm, al: np.ndarray = al) -> object:
-            return position_from_bearings(lm, al, on_degenerate="nan")
+        def solve(lm: np.ndarray = lm, al: np.ndarray = al, threads: bool = True) -> object:
+            return position_from_bearings(lm, al, on_degenerate="nan", threads=threads)
 
         def solve_np(lm: np.ndarray = lm, al: np.ndarray = al) -> object:
             return _closed_form(lm, al, "pivot")
 
-        t = time_call(solve, repeats=repeats, number=1)
-        ns = t / batch * 1e9
+        # serial and threaded timed one after the other in the same run, on the same batch
+        t_ser = time_call(lambda: solve(threads=False), repeats=repeats, number=1)
+        t_par = time_call(lambda: solve(threads=True), repeats=repeats, number=1)
+        ns_ser = t_ser / batch * 1e9
+        ns_par = t_par / batch * 1e9
+        diff = "" if same else ", THREADED RESULT DIFFERS"
+        goal_s = f"<= {goal:.0f} ns" if goal else ""
+        # the goal row is the serial loop (no thread pool needed); the threaded path, which
+        # position_from_bearings takes by default for N = 3 batches ≥ PARALLEL_MIN_BATCH, beside it
         rows.append(
             BenchRow(
                 GROUP,
                 f"closed form, batched, N = {n}",
-                ns,
+                ns_ser,
                 "ns/solve",
-                goal=f"<= {goal:.0f} ns" if goal else "",
-                met=(ns <= goal) if goal else None,
-                note=f"numba, batch {batch}, 1 thread",
+                goal=goal_s,
+                met=(ns_ser <= goal) if goal else None,
+                note=f"numba, batch {batch}, 1 thread, load {load:.2f}",
             )
         )
+        if n == 3 and batch >= PARALLEL_MIN_BATCH:
+            rows.append(
+                BenchRow(
+                    GROUP,
+                    f"closed form, batched, N = {n}, threaded",
+                    ns_par,
+                    "ns/solve",
+                    goal=goal_s,
+                    met=(ns_par <= goal) if goal else None,
+                    note=f"numba, batch {batch}, {threads} threads (same run; threaded/serial "
+                    f"{ns_par / ns_ser:.2f}; slower when the other core is busy){diff}",
+                )
+            )
         t_np = time_call(solve_np, repeats=max(3, repeats // 3), number=1)
         rows.append(
             BenchRow(

@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     c = res.counts
     print(
         f"tracker: {c['fused']} fused, {c['no_reduction']} without reduction, {c['inconsistent']} "
-        f"inconsistent, {c['ambiguous']} ambiguous, {c['skipped']} skipped, {c['reinitialized']} "
+        f"inconsistent, {c['ambiguous']} ambiguous, {c.get('unconfirmed', 0)} unconfirmed, "
+        f"{c['skipped']} skipped, {c['reinitialized']} "
         f"re-initialisations; {c['wrong_associations']} wrong associations"
     )
     if cfg.kidnap_time is not None:

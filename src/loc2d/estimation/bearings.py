@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, Loc2dError
@@ -157,8 +157,13 @@ def _closed_form(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray
     return np.stack([px + centroid[..., 0], py + centroid[..., 1], psi], axis=-1), cond
 
 
-def _closed_form_fast(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray, FloatArray]:
-    """`_closed_form` through the numba kernels for ``rows="pivot"`` (numpy otherwise)."""
+def _closed_form_fast(
+    lm: FloatArray, al: FloatArray, rows: Rows, *, threads: bool = False
+) -> tuple[FloatArray, FloatArray]:
+    """`_closed_form` through the numba kernels for ``rows="pivot"`` (numpy otherwise).
+
+    N = 3 batches of at least `PARALLEL_MIN_BATCH` solves run threaded unless ``threads`` is False.
+    """
     if rows != "pivot":
         return _closed_form(lm, al, rows)
     batch, n = al.shape[:-1], al.shape[-1]
@@ -167,7 +172,10 @@ def _closed_form_fast(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[Float
     out = np.empty((al2.shape[0], 3))
     cond = np.empty(al2.shape[0])
     if n == 3:
-        _cf3_batch(lm2, al2, out, cond)
+        if threads and al2.shape[0] >= PARALLEL_MIN_BATCH:
+            _cf3_batch_parallel(lm2, al2, out, cond)
+        else:
+            _cf3_batch(lm2, al2, out, cond)
     else:
         _cf_batch(lm2, al2, out, cond)
     if np.any(cond < 0):
@@ -181,6 +189,7 @@ def position_from_bearings(
     *,
     rows: Rows = "pivot",
     on_degenerate: Literal["raise", "nan"] = "raise",
+    threads: bool = False,
 ) -> FloatArray:
     """Closed-form posture from N ≥ 3 bearings, Hanebeck & Schmidt eqs. (3)–(6).
 
@@ -197,6 +206,9 @@ def position_from_bearings(
     on_degenerate : {"raise", "nan"}
         A numerically singular system raises `DegenerateGeometryError`, or (explicitly requested)
         gives NaN for those batch items. Use `solve_bearings` for a conditioning figure.
+    threads : bool
+        Let large N = 3 batches (≥ `PARALLEL_MIN_BATCH` solves) run on numba's thread pool (default off:
+        a win only when the other cores are idle); the result equals the serial loop's, item by item.
 
     Returns
     -------
@@ -205,7 +217,7 @@ def position_from_bearings(
     """
     # the numba path checks finiteness itself (one pass instead of three)
     lm, al = _check_inputs(landmarks_xy, bearings, check_finite=rows != "pivot")
-    pose, cond = _closed_form_fast(lm, al, rows)
+    pose, cond = _closed_form_fast(lm, al, rows, threads=threads)
     if rows != "pivot":
         cond = np.where(np.all(np.isfinite(pose), axis=-1), cond, 0.0)
     bad = ~(cond > _SINGULAR)
@@ -578,92 +590,213 @@ def _cf_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray)
         out[b, 2] = (out[b, 2] + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
-def _cf3_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) -> None:
-    """N = 3 specialisation of `_cf_batch`: two tan and one atan2 per solve.
+_TWO_PI = 2.0 * math.pi
+_THIRD = 1.0 / 3.0
+_PIO2_HI = 1.5707963267948966  # π/2 = _PIO2_HI + _PIO2_LO (Cody–Waite)
+_PIO2_LO = 6.123233995736766e-17
+_TWO_OVER_PI = 2.0 / math.pi
+_PIO4 = math.pi / 4.0
+_TAN_PIO8 = math.tan(math.pi / 8.0)
 
-    γ_2 = −(γ_0 + γ_1) and the heading rotation e^{−i(α_i − α_0)} come from angle addition.
+#: Batches at least this large run on numba's thread pool (thread start-up costs a few µs).
+PARALLEL_MIN_BATCH = 16384
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sincos(x: float) -> tuple[float, float]:
+    """(sin x, cos x) without a libm call, |error| ≤ 2 ulp for |x| ≲ 1e5.
+
+    Reduction by the nearest multiple k of π/2 (two-part π/2), then the Taylor series of sin and cos
+    on |r| ≤ π/4 to r¹⁷ and r¹⁸ (truncation < 1e-17), then the quadrant k mod 4 by selection.
     """
-    for b in range(al.shape[0]):
-        chk = al[b, 0] + al[b, 1] + al[b, 2]
-        chk += lm[b, 0, 0] + lm[b, 0, 1] + lm[b, 1, 0] + lm[b, 1, 1] + lm[b, 2, 0] + lm[b, 2, 1]
-        if not math.isfinite(chk):
-            out[b, 0] = math.nan
-            out[b, 1] = math.nan
-            out[b, 2] = math.nan
-            cond[b] = -1.0
-            continue
-        # sin and cos of γ_0, γ_1 from tan(γ/2) (two transcendental calls instead of four)
-        t0 = math.tan(0.5 * (al[b, 1] - al[b, 0]))
-        t1 = math.tan(0.5 * (al[b, 2] - al[b, 1]))
-        q0 = 1.0 / (1.0 + t0 * t0)
-        q1 = 1.0 / (1.0 + t1 * t1)
-        sA = 2.0 * t0 * q0
-        cA = (1.0 - t0 * t0) * q0
-        sB = 2.0 * t1 * q1
-        cB = (1.0 - t1 * t1) * q1
-        s01 = sA * cB + cA * sB  # sin(α_2 − α_0)
-        c01 = cA * cB - sA * sB
-        sC = -s01
-        cC = c01
-        cx = (lm[b, 0, 0] + lm[b, 1, 0] + lm[b, 2, 0]) / 3.0
-        cy = (lm[b, 0, 1] + lm[b, 1, 1] + lm[b, 2, 1]) / 3.0
-        x0, y0 = lm[b, 0, 0] - cx, lm[b, 0, 1] - cy
-        x1, y1 = lm[b, 1, 0] - cx, lm[b, 1, 1] - cy
-        x2, y2 = lm[b, 2, 0] - cx, lm[b, 2, 1] - cy
-        spread = math.sqrt(max(x0 * x0 + y0 * y0, x1 * x1 + y1 * y1, x2 * x2 + y2 * y2))
-        # the three circle equations (pairs 01, 12, 20), eq. (5) · sin γ
-        uxA = cA * (y0 - y1) + sA * (x1 + x0)
-        uyA = cA * (x1 - x0) + sA * (y1 + y0)
-        wA = sA * (y1 * y0 + x1 * x0) + cA * (x1 * y0 - y1 * x0)
-        uxB = cB * (y1 - y2) + sB * (x2 + x1)
-        uyB = cB * (x2 - x1) + sB * (y2 + y1)
-        wB = sB * (y2 * y1 + x2 * x1) + cB * (x2 * y1 - y2 * x1)
-        uxC = cC * (y2 - y0) + sC * (x0 + x2)
-        uyC = cC * (x0 - x2) + sC * (y0 + y2)
-        wC = sC * (y0 * y2 + x0 * x2) + cC * (x0 * y2 - y0 * x2)
-        aA, aB, aC = abs(sA), abs(sB), abs(sC)
-        # pivot: the equation with the largest |sin γ|; rows: the other two minus it
-        if aA >= aB and aA >= aC:
-            sk, uxk, uyk, wk = sA, uxA, uyA, wA
-            sp, uxp, uyp, wp = sB, uxB, uyB, wB
-            sq, uxq, uyq, wq = sC, uxC, uyC, wC
-        elif aB >= aC:
-            sk, uxk, uyk, wk = sB, uxB, uyB, wB
-            sp, uxp, uyp, wp = sA, uxA, uyA, wA
-            sq, uxq, uyq, wq = sC, uxC, uyC, wC
-        else:
-            sk, uxk, uyk, wk = sC, uxC, uyC, wC
-            sp, uxp, uyp, wp = sA, uxA, uyA, wA
-            sq, uxq, uyq, wq = sB, uxB, uyB, wB
-        h1x = sk * uxp - sp * uxk
-        h1y = sk * uyp - sp * uyk
-        z1 = sk * wp - sp * wk
-        h2x = sk * uxq - sq * uxk
-        h2y = sk * uyq - sq * uyk
-        z2 = sk * wq - sq * wk
-        det = h1x * h2y - h1y * h2x
-        if det == 0.0:
-            out[b, 0] = math.nan
-            out[b, 1] = math.nan
-            out[b, 2] = math.nan
-            cond[b] = 0.0
-            continue
-        nk = math.sqrt(uxk * uxk + uyk * uyk)
-        sc1 = abs(sk) * math.sqrt(uxp * uxp + uyp * uyp) + abs(sp) * nk + abs(sp * sk) * spread
-        sc2 = abs(sk) * math.sqrt(uxq * uxq + uyq * uyq) + abs(sq) * nk + abs(sq * sk) * spread
-        cond[b] = math.sqrt(abs(det) / max(sc1 * sc2, 1e-300))
-        px = (z1 * h2y - z2 * h1y) / det
-        py = (h1x * z2 - h2x * z1) / det
-        dx0, dy0 = x0 - px, y0 - py
-        dx1, dy1 = x1 - px, y1 - py
-        dx2, dy2 = x2 - px, y2 - py
-        hc = dx0 + dx1 * cA + dy1 * sA + dx2 * c01 + dy2 * s01
-        hs = dy0 + dy1 * cA - dx1 * sA + dy2 * c01 - dx2 * s01
-        psi = math.atan2(hs, hc) - al[b, 0]
-        out[b, 0] = px + cx
-        out[b, 1] = py + cy
-        out[b, 2] = (psi + math.pi) % (2.0 * math.pi) - math.pi
+    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = (x - k * _PIO2_HI) - k * _PIO2_LO
+    r2 = r * r
+    s = r + r * r2 * (-1.0 / 6.0 + r2 * (1.0 / 120.0 + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362880.0 + r2 * (
+        -1.0 / 39916800.0 + r2 * (1.0 / 6227020800.0 + r2 * (-1.0 / 1307674368000.0
+                                                            + r2 * (1.0 / 355687428096000.0))))))))
+    c = 1.0 + r2 * (-0.5 + r2 * (1.0 / 24.0 + r2 * (-1.0 / 720.0 + r2 * (1.0 / 40320.0 + r2 * (
+        -1.0 / 3628800.0 + r2 * (1.0 / 479001600.0 + r2 * (-1.0 / 87178291200.0
+                                                          + r2 * (1.0 / 20922789888000.0))))))))
+    q = int(k) & 3
+    odd = (q & 1) == 1
+    sn = c if odd else s
+    cs = s if odd else c
+    sg_s = 1.0 - 2.0 * ((q >> 1) & 1)
+    sg_c = 1.0 - 2.0 * (((q + 1) >> 1) & 1)
+    return sn * sg_s, cs * sg_c
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _atan2(y: float, x: float) -> float:
+    """atan2(y, x) without a libm call, |error| ≤ ~4 ulp of π.
+
+    t = min/max(|x|, |y|) ∈ [0, 1]; above tan(π/8) t → (t − 1)/(t + 1) (+π/4); one half-angle step
+    atan u = 2 atan(u / (1 + √(1 + u²))) leaves |v| ≤ tan(π/16) ≈ 0.2, where the series to v²³ is
+    below 1e-17; the octant by selection. atan2(0, 0) = 0.
+    """
+    ax = abs(x)
+    ay = abs(y)
+    mx = max(ax, ay)
+    mn = min(ax, ay)
+    t = mn / mx if mx > 0.0 else 0.0
+    big = t > _TAN_PIO8
+    u = (t - 1.0) / (t + 1.0) if big else t
+    v = u / (1.0 + math.sqrt(1.0 + u * u))
+    v2 = v * v
+    p = -1.0 / 23.0  # Horner: Σ (−1)^n v^(2n+1) / (2n+1), n = 0…11
+    p = 1.0 / 21.0 + v2 * p
+    p = -1.0 / 19.0 + v2 * p
+    p = 1.0 / 17.0 + v2 * p
+    p = -1.0 / 15.0 + v2 * p
+    p = 1.0 / 13.0 + v2 * p
+    p = -1.0 / 11.0 + v2 * p
+    p = 1.0 / 9.0 + v2 * p
+    p = -1.0 / 7.0 + v2 * p
+    p = 1.0 / 5.0 + v2 * p
+    p = -1.0 / 3.0 + v2 * p
+    p = v + v * v2 * p
+    a = 2.0 * p + (_PIO4 if big else 0.0)
+    a = (_PIO2_HI - a) + _PIO2_LO if ay > ax else a
+    a = (math.pi - a) if x < 0.0 else a
+    return -a if y < 0.0 else a
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cf3_core(
+    lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray, b: int,
+    sA: float, cA: float, sB: float, cB: float,
+) -> tuple[float, float]:
+    """Position and conditioning of N = 3 batch item ``b`` (`_cf_one_scratch`'s maths, pivot rows).
+
+    Given sin/cos of γ_0 = α_1 − α_0 and γ_1 = α_2 − α_1; γ_2 = −(γ_0 + γ_1) and the heading
+    rotation e^{−i(α_i − α_0)} by angle addition. Writes x, y (NaN on failure) and cond (0 for a
+    singular system, −1 for non-finite input) without an early exit; returns the heading's
+    (sin, cos) sums for `_atan2`.
+    """
+    a0 = al[b, 0]
+    a1 = al[b, 1]
+    a2 = al[b, 2]
+    lx0, ly0 = lm[b, 0, 0], lm[b, 0, 1]
+    lx1, ly1 = lm[b, 1, 0], lm[b, 1, 1]
+    lx2, ly2 = lm[b, 2, 0], lm[b, 2, 1]
+    finite = math.isfinite(a0 + a1 + a2 + lx0 + ly0 + lx1 + ly1 + lx2 + ly2)
+    s01 = sA * cB + cA * sB
+    c01 = cA * cB - sA * sB
+    sC = -s01
+    cC = c01
+    cx = (lx0 + lx1 + lx2) * _THIRD
+    cy = (ly0 + ly1 + ly2) * _THIRD
+    x0, y0 = lx0 - cx, ly0 - cy
+    x1, y1 = lx1 - cx, ly1 - cy
+    x2, y2 = lx2 - cx, ly2 - cy
+    spread = math.sqrt(max(x0 * x0 + y0 * y0, x1 * x1 + y1 * y1, x2 * x2 + y2 * y2))
+    # the three circle equations (pairs 01, 12, 20), eq. (5) · sin γ
+    uxA = cA * (y0 - y1) + sA * (x1 + x0)
+    uyA = cA * (x1 - x0) + sA * (y1 + y0)
+    wA = sA * (y1 * y0 + x1 * x0) + cA * (x1 * y0 - y1 * x0)
+    uxB = cB * (y1 - y2) + sB * (x2 + x1)
+    uyB = cB * (x2 - x1) + sB * (y2 + y1)
+    wB = sB * (y2 * y1 + x2 * x1) + cB * (x2 * y1 - y2 * x1)
+    uxC = cC * (y2 - y0) + sC * (x0 + x2)
+    uyC = cC * (x0 - x2) + sC * (y0 + y2)
+    wC = sC * (y0 * y2 + x0 * x2) + cC * (x0 * y2 - y0 * x2)
+    aA, aB, aC = abs(sA), abs(sB), abs(sC)
+    # pivot k: the equation with the largest |sin γ|; rows: the other two (p, q) minus it
+    pa = aA >= aB and aA >= aC
+    pb = (not pa) and aB >= aC
+    sk = sA if pa else (sB if pb else sC)
+    uxk = uxA if pa else (uxB if pb else uxC)
+    uyk = uyA if pa else (uyB if pb else uyC)
+    wk = wA if pa else (wB if pb else wC)
+    sp = sB if pa else sA
+    uxp = uxB if pa else uxA
+    uyp = uyB if pa else uyA
+    wp = wB if pa else wA
+    sq = sB if (not pa and not pb) else sC
+    uxq = uxB if (not pa and not pb) else uxC
+    uyq = uyB if (not pa and not pb) else uyC
+    wq = wB if (not pa and not pb) else wC
+    h1x = sk * uxp - sp * uxk
+    h1y = sk * uyp - sp * uyk
+    z1 = sk * wp - sp * wk
+    h2x = sk * uxq - sq * uxk
+    h2y = sk * uyq - sq * uyk
+    z2 = sk * wq - sq * wk
+    det = h1x * h2y - h1y * h2x
+    ak = abs(sk)
+    nk = math.sqrt(uxk * uxk + uyk * uyk) + ak * spread
+    sc1 = ak * math.sqrt(uxp * uxp + uyp * uyp) + abs(sp) * nk
+    sc2 = ak * math.sqrt(uxq * uxq + uyq * uyq) + abs(sq) * nk
+    cnd = math.sqrt(abs(det) / max(sc1 * sc2, 1e-300))
+    idet = 1.0 / det
+    px = (z1 * h2y - z2 * h1y) * idet
+    py = (h1x * z2 - h2x * z1) * idet
+    dx0, dy0 = x0 - px, y0 - py
+    dx1, dy1 = x1 - px, y1 - py
+    dx2, dy2 = x2 - px, y2 - py
+    hc = dx0 + dx1 * cA + dy1 * sA + dx2 * c01 + dy2 * s01
+    hs = dy0 + dy1 * cA - dx1 * sA + dy2 * c01 - dx2 * s01
+    ok = finite and det != 0.0
+    out[b, 0] = px + cx if ok else math.nan
+    out[b, 1] = py + cy if ok else math.nan
+    cond[b] = cnd if ok else (0.0 if finite else -1.0)
+    return hs, hc
+
+
+#: Items per chunk of the N = 3 kernel (its scratch is 6 × this many floats).
+_CHUNK = 512
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cf3_chunk(
+    lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray, lo: int, hi: int, buf: FloatArray
+) -> None:
+    """N = 3 closed form of items ``lo…hi−1``, in three simple loops over the chunk.
+
+    (1) sin/cos of γ_0, γ_1 by `_sincos`; (2) the linear solve (`_cf3_core`); (3) the heading by
+    `_atan2`, wrapped to [−π, π) by floor. No libm call, no fmod; the short transcendental loops
+    compile to tight straight-line code (≈ 15 % less CPU time than one fused loop). Inlined at
+    numba-IR level into the serial and the threaded driver (``inline="always"``).
+    """
+    n = hi - lo
+    for i in range(n):
+        b = lo + i
+        s, c = _sincos(al[b, 1] - al[b, 0])
+        buf[0, i] = s
+        buf[1, i] = c
+        s, c = _sincos(al[b, 2] - al[b, 1])
+        buf[2, i] = s
+        buf[3, i] = c
+    for i in range(n):
+        hs, hc = _cf3_core(lm, al, out, cond, lo + i, buf[0, i], buf[1, i], buf[2, i], buf[3, i])
+        buf[4, i] = hs
+        buf[5, i] = hc
+    for i in range(n):
+        b = lo + i
+        psi = _atan2(buf[4, i], buf[5, i]) - al[b, 0]
+        psi -= _TWO_PI * math.floor((psi + math.pi) * (1.0 / _TWO_PI))
+        psi = psi - _TWO_PI if psi >= math.pi else psi
+        out[b, 2] = psi if out[b, 0] == out[b, 0] else math.nan  # NaN position: failed item
+
+
+@njit(cache=True, error_model="numpy")
+def _cf3_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) -> None:
+    """N = 3 specialisation of `_cf_batch` (serial): lm (B, 3, 2), al (B, 3) → out (B, 3), cond (B,)."""
+    nb = al.shape[0]
+    buf = np.empty((6, _CHUNK))
+    for lo in range(0, nb, _CHUNK):
+        _cf3_chunk(lm, al, out, cond, lo, min(lo + _CHUNK, nb), buf)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _cf3_batch_parallel(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) -> None:
+    """`_cf3_batch` with the chunks on numba's thread pool (`numba.get_num_threads()` threads)."""
+    nb = al.shape[0]
+    for j in prange((nb + _CHUNK - 1) // _CHUNK):
+        buf = np.empty((6, _CHUNK))
+        lo = j * _CHUNK
+        _cf3_chunk(lm, al, out, cond, lo, min(lo + _CHUNK, nb), buf)
 
 
 @njit(cache=True)

@@ -14,7 +14,13 @@ For every bearing event k:
    candidate: inconsistent, skipped and counted; several: ambiguous, skipped and counted. Two
    bearings of the same scan closer than ``min_separation``, or consecutive ones within
    ``duplicate_window`` that associate to the same landmark, are both skipped (a false bearing next
-   to a true one, or two landmarks in line).
+   to a true one, or two landmarks in line). In `track`, a candidate must also be confirmed by the
+   landmark's previous bearing (``TrackerConfig.temporal``): the landmark is static, so its unknown
+   offset within the map bound cancels in the bearing change, which dead reckoning predicts to
+   within 2 δα plus its own bound (`_bearing_change`). This rejects the false bearing that falls
+   inside the strip of a landmark whose real detection is missing from that scan, the one outlier
+   the single-bearing tests cannot see (with 5 % false bearings and 10 % missed detections it was
+   12–18 wrong fusions per 10-cycle run and the true pose left the set at 1–2 events).
 3. **Measurement** (eqs. (18)–(23)): eq. (18) linearised at the predicted posture gives the strip
    ``|Dᵀz − r| ≤ e_max`` (eqs. (19)–(20)); the linearisation remainder over Ω^P is bounded and
    added to e_max (``linearization_margin``).
@@ -60,11 +66,14 @@ class EventStatus(IntEnum):
     INCONSISTENT = 4  # no landmark consistent: skipped (a false bearing, or the robot is lost)
     LOST = 5  # the consecutive-inconsistency limit was hit here
     REINITIALIZED = 6  # the set was replaced by a re-initialisation after this event
+    UNCONFIRMED = 7  # associated, but not confirmed by the landmark's previous bearing: not fused
 
 
 SizeName = Literal["trace", "M", "volume"]
 CriterionName = Literal["volume", "projection"]
 WeightingName = Literal["none", "logistic"]
+TemporalName = Literal["off", "check", "confirm"]
+_TEMPORAL_CODES = {"off": 0, "check": 1, "confirm": 2}
 
 
 @dataclass(frozen=True)
@@ -103,6 +112,27 @@ class TrackerConfig:
         inconsistent bearings among the associated-or-inconsistent ones exceeds ``lost_rate``.
     max_range : float
         Landmarks farther than this from the set's centre are not candidates [m].
+    temporal : {"off", "check", "confirm"}
+        Temporal consistency of a landmark's bearings (see `temporal_bearing_tolerance`). A false
+        bearing that falls inside the strip of a landmark whose real detection is missing from that
+        scan passes every single-bearing test; what tells it apart is that the landmark is static:
+        its unknown offset within the map bound (±1 cm, the bulk of the strip's width) is the same
+        in every scan, so the bearing *change* since the landmark's previous bearing is predicted by
+        dead reckoning to within 2 δα plus the dead-reckoning bound of the interval (over one scan
+        of the office run ≈ 0.1–0.3°, about half the angular window of the single-bearing test).
+        "check": a bearing outside that tolerance is not fused (`UNCONFIRMED`);
+        "confirm" (default) also defers a landmark's first bearing (no previous bearing in this
+        track segment) until the next one confirms it. Every associated bearing, fused or not,
+        becomes the landmark's reference, so a false reference costs one deferral, not a lock-out.
+        Not fusing a bearing never invalidates the bound, only leaves it larger.
+    temporal_margin : float
+        Extra tolerance [rad] on the predicted bearing change (second-order terms).
+    temporal_max_age : float
+        Reference bearings older than this [s] (needs ``stamps``) are forgotten. Default 1.5 scan
+        periods: only the previous scan's bearing confirms. Over longer gaps (a landmark back in view)
+        the dead-reckoning heading bound grows (~0.15° per scan on the office run) until the test no
+        longer separates a false bearing from the strip of a landmark within ~1 m, which is where
+        the remaining wrong fusions came from; those bearings are deferred instead.
     """
 
     size: SizeName = "trace"
@@ -120,6 +150,9 @@ class TrackerConfig:
     lost_rate: float = 0.35
     lost_beta: float = 0.1
     max_range: float = math.inf
+    temporal: TemporalName = "confirm"
+    temporal_margin: float = 2e-4
+    temporal_max_age: float = 0.075
 
     def __post_init__(self) -> None:
         if self.size not in ("trace", "M", "volume"):
@@ -138,6 +171,10 @@ class TrackerConfig:
             raise InputError("TrackerConfig: min_separation and duplicate_window must be ≥ 0")
         if not (self.scan_period > 0 and self.max_range > 0):
             raise InputError("TrackerConfig: scan_period and max_range must be positive")
+        if self.temporal not in _TEMPORAL_CODES:
+            raise InputError(f"TrackerConfig.temporal must be off, check or confirm, got {self.temporal!r}")
+        if not (self.temporal_margin >= 0 and self.temporal_max_age > 0):
+            raise InputError("TrackerConfig: temporal_margin must be ≥ 0 and temporal_max_age positive")
 
     def _codes(self) -> tuple[int, int, int]:
         size = {"trace": _k.SIZE_TRACE, "M": _k.SIZE_M, "volume": _k.SIZE_VOLUME}[self.size]
@@ -449,6 +486,61 @@ def _repeat_step(
 
 
 @_jit
+def _bearing_change(
+    ref_c: FloatArray,
+    ref_p: FloatArray,
+    ref_alpha: float,
+    ref_cum: FloatArray,
+    cum: FloatArray,
+    dw_psi: float,
+    dw_xy: float,
+    d_len: float,
+    lx: float,
+    ly: float,
+    r_lm: float,
+    bound_alpha: float,
+    margin: float,
+) -> tuple[float, float]:
+    """Predicted bearing of a static landmark from its reference bearing, and the tolerance.
+
+    The reference bearing ``ref_alpha`` was taken at a posture z_1 inside the set (ref_c, ref_p);
+    dead reckoning since then is ``Δ̂ = ref_cum⁻¹ ⊕ cum`` with heading and position error bounds
+    ``dw_psi`` and ``dw_xy + dw_psi · d_len`` (d_len the path length). With θ(u) the direction
+    of u, the bearing now is ``α_1 + θ(L − p_1 − R(ψ_1) Δ_t) − θ(L − p_1) − Δψ`` (+ noise); it is
+    evaluated at the set's centre and the nominal landmark. The landmark's offset and the posture's
+    error enter only through the difference of two directions: since ‖∇θ(u)‖ = 1/|u| and
+    ‖∇²θ(u)‖ = 1/|u|², they move the prediction by at most ``|Δ_t| (r_p + r_lm)/d² + |Δ_t| w_ψ/d``,
+    d the smallest landmark distance over the set. Adding the noise of both bearings (2 δα) and the
+    dead-reckoning error (``dw_psi + (dw_xy + dw_psi d_len)/d``) gives the tolerance. Returns
+    (predicted bearing, tolerance); the tolerance is inf when the landmark may be within reach.
+    """
+    dcx = cum[0] - ref_cum[0]
+    dcy = cum[1] - ref_cum[1]
+    co = math.cos(ref_cum[2])
+    si = math.sin(ref_cum[2])
+    tx = co * dcx + si * dcy  # Δ_t in the robot frame at the reference
+    ty = -si * dcx + co * dcy
+    dpsi = cum[2] - ref_cum[2]
+    c1 = math.cos(ref_c[2])
+    s1 = math.sin(ref_c[2])
+    px = ref_c[0] + c1 * tx - s1 * ty
+    py = ref_c[1] + s1 * tx + c1 * ty
+    th_ref = math.atan2(ly - ref_c[1], lx - ref_c[0])
+    th_now = math.atan2(ly - py, lx - px)
+    pred = ref_alpha + (th_now - th_ref) - dpsi
+    pred = (pred + math.pi) % (2.0 * math.pi) - math.pi
+    t = math.hypot(tx, ty)
+    r_p = math.sqrt(max(ref_p[0, 0] + ref_p[1, 1], 0.0))
+    w_psi = math.sqrt(max(ref_p[2, 2], 0.0))
+    e_t = dw_xy + dw_psi * d_len
+    d_lo = min(math.hypot(lx - ref_c[0], ly - ref_c[1]), math.hypot(lx - px, ly - py)) - (r_p + r_lm + e_t)
+    if not d_lo > 0.0:
+        return pred, math.inf
+    tol = 2.0 * bound_alpha + dw_psi + e_t / d_lo + t * (r_p + r_lm) / (d_lo * d_lo) + t * w_psi / d_lo
+    return pred, tol + margin
+
+
+@_jit
 def _track_kernel(
     center: FloatArray,
     shape: FloatArray,
@@ -479,14 +571,30 @@ def _track_kernel(
     out_status: IntArray,
     out_lm: IntArray,
     out_cm: FloatArray,
+    stamps: FloatArray,
+    temporal: int,
+    temporal_margin: float,
+    temporal_max_age: float,
 ) -> int:
     """Run events from ``start``; returns the index where the tracker got lost, or len(alphas).
 
     ``next_close[k]``: the next bearing belongs to the same scan and lies within the duplicate window;
     if it associates to the same landmark as bearing k, both are skipped (one of them is false).
+    ``temporal``: 0 off, 1 check, 2 confirm (see `TrackerConfig.temporal`); the landmarks'
+    reference bearings live in this call only (a re-initialisation starts afresh).
     """
     c = center.copy()
     p = shape.copy()
+    n_lm = lm_pos.shape[0]
+    has_ref = np.zeros(n_lm, dtype=np.bool_)
+    ref_alpha = np.zeros(n_lm)
+    ref_t = np.zeros(n_lm)
+    ref_c = np.zeros((n_lm, 3))
+    ref_p = np.zeros((n_lm, 3, 3))
+    ref_cum = np.zeros((n_lm, 3))
+    ref_w = np.zeros((n_lm, 3))  # cumulative heading bound, position bound, path length
+    cum = np.zeros(3)  # dead-reckoning pose since ``start`` (composition of the increments)
+    cw = np.zeros(3)
     n_bad = 0
     rate = 0.0
     n_seen = 0
@@ -495,6 +603,15 @@ def _track_kernel(
     for k in range(start, n_all):
         pc, pp = _propagate(c, p, dz[k], shape_dz[k], size, margin)
         c, p = pc, pp
+        if temporal > 0:
+            co = math.cos(cum[2])
+            si = math.sin(cum[2])
+            cum[0] += co * dz[k, 0] - si * dz[k, 1]
+            cum[1] += si * dz[k, 0] + co * dz[k, 1]
+            cum[2] += dz[k, 2]
+            cw[0] += math.sqrt(max(shape_dz[k, 2, 2], 0.0))
+            cw[1] += math.sqrt(max(shape_dz[k, 0, 0] + shape_dz[k, 1, 1], 0.0))
+            cw[2] += math.hypot(dz[k, 0], dz[k, 1])
         j = -1
         cm = 0.0
         a = alphas[k]
@@ -515,9 +632,30 @@ def _track_kernel(
                     j2, _ = _associate(pc, pp, alphas[k + 1], lm_pos, lm_shape, walls, bound_alpha, margin,
                                        max_range)
                     dup = j2 == jj
+                confirmed = True
+                if temporal > 0 and not dup:
+                    confirmed = temporal == 1
+                    if has_ref[jj] and stamps[k] - ref_t[jj] <= temporal_max_age:
+                        r_lm = math.sqrt(max(lm_shape[jj, 0, 0] + lm_shape[jj, 1, 1], 0.0))
+                        pred, tol = _bearing_change(
+                            ref_c[jj], ref_p[jj], ref_alpha[jj], ref_cum[jj], cum, cw[0] - ref_w[jj, 0],
+                            cw[1] - ref_w[jj, 1], cw[2] - ref_w[jj, 2], lm_pos[jj, 0], lm_pos[jj, 1], r_lm,
+                            bound_alpha, temporal_margin,
+                        )
+                        dev = abs((a - pred + math.pi) % (2.0 * math.pi) - math.pi)
+                        confirmed = dev <= tol
+                    has_ref[jj] = True
+                    ref_alpha[jj] = a
+                    ref_t[jj] = stamps[k]
+                    ref_c[jj] = pc
+                    ref_p[jj] = pp
+                    ref_cum[jj] = cum
+                    ref_w[jj] = cw
                 if dup:
                     status = 2
                     skip_next = True
+                elif not confirmed:
+                    status = 7
                 else:
                     nc, npp, case, cm_f, _ = _fuse(
                         pc, pp, a, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], bound_alpha, margin,
@@ -831,6 +969,9 @@ def track(
             gap = np.abs((np.diff(alphas) + np.pi) % (2 * np.pi) - np.pi)
             next_close[:-1] = (gap < cfg.duplicate_window) & (np.diff(t) < 0.5 * cfg.scan_period)
     skip = skip | ~np.isfinite(alphas)
+    t_events = np.zeros(k_all)
+    if stamps is not None:
+        t_events = np.ascontiguousarray(stamps, dtype=np.float64).reshape(-1)
     size, crit, weight = cfg._codes()
     out_c = np.zeros((k_all, 3))
     out_p = np.zeros((k_all, 3, 3))
@@ -846,7 +987,8 @@ def track(
             float(bound_alpha),
             size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
             cfg.linearization_margin, cfg.max_range, cfg.max_inconsistent, cfg.lost_rate, cfg.lost_beta,
-            out_c, out_p, out_s, out_l, out_cm,
+            out_c, out_p, out_s, out_l, out_cm, t_events, _TEMPORAL_CODES[cfg.temporal],
+            float(cfg.temporal_margin), float(cfg.temporal_max_age),
         )
         if stop >= k_all:
             break
