@@ -123,3 +123,28 @@ def test_cluster_landmarks_groups_close_ones() -> None:
     assert np.all(rad0 == 0.0)
     assert member0.tolist() == [0, 1, 2, 3, 4]
     np.testing.assert_allclose(cent0, pos)
+
+
+def test_mrclam_tracking_from_vicon_runs_and_scores(datasets_dir: Path) -> None:
+    """Robot 4, tracking only (labelled Vicon start, no re-initialisation): every event is scored and
+    the EKF stays within the ~0.75 m median measured at the time of writing (2 m ceiling)."""
+    from loc2d.experiments.mrclam import run_robot
+
+    cfg = MrclamConfig(init="groundtruth", reinit=False)
+    res = run_robot(datasets_dir / "mrclam_dataset7", 4, cfg)
+    assert res.n_bearings == 2377
+    assert res.n_false_bearings == 555
+    by = {e.name: e.summary() for e in res.estimators}
+    assert set(by) == {"set-membership", "EKF"}
+    assert by["EKF"]["n_events"] == res.n_bearings - 1
+    assert by["EKF"]["position_median_m"] < 2.0
+    assert 0.0 <= by["set-membership"]["inside_set_fraction"] <= 1.0
+
+
+def test_odometry_delay_shifts_the_dead_reckoning() -> None:
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    vel = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    p0 = odometry_at(t, vel, dead_reckoning(t, vel), np.array([0.5, 1.2]))
+    p1 = odometry_at(t + 0.2, vel, dead_reckoning(t + 0.2, vel), np.array([0.5, 1.2]))
+    np.testing.assert_allclose(p0[:, 0], [0.5, 1.0])
+    np.testing.assert_allclose(p1[:, 0], [0.3, 1.0])

@@ -41,9 +41,12 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--mrclam-init",
         choices=("groundtruth", "bearings"),
-        default="groundtruth",
-        help="MRCLAM start: the Vicon pose at the first bearing (tracking only; default) or the "
-        "bearing-window voting initialiser (not reliable on MRCLAM)",
+        default="bearings",
+        help="MRCLAM start: the multi-frame bearing-window initialiser (default) or, labelled as "
+        "tracking only, the Vicon pose at the first bearing",
+    )
+    p.add_argument(
+        "--no-reinit", action="store_true", help="MRCLAM: never re-initialise a lost tracker (bearings)"
     )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -151,7 +154,7 @@ def _run_mrclam(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
     estimators = ("sm", "ekf") if args.estimator == "both" else (args.estimator,)
-    cfg = MrclamConfig(estimators=estimators, init=args.mrclam_init)
+    cfg = MrclamConfig(estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit)
     if args.mrclam_init == "groundtruth":
         print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
     out_dir = ensure_dir(args.out)

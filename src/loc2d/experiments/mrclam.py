@@ -2,27 +2,30 @@
 
 Inputs per robot: the commanded-velocity odometry (v, ω) and the camera's bearings — ranges unused,
 barcodes unused for association (they only score it afterwards). Bearings to the other robots are fed
-too: they are false bearings for a landmark map, which the estimators must reject.
+too (``use_robot_bearings``): they are false bearings for a landmark map, which the estimators must
+reject. Both estimators get the same events, increments and bounds.
 
-- Dead reckoning: (v, ω) held constant between odometry rows and integrated exactly along arcs;
-  the increment between two bearing events is ``Δ = o(t_{k−1})⁻¹ ⊕ o(t_k)`` with a box bound
-  ``|δxy| ≤ a·d + b + g·Δt``, ``|δψ| ≤ c·θ_turned + e·d + f + h·Δt`` (d the distance travelled, θ_turned
-  the angle turned, both integrated along the odometry), as the ellipsoid ``diag(3 b²)``
-  around the box (set-membership) or ``diag((b/2)²)`` (EKF).
-- Initialisation (``init="bearings"``) with few bearings per frame (camera field of view ≈ ±34°,
-  ≈ 4 frames/s): the bearings of a window of ``init_window`` seconds are tied together by the
-  odometry, and the pose at the window start is found by voting over a grid of poses covering the
-  landmark area (a bearing votes for a pose when some landmark is predicted within ``init_tolerance``
-  of it), then refined by Gauss–Newton on the nearest associations and carried to the window end.
-  The snapshot interpretation tree (`loc2d.estimation.association`) needs ≥ 3
-  bearings in one scan, which MRCLAM rarely has.
-  On MRCLAM this voting is not selective enough (15 landmarks, several in tight clusters, ≈ 20 %
-  false bearings to other robots, and a camera that misses most landmarks in view, so unseen
-  landmarks are no evidence): the best-voted pose is usually wrong. ``init="groundtruth"`` starts
-  the trackers at the Vicon pose of the first bearing event instead, to measure the tracking alone.
-- Set-membership tracker (`loc2d.estimation.set_membership.track`), re-initialised by the same window
-  initialiser when it is lost; EKF baseline (`loc2d.estimation.bearing_ekf.run_bearing_ekf`) from the
-  same first initialisation.
+- Dead reckoning: (v, ω) held constant between odometry rows and integrated exactly along arcs,
+  applied ``odometry_delay`` (0.2 s) after their stamps (the commands take effect late: the lag that
+  best matches the Vicon yaw rate is 0.2 s for all five robots). The increment between two bearing
+  frames is ``Δ = o(t_{k−1})⁻¹ ⊕ o(t_k)`` with a box bound ``|δxy| ≤ a·d + b + g·Δt``,
+  ``|δψ| ≤ c·θ_turned + e·d + f + h·Δt`` (d the distance travelled, θ_turned the angle turned), as the
+  ellipsoid ``3 diag(b²)`` (set-membership) or the covariance ``diag((b/2)²)`` (EKF); bearings of the
+  same frame get a zero increment.
+- Landmarks closer than ``cluster_radius`` (0.3 m) are merged into one landmark at their centroid
+  with a disc bound covering the group (`cluster_landmarks`; the 15 MRCLAM landmarks stand in groups
+  of 2–3 a few decimetres apart, whose bearings differ by a median 0.044 rad — less than the camera's
+  bearing error at p90 on robot 1, so single landmarks of a group cannot be told apart by bearing).
+  The association is scored against the barcodes through the same grouping.
+- Initialisation (``init="bearings"``, the default): the bearings of a window of ``init_window``
+  seconds are tied together by the odometry, and the pose at the window start is found by voting
+  over a grid of poses (`initialize_window`), refined by Gauss–Newton and carried to the window end.
+  ``init="groundtruth"`` (labelled "tracking only") starts at the Vicon pose of the first event.
+  A tracker that is lost (``max_inconsistent`` events in a row without a candidate, or a set/covariance
+  beyond the extent cap) is re-initialised by the same window search from the next event
+  (``reinit``).
+- Tracking: `loc2d.estimation.bearing_tracking` — the same nearest-consistent-landmark association
+  with an ambiguity margin (``assoc_margin``) for both the set-membership tracker and the EKF.
 - Scoring at every bearing event after the initialisation: the estimate against Vicon interpolated at
   the event time; the association against the barcodes; the fraction of Vicon poses inside the set.
 """
@@ -44,8 +47,6 @@ from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, relative_pose
 from loc2d.io.mrclam import MrclamRobot, load_dataset, load_robot
 from loc2d.io.records import interpolate_poses
-from loc2d.maps.landmarks import LandmarkMap
-from loc2d.sets.ellipsoid import Ellipsoid
 
 __all__ = [
     "MrclamConfig",
@@ -64,17 +65,21 @@ class MrclamConfig:
 
     estimators: tuple[str, ...] = ("sm", "ekf")
     bound_alpha: float = 0.08
-    sigma_bearing: float = 0.02
+    sigma_bearing: float = 0.025
     landmark_radius: float = 0.03
     use_robot_bearings: bool = True
     max_range: float = 10.0
-    bound_trans_per_m: float = 0.15
+    odometry_delay: float = 0.2
+    bound_trans_per_m: float = 0.3
     bound_trans_floor: float = 0.005
-    bound_rot_per_rad: float = 0.15
-    bound_rot_per_m: float = 0.15
+    bound_rot_per_rad: float = 0.3
+    bound_rot_per_m: float = 0.3
     bound_rot_floor: float = 0.005
-    bound_trans_per_s: float = 0.002
-    bound_rot_per_s: float = 0.01
+    bound_trans_per_s: float = 0.01
+    bound_rot_per_s: float = 0.05
+    assoc_margin: float = 0.01
+    ekf_gate: float = 10.828
+    camera_fov: float = math.radians(40.0)
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
@@ -88,7 +93,8 @@ class MrclamConfig:
     init_bound_xy: float = 0.35
     init_bound_heading: float = 0.12
     max_inconsistent: int = 12
-    cluster_radius: float = 0.0
+    cluster_radius: float = 0.3
+    reinit: bool = True
     tracker: Any = None
 
     def __post_init__(self) -> None:
@@ -414,8 +420,9 @@ def _events(robot: MrclamRobot, landmark_subjects: IntArray, cfg: MrclamConfig) 
     index = {int(s): i for i, s in enumerate(landmark_subjects)}
     truth = np.array([index.get(int(s), -1) for s in m.subjects[keep]], dtype=np.intp)
     t = m.stamps[keep]
-    dr = dead_reckoning(robot.odometry_stamps, robot.odometry)
-    odo = odometry_at(robot.odometry_stamps, robot.odometry, dr, t)
+    ts = robot.odometry_stamps + cfg.odometry_delay
+    dr = dead_reckoning(ts, robot.odometry)
+    odo = odometry_at(ts, robot.odometry, dr, t)
     return _Events(t, m.bearings[keep], truth, odo)
 
 
@@ -482,35 +489,38 @@ def cluster_landmarks(positions: FloatArray, radius: float) -> tuple[FloatArray,
     return cent, rad, member
 
 
+def _increments(rob: MrclamRobot, ev: _Events, cfg: MrclamConfig) -> tuple[FloatArray, FloatArray]:
+    """Dead-reckoning increments (K, 3) between consecutive events and their box half-widths (K, 3)
+    (zero for a bearing of the same frame as the previous one)."""
+    inc = relative_pose(np.vstack([ev.odo[:1], ev.odo[:-1]]), ev.odo)
+    inc[:, 2] = np.diff(ev.odo[:, 2], prepend=ev.odo[0, 2])
+    turn, dist = turned_and_travelled(rob.odometry_stamps + cfg.odometry_delay, rob.odometry, ev.stamps)
+    dt = np.diff(ev.stamps, prepend=ev.stamps[0])
+    bounds = increment_bounds(np.diff(turn, prepend=turn[0]), np.diff(dist, prepend=dist[0]), dt, cfg)
+    same = dt <= 1e-9
+    bounds[same] = 0.0
+    inc[same] = 0.0
+    return inc, bounds
+
+
 def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring."""
-    from loc2d.estimation.set_membership import TrackerConfig, track
+    from loc2d.estimation.bearing_tracking import AssociationConfig, track_ekf, track_set_membership
+    from loc2d.estimation.set_membership import TrackerConfig
 
     cfg = config or MrclamConfig()
     ds = load_dataset(folder)
     rob = load_robot(folder, robot, ds.barcodes)
     lm_pos, radius, member = cluster_landmarks(ds.landmarks.positions, cfg.cluster_radius)
-    radius = radius + cfg.landmark_radius
-    lmap = LandmarkMap.from_arrays(
-        lm_pos, shape_bounds=radius[:, None, None] ** 2 * np.eye(2), name="mrclam7"
-    )
     ev = _events(rob, ds.landmarks.subjects, cfg)
     ev = _Events(ev.stamps, ev.bearings, np.where(ev.truth >= 0, member[ev.truth], -1), ev.odo)
     k_all = ev.stamps.shape[0]
     if k_all < cfg.init_min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
     area = np.stack([lm_pos.min(axis=0) - 0.5, lm_pos.max(axis=0) + 0.5])
-    inc = relative_pose(np.vstack([ev.odo[:1], ev.odo[:-1]]), ev.odo)
-    inc[:, 2] = np.diff(ev.odo[:, 2], prepend=ev.odo[0, 2])
-    turn, dist = turned_and_travelled(rob.odometry_stamps, rob.odometry, ev.stamps)
-    bounds = increment_bounds(
-        np.diff(turn, prepend=turn[0]),
-        np.diff(dist, prepend=dist[0]),
-        np.diff(ev.stamps, prepend=ev.stamps[0]),
-        cfg,
-    )
+    inc, bounds = _increments(rob, ev, cfg)
     if cfg.init == "groundtruth":
-        # fallback that isolates the trackers: the Vicon pose at the first bearing event
+        # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
         gt0 = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1])[0]
         init = WindowInit(gt0, 0, 0, 0)
     else:
@@ -518,37 +528,45 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
     if not init:
         raise InputError(f"robot {robot}: the bearings never initialised the pose")
     s0 = init.last
-    results: list[EstimatorResult] = []
+    sub = slice(s0 + 1, k_all)
+    n_sub = k_all - s0 - 1
     shape0 = np.diag([cfg.init_bound_xy**2, cfg.init_bound_xy**2, cfg.init_bound_heading**2])
-    if "sm" in cfg.estimators:
-        tcfg = cfg.tracker or TrackerConfig(max_range=cfg.max_range, max_inconsistent=cfg.max_inconsistent)
-        t0 = time.perf_counter()
-        sub = slice(s0 + 1, k_all)
-        n_sub = k_all - s0 - 1
+    acfg = AssociationConfig(
+        margin=cfg.assoc_margin,
+        fov=cfg.camera_fov,
+        max_range=cfg.max_range,
+        max_rejected=cfg.max_inconsistent,
+        gate=cfg.ekf_gate,
+    )
 
-        def reinit(k: int) -> tuple[Ellipsoid, int] | None:
-            if cfg.init != "bearings":
+    failed_from = [k_all]  # a window search that failed from event k fails from every later event
+
+    def reinit(scale: float) -> Any:
+        def call(k: int) -> tuple[FloatArray, FloatArray, int] | None:
+            if not cfg.reinit or s0 + 1 + k + 1 >= failed_from[0]:
                 return None
             w = _first_init(ev, lm_pos, cfg, area, s0 + 1 + k + 1)
             if not w or w.last - (s0 + 1) >= n_sub:
+                failed_from[0] = min(failed_from[0], s0 + 1 + k + 1)
                 return None
-            return Ellipsoid(w.pose, shape0), int(w.last - (s0 + 1))
+            return w.pose, shape0 * scale, int(w.last - (s0 + 1))
 
-        tr = track(
-            Ellipsoid(init.pose, shape0),
-            ev.bearings[sub],
-            inc[sub],
+        return call
+
+    results: list[EstimatorResult] = []
+    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[sub])
+    if "sm" in cfg.estimators:
+        tcfg = cfg.tracker or TrackerConfig(linearization_margin=False)
+        t0 = time.perf_counter()
+        tr = track_set_membership(
+            init.pose, shape0, ev.bearings[sub], inc[sub],
             3.0 * np.einsum("ki,ij->kij", bounds[sub] ** 2, np.eye(3)),
-            lmap,
-            cfg.bound_alpha,
-            stamps=ev.stamps[sub],
-            config=tcfg,
-            reinitialize=reinit,
-        )
+            lm_pos, radius + cfg.landmark_radius, cfg.bound_alpha,
+            config=acfg, tracker=tcfg, reinitialize=reinit(1.0),
+        )  # fmt: skip
         sec = time.perf_counter() - t0
         poses = np.vstack([np.tile(init.pose, (s0 + 1, 1)), tr.centers])
         assoc = np.concatenate([np.full(s0 + 1, -1, dtype=np.intp), tr.landmarks])
-        ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[sub])
         d = ref - tr.centers
         d[:, 2] = wrap_angle(d[:, 2])
         inside_sub = np.einsum("ki,ki->k", d, np.linalg.solve(tr.shapes, d[..., None])[..., 0]) <= 1.0
@@ -557,26 +575,18 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
             _score("set-membership", ev, s0 + 1, poses, rob, assoc, inside, len(tr.reinit_events), sec)
         )
     if "ekf" in cfg.estimators:
-        from loc2d.estimation.bearing_ekf import run_bearing_ekf
-        from loc2d.estimation.ekf import Gaussian
-
         t0 = time.perf_counter()
-        sub = slice(s0 + 1, k_all)
-        cov0 = np.diag([(cfg.init_bound_xy / 2) ** 2] * 2 + [(cfg.init_bound_heading / 2) ** 2])
-        et = run_bearing_ekf(
-            Gaussian(init.pose, cov0),
-            ev.bearings[sub],
-            inc[sub],
+        et = track_ekf(
+            init.pose, shape0 / 4.0, ev.bearings[sub], inc[sub],
             np.einsum("ki,ij->kij", (bounds[sub] / 2.0) ** 2, np.eye(3)),
-            lmap,
-            cfg.sigma_bearing,
-            stamps=ev.stamps[sub],
-        )
+            lm_pos, (radius + cfg.landmark_radius) / 2.0, cfg.sigma_bearing,
+            config=acfg, reinitialize=reinit(0.25),
+        )  # fmt: skip
         sec = time.perf_counter() - t0
-        poses = np.vstack([np.tile(init.pose, (s0 + 1, 1)), et.means])
+        poses = np.vstack([np.tile(init.pose, (s0 + 1, 1)), et.centers])
         assoc = np.concatenate([np.full(s0 + 1, -1, dtype=np.intp), et.landmarks])
         nan = np.full(k_all, np.nan)
-        results.append(_score("EKF", ev, s0 + 1, poses, rob, assoc, nan, 0, sec))
+        results.append(_score("EKF", ev, s0 + 1, poses, rob, assoc, nan, len(et.reinit_events), sec))
     return RobotResult(
         robot, k_all, int(np.count_nonzero(ev.truth < 0)), float(ev.stamps[s0] - ev.stamps[0]), tuple(results)
     )
