@@ -319,3 +319,72 @@ def test_temporal_confirmation_keeps_true_bearings() -> None:
         TrackerConfig(temporal="always")  # type: ignore[arg-type]
     with pytest.raises(InputError):
         TrackerConfig(temporal_max_age=0.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), w_psi=st.sampled_from([0.05, 0.3, 0.8]))
+def test_bearing_strip_margin_holds_for_wide_correlated_sets(seed: int, w_psi: float) -> None:
+    """Issue 4: the tightened linearisation margin (third order in the heading width, joint ψ–p cross
+    term) still contains every compatible posture, including boundary postures of wide, correlated
+    sets, an uncertain landmark and a large δα."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3, 3))
+    a[2] *= w_psi / max(float(np.linalg.norm(a[2])), 1e-9)
+    a[:2] *= rng.uniform(0.02, 0.6) / max(float(np.linalg.norm(a[:2])), 1e-9)
+    s = Ellipsoid(rng.normal(size=3), a @ a.T + 1e-8 * np.eye(3))
+    lm_hat = s.center[:2] + rng.uniform(-6.0, 6.0, 2)
+    c_lm = np.eye(2) * rng.uniform(0.0, 0.05) ** 2
+    bound_alpha = rng.uniform(0.0, 0.03)
+    zs = np.vstack([_ball(rng, s, 200, boundary=True), _ball(rng, s, 200)])
+    dl = _ball(rng, Ellipsoid([0.0, 0.0], c_lm + 1e-12 * np.eye(2)), 400, boundary=True)
+    da = rng.choice([-1.0, 1.0], 400) * bound_alpha
+    true_lm = lm_hat - dl
+    alpha = np.arctan2(true_lm[:, 1] - zs[:, 1], true_lm[:, 0] - zs[:, 0]) - zs[:, 2] + da
+    for k in range(0, 400, 8):
+        strip = bearing_strip(s, float(alpha[k]), lm_hat, c_lm, bound_alpha)
+        assert strip.contains(zs[k], tol=1e-9)
+
+
+def _sparse_course(
+    rng: np.random.Generator, n: int, b_inc: float, bound_alpha: float
+) -> tuple[np.ndarray, ...]:
+    """Robot on a 2 m circle inside a ring of 8 landmarks at 6 m; one bearing (±δα) per 0.25 s event."""
+    lm = np.array([[6.0 * math.cos(t), 6.0 * math.sin(t)] for t in np.linspace(0, 2 * np.pi, 9)[:-1]])
+    t = np.arange(n) * 0.25
+    truth = np.stack([2.0 * np.cos(0.1 * t), 2.0 * np.sin(0.1 * t), 0.1 * t + np.pi / 2], axis=-1)
+    prev = np.vstack([truth[:1], truth[:-1]])
+    c, s = np.cos(prev[:, 2]), np.sin(prev[:, 2])
+    d = truth[:, :2] - prev[:, :2]
+    inc = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], truth[:, 2] - prev[:, 2]], axis=-1)
+    inc = inc + rng.uniform(-b_inc, b_inc, (n, 3))
+    alphas = np.zeros(n)
+    ids = np.zeros(n, dtype=np.intp)
+    for k in range(n):
+        h = wrap_angle(np.arctan2(lm[:, 1] - truth[k, 1], lm[:, 0] - truth[k, 0]) - truth[k, 2])
+        ids[k] = rng.choice(np.flatnonzero(np.abs(h) < 0.9))
+        alphas[k] = wrap_angle(h[ids[k]] + rng.uniform(-bound_alpha, bound_alpha))
+    return lm, truth, inc, alphas, ids
+
+
+def test_track_sparse_landmarks_one_degree_stays_bounded() -> None:
+    """Issue 4 regression: few landmarks, one bearing per event, δα = 1°. With the old ½Φ²ρ + Φ·r_p
+    margin the strip stopped cutting once the heading width reached ~0.1 rad, association became
+    ambiguous and the set grew to 6–7 m semi-axes; now every bearing is fused, the truth stays inside
+    and the set stays below 1.5 m."""
+    b_inc, bound_alpha, n = 0.002, math.radians(1.0), 240
+    lm, truth, inc, alphas, ids = _sparse_course(np.random.default_rng(3), n, b_inc, bound_alpha)
+    lmap = LandmarkMap.from_arrays(lm, shape_bounds=np.tile(1e-6 * np.eye(2), (len(lm), 1, 1)), name="ring")
+    x0 = compose_poses(truth[0], np.array([0.05, -0.05, 0.03]))
+    start = Ellipsoid(x0, np.diag([0.15**2, 0.15**2, 0.08**2]))
+    shapes = np.tile(3.0 * np.eye(3) * b_inc**2, (n, 1, 1))
+    res = track(start, alphas, inc, shapes, lmap, bound_alpha, stamps=np.arange(n) * 0.25,
+                config=TrackerConfig(scan_period=0.25, temporal="off"))
+    assert res.counts()["fused"] == n
+    assert np.all(res.landmarks == ids)
+    d = truth - res.centers
+    d[:, 2] = wrap_angle(d[:, 2])
+    m2 = np.einsum("ki,ki->k", d, np.linalg.solve(res.shapes, d[..., None])[..., 0])
+    assert np.all(m2 <= 1.0 + 1e-9)
+    semi = np.sqrt(np.linalg.eigvalsh(res.shapes[:, :2, :2])[:, -1])
+    assert semi.max() < 1.5
+    assert np.sqrt(res.shapes[-1, 2, 2]) < 0.3

@@ -97,7 +97,17 @@ class TrackerConfig:
     n_iterations : int
         1 = single linearisation; > 1 relinearises eq. (18) around the fused centre (Fig. 3).
     linearization_margin : bool
-        Add bounds of the linearisation remainders (propagation and measurement).
+        Add bounds of the linearisation remainders (propagation and measurement). Keep it on: without
+        it the set is not a guaranteed bound (the truth left it on a sparse course). The measurement
+        margin is third order in the heading half-width Φ for the range term (ρΦ³/6) plus a joint
+        ψ–position cross term (≈ ½ σψ σ_p), so it stays below the set's width along the strip
+        (≈ ρσψ) and the set keeps shrinking (issue 4: the former ½Φ²ρ + Φ r_p stopped every cut once
+        Φ ≳ 0.1 rad at ρ = 6 m). Regime limit: with one
+        bearing per event, the dead-reckoning heading bound added per event (√C^Δ_ψψ) must stay well
+        below δα (e.g. 0.2° per event vs δα = 1° works on a ring of 8 landmarks at 6 m); when it is as
+        large as δα (0.01 rad per event per axis with δα = 0.01 rad, H7's course) each bearing removes
+        less than the propagation adds and the bound grows without limit — give more bearings per
+        event, tighter odometry bounds or nearer landmarks, not a smaller margin.
     min_separation : float
         Bearings of one scan closer than this [rad] are skipped as ambiguous.
     duplicate_window : float
@@ -261,16 +271,34 @@ def _bearing_strip(
     e_max = math.sqrt(max(q, 0.0))
     e_max += abs(c3) * bound_alpha
     if margin:
-        # |R| ≤ ½ δθ² ρ + δθ (|δL| + |δp|) over the set (δθ ≤ wψ + δα, ψ and p relative to ``lin``)
-        w_psi = math.sqrt(max(shape[2, 2], 0.0)) + abs(lin[2] - center[2])
-        dth = w_psi + bound_alpha
+        # Exact remainder of eq. (18) about ``lin``: with n(θ) = (sin θ, −cos θ), u = L − p and
+        # φ = δψ − Δα, n(θ+φ) = n cos φ + n′ sin φ, so beyond the linear terms (and the δα, δL terms
+        # above) R = (cos φ − 1) f₀ + (sin φ − φ) c3 + ⟨n(θ+φ) − n, δL − δp⟩ with f₀ = ⟨n, u₀⟩ the
+        # residual at ``lin`` and c3 = ⟨n′, u₀⟩ ≈ ρ. Hence, with |φ| ≤ Φ = wψ + δα over the set,
+        # |R| ≤ min(½Φ², 2)|f₀| + (Φ − sin Φ)|c3| + min(Φ, 2)(|δL| + |δp|).
+        # The ψ-only part is third order in Φ (ρΦ³/6), not ½Φ²ρ: the latter grows faster than the
+        # set's width along the strip normal (≈ ρΦ) and stopped every cut once Φ ≳ 0.1 rad (issue 4).
+        # The cross term |φ||δp| is bounded jointly over the ellipsoid: with s = ψ − ψ̂, q = p − p̂,
+        # max |s|‖q‖ ≤ ½(σψ √λmax(C_pp) + ‖C_pψ‖) (the two extremes are not reached together).
+        s_psi = math.sqrt(max(shape[2, 2], 0.0))
+        a_off = abs(lin[2] - center[2]) + bound_alpha
+        dth = s_psi + a_off
+        b_off = math.hypot(lin[0] - center[0], lin[1] - center[1])
         tr = shape_lm[0, 0] + shape_lm[1, 1]
         det = shape_lm[0, 0] * shape_lm[1, 1] - shape_lm[0, 1] ** 2
         r_lm = math.sqrt(max(0.5 * tr + math.sqrt(max(0.25 * tr * tr - det, 0.0)), 0.0))
-        r_p = math.sqrt(max(shape[0, 0] + shape[1, 1], 0.0))
-        r_p += math.hypot(lin[0] - center[0], lin[1] - center[1])
-        rho = math.hypot(dx, dy)
-        e_max += 0.5 * dth * dth * (rho + r_p + r_lm) + dth * (r_lm + r_p)
+        tp = shape[0, 0] + shape[1, 1]
+        dp = shape[0, 0] * shape[1, 1] - shape[0, 1] ** 2
+        q_max = math.sqrt(max(0.5 * tp + math.sqrt(max(0.25 * tp * tp - dp, 0.0)), 0.0))
+        sq = 0.5 * (s_psi * q_max + math.hypot(shape[0, 2], shape[1, 2]))
+        cross_p = sq + a_off * q_max + b_off * s_psi + a_off * b_off
+        f0 = c1 * dx - c2 * dy
+        e_max += (
+            min(0.5 * dth * dth, 2.0) * abs(f0)
+            + (dth - math.sin(dth)) * abs(c3)
+            + min(dth, 2.0) * r_lm
+            + cross_p
+        )
     return c1, -c2, -c3, r, e_max
 
 
@@ -757,6 +785,7 @@ def bearing_strip(
 
     Linearised at the set's centre; with ``linearization_margin`` the remainder over the set is added
     to e_max (eq. (20)), so every posture of the set consistent with the bearing lies in the strip.
+    ``bound_alpha`` is δα in radians (not degrees) and ``shape_landmark`` the landmark's bound C (m²).
     """
     c, p = _state_arrays(state)
     lm = np.asarray(landmark_xy, dtype=np.float64).reshape(-1)
