@@ -47,6 +47,7 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation.association import _blocked
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets import _kernels as _k
 from loc2d.sets.ellipsoid import Ellipsoid
@@ -326,23 +327,7 @@ def _strip_arrays(
 @_jit
 def _visible(px: float, py: float, lx: float, ly: float, walls: FloatArray) -> bool:
     """No wall properly crosses the sight line from (px, py) to the landmark (a touch at it is fine)."""
-    dx = lx - px
-    dy = ly - py
-    for w in range(walls.shape[0]):
-        ax = walls[w, 0, 0]
-        ay = walls[w, 0, 1]
-        ex = walls[w, 1, 0] - ax
-        ey = walls[w, 1, 1] - ay
-        den = dx * ey - dy * ex
-        if den == 0.0:
-            continue
-        aox = ax - px
-        aoy = ay - py
-        s = (aox * ey - aoy * ex) / den
-        u = (aox * dy - aoy * dx) / den
-        if s > 1e-12 and s < 1.0 - 1e-9 and u >= 0.0 and u <= 1.0:
-            return False
-    return True
+    return not _blocked(px, py, lx, ly, walls, 0.0)
 
 
 @_jit
