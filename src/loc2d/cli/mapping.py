@@ -35,7 +35,7 @@ def register(sub: Any) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from loc2d.experiments.intel import ExtractionConfig, build_map_from_log
+    from loc2d.experiments.logs import ExtractionConfig, build_map_from_log
     from loc2d.maps.build import MapBuildConfig
 
     if not (args.max_angle_deg >= 0 and args.max_angle_deg < 90):

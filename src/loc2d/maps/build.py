@@ -10,7 +10,7 @@ merged segments until nothing changes. Segments supported by fewer than ``min_su
 shorter than ``min_length`` are dropped; the map keeps each segment's support count.
 
 The extraction of the segments from scans (features layer) lives in the pipeline that calls this
-(`loc2d.experiments.intel.build_map_from_log`): maps sit below features in the layering.
+(`loc2d.experiments.logs.build_map_from_log`): maps sit below features in the layering.
 """
 
 from __future__ import annotations
