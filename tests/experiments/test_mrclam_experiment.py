@@ -126,19 +126,23 @@ def test_cluster_landmarks_groups_close_ones() -> None:
 
 
 def test_mrclam_tracking_from_vicon_runs_and_scores(datasets_dir: Path) -> None:
-    """Robot 4, tracking only (labelled Vicon start, no re-initialisation): every event is scored and
-    the EKF stays within the ~0.75 m median measured at the time of writing (2 m ceiling)."""
+    """Robot 2, tracking only (labelled Vicon start): every event is scored, the EKF bank and the
+    set-membership tracker stay near Vicon (0.17 m / 0.23 m median measured at the time of writing;
+    0.4 m ceiling) and the association is scored against the barcodes."""
     from loc2d.experiments.mrclam import run_robot
 
-    cfg = MrclamConfig(init="groundtruth", reinit=False)
-    res = run_robot(datasets_dir / "mrclam_dataset7", 4, cfg)
-    assert res.n_bearings == 2377
-    assert res.n_false_bearings == 555
+    cfg = MrclamConfig(init="groundtruth")
+    res = run_robot(datasets_dir / "mrclam_dataset7", 2, cfg)
+    assert res.n_bearings == 4518
+    assert res.n_false_bearings == 700
     by = {e.name: e.summary() for e in res.estimators}
-    assert set(by) == {"set-membership", "EKF"}
-    assert by["EKF"]["n_events"] == res.n_bearings - 1
-    assert by["EKF"]["position_median_m"] < 2.0
-    assert 0.0 <= by["set-membership"]["inside_set_fraction"] <= 1.0
+    assert set(by) == {"set-membership", "EKF bank"}
+    assert by["EKF bank"]["n_events"] == res.n_bearings
+    assert by["EKF bank"]["position_median_m"] < 0.4
+    assert by["set-membership"]["position_median_m"] < 0.4
+    assert 0.5 < by["EKF bank"]["group_agreement"] <= 1.0
+    assert by["EKF bank"]["association_agreement"] <= by["EKF bank"]["group_agreement"]
+    assert 0.0 <= by["set-membership"]["inside_fraction"] <= 1.0
 
 
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_lines(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from loc2d.experiments.intel import (
+    from loc2d.experiments.logs import (
         ExtractionConfig,
         LocalizeConfig,
         load_scan_log,

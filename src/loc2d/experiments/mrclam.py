@@ -3,31 +3,37 @@
 Inputs per robot: the commanded-velocity odometry (v, ω) and the camera's bearings — ranges unused,
 barcodes unused for association (they only score it afterwards). Bearings to the other robots are fed
 too (``use_robot_bearings``): they are false bearings for a landmark map, which the estimators must
-reject. Both estimators get the same events, increments and bounds.
+reject. The 15 landmarks stand in 6 groups of 2–3 a few decimetres apart, and the map is nearly
+point-symmetric (rotating it by 180° about (2.1, 0) maps 5 of the 6 groups onto groups), so a short
+stretch of bearings from a ±34° camera is often explained about as well by a wrong pose.
 
 - Dead reckoning: (v, ω) held constant between odometry rows and integrated exactly along arcs,
   applied ``odometry_delay`` (0.2 s) after their stamps (the commands take effect late: the lag that
   best matches the Vicon yaw rate is 0.2 s for all five robots). The increment between two bearing
-  frames is ``Δ = o(t_{k−1})⁻¹ ⊕ o(t_k)`` with a box bound ``|δxy| ≤ a·d + b + g·Δt``,
-  ``|δψ| ≤ c·θ_turned + e·d + f + h·Δt`` (d the distance travelled, θ_turned the angle turned), as the
-  ellipsoid ``3 diag(b²)`` (set-membership) or the covariance ``diag((b/2)²)`` (EKF); bearings of the
-  same frame get a zero increment.
-- Landmarks closer than ``cluster_radius`` (0.3 m) are merged into one landmark at their centroid
-  with a disc bound covering the group (`cluster_landmarks`; the 15 MRCLAM landmarks stand in groups
-  of 2–3 a few decimetres apart, whose bearings differ by a median 0.044 rad — less than the camera's
-  bearing error at p90 on robot 1, so single landmarks of a group cannot be told apart by bearing).
-  The association is scored against the barcodes through the same grouping.
-- Initialisation (``init="bearings"``, the default): the bearings of a window of ``init_window``
-  seconds are tied together by the odometry, and the pose at the window start is found by voting
-  over a grid of poses (`initialize_window`), refined by Gauss–Newton and carried to the window end.
-  ``init="groundtruth"`` (labelled "tracking only") starts at the Vicon pose of the first event.
-  A tracker that is lost (``max_inconsistent`` events in a row without a candidate, or a set/covariance
-  beyond the extent cap) is re-initialised by the same window search from the next event
-  (``reinit``).
-- Tracking: `loc2d.estimation.bearing_tracking` — the same nearest-consistent-landmark association
-  with an ambiguity margin (``assoc_margin``) for both the set-membership tracker and the EKF.
-- Scoring at every bearing event after the initialisation: the estimate against Vicon interpolated at
-  the event time; the association against the barcodes; the fraction of Vicon poses inside the set.
+  frames is ``Δ = o(t_{k−1})⁻¹ ⊕ o(t_k)``; its error covariance grows with the distance travelled,
+  the angle turned and the time (``sigma_*``), its box bound likewise (``bound_*``, `increment_bounds`).
+- EKF bank (`loc2d.estimation.bearing_mht`): Gaussian-sum tracker over (x, y, ψ, g) with a clutter
+  hypothesis per bearing; g, the gain of the commanded turn rate, is estimated (it settles at
+  0.88–0.93: the Creates turn less than commanded). Reported as "EKF bank": the best hypothesis.
+- Initialisation (``init="bearings"``, the default): the bearings of the first ``init_window``
+  seconds are tied together by the odometry (for each turn gain of ``init_gains``) and the poses at
+  the window start that explain most of them within ``init_tolerance`` are found by voting over a
+  grid (`window_modes`); the ``init_modes`` best distinct modes all enter the bank, which re-reads
+  the window's bearings and decides between them. While the bank looks lost (fewer than
+  ``reseed_explained`` of its last ``reseed_count`` bearings explained by landmarks, or a position
+  spread over ``reseed_spread``) the modes of the last window are added every ``reseed_interval``
+  seconds, ``reseed_penalty`` nats below the best (``reinit``). ``init="groundtruth"`` (labelled
+  "tracking only") starts at the Vicon pose of the first event.
+- Set-membership (`loc2d.estimation.set_membership`: `propagate`, `fuse_bearing`): the ellipsoidal
+  bound of §4 propagated with the box bounds and intersected with the strip of each bearing the bank
+  associated (δα = ``bound_alpha``, landmark disc ``landmark_radius``); it starts from the bank's
+  covariance scaled by ``sm_seed_scale`` and restarts from it when the bank's estimate leaves the set
+  by more than ``sm_reseed_distance`` (squared set distance), after ``max_inconsistent`` contradicting
+  bearings in a row, or when the set has grown beyond ``sm_max_trace``.
+- Scoring at every bearing event after the initialisation window: the estimate against Vicon
+  interpolated at the event time; the association against the barcodes, per landmark and per group
+  of landmarks closer than ``cluster_radius``; the fraction of Vicon poses inside the bounding set
+  (set-membership) or inside the 99 % ellipsoid (EKF bank).
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ from numba import njit
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_mht import Hypothesis, MhtConfig, MhtTrack, track_mht
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, relative_pose
 from loc2d.io.mrclam import MrclamRobot, load_dataset, load_robot
@@ -61,15 +68,25 @@ __all__ = [
 
 @dataclass(frozen=True)
 class MrclamConfig:
-    """Parameters of the MRCLAM runs (SI units, radians)."""
+    """Parameters of the MRCLAM runs (SI units, radians).
+
+    Odometry error model of the EKF bank, per increment between two bearing frames (d the distance
+    travelled, θ the angle turned, Δt the time): σ_xy² = (a·d)² + b²·Δt, σ_ψ² = (c·θ)² + e²·Δt;
+    the set-membership tracker gets the box ``increment_bounds`` (``bound_*``).
+    """
 
     estimators: tuple[str, ...] = ("sm", "ekf")
-    bound_alpha: float = 0.08
-    sigma_bearing: float = 0.025
-    landmark_radius: float = 0.03
+    mht: MhtConfig | None = None
     use_robot_bearings: bool = True
     max_range: float = 10.0
     odometry_delay: float = 0.2
+    sigma_trans_per_m: float = 0.1
+    sigma_trans_per_sqrt_s: float = 0.01
+    sigma_rot_per_rad: float = 0.05
+    sigma_rot_per_sqrt_s: float = 0.04
+    sigma_gain: float = 0.1
+    bound_alpha: float = 0.08
+    landmark_radius: float = 0.03
     bound_trans_per_m: float = 0.3
     bound_trans_floor: float = 0.005
     bound_rot_per_rad: float = 0.3
@@ -77,24 +94,33 @@ class MrclamConfig:
     bound_rot_floor: float = 0.005
     bound_trans_per_s: float = 0.01
     bound_rot_per_s: float = 0.05
-    assoc_margin: float = 0.01
-    ekf_gate: float = 10.828
-    camera_fov: float = math.radians(40.0)
+    sm_seed_scale: float = 11.34
+    sm_reseed_distance: float = 4.0
+    sm_max_trace: float = 100.0
+    max_inconsistent: int = 12
+    init: str = "bearings"
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
-    init_tolerance: float = 0.05
+    init_tolerance: float = 0.1
+    init_gains: tuple[float, ...] = (0.85, 0.9, 0.95, 1.0)
+    init_modes: int = 12
+    init_sigma_xy: float = 0.15
+    init_sigma_heading: float = 0.06
     fov: float = math.radians(28.0)
     seen_range: float = 4.0
     miss_weight: float = 0.0
-    init: str = "bearings"
     init_min_bearings: int = 8
     init_min_fraction: float = 0.6
-    init_bound_xy: float = 0.35
-    init_bound_heading: float = 0.12
-    max_inconsistent: int = 12
-    cluster_radius: float = 0.3
+    area_margin: float = 1.5
     reinit: bool = True
+    reseed_interval: float = 10.0
+    reseed_count: int = 12
+    reseed_explained: float = 0.4
+    reseed_spread: float = 0.5
+    reseed_modes: int = 4
+    reseed_penalty: float = 3.0
+    cluster_radius: float = 0.3
     tracker: Any = None
 
     def __post_init__(self) -> None:
@@ -103,8 +129,8 @@ class MrclamConfig:
                 raise InputError(f"estimators must be 'sm' and/or 'ekf', got {e!r}")
         if self.init not in ("bearings", "groundtruth"):
             raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
-        if not (self.bound_alpha > 0 and self.sigma_bearing > 0 and self.init_window > 0):
-            raise InputError("bound_alpha, sigma_bearing and init_window must be > 0")
+        if not (self.bound_alpha > 0 and self.init_window > 0 and self.init_modes >= 1):
+            raise InputError("bound_alpha and init_window must be > 0 and init_modes ≥ 1")
 
 
 # ---------------------------------------------------------------------------------- dead reckoning
@@ -174,20 +200,6 @@ def increment_bounds(turn: FloatArray, dist: FloatArray, dt: FloatArray, cfg: Mr
 
 
 # ---------------------------------------------------------------------------------- initialisation
-@dataclass(frozen=True, eq=False)
-class WindowInit:
-    """A window initialisation: pose at event ``last`` (after it), votes, associations of the window."""
-
-    pose: FloatArray
-    last: int
-    votes: int
-    n_bearings: int
-    reason: str = "ok"
-
-    def __bool__(self) -> bool:
-        return self.reason == "ok"
-
-
 def _predicted(start: FloatArray, rel: FloatArray, landmarks: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Bearings (…, K, M) and ranges from poses ``start ⊕ rel_k``; start (…, 3), rel (K, 3)."""
     c = np.cos(start[..., 2])[..., None]
@@ -281,6 +293,26 @@ def _vote_kernel(
     return votes, cost
 
 
+def _vote_grid(
+    bearings: FloatArray, stamps: FloatArray, rel: FloatArray, landmarks: FloatArray, cfg: MrclamConfig,
+    area: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray]:  # fmt: skip
+    """`_vote_kernel` over the grid of ``area`` ((2, 2): min, max corner) at ``init_grid`` and
+    ``init_heading_step``: grid x (G,), y (G,), headings (H,), votes (H, G) and costs (H, G)."""
+    xs = np.arange(area[0, 0], area[1, 0] + 1e-9, cfg.init_grid)
+    ys = np.arange(area[0, 1], area[1, 1] + 1e-9, cfg.init_grid)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    gx, gy = np.ascontiguousarray(gx.ravel()), np.ascontiguousarray(gy.ravel())
+    heads = np.arange(-math.pi, math.pi, cfg.init_heading_step)
+    frame_start = np.flatnonzero(np.r_[True, np.diff(stamps) > 1e-6, True]).astype(np.intp)
+    votes, cost = _vote_kernel(
+        gx, gy, heads, np.ascontiguousarray(bearings), np.ascontiguousarray(rel),
+        np.ascontiguousarray(landmarks), float(cfg.init_tolerance), float(cfg.max_range),
+        frame_start, float(cfg.fov), float(cfg.seen_range), float(cfg.miss_weight),
+    )  # fmt: skip
+    return gx, gy, heads, votes, cost
+
+
 def initialize_window(
     bearings: FloatArray,
     stamps: FloatArray,
@@ -299,17 +331,7 @@ def initialize_window(
     k = bearings.shape[0]
     if k < cfg.init_min_bearings:
         return None
-    xs = np.arange(area[0, 0], area[1, 0] + 1e-9, cfg.init_grid)
-    ys = np.arange(area[0, 1], area[1, 1] + 1e-9, cfg.init_grid)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    gx, gy = np.ascontiguousarray(gx.ravel()), np.ascontiguousarray(gy.ravel())
-    heads = np.arange(-math.pi, math.pi, cfg.init_heading_step)
-    frame_start = np.flatnonzero(np.r_[True, np.diff(stamps) > 1e-6, True]).astype(np.intp)
-    votes, cost = _vote_kernel(
-        gx, gy, heads, np.ascontiguousarray(bearings), np.ascontiguousarray(rel),
-        np.ascontiguousarray(landmarks), float(cfg.init_tolerance), float(cfg.max_range),
-        frame_start, float(cfg.fov), float(cfg.seen_range), float(cfg.miss_weight),
-    )  # fmt: skip
+    gx, gy, heads, votes, cost = _vote_grid(bearings, stamps, rel, landmarks, cfg, area)
     flat = np.lexsort((cost.ravel(), -votes.ravel()))
     h0, g0 = np.unravel_index(int(flat[0]), votes.shape)
     best_votes = int(votes[h0, g0])
@@ -349,10 +371,54 @@ def initialize_window(
     return pose, best_votes
 
 
+
+def window_modes(
+    bearings: FloatArray,
+    stamps: FloatArray,
+    rel: FloatArray,
+    landmarks: FloatArray,
+    cfg: MrclamConfig,
+    area: FloatArray,
+    n_modes: int,
+) -> tuple[FloatArray, IntArray]:
+    """The ``n_modes`` best distinct poses (≤ n_modes, 3) at the window start and their votes.
+
+    The same vote as `initialize_window` (`_vote_kernel`), but instead of insisting on one winner the
+    best poses more than 1 m or 0.5 rad apart (greedy non-maximum suppression) are all returned, best
+    first, down to ``init_min_fraction`` of the best vote: bearing windows from a ±34° camera are
+    often ambiguous, and the multi-hypothesis tracker decides between the modes with later bearings.
+    """
+    k = bearings.shape[0]
+    if k < cfg.init_min_bearings:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.intp)
+    gx, gy, heads, votes, cost = _vote_grid(bearings, stamps, rel, landmarks, cfg, area)
+    order = np.lexsort((cost.ravel(), -votes.ravel()))
+    best = int(votes.ravel()[order[0]])
+    floor = max(math.ceil(cfg.init_min_fraction * best), 3)
+    modes: list[tuple[float, float, float]] = []
+    mv: list[int] = []
+    for flat in order:
+        v = int(votes.ravel()[flat])
+        if v < floor or len(modes) >= n_modes:
+            break
+        h, g = np.unravel_index(int(flat), votes.shape)
+        p = (float(gx[g]), float(gy[g]), float(heads[h]))
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 1.0 or abs(float(wrap_angle(p[2] - q[2]))) > 0.5
+               for q in modes):  # fmt: skip
+            modes.append(p)
+            mv.append(v)
+    return np.array(modes).reshape(-1, 3), np.array(mv, dtype=np.intp)
+
+
 # ---------------------------------------------------------------------------------------- results
 @dataclass(frozen=True, eq=False)
 class EstimatorResult:
-    """One estimator's run over one robot's bearing events (after initialisation)."""
+    """One estimator's run over one robot's bearing events (after initialisation).
+
+    ``association`` holds the landmark index each bearing was fused with (−1: not used) and ``truth``
+    the barcode's landmark (−1: another robot); ``group`` maps landmark indices to the groups of
+    landmarks closer than ``MrclamConfig.cluster_radius`` (scored as the coarser agreement).
+    """
 
     name: str
     stamps: FloatArray
@@ -361,13 +427,17 @@ class EstimatorResult:
     heading_error: FloatArray
     association: IntArray
     truth: IntArray
-    inside: FloatArray  # 1/0 Vicon pose inside the bounding set (NaN: no set, EKF)
+    group: IntArray
+    inside: FloatArray  # 1/0 Vicon pose inside the bounding set / the 99 % ellipsoid
     n_reinit: int
     seconds: float
 
     def summary(self) -> dict[str, float | int | str]:
         used = self.association >= 0
-        agree = float(np.mean(self.association[used] == self.truth[used])) if np.any(used) else float("nan")
+        a, tr = self.association[used], self.truth[used]
+        agree = float(np.mean(a == tr)) if a.size else float("nan")
+        gt = np.where(tr >= 0, self.group[np.maximum(tr, 0)], -1)
+        agree_g = float(np.mean(self.group[a] == gt)) if a.size else float("nan")
         pe = self.position_error
         ins = self.inside[np.isfinite(self.inside)]
         return {
@@ -379,8 +449,10 @@ class EstimatorResult:
             if pe.size
             else float("nan"),
             "bearings_used": int(np.count_nonzero(used)),
+            "robot_bearings_used": int(np.count_nonzero(tr < 0)),
             "association_agreement": agree,
-            "inside_set_fraction": float(np.mean(ins)) if ins.size else float("nan"),
+            "group_agreement": agree_g,
+            "inside_fraction": float(np.mean(ins)) if ins.size else float("nan"),
             "n_reinit": self.n_reinit,
             "seconds": self.seconds,
         }
@@ -410,7 +482,7 @@ class _Events:
     stamps: FloatArray
     bearings: FloatArray
     truth: IntArray  # landmark index or −1
-    odo: FloatArray  # odometry pose at each event (K, 3)
+    odo: FloatArray  # odometry pose at each event (K, 3), unwrapped heading
 
 
 def _events(robot: MrclamRobot, landmark_subjects: IntArray, cfg: MrclamConfig) -> _Events:
@@ -426,50 +498,13 @@ def _events(robot: MrclamRobot, landmark_subjects: IntArray, cfg: MrclamConfig) 
     return _Events(t, m.bearings[keep], truth, odo)
 
 
-def _score(
-    name: str, ev: _Events, start: int, poses: FloatArray, robot: MrclamRobot, assoc: IntArray,
-    inside: FloatArray, n_reinit: int, seconds: float,
-) -> EstimatorResult:  # fmt: skip
-    t = ev.stamps[start:]
-    ref = interpolate_poses(robot.groundtruth_stamps, robot.groundtruth, t)
-    p = poses[start:]
-    e = p - ref
-    return EstimatorResult(
-        name, t, p, np.hypot(e[:, 0], e[:, 1]), wrap_angle(e[:, 2]), assoc[start:], ev.truth[start:],
-        inside[start:], n_reinit, seconds,
-    )  # fmt: skip
-
-
-def _first_init(
-    ev: _Events, lm: FloatArray, cfg: MrclamConfig, area: FloatArray, from_event: int
-) -> WindowInit:
-    """Slide a window from ``from_event`` until it initialises; the pose is after the window's last event."""
-    k_all = ev.stamps.shape[0]
-    i = from_event
-    while i < k_all:
-        j = int(np.searchsorted(ev.stamps, ev.stamps[i] + cfg.init_window, side="right")) - 1
-        if j <= i:
-            i += 1
-            continue
-        rel = relative_pose(ev.odo[i], ev.odo[i : j + 1])
-        rel[:, 2] = ev.odo[i : j + 1, 2] - ev.odo[i, 2]
-        got = initialize_window(ev.bearings[i : j + 1], ev.stamps[i : j + 1], rel, lm, cfg, area)
-        if got is not None:
-            pose0, votes = got
-            end = compose_poses(pose0, rel[-1])
-            return WindowInit(end, j, votes, j - i + 1)
-        # move on by half a window
-        i = int(np.searchsorted(ev.stamps, ev.stamps[i] + 0.5 * cfg.init_window, side="right"))
-    return WindowInit(np.zeros(3), k_all, 0, 0, "never initialised")
-
-
 def cluster_landmarks(positions: FloatArray, radius: float) -> tuple[FloatArray, FloatArray, IntArray]:
     """Group landmarks closer than ``radius`` (greedy, map order) into one landmark at the group's
     centroid. Returns centroids (C, 2), each group's radius (C,) (largest member distance) and the group
     of each landmark (M,). ``radius = 0`` keeps every landmark on its own.
 
-    Indistinguishable landmarks a few decimetres apart make every bearing at range ambiguous; as one
-    landmark with a bound covering the group they are associated without ambiguity.
+    Used to score the association at the group level: at MRCLAM's ranges the landmarks of a group are
+    a few hundredths of a radian apart, about the camera's bearing error.
     """
     m = positions.shape[0]
     member = np.full(m, -1, dtype=np.intp)
@@ -489,107 +524,236 @@ def cluster_landmarks(positions: FloatArray, radius: float) -> tuple[FloatArray,
     return cent, rad, member
 
 
-def _increments(rob: MrclamRobot, ev: _Events, cfg: MrclamConfig) -> tuple[FloatArray, FloatArray]:
-    """Dead-reckoning increments (K, 3) between consecutive events and their box half-widths (K, 3)
-    (zero for a bearing of the same frame as the previous one)."""
+def _increments(
+    rob: MrclamRobot, ev: _Events, cfg: MrclamConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Dead-reckoning increments (K, 3) between consecutive events, their box half-widths (K, 3) for
+    the set-membership tracker and their error covariances (K, 3, 3) for the EKF bank (all zero for a
+    bearing of the same frame as the previous one)."""
     inc = relative_pose(np.vstack([ev.odo[:1], ev.odo[:-1]]), ev.odo)
     inc[:, 2] = np.diff(ev.odo[:, 2], prepend=ev.odo[0, 2])
     turn, dist = turned_and_travelled(rob.odometry_stamps + cfg.odometry_delay, rob.odometry, ev.stamps)
     dt = np.diff(ev.stamps, prepend=ev.stamps[0])
-    bounds = increment_bounds(np.diff(turn, prepend=turn[0]), np.diff(dist, prepend=dist[0]), dt, cfg)
+    dturn = np.diff(turn, prepend=turn[0])
+    ddist = np.diff(dist, prepend=dist[0])
+    bounds = increment_bounds(dturn, ddist, dt, cfg)
+    var_xy = (cfg.sigma_trans_per_m * ddist) ** 2 + cfg.sigma_trans_per_sqrt_s**2 * dt
+    var_th = (cfg.sigma_rot_per_rad * dturn) ** 2 + cfg.sigma_rot_per_sqrt_s**2 * dt
+    cov = np.zeros((ev.stamps.shape[0], 3, 3))
+    cov[:, 0, 0] = var_xy
+    cov[:, 1, 1] = var_xy
+    cov[:, 2, 2] = var_th
     same = dt <= 1e-9
     bounds[same] = 0.0
     inc[same] = 0.0
-    return inc, bounds
+    cov[same] = 0.0
+    return inc, bounds, cov
+
+
+def _window(inc: FloatArray, i: int, j: int, gain: float = 1.0) -> FloatArray:
+    """Odometry poses (j − i + 1, 3) of events i..j relative to event i, from the event increments
+    (K, 3) with the heading increments scaled by ``gain`` (heading unwrapped)."""
+    rel = np.zeros((j - i + 1, 3))
+    x = y = th = 0.0
+    for n, k in enumerate(range(i + 1, j + 1), start=1):
+        c, s = math.cos(th), math.sin(th)
+        x += c * inc[k, 0] - s * inc[k, 1]
+        y += s * inc[k, 0] + c * inc[k, 1]
+        th += gain * inc[k, 2]
+        rel[n] = (x, y, th)
+    return rel
+
+
+def _modes(
+    ev: _Events, inc: FloatArray, i: int, j: int, lm: FloatArray, cfg: MrclamConfig, area: FloatArray, n: int,
+    gains: tuple[float, ...],
+) -> tuple[FloatArray, FloatArray, list[FloatArray]]:  # fmt: skip
+    """Distinct vote modes at event i from the bearings of events i..j, over the turn ``gains``:
+    poses (≤ n, 3), their gains and the window's relative odometry under each."""
+    cands: list[tuple[int, FloatArray, float, FloatArray]] = []
+    for g in gains:
+        rel = _window(inc, i, j, g)
+        poses, votes = window_modes(ev.bearings[i : j + 1], ev.stamps[i : j + 1], rel, lm, cfg, area, n)
+        cands.extend((int(v), p, g, rel) for p, v in zip(poses, votes, strict=True))
+    cands.sort(key=lambda c: -c[0])
+    out: list[tuple[int, FloatArray, float, FloatArray]] = []
+    for c in cands:
+        if all(math.hypot(*(c[1][:2] - o[1][:2])) > 1.0 or abs(float(wrap_angle(c[1][2] - o[1][2]))) > 0.5
+               for o in out):  # fmt: skip
+            out.append(c)
+        if len(out) >= n:
+            break
+    poses = np.array([o[1] for o in out]).reshape(-1, 3)
+    return poses, np.array([o[2] for o in out]), [o[3] for o in out]
+
+
+def _hypotheses(
+    poses: FloatArray, cfg: MrclamConfig, log_weight: float = 0.0, gains: FloatArray | None = None
+) -> list[Hypothesis]:
+    cov = np.diag([cfg.init_sigma_xy**2, cfg.init_sigma_xy**2, cfg.init_sigma_heading**2])
+    g = np.ones(poses.shape[0]) if gains is None else gains
+    return [
+        Hypothesis.from_pose(p, cov, gain=float(gi), sigma_gain=cfg.sigma_gain, log_weight=log_weight)
+        for p, gi in zip(poses, g, strict=True)
+    ]
+
+
+def _first_modes(
+    ev: _Events, inc: FloatArray, lm: FloatArray, cfg: MrclamConfig, area: FloatArray
+) -> tuple[int, int, FloatArray, FloatArray]:
+    """First window (events i..j) with modes; returns (i, j, modes at event i, their gains)."""
+    k_all = ev.stamps.shape[0]
+    i = 0
+    while i < k_all:
+        j = int(np.searchsorted(ev.stamps, ev.stamps[i] + cfg.init_window, side="right")) - 1
+        if j > i:
+            modes, gains, _ = _modes(ev, inc, i, j, lm, cfg, area, cfg.init_modes, cfg.init_gains)
+            if modes.shape[0]:
+                return i, j, modes, gains
+        i = int(np.searchsorted(ev.stamps, ev.stamps[i] + 0.5 * cfg.init_window, side="right"))
+    raise InputError("the bearings never gave an initial pose (no window with enough bearings)")
+
+
+def _run_sm(
+    ev: _Events, s0: int, inc: FloatArray, bounds: FloatArray, track: MhtTrack, lm: FloatArray,
+    cfg: MrclamConfig,
+) -> tuple[FloatArray, FloatArray, int]:
+    """Set-membership tracker (`loc2d.estimation.set_membership`) over events s0.., fusing the bearings
+    the EKF bank associated, seeded (and re-seeded when it contradicts the bank) from the bank's
+    covariance. Returns centres (K, 3), shapes (K, 3, 3) and the number of re-seeds."""
+    from loc2d.estimation.set_membership import TrackerConfig, fuse_bearing, propagate
+    from loc2d.sets.ellipsoid import Ellipsoid
+
+    k_all = ev.stamps.shape[0]
+    tcfg = cfg.tracker or TrackerConfig()
+    shape_lm = np.eye(2) * cfg.landmark_radius**2
+    centers = np.zeros((k_all, 3))
+    shapes = np.zeros((k_all, 3, 3))
+
+    def seed(k: int) -> Ellipsoid:
+        return Ellipsoid(track.centers[k].copy(), cfg.sm_seed_scale * track.covs[k] + 1e-9 * np.eye(3))
+
+    state = seed(s0)
+    n_seed = 0
+    bad = 0
+    for k in range(s0, k_all):
+        if k > s0 and np.any(bounds[k] > 0):
+            state = propagate(state, inc[k], 3.0 * np.diag(bounds[k] ** 2), size=tcfg.size,
+                              linearization_margin=tcfg.linearization_margin)  # fmt: skip
+        j = int(track.landmarks[k])
+        if not (np.all(np.isfinite(state.shape)) and np.trace(state.shape) < cfg.sm_max_trace):
+            state = seed(k)  # grown beyond use (a long gap without bearings): restart from the bank
+            n_seed += 1
+        elif j >= 0:
+            out = fuse_bearing(state, float(ev.bearings[k]), lm[j], shape_lm, cfg.bound_alpha, tcfg)
+            if out:
+                state = Ellipsoid(out.center, out.shape)
+                bad = 0
+            else:
+                bad += 1
+        # the bank's estimate outside the set (or repeated contradictions): the set lost the robot
+        d = track.centers[k] - state.center
+        d[2] = float(wrap_angle(d[2]))
+        if bad >= cfg.max_inconsistent or float(d @ np.linalg.solve(state.shape, d)) > cfg.sm_reseed_distance:
+            state = seed(k)
+            n_seed += 1
+            bad = 0
+        centers[k] = state.center
+        shapes[k] = state.shape
+    return centers, shapes, n_seed
 
 
 def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring."""
-    from loc2d.estimation.bearing_tracking import AssociationConfig, track_ekf, track_set_membership
-    from loc2d.estimation.set_membership import TrackerConfig
-
     cfg = config or MrclamConfig()
     ds = load_dataset(folder)
     rob = load_robot(folder, robot, ds.barcodes)
-    lm_pos, radius, member = cluster_landmarks(ds.landmarks.positions, cfg.cluster_radius)
+    lm = ds.landmarks.positions
+    _, _, member = cluster_landmarks(lm, cfg.cluster_radius)
     ev = _events(rob, ds.landmarks.subjects, cfg)
-    ev = _Events(ev.stamps, ev.bearings, np.where(ev.truth >= 0, member[ev.truth], -1), ev.odo)
     k_all = ev.stamps.shape[0]
     if k_all < cfg.init_min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
-    area = np.stack([lm_pos.min(axis=0) - 0.5, lm_pos.max(axis=0) + 0.5])
-    inc, bounds = _increments(rob, ev, cfg)
+    area = np.stack([lm.min(axis=0) - cfg.area_margin, lm.max(axis=0) + cfg.area_margin])
+    inc, bounds, cov_inc = _increments(rob, ev, cfg)
+    mcfg = cfg.mht or MhtConfig()
     if cfg.init == "groundtruth":
         # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
-        gt0 = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1])[0]
-        init = WindowInit(gt0, 0, 0, 0)
+        gt0 = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1])
+        start, s0, hyps = 0, 0, _hypotheses(gt0, cfg)
     else:
-        init = _first_init(ev, lm_pos, cfg, area, 0)
-    if not init:
-        raise InputError(f"robot {robot}: the bearings never initialised the pose")
-    s0 = init.last
-    sub = slice(s0 + 1, k_all)
-    n_sub = k_all - s0 - 1
-    shape0 = np.diag([cfg.init_bound_xy**2, cfg.init_bound_xy**2, cfg.init_bound_heading**2])
-    acfg = AssociationConfig(
-        margin=cfg.assoc_margin,
-        fov=cfg.camera_fov,
-        max_range=cfg.max_range,
-        max_rejected=cfg.max_inconsistent,
-        gate=cfg.ekf_gate,
-    )
+        start, s0, modes, gains = _first_modes(ev, inc, lm, cfg, area)
+        hyps = _hypotheses(modes, cfg, gains=gains)
+    last_seed = [float(ev.stamps[s0])]
 
-    failed_from = [k_all]  # a window search that failed from event k fails from every later event
+    def reseed(k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
+        # lost: most recent bearings unexplained, or the pose spread large; then new modes from the
+        # bearings of the last window, carried to event k by the odometry, compete with the bank
+        if not cfg.reinit or ev.stamps[k] - last_seed[0] < cfg.reseed_interval:
+            return []
+        recent = assoc[max(start, k - cfg.reseed_count) : k]
+        spread = math.sqrt(max(float(best.cov[0, 0] + best.cov[1, 1]), 0.0))
+        explained = recent.size >= cfg.reseed_count and np.mean(recent >= 0) >= cfg.reseed_explained
+        if explained and spread < cfg.reseed_spread:
+            return []
+        i = int(np.searchsorted(ev.stamps, ev.stamps[k] - cfg.init_window, side="left"))
+        if k - i < cfg.init_min_bearings:
+            return []
+        last_seed[0] = float(ev.stamps[k])
+        modes, gains, rels = _modes(ev, inc, i, k, lm, cfg, area, cfg.reseed_modes, (float(best.mean[3]),))
+        if modes.shape[0] == 0:
+            return []
+        now = np.array([compose_poses(m, r[-1]) for m, r in zip(modes, rels, strict=True)])
+        now[:, 2] = modes[:, 2] + np.array([r[-1, 2] for r in rels])
+        return _hypotheses(now, cfg, -cfg.reseed_penalty, gains=gains)
 
-    def reinit(scale: float) -> Any:
-        def call(k: int) -> tuple[FloatArray, FloatArray, int] | None:
-            if not cfg.reinit or s0 + 1 + k + 1 >= failed_from[0]:
-                return None
-            w = _first_init(ev, lm_pos, cfg, area, s0 + 1 + k + 1)
-            if not w or w.last - (s0 + 1) >= n_sub:
-                failed_from[0] = min(failed_from[0], s0 + 1 + k + 1)
-                return None
-            return w.pose, shape0 * scale, int(w.last - (s0 + 1))
+    t0 = time.perf_counter()
+    tr = track_mht(
+        hyps, ev.stamps[start:], ev.bearings[start:], inc[start:], cov_inc[start:], lm, mcfg,
+        seed=lambda k, best, a: reseed(k + start, best, a),
+    )  # fmt: skip
+    sec_ekf = time.perf_counter() - t0
+    # back to full event indexing
+    pad = start
+    track = MhtTrack(
+        np.vstack([np.zeros((pad, 3)), tr.centers]), np.concatenate([np.zeros((pad, 3, 3)), tr.covs]),
+        np.concatenate([np.ones(pad), tr.gains]),
+        np.concatenate([np.full(pad, -1, dtype=np.intp), tr.landmarks]),
+        np.concatenate([np.zeros(pad, dtype=np.intp), tr.n_hypotheses]),
+        np.concatenate([np.full(pad, -np.inf), tr.runner_up]),
+        tr.seeded_at + pad,
+    )  # fmt: skip
+    sl = slice(s0, k_all)
+    t = ev.stamps[sl]
+    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, t)
 
-        return call
+    def score(
+        name: str, poses: FloatArray, inside: FloatArray, assoc: IntArray, n_re: int, sec: float
+    ) -> EstimatorResult:
+        e = poses - ref
+        return EstimatorResult(name, t, poses, np.hypot(e[:, 0], e[:, 1]), wrap_angle(e[:, 2]), assoc,
+                               ev.truth[sl], member, inside, n_re, sec)  # fmt: skip
 
     results: list[EstimatorResult] = []
-    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[sub])
     if "sm" in cfg.estimators:
-        tcfg = cfg.tracker or TrackerConfig(linearization_margin=False)
-        t0 = time.perf_counter()
-        tr = track_set_membership(
-            init.pose, shape0, ev.bearings[sub], inc[sub],
-            3.0 * np.einsum("ki,ij->kij", bounds[sub] ** 2, np.eye(3)),
-            lm_pos, radius + cfg.landmark_radius, cfg.bound_alpha,
-            config=acfg, tracker=tcfg, reinitialize=reinit(1.0),
-        )  # fmt: skip
-        sec = time.perf_counter() - t0
-        poses = np.vstack([np.tile(init.pose, (s0 + 1, 1)), tr.centers])
-        assoc = np.concatenate([np.full(s0 + 1, -1, dtype=np.intp), tr.landmarks])
-        d = ref - tr.centers
+        t1 = time.perf_counter()
+        c_sm, s_sm, n_seed = _run_sm(ev, s0, inc, bounds, track, lm, cfg)
+        sec_sm = time.perf_counter() - t1
+        d = ref - c_sm[sl]
         d[:, 2] = wrap_angle(d[:, 2])
-        inside_sub = np.einsum("ki,ki->k", d, np.linalg.solve(tr.shapes, d[..., None])[..., 0]) <= 1.0
-        inside = np.concatenate([np.full(s0 + 1, np.nan), inside_sub.astype(np.float64)])
-        results.append(
-            _score("set-membership", ev, s0 + 1, poses, rob, assoc, inside, len(tr.reinit_events), sec)
-        )
+        m2 = np.einsum("ki,ki->k", d, np.linalg.solve(s_sm[sl], d[..., None])[..., 0])
+        inside = (m2 <= 1.0).astype(float)
+        results.append(score("set-membership", c_sm[sl], inside, track.landmarks[sl], n_seed, sec_sm))
     if "ekf" in cfg.estimators:
-        t0 = time.perf_counter()
-        et = track_ekf(
-            init.pose, shape0 / 4.0, ev.bearings[sub], inc[sub],
-            np.einsum("ki,ij->kij", (bounds[sub] / 2.0) ** 2, np.eye(3)),
-            lm_pos, (radius + cfg.landmark_radius) / 2.0, cfg.sigma_bearing,
-            config=acfg, reinitialize=reinit(0.25),
-        )  # fmt: skip
-        sec = time.perf_counter() - t0
-        poses = np.vstack([np.tile(init.pose, (s0 + 1, 1)), et.centers])
-        assoc = np.concatenate([np.full(s0 + 1, -1, dtype=np.intp), et.landmarks])
-        nan = np.full(k_all, np.nan)
-        results.append(_score("EKF", ev, s0 + 1, poses, rob, assoc, nan, len(et.reinit_events), sec))
-    return RobotResult(
-        robot, k_all, int(np.count_nonzero(ev.truth < 0)), float(ev.stamps[s0] - ev.stamps[0]), tuple(results)
-    )
+        d = ref - track.centers[sl]
+        d[:, 2] = wrap_angle(d[:, 2])
+        cov = track.covs[sl] + 1e-12 * np.eye(3)
+        m2 = np.einsum("ki,ki->k", d, np.linalg.solve(cov, d[..., None])[..., 0])
+        inside = (m2 <= 11.34).astype(float)  # χ²(3) 99 %
+        n_seeds = int(track.seeded_at.size)
+        results.append(score("EKF bank", track.centers[sl], inside, track.landmarks[sl], n_seeds, sec_ekf))
+    n_false = int(np.count_nonzero(ev.truth < 0))
+    return RobotResult(robot, k_all, n_false, float(ev.stamps[s0] - ev.stamps[0]), tuple(results))
 
 
 def run_mrclam(
@@ -620,7 +784,7 @@ def run_mrclam(
 
                 ds = load_dataset(folder)
                 rob = load_robot(folder, int(r), ds.barcodes)
-                est = res.estimators[0]
+                est = res.estimators[-1]
                 plot_trajectories(
                     Path(out_dir) / f"mrclam_robot{r}.png",
                     est.poses,
@@ -636,14 +800,16 @@ def run_mrclam(
 def format_rows(results: list[RobotResult]) -> tuple[list[str], list[list[Any]]]:
     """Table headers and rows (robot × estimator)."""
     headers = ["robot", "estimator", "events", "pos median [m]", "pos p90 [m]", "head median [deg]",
-               "bearings used", "assoc agree", "inside set", "reinit"]  # fmt: skip
+               "bearings used", "robot bearings used", "assoc agree", "group agree", "inside",
+               "reseeds"]  # fmt: skip
     rows: list[list[Any]] = []
     for r in results:
         for e in r.estimators:
             s = e.summary()
             rows.append([
                 r.robot, s["estimator"], s["n_events"], s["position_median_m"], s["position_p90_m"],
-                s["heading_median_deg"], s["bearings_used"], s["association_agreement"],
-                s["inside_set_fraction"], s["n_reinit"],
+                s["heading_median_deg"], s["bearings_used"], s["robot_bearings_used"],
+                s["association_agreement"],
+                s["group_agreement"], s["inside_fraction"], s["n_reinit"],
             ])  # fmt: skip
     return headers, rows

@@ -1,0 +1,381 @@
+"""Multi-hypothesis bearing EKF: a bank of EKFs with a clutter hypothesis, for indistinguishable
+landmarks and false bearings.
+
+A single EKF that must commit to one landmark per bearing fails where landmarks stand in tight groups
+(two groups at different ranges can line up along one sight line, members of a group are a few
+hundredths of a radian apart) and where other objects — other robots — give bearings that are not in
+the map: one wrong commitment biases the pose, which makes the next association wrong too. Here each
+hypothesis is an EKF over the state ``s = (x, y, ψ, g)`` with its own association history. Every
+bearing branches each hypothesis into
+
+- the *clutter* child (the bearing is not from a map landmark): state unchanged, log-weight
+  ``+ log(p_clutter / (2·fov))`` (a false bearing is uniform over the field of view), and
+- one child per landmark inside the field of view whose innovation passes the χ² gate and which the
+  hypothesis has not used yet in the same frame: an EKF update, log-weight
+  ``+ log(1 − p_clutter) + log N(ν; 0, S)``.
+
+The children are sorted by log-weight; a child whose pose lies within ``merge_threshold`` (squared
+Mahalanobis distance, pose part) of a better one is dropped (the better keeps the mass); the best
+``max_hypotheses`` are kept and hypotheses more than ``prune_log_ratio`` below the best are discarded.
+The estimate at each bearing is the best hypothesis, and the association reported for the bearing is
+the one that hypothesis made (−1: clutter).
+
+The gain state ``g`` scales the odometry's heading increment (commanded turn rates that the robot
+does not fully reach, e.g. MRCLAM's iRobot Creates turn at ~0.9 of the command); it is a random walk
+with ``gain_walk`` [1/√s]. With ``estimate_gain=False`` it stays at its initial value.
+
+Motion model between events (increment ``u = (dx, dy, dψ)`` in the robot frame at the previous event,
+covariance ``Q`` of the increment's error):
+
+    x' = x + cos ψ·dx − sin ψ·dy,   y' = y + sin ψ·dx + cos ψ·dy,   ψ' = ψ + g·dψ,   g' = g
+
+Measurement: ``β = atan2(l_y − y, l_x − x) − ψ + n``, ``n ~ N(0, σ_β²)`` (the bearing model of
+`loc2d.estimation.bearing_ekf`, extended by a zero column for g).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.geometry.angles import wrap_angle
+
+__all__ = [
+    "Hypothesis",
+    "MhtConfig",
+    "MhtTrack",
+    "bearing_jacobians",
+    "predict_hypothesis",
+    "predict_jacobian",
+    "track_mht",
+]
+
+
+@dataclass(frozen=True)
+class MhtConfig:
+    """Parameters of the multi-hypothesis bearing EKF (radians, metres, seconds).
+
+    sigma_bearing : bearing noise σ_β.
+    gate : χ²(1) gate on a landmark's squared normalised innovation (11.0: p = 0.999).
+    fov : half field of view; landmarks predicted outside ``|β| ≤ fov`` are not candidates.
+    max_range : landmarks farther than this are not candidates.
+    p_clutter : prior probability that a bearing is not from a map landmark.
+    max_hypotheses : hypotheses kept after each bearing.
+    per_root : at most this many of them descend from the same initial (or seeded) hypothesis, so that
+        distinct initial modes (e.g. the two poses a nearly point-symmetric map allows) are kept until the
+        bearings tell them apart by ``prune_log_ratio`` instead of being crowded out by the children of one.
+    merge_threshold : squared Mahalanobis distance (x, y, ψ) under which a child merges into a better one.
+    prune_log_ratio : hypotheses this many nats below the best are dropped.
+    gain_walk : random walk of the turn gain g [1/√s].
+    estimate_gain : estimate g (else it keeps its initial value).
+    confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
+        landmark's gate within this many seconds before (temporal confirmation: a landmark is static
+        and seen again, a false bearing that happens to fall inside a gate usually is not; the first
+        bearing of each sighting only confirms). 0 disables it.
+    """
+
+    sigma_bearing: float = 0.02
+    gate: float = 11.0
+    fov: float = 0.7
+    max_range: float = 10.0
+    p_clutter: float = 0.2
+    max_hypotheses: int = 12
+    per_root: int = 3
+    merge_threshold: float = 2.0
+    prune_log_ratio: float = 20.0
+    gain_walk: float = 0.002
+    estimate_gain: bool = True
+    confirm_window: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.sigma_bearing > 0 and self.gate > 0 and 0 < self.fov <= math.pi and self.max_range > 0):
+            raise InputError("sigma_bearing, gate, fov (≤ π) and max_range must be > 0")
+        if not (0.0 < self.p_clutter < 1.0):
+            raise InputError(f"p_clutter must be in (0, 1), got {self.p_clutter}")
+        if self.per_root < 1 or self.max_hypotheses < 1 or not self.prune_log_ratio > 0:
+            raise InputError("max_hypotheses and per_root must be ≥ 1 and prune_log_ratio > 0")
+        if not (self.gain_walk >= 0 and self.confirm_window >= 0 and self.merge_threshold >= 0):
+            raise InputError("gain_walk, confirm_window and merge_threshold must be ≥ 0")
+
+
+@dataclass(frozen=True, eq=False)
+class Hypothesis:
+    """One EKF of the bank: mean (4,) = (x, y, ψ, g), covariance (4, 4), log-weight (relative)."""
+
+    mean: FloatArray
+    cov: FloatArray
+    log_weight: float = 0.0
+
+    @classmethod
+    def from_pose(
+        cls, pose: ArrayLike, cov_pose: ArrayLike, *, gain: float = 1.0, sigma_gain: float = 0.1,
+        log_weight: float = 0.0,
+    ) -> Hypothesis:  # fmt: skip
+        """A hypothesis from a pose (3,), its covariance (3, 3) and the turn gain's prior."""
+        p = np.asarray(pose, dtype=np.float64).reshape(-1)
+        c = np.asarray(cov_pose, dtype=np.float64)
+        if p.shape != (3,) or c.shape != (3, 3):
+            raise InputError(f"pose must be (3,) and cov_pose (3, 3), got {p.shape} and {c.shape}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(c)) and math.isfinite(gain)):
+            raise InputError("pose, cov_pose and gain must be finite")
+        mean = np.array([p[0], p[1], float(wrap_angle(p[2])), gain])
+        cov = np.zeros((4, 4))
+        cov[:3, :3] = c
+        cov[3, 3] = sigma_gain**2
+        return cls(mean, cov, float(log_weight))
+
+
+def predict_jacobian(mean: ArrayLike, increment: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """F = ∂s'/∂s (4, 4) and G = ∂s'/∂u (4, 3) of the motion model at ``mean`` (4,) for u (3,)."""
+    s = np.asarray(mean, dtype=np.float64)
+    u = np.asarray(increment, dtype=np.float64)
+    c, si = math.cos(s[2]), math.sin(s[2])
+    f = np.eye(4)
+    f[0, 2] = -si * u[0] - c * u[1]
+    f[1, 2] = c * u[0] - si * u[1]
+    f[2, 3] = u[2]
+    g = np.zeros((4, 3))
+    g[0, 0], g[0, 1], g[1, 0], g[1, 1] = c, -si, si, c
+    g[2, 2] = s[3]
+    return f, g
+
+
+def predict_hypothesis(
+    hyp: Hypothesis, increment: ArrayLike, cov_increment: ArrayLike, dt: float, config: MhtConfig
+) -> Hypothesis:
+    """Propagate one hypothesis by an odometry increment (3,) with error covariance (3, 3) over dt [s]."""
+    s = hyp.mean
+    u = np.asarray(increment, dtype=np.float64)
+    q = np.asarray(cov_increment, dtype=np.float64)
+    f, g = predict_jacobian(s, u)
+    p = hyp.cov
+    if not config.estimate_gain:  # a fixed gain has no uncertainty to carry into the heading
+        p = p.copy()
+        p[3, :] = 0.0
+        p[:, 3] = 0.0
+    c, si = math.cos(s[2]), math.sin(s[2])
+    mean = np.array([s[0] + c * u[0] - si * u[1], s[1] + si * u[0] + c * u[1], s[2] + s[3] * u[2], s[3]])
+    mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+    # the heading noise of Q is the error of the turned angle: scaled by g like the increment
+    cov = f @ p @ f.T + g @ q @ g.T
+    if config.estimate_gain:
+        cov[3, 3] += config.gain_walk**2 * max(dt, 0.0)
+    else:
+        cov[3, :] = 0.0
+        cov[:, 3] = 0.0
+    return Hypothesis(mean, 0.5 * (cov + cov.T), hyp.log_weight)
+
+
+def bearing_jacobians(mean: ArrayLike, landmarks: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted bearings (M,), their Jacobians (M, 4) w.r.t. (x, y, ψ, g) and ranges (M,)."""
+    s = np.asarray(mean, dtype=np.float64)
+    lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
+    dx = lm[:, 0] - s[0]
+    dy = lm[:, 1] - s[1]
+    q = np.maximum(dx * dx + dy * dy, 1e-12)
+    h = wrap_angle(np.arctan2(dy, dx) - s[2])
+    jac = np.zeros((lm.shape[0], 4))
+    jac[:, 0] = dy / q
+    jac[:, 1] = -dx / q
+    jac[:, 2] = -1.0
+    return h, jac, np.sqrt(q)
+
+
+@dataclass(frozen=True, eq=False)
+class _Node:
+    hyp: Hypothesis
+    used: int  # bit mask of the landmarks this hypothesis used in the current frame
+    landmark: int  # association of the last bearing (−1 clutter)
+    near: FloatArray | None = None  # (M,) last time a bearing fell inside each landmark's gate
+    root: int = 0  # index of the initial / seeded hypothesis this one descends from
+
+
+def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, cfg: MhtConfig,
+              log_clutter: float, log_detect: float) -> list[_Node]:  # fmt: skip
+    hyp = node.hyp
+    h, jac, rng = bearing_jacobians(hyp.mean, landmarks)
+    nu = wrap_angle(bearing - h)
+    ph = jac @ hyp.cov  # (M, 4)
+    s = np.einsum("mi,mi->m", ph, jac) + cfg.sigma_bearing**2
+    d2 = nu * nu / s
+    gated = (d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)
+    cand = np.flatnonzero(gated)
+    near = node.near
+    if cfg.confirm_window > 0 and near is not None:
+        confirmed = stamp - near <= cfg.confirm_window
+        if cand.size:
+            near = near.copy()
+            near[cand] = stamp
+    else:
+        confirmed = np.ones(landmarks.shape[0], dtype=bool)
+    out = [_Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
+    for j in cand:
+        bit = 1 << int(j)
+        if node.used & bit or not confirmed[j]:
+            continue
+        k = ph[j] / s[j]
+        mean = hyp.mean + k * nu[j]
+        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        cov = hyp.cov - np.outer(k, ph[j])
+        lw = hyp.log_weight + log_detect - 0.5 * d2[j] - 0.5 * math.log(2.0 * math.pi * s[j])
+        out.append(_Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
+    return out
+
+
+def _prune(children: list[_Node], cfg: MhtConfig) -> list[_Node]:
+    children.sort(key=lambda n: -n.hyp.log_weight)
+    kept: list[_Node] = []
+    inv: list[FloatArray] = []
+    per: dict[int, int] = {}
+    for c in children:
+        if per.get(c.root, 0) >= cfg.per_root:
+            continue
+        dup = False
+        for kn, ki in zip(kept, inv, strict=True):
+            e = c.hyp.mean[:3] - kn.hyp.mean[:3]
+            e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
+            if float(e @ ki @ e) < cfg.merge_threshold:
+                dup = True
+                break
+        if dup:
+            continue
+        kept.append(c)
+        per[c.root] = per.get(c.root, 0) + 1
+        inv.append(np.asarray(np.linalg.inv(c.hyp.cov[:3, :3] + 1e-12 * np.eye(3)), dtype=np.float64))
+        if len(kept) >= cfg.max_hypotheses:
+            break
+    best = kept[0].hyp.log_weight
+    return [
+        _Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight - best), n.used, n.landmark, n.near, n.root)
+        for n in kept
+        if n.hyp.log_weight - best > -cfg.prune_log_ratio
+    ]
+
+
+@dataclass(frozen=True, eq=False)
+class MhtTrack:
+    """A multi-hypothesis run over K bearing events.
+
+    centers : (K, 3) best hypothesis' pose after each event
+    covs : (K, 3, 3) its pose covariance
+    gains : (K,) its turn gain g
+    landmarks : (K,) association of each bearing in the best hypothesis (−1: clutter)
+    n_hypotheses : (K,) hypotheses alive after each event
+    runner_up : (K,) log-weight of the second-best hypothesis relative to the best (−inf if none)
+    seeded_at : (S,) events before which the ``seed`` callback added hypotheses
+    """
+
+    centers: FloatArray
+    covs: FloatArray
+    gains: FloatArray
+    landmarks: IntArray
+    n_hypotheses: IntArray
+    runner_up: FloatArray
+    seeded_at: IntArray
+
+
+SeedFn = Callable[[int, Hypothesis, IntArray], list[Hypothesis]]
+
+
+def _check_stream(stamps: FloatArray, bearings: FloatArray, inc: FloatArray, cov_inc: FloatArray) -> None:
+    k = stamps.shape[0]
+    if bearings.shape != (k,) or inc.shape != (k, 3) or cov_inc.shape != (k, 3, 3):
+        raise InputError(
+            f"stamps (K,), bearings (K,), increments (K, 3) and their covariances (K, 3, 3) must agree, "
+            f"got {stamps.shape}, {bearings.shape}, {inc.shape}, {cov_inc.shape}"
+        )
+    named = (("stamps", stamps), ("bearings", bearings), ("increments", inc), ("covariances", cov_inc))
+    for name, a in named:
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"{name} must be finite")
+    if k > 1 and np.any(np.diff(stamps) < 0):
+        raise InputError("stamps must be non-decreasing")
+
+
+def track_mht(
+    hypotheses: list[Hypothesis],
+    stamps: ArrayLike,
+    bearings: ArrayLike,
+    increments: ArrayLike,
+    cov_increments: ArrayLike,
+    landmarks: ArrayLike,
+    config: MhtConfig | None = None,
+    *,
+    seed: SeedFn | None = None,
+) -> MhtTrack:
+    """Run the bank over K bearing events.
+
+    Parameters
+    ----------
+    hypotheses : initial hypotheses (one for a known start; several for an ambiguous initialisation).
+    stamps : (K,) event times [s]; bearings with equal stamps form one frame (a landmark is used at
+        most once per frame and hypothesis).
+    bearings : (K,) [rad], CCW from the robot's heading.
+    increments : (K, 3) odometry increment from event k−1 to event k (robot frame at k−1; zero within a
+        frame; row 0 is applied before the first bearing).
+    cov_increments : (K, 3, 3) covariance of each increment's error.
+    landmarks : (M, 2) map landmarks (M ≤ 62).
+    seed : called at the first event of each frame with the event index, the current best
+        hypothesis and the associations so far (k,); returns hypotheses to add (log-weights
+        relative to the best; duplicates merge).
+    """
+    cfg = config or MhtConfig()
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    b = np.asarray(bearings, dtype=np.float64).reshape(-1)
+    inc = np.asarray(increments, dtype=np.float64)
+    qinc = np.asarray(cov_increments, dtype=np.float64)
+    lm = np.ascontiguousarray(landmarks, dtype=np.float64)
+    if lm.ndim != 2 or lm.shape[1] != 2:
+        raise InputError(f"landmarks must be (M, 2), got {lm.shape}")
+    _check_stream(t, b, inc, qinc)
+    if not hypotheses:
+        raise InputError("track_mht needs at least one initial hypothesis")
+    if lm.shape[0] > 62 or not np.all(np.isfinite(lm)):
+        raise InputError("landmarks must be finite and at most 62")
+    k_all = t.shape[0]
+    log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
+    log_detect = math.log1p(-cfg.p_clutter)
+    never = np.full(lm.shape[0], -np.inf)
+    nodes = _prune([_Node(h, 0, -1, never, i) for i, h in enumerate(hypotheses)], cfg)
+    n_roots = len(hypotheses)
+    centers = np.zeros((k_all, 3))
+    covs = np.zeros((k_all, 3, 3))
+    gains = np.zeros(k_all)
+    assoc = np.full(k_all, -1, dtype=np.intp)
+    n_h = np.zeros(k_all, dtype=np.intp)
+    runner = np.full(k_all, -np.inf)
+    seeded: list[int] = []
+    for k in range(k_all):
+        new_frame = k == 0 or t[k] > t[k - 1]
+        if new_frame:
+            dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
+            if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
+                nodes = [_Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
+                         for n in nodes]  # fmt: skip
+            else:
+                nodes = [_Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
+            if seed is not None:
+                extra = seed(k, nodes[0].hyp, assoc[:k])
+                if extra:
+                    seeded.append(k)
+                    fresh = [_Node(h, 0, -1, never, n_roots + i) for i, h in enumerate(extra)]
+                    n_roots += len(extra)
+                    nodes = _prune(nodes + fresh, cfg)
+        children: list[_Node] = []
+        for n in nodes:
+            children.extend(_children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect))
+        nodes = _prune(children, cfg)
+        best = nodes[0].hyp
+        centers[k] = best.mean[:3]
+        covs[k] = best.cov[:3, :3]
+        gains[k] = best.mean[3]
+        assoc[k] = nodes[0].landmark
+        n_h[k] = len(nodes)
+        if len(nodes) > 1:
+            runner[k] = nodes[1].hyp.log_weight
+    return MhtTrack(centers, covs, gains, assoc, n_h, runner, np.array(seeded, dtype=np.intp))

@@ -1,0 +1,50 @@
+"""`loc2d localize --mrclam` on the committed fixture (robot 1, the first 30 s of Dataset 7)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from loc2d.cli import main
+
+
+@pytest.mark.parametrize("init", ["groundtruth", "bearings"])
+def test_localize_mrclam_fixture_prints_and_writes_json(
+    test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], init: str
+) -> None:
+    out = tmp_path / "r.json"
+    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init", init,
+            "--json", str(out), "--out", str(tmp_path / "figs"), "--no-progress"]  # fmt: skip
+    code = main(argv)
+    text = capsys.readouterr().out
+    if init == "bearings" and code != 0:
+        pytest.fail(f"bearing initialisation failed on the fixture: {text}")
+    assert code == 0
+    assert "EKF bank" in text
+    assert "set-membership" in text
+    res = json.loads(out.read_text())["results"][0]
+    assert res["robot"] == 1
+    assert res["n_bearings"] == 120
+    names = {e["estimator"] for e in res["estimators"]}
+    assert names == {"EKF bank", "set-membership"}
+    for e in res["estimators"]:
+        assert e["n_events"] > 0
+        assert math.isfinite(e["position_median_m"])
+        assert e["position_median_m"] >= 0
+        assert 0 <= e["bearings_used"] <= res["n_bearings"]
+        assert 0.0 <= e["inside_fraction"] <= 1.0
+    if init == "groundtruth":
+        assert "tracking only" in text
+
+
+def test_localize_mrclam_bad_robot_is_one_line(
+    test_data_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "7", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code != 0
+    assert "Robot7" in err
+    assert len(err.strip().splitlines()) == 1
