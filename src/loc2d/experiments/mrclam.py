@@ -152,13 +152,19 @@ def dead_reckoning(stamps: FloatArray, velocity: FloatArray) -> FloatArray:
     if n < 2:
         return poses
     inc = _arc(velocity[:-1, 0], velocity[:-1, 1], np.diff(stamps))
-    # sequential composition (cheap: ~60k rows)
+    return _accumulate(inc)
+
+
+def _accumulate(inc: FloatArray, gain: float = 1.0) -> FloatArray:
+    """Poses (n + 1, 3) from the origin through the increments (n, 3), each in the previous pose's
+    frame, with the heading increments scaled by ``gain`` (heading unwrapped)."""
+    poses = np.zeros((inc.shape[0] + 1, 3))
     x = y = th = 0.0
-    for i in range(n - 1):
+    for i in range(inc.shape[0]):
         c, s = math.cos(th), math.sin(th)
         x += c * inc[i, 0] - s * inc[i, 1]
         y += s * inc[i, 0] + c * inc[i, 1]
-        th += inc[i, 2]
+        th += gain * inc[i, 2]
         poses[i + 1] = (x, y, th)
     return poses
 
@@ -553,15 +559,7 @@ def _increments(
 def _window(inc: FloatArray, i: int, j: int, gain: float = 1.0) -> FloatArray:
     """Odometry poses (j − i + 1, 3) of events i..j relative to event i, from the event increments
     (K, 3) with the heading increments scaled by ``gain`` (heading unwrapped)."""
-    rel = np.zeros((j - i + 1, 3))
-    x = y = th = 0.0
-    for n, k in enumerate(range(i + 1, j + 1), start=1):
-        c, s = math.cos(th), math.sin(th)
-        x += c * inc[k, 0] - s * inc[k, 1]
-        y += s * inc[k, 0] + c * inc[k, 1]
-        th += gain * inc[k, 2]
-        rel[n] = (x, y, th)
-    return rel
+    return _accumulate(inc[i + 1 : j + 1], gain)
 
 
 def _modes(
