@@ -29,15 +29,35 @@ def test_localize_mrclam_fixture_prints_and_writes_json(
     assert res["robot"] == 1
     assert res["n_bearings"] == 120
     names = {e["estimator"] for e in res["estimators"]}
-    assert names == {"EKF bank", "set-membership"}
+    assert names == {"EKF bank", "set-membership", "smoother"}
+    assert "smoother" in text
     for e in res["estimators"]:
         assert e["n_events"] > 0
         assert math.isfinite(e["position_median_m"])
         assert e["position_median_m"] >= 0
         assert 0 <= e["bearings_used"] <= res["n_bearings"]
-        assert 0.0 <= e["inside_fraction"] <= 1.0
+        if e["estimator"] == "smoother":
+            assert e["inside_fraction"] is None  # NaN (no set) is written as null
+        else:
+            assert 0.0 <= e["inside_fraction"] <= 1.0
     if init == "groundtruth":
         assert "tracking only" in text
+
+
+CHOICES = [("both", {"EKF bank", "set-membership"}), ("smoother", {"smoother"})]
+
+
+@pytest.mark.parametrize(("choice", "names"), CHOICES)
+def test_localize_mrclam_estimator_choice(
+    test_data_dir: Path, tmp_path: Path, choice: str, names: set[str]
+) -> None:
+    out = tmp_path / "r.json"
+    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init",
+            "groundtruth", "--estimator", choice, "--json", str(out), "--out", str(tmp_path / "figs"),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    res = json.loads(out.read_text())["results"][0]
+    assert {e["estimator"] for e in res["estimators"]} == names
 
 
 def test_localize_mrclam_bad_robot_is_one_line(

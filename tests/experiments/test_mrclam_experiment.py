@@ -127,22 +127,27 @@ def test_cluster_landmarks_groups_close_ones() -> None:
 
 def test_mrclam_tracking_from_vicon_runs_and_scores(datasets_dir: Path) -> None:
     """Robot 2, tracking only (labelled Vicon start): every event is scored, the EKF bank and the
-    set-membership tracker stay near Vicon (0.17 m / 0.23 m median measured at the time of writing;
-    0.4 m ceiling) and the association is scored against the barcodes."""
+    set-membership tracker stay near Vicon (0.12 m / 0.14 m median measured at the time of writing;
+    0.4 m ceiling), the offline smoother started from the bank's trajectory improves on it (0.099 m
+    measured) and the association is scored against the barcodes."""
     from loc2d.experiments.mrclam import run_robot
 
-    cfg = MrclamConfig(init="groundtruth")
+    cfg = MrclamConfig(init="groundtruth", reinit=False)
     res = run_robot(datasets_dir / "mrclam_dataset7", 2, cfg)
     assert res.n_bearings == 4518
     assert res.n_false_bearings == 700
     by = {e.name: e.summary() for e in res.estimators}
-    assert set(by) == {"set-membership", "EKF bank"}
+    assert set(by) == {"set-membership", "EKF bank", "smoother"}
     assert by["EKF bank"]["n_events"] == res.n_bearings
     assert by["EKF bank"]["position_median_m"] < 0.4
     assert by["set-membership"]["position_median_m"] < 0.4
     assert 0.5 < by["EKF bank"]["group_agreement"] <= 1.0
     assert by["EKF bank"]["association_agreement"] <= by["EKF bank"]["group_agreement"]
     assert 0.0 <= by["set-membership"]["inside_fraction"] <= 1.0
+    assert by["smoother"]["n_events"] == res.n_bearings
+    assert by["smoother"]["position_median_m"] < by["EKF bank"]["position_median_m"]
+    assert 0.5 < by["smoother"]["group_agreement"] <= 1.0
+    assert math.isnan(by["smoother"]["inside_fraction"])  # no bounding set or covariance
 
 
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:

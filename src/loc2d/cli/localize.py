@@ -36,7 +36,10 @@ def register(sub: Any) -> None:
     p.add_argument("--max-scans", type=int, default=None, help="only the first N scans")
     p.add_argument("--robot", default="all", help="MRCLAM robot number 1-5 or 'all' (all)")
     p.add_argument(
-        "--estimator", choices=("both", "sm", "ekf"), default="both", help="MRCLAM: set-membership, EKF"
+        "--estimator",
+        choices=("all", "both", "sm", "ekf", "smoother"),
+        default="all",
+        help="MRCLAM: set-membership, EKF bank, offline smoother (needs the bank), both trackers, or all",
     )
     p.add_argument(
         "--mrclam-init",
@@ -153,7 +156,8 @@ def _run_mrclam(args: argparse.Namespace) -> int:
             robots = [int(args.robot)]
         except ValueError:
             raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
-    estimators = ("sm", "ekf") if args.estimator == "both" else (args.estimator,)
+    named = {"all": ("sm", "ekf", "smoother"), "both": ("sm", "ekf")}
+    estimators = named.get(args.estimator, (args.estimator,))
     cfg = MrclamConfig(estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit)
     if args.mrclam_init == "groundtruth":
         print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")

@@ -5,7 +5,7 @@ A single EKF that must commit to one landmark per bearing fails where landmarks 
 (two groups at different ranges can line up along one sight line, members of a group are a few
 hundredths of a radian apart) and where other objects — other robots — give bearings that are not in
 the map: one wrong commitment biases the pose, which makes the next association wrong too. Here each
-hypothesis is an EKF over the state ``s = (x, y, ψ, g)`` with its own association history. Every
+hypothesis is an EKF over the state ``s = (x, y, ψ, g, k)`` with its own association history. Every
 bearing branches each hypothesis into
 
 - the *clutter* child (the bearing is not from a map landmark): state unchanged, log-weight
@@ -15,22 +15,35 @@ bearing branches each hypothesis into
   ``+ log(1 − p_clutter) + log N(ν; 0, S)``.
 
 The children are sorted by log-weight; a child whose pose lies within ``merge_threshold`` (squared
-Mahalanobis distance, pose part) of a better one is dropped (the better keeps the mass); the best
+Mahalanobis distance, pose part) of a better one is dropped (its mass is discarded) or, with
+``moment_merge``, merged into it by moment matching; the best
 ``max_hypotheses`` are kept and hypotheses more than ``prune_log_ratio`` below the best are discarded.
 The estimate at each bearing is the best hypothesis, and the association reported for the bearing is
 the one that hypothesis made (−1: clutter).
 
 The gain state ``g`` scales the odometry's heading increment (commanded turn rates that the robot
 does not fully reach, e.g. MRCLAM's iRobot Creates turn at ~0.9 of the command); it is a random walk
-with ``gain_walk`` [1/√s]. With ``estimate_gain=False`` it stays at its initial value.
+with ``gain_walk`` [1/√s]. With ``estimate_gain=False`` it stays at its initial value. The scale state
+``k`` does the same for the translation (MRCLAM's commanded speeds overstate the distance driven by
+8–12 %), with ``scale_walk`` and ``estimate_scale``.
 
 Motion model between events (increment ``u = (dx, dy, dψ)`` in the robot frame at the previous event,
 covariance ``Q`` of the increment's error):
 
-    x' = x + cos ψ·dx − sin ψ·dy,   y' = y + sin ψ·dx + cos ψ·dy,   ψ' = ψ + g·dψ,   g' = g
+    x' = x + k·(cos ψ·dx − sin ψ·dy),   y' = y + k·(sin ψ·dx + cos ψ·dy),   ψ' = ψ + g·dψ,   g' = g,
+    k' = k
+
+Moving unmapped objects (other robots of a team, whose positions their own localizers estimate) can
+be given per frame (``objects`` of `track_mht`): each adds, for every hypothesis, a child that explains
+the bearing by object j without updating the state or the confirmation history (the object's
+estimate is correlated with nothing
+this bank knows, and a wrong object estimate should cost at most one bearing), log-weight
+``+ log(1 − p_clutter) + log N(ν_j; 0, S_j)`` with ``S_j = H P Hᵀ + H_o C_j H_oᵀ + σ_β²`` (C_j the
+object's position covariance). Without it those bearings can only be clutter, and an object near a
+landmark's sight line is fused as that landmark.
 
 Measurement: ``β = atan2(l_y − y, l_x − x) − ψ + n``, ``n ~ N(0, σ_β²)`` (the bearing model of
-`loc2d.estimation.bearing_ekf`, extended by a zero column for g).
+`loc2d.estimation.bearing_ekf`, extended by zero columns for g and k).
 """
 
 from __future__ import annotations
@@ -46,6 +59,7 @@ from loc2d.errors import InputError
 from loc2d.geometry.angles import wrap_angle
 
 __all__ = [
+    "OBJECT_BASE",
     "Hypothesis",
     "MhtConfig",
     "MhtTrack",
@@ -70,9 +84,15 @@ class MhtConfig:
         distinct initial modes (e.g. the two poses a nearly point-symmetric map allows) are kept until the
         bearings tell them apart by ``prune_log_ratio`` instead of being crowded out by the children of one.
     merge_threshold : squared Mahalanobis distance (x, y, ψ) under which a child merges into a better one.
+    moment_merge : merged children are combined by moment matching (the Gaussian-sum reduction: weights
+        add, mean and covariance of the mixture; within a group of landmarks closer than the bearing
+        noise this is the probabilistic data association of the group's members and the clutter
+        hypothesis); else the worse child is dropped.
     prune_log_ratio : hypotheses this many nats below the best are dropped.
     gain_walk : random walk of the turn gain g [1/√s].
     estimate_gain : estimate g (else it keeps its initial value).
+    scale_walk : random walk of the translation scale k [1/√s].
+    estimate_scale : estimate k (else it keeps its initial value).
     confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
         landmark's gate within this many seconds before (temporal confirmation: a landmark is static
         and seen again, a false bearing that happens to fall inside a gate usually is not; the first
@@ -87,9 +107,12 @@ class MhtConfig:
     max_hypotheses: int = 12
     per_root: int = 3
     merge_threshold: float = 2.0
+    moment_merge: bool = False
     prune_log_ratio: float = 20.0
     gain_walk: float = 0.002
     estimate_gain: bool = True
+    scale_walk: float = 0.002
+    estimate_scale: bool = False
     confirm_window: float = 0.0
 
     def __post_init__(self) -> None:
@@ -99,13 +122,14 @@ class MhtConfig:
             raise InputError(f"p_clutter must be in (0, 1), got {self.p_clutter}")
         if self.per_root < 1 or self.max_hypotheses < 1 or not self.prune_log_ratio > 0:
             raise InputError("max_hypotheses and per_root must be ≥ 1 and prune_log_ratio > 0")
-        if not (self.gain_walk >= 0 and self.confirm_window >= 0 and self.merge_threshold >= 0):
-            raise InputError("gain_walk, confirm_window and merge_threshold must be ≥ 0")
+        if not (self.gain_walk >= 0 and self.scale_walk >= 0 and self.confirm_window >= 0
+                and self.merge_threshold >= 0):  # fmt: skip
+            raise InputError("gain_walk, scale_walk, confirm_window and merge_threshold must be ≥ 0")
 
 
 @dataclass(frozen=True, eq=False)
 class Hypothesis:
-    """One EKF of the bank: mean (4,) = (x, y, ψ, g), covariance (4, 4), log-weight (relative)."""
+    """One EKF of the bank: mean (5,) = (x, y, ψ, g, k), covariance (5, 5), log-weight (relative)."""
 
     mean: FloatArray
     cov: FloatArray
@@ -114,33 +138,40 @@ class Hypothesis:
     @classmethod
     def from_pose(
         cls, pose: ArrayLike, cov_pose: ArrayLike, *, gain: float = 1.0, sigma_gain: float = 0.1,
-        log_weight: float = 0.0,
+        scale: float = 1.0, sigma_scale: float = 0.0, log_weight: float = 0.0,
     ) -> Hypothesis:  # fmt: skip
-        """A hypothesis from a pose (3,), its covariance (3, 3) and the turn gain's prior."""
+        """A hypothesis from a pose (3,), its covariance (3, 3) and the priors of the turn gain g and the
+        translation scale k."""
         p = np.asarray(pose, dtype=np.float64).reshape(-1)
         c = np.asarray(cov_pose, dtype=np.float64)
         if p.shape != (3,) or c.shape != (3, 3):
             raise InputError(f"pose must be (3,) and cov_pose (3, 3), got {p.shape} and {c.shape}")
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(c)) and math.isfinite(gain)):
-            raise InputError("pose, cov_pose and gain must be finite")
-        mean = np.array([p[0], p[1], float(wrap_angle(p[2])), gain])
-        cov = np.zeros((4, 4))
+        scalars = (gain, scale, sigma_gain, sigma_scale)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(c)) and all(math.isfinite(v) for v in scalars)):
+            raise InputError("pose, cov_pose, gain, scale and their sigmas must be finite")
+        mean = np.array([p[0], p[1], float(wrap_angle(p[2])), gain, scale])
+        cov = np.zeros((5, 5))
         cov[:3, :3] = c
         cov[3, 3] = sigma_gain**2
+        cov[4, 4] = sigma_scale**2
         return cls(mean, cov, float(log_weight))
 
 
 def predict_jacobian(mean: ArrayLike, increment: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """F = ∂s'/∂s (4, 4) and G = ∂s'/∂u (4, 3) of the motion model at ``mean`` (4,) for u (3,)."""
+    """F = ∂s'/∂s (5, 5) and G = ∂s'/∂u (5, 3) of the motion model at ``mean`` (5,) for u (3,)."""
     s = np.asarray(mean, dtype=np.float64)
     u = np.asarray(increment, dtype=np.float64)
     c, si = math.cos(s[2]), math.sin(s[2])
-    f = np.eye(4)
-    f[0, 2] = -si * u[0] - c * u[1]
-    f[1, 2] = c * u[0] - si * u[1]
+    k = s[4]
+    rx, ry = c * u[0] - si * u[1], si * u[0] + c * u[1]
+    f = np.eye(5)
+    f[0, 2] = -k * ry
+    f[1, 2] = k * rx
+    f[0, 4] = rx
+    f[1, 4] = ry
     f[2, 3] = u[2]
-    g = np.zeros((4, 3))
-    g[0, 0], g[0, 1], g[1, 0], g[1, 1] = c, -si, si, c
+    g = np.zeros((5, 3))
+    g[0, 0], g[0, 1], g[1, 0], g[1, 1] = k * c, -k * si, k * si, k * c
     g[2, 2] = s[3]
     return f, g
 
@@ -154,32 +185,38 @@ def predict_hypothesis(
     q = np.asarray(cov_increment, dtype=np.float64)
     f, g = predict_jacobian(s, u)
     p = hyp.cov
-    if not config.estimate_gain:  # a fixed gain has no uncertainty to carry into the heading
+    fixed = [i for i, est in ((3, config.estimate_gain), (4, config.estimate_scale)) if not est]
+    if fixed:  # a fixed gain or scale has no uncertainty to carry into the pose
         p = p.copy()
-        p[3, :] = 0.0
-        p[:, 3] = 0.0
+        p[fixed, :] = 0.0
+        p[:, fixed] = 0.0
     c, si = math.cos(s[2]), math.sin(s[2])
-    mean = np.array([s[0] + c * u[0] - si * u[1], s[1] + si * u[0] + c * u[1], s[2] + s[3] * u[2], s[3]])
+    k = s[4]
+    mean = np.array([s[0] + k * (c * u[0] - si * u[1]), s[1] + k * (si * u[0] + c * u[1]), s[2] + s[3] * u[2],
+                     s[3], k])  # fmt: skip
     mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
-    # the heading noise of Q is the error of the turned angle: scaled by g like the increment
+    # the noise of Q is the increment's error: scaled by g and k like the increment
     cov = f @ p @ f.T + g @ q @ g.T
+    ddt = max(dt, 0.0)
     if config.estimate_gain:
-        cov[3, 3] += config.gain_walk**2 * max(dt, 0.0)
-    else:
-        cov[3, :] = 0.0
-        cov[:, 3] = 0.0
+        cov[3, 3] += config.gain_walk**2 * ddt
+    if config.estimate_scale:
+        cov[4, 4] += config.scale_walk**2 * ddt
+    if fixed:
+        cov[fixed, :] = 0.0
+        cov[:, fixed] = 0.0
     return Hypothesis(mean, 0.5 * (cov + cov.T), hyp.log_weight)
 
 
 def bearing_jacobians(mean: ArrayLike, landmarks: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Predicted bearings (M,), their Jacobians (M, 4) w.r.t. (x, y, ψ, g) and ranges (M,)."""
+    """Predicted bearings (M,), their Jacobians (M, 5) w.r.t. (x, y, ψ, g, k) and ranges (M,)."""
     s = np.asarray(mean, dtype=np.float64)
     lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
     dx = lm[:, 0] - s[0]
     dy = lm[:, 1] - s[1]
     q = np.maximum(dx * dx + dy * dy, 1e-12)
     h = wrap_angle(np.arctan2(dy, dx) - s[2])
-    jac = np.zeros((lm.shape[0], 4))
+    jac = np.zeros((lm.shape[0], 5))
     jac[:, 0] = dy / q
     jac[:, 1] = -dx / q
     jac[:, 2] = -1.0
@@ -195,12 +232,37 @@ class _Node:
     root: int = 0  # index of the initial / seeded hypothesis this one descends from
 
 
+OBJECT_BASE = -2
+"""Association code of moving object j: ``OBJECT_BASE − j`` (−1 is clutter, ≥ 0 a landmark)."""
+
+
+def _object_children(node: _Node, bearing: float, objects: tuple[FloatArray, FloatArray], cfg: MhtConfig,
+                     log_detect: float) -> list[_Node]:  # fmt: skip
+    hyp = node.hyp
+    pos, cov_o = objects
+    h, jac, rng = bearing_jacobians(hyp.mean, pos)
+    nu = wrap_angle(bearing - h)
+    jo = -jac[:, :2]  # ∂β/∂(object position)
+    s = (np.einsum("mi,ij,mj->m", jac, hyp.cov, jac) + np.einsum("mi,mij,mj->m", jo, cov_o, jo)
+         + cfg.sigma_bearing**2)  # fmt: skip
+    d2 = nu * nu / s
+    out: list[_Node] = []
+    for j in np.flatnonzero((d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)):
+        bit = 1 << (64 + int(j))
+        if node.used & bit:
+            continue
+        lw = hyp.log_weight + log_detect - 0.5 * float(d2[j]) - 0.5 * math.log(2.0 * math.pi * float(s[j]))
+        out.append(_Node(Hypothesis(hyp.mean, hyp.cov, lw), node.used | bit, OBJECT_BASE - int(j), node.near,
+                         node.root))  # fmt: skip
+    return out
+
+
 def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, cfg: MhtConfig,
               log_clutter: float, log_detect: float) -> list[_Node]:  # fmt: skip
     hyp = node.hyp
     h, jac, rng = bearing_jacobians(hyp.mean, landmarks)
     nu = wrap_angle(bearing - h)
-    ph = jac @ hyp.cov  # (M, 4)
+    ph = jac @ hyp.cov  # (M, 5)
     s = np.einsum("mi,mi->m", ph, jac) + cfg.sigma_bearing**2
     d2 = nu * nu / s
     gated = (d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)
@@ -227,32 +289,59 @@ def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, 
     return out
 
 
+def _merged(group: list[_Node]) -> _Node:
+    """Moment-matched merge of a best node and the children absorbed by it (weights exp(log-weight))."""
+    head = group[0]
+    if len(group) == 1:
+        return head
+    lw = np.array([n.hyp.log_weight for n in group])
+    top = float(lw.max())
+    w = np.exp(lw - top)
+    tot = float(w.sum())
+    w /= tot
+    d = np.array([n.hyp.mean - head.hyp.mean for n in group])
+    d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    dm = w @ d
+    e = d - dm
+    cov = np.einsum("n,nij->ij", w, np.array([n.hyp.cov for n in group])) + np.einsum("n,ni,nj->ij", w, e, e)
+    mean = head.hyp.mean + dm
+    mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+    hyp = Hypothesis(mean, 0.5 * (cov + cov.T), top + math.log(tot))
+    used = 0
+    for n in group:  # the mixture already holds every member's update: none of their landmarks again
+        used |= n.used
+    return _Node(hyp, used, head.landmark, head.near, head.root)
+
+
 def _prune(children: list[_Node], cfg: MhtConfig) -> list[_Node]:
+    """Merge, cap and prune the children; log-weights re-normalised to the best."""
     children.sort(key=lambda n: -n.hyp.log_weight)
-    kept: list[_Node] = []
+    kept: list[list[_Node]] = []
     inv: list[FloatArray] = []
     per: dict[int, int] = {}
     for c in children:
-        if per.get(c.root, 0) >= cfg.per_root:
-            continue
-        dup = False
-        for kn, ki in zip(kept, inv, strict=True):
-            e = c.hyp.mean[:3] - kn.hyp.mean[:3]
+        dup = -1
+        for i, ki in enumerate(inv):
+            e = c.hyp.mean[:3] - kept[i][0].hyp.mean[:3]
             e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
             if float(e @ ki @ e) < cfg.merge_threshold:
-                dup = True
+                dup = i
                 break
-        if dup:
+        if dup >= 0:
+            if cfg.moment_merge:
+                kept[dup].append(c)
             continue
-        kept.append(c)
+        if per.get(c.root, 0) >= cfg.per_root or len(kept) >= cfg.max_hypotheses:
+            continue
+        kept.append([c])
         per[c.root] = per.get(c.root, 0) + 1
         inv.append(np.asarray(np.linalg.inv(c.hyp.cov[:3, :3] + 1e-12 * np.eye(3)), dtype=np.float64))
-        if len(kept) >= cfg.max_hypotheses:
-            break
-    best = kept[0].hyp.log_weight
+    nodes = [_merged(g) for g in kept]
+    best = max(n.hyp.log_weight for n in nodes)
+    nodes.sort(key=lambda n: -n.hyp.log_weight)
     return [
         _Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight - best), n.used, n.landmark, n.near, n.root)
-        for n in kept
+        for n in nodes
         if n.hyp.log_weight - best > -cfg.prune_log_ratio
     ]
 
@@ -264,6 +353,7 @@ class MhtTrack:
     centers : (K, 3) best hypothesis' pose after each event
     covs : (K, 3, 3) its pose covariance
     gains : (K,) its turn gain g
+    scales : (K,) its translation scale k
     landmarks : (K,) association of each bearing in the best hypothesis (−1: clutter)
     n_hypotheses : (K,) hypotheses alive after each event
     runner_up : (K,) log-weight of the second-best hypothesis relative to the best (−inf if none)
@@ -273,6 +363,7 @@ class MhtTrack:
     centers: FloatArray
     covs: FloatArray
     gains: FloatArray
+    scales: FloatArray
     landmarks: IntArray
     n_hypotheses: IntArray
     runner_up: FloatArray
@@ -280,6 +371,7 @@ class MhtTrack:
 
 
 SeedFn = Callable[[int, Hypothesis, IntArray], list[Hypothesis]]
+ObjectFn = Callable[[int], tuple[FloatArray, FloatArray] | None]
 
 
 def _check_stream(stamps: FloatArray, bearings: FloatArray, inc: FloatArray, cov_inc: FloatArray) -> None:
@@ -297,6 +389,22 @@ def _check_stream(stamps: FloatArray, bearings: FloatArray, inc: FloatArray, cov
         raise InputError("stamps must be non-decreasing")
 
 
+def _check_objects(obj: tuple[FloatArray, FloatArray] | None) -> tuple[FloatArray, FloatArray] | None:
+    if obj is None:
+        return None
+    if not isinstance(obj, tuple | list) or len(obj) != 2:
+        raise InputError("objects must return None or (positions (J, 2), covariances (J, 2, 2))")
+    pos = np.asarray(obj[0], dtype=np.float64)
+    cov = np.asarray(obj[1], dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 2 or cov.shape != (pos.shape[0], 2, 2):
+        raise InputError(
+            f"objects must be positions (J, 2) and covariances (J, 2, 2), got {pos.shape}, {cov.shape}"
+        )
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(cov))):
+        raise InputError("object positions and covariances must be finite")
+    return (pos, cov) if pos.shape[0] else None
+
+
 def track_mht(
     hypotheses: list[Hypothesis],
     stamps: ArrayLike,
@@ -307,6 +415,7 @@ def track_mht(
     config: MhtConfig | None = None,
     *,
     seed: SeedFn | None = None,
+    objects: ObjectFn | None = None,
 ) -> MhtTrack:
     """Run the bank over K bearing events.
 
@@ -323,6 +432,10 @@ def track_mht(
     seed : called at the first event of each frame with the event index, the current best
         hypothesis and the associations so far (k,); returns hypotheses to add (log-weights
         relative to the best; duplicates merge).
+    objects : called at the first event of each frame with the event index; returns the positions
+        (J, 2) and position covariances (J, 2, 2) of moving unmapped objects at that time (or None):
+        each object may explain one bearing per frame and hypothesis (association code
+        ``OBJECT_BASE − j`` in ``MhtTrack.landmarks``), without a state update.
     """
     cfg = config or MhtConfig()
     t = np.asarray(stamps, dtype=np.float64).reshape(-1)
@@ -346,10 +459,12 @@ def track_mht(
     centers = np.zeros((k_all, 3))
     covs = np.zeros((k_all, 3, 3))
     gains = np.zeros(k_all)
+    scales = np.zeros(k_all)
     assoc = np.full(k_all, -1, dtype=np.intp)
     n_h = np.zeros(k_all, dtype=np.intp)
     runner = np.full(k_all, -np.inf)
     seeded: list[int] = []
+    obj: tuple[FloatArray, FloatArray] | None = None
     for k in range(k_all):
         new_frame = k == 0 or t[k] > t[k - 1]
         if new_frame:
@@ -366,16 +481,22 @@ def track_mht(
                     fresh = [_Node(h, 0, -1, never, n_roots + i) for i, h in enumerate(extra)]
                     n_roots += len(extra)
                     nodes = _prune(nodes + fresh, cfg)
+            if objects is not None:
+                obj = _check_objects(objects(k))
         children: list[_Node] = []
         for n in nodes:
             children.extend(_children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect))
+            if obj is not None:
+                children.extend(_object_children(n, float(b[k]), obj, cfg, log_detect))
         nodes = _prune(children, cfg)
-        best = nodes[0].hyp
+        rep = nodes[0]
+        if len(nodes) > 1:
+            runner[k] = nodes[1].hyp.log_weight
+        best = rep.hyp
         centers[k] = best.mean[:3]
         covs[k] = best.cov[:3, :3]
         gains[k] = best.mean[3]
-        assoc[k] = nodes[0].landmark
+        scales[k] = best.mean[4]
+        assoc[k] = rep.landmark
         n_h[k] = len(nodes)
-        if len(nodes) > 1:
-            runner[k] = nodes[1].hyp.log_weight
-    return MhtTrack(centers, covs, gains, assoc, n_h, runner, np.array(seeded, dtype=np.intp))
+    return MhtTrack(centers, covs, gains, scales, assoc, n_h, runner, np.array(seeded, dtype=np.intp))

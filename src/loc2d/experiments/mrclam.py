@@ -30,6 +30,11 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
   covariance scaled by ``sm_seed_scale`` and restarts from it when the bank's estimate leaves the set
   by more than ``sm_reseed_distance`` (squared set distance), after ``max_inconsistent`` contradicting
   bearings in a row, or when the set has grown beyond ``sm_max_trace``.
+- Smoother (`loc2d.estimation.bearing_smoother`, offline, estimator "smoother"): the whole log
+  re-estimated at once from the bank's trajectory — every frame's pose, the turn gain and translation
+  scale per minute — by robust (Cauchy) Gauss–Newton, with the bearings re-associated at the smoothed
+  poses after each solve. It uses the future, so it is not a tracker; it is reported beside them as
+  what offline localization of a log reaches. It has no bounding set ("inside" is not defined).
 - Scoring at every bearing event after the initialisation window: the estimate against Vicon
   interpolated at the event time; the association against the barcodes, per landmark and per group
   of landmarks closer than ``cluster_radius``; the fraction of Vicon poses inside the bounding set
@@ -50,6 +55,7 @@ from numba import njit
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import Hypothesis, MhtConfig, MhtTrack, track_mht
+from loc2d.estimation.bearing_smoother import SmootherConfig, smooth_bearings
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, relative_pose
 from loc2d.io.mrclam import MrclamRobot, load_dataset, load_robot
@@ -75,8 +81,9 @@ class MrclamConfig:
     the set-membership tracker gets the box ``increment_bounds`` (``bound_*``).
     """
 
-    estimators: tuple[str, ...] = ("sm", "ekf")
+    estimators: tuple[str, ...] = ("sm", "ekf", "smoother")
     mht: MhtConfig | None = None
+    smoother: SmootherConfig | None = None
     use_robot_bearings: bool = True
     max_range: float = 10.0
     odometry_delay: float = 0.2
@@ -85,6 +92,7 @@ class MrclamConfig:
     sigma_rot_per_rad: float = 0.05
     sigma_rot_per_sqrt_s: float = 0.04
     sigma_gain: float = 0.1
+    sigma_scale: float = 0.1
     bound_alpha: float = 0.08
     landmark_radius: float = 0.03
     bound_trans_per_m: float = 0.3
@@ -125,8 +133,8 @@ class MrclamConfig:
 
     def __post_init__(self) -> None:
         for e in self.estimators:
-            if e not in ("sm", "ekf"):
-                raise InputError(f"estimators must be 'sm' and/or 'ekf', got {e!r}")
+            if e not in ("sm", "ekf", "smoother"):
+                raise InputError(f"estimators must be among 'sm', 'ekf' and 'smoother', got {e!r}")
         if self.init not in ("bearings", "groundtruth"):
             raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
         if not (self.bound_alpha > 0 and self.init_window > 0 and self.init_modes >= 1):
@@ -591,7 +599,10 @@ def _hypotheses(
     cov = np.diag([cfg.init_sigma_xy**2, cfg.init_sigma_xy**2, cfg.init_sigma_heading**2])
     g = np.ones(poses.shape[0]) if gains is None else gains
     return [
-        Hypothesis.from_pose(p, cov, gain=float(gi), sigma_gain=cfg.sigma_gain, log_weight=log_weight)
+        Hypothesis.from_pose(
+            p, cov, gain=float(gi), sigma_gain=cfg.sigma_gain, sigma_scale=cfg.sigma_scale,
+            log_weight=log_weight,
+        )
         for p, gi in zip(poses, g, strict=True)
     ]
 
@@ -716,6 +727,7 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
     track = MhtTrack(
         np.vstack([np.zeros((pad, 3)), tr.centers]), np.concatenate([np.zeros((pad, 3, 3)), tr.covs]),
         np.concatenate([np.ones(pad), tr.gains]),
+        np.concatenate([np.ones(pad), tr.scales]),
         np.concatenate([np.full(pad, -1, dtype=np.intp), tr.landmarks]),
         np.concatenate([np.zeros(pad, dtype=np.intp), tr.n_hypotheses]),
         np.concatenate([np.full(pad, -np.inf), tr.runner_up]),
@@ -750,6 +762,21 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         inside = (m2 <= 11.34).astype(float)  # χ²(3) 99 %
         n_seeds = int(track.seeded_at.size)
         results.append(score("EKF bank", track.centers[sl], inside, track.landmarks[sl], n_seeds, sec_ekf))
+    if "smoother" in cfg.estimators:
+        # offline: the whole log re-estimated at once from the bank's trajectory, associations re-decided
+        t2 = time.perf_counter()
+        scfg = cfg.smoother or SmootherConfig(fov=mcfg.fov, max_range=mcfg.max_range)
+        win = slice(start, k_all)
+        sm_out = smooth_bearings(
+            ev.stamps[win], ev.bearings[win], inc[win], cov_inc[win], lm, track.centers[win], scfg,
+            initial_gain=float(np.median(track.gains[win])),
+        )  # fmt: skip
+        sec_s = time.perf_counter() - t2
+        poses_s = np.vstack([np.zeros((start, 3)), sm_out.poses])[sl]
+        # a bearing it down-weights below 1/2 (residual beyond the Cauchy scale) counts as not used
+        used_s = np.where(sm_out.weights >= 0.5, sm_out.landmarks, -1)
+        assoc_s = np.concatenate([np.full(start, -1, dtype=np.intp), used_s])[sl]
+        results.append(score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s))
     n_false = int(np.count_nonzero(ev.truth < 0))
     return RobotResult(robot, k_all, n_false, float(ev.stamps[s0] - ev.stamps[0]), tuple(results))
 

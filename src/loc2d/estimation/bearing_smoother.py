@@ -1,0 +1,374 @@
+"""Batch bearing-only smoother with iterated re-association (offline localization of a whole log).
+
+A filter decides each association from the past only; a wrong one biases the pose and the next
+ones follow. Offline, with the whole log at hand, the trajectory can be re-estimated from all bearings
+and all odometry at once, and the associations re-decided at the smoothed poses, which are better than
+any filtered pose. This module solves
+
+    min Σ_f ρ(‖r_odo,f‖²) + Σ_e ρ(r_β,e²) + Σ_s (random-walk and prior terms of g, k)
+
+over the poses ``X_f = (x, y, ψ)`` of every frame f (bearings with equal stamps form one frame), the
+turn gain g and the translation scale k of the odometry (piecewise constant over ``segment``
+seconds), by iteratively reweighted Gauss–Newton (Cauchy weights ``ρ'`` with scale ``robust_scale``
+in whitened units: a bearing from an unmapped object or a wrong association, and an odometry increment
+the robot did not drive — a collision, a wheel slip — are down-weighted instead of bending the
+trajectory), re-associating every bearing with the nearest landmark in bearing after each solve.
+
+Residuals (whitened):
+
+- odometry between frames f−1 and f, increment ``u = (dx, dy, dψ)`` with error covariance ``Q``
+  (diagonal used): ``Δ = R(ψ_{f−1})ᵀ (p_f − p_{f−1})``, ``r = W (Δ − k·u_xy, wrap(ψ_f − ψ_{f−1} − g·dψ))``;
+- bearing e in frame f to landmark l: ``r = wrap(β_e − atan2(l_y − y_f, l_x − x_f) + ψ_f) / σ_β``
+  (the measurement model of `loc2d.estimation.bearing_mht`);
+- ``(g_{s+1} − g_s)/σ_gw``, ``(k_{s+1} − k_s)/σ_kw`` between segments and weak priors on g_0, k_0.
+
+The association of bearing e is the visible landmark (``|h| ≤ fov``, range ≤ ``max_range``) with the
+smallest ``|β − h|`` if that is below ``assoc_gate``, each landmark at most once per frame (greedy by
+residual); else the bearing is unassociated (−1) and carries no residual.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.geometry.angles import wrap_angle
+
+__all__ = ["SmootherConfig", "SmootherResult", "associate_bearings", "smooth_bearings"]
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    """Parameters of the batch smoother (radians, metres, seconds).
+
+    sigma_bearing : bearing noise σ_β.
+    robust_scale : Cauchy scale in whitened units (residual / σ).
+    assoc_gate : largest |β − h| [rad] for an association.
+    fov, max_range : visibility of a landmark for the association.
+    segment : length [s] of the pieces over which g and k are constant.
+    sigma_gain_walk, sigma_scale_walk : change of g and k from one segment to the next (1σ).
+    prior_gain, sigma_prior_gain, prior_scale, sigma_prior_scale : weak priors on g and k.
+    estimate_gain, estimate_scale : estimate g and k (else they stay at their priors).
+    outer_iterations : re-association rounds; inner_iterations : Gauss–Newton steps per round.
+    min_variance : floor of the odometry variances (a zero-length increment still ties its frames).
+    """
+
+    sigma_bearing: float = 0.02
+    robust_scale: float = 2.0
+    assoc_gate: float = 0.12
+    fov: float = 0.7
+    max_range: float = 10.0
+    segment: float = 60.0
+    sigma_gain_walk: float = 0.03
+    sigma_scale_walk: float = 0.03
+    prior_gain: float = 1.0
+    sigma_prior_gain: float = 0.2
+    prior_scale: float = 1.0
+    sigma_prior_scale: float = 0.2
+    estimate_gain: bool = True
+    estimate_scale: bool = True
+    outer_iterations: int = 6
+    inner_iterations: int = 4
+    min_variance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        pos = ("sigma_bearing", "robust_scale", "assoc_gate", "fov", "max_range", "segment",
+               "sigma_gain_walk", "sigma_scale_walk", "sigma_prior_gain", "sigma_prior_scale",
+               "min_variance")  # fmt: skip
+        for name in pos:
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InputError(f"SmootherConfig.{name} must be finite and > 0, got {v}")
+        its = (self.outer_iterations, self.inner_iterations)
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in its) or min(its) < 1:
+            raise InputError("outer_iterations and inner_iterations must be integers ≥ 1")
+
+
+@dataclass(frozen=True, eq=False)
+class SmootherResult:
+    """poses (K, 3) at every event; landmarks (K,) association (−1 none); gains, scales (S,) per segment;
+    segment_of (K,) each event's segment; weights (K,) final robust weight of each bearing (0 if
+    unassociated); cost (final robust cost); n_changed (association changes in the last round)."""
+
+    poses: FloatArray
+    landmarks: IntArray
+    gains: FloatArray
+    scales: FloatArray
+    segment_of: IntArray
+    weights: FloatArray
+    cost: float
+    n_changed: int
+
+
+def associate_bearings(
+    poses: ArrayLike, bearings: ArrayLike, frame: ArrayLike, landmarks: ArrayLike, config: SmootherConfig
+) -> IntArray:
+    """Nearest-in-bearing association (K,) of bearings (K,) seen from poses (K, 3) (−1: none); ``frame``
+    (K,) groups bearings of one frame, in which each landmark is used at most once."""
+    x = np.asarray(poses, dtype=np.float64)
+    b = np.asarray(bearings, dtype=np.float64).reshape(-1)
+    fr = np.asarray(frame).reshape(-1)
+    lm = np.asarray(landmarks, dtype=np.float64)
+    if x.shape != (b.shape[0], 3) or fr.shape != b.shape or lm.ndim != 2 or lm.shape[1] != 2:
+        raise InputError(
+            f"poses (K, 3), bearings (K,), frame (K,), landmarks (M, 2) expected, got {x.shape}, {b.shape}, "
+            f"{fr.shape}, {lm.shape}"
+        )
+    if lm.shape[0] == 0:
+        return np.full(b.shape[0], -1, dtype=np.intp)
+    dx = lm[None, :, 0] - x[:, None, 0]
+    dy = lm[None, :, 1] - x[:, None, 1]
+    h = wrap_angle(np.arctan2(dy, dx) - x[:, None, 2])
+    res = np.abs(wrap_angle(b[:, None] - h))
+    ok = (np.abs(h) <= config.fov) & (np.hypot(dx, dy) <= config.max_range) & (res <= config.assoc_gate)
+    res = np.where(ok, res, np.inf)
+    out = np.full(b.shape[0], -1, dtype=np.intp)
+    best = np.argmin(res, axis=1)
+    has = np.isfinite(res[np.arange(b.shape[0]), best])
+    out[has] = best[has]
+    # resolve a landmark claimed twice in one frame: the better residual keeps it, the other takes its next
+    order = np.lexsort((res[np.arange(b.shape[0]), np.maximum(best, 0)], fr))
+    start = 0
+    while start < order.size:
+        stop = start
+        while stop + 1 < order.size and fr[order[stop + 1]] == fr[order[start]]:
+            stop += 1
+        if stop > start:
+            taken: set[int] = set()
+            idx = sorted(order[start : stop + 1], key=lambda e: float(np.min(res[e])))
+            for e in idx:
+                cand = [int(j) for j in np.argsort(res[e]) if np.isfinite(res[e, j]) and int(j) not in taken]
+                out[e] = cand[0] if cand else -1
+                if cand:
+                    taken.add(cand[0])
+        start = stop + 1
+    return out
+
+
+def _cauchy_weight(r: FloatArray, c: float) -> FloatArray:
+    w: FloatArray = 1.0 / (1.0 + (r / c) ** 2)
+    return w
+
+
+def smooth_bearings(
+    stamps: ArrayLike,
+    bearings: ArrayLike,
+    increments: ArrayLike,
+    cov_increments: ArrayLike,
+    landmarks: ArrayLike,
+    initial: ArrayLike,
+    config: SmootherConfig | None = None,
+    *,
+    initial_gain: float | None = None,
+    initial_scale: float | None = None,
+) -> SmootherResult:
+    """Smooth a whole bearing log.
+
+    Parameters
+    ----------
+    stamps : (K,) event times, non-decreasing; equal stamps form one frame.
+    bearings : (K,) [rad].
+    increments, cov_increments : (K, 3), (K, 3, 3) odometry increment from the previous event to each
+        event and its error covariance (the layout of `loc2d.estimation.bearing_mht.track_mht`; zero
+        within a frame).
+    landmarks : (M, 2).
+    initial : (K, 3) initial poses at the events (e.g. a filter's output); the first event's pose
+        of each frame is used.
+    """
+    cfg = config or SmootherConfig()
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    b = np.asarray(bearings, dtype=np.float64).reshape(-1)
+    inc = np.asarray(increments, dtype=np.float64)
+    q = np.asarray(cov_increments, dtype=np.float64)
+    lm = np.asarray(landmarks, dtype=np.float64)
+    x0 = np.asarray(initial, dtype=np.float64)
+    k_all = t.shape[0]
+    if b.shape != (k_all,) or inc.shape != (k_all, 3) or q.shape != (k_all, 3, 3) or x0.shape != (k_all, 3):
+        raise InputError(
+            f"stamps (K,), bearings (K,), increments (K, 3), covariances (K, 3, 3) and initial (K, 3) must "
+            f"agree, got {t.shape}, {b.shape}, {inc.shape}, {q.shape}, {x0.shape}"
+        )
+    if lm.ndim != 2 or lm.shape[1] != 2 or lm.shape[0] == 0:
+        raise InputError(f"landmarks must be (M ≥ 1, 2), got {lm.shape}")
+    for name, a in (("stamps", t), ("bearings", b), ("increments", inc), ("covariances", q),
+                    ("initial", x0), ("landmarks", lm)):  # fmt: skip
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"{name} must be finite")
+    if k_all < 2:
+        raise InputError("smooth_bearings needs at least 2 events")
+    if np.any(np.diff(t) < 0):
+        raise InputError("stamps must be non-decreasing")
+    new = np.r_[True, np.diff(t) > 0]
+    frame = np.cumsum(new) - 1
+    first = np.flatnonzero(new)
+    n_f = first.size
+    # increments between frames: summed over the events of a frame (all but the first are zero)
+    u = inc[first]
+    var = np.maximum(np.stack([q[first, 0, 0], q[first, 1, 1], q[first, 2, 2]], axis=1), cfg.min_variance)
+    wsd = 1.0 / np.sqrt(var)  # (F, 3)
+    seg_f = np.floor((t[first] - t[0]) / cfg.segment).astype(np.intp)
+    n_s = int(seg_f[-1]) + 1
+    n_pose = 3 * n_f
+    n_var = n_pose + 2 * n_s
+    xv = np.zeros(n_var)
+    xv[:n_pose] = x0[first].reshape(-1)
+    xv[n_pose : n_pose + n_s] = cfg.prior_gain if initial_gain is None else initial_gain
+    xv[n_pose + n_s :] = cfg.prior_scale if initial_scale is None else initial_scale
+    c = cfg.robust_scale
+    assoc = associate_bearings(x0, b, frame, lm, cfg)
+    n_changed = 0
+    cost = math.inf
+    weights = np.zeros(k_all)
+    for outer in range(cfg.outer_iterations):
+        for _ in range(cfg.inner_iterations):
+            r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
+            w = _cauchy_weight(r, c)
+            n_prior = _n_prior_rows(n_s, cfg)
+            w[r.size - n_prior :] = 1.0  # the gain and scale terms are Gaussian
+            jw = sp.diags(w) @ jac
+            h = (jac.T @ jw).tocsc()
+            g = jac.T @ (w * r)
+            h = h + sp.diags(np.full(n_var, 1e-9))
+            dx = spla.spsolve(h, -g)
+            if not np.all(np.isfinite(dx)):
+                raise InputError("smooth_bearings: the normal equations are singular")
+            xv = xv + dx
+            xv[2:n_pose:3] = wrap_angle(xv[2:n_pose:3])
+            if float(np.max(np.abs(dx[:n_pose]))) < 1e-6:
+                break
+        poses_f = xv[:n_pose].reshape(n_f, 3)
+        new_assoc = associate_bearings(poses_f[frame], b, frame, lm, cfg)
+        n_changed = int(np.count_nonzero(new_assoc != assoc))
+        assoc = new_assoc
+        if n_changed == 0 and outer > 0:
+            break
+    r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
+    cost = float(np.sum(c * c * 0.5 * np.log1p((r / c) ** 2)))
+    rb = _bearing_residuals(xv[:n_pose].reshape(n_f, 3), b, frame, assoc, lm, cfg)
+    weights[assoc >= 0] = _cauchy_weight(rb, c)
+    poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
+    gains = xv[n_pose : n_pose + n_s].copy()
+    scales = xv[n_pose + n_s :].copy()
+    return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed)
+
+
+def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
+    return 2 * n_s + 2 * (n_s - 1)
+
+
+def _bearing_residuals(
+    poses_f: FloatArray, b: FloatArray, frame: IntArray, assoc: IntArray, lm: FloatArray, cfg: SmootherConfig
+) -> FloatArray:
+    e = np.flatnonzero(assoc >= 0)
+    p = poses_f[frame[e]]
+    l_ = lm[assoc[e]]
+    h = np.arctan2(l_[:, 1] - p[:, 1], l_[:, 0] - p[:, 0]) - p[:, 2]
+    r: FloatArray = wrap_angle(b[e] - h) / cfg.sigma_bearing
+    return r
+
+
+def _linearize(
+    xv: FloatArray, n_f: int, n_s: int, u: FloatArray, wsd: FloatArray, seg_f: IntArray, b: FloatArray,
+    frame: IntArray, assoc: IntArray, lm: FloatArray, cfg: SmootherConfig,
+) -> tuple[FloatArray, sp.csr_matrix]:  # fmt: skip
+    """Whitened residuals and their sparse Jacobian w.r.t. (poses (3F), gains (S), scales (S))."""
+    n_pose = 3 * n_f
+    p = xv[:n_pose].reshape(n_f, 3)
+    gains = xv[n_pose : n_pose + n_s]
+    scales = xv[n_pose + n_s :]
+    rows: list[IntArray] = []
+    cols: list[IntArray] = []
+    vals: list[FloatArray] = []
+    res: list[FloatArray] = []
+    # odometry, frames a = f−1, b = f
+    fa = np.arange(n_f - 1)
+    fb = fa + 1
+    d = p[fb, :2] - p[fa, :2]
+    ca, sa = np.cos(p[fa, 2]), np.sin(p[fa, 2])
+    delta = np.stack([ca * d[:, 0] + sa * d[:, 1], -sa * d[:, 0] + ca * d[:, 1]], axis=1)
+    s_b = seg_f[fb]
+    kk, gg = scales[s_b], gains[s_b]
+    uu = u[fb]
+    ww = wsd[fb]
+    rxy = ww[:, :2] * (delta - kk[:, None] * uu[:, :2])
+    rpsi = ww[:, 2] * wrap_angle(p[fb, 2] - p[fa, 2] - gg * uu[:, 2])
+    n_o = fa.size
+    r0 = 0
+    rx_row = r0 + 3 * np.arange(n_o)
+    ry_row = rx_row + 1
+    rp_row = rx_row + 2
+    ia, ib = 3 * fa, 3 * fb
+    ddelta = np.stack([-sa * d[:, 0] + ca * d[:, 1], -ca * d[:, 0] - sa * d[:, 1]], axis=1)  # ∂Δ/∂ψa
+    ks = n_pose + n_s + s_b
+    gs = n_pose + s_b
+    entries = [
+        (rx_row, ib, ww[:, 0] * ca), (rx_row, ib + 1, ww[:, 0] * sa), (rx_row, ia, -ww[:, 0] * ca),
+        (rx_row, ia + 1, -ww[:, 0] * sa), (rx_row, ia + 2, ww[:, 0] * ddelta[:, 0]),
+        (ry_row, ib, -ww[:, 1] * sa), (ry_row, ib + 1, ww[:, 1] * ca), (ry_row, ia, ww[:, 1] * sa),
+        (ry_row, ia + 1, -ww[:, 1] * ca), (ry_row, ia + 2, ww[:, 1] * ddelta[:, 1]),
+        (rp_row, ib + 2, ww[:, 2]), (rp_row, ia + 2, -ww[:, 2]),
+    ]  # fmt: skip
+    if cfg.estimate_scale:
+        entries += [(rx_row, ks, -ww[:, 0] * uu[:, 0]), (ry_row, ks, -ww[:, 1] * uu[:, 1])]
+    if cfg.estimate_gain:
+        entries += [(rp_row, gs, -ww[:, 2] * uu[:, 2])]
+    for rr, cc, vv in entries:
+        rows.append(rr)
+        cols.append(np.asarray(cc, dtype=np.intp))
+        vals.append(vv)
+    res.append(np.stack([rxy[:, 0], rxy[:, 1], rpsi], axis=1).reshape(-1))
+    r0 = 3 * n_o
+    # bearings
+    e = np.flatnonzero(assoc >= 0)
+    pf = p[frame[e]]
+    l_ = lm[assoc[e]]
+    dx = l_[:, 0] - pf[:, 0]
+    dy = l_[:, 1] - pf[:, 1]
+    qd = np.maximum(dx * dx + dy * dy, 1e-12)
+    h = np.arctan2(dy, dx) - pf[:, 2]
+    sb = cfg.sigma_bearing
+    res.append(wrap_angle(b[e] - h) / sb)
+    brow = r0 + np.arange(e.size)
+    ic = 3 * frame[e]
+    for cc, vv in ((ic, -dy / qd / sb), (ic + 1, dx / qd / sb), (ic + 2, np.full(e.size, 1.0 / sb))):
+        rows.append(brow)
+        cols.append(np.asarray(cc, dtype=np.intp))
+        vals.append(vv)
+    r0 += e.size
+    # gain and scale: random walk between segments, weak priors on the first
+    terms = ((n_pose, cfg.sigma_gain_walk, cfg.prior_gain, cfg.sigma_prior_gain),
+             (n_pose + n_s, cfg.sigma_scale_walk, cfg.prior_scale, cfg.sigma_prior_scale))  # fmt: skip
+    for base, sw, prior, sp_ in terms:
+        v = xv[base : base + n_s]
+        fixed = not (cfg.estimate_gain if base == n_pose else cfg.estimate_scale)
+        if fixed:  # stiff terms keep a fixed gain / scale at its prior
+            sw, sp_ = 1e-6, 1e-6
+        walk_rows = r0 + np.arange(n_s - 1)
+        res.append((v[1:] - v[:-1]) / sw)
+        rows += [walk_rows, walk_rows]
+        cols += [base + np.arange(1, n_s), base + np.arange(n_s - 1)]
+        vals += [np.full(n_s - 1, 1.0 / sw), np.full(n_s - 1, -1.0 / sw)]
+        r0 += n_s - 1
+        prior_rows = r0 + np.arange(n_s)
+        res.append((v - prior) / sp_ * _prior_mask(n_s))
+        rows.append(prior_rows)
+        cols.append(base + np.arange(n_s))
+        vals.append(_prior_mask(n_s) / sp_)
+        r0 += n_s
+    r = np.concatenate(res)
+    coo = (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols)))
+    jac = sp.csr_matrix(coo, shape=(r0, xv.size))
+    return r, jac
+
+
+def _prior_mask(n_s: int) -> FloatArray:
+    """The prior acts on the first segment only (the random walk ties the others to it)."""
+    m = np.zeros(n_s)
+    m[0] = 1.0
+    return m
