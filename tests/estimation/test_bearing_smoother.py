@@ -499,12 +499,32 @@ def test_single_event_raises() -> None:
         {"min_variance": 0.0},
         {"outer_iterations": 0},
         {"inner_iterations": 0},
+        {"odometry_robust_scale": 0.0},
+        {"odometry_robust_scale": math.nan},
     ],
 )
 def test_bad_config_raises(kwargs: dict[str, float]) -> None:
     with pytest.raises(InputError) as info:
         SmootherConfig(**kwargs)  # type: ignore[arg-type]
     assert isinstance(info.value, Loc2dError)
+
+
+def test_odometry_robust_scale_accepts_inf_and_absorbs_a_heading_jump() -> None:
+    """One reported increment 0.4 rad off (the robot bumped and turned): with a Gaussian odometry term
+    the error is spread over the neighbouring frames; with a finite odometry Cauchy scale it stays at
+    that increment, so the trajectory fits the truth better."""
+    assert math.isinf(SmootherConfig().odometry_robust_scale)
+    log = make_log(CLEAN_SEED)
+    inc = log.increments.copy()
+    moved = np.flatnonzero(np.any(inc != 0.0, axis=1))
+    inc[moved[moved.size // 2], 2] += 0.4
+    bumped = replace(log, increments=inc)
+    gauss = _run(bumped)
+    robust = _run(bumped, replace(CONFIG, odometry_robust_scale=3.0))
+    e_g = _pos_rms(gauss.poses, log.poses)
+    e_r = _pos_rms(robust.poses, log.poses)
+    assert e_r < 0.06, e_r
+    assert e_r < e_g, (e_r, e_g)
 
 
 def test_associate_bearings_empty_landmarks() -> None:

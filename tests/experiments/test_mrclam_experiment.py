@@ -128,7 +128,7 @@ def test_cluster_landmarks_groups_close_ones() -> None:
 def test_mrclam_tracking_from_vicon_runs_and_scores(datasets_dir: Path) -> None:
     """Robot 2, tracking only (labelled Vicon start): every event is scored, the EKF bank and the
     set-membership tracker stay near Vicon (0.12 m / 0.14 m median measured at the time of writing;
-    0.4 m ceiling), the offline smoother started from the bank's trajectory improves on it (0.099 m
+    0.4 m ceiling), the offline smoother started from the bank's trajectory improves on it (0.084 m
     measured) and the association is scored against the barcodes."""
     from loc2d.experiments.mrclam import run_robot
 

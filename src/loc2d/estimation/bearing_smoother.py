@@ -5,14 +5,14 @@ ones follow. Offline, with the whole log at hand, the trajectory can be re-estim
 and all odometry at once, and the associations re-decided at the smoothed poses, which are better than
 any filtered pose. This module solves
 
-    min Σ_f ρ(‖r_odo,f‖²) + Σ_e ρ(r_β,e²) + Σ_s (random-walk and prior terms of g, k)
+    min Σ_f ρ_o(‖r_odo,f‖²) + Σ_e ρ(r_β,e²) + Σ_s (random-walk and prior terms of g, k)
 
 over the poses ``X_f = (x, y, ψ)`` of every frame f (bearings with equal stamps form one frame), the
 turn gain g and the translation scale k of the odometry (piecewise constant over ``segment``
 seconds), by iteratively reweighted Gauss–Newton (Cauchy weights ``ρ'`` with scale ``robust_scale``
-in whitened units: a bearing from an unmapped object or a wrong association, and an odometry increment
-the robot did not drive — a collision, a wheel slip — are down-weighted instead of bending the
-trajectory), re-associating every bearing with the nearest landmark in bearing after each solve.
+in whitened units: a bearing from an unmapped object or a wrong association is down-weighted instead of
+bending the trajectory; the odometry term is Gaussian unless ``odometry_robust_scale`` is finite),
+re-associating every bearing with the nearest landmark in bearing after each solve.
 
 Residuals (whitened):
 
@@ -48,7 +48,12 @@ class SmootherConfig:
     """Parameters of the batch smoother (radians, metres, seconds).
 
     sigma_bearing : bearing noise σ_β.
-    robust_scale : Cauchy scale in whitened units (residual / σ).
+    robust_scale : Cauchy scale of the bearing residuals in whitened units (residual / σ).
+    odometry_robust_scale : Cauchy scale of the odometry residuals (inf: Gaussian). A filter's
+        trajectory, the usual start, jumps at every update by many per-frame odometry σ, so a robust
+        odometry term starts out with nearly every increment down-weighted and the bearings alone
+        bend the trajectory; on MRCLAM Dataset 7 (Vicon-started bank) the Gaussian odometry term
+        gave lower median and p90 errors for 4 of 5 robots than a Cauchy scale of 2.
     assoc_gate : largest |β − h| [rad] for an association.
     fov, max_range : visibility of a landmark for the association.
     segment : length [s] of the pieces over which g and k are constant.
@@ -60,7 +65,8 @@ class SmootherConfig:
     """
 
     sigma_bearing: float = 0.02
-    robust_scale: float = 2.0
+    robust_scale: float = 1.0
+    odometry_robust_scale: float = math.inf
     assoc_gate: float = 0.12
     fov: float = 0.7
     max_range: float = 10.0
@@ -85,6 +91,9 @@ class SmootherConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InputError(f"SmootherConfig.{name} must be finite and > 0, got {v}")
+        v = self.odometry_robust_scale
+        if not (isinstance(v, int | float) and v > 0 and not math.isnan(v)):
+            raise InputError(f"SmootherConfig.odometry_robust_scale must be > 0 (inf: Gaussian), got {v}")
         its = (self.outer_iterations, self.inner_iterations)
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in its) or min(its) < 1:
             raise InputError("outer_iterations and inner_iterations must be integers ≥ 1")
@@ -229,6 +238,8 @@ def smooth_bearings(
         for _ in range(cfg.inner_iterations):
             r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
             w = _cauchy_weight(r, c)
+            n_odo = 3 * (n_f - 1)
+            w[:n_odo] = _cauchy_weight(r[:n_odo], cfg.odometry_robust_scale)
             n_prior = _n_prior_rows(n_s, cfg)
             w[r.size - n_prior :] = 1.0  # the gain and scale terms are Gaussian
             jw = sp.diags(w) @ jac

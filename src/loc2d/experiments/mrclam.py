@@ -773,8 +773,9 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         )  # fmt: skip
         sec_s = time.perf_counter() - t2
         poses_s = np.vstack([np.zeros((start, 3)), sm_out.poses])[sl]
-        # a bearing it down-weights below 1/2 (residual beyond the Cauchy scale) counts as not used
-        used_s = np.where(sm_out.weights >= 0.5, sm_out.landmarks, -1)
+        # a bearing whose residual is beyond 3 σ_β (down-weighted below 1/(1 + (3/c)²)) counts as not used
+        w3 = 1.0 / (1.0 + (3.0 / scfg.robust_scale) ** 2)
+        used_s = np.where(sm_out.weights >= w3, sm_out.landmarks, -1)
         assoc_s = np.concatenate([np.full(start, -1, dtype=np.intp), used_s])[sl]
         results.append(score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s))
     n_false = int(np.count_nonzero(ev.truth < 0))
