@@ -103,7 +103,8 @@ class SmootherConfig:
 class SmootherResult:
     """poses (K, 3) at every event; landmarks (K,) association (−1 none); gains, scales (S,) per segment;
     segment_of (K,) each event's segment; weights (K,) final robust weight of each bearing (0 if
-    unassociated); cost (final robust cost); n_changed (association changes in the last round)."""
+    unassociated); cost (final objective: robust bearing and odometry terms plus the Gaussian gain and
+    scale terms); n_changed (association changes in the last round)."""
 
     poses: FloatArray
     landmarks: IntArray
@@ -232,7 +233,6 @@ def smooth_bearings(
     c = cfg.robust_scale
     assoc = associate_bearings(x0, b, frame, lm, cfg)
     n_changed = 0
-    cost = math.inf
     weights = np.zeros(k_all)
     for outer in range(cfg.outer_iterations):
         for _ in range(cfg.inner_iterations):
@@ -260,13 +260,23 @@ def smooth_bearings(
         if n_changed == 0 and outer > 0:
             break
     r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
-    cost = float(np.sum(c * c * 0.5 * np.log1p((r / c) ** 2)))
+    n_odo = 3 * (n_f - 1)
+    n_prior = _n_prior_rows(n_s, cfg)
+    cost = (_rho(r[:n_odo], cfg.odometry_robust_scale) + _rho(r[n_odo : r.size - n_prior], c)
+            + _rho(r[r.size - n_prior :], math.inf))  # fmt: skip
     rb = _bearing_residuals(xv[:n_pose].reshape(n_f, 3), b, frame, assoc, lm, cfg)
     weights[assoc >= 0] = _cauchy_weight(rb, c)
     poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
     gains = xv[n_pose : n_pose + n_s].copy()
     scales = xv[n_pose + n_s :].copy()
     return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed)
+
+
+def _rho(r: FloatArray, c: float) -> float:
+    """Σ ρ(r): Cauchy ``c²/2 · log(1 + (r/c)²)``, or ``r²/2`` for c = inf."""
+    if math.isinf(c):
+        return float(0.5 * np.sum(r * r))
+    return float(np.sum(0.5 * c * c * np.log1p((r / c) ** 2)))
 
 
 def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
