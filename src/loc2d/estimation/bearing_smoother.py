@@ -142,22 +142,18 @@ def associate_bearings(
     best = np.argmin(res, axis=1)
     has = np.isfinite(res[np.arange(b.shape[0]), best])
     out[has] = best[has]
-    # resolve a landmark claimed twice in one frame: the better residual keeps it, the other takes its next
-    order = np.lexsort((res[np.arange(b.shape[0]), np.maximum(best, 0)], fr))
-    start = 0
-    while start < order.size:
-        stop = start
-        while stop + 1 < order.size and fr[order[stop + 1]] == fr[order[start]]:
-            stop += 1
-        if stop > start:
-            taken: set[int] = set()
-            idx = sorted(order[start : stop + 1], key=lambda e: float(np.min(res[e])))
-            for e in idx:
-                cand = [int(j) for j in np.argsort(res[e]) if np.isfinite(res[e, j]) and int(j) not in taken]
-                out[e] = cand[0] if cand else -1
-                if cand:
-                    taken.add(cand[0])
-        start = stop + 1
+    # a landmark claimed twice in one frame: the better residual keeps it, the other takes its next best
+    m = lm.shape[0]
+    claim = out >= 0
+    key = fr[claim].astype(np.int64) * m + out[claim]
+    uniq, counts = np.unique(key, return_counts=True)
+    for f in np.unique(uniq[counts > 1] // m):
+        taken: set[int] = set()
+        for e in sorted(np.flatnonzero(fr == f), key=lambda e: float(np.min(res[e]))):
+            cand = [int(j) for j in np.argsort(res[e]) if np.isfinite(res[e, j]) and int(j) not in taken]
+            out[e] = cand[0] if cand else -1
+            if cand:
+                taken.add(cand[0])
     return out
 
 
