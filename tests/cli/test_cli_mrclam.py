@@ -68,3 +68,22 @@ def test_localize_mrclam_bad_robot_is_one_line(
     assert code != 0
     assert "Robot7" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_localize_mrclam_barcode_ceiling_is_labelled(
+    test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "r.json"
+    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init",
+            "groundtruth", "--association", "barcodes", "--json", str(out), "--out", str(tmp_path / "figs"),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "association ceiling" in text
+    res = json.loads(out.read_text())["results"][0]
+    names = {e["estimator"] for e in res["estimators"]}
+    assert names == {"EKF bank [barcodes]", "set-membership [barcodes]", "smoother [barcodes]"}
+    for e in res["estimators"]:
+        assert e["robot_bearings_used"] == 0
+        assert e["bearings_used"] > 0
+        assert e["association_agreement"] == 1.0

@@ -744,3 +744,42 @@ def test_bad_hypothesis_pose_raises() -> None:
     assert h.cov.shape == (5, 5)
     np.testing.assert_allclose(h.mean, [0.0, 0.0, 4.0 - 2.0 * math.pi, 0.9, 1.1], atol=1e-12)
     np.testing.assert_allclose(np.diag(h.cov), [1e-4, 1e-4, 1e-4, 0.05**2, 0.2**2], rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_known_identities_fix_the_association(seed: int) -> None:
+    sc = make_scenario(seed)
+    blind = run(sc, [start_hyp(sc.start)], base_config())
+    ident = run(sc, [start_hyp(sc.start)], base_config(), known=sc.labels)
+    used = ident.landmarks >= 0
+    # only the given landmark can be fused, false bearings (−1) never are
+    assert np.all(ident.landmarks[used] == sc.labels[used])
+    assert not np.any(used & (sc.labels < 0))
+    # nearly every true bearing passes the gate (the clutter child is still there for outliers)
+    assert float(np.mean(used[sc.labels >= 0])) > 0.95
+    # association solved: not worse than the blind bank (measured seeds 0–1: ≤ blind's median)
+    assert float(np.median(pos_err(ident, sc))) <= float(np.median(pos_err(blind, sc))) + 0.002
+
+
+def test_known_identity_is_still_gated() -> None:
+    sc = make_scenario(3, duration=10.0)
+    lab = sc.labels.copy()
+    k = int(np.flatnonzero(lab >= 0)[5])
+    # name a landmark the bearing cannot be from: the farthest from the one it really sees
+    d = np.hypot(*(sc.landmarks - sc.landmarks[lab[k]]).T)
+    lab[k] = int(np.argmax(d))
+    tr = run(sc, [start_hyp(sc.start)], base_config(), known=lab)
+    assert tr.landmarks[k] == -1
+
+
+@pytest.mark.parametrize("case", ["shape", "float", "too_big", "too_small"])
+def test_bad_known_raises(case: str) -> None:
+    hyps, t, b, inc, qinc, lm = _good()
+    known: object = {
+        "shape": np.zeros(2, dtype=np.intp),
+        "float": np.zeros(3),
+        "too_big": np.array([0, 1, 0]),
+        "too_small": np.array([0, -2, 0]),
+    }[case]
+    with pytest.raises(InputError, match="known"):
+        track_mht(hyps, t, b, inc, qinc, lm, known=known)  # type: ignore[arg-type]

@@ -538,3 +538,30 @@ def test_associate_bearings_rejects_mismatched_shapes() -> None:
         associate_bearings(np.zeros((3, 3)), np.zeros(2), np.array([0, 1]), np.zeros((2, 2)), CONFIG)
     with pytest.raises(InputError):
         associate_bearings(np.zeros((2, 3)), np.zeros(2), np.array([0, 1]), np.zeros((2, 3)), CONFIG)
+
+
+def test_known_identities_fix_the_association() -> None:
+    log = make_log(CLUTTER_SEED, clutter_fraction=0.2)
+    blind = _run(log)
+    res = smooth_bearings(
+        log.stamps, log.bearings, log.increments, log.cov_increments, log.landmarks, log.initial, CONFIG,
+        known=log.labels,
+    )  # fmt: skip
+    assert np.array_equal(res.landmarks, log.labels)
+    assert res.n_changed == 0
+    # association solved: not worse than re-associating by bearing, and the clutter carries no weight
+    assert _pos_rms(res.poses, log.poses) <= _pos_rms(blind.poses, log.poses) + 0.002
+    assert np.all(res.weights[log.labels < 0] == 0.0)
+
+
+@pytest.mark.parametrize("bad", ["shape", "float", "range"])
+def test_bad_known_raises(bad: str) -> None:
+    a = _tiny()
+    k = a["stamps"].shape[0]
+    known = {"shape": np.zeros(3, dtype=np.intp), "float": np.zeros(k),
+             "range": np.full(k, a["landmarks"].shape[0])}[bad]  # fmt: skip
+    with pytest.raises(InputError, match="known"):
+        smooth_bearings(
+            a["stamps"], a["bearings"], a["increments"], a["cov_increments"], a["landmarks"], a["initial"],
+            CONFIG, known=known,
+        )  # fmt: skip

@@ -58,6 +58,8 @@ def test_turn_distance_and_bounds() -> None:
     assert b[1, 2] == pytest.approx(cfg.bound_rot_per_rad + cfg.bound_rot_per_m + cfg.bound_rot_floor)
     with pytest.raises(InputError):
         MrclamConfig(estimators=("pf",))
+    with pytest.raises(InputError, match="association"):
+        MrclamConfig(association="vicon")
 
 
 def test_window_initialiser_recovers_pose() -> None:
@@ -148,6 +150,40 @@ def test_mrclam_tracking_from_vicon_runs_and_scores(datasets_dir: Path) -> None:
     assert by["smoother"]["position_median_m"] < by["EKF bank"]["position_median_m"]
     assert 0.5 < by["smoother"]["group_agreement"] <= 1.0
     assert math.isnan(by["smoother"]["inside_fraction"])  # no bounding set or covariance
+
+
+def test_mrclam_barcode_ceiling_robot4_camera_offset(datasets_dir: Path) -> None:
+    """The association ceiling (barcodes given, labelled) on robot 4, Vicon start: nothing but the
+    barcoded landmark is ever fused, and even the offline smoother's position sits a systematic
+    ~0.1 m ahead of Vicon's along the robot's heading: robot 4's camera is mounted ahead of the point
+    Vicon tracks, and bearings locate the camera. Measured: smoother median 0.130 m, body-frame
+    offset (+0.088, +0.027) m, median 0.073 m once that offset is removed; EKF bank median 0.149 m."""
+    from loc2d.experiments.mrclam import run_robot
+    from loc2d.io.mrclam import load_dataset, load_robot
+    from loc2d.io.records import interpolate_poses
+
+    folder = datasets_dir / "mrclam_dataset7"
+    cfg = MrclamConfig(
+        init="groundtruth", reinit=False, association="barcodes", estimators=("ekf", "smoother")
+    )
+    res = run_robot(folder, 4, cfg)
+    by = {e.name: e for e in res.estimators}
+    assert set(by) == {"EKF bank [barcodes]", "smoother [barcodes]"}
+    for e in res.estimators:
+        s = e.summary()
+        assert s["association_agreement"] == 1.0
+        assert s["robot_bearings_used"] == 0
+    sm = by["smoother [barcodes]"]
+    assert sm.summary()["position_median_m"] < by["EKF bank [barcodes]"].summary()["position_median_m"]
+    rob = load_robot(folder, 4, load_dataset(folder).barcodes)
+    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, sm.stamps)
+    d = sm.poses[:, :2] - ref[:, :2]
+    c, s_ = np.cos(ref[:, 2]), np.sin(ref[:, 2])
+    fwd, lat = c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1]
+    assert 0.06 < float(np.median(fwd)) < 0.12
+    assert sm.summary()["position_median_m"] > 0.10
+    rest = np.hypot(fwd - np.median(fwd), lat - np.median(lat))
+    assert float(np.median(rest)) < 0.10
 
 
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:

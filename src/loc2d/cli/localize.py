@@ -51,6 +51,13 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--no-reinit", action="store_true", help="MRCLAM: never re-initialise a lost tracker (bearings)"
     )
+    p.add_argument(
+        "--association",
+        choices=("bearings", "barcodes"),
+        default="bearings",
+        help="MRCLAM: associate by bearing (default, the result) or, labelled [barcodes], use the barcode "
+        "identities to measure the ceiling a bearing tracker reaches when association is solved",
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_arg(p)
@@ -158,9 +165,13 @@ def _run_mrclam(args: argparse.Namespace) -> int:
             raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
     named = {"all": ("sm", "ekf", "smoother"), "both": ("sm", "ekf")}
     estimators = named.get(args.estimator, (args.estimator,))
-    cfg = MrclamConfig(estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit)
+    cfg = MrclamConfig(
+        estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association
+    )
     if args.mrclam_init == "groundtruth":
         print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
+    if args.association == "barcodes":
+        print("MRCLAM: association given by the barcodes (the association ceiling, not bearing-only results)")
     out_dir = ensure_dir(args.out)
     results = run_mrclam(args.mrclam, robots, cfg, progress=not args.no_progress, out_dir=out_dir)
     headers, rows = format_rows(results)

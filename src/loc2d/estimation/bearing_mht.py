@@ -258,7 +258,8 @@ def _object_children(node: _Node, bearing: float, objects: tuple[FloatArray, Flo
 
 
 def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, cfg: MhtConfig,
-              log_clutter: float, log_detect: float) -> list[_Node]:  # fmt: skip
+              log_clutter: float, log_detect: float, only: int | None = None) -> list[_Node]:  # fmt: skip
+    """Clutter child plus one updated child per gated landmark (``only``: that landmark alone, −1 none)."""
     hyp = node.hyp
     h, jac, rng = bearing_jacobians(hyp.mean, landmarks)
     nu = wrap_angle(bearing - h)
@@ -266,6 +267,8 @@ def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, 
     s = np.einsum("mi,mi->m", ph, jac) + cfg.sigma_bearing**2
     d2 = nu * nu / s
     gated = (d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)
+    if only is not None:  # identified landmark: the association is given, the gate still applies
+        gated &= np.arange(landmarks.shape[0]) == only
     cand = np.flatnonzero(gated)
     near = node.near
     if cfg.confirm_window > 0 and near is not None:
@@ -405,6 +408,17 @@ def _check_objects(obj: tuple[FloatArray, FloatArray] | None) -> tuple[FloatArra
     return (pos, cov) if pos.shape[0] else None
 
 
+def _check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:
+    if known is None:
+        return None
+    ids = np.asarray(known)
+    if ids.shape != (k_all,) or not np.issubdtype(ids.dtype, np.integer):
+        raise InputError(f"known must be K = {k_all} integer landmark indices, got {ids.shape} {ids.dtype}")
+    if np.any((ids < -1) | (ids >= m)):
+        raise InputError(f"known landmark indices must be −1 or in [0, {m}), got {ids.min()}..{ids.max()}")
+    return ids.astype(np.intp)
+
+
 def track_mht(
     hypotheses: list[Hypothesis],
     stamps: ArrayLike,
@@ -416,6 +430,7 @@ def track_mht(
     *,
     seed: SeedFn | None = None,
     objects: ObjectFn | None = None,
+    known: ArrayLike | None = None,
 ) -> MhtTrack:
     """Run the bank over K bearing events.
 
@@ -436,6 +451,9 @@ def track_mht(
         (J, 2) and position covariances (J, 2, 2) of moving unmapped objects at that time (or None):
         each object may explain one bearing per frame and hypothesis (association code
         ``OBJECT_BASE − j`` in ``MhtTrack.landmarks``), without a state update.
+    known : (K,) optional identities: bearing k may only be associated with landmark ``known[k]``
+        (−1: it is not from a map landmark), still subject to the gate and the clutter child. For
+        identified landmarks (barcodes, tags), and to measure what association costs a bearing tracker.
     """
     cfg = config or MhtConfig()
     t = np.asarray(stamps, dtype=np.float64).reshape(-1)
@@ -451,6 +469,7 @@ def track_mht(
     if lm.shape[0] > 62 or not np.all(np.isfinite(lm)):
         raise InputError("landmarks must be finite and at most 62")
     k_all = t.shape[0]
+    ids = _check_known(known, k_all, lm.shape[0])
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
     never = np.full(lm.shape[0], -np.inf)
@@ -485,7 +504,8 @@ def track_mht(
                 obj = _check_objects(objects(k))
         children: list[_Node] = []
         for n in nodes:
-            children.extend(_children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect))
+            only = None if ids is None else int(ids[k])
+            children.extend(_children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
             if obj is not None:
                 children.extend(_object_children(n, float(b[k]), obj, cfg, log_detect))
         nodes = _prune(children, cfg)

@@ -173,6 +173,7 @@ def smooth_bearings(
     *,
     initial_gain: float | None = None,
     initial_scale: float | None = None,
+    known: ArrayLike | None = None,
 ) -> SmootherResult:
     """Smooth a whole bearing log.
 
@@ -186,6 +187,9 @@ def smooth_bearings(
     landmarks : (M, 2).
     initial : (K, 3) initial poses at the events (e.g. a filter's output); the first event's pose
         of each frame is used.
+    known : (K,) optional identities (landmark index, −1: not a landmark): the association is then
+        fixed to them instead of re-decided after each solve (identified landmarks; the association
+        ceiling of a log).
     """
     cfg = config or SmootherConfig()
     t = np.asarray(stamps, dtype=np.float64).reshape(-1)
@@ -227,45 +231,80 @@ def smooth_bearings(
     xv[n_pose : n_pose + n_s] = cfg.prior_gain if initial_gain is None else initial_gain
     xv[n_pose + n_s :] = cfg.prior_scale if initial_scale is None else initial_scale
     c = cfg.robust_scale
-    assoc = associate_bearings(x0, b, frame, lm, cfg)
+    if known is None:
+        assoc = associate_bearings(x0, b, frame, lm, cfg)
+    else:
+        assoc = np.asarray(known)
+        if assoc.shape != (k_all,) or not np.issubdtype(assoc.dtype, np.integer):
+            raise InputError(f"known must be K = {k_all} integer landmark indices, got {assoc.shape}")
+        if np.any((assoc < -1) | (assoc >= lm.shape[0])):
+            raise InputError(f"known landmark indices must be −1 or in [0, {lm.shape[0]})")
+        assoc = assoc.astype(np.intp)
     n_changed = 0
     weights = np.zeros(k_all)
+    n_odo = 3 * (n_f - 1)
+    n_prior = _n_prior_rows(n_s, cfg)
+
+    def total(r: FloatArray) -> float:
+        return (_rho(r[:n_odo], cfg.odometry_robust_scale) + _rho(r[n_odo : r.size - n_prior], c)
+                + _rho(r[r.size - n_prior :], math.inf))  # fmt: skip
+
+    lam = _LM_START
     for outer in range(cfg.outer_iterations):
+        converged = False
         for _ in range(cfg.inner_iterations):
+            # one IRLS step, Marquardt-damped and accepted only if the robust cost does not rise (a bearing
+            # linearised far from its minimum can ask for a step of metres: a wrong start, few bearings)
             r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
             w = _cauchy_weight(r, c)
-            n_odo = 3 * (n_f - 1)
             w[:n_odo] = _cauchy_weight(r[:n_odo], cfg.odometry_robust_scale)
-            n_prior = _n_prior_rows(n_s, cfg)
             w[r.size - n_prior :] = 1.0  # the gain and scale terms are Gaussian
             jw = sp.diags(w) @ jac
             h = (jac.T @ jw).tocsc()
             g = jac.T @ (w * r)
-            h = h + sp.diags(np.full(n_var, 1e-9))
-            dx = spla.spsolve(h, -g)
-            if not np.all(np.isfinite(dx)):
-                raise InputError("smooth_bearings: the normal equations are singular")
-            xv = xv + dx
-            xv[2:n_pose:3] = wrap_angle(xv[2:n_pose:3])
+            d_h = h.diagonal()
+            c0 = total(r)
+            while True:
+                damped = h + sp.diags(lam * d_h + 1e-9)
+                dx = spla.spsolve(damped.tocsc(), -g)
+                if not np.all(np.isfinite(dx)):
+                    raise InputError("smooth_bearings: the normal equations are singular")
+                x_new = xv + dx
+                x_new[2:n_pose:3] = wrap_angle(x_new[2:n_pose:3])
+                r_new, _ = _linearize(x_new, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
+                if total(r_new) <= c0 or lam >= _LM_MAX:
+                    break
+                lam *= 10.0
+            if total(r_new) > c0:  # no step lowers the cost: at a minimum
+                converged = True
+                break
+            xv = x_new
+            lam = max(lam / 10.0, _LM_START)
             if float(np.max(np.abs(dx[:n_pose]))) < 1e-6:
+                converged = True
                 break
         poses_f = xv[:n_pose].reshape(n_f, 3)
+        if known is not None:  # fixed association: only more Gauss–Newton steps, until they converge
+            if converged:
+                break
+            continue
         new_assoc = associate_bearings(poses_f[frame], b, frame, lm, cfg)
         n_changed = int(np.count_nonzero(new_assoc != assoc))
         assoc = new_assoc
         if n_changed == 0 and outer > 0:
             break
     r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
-    n_odo = 3 * (n_f - 1)
-    n_prior = _n_prior_rows(n_s, cfg)
-    cost = (_rho(r[:n_odo], cfg.odometry_robust_scale) + _rho(r[n_odo : r.size - n_prior], c)
-            + _rho(r[r.size - n_prior :], math.inf))  # fmt: skip
+    cost = total(r)
     rb = _bearing_residuals(xv[:n_pose].reshape(n_f, 3), b, frame, assoc, lm, cfg)
     weights[assoc >= 0] = _cauchy_weight(rb, c)
     poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
     gains = xv[n_pose : n_pose + n_s].copy()
     scales = xv[n_pose + n_s :].copy()
     return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed)
+
+
+_LM_START = 1e-6
+_LM_MAX = 1e8
 
 
 def _rho(r: FloatArray, c: float) -> float:

@@ -35,6 +35,9 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
   scale per minute — by robust (Cauchy) Gauss–Newton, with the bearings re-associated at the smoothed
   poses after each solve. It uses the future, so it is not a tracker; it is reported beside them as
   what offline localization of a log reaches. It has no bounding set ("inside" is not defined).
+- ``association="barcodes"`` (labelled ``[barcodes]``; not the result): every estimator is given the
+  barcode identities (a bearing may only be its own landmark, another robot's bearing only clutter).
+  This measures what a bearing tracker reaches when association is solved: the ceiling of the task.
 - Scoring at every bearing event after the initialisation window: the estimate against Vicon
   interpolated at the event time; the association against the barcodes, per landmark and per group
   of landmarks closer than ``cluster_radius``; the fraction of Vicon poses inside the bounding set
@@ -107,6 +110,7 @@ class MrclamConfig:
     sm_max_trace: float = 100.0
     max_inconsistent: int = 12
     init: str = "bearings"
+    association: str = "bearings"
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
@@ -137,6 +141,8 @@ class MrclamConfig:
                 raise InputError(f"estimators must be among 'sm', 'ekf' and 'smoother', got {e!r}")
         if self.init not in ("bearings", "groundtruth"):
             raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
+        if self.association not in ("bearings", "barcodes"):
+            raise InputError(f"association must be 'bearings' or 'barcodes', got {self.association!r}")
         if not (self.bound_alpha > 0 and self.init_window > 0 and self.init_modes >= 1):
             raise InputError("bound_alpha and init_window must be > 0 and init_modes ≥ 1")
 
@@ -716,10 +722,12 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         now[:, 2] = modes[:, 2] + np.array([r[-1, 2] for r in rels])
         return _hypotheses(now, cfg, -cfg.reseed_penalty, gains=gains)
 
+    # "barcodes": the association ceiling (identities given, robot bearings known to be clutter)
+    known = ev.truth if cfg.association == "barcodes" else None
     t0 = time.perf_counter()
     tr = track_mht(
         hyps, ev.stamps[start:], ev.bearings[start:], inc[start:], cov_inc[start:], lm, mcfg,
-        seed=lambda k, best, a: reseed(k + start, best, a),
+        seed=lambda k, best, a: reseed(k + start, best, a), known=None if known is None else known[start:],
     )  # fmt: skip
     sec_ekf = time.perf_counter() - t0
     # back to full event indexing
@@ -741,6 +749,8 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         name: str, poses: FloatArray, inside: FloatArray, assoc: IntArray, n_re: int, sec: float
     ) -> EstimatorResult:
         e = poses - ref
+        if known is not None:
+            name += " [barcodes]"
         return EstimatorResult(name, t, poses, np.hypot(e[:, 0], e[:, 1]), wrap_angle(e[:, 2]), assoc,
                                ev.truth[sl], member, inside, n_re, sec)  # fmt: skip
 
@@ -769,7 +779,7 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         win = slice(start, k_all)
         sm_out = smooth_bearings(
             ev.stamps[win], ev.bearings[win], inc[win], cov_inc[win], lm, track.centers[win], scfg,
-            initial_gain=float(np.median(track.gains[win])),
+            initial_gain=float(np.median(track.gains[win])), known=None if known is None else known[win],
         )  # fmt: skip
         sec_s = time.perf_counter() - t2
         poses_s = np.vstack([np.zeros((start, 3)), sm_out.poses])[sl]
