@@ -60,6 +60,8 @@ def test_turn_distance_and_bounds() -> None:
         MrclamConfig(estimators=("pf",))
     with pytest.raises(InputError, match="association"):
         MrclamConfig(association="vicon")
+    with pytest.raises(InputError, match="snapshot"):
+        MrclamConfig(estimators=("snapshot",))
 
 
 def test_window_initialiser_recovers_pose() -> None:
@@ -184,6 +186,24 @@ def test_mrclam_barcode_ceiling_robot4_camera_offset(datasets_dir: Path) -> None
     assert sm.summary()["position_median_m"] > 0.10
     rest = np.hypot(fwd - np.median(fwd), lat - np.median(lat))
     assert float(np.median(rest)) < 0.10
+
+
+def test_mrclam_snapshot_baseline_robot2(datasets_dir: Path) -> None:
+    """The per-frame N-bearing solve with the barcodes (no tracking) on robot 2: only ~10 % of the
+    frames hold ≥ 3 distinct landmarks, and those are often one tight group, so the solve is poor.
+    Measured: 203 frames, median 0.231 m, p90 1.70 m (all robots: medians 0.15–0.38 m, p90 1.6–3.9 m),
+    not the median ≈ 0.10 m and p90 ≈ 0.9 m the issue quotes for such a solve."""
+    from loc2d.experiments.mrclam import run_robot
+
+    cfg = MrclamConfig(init="groundtruth", reinit=False, association="barcodes", estimators=("snapshot",))
+    res = run_robot(datasets_dir / "mrclam_dataset7", 2, cfg)
+    (snap,) = res.estimators
+    s = snap.summary()
+    assert snap.name == "snapshot [barcodes]"
+    assert 150 <= s["n_events"] <= 260  # frames solved, of 2,227 frames
+    assert s["bearings_used"] == s["n_events"]
+    assert 0.15 < s["position_median_m"] < 0.35
+    assert s["position_p90_m"] > 0.9
 
 
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:

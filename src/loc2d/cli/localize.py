@@ -37,9 +37,10 @@ def register(sub: Any) -> None:
     p.add_argument("--robot", default="all", help="MRCLAM robot number 1-5 or 'all' (all)")
     p.add_argument(
         "--estimator",
-        choices=("all", "both", "sm", "ekf", "smoother"),
+        choices=("all", "both", "sm", "ekf", "smoother", "snapshot"),
         default="all",
-        help="MRCLAM: set-membership, EKF bank, offline smoother (needs the bank), both trackers, or all",
+        help="MRCLAM: set-membership, EKF bank, offline smoother (needs the bank), both trackers, or all; "
+        "with --association barcodes also 'snapshot' (each frame's N-bearing solve alone, no tracking)",
     )
     p.add_argument(
         "--mrclam-init",

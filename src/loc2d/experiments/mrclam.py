@@ -46,6 +46,7 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -137,8 +138,10 @@ class MrclamConfig:
 
     def __post_init__(self) -> None:
         for e in self.estimators:
-            if e not in ("sm", "ekf", "smoother"):
-                raise InputError(f"estimators must be among 'sm', 'ekf' and 'smoother', got {e!r}")
+            if e not in ("sm", "ekf", "smoother", "snapshot"):
+                raise InputError(f"estimators must be among 'sm', 'ekf', 'smoother', 'snapshot', got {e!r}")
+        if "snapshot" in self.estimators and self.association != "barcodes":
+            raise InputError("the snapshot estimator needs association='barcodes' (it solves frames alone)")
         if self.init not in ("bearings", "groundtruth"):
             raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
         if self.association not in ("bearings", "barcodes"):
@@ -678,6 +681,44 @@ def _run_sm(
     return centers, shapes, n_seed
 
 
+def _snapshot(
+    ev: _Events, s0: int, lm: FloatArray, member: IntArray, rob: MrclamRobot, cfg: MrclamConfig
+) -> EstimatorResult:
+    """Per-frame N-bearing solve without tracking (`loc2d.estimation.bearings.solve_bearings`: the
+    closed form of Hanebeck & Schmidt, then Gauss–Newton) on every frame after ``s0`` with ≥ 3 distinct
+    barcoded landmarks; the result has one row per solved frame. Frames whose geometry is
+    degenerate (below the solver's conditioning floor) are skipped."""
+    from loc2d.estimation.bearings import solve_bearings
+
+    t0 = time.perf_counter()
+    frame_start = np.flatnonzero(np.r_[True, np.diff(ev.stamps) > 1e-9, True])
+    idx: list[int] = []
+    used: list[int] = []
+    poses: list[FloatArray] = []
+    sigma = (cfg.mht or MhtConfig()).sigma_bearing
+    for a, b in itertools.pairwise(frame_start):
+        if a < s0:
+            continue
+        ids, first = np.unique(ev.truth[a:b], return_index=True)
+        keep = ids >= 0
+        if np.count_nonzero(keep) < 3:
+            continue
+        sol = solve_bearings(lm[ids[keep]], ev.bearings[a:b][first[keep]], sigma_bearing=sigma)
+        if sol:
+            idx.append(int(a))
+            used.append(int(ids[keep][0]))
+            poses.append(sol.pose)
+    sec = time.perf_counter() - t0
+    k = np.array(idx, dtype=np.intp)
+    est = np.array(poses).reshape(-1, 3)
+    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[k])
+    e = est - ref
+    lab = np.array(used, dtype=np.intp)  # one row per solved frame: its first landmark stands for it
+    nan = np.full(k.size, np.nan)
+    return EstimatorResult("snapshot [barcodes]", ev.stamps[k], est, np.hypot(e[:, 0], e[:, 1]),
+                           wrap_angle(e[:, 2]), lab, lab, member, nan, 0, sec)  # fmt: skip
+
+
 def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring."""
     cfg = config or MrclamConfig()
@@ -788,6 +829,8 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         used_s = np.where(sm_out.weights >= w3, sm_out.landmarks, -1)
         assoc_s = np.concatenate([np.full(start, -1, dtype=np.intp), used_s])[sl]
         results.append(score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s))
+    if "snapshot" in cfg.estimators:
+        results.append(_snapshot(ev, s0, lm, member, rob, cfg))
     n_false = int(np.count_nonzero(ev.truth < 0))
     return RobotResult(robot, k_all, n_false, float(ev.stamps[s0] - ev.stamps[0]), tuple(results))
 
