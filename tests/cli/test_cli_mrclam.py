@@ -76,10 +76,11 @@ def test_localize_mrclam_barcode_ceiling_is_labelled(
     out = tmp_path / "r.json"
     argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init",
             "groundtruth", "--association", "barcodes", "--json", str(out), "--out", str(tmp_path / "figs"),
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--estimate-camera-offset"]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "association ceiling" in text
+    assert "smoother [barcodes] camera offset in the robot frame" in text
     res = json.loads(out.read_text())["results"][0]
     names = {e["estimator"] for e in res["estimators"]}
     assert names == {"EKF bank [barcodes]", "set-membership [barcodes]", "smoother [barcodes]"}

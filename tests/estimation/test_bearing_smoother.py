@@ -95,7 +95,14 @@ class Log:
 
 
 @cache
-def make_log(seed: int, *, duration: float = 60.0, clutter_fraction: float = 0.0) -> Log:
+def make_log(
+    seed: int,
+    *,
+    duration: float = 60.0,
+    clutter_fraction: float = 0.0,
+    camera: tuple[float, float] = (0.0, 0.0),
+) -> Log:
+    """``camera``: the camera's position in the robot frame, where the bearings are taken."""
     rng = np.random.default_rng(seed)
     lm = _landmarks(seed + 1000)
     t_f, truth = _true_path(duration)
@@ -104,7 +111,9 @@ def make_log(seed: int, *, duration: float = 60.0, clutter_fraction: float = 0.0
     labels: list[int] = []
     frame_of: list[int] = []
     for i in range(t_f.size):
-        d = lm - truth[i, :2]
+        c_i, s_i = math.cos(truth[i, 2]), math.sin(truth[i, 2])
+        cam = truth[i, :2] + np.array([c_i * camera[0] - s_i * camera[1], s_i * camera[0] + c_i * camera[1]])
+        d = lm - cam
         h = _wrap(np.arctan2(d[:, 1], d[:, 0]) - truth[i, 2])
         vis = np.flatnonzero((np.abs(h) <= FOV) & (np.hypot(d[:, 0], d[:, 1]) <= MAX_RANGE))
         det = vis[rng.random(vis.size) < 0.8]
@@ -199,14 +208,16 @@ def _small_problem(seed: int, cfg: SmootherConfig) -> Problem:
         h = math.atan2(lm[j, 1] - p[1], lm[j, 0] - p[0]) - p[2]
         b[e] = float(_wrap(np.array(h + rng.normal(0.0, 0.05))))
     wsd = 1.0 / rng.uniform(0.01, 0.1, (n_f, 3))
-    xv = np.concatenate([poses.reshape(-1), rng.uniform(0.85, 1.1, n_s), rng.uniform(0.85, 1.1, n_s)])
+    xv = np.concatenate([poses.reshape(-1), rng.uniform(0.85, 1.1, n_s), rng.uniform(0.85, 1.1, n_s),
+                         rng.uniform(-0.15, 0.15, 2)])  # fmt: skip
     return xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm
 
 
 @pytest.mark.parametrize("estimate", [True, False])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_linearize_jacobian_matches_finite_differences(estimate: bool, seed: int) -> None:
-    cfg = replace(CONFIG, segment=0.75, estimate_gain=estimate, estimate_scale=estimate)
+    cfg = replace(CONFIG, segment=0.75, estimate_gain=estimate, estimate_scale=estimate,
+                  estimate_camera_offset=estimate, camera_offset=(0.05, -0.03))  # fmt: skip
     xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm = _small_problem(seed, cfg)
     assert n_s == 2
 
@@ -215,7 +226,7 @@ def test_linearize_jacobian_matches_finite_differences(estimate: bool, seed: int
 
     r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
     n_assoc = int(np.count_nonzero(assoc >= 0))
-    n_rows = 3 * (n_f - 1) + n_assoc + 2 * (2 * n_s - 1)
+    n_rows = 3 * (n_f - 1) + n_assoc + 2 * (2 * n_s - 1) + 2
     assert r.shape == (n_rows,)
     assert jac.shape == (n_rows, xv.size)
     # no residual near the wrap: the finite differences are valid everywhere
@@ -236,10 +247,16 @@ def test_linearize_jacobian_matches_finite_differences(estimate: bool, seed: int
         np.testing.assert_allclose(dense[:, :n_pose], num[:, :n_pose], rtol=1e-5, atol=1e-4)
         # gain/scale columns: the stiff walk/prior rows match; the odometry rows are deliberately left
         # out (a fixed gain/scale is held by the stiff prior, Gauss–Newton sees it as a constant)
-        np.testing.assert_allclose(dense[n_odo:, n_pose:], num[n_odo:, n_pose:], rtol=1e-6, atol=1e-3)
-        assert np.all(dense[:n_odo, n_pose:] == 0.0)
+        n_gs = n_pose + 2 * n_s
+        np.testing.assert_allclose(dense[n_odo:, n_pose:n_gs], num[n_odo:, n_pose:n_gs], rtol=1e-6, atol=1e-3)
+        assert np.all(dense[:n_odo, n_pose:n_gs] == 0.0)
         # ...while the residual does depend on them there (so the check above is not vacuous)
-        assert float(np.max(np.abs(num[:n_odo, n_pose:]))) > 0.1
+        assert float(np.max(np.abs(num[:n_odo, n_pose:n_gs]))) > 0.1
+        # a fixed camera offset likewise: its stiff prior rows match, the bearing rows leave it out
+        n_b = n_odo + n_assoc
+        np.testing.assert_allclose(dense[-2:, n_gs:], num[-2:, n_gs:], rtol=1e-6, atol=1e-3)
+        assert np.all(dense[n_odo:n_b, n_gs:] == 0.0)
+        assert float(np.max(np.abs(num[n_odo:n_b, n_gs:]))) > 0.1
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -565,3 +582,31 @@ def test_bad_known_raises(bad: str) -> None:
             a["stamps"], a["bearings"], a["increments"], a["cov_increments"], a["landmarks"], a["initial"],
             CONFIG, known=known,
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_camera_offset_is_self_calibrated(seed: int) -> None:
+    """Bearings taken 0.25 m ahead of and 0.05 m left of the robot's reference point. Assumed at the
+    reference point, the poses are biased; estimated, the offset is recovered and the bias goes.
+    Measured (seeds 1, 3, 7, 11): offset x 0.238–0.250, y 0.000–0.076 (the lateral part is the weaker
+    one); position RMS 0.029–0.041 m estimated, 0.027–0.041 m with the true offset given, 0.10–0.13 m
+    assumed zero. With a 0.12 m offset the forward part came out 0.097–0.119."""
+    log = make_log(seed, camera=(0.25, 0.05))
+    args = (log.stamps, log.bearings, log.increments, log.cov_increments, log.landmarks, log.initial)
+    est = smooth_bearings(*args, replace(CONFIG, estimate_camera_offset=True))
+    zero = smooth_bearings(*args, CONFIG)
+    given = smooth_bearings(*args, replace(CONFIG, camera_offset=(0.25, 0.05)))
+    assert abs(float(est.camera_offset[0]) - 0.25) < 0.03, est.camera_offset
+    assert abs(float(est.camera_offset[1]) - 0.05) < 0.06, est.camera_offset
+    np.testing.assert_array_equal(zero.camera_offset, [0.0, 0.0])
+    np.testing.assert_allclose(given.camera_offset, [0.25, 0.05], atol=1e-6)  # fixed: stays
+    rms_est, rms_zero = _pos_rms(est.poses, log.poses), _pos_rms(zero.poses, log.poses)
+    assert rms_est < 0.06, rms_est
+    assert _pos_rms(given.poses, log.poses) < 0.06
+    assert rms_zero > 2.0 * rms_est, (rms_zero, rms_est)
+
+
+@pytest.mark.parametrize("off", [(math.nan, 0.0), (0.0,), (0.0, math.inf)])
+def test_bad_camera_offset_raises(off: tuple[float, ...]) -> None:
+    with pytest.raises(InputError, match="camera_offset"):
+        SmootherConfig(camera_offset=off)  # type: ignore[arg-type]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,14 @@ def test_mrclam_barcode_ceiling_robot4_camera_offset(datasets_dir: Path) -> None
     assert sm.summary()["position_median_m"] > 0.10
     rest = np.hypot(fwd - np.median(fwd), lat - np.median(lat))
     assert float(np.median(rest)) < 0.10
+    # self-calibrated (no Vicon): the smoother finds the camera ahead and the bias goes (measured: offset
+    # (+0.079, +0.035) m, median 0.087 m, p90 0.138 m)
+    cal = run_robot(folder, 4, replace(cfg, estimators=("smoother",), estimate_camera_offset=True))
+    (sc,) = cal.estimators
+    assert sc.camera_offset is not None
+    assert 0.04 < sc.camera_offset[0] < 0.14
+    assert sc.summary()["position_median_m"] < 0.10
+    assert sc.summary()["camera_offset_m"] == list(sc.camera_offset)
 
 
 def test_mrclam_snapshot_baseline_robot2(datasets_dir: Path) -> None:

@@ -59,6 +59,11 @@ def register(sub: Any) -> None:
         help="MRCLAM: associate by bearing (default, the result) or, labelled [barcodes], use the barcode "
         "identities to measure the ceiling a bearing tracker reaches when association is solved",
     )
+    p.add_argument(
+        "--estimate-camera-offset",
+        action="store_true",
+        help="MRCLAM: the smoother also estimates the camera's position in the robot frame (self-calibrates)",
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_arg(p)
@@ -167,8 +172,9 @@ def _run_mrclam(args: argparse.Namespace) -> int:
     named = {"all": ("sm", "ekf", "smoother"), "both": ("sm", "ekf")}
     estimators = named.get(args.estimator, (args.estimator,))
     cfg = MrclamConfig(
-        estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association
-    )
+        estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association,
+        estimate_camera_offset=args.estimate_camera_offset,
+    )  # fmt: skip
     if args.mrclam_init == "groundtruth":
         print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
     if args.association == "barcodes":
@@ -177,5 +183,12 @@ def _run_mrclam(args: argparse.Namespace) -> int:
     results = run_mrclam(args.mrclam, robots, cfg, progress=not args.no_progress, out_dir=out_dir)
     headers, rows = format_rows(results)
     print(format_table(headers, rows))
+    if args.estimate_camera_offset:
+        for r in results:
+            for e in r.estimators:
+                if e.camera_offset is not None:
+                    x, y = e.camera_offset
+                    name = e.name
+                    print(f"robot {r.robot}: {name} camera offset in the robot frame ({x:+.3f}, {y:+.3f}) m")
     write_json(args.json, {"dataset": args.mrclam, "results": [r.summary() for r in results]})
     return 0

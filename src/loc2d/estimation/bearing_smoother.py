@@ -60,6 +60,9 @@ class SmootherConfig:
     sigma_gain_walk, sigma_scale_walk : change of g and k from one segment to the next (1σ).
     prior_gain, sigma_prior_gain, prior_scale, sigma_prior_scale : weak priors on g and k.
     estimate_gain, estimate_scale : estimate g and k (else they stay at their priors).
+    camera_offset : (x, y) [m] of the camera in the robot frame (the bearings are taken there); with
+        ``estimate_camera_offset`` it is the prior mean (σ ``sigma_camera_offset`` per axis) of an offset
+        estimated from the log (self-calibration: observable when the robot turns), else it is fixed.
     outer_iterations : re-association rounds; inner_iterations : Gauss–Newton steps per round.
     min_variance : floor of the odometry variances (a zero-length increment still ties its frames).
     """
@@ -82,11 +85,14 @@ class SmootherConfig:
     outer_iterations: int = 6
     inner_iterations: int = 4
     min_variance: float = 1e-6
+    camera_offset: tuple[float, float] = (0.0, 0.0)
+    estimate_camera_offset: bool = False
+    sigma_camera_offset: float = 0.2
 
     def __post_init__(self) -> None:
         pos = ("sigma_bearing", "robust_scale", "assoc_gate", "fov", "max_range", "segment",
                "sigma_gain_walk", "sigma_scale_walk", "sigma_prior_gain", "sigma_prior_scale",
-               "min_variance")  # fmt: skip
+               "min_variance", "sigma_camera_offset")  # fmt: skip
         for name in pos:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -94,6 +100,9 @@ class SmootherConfig:
         v = self.odometry_robust_scale
         if not (isinstance(v, int | float) and v > 0 and not math.isnan(v)):
             raise InputError(f"SmootherConfig.odometry_robust_scale must be > 0 (inf: Gaussian), got {v}")
+        off = self.camera_offset
+        if not (len(off) == 2 and all(isinstance(v, int | float) and math.isfinite(v) for v in off)):
+            raise InputError(f"SmootherConfig.camera_offset must be two finite numbers, got {off}")
         its = (self.outer_iterations, self.inner_iterations)
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in its) or min(its) < 1:
             raise InputError("outer_iterations and inner_iterations must be integers ≥ 1")
@@ -103,8 +112,9 @@ class SmootherConfig:
 class SmootherResult:
     """poses (K, 3) at every event; landmarks (K,) association (−1 none); gains, scales (S,) per segment;
     segment_of (K,) each event's segment; weights (K,) final robust weight of each bearing (0 if
-    unassociated); cost (final objective: robust bearing and odometry terms plus the Gaussian gain and
-    scale terms); n_changed (association changes in the last round)."""
+    unassociated); cost (final objective: robust bearing and odometry terms plus the Gaussian gain,
+    scale and camera-offset terms); n_changed (association changes in the last round); camera_offset
+    (2,) the camera's position in the robot frame (estimated or the configured one)."""
 
     poses: FloatArray
     landmarks: IntArray
@@ -114,6 +124,7 @@ class SmootherResult:
     weights: FloatArray
     cost: float
     n_changed: int
+    camera_offset: FloatArray
 
 
 def associate_bearings(
@@ -225,14 +236,15 @@ def smooth_bearings(
     seg_f = np.floor((t[first] - t[0]) / cfg.segment).astype(np.intp)
     n_s = int(seg_f[-1]) + 1
     n_pose = 3 * n_f
-    n_var = n_pose + 2 * n_s
+    n_var = n_pose + 2 * n_s + 2
     xv = np.zeros(n_var)
     xv[:n_pose] = x0[first].reshape(-1)
     xv[n_pose : n_pose + n_s] = cfg.prior_gain if initial_gain is None else initial_gain
-    xv[n_pose + n_s :] = cfg.prior_scale if initial_scale is None else initial_scale
+    xv[n_pose + n_s : n_pose + 2 * n_s] = cfg.prior_scale if initial_scale is None else initial_scale
+    xv[n_pose + 2 * n_s :] = cfg.camera_offset
     c = cfg.robust_scale
     if known is None:
-        assoc = associate_bearings(x0, b, frame, lm, cfg)
+        assoc = associate_bearings(_camera_poses(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
     else:
         assoc = np.asarray(known)
         if assoc.shape != (k_all,) or not np.issubdtype(assoc.dtype, np.integer):
@@ -288,19 +300,21 @@ def smooth_bearings(
             if converged:
                 break
             continue
-        new_assoc = associate_bearings(poses_f[frame], b, frame, lm, cfg)
+        cam = _camera_poses(poses_f, xv[n_pose + 2 * n_s :])
+        new_assoc = associate_bearings(cam[frame], b, frame, lm, cfg)
         n_changed = int(np.count_nonzero(new_assoc != assoc))
         assoc = new_assoc
         if n_changed == 0 and outer > 0:
             break
     r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
     cost = total(r)
-    rb = _bearing_residuals(xv[:n_pose].reshape(n_f, 3), b, frame, assoc, lm, cfg)
+    off = xv[n_pose + 2 * n_s :].copy()
+    rb = _bearing_residuals(_camera_poses(xv[:n_pose].reshape(n_f, 3), off), b, frame, assoc, lm, cfg)
     weights[assoc >= 0] = _cauchy_weight(rb, c)
     poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
     gains = xv[n_pose : n_pose + n_s].copy()
-    scales = xv[n_pose + n_s :].copy()
-    return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed)
+    scales = xv[n_pose + n_s : n_pose + 2 * n_s].copy()
+    return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed, off)
 
 
 _LM_START = 1e-6
@@ -315,7 +329,16 @@ def _rho(r: FloatArray, c: float) -> float:
 
 
 def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
-    return 2 * n_s + 2 * (n_s - 1)
+    return 2 * n_s + 2 * (n_s - 1) + 2
+
+
+def _camera_poses(poses: FloatArray, offset: FloatArray) -> FloatArray:
+    """Camera poses (N, 3): robot poses (N, 3) with the position moved by R(ψ)·offset (2,)."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    out = poses.copy()
+    out[:, 0] += c * offset[0] - s * offset[1]
+    out[:, 1] += s * offset[0] + c * offset[1]
+    return out
 
 
 def _bearing_residuals(
@@ -337,7 +360,8 @@ def _linearize(
     n_pose = 3 * n_f
     p = xv[:n_pose].reshape(n_f, 3)
     gains = xv[n_pose : n_pose + n_s]
-    scales = xv[n_pose + n_s :]
+    scales = xv[n_pose + n_s : n_pose + 2 * n_s]
+    off = xv[n_pose + 2 * n_s :]
     rows: list[IntArray] = []
     cols: list[IntArray] = []
     vals: list[FloatArray] = []
@@ -381,18 +405,27 @@ def _linearize(
     res.append(np.stack([rxy[:, 0], rxy[:, 1], rpsi], axis=1).reshape(-1))
     r0 = 3 * n_o
     # bearings
+    # bearings, taken at the camera c = (x, y) + R(ψ)·o
     e = np.flatnonzero(assoc >= 0)
     pf = p[frame[e]]
     l_ = lm[assoc[e]]
-    dx = l_[:, 0] - pf[:, 0]
-    dy = l_[:, 1] - pf[:, 1]
+    cp, sn = np.cos(pf[:, 2]), np.sin(pf[:, 2])
+    dx = l_[:, 0] - (pf[:, 0] + cp * off[0] - sn * off[1])
+    dy = l_[:, 1] - (pf[:, 1] + sn * off[0] + cp * off[1])
     qd = np.maximum(dx * dx + dy * dy, 1e-12)
     h = np.arctan2(dy, dx) - pf[:, 2]
     sb = cfg.sigma_bearing
     res.append(wrap_angle(b[e] - h) / sb)
     brow = r0 + np.arange(e.size)
     ic = 3 * frame[e]
-    for cc, vv in ((ic, -dy / qd / sb), (ic + 1, dx / qd / sb), (ic + 2, np.full(e.size, 1.0 / sb))):
+    hx, hy = dy / qd, -dx / qd  # ∂h/∂c
+    dh_dpsi = -1.0 + hx * (-sn * off[0] - cp * off[1]) + hy * (cp * off[0] - sn * off[1])
+    b_entries = [(ic, -hx / sb), (ic + 1, -hy / sb), (ic + 2, -dh_dpsi / sb)]
+    if cfg.estimate_camera_offset:
+        io = n_pose + 2 * n_s
+        b_entries += [(np.full(e.size, io), -(hx * cp + hy * sn) / sb),
+                      (np.full(e.size, io + 1), -(-hx * sn + hy * cp) / sb)]  # fmt: skip
+    for cc, vv in b_entries:
         rows.append(brow)
         cols.append(np.asarray(cc, dtype=np.intp))
         vals.append(vv)
@@ -417,6 +450,13 @@ def _linearize(
         cols.append(base + np.arange(n_s))
         vals.append(_prior_mask(n_s) / sp_)
         r0 += n_s
+    # camera offset: prior (stiff when it is fixed)
+    so = cfg.sigma_camera_offset if cfg.estimate_camera_offset else 1e-6
+    res.append((off - np.asarray(cfg.camera_offset)) / so)
+    rows.append(r0 + np.arange(2))
+    cols.append(n_pose + 2 * n_s + np.arange(2))
+    vals.append(np.full(2, 1.0 / so))
+    r0 += 2
     r = np.concatenate(res)
     coo = (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols)))
     jac = sp.csr_matrix(coo, shape=(r0, xv.size))

@@ -35,6 +35,8 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
   scale per minute — by robust (Cauchy) Gauss–Newton, with the bearings re-associated at the smoothed
   poses after each solve. It uses the future, so it is not a tracker; it is reported beside them as
   what offline localization of a log reaches. It has no bounding set ("inside" is not defined).
+  With ``estimate_camera_offset`` it also self-calibrates the camera's position in the robot frame
+  (robot 4's camera sits ~0.1 m ahead of the point Vicon tracks; bearings locate the camera).
 - ``association="barcodes"`` (labelled ``[barcodes]``; not the result): every estimator is given the
   barcode identities (a bearing may only be its own landmark, another robot's bearing only clutter).
   This measures what a bearing tracker reaches when association is solved: the ceiling of the task.
@@ -49,7 +51,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +114,7 @@ class MrclamConfig:
     max_inconsistent: int = 12
     init: str = "bearings"
     association: str = "bearings"
+    estimate_camera_offset: bool = False
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
@@ -454,8 +457,9 @@ class EstimatorResult:
     inside: FloatArray  # 1/0 Vicon pose inside the bounding set / the 99 % ellipsoid
     n_reinit: int
     seconds: float
+    camera_offset: tuple[float, float] | None = None  # the smoother's camera position in the robot frame
 
-    def summary(self) -> dict[str, float | int | str]:
+    def summary(self) -> dict[str, float | int | str | list[float]]:
         used = self.association >= 0
         a, tr = self.association[used], self.truth[used]
         agree = float(np.mean(a == tr)) if a.size else float("nan")
@@ -478,6 +482,7 @@ class EstimatorResult:
             "inside_fraction": float(np.mean(ins)) if ins.size else float("nan"),
             "n_reinit": self.n_reinit,
             "seconds": self.seconds,
+            **({} if self.camera_offset is None else {"camera_offset_m": list(self.camera_offset)}),
         }
 
 
@@ -816,7 +821,9 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
     if "smoother" in cfg.estimators:
         # offline: the whole log re-estimated at once from the bank's trajectory, associations re-decided
         t2 = time.perf_counter()
-        scfg = cfg.smoother or SmootherConfig(fov=mcfg.fov, max_range=mcfg.max_range)
+        scfg = cfg.smoother or SmootherConfig(
+            fov=mcfg.fov, max_range=mcfg.max_range, estimate_camera_offset=cfg.estimate_camera_offset
+        )
         win = slice(start, k_all)
         sm_out = smooth_bearings(
             ev.stamps[win], ev.bearings[win], inc[win], cov_inc[win], lm, track.centers[win], scfg,
@@ -828,7 +835,9 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         w3 = 1.0 / (1.0 + (3.0 / scfg.robust_scale) ** 2)
         used_s = np.where(sm_out.weights >= w3, sm_out.landmarks, -1)
         assoc_s = np.concatenate([np.full(start, -1, dtype=np.intp), used_s])[sl]
-        results.append(score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s))
+        res_s = score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s)
+        off = (float(sm_out.camera_offset[0]), float(sm_out.camera_offset[1]))
+        results.append(replace(res_s, camera_offset=off))
     if "snapshot" in cfg.estimators:
         results.append(_snapshot(ev, s0, lm, member, rob, cfg))
     n_false = int(np.count_nonzero(ev.truth < 0))
