@@ -215,6 +215,23 @@ def test_mrclam_snapshot_baseline_robot2(datasets_dir: Path) -> None:
     assert s["position_p90_m"] > 0.9
 
 
+def test_mrclam_identified_relocalization_robot5(datasets_dir: Path) -> None:
+    """With the barcodes given, the bank still loses robot 5 at ~710 s (it turns on the spot with
+    commanded rates of ±0.1 rad/s while Vicon shows a steady −0.08 rad/s: 57° of heading lost without a
+    bearing, then no landmark is predicted in view). Re-seeding from the N-bearing solve of a frame with
+    ≥ 3 identified landmarks brings it back. Measured EKF bank: median 0.129 m / p90 4.66 m without,
+    0.108 m / 0.258 m with (2 re-seeds)."""
+    from loc2d.experiments.mrclam import run_robot
+
+    base = MrclamConfig(init="groundtruth", association="barcodes", estimators=("ekf",))
+    off = run_robot(datasets_dir / "mrclam_dataset7", 5, replace(base, reinit=False)).estimators[0].summary()
+    on = run_robot(datasets_dir / "mrclam_dataset7", 5, base).estimators[0].summary()
+    assert off["position_p90_m"] > 2.0
+    assert on["position_p90_m"] < 0.5
+    assert on["position_median_m"] < off["position_median_m"]
+    assert 1 <= on["n_reinit"] <= 10
+
+
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:
     t = np.array([0.0, 1.0, 2.0, 3.0])
     vel = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])

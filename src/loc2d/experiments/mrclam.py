@@ -40,6 +40,9 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 - ``association="barcodes"`` (labelled ``[barcodes]``; not the result): every estimator is given the
   barcode identities (a bearing may only be its own landmark, another robot's bearing only clutter).
   This measures what a bearing tracker reaches when association is solved: the ceiling of the task.
+  With ``reinit``, a bank that rejected most of its last identified bearings (or spread out) is
+  re-seeded from the N-bearing solve of a frame with ≥ 3 distinct identified landmarks instead of by
+  the vote (``reseed_sigma_*`` its covariance, ``reseed_penalty`` below the best).
 - Scoring at every bearing event after the initialisation window: the estimate against Vicon
   interpolated at the event time; the association against the barcodes, per landmark and per group
   of landmarks closer than ``cluster_radius``; the fraction of Vicon poses inside the bounding set
@@ -136,6 +139,8 @@ class MrclamConfig:
     reseed_spread: float = 0.5
     reseed_modes: int = 4
     reseed_penalty: float = 3.0
+    reseed_sigma_xy: float = 0.3
+    reseed_sigma_heading: float = 0.1
     cluster_radius: float = 0.3
     tracker: Any = None
 
@@ -746,12 +751,42 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         start, s0, modes, gains = _first_modes(ev, inc, lm, cfg, area)
         hyps = _hypotheses(modes, cfg, gains=gains)
     last_seed = [float(ev.stamps[s0])]
+    # "barcodes": the association ceiling (identities given, robot bearings known to be clutter)
+    known = ev.truth if cfg.association == "barcodes" else None
+
+    def _reseed_identified(k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
+        # identities given: lost when the bank rejected most of the last identified bearings (e.g. the
+        # heading slipped while the robot turned on the spot); then the N-bearing solve of the first
+        # frame with ≥ 3 distinct identified landmarks competes with the bank
+        lo = max(start, k - 4 * cfg.reseed_count)
+        ident = np.flatnonzero(ev.truth[lo:k] >= 0)[-cfg.reseed_count :] + lo
+        spread = math.sqrt(max(float(best.cov[0, 0] + best.cov[1, 1]), 0.0))
+        rejected = ident.size >= cfg.reseed_count // 2 and np.mean(assoc[ident] >= 0) < cfg.reseed_explained
+        if not (rejected or spread >= cfg.reseed_spread):
+            return []
+        j = int(np.searchsorted(ev.stamps, ev.stamps[k], side="right"))
+        ids, first = np.unique(ev.truth[k:j], return_index=True)
+        keep = ids >= 0
+        if np.count_nonzero(keep) < 3:
+            return []
+        from loc2d.estimation.bearings import solve_bearings
+
+        sol = solve_bearings(lm[ids[keep]], ev.bearings[k:j][first[keep]], sigma_bearing=mcfg.sigma_bearing)
+        if not sol:
+            return []
+        last_seed[0] = float(ev.stamps[k])
+        cov = np.diag([cfg.reseed_sigma_xy**2, cfg.reseed_sigma_xy**2, cfg.reseed_sigma_heading**2])
+        hyp = Hypothesis.from_pose(sol.pose, cov, gain=float(best.mean[3]), sigma_gain=cfg.sigma_gain,
+                                   sigma_scale=cfg.sigma_scale, log_weight=-cfg.reseed_penalty)  # fmt: skip
+        return [hyp]
 
     def reseed(k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
         # lost: most recent bearings unexplained, or the pose spread large; then new modes from the
         # bearings of the last window, carried to event k by the odometry, compete with the bank
         if not cfg.reinit or ev.stamps[k] - last_seed[0] < cfg.reseed_interval:
             return []
+        if known is not None:
+            return _reseed_identified(k, best, assoc)
         recent = assoc[max(start, k - cfg.reseed_count) : k]
         spread = math.sqrt(max(float(best.cov[0, 0] + best.cov[1, 1]), 0.0))
         explained = recent.size >= cfg.reseed_count and np.mean(recent >= 0) >= cfg.reseed_explained
@@ -768,8 +803,6 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         now[:, 2] = modes[:, 2] + np.array([r[-1, 2] for r in rels])
         return _hypotheses(now, cfg, -cfg.reseed_penalty, gains=gains)
 
-    # "barcodes": the association ceiling (identities given, robot bearings known to be clutter)
-    known = ev.truth if cfg.association == "barcodes" else None
     t0 = time.perf_counter()
     tr = track_mht(
         hyps, ev.stamps[start:], ev.bearings[start:], inc[start:], cov_inc[start:], lm, mcfg,
