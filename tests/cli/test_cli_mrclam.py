@@ -88,3 +88,15 @@ def test_localize_mrclam_barcode_ceiling_is_labelled(
         assert e["robot_bearings_used"] == 0
         assert e["bearings_used"] > 0
         assert e["association_agreement"] == 1.0
+
+
+@pytest.mark.parametrize("bad", ["0.1", "a,b", "0.1,inf"])
+def test_localize_mrclam_bad_camera_offset_is_one_line(
+    test_data_dir: Path, capsys: pytest.CaptureFixture[str], bad: str
+) -> None:
+    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--camera-offset", bad,
+            "--no-progress"]  # fmt: skip
+    assert main(argv) != 0
+    err = capsys.readouterr().err
+    assert "--camera-offset" in err
+    assert len(err.strip().splitlines()) == 1

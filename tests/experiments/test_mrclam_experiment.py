@@ -63,6 +63,8 @@ def test_turn_distance_and_bounds() -> None:
         MrclamConfig(association="vicon")
     with pytest.raises(InputError, match="snapshot"):
         MrclamConfig(estimators=("snapshot",))
+    with pytest.raises(InputError, match="camera_offset"):
+        MrclamConfig(camera_offset=(0.1, math.nan))
 
 
 def test_window_initialiser_recovers_pose() -> None:
@@ -232,6 +234,20 @@ def test_mrclam_identified_relocalization_robot5(datasets_dir: Path) -> None:
     assert 1 <= on["n_reinit"] <= 10
 
 
+def test_mrclam_known_camera_offset_robot4(datasets_dir: Path) -> None:
+    """The trackers track the camera's pose when its offset is given (here the smoother's
+    self-calibration, rounded) and report the robot's: robot 4 with the barcodes, EKF bank median
+    0.149 → 0.107 m, p90 0.27 → 0.23 m, 99 % ellipsoid 0.85 → 0.95 (measured)."""
+    from loc2d.experiments.mrclam import run_robot
+
+    base = MrclamConfig(init="groundtruth", association="barcodes", estimators=("ekf",))
+    plain = run_robot(datasets_dir / "mrclam_dataset7", 4, base).estimators[0].summary()
+    off = run_robot(datasets_dir / "mrclam_dataset7", 4, replace(base, camera_offset=(0.08, 0.035)))
+    s = off.estimators[0].summary()
+    assert s["position_median_m"] < plain["position_median_m"] - 0.02
+    assert s["inside_fraction"] > plain["inside_fraction"]
+
+
 def test_odometry_delay_shifts_the_dead_reckoning() -> None:
     t = np.array([0.0, 1.0, 2.0, 3.0])
     vel = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
@@ -239,3 +255,38 @@ def test_odometry_delay_shifts_the_dead_reckoning() -> None:
     p1 = odometry_at(t + 0.2, vel, dead_reckoning(t + 0.2, vel), np.array([0.5, 1.2]))
     np.testing.assert_allclose(p0[:, 0], [0.5, 1.0])
     np.testing.assert_allclose(p1[:, 0], [0.3, 1.0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5),
+    st.floats(-1.5, 1.5), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3),
+)  # fmt: skip
+def test_camera_increments_move_the_camera_pose(
+    x: float, y: float, th: float, ux: float, uy: float, uth: float, ox: float, oy: float
+) -> None:
+    from loc2d.experiments.mrclam import _from_camera, _to_camera, camera_increments
+
+    off = np.array([ox, oy])
+    p = np.array([[x, y, th]])
+    u = np.array([[ux, uy, uth]])
+    q = np.diag([0.01, 0.02, 0.03])[None]
+    b = np.array([[0.1, 0.2, 0.3]])
+    u_c, q_c, b_c = camera_increments(u, q, b, off)
+    # the camera pose moves by u_c exactly when the robot moves by u
+    after = compose_poses(p, u)
+    np.testing.assert_allclose(compose_poses(_to_camera(p, off), u_c)[0, :2], _to_camera(after, off)[0, :2],
+                               atol=1e-12)  # fmt: skip
+    assert float(wrap_angle(u_c[0, 2] - uth)) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(_from_camera(_to_camera(p, off), off), p, atol=1e-12)
+    # covariance J Q Jᵀ with J by central differences; box bounds contain the linearised error box
+    eps = 1e-6
+    jac = np.zeros((3, 3))
+    for i in range(3):
+        d = np.zeros((1, 3))
+        d[0, i] = eps
+        hi, lo = camera_increments(u + d, q, b, off)[0], camera_increments(u - d, q, b, off)[0]
+        jac[:, i] = (hi - lo)[0] / (2 * eps)
+    np.testing.assert_allclose(q_c[0], jac @ q[0] @ jac.T, atol=1e-8)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * b[0]
+    assert np.all(np.abs(corners @ jac.T) <= b_c[0] + 1e-9)

@@ -4,6 +4,7 @@ bearing-only localization of an MRCLAM robot."""
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,12 @@ def register(sub: Any) -> None:
         "--estimate-camera-offset",
         action="store_true",
         help="MRCLAM: the smoother also estimates the camera's position in the robot frame (self-calibrates)",
+    )
+    p.add_argument(
+        "--camera-offset",
+        metavar="X,Y",
+        default="0,0",
+        help="MRCLAM: the camera's position in the robot frame [m] (known extrinsic; all estimators)",
     )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -159,6 +166,16 @@ def _run_lines(args: argparse.Namespace) -> int:
     return 0
 
 
+def _offset(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--camera-offset must be X,Y in metres, got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InputError(f"--camera-offset must be finite, got {text!r}")
+    return x, y
+
+
 def _run_mrclam(args: argparse.Namespace) -> int:
     from loc2d.experiments.mrclam import MrclamConfig, format_rows, run_mrclam
 
@@ -173,7 +190,7 @@ def _run_mrclam(args: argparse.Namespace) -> int:
     estimators = named.get(args.estimator, (args.estimator,))
     cfg = MrclamConfig(
         estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association,
-        estimate_camera_offset=args.estimate_camera_offset,
+        estimate_camera_offset=args.estimate_camera_offset, camera_offset=_offset(args.camera_offset),
     )  # fmt: skip
     if args.mrclam_init == "groundtruth":
         print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")

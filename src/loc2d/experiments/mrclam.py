@@ -73,6 +73,7 @@ from loc2d.io.records import interpolate_poses
 __all__ = [
     "MrclamConfig",
     "RobotResult",
+    "camera_increments",
     "dead_reckoning",
     "format_rows",
     "initialize_window",
@@ -118,6 +119,7 @@ class MrclamConfig:
     init: str = "bearings"
     association: str = "bearings"
     estimate_camera_offset: bool = False
+    camera_offset: tuple[float, float] = (0.0, 0.0)
     init_window: float = 10.0
     init_grid: float = 0.2
     init_heading_step: float = math.radians(4.0)
@@ -152,6 +154,9 @@ class MrclamConfig:
             raise InputError("the snapshot estimator needs association='barcodes' (it solves frames alone)")
         if self.init not in ("bearings", "groundtruth"):
             raise InputError(f"init must be 'bearings' or 'groundtruth', got {self.init!r}")
+        off = self.camera_offset
+        if not (len(off) == 2 and all(isinstance(v, int | float) and math.isfinite(v) for v in off)):
+            raise InputError(f"camera_offset must be two finite numbers (x, y) [m], got {off}")
         if self.association not in ("bearings", "barcodes"):
             raise InputError(f"association must be 'bearings' or 'barcodes', got {self.association!r}")
         if not (self.bound_alpha > 0 and self.init_window > 0 and self.init_modes >= 1):
@@ -583,6 +588,40 @@ def _increments(
     return inc, bounds, cov
 
 
+def camera_increments(
+    inc: FloatArray, cov: FloatArray, bounds: FloatArray, offset: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Increments of the camera's pose ``c = p ⊕ o`` (o = (o_x, o_y, 0), the camera in the robot frame)
+    from the robot's: ``u_c = o⁻¹ ⊕ u ⊕ o`` (K, 3), their covariances ``J Q Jᵀ`` (K, 3, 3) and box
+    half-widths ``|J| b`` (K, 3), J = ∂u_c/∂u. The trackers then estimate the camera's pose, from which
+    the bearings are taken; `_from_camera` gives the robot's back."""
+    ox, oy = float(offset[0]), float(offset[1])
+    c, s = np.cos(inc[:, 2]), np.sin(inc[:, 2])
+    out = inc.copy()
+    out[:, 0] += c * ox - s * oy - ox
+    out[:, 1] += s * ox + c * oy - oy
+    jac = np.broadcast_to(np.eye(3), (inc.shape[0], 3, 3)).copy()
+    jac[:, 0, 2] = -s * ox - c * oy
+    jac[:, 1, 2] = c * ox - s * oy
+    cov_c = jac @ cov @ np.swapaxes(jac, 1, 2)
+    b_c = np.einsum("kij,kj->ki", np.abs(jac), bounds)
+    return out, cov_c, b_c
+
+
+def _to_camera(poses: FloatArray, offset: FloatArray) -> FloatArray:
+    """Camera poses (K, 3) ``p ⊕ (o_x, o_y, 0)`` of robot poses (K, 3)."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    out = poses.copy()
+    out[:, 0] += c * offset[0] - s * offset[1]
+    out[:, 1] += s * offset[0] + c * offset[1]
+    return out
+
+
+def _from_camera(poses: FloatArray, offset: FloatArray) -> FloatArray:
+    """Robot poses (K, 3) of camera poses (K, 3) (the inverse of `_to_camera`)."""
+    return _to_camera(poses, -np.asarray(offset, dtype=np.float64))
+
+
 def _window(inc: FloatArray, i: int, j: int, gain: float = 1.0) -> FloatArray:
     """Odometry poses (j − i + 1, 3) of events i..j relative to event i, from the event increments
     (K, 3) with the heading increments scaled by ``gain`` (heading unwrapped)."""
@@ -742,10 +781,14 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         raise InputError(f"robot {robot}: only {k_all} bearings")
     area = np.stack([lm.min(axis=0) - cfg.area_margin, lm.max(axis=0) + cfg.area_margin])
     inc, bounds, cov_inc = _increments(rob, ev, cfg)
+    inc_robot, cov_robot = inc, cov_inc
+    off = np.asarray(cfg.camera_offset, dtype=np.float64)
+    if np.any(off != 0.0):  # the trackers estimate the camera's pose (the votes find it anyway)
+        inc, cov_inc, bounds = camera_increments(inc, cov_inc, bounds, off)
     mcfg = cfg.mht or MhtConfig()
     if cfg.init == "groundtruth":
         # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
-        gt0 = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1])
+        gt0 = _to_camera(interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[:1]), off)
         start, s0, hyps = 0, 0, _hypotheses(gt0, cfg)
     else:
         start, s0, modes, gains = _first_modes(ev, inc, lm, cfg, area)
@@ -823,6 +866,7 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
     sl = slice(s0, k_all)
     t = ev.stamps[sl]
     ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, t)
+    ref_cam = _to_camera(ref, off)  # the trackers' sets and ellipsoids are over the camera's pose
 
     def score(
         name: str, poses: FloatArray, inside: FloatArray, assoc: IntArray, n_re: int, sec: float
@@ -838,28 +882,32 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         t1 = time.perf_counter()
         c_sm, s_sm, n_seed = _run_sm(ev, s0, inc, bounds, track, lm, cfg)
         sec_sm = time.perf_counter() - t1
-        d = ref - c_sm[sl]
+        d = ref_cam - c_sm[sl]
         d[:, 2] = wrap_angle(d[:, 2])
         m2 = np.einsum("ki,ki->k", d, np.linalg.solve(s_sm[sl], d[..., None])[..., 0])
         inside = (m2 <= 1.0).astype(float)
-        results.append(score("set-membership", c_sm[sl], inside, track.landmarks[sl], n_seed, sec_sm))
+        p_sm = _from_camera(c_sm[sl], off)
+        results.append(score("set-membership", p_sm, inside, track.landmarks[sl], n_seed, sec_sm))
     if "ekf" in cfg.estimators:
-        d = ref - track.centers[sl]
+        d = ref_cam - track.centers[sl]
         d[:, 2] = wrap_angle(d[:, 2])
         cov = track.covs[sl] + 1e-12 * np.eye(3)
         m2 = np.einsum("ki,ki->k", d, np.linalg.solve(cov, d[..., None])[..., 0])
         inside = (m2 <= 11.34).astype(float)  # χ²(3) 99 %
         n_seeds = int(track.seeded_at.size)
-        results.append(score("EKF bank", track.centers[sl], inside, track.landmarks[sl], n_seeds, sec_ekf))
+        p_ekf = _from_camera(track.centers[sl], off)
+        results.append(score("EKF bank", p_ekf, inside, track.landmarks[sl], n_seeds, sec_ekf))
     if "smoother" in cfg.estimators:
         # offline: the whole log re-estimated at once from the bank's trajectory, associations re-decided
         t2 = time.perf_counter()
         scfg = cfg.smoother or SmootherConfig(
-            fov=mcfg.fov, max_range=mcfg.max_range, estimate_camera_offset=cfg.estimate_camera_offset
-        )
+            fov=mcfg.fov, max_range=mcfg.max_range, estimate_camera_offset=cfg.estimate_camera_offset,
+            camera_offset=(float(off[0]), float(off[1])),
+        )  # fmt: skip
         win = slice(start, k_all)
         sm_out = smooth_bearings(
-            ev.stamps[win], ev.bearings[win], inc[win], cov_inc[win], lm, track.centers[win], scfg,
+            ev.stamps[win], ev.bearings[win], inc_robot[win], cov_robot[win], lm,
+            _from_camera(track.centers[win], off), scfg,
             initial_gain=float(np.median(track.gains[win])), known=None if known is None else known[win],
         )  # fmt: skip
         sec_s = time.perf_counter() - t2
@@ -869,8 +917,8 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         used_s = np.where(sm_out.weights >= w3, sm_out.landmarks, -1)
         assoc_s = np.concatenate([np.full(start, -1, dtype=np.intp), used_s])[sl]
         res_s = score("smoother", poses_s, np.full(poses_s.shape[0], np.nan), assoc_s, 0, sec_s)
-        off = (float(sm_out.camera_offset[0]), float(sm_out.camera_offset[1]))
-        results.append(replace(res_s, camera_offset=off))
+        cam_off = (float(sm_out.camera_offset[0]), float(sm_out.camera_offset[1]))
+        results.append(replace(res_s, camera_offset=cam_off))
     if "snapshot" in cfg.estimators:
         results.append(_snapshot(ev, s0, lm, member, rob, cfg))
     n_false = int(np.count_nonzero(ev.truth < 0))
