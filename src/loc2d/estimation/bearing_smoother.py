@@ -39,6 +39,7 @@ import scipy.sparse.linalg as spla
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.geometry.angles import wrap_angle
+from loc2d.geometry.poses import compose_poses
 
 __all__ = ["SmootherConfig", "SmootherResult", "associate_bearings", "smooth_bearings"]
 
@@ -270,7 +271,7 @@ def smooth_bearings(
             r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
             w = _cauchy_weight(r, c)
             w[:n_odo] = _cauchy_weight(r[:n_odo], cfg.odometry_robust_scale)
-            w[r.size - n_prior :] = 1.0  # the gain and scale terms are Gaussian
+            w[r.size - n_prior :] = 1.0  # the gain, scale and camera-offset terms are Gaussian
             jw = sp.diags(w) @ jac
             h = (jac.T @ jw).tocsc()
             g = jac.T @ (w * r)
@@ -283,11 +284,11 @@ def smooth_bearings(
                     raise InputError("smooth_bearings: the normal equations are singular")
                 x_new = xv + dx
                 x_new[2:n_pose:3] = wrap_angle(x_new[2:n_pose:3])
-                r_new, _ = _linearize(x_new, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
-                if total(r_new) <= c0 or lam >= _LM_MAX:
+                c1 = total(_linearize(x_new, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)[0])
+                if c1 <= c0 or lam >= _LM_MAX:
                     break
                 lam *= 10.0
-            if total(r_new) > c0:  # no step lowers the cost: at a minimum
+            if c1 > c0:  # no step lowers the cost: at a minimum
                 converged = True
                 break
             xv = x_new
@@ -334,11 +335,7 @@ def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
 
 def _camera_poses(poses: FloatArray, offset: FloatArray) -> FloatArray:
     """Camera poses (N, 3): robot poses (N, 3) with the position moved by R(ψ)·offset (2,)."""
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    out = poses.copy()
-    out[:, 0] += c * offset[0] - s * offset[1]
-    out[:, 1] += s * offset[0] + c * offset[1]
-    return out
+    return compose_poses(poses, np.array([offset[0], offset[1], 0.0]))
 
 
 def _bearing_residuals(

@@ -610,11 +610,7 @@ def camera_increments(
 
 def _to_camera(poses: FloatArray, offset: FloatArray) -> FloatArray:
     """Camera poses (K, 3) ``p ⊕ (o_x, o_y, 0)`` of robot poses (K, 3)."""
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    out = poses.copy()
-    out[:, 0] += c * offset[0] - s * offset[1]
-    out[:, 1] += s * offset[0] + c * offset[1]
-    return out
+    return compose_poses(poses, np.array([offset[0], offset[1], 0.0]))
 
 
 def _from_camera(poses: FloatArray, offset: FloatArray) -> FloatArray:
@@ -730,15 +726,28 @@ def _run_sm(
     return centers, shapes, n_seed
 
 
+def _solve_frame(ev: _Events, a: int, b: int, lm: FloatArray, sigma: float) -> tuple[FloatArray, int] | None:
+    """N-bearing solve (`loc2d.estimation.bearings.solve_bearings`) of the frame of events a..b−1 from
+    its distinct identified landmarks: the camera's pose (3,) and the first landmark, or None (fewer
+    than 3, or degenerate geometry)."""
+    from loc2d.estimation.bearings import solve_bearings
+
+    ids, first = np.unique(ev.truth[a:b], return_index=True)
+    keep = ids >= 0
+    if np.count_nonzero(keep) < 3:
+        return None
+    sol = solve_bearings(lm[ids[keep]], ev.bearings[a:b][first[keep]], sigma_bearing=sigma)
+    return (sol.pose, int(ids[keep][0])) if sol else None
+
+
 def _snapshot(
     ev: _Events, s0: int, lm: FloatArray, member: IntArray, rob: MrclamRobot, cfg: MrclamConfig
 ) -> EstimatorResult:
     """Per-frame N-bearing solve without tracking (`loc2d.estimation.bearings.solve_bearings`: the
     closed form of Hanebeck & Schmidt, then Gauss–Newton) on every frame after ``s0`` with ≥ 3 distinct
     barcoded landmarks; the result has one row per solved frame. Frames whose geometry is
-    degenerate (below the solver's conditioning floor) are skipped."""
-    from loc2d.estimation.bearings import solve_bearings
-
+    degenerate (below the solver's conditioning floor) are skipped. The solve finds the camera; the
+    robot's pose is reported (``camera_offset``)."""
     t0 = time.perf_counter()
     frame_start = np.flatnonzero(np.r_[True, np.diff(ev.stamps) > 1e-9, True])
     idx: list[int] = []
@@ -746,21 +755,15 @@ def _snapshot(
     poses: list[FloatArray] = []
     sigma = (cfg.mht or MhtConfig()).sigma_bearing
     for a, b in itertools.pairwise(frame_start):
-        if a < s0:
-            continue
-        ids, first = np.unique(ev.truth[a:b], return_index=True)
-        keep = ids >= 0
-        if np.count_nonzero(keep) < 3:
-            continue
-        sol = solve_bearings(lm[ids[keep]], ev.bearings[a:b][first[keep]], sigma_bearing=sigma)
-        if sol:
+        out = _solve_frame(ev, int(a), int(b), lm, sigma) if a >= s0 else None
+        if out is not None:
             idx.append(int(a))
-            used.append(int(ids[keep][0]))
-            poses.append(sol.pose)
+            used.append(out[1])
+            poses.append(out[0])
     sec = time.perf_counter() - t0
     k = np.array(idx, dtype=np.intp)
-    est = np.array(poses).reshape(-1, 3)
-    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[k])
+    est = _from_camera(np.array(poses).reshape(-1, 3), np.asarray(cfg.camera_offset, dtype=np.float64))
+    ref = interpolate_poses(rob.groundtruth_stamps, rob.groundtruth, ev.stamps[k]) if k.size else est
     e = est - ref
     lab = np.array(used, dtype=np.intp)  # one row per solved frame: its first landmark stands for it
     nan = np.full(k.size, np.nan)
@@ -808,18 +811,12 @@ def run_robot(folder: str | Path, robot: int, config: MrclamConfig | None = None
         if not (rejected or spread >= cfg.reseed_spread):
             return []
         j = int(np.searchsorted(ev.stamps, ev.stamps[k], side="right"))
-        ids, first = np.unique(ev.truth[k:j], return_index=True)
-        keep = ids >= 0
-        if np.count_nonzero(keep) < 3:
-            return []
-        from loc2d.estimation.bearings import solve_bearings
-
-        sol = solve_bearings(lm[ids[keep]], ev.bearings[k:j][first[keep]], sigma_bearing=mcfg.sigma_bearing)
-        if not sol:
+        out = _solve_frame(ev, k, j, lm, mcfg.sigma_bearing)
+        if out is None:
             return []
         last_seed[0] = float(ev.stamps[k])
         cov = np.diag([cfg.reseed_sigma_xy**2, cfg.reseed_sigma_xy**2, cfg.reseed_sigma_heading**2])
-        hyp = Hypothesis.from_pose(sol.pose, cov, gain=float(best.mean[3]), sigma_gain=cfg.sigma_gain,
+        hyp = Hypothesis.from_pose(out[0], cov, gain=float(best.mean[3]), sigma_gain=cfg.sigma_gain,
                                    sigma_scale=cfg.sigma_scale, log_weight=-cfg.reseed_penalty)  # fmt: skip
         return [hyp]
 
