@@ -18,6 +18,7 @@ from loc2d.experiments.mrclam import (
     increment_bounds,
     initialize_window,
     odometry_at,
+    spin_time,
     turned_and_travelled,
 )
 from loc2d.geometry.angles import wrap_angle
@@ -290,3 +291,13 @@ def test_camera_increments_move_the_camera_pose(
     np.testing.assert_allclose(q_c[0], jac @ q[0] @ jac.T, atol=1e-8)
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * b[0]
     assert np.all(np.abs(corners @ jac.T) <= b_c[0] + 1e-9)
+
+
+def test_spin_time_counts_turning_on_the_spot_only() -> None:
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    # driving and turning, turning on the spot, standing still, turning on the spot slowly forward
+    vel = np.array([[0.2, 0.5], [0.0, 0.4], [0.0, 0.0], [0.01, -0.3], [0.0, 0.0]])
+    q = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 3.5, 4.0, 9.0])
+    np.testing.assert_allclose(spin_time(t, vel, q, 0.02), [0, 0, 0, 0.5, 1, 1, 1.5, 2, 2])
+    # a slower spin threshold no longer counts the 0.01 m/s row
+    np.testing.assert_allclose(spin_time(t, vel, q, 0.005)[-1], 1.0)

@@ -87,7 +87,8 @@ class MrclamConfig:
     """Parameters of the MRCLAM runs (SI units, radians).
 
     Odometry error model of the EKF bank, per increment between two bearing frames (d the distance
-    travelled, θ the angle turned, Δt the time): σ_xy² = (a·d)² + b²·Δt, σ_ψ² = (c·θ)² + e²·Δt;
+    travelled, θ the angle turned, Δt the time, Δt_s the time turning on the spot): σ_xy² = (a·d)² + b²·Δt,
+    σ_ψ² = (c·θ)² + e²·Δt + s²·Δt_s (s = ``sigma_rot_spin_per_sqrt_s``, 0 by default; see `spin_time`);
     the set-membership tracker gets the box ``increment_bounds`` (``bound_*``).
     """
 
@@ -101,6 +102,8 @@ class MrclamConfig:
     sigma_trans_per_sqrt_s: float = 0.01
     sigma_rot_per_rad: float = 0.05
     sigma_rot_per_sqrt_s: float = 0.04
+    sigma_rot_spin_per_sqrt_s: float = 0.0
+    spin_speed: float = 0.02
     sigma_gain: float = 0.1
     sigma_scale: float = 0.1
     bound_alpha: float = 0.08
@@ -219,6 +222,18 @@ def turned_and_travelled(
     i = np.clip(np.searchsorted(stamps, query, side="right") - 1, 0, stamps.shape[0] - 1)
     rest = np.maximum(query - stamps[i], 0.0)
     return turn[i] + np.abs(velocity[i, 1]) * rest, dist[i] + np.abs(velocity[i, 0]) * rest
+
+
+def spin_time(stamps: FloatArray, velocity: FloatArray, query: FloatArray, speed: float) -> FloatArray:
+    """Cumulative time (k,) from the first odometry stamp to each query time during which the robot is
+    commanded to turn on the spot (|v| < ``speed``, ω ≠ 0). MRCLAM's commanded turn rates are least
+    reliable there: the heading error over 1 s is 0.068–0.094 rad rms against Vicon on the spot and
+    0.023–0.030 rad while driving (robots 2–5; robot 1 never turns on the spot)."""
+    spin = (np.abs(velocity[:, 0]) < speed) & (velocity[:, 1] != 0.0)
+    cum = np.concatenate([[0.0], np.cumsum(spin[:-1] * np.diff(stamps))])
+    i = np.clip(np.searchsorted(stamps, query, side="right") - 1, 0, stamps.shape[0] - 1)
+    out: FloatArray = cum[i] + spin[i] * np.maximum(query - stamps[i], 0.0)
+    return out
 
 
 def increment_bounds(turn: FloatArray, dist: FloatArray, dt: FloatArray, cfg: MrclamConfig) -> FloatArray:
@@ -577,6 +592,11 @@ def _increments(
     bounds = increment_bounds(dturn, ddist, dt, cfg)
     var_xy = (cfg.sigma_trans_per_m * ddist) ** 2 + cfg.sigma_trans_per_sqrt_s**2 * dt
     var_th = (cfg.sigma_rot_per_rad * dturn) ** 2 + cfg.sigma_rot_per_sqrt_s**2 * dt
+    if cfg.sigma_rot_spin_per_sqrt_s > 0:  # turning on the spot: extra heading noise (`spin_time`)
+        spun = spin_time(rob.odometry_stamps + cfg.odometry_delay, rob.odometry, ev.stamps, cfg.spin_speed)
+        dspin = np.diff(spun, prepend=spun[0])
+        var_th = var_th + cfg.sigma_rot_spin_per_sqrt_s**2 * dspin
+        bounds[:, 2] += 3.0 * cfg.sigma_rot_spin_per_sqrt_s * np.sqrt(dspin)
     cov = np.zeros((ev.stamps.shape[0], 3, 3))
     cov[:, 0, 0] = var_xy
     cov[:, 1, 1] = var_xy
