@@ -51,6 +51,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -64,6 +65,7 @@ __all__ = [
     "MhtConfig",
     "MhtTrack",
     "bearing_jacobians",
+    "check_known",
     "predict_hypothesis",
     "predict_jacobian",
     "track_mht",
@@ -408,7 +410,12 @@ def _check_objects(obj: tuple[FloatArray, FloatArray] | None) -> tuple[FloatArra
     return (pos, cov) if pos.shape[0] else None
 
 
-def _check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:
+@overload
+def check_known(known: None, k_all: int, m: int) -> None: ...
+@overload
+def check_known(known: ArrayLike, k_all: int, m: int) -> IntArray: ...
+def check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:
+    """Landmark identities (K,) of K bearings over M landmarks (−1: not a landmark), validated."""
     if known is None:
         return None
     ids = np.asarray(known)
@@ -469,7 +476,7 @@ def track_mht(
     if lm.shape[0] > 62 or not np.all(np.isfinite(lm)):
         raise InputError("landmarks must be finite and at most 62")
     k_all = t.shape[0]
-    ids = _check_known(known, k_all, lm.shape[0])
+    ids = check_known(known, k_all, lm.shape[0])
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
     never = np.full(lm.shape[0], -np.inf)

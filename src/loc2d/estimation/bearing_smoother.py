@@ -38,6 +38,7 @@ import scipy.sparse.linalg as spla
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_mht import check_known
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses
 
@@ -247,12 +248,7 @@ def smooth_bearings(
     if known is None:
         assoc = associate_bearings(_camera_poses(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
     else:
-        assoc = np.asarray(known)
-        if assoc.shape != (k_all,) or not np.issubdtype(assoc.dtype, np.integer):
-            raise InputError(f"known must be K = {k_all} integer landmark indices, got {assoc.shape}")
-        if np.any((assoc < -1) | (assoc >= lm.shape[0])):
-            raise InputError(f"known landmark indices must be −1 or in [0, {lm.shape[0]})")
-        assoc = assoc.astype(np.intp)
+        assoc = check_known(known, k_all, lm.shape[0])
     n_changed = 0
     weights = np.zeros(k_all)
     n_odo = 3 * (n_f - 1)

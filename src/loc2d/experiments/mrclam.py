@@ -422,7 +422,6 @@ def initialize_window(
     return pose, best_votes
 
 
-
 def window_modes(
     bearings: FloatArray,
     stamps: FloatArray,
