@@ -1,0 +1,94 @@
+"""Atomic file output: a file is either the old one or the complete new one, never half-written.
+
+Every writer in loc2d (TUM, CSV, JSON, maps, figures) goes through `atomic_write`: it writes to a
+temporary file in the target's folder and renames it over the target when the block ends without an
+exception (an interrupt or error leaves the old file untouched and removes the temporary one).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+from loc2d.errors import InputError
+
+
+def atomic_write(path: str | Path) -> contextlib.AbstractContextManager[IO[str]]:
+    """Context manager yielding a text file (UTF-8) whose content replaces ``path`` on success.
+
+    Parent folders are created. An `OSError` becomes an `InputError` naming the path.
+    """
+    return _atomic(Path(path), "w")  # type: ignore[return-value]
+
+
+def atomic_write_binary(path: str | Path) -> contextlib.AbstractContextManager[IO[bytes]]:
+    """As `atomic_write`, for bytes."""
+    return _atomic(Path(path), "wb")  # type: ignore[return-value]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path (same folder and suffix) for writers that take a file name
+    (e.g. matplotlib's ``savefig``); it is renamed over ``path`` when the block succeeds."""
+    target = Path(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    try:
+        yield Path(tmp)
+        os.replace(tmp, target)
+    except OSError as exc:
+        _remove(tmp)
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    except BaseException:
+        _remove(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def _atomic(target: Path, mode: str) -> Iterator[IO[str] | IO[bytes]]:
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, mode, encoding=None if mode == "wb" else "utf-8") as fh:
+            yield fh
+        os.replace(tmp, target)
+    except OSError as exc:
+        _remove(tmp)
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    except BaseException:
+        _remove(tmp)
+        raise
+
+
+def _remove(path: str) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(path)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    p = Path(path)
+    with atomic_write(p) as fh:
+        fh.write(text)
+    return p
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    p = Path(path)
+    with atomic_write_binary(p) as fh:
+        fh.write(data)
+    return p
