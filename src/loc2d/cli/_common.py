@@ -146,7 +146,10 @@ def progress_from_args(args: argparse.Namespace) -> Progress | None:
         return None
 
     def bar(iterable: Iterable[T], *, total: int | None = None, desc: str = "") -> Iterable[T]:
-        return tqdm(iterable, total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True)
+        shown: Iterable[T] = tqdm(
+            iterable, total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True
+        )
+        return shown
 
     return bar
 
