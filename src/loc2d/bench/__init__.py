@@ -8,9 +8,11 @@ compared, both are timed in the same run and reported as a ratio.
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -78,3 +80,23 @@ def bench_modules() -> list[tuple[str, ModuleType]]:
             if exc.name != full:
                 raise
     return out
+
+
+def find_datasets(explicit: str | Path | None = None) -> Path | None:
+    """The real-datasets folder: ``explicit`` (``loc2d bench --datasets DIR``), else
+    ``$LOC2D_DATASETS``, else ``../shared/datasets`` or ``shared/datasets`` from the current folder,
+    else ``../shared/datasets`` from the project root of a source checkout. None where none exists.
+
+    A folder counts when it holds ``intel_lab/`` or ``mrclam_dataset7/``.
+    """
+    if explicit is not None:
+        return Path(explicit)
+    env = os.environ.get("LOC2D_DATASETS")
+    cwd = Path.cwd()
+    candidates = [Path(env)] if env else []
+    candidates += [cwd.parent / "shared" / "datasets", cwd / "shared" / "datasets"]
+    candidates.append(Path(__file__).resolve().parents[3].parent / "shared" / "datasets")
+    for c in candidates:
+        if (c / "intel_lab").is_dir() or (c / "mrclam_dataset7").is_dir():
+            return c
+    return None

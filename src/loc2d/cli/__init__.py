@@ -17,7 +17,7 @@ from loc2d import __version__
 from loc2d.errors import Loc2dError
 
 #: Subcommand modules, in the order they appear in ``--help``.
-COMMAND_MODULES = ("demo", "reproduce", "simulate", "localize", "mapping", "evaluate", "bench")
+COMMAND_MODULES = ("demo", "reproduce", "simulate", "localize", "mrclam", "mapping", "evaluate", "bench")
 #: Modules that add to the ``reproduce`` and ``simulate`` groups.
 REPRODUCE_MODULES = ("teslic", "hanebeck")
 SIMULATE_MODULES = ("simulate_ekf",)
