@@ -18,8 +18,9 @@ from loc2d.experiments.teslic2010 import (
     LINES,
     PUBLISHED,
     ROWS,
+    Teslic2010Config,
     published_tolerance,
-    run_teslic2010,
+    run,
     simulate_line_points,
 )
 from loc2d.features.linefit import fit_line
@@ -27,7 +28,7 @@ from loc2d.features.linefit import fit_line
 
 @pytest.fixture(scope="module")
 def result():
-    return run_teslic2010(3000, 0)
+    return run(Teslic2010Config(trials=3000, seed=0))
 
 
 def test_every_published_cell_of_tables_4_and_5_is_reproduced(result):
@@ -93,8 +94,8 @@ def test_simulated_points_noise_free_and_nominal_angles():
 
 
 def test_reproducible_and_validated():
-    a = run_teslic2010(50, 3)
-    b = run_teslic2010(50, 3)
+    a = run(Teslic2010Config(trials=50, seed=3))
+    b = run(Teslic2010Config(trials=50, seed=3))
     assert [c.value for c in a.cells] == [c.value for c in b.cells]
     with pytest.raises(InputError):
-        run_teslic2010(1)
+        Teslic2010Config(trials=1)

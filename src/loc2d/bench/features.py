@@ -117,9 +117,9 @@ def _fit_rows(quick: bool) -> list[BenchRow]:
 
 
 def _reproduction_row(quick: bool) -> BenchRow:
-    from loc2d.experiments.teslic2010 import run_teslic2010
+    from loc2d.experiments.teslic2010 import Teslic2010Config, run
 
-    t = time_call(lambda: run_teslic2010(10_000, 0), repeats=1 if quick else 3, number=1)
+    t = time_call(lambda: run(Teslic2010Config(trials=10_000, seed=0)), repeats=1 if quick else 3, number=1)
     return BenchRow(
         GROUP,
         "teslic2010_tables4_5_10000_trials",

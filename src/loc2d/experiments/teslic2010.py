@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._progress import Progress, track
+from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
@@ -37,10 +39,11 @@ __all__ = [
     "SIGMA_D",
     "SIGMA_THETA",
     "Cell",
+    "Teslic2010Config",
     "Teslic2010Result",
     "cost_tables",
     "published_tolerance",
-    "run_teslic2010",
+    "run",
     "simulate_line_points",
 ]
 
@@ -162,11 +165,28 @@ class Cell:
 
 
 @dataclass(frozen=True)
+class Teslic2010Config:
+    """The reproduction's settings: N_tr trials per line and noise case (paper: 10,000), the seed,
+    and the point count at which Tables 1–2 and eq. (25) are evaluated (Table 3: n = 36)."""
+
+    trials: int = 10_000
+    seed: int = 0
+    cost_n: int = N_POINTS
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.trials, int | np.integer) or self.trials < 2:
+            raise InputError(f"trials must be an integer >= 2, got {self.trials!r}")
+        if not isinstance(self.cost_n, int | np.integer) or self.cost_n < 2:
+            raise InputError(f"cost_n must be an integer >= 2, got {self.cost_n!r}")
+
+
+@dataclass(frozen=True)
 class Teslic2010Result:
     """The reproduction's figures.
 
     ``cells`` are every Table 4 and 5 cell; ``propagated`` the mean of the exactly propagated cLSQ
-    a-priori σ_r [mm], σ_ψ [rad], cov [mm rad] per (table, line); ``fig2`` the curves of Fig. 2.
+    a-priori σ_r [mm], σ_ψ [rad], cov [mm rad] per (table, line); ``fig2`` the curves of Fig. 2;
+    ``cost`` Tables 1–2 and eq. (25) (`cost_tables`).
     """
 
     trials: int
@@ -174,8 +194,8 @@ class Teslic2010Result:
     cells: tuple[Cell, ...]
     propagated: dict[tuple[int, int], dict[str, float]]
     fig2: dict[str, FloatArray]
+    cost: dict[str, Any] = field(default_factory=dict)
     failures: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def cell(self, table: int, row: str, line: int, method: str) -> Cell:
         for c in self.cells:
@@ -190,6 +210,106 @@ class Teslic2010Result:
     @property
     def n_within(self) -> int:
         return sum(bool(c.within) for c in self.cells)
+
+    def summary(self) -> dict[str, Any]:
+        """The figures as JSON-ready data (``loc2d reproduce teslic2010 --json``)."""
+        return {
+            "paper": "teslic2010",
+            "trials": self.trials,
+            "seed": self.seed,
+            "cost": self.cost,
+            "tables": {
+                str(table): [
+                    {
+                        "row": c.row,
+                        "line": c.line,
+                        "method": c.method,
+                        "value": c.value,
+                        "published": None if c.published is None else float(c.published),
+                        "published_text": c.published,
+                        "tolerance": c.tolerance,
+                        "within": c.within,
+                    }
+                    for c in self.cells
+                    if c.table == table
+                ]
+                for table in SIGMA_THETA
+            },
+            "propagated_clsq": [
+                {"table": t, "line": line, **vals} for (t, line), vals in sorted(self.propagated.items())
+            ],
+            "summary": {"within": self.n_within, "compared": self.n_compared, "failures": self.failures},
+            "fig2": {k: self.fig2[k] for k in ("n", "C_r1", "C_r2")},
+        }
+
+    def tables(self) -> tuple[Table, ...]:
+        """Tables 1–5 beside the published values (Table 4–5 cells as ``ours / paper``)."""
+        cost = self.cost
+        n = cost["n"]
+        out = [
+            Table.of(
+                "Table 1 - oLSQ operation counts (N_eq; sigma_theta != 0 / = 0)",
+                ["term", "eq.", "N_eq", f"n={n}", f"n={n} (st=0)"],
+                [
+                    (r["term"], r["equation"], r["n_eq"], r["at_n"], r["at_n_zero_theta"])
+                    for r in cost["table1"]
+                ]
+                + [("overall", "", "69n + 36 / 58n + 36", cost["C_ols1"], cost["C_ols2"])],
+            ),
+            Table.of(
+                "Table 2 - cLSQ operation counts",
+                ["term", "eq.", "N_eq", f"n={n}"],
+                [(r["term"], r["equation"], r["n_eq"], r["at_n"]) for r in cost["table2"]]
+                + [("overall", "", "12n + 52", cost["C_ls"])],
+                notes=[f"eq. (25) at n = {n}: C_r1 = {cost['C_r1']:.2f}, C_r2 = {cost['C_r2']:.2f}"],
+            ),
+            Table.of(
+                f"Table 3 - line segments ({N_POINTS} beams at 1 deg)",
+                ["line", "r_e (m)", "psi_e (deg)", "beams (deg)"],
+                [
+                    (i, r, float(np.rad2deg(psi)), f"{first:g} ... {first + N_POINTS - 1:g}")
+                    for i, (r, psi, first) in enumerate(LINES, start=1)
+                ],
+            ),
+        ]
+        headers = ["row", "unit"] + [f"L{i} {m} ours/paper" for i in (1, 2, 3) for m in METHODS]
+        for table, sigma_t in SIGMA_THETA.items():
+            rows = []
+            for key, label, unit in ROWS:
+                cells = []
+                for line in (1, 2, 3):
+                    for method in METHODS:
+                        c = self.cell(table, key, line, method)
+                        mark = "" if c.within is not False else " *"
+                        cells.append(f"{_fmt(c.value)} / {c.published or '-'}{mark}")
+                rows.append((label, unit, *cells))
+            prop = ", ".join(
+                f"L{line}: sigma_r {self.propagated[(table, line)]['mean_sigma_r']:.3g} mm, "
+                f"sigma_psi {self.propagated[(table, line)]['mean_sigma_psi']:.2g} rad"
+                for line in (1, 2, 3)
+            )
+            out.append(
+                Table.of(
+                    f"Table {table} - sigma_d = {SIGMA_D * 1000:g} mm, sigma_theta = {sigma_t:g} rad, "
+                    f"N_tr = {self.trials} ('*' = outside 10 % / one last-digit unit)",
+                    headers,
+                    rows,
+                    notes=[f"cLSQ propagated a-priori (calibrated default): {prop}"],
+                )
+            )
+        return tuple(out)
+
+
+def _fmt(v: float | None) -> str:
+    """A Table 4–5 value with the paper's precision (2–3 significant digits)."""
+    if v is None:
+        return "-"
+    if v == 0:
+        return "0"
+    a = abs(v)
+    if a >= 0.1:
+        return f"{v:.3g}" if a < 100 else f"{v:.1f}"
+    return f"{v:.2g}"
 
 
 def simulate_line_points(
@@ -227,80 +347,85 @@ def _stats(values: FloatArray) -> tuple[float, float]:
     return float(np.mean(values)), float(np.std(values))
 
 
-def run_teslic2010(trials: int = 10_000, rng: RngLike = 0) -> Teslic2010Result:
+def run(
+    config: Teslic2010Config | None = None, *, rng: RngLike = None, progress: Progress | None = None
+) -> Teslic2010Result:
     """Run the Monte Carlo of §3 for Tables 4 and 5 (and the cost model of §2.4).
 
     Parameters
     ----------
-    trials : int
-        N_tr, trials per line and noise case (paper: 10,000).
+    config : trials N_tr and seed (default `Teslic2010Config()`: 10,000 trials, seed 0).
     rng : Generator, int or None
-        Seed or generator; the same noise drives both methods.
+        Overrides ``config.seed`` where given; the same noise drives both methods.
+    progress : reports the 6 (table, line) cases.
     """
-    if not isinstance(trials, int | np.integer) or trials < 2:
-        raise InputError(f"trials must be an integer >= 2, got {trials!r}")
-    seed = rng if isinstance(rng, int) else None
-    gen = as_generator(rng)
+    cfg = Teslic2010Config() if config is None else config
+    source: RngLike = cfg.seed if rng is None else rng
+    seed = source if isinstance(source, int) else None
+    gen = as_generator(source)
+    trials = cfg.trials
     cells: list[Cell] = []
     propagated: dict[tuple[int, int], dict[str, float]] = {}
     failures = 0
     mm = 1000.0
-    for table, sigma_t in SIGMA_THETA.items():
-        for line_no, (r_e, psi_e, first_deg) in enumerate(LINES, start=1):
-            theta = np.deg2rad(first_deg + np.arange(N_POINTS, dtype=np.float64))
-            x, y = simulate_line_points(r_e, psi_e, theta, SIGMA_D, sigma_t, int(trials), gen)
-            for method in METHODS:
-                plain = fit_line(x, y, method)
-                prior = fit_line(x, y, method, sigma_d=SIGMA_D, sigma_theta=sigma_t, covariance="paper")
-                ok = plain.ok & prior.ok
-                failures += int(np.sum(~ok))
-                dr = plain.r[ok] - r_e
-                dpsi = wrap_angle(plain.psi[ok] - psi_e)
-                values: dict[str, float | None] = {
-                    "sigma_ru": mm * float(np.sqrt(np.mean(dr**2))),  # eq. (27)
-                    "sigma_psiu": float(np.sqrt(np.mean(dpsi**2))),
-                    "cov_u": mm * float(np.mean(dr * dpsi)),
-                }
-                own = method == "clsq" or sigma_t == 0.0  # eq. (31) only for σθ = 0
-                groups: list[tuple[str, Any]] = [("ap_", prior)]
-                if own:
-                    groups.append(("", plain))
-                else:
-                    for key in ("mean_sigma_r", "std_sigma_r", "mean_sigma_psi", "std_sigma_psi"):
-                        values[key] = None
-                    values["mean_cov"] = values["std_cov"] = None
-                for prefix, fit in groups:
-                    m_r, s_r = _stats(mm * fit.sigma_r[ok])
-                    m_p, s_p = _stats(fit.sigma_psi[ok])
-                    m_c, s_c = _stats(mm * fit.cov[ok][:, 0, 1])
-                    values.update(
-                        {
-                            f"{prefix}mean_sigma_r": m_r,
-                            f"{prefix}std_sigma_r": s_r,
-                            f"{prefix}mean_sigma_psi": m_p,
-                            f"{prefix}std_sigma_psi": s_p,
-                            f"{prefix}mean_cov": m_c,
-                            f"{prefix}std_cov": s_c,
-                        }
-                    )
-                if method == "clsq":
-                    prop = fit_line(x, y, "clsq", sigma_d=SIGMA_D, sigma_theta=sigma_t)
-                    propagated[(table, line_no)] = {
-                        "mean_sigma_r": mm * float(np.mean(prop.sigma_r[ok])),
-                        "mean_sigma_psi": float(np.mean(prop.sigma_psi[ok])),
-                        "mean_cov": mm * float(np.mean(prop.cov[ok][:, 0, 1])),
+    cases = [(t, s, k, line) for t, s in SIGMA_THETA.items() for k, line in enumerate(LINES, start=1)]
+    for table, sigma_t, line_no, (r_e, psi_e, first_deg) in track(
+        cases, progress, total=len(cases), desc="Tables 4-5 Monte Carlo"
+    ):
+        theta = np.deg2rad(first_deg + np.arange(N_POINTS, dtype=np.float64))
+        x, y = simulate_line_points(r_e, psi_e, theta, SIGMA_D, sigma_t, int(trials), gen)
+        for method in METHODS:
+            plain = fit_line(x, y, method)
+            prior = fit_line(x, y, method, sigma_d=SIGMA_D, sigma_theta=sigma_t, covariance="paper")
+            ok = plain.ok & prior.ok
+            failures += int(np.sum(~ok))
+            dr = plain.r[ok] - r_e
+            dpsi = wrap_angle(plain.psi[ok] - psi_e)
+            values: dict[str, float | None] = {
+                "sigma_ru": mm * float(np.sqrt(np.mean(dr**2))),  # eq. (27)
+                "sigma_psiu": float(np.sqrt(np.mean(dpsi**2))),
+                "cov_u": mm * float(np.mean(dr * dpsi)),
+            }
+            own = method == "clsq" or sigma_t == 0.0  # eq. (31) only for σθ = 0
+            groups: list[tuple[str, Any]] = [("ap_", prior)]
+            if own:
+                groups.append(("", plain))
+            else:
+                for key in ("mean_sigma_r", "std_sigma_r", "mean_sigma_psi", "std_sigma_psi"):
+                    values[key] = None
+                values["mean_cov"] = values["std_cov"] = None
+            for prefix, fit in groups:
+                m_r, s_r = _stats(mm * fit.sigma_r[ok])
+                m_p, s_p = _stats(fit.sigma_psi[ok])
+                m_c, s_c = _stats(mm * fit.cov[ok][:, 0, 1])
+                values.update(
+                    {
+                        f"{prefix}mean_sigma_r": m_r,
+                        f"{prefix}std_sigma_r": s_r,
+                        f"{prefix}mean_sigma_psi": m_p,
+                        f"{prefix}std_sigma_psi": s_p,
+                        f"{prefix}mean_cov": m_c,
+                        f"{prefix}std_cov": s_c,
                     }
-                for key, _, _ in ROWS:
-                    cells.append(
-                        Cell(
-                            table=table,
-                            row=key,
-                            line=line_no,
-                            method=method,
-                            value=values[key],
-                            published=PUBLISHED[table][(key, line_no, method)],
-                        )
+                )
+            if method == "clsq":
+                prop = fit_line(x, y, "clsq", sigma_d=SIGMA_D, sigma_theta=sigma_t)
+                propagated[(table, line_no)] = {
+                    "mean_sigma_r": mm * float(np.mean(prop.sigma_r[ok])),
+                    "mean_sigma_psi": float(np.mean(prop.sigma_psi[ok])),
+                    "mean_cov": mm * float(np.mean(prop.cov[ok][:, 0, 1])),
+                }
+            for key, _, _ in ROWS:
+                cells.append(
+                    Cell(
+                        table=table,
+                        row=key,
+                        line=line_no,
+                        method=method,
+                        value=values[key],
+                        published=PUBLISHED[table][(key, line_no, method)],
                     )
+                )
     n = np.arange(6, 201, dtype=np.float64)
     fig2 = {"n": n, "C_r1": cost_ratio(n), "C_r2": cost_ratio(n, zero_theta=True)}
     return Teslic2010Result(
@@ -309,6 +434,7 @@ def run_teslic2010(trials: int = 10_000, rng: RngLike = 0) -> Teslic2010Result:
         cells=tuple(cells),
         propagated=propagated,
         fig2=fig2,
+        cost=cost_tables(cfg.cost_n),
         failures=failures,
     )
 
