@@ -2,7 +2,13 @@
 
 Each subcommand lives in its own module ``loc2d.cli.<name>`` exposing ``register(subparsers)``;
 the ``reproduce`` and ``simulate`` groups collect modules exposing ``register_reproduce`` or
-``register_simulate``. A `Loc2dError` becomes a one-line message and exit code 1.
+``register_simulate``. Subcommand modules import only the standard library and `loc2d.cli._common`
+at their top (their work is imported inside ``run``), so building the parser imports neither numba
+nor matplotlib and ``loc2d --help`` is fast.
+
+Errors: a `Loc2dError` becomes a one-line message and exit code 1; Ctrl-C becomes "interrupted" and
+exit code 130 (never a traceback); a closed output pipe ends quietly. The first time a kernel
+compiles (a cold numba cache) one line says so.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from loc2d import __version__
+from loc2d.cli._common import join_value_options
 from loc2d.errors import Loc2dError
 
 #: Subcommand modules, in the order they appear in ``--help``.
@@ -63,21 +70,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """A KeyboardInterrupt, also when a compiled kernel wrapped it (``SystemError ... exception set``)."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_value_options(sys.argv[1:] if argv is None else argv))
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()
         return 2
     try:
+        if args.command != "evaluate":
+            from loc2d._kernels.compile_watch import watch_compilation
+
+            watch_compilation()
         rc = func(args)
     except Loc2dError as exc:
         print(f"loc2d: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("loc2d: interrupted", file=sys.stderr)
-        return 130
+    except BrokenPipeError:
+        sys.stderr.close()  # output closed early (e.g. `| head`): no message, no traceback
+        return 1
+    except BaseException as exc:
+        if _interrupted(exc):
+            print("loc2d: interrupted", file=sys.stderr)
+            return 130
+        raise
     return int(rc or 0)
 
 

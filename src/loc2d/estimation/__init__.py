@@ -1,11 +1,42 @@
 """Estimation: EKF steps, the line-map EKF localizer, the closed-form bearing solution, the
 interpretation-tree initialisation, the set-membership tracker and its EKF baseline, metrics."""
 
-from loc2d.estimation.association import InitFailure, Initialization, initialize_pose
-from loc2d.estimation.bearings import BearingSolution, position_from_bearings, solve_bearings
-from loc2d.estimation.ekf import Gaussian, Update, predict, update
-from loc2d.estimation.metrics import absolute_trajectory_error
+from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from loc2d._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from loc2d.estimation.association import InitFailure as InitFailure
+    from loc2d.estimation.association import Initialization as Initialization
+    from loc2d.estimation.association import initialize_pose as initialize_pose
+    from loc2d.estimation.bearings import BearingSolution as BearingSolution
+    from loc2d.estimation.bearings import position_from_bearings as position_from_bearings
+    from loc2d.estimation.bearings import solve_bearings as solve_bearings
+    from loc2d.estimation.ekf import Gaussian as Gaussian
+    from loc2d.estimation.ekf import Update as Update
+    from loc2d.estimation.ekf import predict as predict
+    from loc2d.estimation.ekf import update as update
+    from loc2d.estimation.metrics import (
+        absolute_trajectory_error as absolute_trajectory_error,
+    )
+
+#: public name -> defining module (imported on first access)
+_EXPORTS = {
+    "BearingSolution": "bearings",
+    "Gaussian": "ekf",
+    "InitFailure": "association",
+    "Initialization": "association",
+    "Update": "ekf",
+    "absolute_trajectory_error": "metrics",
+    "initialize_pose": "association",
+    "position_from_bearings": "bearings",
+    "predict": "ekf",
+    "solve_bearings": "bearings",
+    "update": "ekf",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 __all__ = [
     "BearingSolution",
     "Gaussian",

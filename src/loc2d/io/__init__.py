@@ -1,6 +1,28 @@
 """Readers and writers: CARMEN logs, ROS bags (rosbags extra), MRCLAM, relations, TUM trajectories."""
 
-from loc2d.io.records import OnError, ReadReport
-from loc2d.io.tum import read_tum, write_tum
+from __future__ import annotations
 
-__all__ = ["OnError", "ReadReport", "read_tum", "write_tum"]
+from typing import TYPE_CHECKING
+
+from loc2d._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from loc2d.io.records import OnError as OnError
+    from loc2d.io.records import ReadReport as ReadReport
+    from loc2d.io.tum import read_tum as read_tum
+    from loc2d.io.tum import write_tum as write_tum
+
+#: public name -> defining module (imported on first access)
+_EXPORTS = {
+    "OnError": "records",
+    "ReadReport": "records",
+    "read_tum": "tum",
+    "write_tum": "tum",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = [
+    "OnError",
+    "ReadReport",
+    "read_tum",
+    "write_tum",
+]
