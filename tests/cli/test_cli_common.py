@@ -132,15 +132,9 @@ def test_atomic_write_into_a_file_as_folder_is_an_input_error(tmp_path):
 
 
 def test_interrupt_is_recognised_through_a_kernel_wrapper():
-    try:
-        try:
-            raise KeyboardInterrupt
-        except KeyboardInterrupt as inner:
-            raise SystemError(
-                "CPUDispatcher(<function k>) returned a result with an exception set"
-            ) from inner
-    except SystemError as exc:
-        assert _interrupted(exc)
+    wrapped = SystemError("CPUDispatcher(<function k>) returned a result with an exception set")
+    wrapped.__context__ = KeyboardInterrupt()
+    assert _interrupted(wrapped)
     assert not _interrupted(SystemError("other"))
     assert not _interrupted(ValueError())
 
