@@ -7,7 +7,6 @@ import dataclasses
 import os
 from typing import Any
 
-from loc2d.bench import BenchRow, bench_modules
 from loc2d.cli._common import add_json_arg, format_table, write_json
 from loc2d.errors import InputError
 
@@ -16,11 +15,28 @@ def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser("bench", help="benchmarks (speed goals)")
     p.add_argument("--only", nargs="*", default=None, help="run only these groups")
     p.add_argument("--quick", action="store_true", help="fewer repeats (noisier)")
+    p.add_argument(
+        "--datasets",
+        metavar="DIR",
+        default=None,
+        help="real datasets folder for the log rows (default: $LOC2D_DATASETS, else ../shared/datasets "
+        "or shared/datasets from the current folder)",
+    )
     add_json_arg(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from loc2d.bench import BenchRow, bench_modules, find_datasets
+
+    datasets = find_datasets(args.datasets)
+    if datasets is not None and args.datasets is not None and not datasets.is_dir():
+        raise InputError(f"--datasets: {args.datasets} is not a folder")
+    if datasets is None:
+        print("[bench] datasets: none found (the log rows are skipped; pass --datasets DIR)")
+    else:
+        os.environ["LOC2D_DATASETS"] = str(datasets)
+        print(f"[bench] datasets: {datasets}")
     mods = bench_modules()
     if args.only:
         unknown = set(args.only) - {n for n, _ in mods}
@@ -48,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         args.json,
         {
             "cpu_count": os.cpu_count(),
+            "datasets": None if datasets is None else str(datasets),
             "rows": [dataclasses.asdict(r) for r in rows],
         },
     )
