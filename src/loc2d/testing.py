@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray
+from loc2d.geometry.angles import wrap_angle
 
 
 def numerical_jacobian(
@@ -31,8 +32,9 @@ def numerical_jacobian(
             np.atleast_1d(np.asarray(f(xp), dtype=np.float64)).ravel()
             - np.atleast_1d(np.asarray(f(xm), dtype=np.float64)).ravel()
         )
-        for k in angle_outputs:
-            diff[k] = (diff[k] + np.pi) % (2 * np.pi) - np.pi
+        if angle_outputs:
+            idx = list(angle_outputs)
+            diff[idx] = wrap_angle(diff[idx])
         jac[:, i] = diff / (2 * eps)
     return jac
 
