@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from loc2d.cli import main
-from loc2d.experiments.scan_lines import run_scan_lines as run_demo
+from loc2d.experiments.scan_lines import ScanLinesConfig
+from loc2d.experiments.scan_lines import run as run_scan_lines
 from loc2d.plot.scan import band_polygon
 
 
@@ -24,6 +25,8 @@ def test_cli_demo_prints_table_and_writes_png_and_json(
     assert "clsq" in text
     assert "olsq" in text
     assert "sigma_r [mm]" in text
+    assert "files:" not in text
+    assert text.count("wrote ") == 6 + 2 + 1  # TUM + run figures, scan figures, the JSON
     full = json.loads(js.read_text())
     ekf, dr = full["ekf"]["ekf"], full["ekf"]["dead_reckoning"]
     # the main job: the EKF localizes to centimetres while dead reckoning drifts
@@ -51,7 +54,7 @@ def test_cli_demo_prints_table_and_writes_png_and_json(
 
 
 def test_cli_demo_is_reproducible_and_seed_matters() -> None:
-    a, b, c = run_demo(5, None), run_demo(5, None), run_demo(6, None)
+    a, b, c = (run_scan_lines(ScanLinesConfig(seed=s)).summary() for s in (5, 5, 6))
     assert a["methods"] == b["methods"]
     assert a["methods"] != c["methods"]
     # both methods see the same segments (same points), with close parameters
@@ -62,10 +65,14 @@ def test_cli_demo_is_reproducible_and_seed_matters() -> None:
 
 
 def test_cli_demo_bad_arguments_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--seed", "-1", "--out", str(tmp_path)]) == 1
+    with pytest.raises(SystemExit):  # argparse: the numeric types of loc2d.cli._common
+        main(["demo", "--seed", "-1", "--out", str(tmp_path)])
     err = capsys.readouterr().err
-    assert err.startswith("loc2d: error: --seed")
-    assert err.count("\n") == 1
+    assert "--seed" in err
+    assert "Traceback" not in err
+    with pytest.raises(SystemExit):
+        main(["demo", "--seconds", "nan", "--out", str(tmp_path)])
+    assert "--seconds" in capsys.readouterr().err
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
     assert main(["demo", "--out", str(blocker / "sub")]) == 1

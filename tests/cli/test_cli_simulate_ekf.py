@@ -29,6 +29,7 @@ def test_simulate_ekf_writes_json_figures_and_tum(tmp_path: Path, capsys: pytest
     assert rc == 0
     text = capsys.readouterr().out
     assert "dead_reckoning" in text
+    assert text.count("wrote ") == 7
     assert "pos RMS [m]" in text
     data = json.loads((tmp_path / "r.json").read_text())
     ekf = data["clsq"]["ekf"]
@@ -64,3 +65,11 @@ def test_simulate_ekf_bad_map_is_a_one_line_error(tmp_path: Path, capsys: pytest
     err = capsys.readouterr().err.strip()
     assert err.startswith("loc2d: error:")
     assert "\n" not in err
+
+
+def test_simulate_ekf_rejects_out_of_range_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = (("--clutter", "-3"), ("--seconds", "nan"), ("--process-every", "0"), ("--line-cov-scale", "0"))
+    for flag, value in bad:
+        with pytest.raises(SystemExit):
+            main(["simulate", "ekf", flag, value, "--out", str(tmp_path)])
+        assert flag in capsys.readouterr().err

@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from loc2d.errors import InputError
+from loc2d.errors import InputError, Loc2dError
 from loc2d.estimation.ekf import (
+    FilterInputError,
     Gaussian,
     line_residual,
     predict,
@@ -100,9 +101,81 @@ def test_residual_wraps_angles() -> None:
 
 
 def test_update_rejects_bad_shapes_and_singular_s() -> None:
-    with pytest.raises(InputError, match="shapes"):
+    with pytest.raises(InputError, match=r"jac_meas must have shape \(2, 3\)"):
         update(np.zeros(3), np.eye(3), np.zeros(2), np.zeros((2, 2)), np.eye(2))
     with pytest.raises(InputError, match="singular"):
         update(np.zeros(2), np.zeros((2, 2)), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 1)))
     with pytest.raises(InputError, match="positive definite"):
         update_fused(np.zeros(2), np.zeros((2, 2)), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 1)))
+
+
+P3 = np.diag([0.04, 0.04, 0.01])
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((np.zeros(2), P3, np.eye(3), np.eye(3)), r"mean_pred must have shape \(3,\)|cov must have shape"),
+        ((np.zeros(3), np.eye(2), np.eye(3), np.eye(3)), r"cov must have shape \(3, 3\)"),
+        ((np.zeros(3), P3, np.eye(2), np.eye(3)), r"jac_state must have shape \(3, 3\)"),
+        ((np.zeros(3), P3, np.eye(3), np.eye(4)), r"cov_process must have shape \(3, 3\)"),
+        ((np.zeros((3, 1)), P3, np.eye(3), np.eye(3)), r"mean_pred must have shape"),
+        ((np.array([0.0, np.nan, 0.0]), P3, np.eye(3), np.eye(3)), "mean_pred must be finite"),
+        ((np.zeros(3), np.diag([1.0, -1.0, 1.0]), np.eye(3), np.eye(3)), "positive semi-definite"),
+        ((np.zeros(3), np.triu(np.ones((3, 3))), np.eye(3), np.eye(3)), "symmetric"),
+        ((np.zeros(3), P3, np.full((3, 3), np.inf), np.eye(3)), "jac_state must be finite"),
+        ((np.zeros(3), P3, np.eye(3), -np.eye(3)), "cov_process must be positive semi-definite"),
+    ],
+)
+def test_predict_rejects_bad_input(args: tuple[np.ndarray, ...], match: str) -> None:
+    with pytest.raises(FilterInputError, match=match) as info:
+        predict(*args)
+    assert isinstance(info.value, Loc2dError)
+
+
+def test_predict_accepts_a_zero_covariance() -> None:
+    g = predict(np.zeros(3), np.zeros((3, 3)), np.eye(3), np.zeros((3, 3)))
+    assert np.all(g.cov == 0)
+
+
+@pytest.mark.parametrize(
+    ("case", "match"),
+    [
+        ("non_pd_cov", "cov must be positive semi-definite"),
+        ("nan_innovation", "innovation must be finite"),
+        ("nan_cov", "cov must be finite"),
+        ("bad_h", r"jac_meas must have shape \(2, 3\)"),
+        ("bad_r", r"cov_meas must have shape \(2, 2\)"),
+        ("non_pd_r", "cov_meas must be positive semi-definite"),
+        ("asym_r", "cov_meas must be symmetric"),
+        ("column_innovation", "innovation must have shape"),
+    ],
+)
+def test_update_rejects_bad_input(case: str, match: str) -> None:
+    x, p, nu, h, r = np.zeros(3), P3.copy(), np.array([0.1, 0.01]), np.eye(2, 3), np.eye(2) * 1e-2
+    if case == "non_pd_cov":
+        p = np.diag([0.04, -0.04, 0.01])  # a negative variance in: negative variances out, before
+    elif case == "nan_innovation":
+        nu = np.array([np.nan, 0.0])  # a NaN mean, before
+    elif case == "nan_cov":
+        p[0, 0] = np.nan
+    elif case == "bad_h":
+        h = np.eye(2)
+    elif case == "bad_r":
+        r = np.eye(3)
+    elif case == "non_pd_r":
+        r = np.diag([1e-2, -1e-2])
+    elif case == "asym_r":
+        r = np.array([[1e-2, 1e-3], [0.0, 1e-2]])
+    elif case == "column_innovation":
+        nu = nu.reshape(2, 1)
+    with pytest.raises(FilterInputError, match=match):
+        update(x, p, nu, h, r)
+
+
+def test_update_valid_input_unchanged_by_the_checks() -> None:
+    x, p, nu, h, r = np.zeros(3), P3, np.array([0.1, 0.01]), np.eye(2, 3), np.eye(2) * 1e-2
+    u = update(x, p, nu, h, r)
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+    np.testing.assert_allclose(u.belief.mean, k @ nu, rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(u.belief.cov) > 0)

@@ -20,6 +20,7 @@ from loc2d.estimation.line_ekf import (
     overlap_rate,
     predict_odometry,
 )
+from loc2d.features.config import ExtractionConfig
 from loc2d.geometry.poses import compose_poses
 from loc2d.maps.builtin import builtin_line_map
 from loc2d.maps.linemap import LineMap
@@ -103,10 +104,30 @@ def test_overlap_rate_reference() -> None:
     np.testing.assert_allclose(overlap_rate(ext, mp)[:, 0], [0.5, 0.0, 0.0])
 
 
+def test_map_uncertainty_equals_adding_it_to_every_line() -> None:
+    rng = np.random.default_rng(5)
+    true_pose = np.array([8.0, 1.25, 0.05])
+    plain = _model()
+    lines, _ = synth_lines(plain, true_pose, rng)
+    with_map = _model(config=LineEkfConfig(sigma_map_r=0.02, sigma_map_psi=0.01))
+    added = ObservedLines.from_arrays(
+        lines.fits.r, lines.fits.psi, lines.fits.cov + np.diag([0.02**2, 0.01**2]), lines.endpoints
+    )
+    prior = Gaussian(true_pose + np.array([0.01, -0.01, 0.002]), np.diag([0.05, 0.05, 0.02]) ** 2)
+    a, b = correct(with_map, prior, lines), correct(plain, prior, added)
+    np.testing.assert_array_equal(a.belief.mean, b.belief.mean)
+    np.testing.assert_array_equal(a.belief.cov, b.belief.cov)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_kernel_equals_reference(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    model = _model(config=LineEkfConfig(line_cov_scale=1.0 + (seed % 2)))
+    sigma_map = (0.0, 0.0) if seed % 3 == 0 else (0.01, 0.005)  # the map's line uncertainty
+    model = _model(
+        config=LineEkfConfig(
+            line_cov_scale=1.0 + (seed % 2), sigma_map_r=sigma_map[0], sigma_map_psi=sigma_map[1]
+        )
+    )
     true_pose = np.array([rng.uniform(1, 25), 1.25 + rng.normal(0, 0.1), rng.uniform(-np.pi, np.pi)])
     p0 = np.diag([0.05, 0.05, 0.02]) ** 2
     prior = Gaussian(true_pose + rng.normal(size=3) * np.sqrt(np.diag(p0)), p0)
@@ -272,7 +293,7 @@ def test_time_gap_in_odometry_inflates_covariance() -> None:
 
 def test_model_validation() -> None:
     with pytest.raises(InputError):
-        LineEkfConfig(method="foo")  # type: ignore[arg-type]
+        LineEkfConfig(extraction=ExtractionConfig(method="foo"))  # type: ignore[arg-type]
     with pytest.raises(InputError):
         LineEkfConfig(overlap_min=2.0)
     with pytest.raises(InputError):
@@ -290,12 +311,14 @@ def test_extract_equals_extract_lines_without_trimming() -> None:
 
     scanner = LaserScanner.lms200()
     seg_cfg = SegmentationConfig(max_range=scanner.max_range)
-    model = LineEkfModel.for_scanner(
-        OFFICE, scanner, config=LineEkfConfig.paper(trim_points=0, min_points=5, segmentation=seg_cfg)
-    )
+    ext = ExtractionConfig.paper(trim_points=0, min_points=5, segmentation=seg_cfg)
+    model = LineEkfModel.for_scanner(OFFICE, scanner, config=LineEkfConfig.paper(extraction=ext))
+    assert model.extraction.sigma_d == 0.03
+    assert model.extraction.segmentation is seg_cfg
     scan = simulate(scanner, OFFICE, [8.0, 1.25, 0.05], rng=2)
     mine = extract(model, scan.ranges, scan.angles)
-    ref = extract_lines(scan.ranges, scan.angles, sigma_d=0.03, sigma_theta=0.0, config=seg_cfg)
+    plain = ExtractionConfig(segmentation=seg_cfg)
+    ref = extract_lines(scan.ranges, scan.angles, sigma_d=0.03, sigma_theta=0.0, config=plain)
     assert len(mine) == len(ref) > 3
     np.testing.assert_allclose(mine.fits.r, ref.fits.r)
     np.testing.assert_allclose(mine.fits.psi, ref.fits.psi)
@@ -396,7 +419,9 @@ def test_polar_refinement_removes_the_lsq_bias_and_is_calibrated() -> None:
     stats_ = {}
     for refine in ("none", "polar"):
         model = LineEkfModel.create(
-            wall, sigma_d=0.03, config=LineEkfConfig.paper(refine=refine, trim_points=0)
+            wall,
+            sigma_d=0.03,
+            config=LineEkfConfig.paper(extraction=ExtractionConfig.paper(refine=refine, trim_points=0)),
         )
         err, var = [], []
         for ranges in noisy:
@@ -428,13 +453,13 @@ def _batched_wall(r0: float, psi0: float, theta: np.ndarray, n: int, seed: int) 
 
 
 def _polar_fits(x, y, starts, stops, debias: bool):  # type: ignore[no-untyped-def]
-    from loc2d.estimation.line_ekf import _debias_polar, _refine_polar
+    from loc2d.features._extract_kernel import debias_polar, refine_polar
     from loc2d.features.linefit import fit_ranges
 
     r, psi, cov, st = fit_ranges(x, y, starts, stops, "clsq", 0.03, 0.0)
-    _refine_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
+    refine_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
     if debias:
-        _debias_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
+        debias_polar(x, y, starts, stops, r, psi, cov, st, 0.03, 0.0)
     assert np.all(st == 0)
     return r, psi, cov
 
@@ -504,7 +529,11 @@ def test_corner_guard_drops_the_ambiguous_points_of_a_corner() -> None:
     kept_close = {}
     for guard in (None, 3.0):
         model = LineEkfModel.create(
-            corner, sigma_d=0.03, config=LineEkfConfig(corner_guard=guard, trim_points=0, min_points=5)
+            corner,
+            sigma_d=0.03,
+            config=LineEkfConfig(
+                extraction=ExtractionConfig.refined(corner_guard=guard, trim_points=0, min_points=5)
+            ),
         )
         n_close = 0
         for _ in range(30):
@@ -519,9 +548,15 @@ def test_corner_guard_drops_the_ambiguous_points_of_a_corner() -> None:
 
 
 def test_paper_config_and_defaults() -> None:
-    d, p = LineEkfConfig(), LineEkfConfig.paper(method="olsq")
-    assert (d.refine, d.corner_guard, d.debias, d.cov_at_prediction) == ("polar", 3.0, True, True)
-    assert (p.refine, p.corner_guard, p.debias, p.cov_at_prediction) == ("none", None, False, False)
-    assert p.method == "olsq"
+    d = LineEkfConfig()
+    p = LineEkfConfig.paper(extraction=ExtractionConfig.paper(method="olsq"))
+    de, pe = d.extraction, p.extraction
+    assert (de.refine, de.corner_guard, de.debias, d.cov_at_prediction) == ("polar", 3.0, True, True)
+    assert (pe.refine, pe.corner_guard, pe.debias, p.cov_at_prediction) == ("none", None, False, False)
+    assert (de.trim_points, de.min_points) == (pe.trim_points, pe.min_points) == (2, 10)
+    assert pe.method == "olsq"
+    assert LineEkfConfig.paper().extraction == ExtractionConfig.paper()
     with pytest.raises(InputError):
-        LineEkfConfig(corner_guard=-1.0)
+        ExtractionConfig(corner_guard=-1.0)
+    with pytest.raises(InputError, match="sigma_map_r"):
+        LineEkfConfig(sigma_map_r=-1.0)

@@ -9,14 +9,10 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError
-from loc2d.experiments.ekf_sim import (
-    EkfSimConfig,
-    format_result,
-    resolve_map,
-    run_ekf_simulation,
-    write_outputs,
-)
-from loc2d.io.tum import read_tum
+from loc2d.estimation.line_ekf import LineEkfConfig
+from loc2d.experiments.ekf_sim import EkfSimConfig, default_filter, resolve_map
+from loc2d.experiments.ekf_sim import run as run_ekf_simulation
+from loc2d.features.config import ExtractionConfig
 from loc2d.maps.linemap import LineMap
 
 
@@ -37,15 +33,16 @@ def test_ekf_beats_dead_reckoning_and_meets_accuracy(result) -> None:  # type: i
     s = result.summary()
     assert s["n_scans_processed"] == 1501  # every scan of 20 s at 75 Hz, plus the first
     assert s["ekf"]["position_rms_m"] == pytest.approx(ekf.position_rms)
-    text = format_result(result)
-    assert "dead_reckoning" in text
-    assert "ekf (clsq)" in text
+    (table,) = result.tables()
+    assert [row[0] for row in table.rows] == ["dead_reckoning", "ekf (clsq)"]
+    assert "scans/s" in table.title
+    assert "kernels compiled before" in table.title
 
 
 def test_seeded_and_olsq_comparable(result) -> None:  # type: ignore[no-untyped-def]
     again = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3))
     np.testing.assert_array_equal(again.ekf.means, result.ekf.means)
-    olsq = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3, method="olsq"))
+    olsq = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=3, filter=default_filter("olsq")))
     assert olsq.ekf.ate.position_rms < 0.02
     assert olsq.ekf.ate.position_rms == pytest.approx(result.ekf.ate.position_rms, rel=0.25)
 
@@ -57,14 +54,12 @@ def test_clutter_is_gated_out() -> None:
     assert r.ekf.ate.position_rms < 0.02
 
 
-def test_write_outputs(result, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    paths = write_outputs(result, tmp_path)
-    for key in ("tum_truth", "tum_dead_reckoning", "tum_ekf", "fig_paths", "fig_errors", "fig_nees"):
-        assert paths[key].exists()
-        assert paths[key].stat().st_size > 0
-    t, poses = read_tum(paths["tum_ekf"])
-    np.testing.assert_allclose(t, result.stamps, atol=1e-6)
-    np.testing.assert_allclose(poses, result.ekf.means, atol=1e-6)
+def test_run_takes_a_seed_and_writes_nothing(result, tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.chdir(tmp_path)
+    again = run_ekf_simulation(EkfSimConfig(seconds=20.0, seed=0), rng=3)
+    assert again.config.seed == 3
+    np.testing.assert_array_equal(again.ekf.means, result.ekf.means)
+    assert not list(tmp_path.iterdir())
 
 
 def test_map_resolution(tmp_path: Path) -> None:
@@ -89,7 +84,11 @@ def test_map_resolution(tmp_path: Path) -> None:
 
 def test_config_validation() -> None:
     with pytest.raises(InputError):
-        EkfSimConfig(method="foo")  # type: ignore[arg-type]
+        EkfSimConfig(filter=default_filter("foo"))  # type: ignore[arg-type]
+    with pytest.raises(InputError):
+        EkfSimConfig(filter=ExtractionConfig())  # type: ignore[arg-type]
+    assert EkfSimConfig().filter.extraction.min_points == 15
+    assert EkfSimConfig().method == "clsq"
     with pytest.raises(InputError):
         EkfSimConfig(seconds=-1.0)
     with pytest.raises(InputError):
@@ -111,30 +110,18 @@ def test_filter_consistency_over_seeds() -> None:
         nees.append(r.ekf.consistency.nees_mean)
         inside.append(r.ekf.consistency.inside_3sigma)
         assert r.ekf.ate.position_rms < 0.02
-    # every scan at 75 Hz, R unscaled (issue 3). 3 runs × ~25 effective samples each: the 95 % band
+    # every scan at 75 Hz, R unscaled . 3 runs × ~25 effective samples each: the 95 % band
     # of the mean is about [2.3, 3.8]; measured 2.35, 2.67, 4.30 (mean 3.1)
     assert 2.0 < float(np.mean(nees)) < 4.0
     assert float(np.mean(inside)) > 0.95
 
 
 def test_paper_pipeline_at_the_full_rate_is_over_confident() -> None:
-    """The regression of issue 3: the paper's fits and covariances, every scan, R unscaled → NEES ≫ 3
+    """The paper's fits and covariances, every scan, R unscaled → NEES ≫ 3
     (over 40 s, seed 11: ≈ 8); the default pipeline on the same run is inside [2, 4]."""
-    paper = EkfSimConfig(
-        seconds=40.0, seed=11, refine="none", corner_guard=None, debias=False,
-        cov_at_prediction=False, min_points=10,
-    )  # fmt: skip
+    paper = EkfSimConfig(seconds=40.0, seed=11, filter=LineEkfConfig.paper())
     bad = run_ekf_simulation(paper)
     good = run_ekf_simulation(EkfSimConfig(seconds=40.0, seed=11))
     assert bad.ekf.consistency.nees_mean > 5.0
     assert 2.0 < good.ekf.consistency.nees_mean < 4.0
     assert good.ekf.ate.position_rms < 0.02
-
-
-def test_run_demo_helper(tmp_path: Path) -> None:
-    from loc2d.experiments.ekf_sim import run_demo
-
-    res, paths, text = run_demo(tmp_path, seconds=6.0, figures=False)
-    assert "ekf (clsq)" in text
-    assert paths["tum_ekf"].exists()
-    assert res.ekf.ate.position_rms < 0.02

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError
+from loc2d.features.config import ExtractionConfig, RefineMode
 from loc2d.features.extract import ExtractedLines, extract_lines
 from loc2d.features.linefit import fit_line
 from loc2d.features.segmentation import SegmentationConfig
@@ -112,7 +113,8 @@ def test_extract_reproduces_teslic_table4_spread(line: int, sigma_r_mm: float, s
     rs, ps, ns = [], [], []
     for _ in range(1500):
         scan = simulate(sc, seg, TESLIC_ROBOT_POSE, rng)
-        lines = extract_lines(scan.ranges, scan.angles, config=SegmentationConfig(max_range=80.0))
+        cfg = ExtractionConfig(segmentation=SegmentationConfig(max_range=80.0))
+        lines = extract_lines(scan.ranges, scan.angles, config=cfg)
         assert len(lines) == 1
         rs.append(lines.fits.r[0])
         ps.append(lines.fits.psi[0])
@@ -164,7 +166,8 @@ def test_extract_empty_and_bad_input() -> None:
 def test_extract_office_scan_sees_non_parallel_walls() -> None:
     office = builtin_line_map("office")
     scan = simulate(LMS, office, [6.0, 1.25, 0.0], rng=0)
-    lines = extract_lines(scan.ranges, scan.angles, config=SegmentationConfig(max_range=LMS.max_range))
+    cfg = ExtractionConfig(segmentation=SegmentationConfig(max_range=LMS.max_range))
+    lines = extract_lines(scan.ranges, scan.angles, config=cfg)
     assert len(lines) >= 3
     psi = np.mod(lines.fits.psi, np.pi)
     spread = np.abs(np.angle(np.exp(2j * (psi[:, None] - psi[None, :])))) / 2
@@ -172,17 +175,66 @@ def test_extract_office_scan_sees_non_parallel_walls() -> None:
     assert np.all(lines.lengths > 0)
 
 
-def test_extract_fallback_through_public_fit_ranges_is_identical(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The fast path calls linefit's ragged kernel directly; the public `fit_ranges` gives the same."""
-    import loc2d.features.extract as ex
+def test_extract_equals_segmentation_plus_public_fit_ranges() -> None:
+    """The pipeline's kernel (paper config) equals `segment_scan` + `fit_ranges` + projected ends."""
+    from loc2d.features.linefit import fit_ranges
+    from loc2d.features.segmentation import segment_scan
 
     scan = simulate(LMS, ROOM, [0.2, -0.1, 0.3], rng=9)
     for kw in ({}, {"sigma_d": 0.03}, {"method": "olsq", "sigma_d": 0.03, "sigma_theta": 0.001}):
-        fast = extract_lines(scan.ranges, scan.angles, **kw)  # type: ignore[arg-type]
-        monkeypatch.setattr(ex, "_FAST", False)
-        slow = extract_lines(scan.ranges, scan.angles, **kw)  # type: ignore[arg-type]
-        monkeypatch.setattr(ex, "_FAST", True)
-        np.testing.assert_array_equal(fast.fits.r, slow.fits.r)
-        np.testing.assert_array_equal(fast.fits.cov, slow.fits.cov)
-        np.testing.assert_array_equal(fast.endpoints, slow.endpoints)
-        assert fast.fits.covariance == slow.fits.covariance
+        lines = extract_lines(scan.ranges, scan.angles, **kw)  # type: ignore[arg-type]
+        seg = segment_scan(scan.ranges, scan.angles)
+        method = str(kw.get("method", "clsq"))
+        r, psi, cov, status = fit_ranges(
+            seg.x, seg.y, seg.starts, seg.stops, method, kw.get("sigma_d"), kw.get("sigma_theta")
+        )
+        assert np.all(status == 0)
+        np.testing.assert_array_equal(lines.fits.r, r)
+        np.testing.assert_array_equal(lines.fits.psi, psi)
+        np.testing.assert_array_equal(lines.fits.cov, cov)
+        first = np.stack([seg.x[seg.starts], seg.y[seg.starts]], axis=-1)
+        normal = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
+        d = np.sum(first * normal, axis=-1) - r
+        np.testing.assert_allclose(lines.endpoints[:, 0], first - d[:, None] * normal, atol=1e-12)
+
+
+def test_refined_extraction_trims_guards_and_refines() -> None:
+    office = builtin_line_map("office")
+    scanner = LaserScanner.lms200(sigma_d=0.03, sigma_theta=0.0)
+    scan = simulate(scanner, office, [8.0, 1.25, 0.05], rng=3)
+    plain_cfg = ExtractionConfig().with_sensor(0.03, 0.0, scanner.max_range)
+    refined_cfg = ExtractionConfig.refined().with_sensor(0.03, 0.0, scanner.max_range)
+    plain = extract_lines(scan.ranges, scan.angles, config=plain_cfg)
+    refined = extract_lines(scan.ranges, scan.angles, config=refined_cfg)
+    assert 0 < len(refined) <= len(plain)
+    assert np.all(refined.n_points >= 10)
+    assert refined.fits.covariance == "ml-polar"
+    # every refined line is one of the plain lines, a little shorter (trimmed or guarded ends)
+    for k in range(len(refined)):
+        dist = np.abs(plain.fits.r - refined.fits.r[k]) + np.abs(plain.fits.psi - refined.fits.psi[k])
+        j = int(np.argmin(dist))
+        assert refined.n_points[k] < plain.n_points[j]
+    # without the refinement steps, the paper preset keeps the LSQ covariance label
+    paper_cfg = ExtractionConfig.paper().with_sensor(0.03, 0.0, 8.0)
+    paper = extract_lines(scan.ranges, scan.angles, config=paper_cfg)
+    assert paper.fits.covariance == "propagated"
+
+
+def test_extraction_config_validates_and_round_trips() -> None:
+    cfg = ExtractionConfig.refined(method="olsq", segmentation=SegmentationConfig(max_range=8.0))
+    assert cfg.method == "olsq"
+    assert cfg.refine is RefineMode.POLAR
+    again = ExtractionConfig.from_dict(cfg.to_dict())
+    assert again == cfg
+    plain = ExtractionConfig()
+    assert ExtractionConfig.from_dict(plain.to_dict()) == plain
+    with pytest.raises(InputError, match="method"):
+        ExtractionConfig(method="hough")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="min_points"):
+        ExtractionConfig(min_points=2)
+    with pytest.raises(InputError, match="corner_guard"):
+        ExtractionConfig(corner_guard=-1.0)
+    with pytest.raises(InputError, match="extraction: unknown key 'foo'"):
+        ExtractionConfig.from_dict({"foo": 1})
+    with pytest.raises(InputError, match="sigma_d"):  # refinement needs the sensor model
+        extract_lines(np.ones(5), np.linspace(0, 1, 5), config=ExtractionConfig.refined())

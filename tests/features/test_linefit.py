@@ -399,6 +399,7 @@ def test_point_at_the_sensor_origin_with_sigmas_is_degenerate(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_large_batches_on_threads_equal_the_serial_kernel(method):
     # ≥ PARALLEL_MIN_POINTS points: fit_line runs the threaded kernel; results are bit-identical
+    from loc2d.features import _linefit_kernel as kernel
     from loc2d.features import linefit as lf
 
     rng = np.random.default_rng(8)
@@ -411,8 +412,8 @@ def test_large_batches_on_threads_equal_the_serial_kernel(method):
     starts = np.arange(k) * n
     out = (np.empty(k), np.empty(k), np.empty((k, 2, 2)), np.empty(k, dtype=np.int64))
     sd, st = np.full(k, 0.02), np.full(k, 0.001)
-    code = lf._method_code(method)
-    lf._fit_ranges_kernel(x.ravel(), y.ravel(), starts, starts + n, code, 2, sd, st, *out)
+    code = lf.method_code(method)
+    kernel.fit_ranges_kernel(x.ravel(), y.ravel(), starts, starts + n, code, 2, sd, st, *out)
     np.testing.assert_array_equal(fit.r, out[0])
     np.testing.assert_array_equal(fit.psi, out[1])
     np.testing.assert_array_equal(fit.cov, out[2])

@@ -9,6 +9,7 @@ import numpy as np
 from loc2d.bench import BenchRow, time_call
 from loc2d.estimation.ekf import Gaussian, update, update_fused
 from loc2d.estimation.line_ekf import LineEkfConfig, LineEkfModel, correct, extract
+from loc2d.features.config import ExtractionConfig
 from loc2d.maps.builtin import builtin_line_map
 from loc2d.sensors.lrf import LaserScanner, simulate
 from loc2d.sensors.odometry import DiffDrive, WheelTick, predict_wheels_fused
@@ -30,6 +31,10 @@ def _update_problem(n_lines: int, seed: int = 0) -> tuple[np.ndarray, ...]:
         r[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = [[1e-4, 1e-6], [1e-6, 4e-5]]
     nu = rng.normal(size=2 * n_lines) * 0.01
     return x, p, nu, h, r
+
+
+def _config(method: str) -> LineEkfConfig:
+    return LineEkfConfig(extraction=ExtractionConfig.refined(method=method))
 
 
 def _best(func: Callable[[], object], repeats: int, rounds: int) -> float:
@@ -80,15 +85,16 @@ def run(quick: bool) -> list[BenchRow]:
     from loc2d.features.segmentation import segment_scan
 
     seg_model = LineEkfModel.for_scanner(office, scanner)
-    seg = segment_scan(scan.ranges, scan.angles, seg_model.segmentation)
-    t_seg = _best(lambda: segment_scan(scan.ranges, scan.angles, seg_model.segmentation), repeats, rounds)
+    seg_cfg = seg_model.extraction.segmentation
+    seg = segment_scan(scan.ranges, scan.angles, seg_cfg)
+    t_seg = _best(lambda: segment_scan(scan.ranges, scan.angles, seg_cfg), repeats, rounds)
     t_fit = _best(lambda: fit_ranges(seg.x, seg.y, seg.starts, seg.stops, "clsq", 0.03, 0.0), repeats, rounds)
     rows.append(BenchRow("ekf", "  of which: segmentation (features.segmentation)", t_seg * 1e6, "µs"))
     rows.append(
         BenchRow("ekf", f"  of which: {len(seg)} ragged cLSQ fits (features.linefit)", t_fit * 1e6, "µs")
     )
     for method in ("clsq", "olsq"):
-        model = LineEkfModel.for_scanner(office, scanner, config=LineEkfConfig(method=method), drive=drive)
+        model = LineEkfModel.for_scanner(office, scanner, config=_config(method), drive=drive)
         lines = extract(model, scan.ranges, scan.angles)
         n_used = len(lines)
 
@@ -136,11 +142,11 @@ def run(quick: bool) -> list[BenchRow]:
     if not quick:
         import time
 
-        from loc2d.experiments.ekf_sim import EkfSimConfig, run_ekf_simulation
+        from loc2d.experiments import ekf_sim
 
-        run_ekf_simulation(EkfSimConfig(seconds=2.0))  # warm-up (JIT)
+        ekf_sim.run(ekf_sim.EkfSimConfig(seconds=2.0))  # warm-up (JIT)
         t0 = time.perf_counter()
-        res = run_ekf_simulation(EkfSimConfig())
+        res = ekf_sim.run(ekf_sim.EkfSimConfig())
         total = time.perf_counter() - t0
         rows.append(
             BenchRow(
@@ -168,9 +174,7 @@ def _run_rows(quick: bool) -> list[BenchRow]:
     line_map, run = simulate_run(EkfSimConfig(seconds=10.0 if quick else 20.0, process_every=1, seed=7))
     rows = []
     for method in ("clsq", "olsq"):
-        model = LineEkfModel.for_scanner(
-            line_map, run.scanner, config=LineEkfConfig(method=method), drive=run.drive
-        )
+        model = LineEkfModel.for_scanner(line_map, run.scanner, config=_config(method), drive=run.drive)
         best = float("inf")
         for _ in range(1 if quick else 3):
             x = run.true_poses[0].copy()

@@ -132,6 +132,7 @@ def _reproduction_row(quick: bool) -> BenchRow:
 
 
 def _scan_rows(quick: bool) -> list[BenchRow]:
+    from loc2d.features.config import ExtractionConfig
     from loc2d.features.extract import extract_lines
     from loc2d.maps.builtin import builtin_line_map, office_waypoints
     from loc2d.sensors.lrf import LaserScanner, simulate
@@ -169,6 +170,23 @@ def _scan_rows(quick: bool) -> list[BenchRow]:
                 ),
             )
         )
+    refined = ExtractionConfig.refined().with_sensor(scanner.sigma_d, scanner.sigma_theta, scanner.max_range)
+
+    def run_refined() -> None:
+        for s in scans:
+            extract_lines(s.ranges, s.angles, config=refined)
+
+    t = time_call(run_refined, repeats=5 if quick else 25) / len(scans)
+    rows.append(
+        BenchRow(
+            GROUP,
+            "filter-path extraction (ExtractionConfig.refined: guard + cLSQ + polar refine + debias)",
+            t * 1e6,
+            "µs",
+            goal="<= one extraction with refinement",
+            note="the line EKF's per-scan extraction; one fit with covariance per segment",
+        )
+    )
     return rows
 
 

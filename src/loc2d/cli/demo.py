@@ -10,12 +10,21 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
-from loc2d.cli._common import add_json_arg, add_out_arg, ensure_dir, format_table, write_json
-from loc2d.errors import InputError
-from loc2d.experiments.ekf_sim import run_demo as run_ekf_demo
-from loc2d.experiments.scan_lines import BAND_SCALE, DEMO_POSE, run_scan_lines
+from loc2d.cli._common import (
+    add_json_arg,
+    add_out_arg,
+    add_progress_arg,
+    ensure_dir,
+    format_tables,
+    nonnegative_int,
+    positive_float,
+    progress_from_args,
+    write_json,
+    wrote,
+)
 
 
 def register(sub: Any) -> None:
@@ -23,42 +32,53 @@ def register(sub: Any) -> None:
         "demo",
         help="localize a simulated robot in the built-in office (line-map EKF) and show one scan's lines",
     )
-    p.add_argument("--seed", type=int, default=1, help="random seed of the run (default 1)")
-    p.add_argument("--seconds", type=float, default=60.0, help="simulated driving time (default 60)")
+    p.add_argument("--seed", type=nonnegative_int, default=1, help="random seed of the run (default 1)")
+    p.add_argument("--seconds", type=positive_float, default=60.0, help="simulated driving time (default 60)")
     add_json_arg(p)
     add_out_arg(p, "loc2d_demo")
+    add_progress_arg(p)
     p.set_defaults(func=run)
 
 
+def _scan_figures(result: Any, out: Path) -> list[str]:
+    from loc2d.experiments.scan_lines import BAND_SCALE
+    from loc2d.geometry.poses import compose_poses
+    from loc2d.plot.scan import plot_scan
+
+    paths = []
+    for method, lines in result.lines.items():
+        path = plot_scan(
+            out / f"demo_scan_{method}.png",
+            result.scan.ranges,
+            result.scan.angles,
+            lines,
+            pose_sensor_in_world=compose_poses(result.pose, result.scanner.mounting_pose),
+            map_segments=result.line_map.segments,
+            title=f"LMS200 scan in the office, {method} fits (seed {result.config.seed})",
+            band_scale=BAND_SCALE,
+        )
+        wrote(path)
+        paths.append(str(path))
+    return paths
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
-    if not args.seconds > 0:
-        raise InputError(f"--seconds must be > 0, got {args.seconds}")
+    from loc2d.cli.simulate_ekf import write_run_files
+    from loc2d.experiments import ekf_sim, scan_lines
+
     out = ensure_dir(args.out)
-
     print("== 1. line-map EKF localization in the built-in office (simulated LMS200 + wheel odometry)")
-    ekf_result, paths, text = run_ekf_demo(out, seed=args.seed, seconds=args.seconds)
-    print(text)
-    print("files:")
-    for p in paths.values():
-        print(f"  {p}")
+    cfg = ekf_sim.EkfSimConfig(seed=args.seed, seconds=float(args.seconds))
+    ekf_result = ekf_sim.run(cfg, progress=progress_from_args(args))
+    print(format_tables(ekf_result.tables()))
+    paths = write_run_files(ekf_result, out)
 
-    print(f"\n== 2. one LMS200 scan from pose {DEMO_POSE}: extracted lines with covariances")
-    result = run_scan_lines(args.seed, out)
-    print(f"{result['n_returns']} of {result['scanner']['n_beams']} beams returned")
-    headers = ["#", "r [m]", "psi [deg]", "sigma_r [mm]", "sigma_psi [deg]", "points"]
-    for method, res in result["methods"].items():
-        print(f"\n{method} ({len(res['lines'])} lines, covariance: {res['covariance']})")
-        rows = [
-            (k, ln["r_m"], ln["psi_deg"], ln["sigma_r_mm"], ln["sigma_psi_deg"], ln["points"])
-            for k, ln in enumerate(res["lines"])
-        ]
-        print(format_table(headers, rows))
-    print(f"\nfigures (3σ bands drawn ×{BAND_SCALE:g}):")
-    for f in result["figures"]:
-        print(f"  {f}")
+    print(f"\n== 2. one LMS200 scan from pose {scan_lines.DEMO_POSE}: extracted lines with covariances")
+    result = scan_lines.run(scan_lines.ScanLinesConfig(seed=args.seed))
+    print(format_tables(result.tables()))
+    print(f"\nfigures (3σ bands drawn ×{scan_lines.BAND_SCALE:g}):")
+    figures = _scan_figures(result, out)
     summary = ekf_result.summary()
     summary["files"] = {k: str(v) for k, v in paths.items()}
-    write_json(args.json, {"ekf": summary, "scan_lines": result})
+    write_json(args.json, {"ekf": summary, "scan_lines": {**result.summary(), "figures": figures}})
     return 0

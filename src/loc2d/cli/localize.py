@@ -85,10 +85,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_lines(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     import numpy as np
 
     from loc2d.experiments.logs import (
-        ExtractionConfig,
+        LOG_EXTRACTION,
         LocalizeConfig,
         load_scan_log,
         localize,
@@ -120,7 +122,7 @@ def _run_lines(args: argparse.Namespace) -> int:
     if args.max_scans is not None:
         log = log.head(args.max_scans)
     x0 = parse_pose_deg(args.initial_pose) if args.initial_pose else None
-    cfg = LocalizeConfig(extraction=ExtractionConfig(method=args.method, sigma_d=args.sigma_d))
+    cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.method, sigma_d=args.sigma_d))
     run_ = localize(log, line_map, config=cfg, initial_pose=x0, progress=not args.no_progress)
     out_dir = ensure_dir(args.out)
     traj = write_tum(out_dir / "trajectory.tum", run_.stamps, run_.poses, header="loc2d localize: line EKF")

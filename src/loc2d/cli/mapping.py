@@ -35,7 +35,9 @@ def register(sub: Any) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from loc2d.experiments.logs import ExtractionConfig, build_map_from_log
+    from dataclasses import replace
+
+    from loc2d.experiments.logs import LOG_EXTRACTION, build_map_from_log
     from loc2d.maps.build import MapBuildConfig
 
     if not (args.max_angle_deg >= 0 and args.max_angle_deg < 90):
@@ -50,7 +52,7 @@ def run_build(args: argparse.Namespace) -> int:
     res = build_map_from_log(
         args.log,
         config=cfg,
-        extraction=ExtractionConfig(method=args.method),
+        extraction=replace(LOG_EXTRACTION, method=args.method),
         on_error="error" if args.strict else "skip",
         max_range=args.max_range,
         name=Path(args.out).stem,

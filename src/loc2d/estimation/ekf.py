@@ -10,10 +10,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
+from loc2d.estimation._ekf_kernel import joseph_into
 from loc2d.geometry.angles import wrap_angle
 
 
@@ -48,14 +48,62 @@ class Update:
     mahalanobis2: float
 
 
+class FilterInputError(InputError):
+    """A belief, model or measurement given to `predict` / `update` is malformed: wrong shape, not
+    finite, a covariance that is not symmetric positive (semi-)definite."""
+
+
+def _vector(value: ArrayLike, name: str, n: int | None = None) -> FloatArray:
+    v = np.asarray(value, dtype=np.float64)
+    if v.ndim != 1 or (n is not None and v.shape[0] != n):
+        want = "(n,)" if n is None else f"({n},)"
+        raise FilterInputError(f"{name} must have shape {want}, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise FilterInputError(f"{name} must be finite, got {v.tolist()}")
+    return v
+
+
+def _matrix(value: ArrayLike, name: str, shape: tuple[int, int]) -> FloatArray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != shape:
+        raise FilterInputError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise FilterInputError(f"{name} must be finite")
+    return a
+
+
+def _covariance(value: ArrayLike, name: str, n: int) -> FloatArray:
+    """A finite symmetric positive semi-definite (n, n) matrix (round-off tolerated)."""
+    c = _matrix(value, name, (n, n))
+    scale = float(np.max(np.abs(c))) if c.size else 0.0
+    if not np.all(np.abs(c - c.T) <= 1e-9 * scale + 1e-300):
+        raise FilterInputError(f"{name} must be symmetric")
+    if n:
+        try:
+            np.linalg.cholesky(c)  # positive definite: the usual case, and the cheap test
+        except np.linalg.LinAlgError:
+            low = float(np.linalg.eigvalsh(0.5 * (c + c.T))[0])
+            if low < -1e-9 * scale:
+                raise FilterInputError(
+                    f"{name} must be positive semi-definite (smallest eigenvalue {low:.3g})"
+                ) from None
+    return c
+
+
 def predict(mean_pred: ArrayLike, cov: ArrayLike, jac_state: ArrayLike, cov_process: ArrayLike) -> Gaussian:
     """Teslić eq. (2): ``P⁻ = A P Aᵀ + Q`` with the caller's predicted mean ``f(x, u)``.
 
-    Shapes: mean_pred (n,), cov (n, n), jac_state A (n, n), cov_process Q (n, n).
+    Shapes: mean_pred (n,), cov (n, n), jac_state A (n, n), cov_process Q (n, n). Raises
+    `FilterInputError` for wrong shapes, non-finite values, or covariances that are not symmetric
+    positive semi-definite.
     """
-    a = np.asarray(jac_state, dtype=np.float64)
-    p = a @ np.asarray(cov, dtype=np.float64) @ a.T + np.asarray(cov_process, dtype=np.float64)
-    return Gaussian(np.asarray(mean_pred, dtype=np.float64), 0.5 * (p + p.T))
+    x = _vector(mean_pred, "predict: mean_pred")
+    n = x.shape[0]
+    p0 = _covariance(cov, "predict: cov", n)
+    a = _matrix(jac_state, "predict: jac_state", (n, n))
+    q = _covariance(cov_process, "predict: cov_process", n)
+    p = a @ p0 @ a.T + q
+    return Gaussian(x, 0.5 * (p + p.T))
 
 
 def update(
@@ -69,26 +117,27 @@ def update(
 
     ``innovation`` is ``z − h(x⁻)`` with angle components already wrapped by the caller's residual
     function. Shapes: mean (n,), cov (n, n), innovation (m,), jac_meas H (m, n), cov_meas R (m, m).
+    Raises `FilterInputError` for wrong shapes, non-finite values, covariances that are not
+    symmetric positive semi-definite, or an innovation covariance S that is not positive definite.
     """
-    x = np.asarray(mean, dtype=np.float64)
-    p = np.asarray(cov, dtype=np.float64)
-    nu = np.asarray(innovation, dtype=np.float64)
-    h = np.asarray(jac_meas, dtype=np.float64)
-    r = np.asarray(cov_meas, dtype=np.float64)
-    n, m = x.shape[0], nu.shape[0]
-    if p.shape != (n, n) or h.shape != (m, n) or r.shape != (m, m):
-        raise InputError(
-            f"update: shapes mean {x.shape}, cov {p.shape}, innovation {nu.shape}, "
-            f"jac_meas {h.shape}, cov_meas {r.shape} do not agree"
-        )
+    x = _vector(mean, "update: mean")
+    n = x.shape[0]
+    p = _covariance(cov, "update: cov", n)
+    nu = _vector(innovation, "update: innovation")
+    m = nu.shape[0]
+    h = _matrix(jac_meas, "update: jac_meas", (m, n))
+    r = _covariance(cov_meas, "update: cov_meas", m)
     ph_t = p @ h.T
     s = h @ ph_t + r
     s = 0.5 * (s + s.T)
     try:
-        k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
-        d2 = float(nu @ np.linalg.solve(s, nu))
+        np.linalg.cholesky(s)
     except np.linalg.LinAlgError:
-        raise InputError("update: the innovation covariance S is singular") from None
+        raise FilterInputError(
+            "update: the innovation covariance S = H P Hᵀ + R is singular or not positive definite"
+        ) from None
+    k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
+    d2 = float(nu @ np.linalg.solve(s, nu))
     ikh = np.eye(n) - k @ h
     p_new = ikh @ p @ ikh.T + k @ r @ k.T
     return Update(Gaussian(x + k @ nu, 0.5 * (p_new + p_new.T)), nu, s, k, d2)
@@ -118,111 +167,6 @@ def line_residual(z: ArrayLike, z_pred: ArrayLike) -> FloatArray:
     return residual(z, z_pred, slice(1, None, 2))
 
 
-@njit(cache=True)
-def _joseph_into(
-    x: FloatArray,
-    p: FloatArray,
-    nu: FloatArray,
-    h: FloatArray,
-    r: FloatArray,
-    x_out: FloatArray,
-    p_out: FloatArray,
-    s: FloatArray,
-    gain: FloatArray,
-) -> tuple[float, bool]:  # pragma: no cover - compiled
-    """Joseph-form update written into ``x_out`` (n,), ``p_out`` (n, n), ``s`` (m, m), ``gain`` (n, m).
-
-    Returns ``(νᵀ S⁻¹ ν, ok)``; ok is False (outputs undefined) when S is not positive definite.
-    Plain loops: no BLAS calls, no allocations beyond small work arrays.
-    """
-    n = x.shape[0]
-    m = nu.shape[0]
-    ph_t = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(n):
-                acc += p[i, k] * h[j, k]
-            ph_t[i, j] = acc
-    for i in range(m):
-        for j in range(i + 1):
-            acc = 0.0
-            for k in range(n):
-                acc += h[i, k] * ph_t[k, j]
-            v = acc + 0.5 * (r[i, j] + r[j, i])
-            s[i, j] = v
-            s[j, i] = v
-    lo = np.zeros((m, m))  # Cholesky factor S = L Lᵀ
-    for j in range(m):
-        acc = s[j, j]
-        for k in range(j):
-            acc -= lo[j, k] * lo[j, k]
-        if not acc > 0.0:
-            return 0.0, False
-        d = np.sqrt(acc)
-        lo[j, j] = d
-        for i in range(j + 1, m):
-            acc = s[i, j]
-            for k in range(j):
-                acc -= lo[i, k] * lo[j, k]
-            lo[i, j] = acc / d
-    tmp = np.empty(m)
-    for i in range(n):  # row i of K solves S kᵢ = (P Hᵀ)ᵢ
-        for j in range(m):
-            acc = ph_t[i, j]
-            for k in range(j):
-                acc -= lo[j, k] * tmp[k]
-            tmp[j] = acc / lo[j, j]
-        for j in range(m - 1, -1, -1):
-            acc = tmp[j]
-            for k in range(j + 1, m):
-                acc -= lo[k, j] * gain[i, k]
-            gain[i, j] = acc / lo[j, j]
-    d2 = 0.0  # NIS = |L⁻¹ ν|²
-    for j in range(m):
-        acc = nu[j]
-        for k in range(j):
-            acc -= lo[j, k] * tmp[k]
-        tmp[j] = acc / lo[j, j]
-        d2 += tmp[j] * tmp[j]
-    for i in range(n):
-        acc = x[i]
-        for j in range(m):
-            acc += gain[i, j] * nu[j]
-        x_out[i] = acc
-    ikh = np.empty((n, n))  # (I − K H)
-    for i in range(n):
-        for j in range(n):
-            acc = 1.0 if i == j else 0.0
-            for k in range(m):
-                acc -= gain[i, k] * h[k, j]
-            ikh[i, j] = acc
-    a = np.empty((n, n))  # (I − K H) P
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += ikh[i, k] * p[k, j]
-            a[i, j] = acc
-    kr = np.empty((n, m))  # K R
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(m):
-                acc += gain[i, k] * r[k, j]
-            kr[i, j] = acc
-    for i in range(n):
-        for j in range(i + 1):
-            acc = 0.0
-            for k in range(n):
-                acc += a[i, k] * ikh[j, k]
-            for k in range(m):
-                acc += 0.5 * (kr[i, k] * gain[j, k] + kr[j, k] * gain[i, k])
-            p_out[i, j] = acc
-            p_out[j, i] = acc
-    return d2, True
-
-
 def update_fused(
     mean: FloatArray, cov: FloatArray, innovation: FloatArray, jac_meas: FloatArray, cov_meas: FloatArray
 ) -> Update:
@@ -236,7 +180,7 @@ def update_fused(
     p = np.empty((n, n))
     s = np.empty((m, m))
     k = np.empty((n, m))
-    d2, ok = _joseph_into(mean, cov, innovation, jac_meas, cov_meas, x, p, s, k)
+    d2, ok = joseph_into(mean, cov, innovation, jac_meas, cov_meas, x, p, s, k)
     if not ok:
-        raise InputError("update_fused: the innovation covariance S is not positive definite")
+        raise FilterInputError("update_fused: the innovation covariance S is not positive definite")
     return Update(Gaussian(x, p), innovation, s, k, float(d2))

@@ -7,18 +7,19 @@ same readings: dead reckoning (prediction only) and the EKF (prediction + line c
 the initial covariance around the true start. The scoring uses the truth at each processed scan:
 absolute trajectory error and NEES (`loc2d.estimation.metrics`).
 
-Correlated line errors (issue 3): consecutive scans see the same walls from nearly the same
+Correlated line errors: consecutive scans see the same walls from nearly the same
 pose, so any line error that is a function of the geometry repeats from scan to scan instead of
 averaging out as the EKF assumes; at 75 Hz the filter averages hundreds of scans and such errors
 must be far below 0.1 σ. With the paper's pipeline (LSQ fits, fixed end trimming, covariances at
 the fitted line) the run at every scan is over-confident (NEES ≈ 6.5 over 120 s), which earlier
 defaults hid by correcting with every third scan and doubling R. The four causes and their fixes
-are listed in `loc2d.estimation.line_ekf`; dead reckoning alone is consistent (NEES of 1 s windows
-from the true pose 3.0–3.6, per component 0.9–1.1), and the scan and the odometry are aligned on
-the tick. The default run corrects with every scan and unscaled covariances. One model choice
-remains: ``min_points = 15`` — segments of fewer points (0.5 m niche sides seen from 2 m) have a
-non-Gaussian (r, ψ) error whose spread their first-order covariance understates (normalised
-variance 1.15–1.6 for 14–18 points); with 10 the NEES is 3.3–3.9 over five seeds, with 15 2.6–3.3.
+are listed in `loc2d.features.extract` and `loc2d.estimation.line_ekf`; dead reckoning alone is
+consistent (NEES of 1 s windows from the true pose 3.0–3.6, per component 0.9–1.1), and the scan
+and the odometry are aligned on the tick. The default run corrects with every scan and unscaled
+covariances. One model choice remains: the extraction's ``min_points = 15`` — segments of fewer
+points (0.5 m niche sides seen from 2 m) have a non-Gaussian (r, ψ) error whose spread their
+first-order covariance understates (normalised variance 1.15–1.6 for 14–18 points); with 10 the
+NEES is 3.3–3.9 over five seeds, with 15 2.6–3.3.
 
 The NEES band: consecutive NEES values of one run are correlated, so the 95 % χ² band of their
 average is computed for the run's *effective* number of independent samples (from the NEES
@@ -29,12 +30,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from loc2d._progress import Progress, track
+from loc2d._result import Table
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
@@ -47,6 +50,8 @@ from loc2d.estimation.metrics import (
     effective_sample_size,
     nees_per_step,
 )
+from loc2d.features.config import ExtractionConfig
+from loc2d.features.linefit import FitMethod, Method
 from loc2d.maps.builtin import BUILTIN_LINE_MAPS, builtin_line_map, office_waypoints
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.lrf import LaserScanner
@@ -54,7 +59,13 @@ from loc2d.sensors.odometry import DiffDrive, WheelTick, predict_wheels_fused
 from loc2d.sim.lrf_run import LrfRun, clutter_boxes, simulate_lrf_run
 from loc2d.sim.trajectory import waypoint_trajectory
 
-Method = Literal["clsq", "olsq"]
+
+def default_filter(method: Method | str = FitMethod.CLSQ, line_cov_scale: float = 1.0) -> LineEkfConfig:
+    """The filter of the simulated run: the line EKF's defaults with segments of ≥ 15 points (see the
+    module notes), the given fit method and line-covariance factor."""
+    return LineEkfConfig(
+        extraction=ExtractionConfig.refined(method=method, min_points=15), line_cov_scale=line_cov_scale
+    )
 
 
 @dataclass(frozen=True)
@@ -65,7 +76,6 @@ class EkfSimConfig:
     ----------
     map : str
         A built-in map name or a JSON map file; a file needs ``meta.waypoints`` (K, 2).
-    method : {"clsq", "olsq"}
     seconds : float
         Length of the run [s].
     seed : int
@@ -77,7 +87,8 @@ class EkfSimConfig:
         Correct with every n-th scan (1 = every scan, the default); odometry is integrated at
         every tick.
     sigma_d, sigma_theta : float
-        Range [m] and bearing [rad] noise of the scanner (Teslić §3: 30 mm; 0).
+        Range [m] and bearing [rad] noise of the simulated scanner (Teslić §3: 30 mm; 0); the
+        filter's extraction uses the same.
     wheel_radius, axle_length, sigma_rate_density, var_slip_per_rad : float
         The robot and its wheel noise (`DiffDrive`); the filter's model equals the simulated one.
     radius_left_scale, radius_right_scale : float
@@ -86,12 +97,11 @@ class EkfSimConfig:
         Standard deviations of the initial belief (x [m], y [m], heading [rad]).
     clutter_boxes : int
         Number of 0.4 m boxes (not in the map) placed along the course.
-    line_cov_scale, trim_points, min_points, gate_prob, refine, corner_guard, debias, cov_at_prediction :
-        The filter's `LineEkfConfig` options (see the module notes for ``min_points``).
+    filter : LineEkfConfig
+        The line EKF and its extraction (`default_filter`).
     """
 
     map: str = "office"
-    method: Method = "clsq"
     seconds: float = 120.0
     seed: int = 0
     speed: float = 0.5
@@ -108,32 +118,16 @@ class EkfSimConfig:
     radius_right_scale: float = 1.0
     initial_sigma: tuple[float, float, float] = (0.05, 0.05, math.radians(2.0))
     clutter_boxes: int = 0
-    line_cov_scale: float = 1.0
-    trim_points: int = 2
-    min_points: int = 15
-    gate_prob: float = 0.999
-    refine: Literal["none", "polar"] = "polar"
-    corner_guard: float | None = 3.0
-    debias: bool = True
-    cov_at_prediction: bool = True
+    filter: LineEkfConfig = field(default_factory=default_filter)
 
-    def filter_config(self) -> LineEkfConfig:
-        """The line-EKF configuration of this run."""
-        return LineEkfConfig(
-            method=self.method,
-            gate_prob=self.gate_prob,
-            trim_points=self.trim_points,
-            min_points=self.min_points,
-            line_cov_scale=self.line_cov_scale,
-            refine=self.refine,
-            corner_guard=self.corner_guard,
-            debias=self.debias,
-            cov_at_prediction=self.cov_at_prediction,
-        )
+    @property
+    def method(self) -> FitMethod:
+        """The filter's line fit."""
+        return self.filter.extraction.method
 
     def __post_init__(self) -> None:
-        if self.method not in ("clsq", "olsq"):
-            raise InputError(f"method must be 'clsq' or 'olsq', got {self.method!r}")
+        if not isinstance(self.filter, LineEkfConfig):
+            raise InputError("filter must be a LineEkfConfig")
         if not (math.isfinite(self.seconds) and self.seconds > 0):
             raise InputError(f"seconds must be positive, got {self.seconds}")
         if self.process_every < 1:
@@ -178,6 +172,19 @@ class EkfSimResult:
     n_ticks: int
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def tables(self) -> tuple[Table, ...]:
+        """The run, the metrics of both estimators and the timing (warm kernels)."""
+        s = self.summary()
+        title = (
+            f"map {s['map']}, {s['duration_s']:.1f} s, {s['n_scans_processed']} scans corrected "
+            f"({self.meta['decimation']}), method {self.config.method}, seed {self.config.seed}\n"
+            f"lines per scan {s['mean_lines_per_scan']:.1f}, matched {s['mean_matched_per_scan']:.1f}, "
+            f"scans without a match {s['scans_without_match']}, NIS/dof {s['nis_per_dof_mean']:.3f}\n"
+            f"EKF loop {self.filter_seconds:.2f} s = {self.scans_per_second:.0f} scans/s "
+            f"(odometry at every tick, extraction, fits, matching, update; kernels compiled before)"
+        )
+        return (Table.of(title, METRIC_HEADERS, metrics_rows(self)),)
+
     @property
     def scans_per_second(self) -> float:
         """Processed scans per second of filter wall time."""
@@ -186,7 +193,7 @@ class EkfSimResult:
     def summary(self) -> dict[str, Any]:
         """A JSON-ready summary (figures with units in the keys)."""
         out: dict[str, Any] = {
-            "config": asdict(self.config),
+            "config": asdict(self.config),  # nested: the filter and its extraction
             "map": self.line_map.name,
             "n_scans_processed": int(self.stamps.shape[0]),
             "n_ticks": self.n_ticks,
@@ -198,11 +205,11 @@ class EkfSimResult:
             "scans_without_match": int(np.sum(self.n_matched == 0)),
             "nis_per_dof_mean": float(np.sum(self.nis) / max(int(np.sum(self.nis_dof)), 1)),
         }
-        for track in (self.ekf, self.dead_reckoning):
-            out[track.name] = {
-                **track.ate.as_dict(),
-                **track.consistency.as_dict(),
-                "n_steps": int(track.nees.shape[0]),
+        for tr in (self.ekf, self.dead_reckoning):
+            out[tr.name] = {
+                **tr.ate.as_dict(),
+                **tr.consistency.as_dict(),
+                "n_steps": int(tr.nees.shape[0]),
             }
         out.update(self.meta)
         return out
@@ -268,45 +275,41 @@ def run_filters(
     line_map: LineMap,
     run: LrfRun,
     *,
-    method: Method = "clsq",
     initial: Gaussian,
     config: LineEkfConfig | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run dead reckoning and the EKF over ``run`` from the belief ``initial``.
 
     Returns the raw per-scan arrays: ``ekf_means``, ``ekf_covs``, ``dr_means``, ``dr_covs``
-    (S, 3[, 3]), ``n_lines``, ``n_matched``, ``nis``, ``nis_dof`` (S,), ``filter_seconds``.
+    (S, 3[, 3]), ``n_lines``, ``n_matched``, ``nis``, ``nis_dof`` (S,), ``filter_seconds`` (the EKF
+    loop's wall time, its kernels compiled before the clock starts).
     """
-    cfg = config or LineEkfConfig(method=method)
-    model = LineEkfModel.for_scanner(line_map, run.scanner, config=cfg, drive=run.drive)
+    model = LineEkfModel.for_scanner(
+        line_map, run.scanner, config=config or default_filter(), drive=run.drive
+    )
     s_count = run.n_scans
-    ekf_means = np.empty((s_count, 3))
-    ekf_covs = np.empty((s_count, 3, 3))
-    dr_means = np.empty((s_count, 3))
-    dr_covs = np.empty((s_count, 3, 3))
-    n_lines = np.zeros(s_count, dtype=np.intp)
-    n_matched = np.zeros(s_count, dtype=np.intp)
-    nis = np.zeros(s_count)
-    nis_dof = np.zeros(s_count, dtype=np.intp)
-    drive = run.drive
-    # dead reckoning: prediction only
-    x = np.ascontiguousarray(initial.mean, dtype=np.float64)
-    p = np.ascontiguousarray(initial.cov, dtype=np.float64)
     scan_at = np.full(run.n_ticks + 1, -1, dtype=np.intp)
     scan_at[run.scan_ticks] = np.arange(s_count)
-    if scan_at[0] >= 0:
-        dr_means[0], dr_covs[0] = x, p
-    for k in range(run.n_ticks):
-        x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k], float(run.dt[k])), drive)
-        s = scan_at[k + 1]
-        if s >= 0:
-            dr_means[s], dr_covs[s] = x, p
-    # the EKF
+    dr_means, dr_covs = _dead_reckoning(run, initial, scan_at)
+    out: dict[str, Any] = {
+        "ekf_means": np.empty((s_count, 3)),
+        "ekf_covs": np.empty((s_count, 3, 3)),
+        "dr_means": dr_means,
+        "dr_covs": dr_covs,
+        "n_lines": np.zeros(s_count, dtype=np.intp),
+        "n_matched": np.zeros(s_count, dtype=np.intp),
+        "nis": np.zeros(s_count),
+        "nis_dof": np.zeros(s_count, dtype=np.intp),
+    }
+    angles_1d = run.angles.ndim == 1
+    if s_count:  # compile (or load) the kernels before the clock starts; the result is discarded
+        correct(model, initial, extract(model, run.ranges[0], run.angles if angles_1d else run.angles[0]))
+    drive = run.drive
     t0 = time.perf_counter()
     x = np.ascontiguousarray(initial.mean, dtype=np.float64)
     p = np.ascontiguousarray(initial.cov, dtype=np.float64)
-    angles_1d = run.angles.ndim == 1
-    for k in range(run.n_ticks + 1):
+    for k in track(range(run.n_ticks + 1), progress, total=run.n_ticks + 1, desc="EKF"):
         if k > 0:
             x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k - 1], float(run.dt[k - 1])), drive)
         s = scan_at[k]
@@ -316,23 +319,29 @@ def run_filters(
         c = correct(model, Gaussian(x, p), lines)
         x = np.ascontiguousarray(c.belief.mean)
         p = np.ascontiguousarray(c.belief.cov)
-        ekf_means[s], ekf_covs[s] = x, p
-        n_lines[s] = len(lines)
-        n_matched[s] = c.n_matched
-        nis[s] = c.nis
-        nis_dof[s] = c.dof
-    elapsed = time.perf_counter() - t0
-    return {
-        "ekf_means": ekf_means,
-        "ekf_covs": ekf_covs,
-        "dr_means": dr_means,
-        "dr_covs": dr_covs,
-        "n_lines": n_lines,
-        "n_matched": n_matched,
-        "nis": nis,
-        "nis_dof": nis_dof,
-        "filter_seconds": elapsed,
-    }
+        out["ekf_means"][s], out["ekf_covs"][s] = x, p
+        out["n_lines"][s] = len(lines)
+        out["n_matched"][s] = c.n_matched
+        out["nis"][s] = c.nis
+        out["nis_dof"][s] = c.dof
+    out["filter_seconds"] = time.perf_counter() - t0
+    return out
+
+
+def _dead_reckoning(run: LrfRun, initial: Gaussian, scan_at: IntArray) -> tuple[FloatArray, FloatArray]:
+    """Prediction only, from ``initial``: means (S, 3) and covariances (S, 3, 3) at the scans."""
+    means = np.empty((run.n_scans, 3))
+    covs = np.empty((run.n_scans, 3, 3))
+    x = np.ascontiguousarray(initial.mean, dtype=np.float64)
+    p = np.ascontiguousarray(initial.cov, dtype=np.float64)
+    if scan_at[0] >= 0:
+        means[0], covs[0] = x, p
+    for k in range(run.n_ticks):
+        x, p = predict_wheels_fused(x, p, WheelTick(run.wheel_rates[k], float(run.dt[k])), run.drive)
+        s = scan_at[k + 1]
+        if s >= 0:
+            means[s], covs[s] = x, p
+    return means, covs
 
 
 def _track(name: str, means: FloatArray, covs: FloatArray, truth: FloatArray) -> EstimatorTrack:
@@ -349,24 +358,33 @@ def _track(name: str, means: FloatArray, covs: FloatArray, truth: FloatArray) ->
     )
 
 
-def run_ekf_simulation(config: EkfSimConfig | None = None) -> EkfSimResult:
-    """Simulate the run of ``config``, run dead reckoning and the EKF on it, score both."""
+def run(
+    config: EkfSimConfig | None = None,
+    *,
+    rng: np.random.Generator | int | None = None,
+    progress: Progress | None = None,
+) -> EkfSimResult:
+    """Simulate the run of ``config``, run dead reckoning and the EKF on it, score both.
+
+    ``rng``: an int replaces ``config.seed`` (a Generator draws one); None keeps it. Writes nothing.
+    """
     cfg = config or EkfSimConfig()
-    line_map, run = simulate_run(cfg)
-    rng = np.random.default_rng([cfg.seed, 1])
+    if rng is not None:
+        seed = int(rng) if isinstance(rng, int | np.integer) else int(rng.integers(2**31))
+        cfg = replace(cfg, seed=seed)
+    line_map, sim = simulate_run(cfg)
+    start_rng = np.random.default_rng([cfg.seed, 1])
     sig = np.asarray(cfg.initial_sigma, dtype=np.float64)
     if sig.shape != (3,) or not np.all(sig > 0):
         raise InputError("initial_sigma must be three positive numbers")
     p0 = np.diag(sig**2)
-    start = run.true_poses[0]
-    x0 = start + sig * rng.standard_normal(3)
-    raw = run_filters(line_map, run, method=cfg.method, initial=Gaussian(x0, p0), config=cfg.filter_config())
-    truth = run.true_poses[run.scan_ticks]
-    stamps = run.stamps[run.scan_ticks]
+    x0 = sim.true_poses[0] + sig * start_rng.standard_normal(3)
+    raw = run_filters(line_map, sim, initial=Gaussian(x0, p0), config=cfg.filter, progress=progress)
+    truth = sim.true_poses[sim.scan_ticks]
     return EkfSimResult(
         config=cfg,
         line_map=line_map,
-        stamps=stamps,
+        stamps=sim.stamps[sim.scan_ticks],
         truth=truth,
         ekf=_track("ekf", raw["ekf_means"], raw["ekf_covs"], truth),
         dead_reckoning=_track("dead_reckoning", raw["dr_means"], raw["dr_covs"], truth),
@@ -375,13 +393,13 @@ def run_ekf_simulation(config: EkfSimConfig | None = None) -> EkfSimResult:
         nis=raw["nis"],
         nis_dof=raw["nis_dof"],
         filter_seconds=float(raw["filter_seconds"]),
-        n_ticks=run.n_ticks,
+        n_ticks=sim.n_ticks,
         meta={
             "decimation": (
                 f"every {cfg.process_every} scan(s) of the {cfg.scan_rate_hz:g} Hz mirror corrected, "
-                f"line covariances x{cfg.line_cov_scale:g}"
+                f"line covariances x{cfg.filter.line_cov_scale:g}"
             ),
-            "clutter_segments": int(run.clutter.shape[0]),
+            "clutter_segments": int(sim.clutter.shape[0]),
         },
     )
 
@@ -390,11 +408,11 @@ def run_ekf_simulation(config: EkfSimConfig | None = None) -> EkfSimResult:
 def metrics_rows(result: EkfSimResult) -> list[tuple[Any, ...]]:
     """Table rows: estimator, position RMS/max [m], heading RMS/max [deg], NEES mean + band, in 3σ."""
     rows = []
-    for track in (result.dead_reckoning, result.ekf):
-        a, c = track.ate, track.consistency
+    for tr in (result.dead_reckoning, result.ekf):
+        a, c = tr.ate, tr.consistency
         rows.append(
             (
-                f"{track.name} ({result.config.method})" if track.name == "ekf" else track.name,
+                f"{tr.name} ({result.config.method})" if tr.name == "ekf" else tr.name,
                 a.position_rms,
                 a.position_max,
                 math.degrees(a.heading_rms),
@@ -419,69 +437,3 @@ METRIC_HEADERS = (
     "in band",
     "in 3σ (xy)",
 )
-
-
-def format_result(result: EkfSimResult) -> str:
-    """A printable report: the run, the metrics table for both estimators, the timing."""
-    s = result.summary()
-    head = (
-        f"map {s['map']}, {s['duration_s']:.1f} s, {s['n_scans_processed']} scans corrected "
-        f"({result.meta['decimation']}), method {result.config.method}, seed {result.config.seed}\n"
-        f"lines per scan {s['mean_lines_per_scan']:.1f}, matched {s['mean_matched_per_scan']:.1f}, "
-        f"scans without a match {s['scans_without_match']}, NIS/dof {s['nis_per_dof_mean']:.3f}\n"
-        f"EKF loop {result.filter_seconds:.2f} s = {result.scans_per_second:.0f} scans/s "
-        f"(odometry at every tick, extraction, fits, matching, update)"
-    )
-    return head + "\n" + _table(METRIC_HEADERS, metrics_rows(result))
-
-
-def _table(headers: tuple[str, ...], rows: list[tuple[Any, ...]]) -> str:
-    def cell(v: Any) -> str:
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-    cells = [[cell(v) for v in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in cells)) for i, h in enumerate(headers)]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))]
-    lines.append("  ".join("-" * w for w in widths))
-    lines.extend("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells)
-    return "\n".join(lines)
-
-
-def write_outputs(result: EkfSimResult, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
-    """Write the TUM trajectories (truth, dead reckoning, EKF) and the figures; returns their paths."""
-    from loc2d.io.tum import write_tum
-
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{out}: cannot create folder: {exc.strerror}") from None
-    tag = result.config.method
-    paths: dict[str, Path] = {
-        "tum_truth": write_tum(out / "truth.tum", result.stamps, result.truth, header="ground truth"),
-        "tum_dead_reckoning": write_tum(
-            out / "dead_reckoning.tum", result.stamps, result.dead_reckoning.means, header="dead reckoning"
-        ),
-        "tum_ekf": write_tum(
-            out / f"ekf_{tag}.tum", result.stamps, result.ekf.means, header=f"line EKF ({tag})"
-        ),
-    }
-    if figures:
-        from loc2d.plot.ekf import plot_errors, plot_nees, plot_paths
-
-        paths["fig_paths"] = plot_paths(result, out / f"ekf_{tag}_paths.png")
-        paths["fig_errors"] = plot_errors(result, out / f"ekf_{tag}_errors.png")
-        paths["fig_nees"] = plot_nees(result, out / f"ekf_{tag}_nees.png")
-    return paths
-
-
-def run_demo(
-    out_dir: str | Path, *, seed: int = 0, seconds: float = 120.0, figures: bool = True
-) -> tuple[EkfSimResult, dict[str, Path], str]:
-    """The ``loc2d demo`` run: the default office simulation, its files and its printable report.
-
-    Returns ``(result, paths, text)``; the caller prints ``text`` and the paths.
-    """
-    result = run_ekf_simulation(EkfSimConfig(seed=seed, seconds=seconds))
-    paths = write_outputs(result, out_dir, figures=figures)
-    return result, paths, format_result(result)

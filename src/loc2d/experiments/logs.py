@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,8 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.estimation.ekf import Gaussian
+from loc2d.features.config import ExtractionConfig
+from loc2d.features.extract import extract_lines
 from loc2d.geometry.poses import transform_points
 from loc2d.io.carmen import iter_carmen
 from loc2d.io.records import (
@@ -43,6 +45,7 @@ from loc2d.maps.linemap import LineMap
 
 __all__ = [
     "BAG_SUFFIXES",
+    "LOG_EXTRACTION",
     "ExtractionConfig",
     "LocalizationRun",
     "LocalizeConfig",
@@ -228,28 +231,9 @@ def load_scan_log(
 
 
 # ------------------------------------------------------------------------------------------ mapping
-@dataclass(frozen=True)
-class ExtractionConfig:
-    """How scans are cut into lines for mapping and localization.
-
-    ``sigma_d`` [m] / ``sigma_theta`` [rad]: the scanner's a-priori noise for the line covariances;
-    ``segmentation``: an `loc2d.features.extract.SegmentationConfig` or None (its defaults);
-    ``method``: ``"clsq"`` or ``"olsq"``.
-    """
-
-    method: str = "clsq"
-    sigma_d: float = 0.02
-    sigma_theta: float = 1e-3
-    segmentation: Any = None
-
-
-def _extract(ranges: FloatArray, angles: FloatArray, cfg: ExtractionConfig) -> Any:
-    from loc2d.features.extract import extract_lines
-
-    kw: dict[str, Any] = {"method": cfg.method, "sigma_d": cfg.sigma_d, "sigma_theta": cfg.sigma_theta}
-    if cfg.segmentation is not None:
-        kw["config"] = cfg.segmentation
-    return extract_lines(ranges, angles, **kw)
+#: The log pipelines' extraction: the paper's (`ExtractionConfig`) with a laser of σd = 2 cm,
+#: σθ = 1 mrad (map building; localization uses `ExtractionConfig.refined` with these sigmas).
+LOG_EXTRACTION = ExtractionConfig(sigma_d=0.02, sigma_theta=1e-3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,12 +262,13 @@ def build_map_from_log(
 ) -> MapBuildResult:
     """Build a line map from a log whose laser records carry (corrected) poses.
 
-    Each scan is streamed, cut into lines (`loc2d.features.extract.extract_lines`), its segments moved
-    to the world with the scan's stored laser pose, and all segments merged (`merge_segments`, weights =
-    points per segment); segments seen fewer than ``config.min_support`` times are dropped.
+    Each scan is streamed, cut into lines (`loc2d.features.extract_lines` with ``extraction``), its
+    segments moved to the world with the scan's stored laser pose, and all segments merged
+    (`merge_segments`, weights = points per segment); segments seen fewer than
+    ``config.min_support`` times are dropped.
     """
     cfg = config or MapBuildConfig()
-    ext = extraction or ExtractionConfig()
+    ext = extraction or LOG_EXTRACTION
     t0 = time.perf_counter()
     rep = ReadReport(str(path))
     segs: list[FloatArray] = []
@@ -296,7 +281,7 @@ def build_map_from_log(
         if rec.pose_sensor is None:
             raise LogFormatError(str(path), rec.line, None, "laser records carry no pose: cannot build a map")
         r = rec.ranges_inf()
-        lines = _extract(r, rec.angles, ext)
+        lines = extract_lines(r, rec.angles, config=ext)
         poses.append(rec.pose_sensor)
         if len(lines):
             ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
@@ -351,7 +336,7 @@ class LocalizeConfig:
         are not used (`LineEkfConfig`).
     """
 
-    extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    extraction: ExtractionConfig = LOG_EXTRACTION
     mounting_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sigma_xy0: float = 0.1
     sigma_heading0: float = math.radians(3.0)
@@ -438,32 +423,28 @@ def localize(
     (robot in the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame
     at the start).
     """
-    from loc2d.estimation.line_ekf import (
-        LineEkfConfig,
-        LineEkfModel,
-        ObservedLines,
-        correct,
-        extract,
-        predict_odometry,
-    )
+    from loc2d.estimation.line_ekf import LineEkfConfig, LineEkfModel, correct, extract, predict_odometry
     from loc2d.sensors.odometry import IncrementNoise, PoseIncrement
 
     cfg = config or LocalizeConfig()
     ext = cfg.extraction
-    seg = ext.segmentation
     ekf_cfg = LineEkfConfig(
-        method=ext.method,  # type: ignore[arg-type]
+        extraction=ExtractionConfig.refined(
+            method=ext.method,
+            segmentation=ext.segmentation,
+            min_points=cfg.min_points,
+            trim_points=cfg.trim_points,
+        ),
         overlap_min=cfg.overlap_min,
         gate_prob=cfg.gate_prob,
-        segmentation=seg,
-        min_points=cfg.min_points,
-        trim_points=cfg.trim_points,
+        sigma_map_r=cfg.sigma_map_r,
+        sigma_map_psi=cfg.sigma_map_psi,
     )
     model = LineEkfModel.create(
         line_map,
         mounting_pose=cfg.mounting_pose,
-        sigma_d=ext.sigma_d,
-        sigma_theta=ext.sigma_theta,
+        sigma_d=ext.sigma_d or 0.0,
+        sigma_theta=ext.sigma_theta or 0.0,
         max_range=log.max_range,
         config=ekf_cfg,
     )
@@ -474,7 +455,6 @@ def localize(
         sigma_trans_floor=0.005,
         sigma_rot_floor=0.002,
     )
-    cov_map = np.diag([cfg.sigma_map_r**2, cfg.sigma_map_psi**2])
     n = len(log)
     x0 = log.odometry[0] if initial_pose is None else np.asarray(initial_pose, dtype=np.float64).reshape(3)
     p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
@@ -499,11 +479,7 @@ def localize(
             predicted = predict_odometry(belief, inc)
         else:
             predicted = belief
-        raw = extract(model, log.ranges[k], log.angles[k])
-        lines = ObservedLines.from_arrays(
-            raw.fits.r, raw.fits.psi, np.asarray(raw.fits.cov) + cov_map, raw.endpoints, raw.fits.ok
-        )
-        corr = correct(model, predicted, lines)
+        corr = correct(model, predicted, extract(model, log.ranges[k], log.angles[k]))
         belief = corr.belief
         poses[k] = belief.mean
         covs[k] = belief.cov

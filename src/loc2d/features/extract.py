@@ -1,42 +1,55 @@
-"""Line extraction from one scan: segmentation (§2.2) + line fits with covariances (§2.2–2.3).
+"""Line extraction from one scan: the one pipeline for map building and localization.
 
-`extract_lines` runs the numba segmentation kernel of `loc2d.features.segmentation`, fits every
-segment with `loc2d.features.linefit`'s ragged fitter in one call, and projects each segment's
-first and last point on its fitted line (its end points). Python overhead is a few microseconds:
-the beam indices of each segment are built only when asked for.
+`extract_lines` runs, as an `ExtractionConfig` says:
+
+1. the §2.2 segmentation kernel (`loc2d.features.segmentation`: clustering, split-and-merge);
+2. per segment, a fixed end trim or (``corner_guard``) the corner guard: where two segments of one
+   chain of points meet at a corner, a first pass of cheap line fits (r, ψ only) places the
+   corner, and the points whose ranges to the two lines differ by less than ``corner_guard``
+   range standard deviations are dropped — chosen by their beam angle, not by their own noise;
+3. the cLSQ / oLSQ fit with its covariance (Teslić §2.3–2.4, `loc2d.features.linefit`);
+4. (``refine="polar"``) Gauss-Newton on the range model ``d_i = r / cos(θ_i − ψ)``, maximum
+   likelihood for the noise of eq. (26), and (``debias``) its second-order bias removed (Box 1971);
+5. each segment's first and last point projected on its line (its end points).
+
+Steps 2–5 are one compiled kernel (`loc2d.features._extract_kernel`). Why each step beyond the paper
+exists (measured on the simulated office run, `loc2d.experiments.ekf_sim`): the EKF averages
+hundreds of scans, so line errors that repeat from scan to scan must be far below 0.1 σ — the LSQ
+errors-in-variables bias (−0.2 σ_r, up to −0.4 at 45°–70° incidence), the (r, ψ) form's
+second-order bias (−0.15 σ_r for 35 points at 2 m) and the corner points' selection bias (~0.2 σ_r)
+are removed at their source.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
-from numba import njit
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.features import linefit as _lf
-from loc2d.features.linefit import LineFit, fit_ranges
-from loc2d.features.segmentation import (
-    DEFAULT_CONFIG,
-    SegmentationConfig,
-    as_scan_arrays,
-    run_segmentation,
+from loc2d.features._extract_kernel import (
+    N_PARAMS,
+    P_DEBIAS,
+    P_GUARD,
+    P_METHOD,
+    P_MIN_POINTS,
+    P_MODE,
+    P_REFINE,
+    P_SIGMA_D,
+    P_SIGMA_T,
+    P_TRIM,
+    extract_kernel,
 )
+from loc2d.features.config import ExtractionConfig, RefineMode
+from loc2d.features.linefit import LineFit, Method, covariance_label, method_code, mode_code
+from loc2d.features.segmentation import DEFAULT_CONFIG, SegmentationConfig, as_scan_arrays, run_segmentation
 
-__all__ = ["ExtractedLines", "SegmentationConfig", "extract_lines"]
+__all__ = ["ExtractedLines", "ExtractionConfig", "SegmentationConfig", "extract_lines"]
 
-Method = Literal["clsq", "olsq"]
-
-# Fast path: call linefit's ragged kernel directly (fit_ranges validates its inputs in Python,
-# which costs tens of microseconds; the segmentation kernel's output needs no validation).
-_KERNEL = getattr(_lf, "_fit_ranges_kernel", None)
-_METHOD_CODE = getattr(_lf, "_method_code", None)
-_MODE_CODE = getattr(_lf, "_mode_code", None)
-_COV_LABEL = getattr(_lf, "_covariance_label", None)
-_FAST = None not in (_KERNEL, _METHOD_CODE, _MODE_CODE, _COV_LABEL)
+_DEFAULT = ExtractionConfig()
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,106 +90,67 @@ class ExtractedLines:
         return np.asarray(np.hypot(d[:, 0], d[:, 1]))
 
 
-@njit(cache=True)
-def _project_ends(
-    pts: FloatArray, ss: IntArray, r: FloatArray, psi: FloatArray
-) -> FloatArray:  # pragma: no cover - jitted
-    k = ss.shape[1]
-    out = np.empty((k, 2, 2))
-    for q in range(k):
-        c = np.cos(psi[q])
-        s = np.sin(psi[q])
-        for e in range(2):
-            j = ss[0, q] if e == 0 else ss[1, q] - 1
-            x = pts[0, j]
-            y = pts[1, j]
-            d = x * c + y * s - r[q]
-            out[q, e, 0] = x - d * c
-            out[q, e, 1] = y - d * s
-    return out
+@functools.lru_cache(maxsize=64)
+def _params(config: ExtractionConfig) -> tuple[FloatArray, str]:
+    """The kernel's packed parameters of a (validated) config, and its covariance label."""
+    needs_sigma = config.refine is RefineMode.POLAR or bool(config.corner_guard)
+    if needs_sigma and config.sigma_d is None:
+        raise InputError("extraction: refine='polar' and corner_guard need the scanner's sigma_d")
+    mode = mode_code(config.sigma_d, config.sigma_theta, str(config.covariance))
+    p = np.zeros(N_PARAMS)
+    p[P_METHOD] = method_code(str(config.method))
+    p[P_MODE] = mode
+    p[P_SIGMA_D] = config.sigma_d or 0.0
+    p[P_SIGMA_T] = config.sigma_theta or 0.0
+    p[P_TRIM] = config.trim_points
+    p[P_MIN_POINTS] = config.min_points
+    p[P_GUARD] = config.corner_guard or 0.0
+    p[P_REFINE] = 1.0 if config.refine is RefineMode.POLAR else 0.0
+    p[P_DEBIAS] = 1.0 if (config.debias and config.refine is RefineMode.POLAR) else 0.0
+    p.setflags(write=False)
+    label = "ml-polar" if config.refine is RefineMode.POLAR else covariance_label(mode)
+    return p, label
 
 
-@functools.lru_cache(maxsize=32)
-def _codes(method: str, no_sigma_d: bool, no_sigma_theta: bool, covariance: str) -> tuple[int, int, str]:
-    """linefit's (method code, covariance mode, covariance label) for the fast path."""
-    code = int(_METHOD_CODE(method))  # type: ignore[misc]
-    mode = int(_MODE_CODE(None if no_sigma_d else 1.0, None if no_sigma_theta else 1.0, covariance))  # type: ignore[misc]
-    return code, mode, str(_COV_LABEL(mode))  # type: ignore[misc]
-
-
-def _fit(
-    pts: FloatArray,
-    ss: IntArray,
-    method: Method,
-    sigma_d: float | None,
-    sigma_theta: float | None,
-    covariance: str,
-) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, str]:
-    k = ss.shape[1]
-    if _FAST:
-        code, mode, label = _codes(method, sigma_d is None, sigma_theta is None, covariance)
-        r = np.empty(k)
-        psi = np.empty(k)
-        cov = np.empty((k, 2, 2))
-        status = np.empty(k, dtype=np.int64)
-        v_d = 0.0 if sigma_d is None else sigma_d
-        v_t = 0.0 if sigma_theta is None else sigma_theta
-        sd = np.empty(k)  # (np.empty + fill is faster than np.full for small arrays)
-        sd.fill(v_d)
-        if v_t == v_d:
-            st = sd
-        else:
-            st = np.empty(k)
-            st.fill(v_t)
-        if k:
-            _KERNEL(pts[0], pts[1], ss[0], ss[1], code, mode, sd, st, r, psi, cov, status)  # type: ignore[misc]
-        return r, psi, cov, status, label
-    r, psi, cov, status = fit_ranges(
-        pts[0], pts[1], ss[0], ss[1], method, sigma_d, sigma_theta, covariance=covariance  # type: ignore[arg-type]
-    )
-    label = "residual" if sigma_d is None else covariance
-    return r, psi, cov, status, label
-
-
-def _check_sigma(value: float | None, name: str) -> float | None:
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"extract_lines: {name} must be a number or None, got {value!r}") from None
-    if not (np.isfinite(v) and v >= 0):
-        raise InputError(f"extract_lines: {name} must be finite and >= 0, got {v}")
-    return v
+@functools.lru_cache(maxsize=64)
+def _resolve(
+    config: ExtractionConfig | None, method: Method | None, sigma_d: float | None, sigma_theta: float | None
+) -> ExtractionConfig:
+    cfg = _DEFAULT if config is None else config
+    if not isinstance(cfg, ExtractionConfig):
+        raise InputError(f"extract_lines: config must be an ExtractionConfig, got {type(cfg).__name__}")
+    changes: dict[str, Any] = {}
+    if method is not None:
+        changes["method"] = method
+    if sigma_d is not None:
+        changes["sigma_d"] = sigma_d
+    if sigma_theta is not None:
+        changes["sigma_theta"] = sigma_theta
+    return replace(cfg, **changes) if changes else cfg
 
 
 def extract_lines(
     ranges: ArrayLike,
     angles: ArrayLike,
     *,
-    method: Method = "clsq",
+    config: ExtractionConfig | None = None,
+    method: Method | None = None,
     sigma_d: float | None = None,
     sigma_theta: float | None = None,
-    config: SegmentationConfig | None = None,
-    covariance: Literal["propagated", "paper"] = "propagated",
 ) -> ExtractedLines:
     """Extract the line segments of one scan with their normal-form fits and covariances.
 
     Parameters
     ----------
     ranges : array_like, shape (n,)
-        Beam ranges [m]; invalid beams (NaN, inf, ≤ 0, > ``config.max_range``) are dropped.
+        Beam ranges [m]; invalid beams (NaN, inf, ≤ 0, > the segmentation's ``max_range``) are dropped.
     angles : array_like, shape (n,)
         Beam angles in the sensor frame [rad], in scan order.
-    method : {"clsq", "olsq"}
-        Classic (Teslić eqs. 10–12) or orthogonal LSQ (eqs. 13–14).
-    sigma_d, sigma_theta : float, optional
-        Sensor noise (eq. 26) for the a-priori covariances; None: from the residuals (eq. 17 /
-        eq. 31). See `loc2d.features.linefit.fit_line`.
-    config : SegmentationConfig, optional
-        Segmentation parameters (paper defaults: 15 cm clustering, N_min = 5).
-    covariance : {"propagated", "paper"}
-        Passed to the fitter (with sigmas).
+    config : ExtractionConfig, optional
+        The pipeline (default: the paper's extraction, `ExtractionConfig()`).
+    method, sigma_d, sigma_theta : optional
+        Shorthands that override the same fields of ``config`` (``"clsq"``/``"olsq"``; the sensor
+        noise of eq. 26 for a-priori covariances, None: from the residuals, eq. 17 / eq. 31).
 
     Returns
     -------
@@ -184,32 +158,27 @@ def extract_lines(
         ``.fits`` (K,), ``.endpoints`` (K, 2, 2), ``.indices`` (K beam-index arrays),
         ``.n_points`` (K,); segments whose fit failed are dropped and counted in ``.n_failed``.
     """
-    if method not in ("clsq", "olsq"):
-        raise InputError(f"extract_lines: method must be 'clsq' or 'olsq', got {method!r}")
-    sd = _check_sigma(sigma_d, "sigma_d")
-    st = _check_sigma(sigma_theta, "sigma_theta")
-    if sd is None and st is not None:
-        raise InputError("extract_lines: sigma_theta needs sigma_d")
+    cfg = _resolve(config, method, sigma_d, sigma_theta)
+    params, label = _params(cfg)
     r_arr, a_arr = as_scan_arrays(ranges, angles)
-    pts, ss = run_segmentation(r_arr, a_arr, DEFAULT_CONFIG if config is None else config)
-    r, psi, cov, status, label = _fit(pts, ss, method, sd, st, covariance)
+    seg = cfg.segmentation
+    pts, ss = run_segmentation(r_arr, a_arr, DEFAULT_CONFIG if seg is None else seg)
+    r, psi, cov, status, starts, stops, ends = extract_kernel(pts, ss, params)
     n_failed = 0
     if status.any():
         keep = status == 0
         n_failed = int(np.count_nonzero(~keep))
         r, psi, cov, status = r[keep], psi[keep], cov[keep], status[keep]
-        ss = np.ascontiguousarray(ss[:, keep])
-    n_pts = ss[1] - ss[0]
-    status_i = status.astype(np.intp)
+        starts, stops, ends = starts[keep], stops[keep], ends[keep]
+    n_pts = stops - starts
     fits = LineFit(
         r=r,
         psi=psi,
         cov=cov,
         n=n_pts,
-        ok=status_i == 0,
-        reason=status_i,
-        method=method,
+        ok=np.ones(r.shape[0], dtype=bool),
+        reason=np.zeros(r.shape[0], dtype=np.intp),
+        method=str(cfg.method),
         covariance=label,
     )
-    ends = _project_ends(pts, ss, r, psi)
-    return ExtractedLines(fits, ends, n_pts, n_failed, pts[2], ss)
+    return ExtractedLines(fits, ends, n_pts, n_failed, pts[2], np.stack((starts, stops)))

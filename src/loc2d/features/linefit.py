@@ -44,46 +44,70 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any, Literal
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import get_num_threads
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.features._linefit_kernel import (
+    DEGENERATE,
+    GRAZING,
+    MODE_LINE_ONLY,
+    MODE_PAPER,
+    MODE_PROPAGATED,
+    MODE_RESIDUAL,
+    NON_FINITE,
+    OK,
+    TOO_FEW_POINTS,
+    FitStatus,
+    fit_ranges_kernel,
+    fit_ranges_kernel_parallel,
+    ranges_valid,
+)
 
 __all__ = [
     "DEGENERATE",
     "GRAZING",
+    "MODE_LINE_ONLY",
     "NON_FINITE",
     "OK",
     "REASONS",
     "TOO_FEW_POINTS",
+    "CovarianceMode",
+    "FitMethod",
+    "FitStatus",
     "LineFit",
     "fit_jacobian",
     "fit_line",
     "fit_ranges",
 ]
 
-Method = Literal["clsq", "olsq"]
-CovarianceMode = Literal["propagated", "paper"]
 
-#: Reason codes of `LineFit.reason` / the ``status`` of `fit_ranges`.
-OK = 0
-TOO_FEW_POINTS = 1  # n < 3
-NON_FINITE = 2  # a NaN or inf coordinate
-DEGENERATE = 3  # identical points / no defined direction (cLSQ: no spread along x) / a point at 0
-GRAZING = 4  # a beam (nearly) parallel to the fitted line: eqs. (28)-(31) undefined
-#: ``REASONS[code]`` is the human-readable name of a reason code.
-REASONS: tuple[str, ...] = ("ok", "too_few_points", "non_finite", "degenerate", "grazing")
+
+class FitMethod(StrEnum):
+    """Line fit: classic LSQ (Teslić eqs. 10–12) or orthogonal LSQ (eqs. 13–14)."""
+
+    CLSQ = "clsq"
+    OLSQ = "olsq"
+
+
+class CovarianceMode(StrEnum):
+    """Line covariance with the sensor model: exact first-order propagation or the paper's formulas."""
+
+    PROPAGATED = "propagated"
+    PAPER = "paper"
+
+
+#: A fit method by value or name (``"clsq"`` / ``"olsq"``).
+Method = FitMethod | Literal["clsq", "olsq"]
+
+#: ``REASONS[code]`` is the human-readable name of a reason code (`FitStatus`).
+REASONS: tuple[str, ...] = tuple(s.name.lower() for s in FitStatus)
 
 _METHODS = {"clsq": 0, "olsq": 1}
-_MODE_RESIDUAL = 0  # eq. (17) / eq. (31)
-_MODE_PAPER = 1  # eqs. (28)-(30) (cLSQ) / eq. (21) (oLSQ)
-_MODE_PROPAGATED = 2  # exact first-order propagation
-_HALF_PI = 0.5 * np.pi
-_ZERO_TOL = 8.0 * np.finfo(np.float64).eps
-_GRAZING_COS = 1e-3  # |cos| of the beam–normal angle below this is "grazing" (eqs. 28-31)
 
 
 @dataclass(frozen=True)
@@ -170,433 +194,13 @@ class LineFit:
         return ", ".join(f"{REASONS[int(c)]}: {int(k)}" for c, k in zip(codes, counts, strict=True))
 
 
-# ----------------------------------------------------------------------------------------------
-# numba kernels
-# ----------------------------------------------------------------------------------------------
-
-
-_FM = {"reassoc", "contract", "nsz", "arcp"}  # no nnan/ninf: NaN checks must survive
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap(a: float) -> float:  # pragma: no cover - jitted
-    """Wrap an angle in (-3π, 3π) to [-π, π) (all the kernels need; cheaper than fmod)."""
-    if a >= np.pi:
-        a -= 2.0 * np.pi
-    elif a < -np.pi:
-        a += 2.0 * np.pi
-    if a >= np.pi:  # rounding at the boundary
-        a = -np.pi
-    return a
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _moments(
-    ua: FloatArray, va: FloatArray, sv: float, a: int, b: int
-) -> tuple[float, float, float, float, float]:  # pragma: no cover - jitted
-    """Means and centred second moments of the points ``(ua[j], sv·va[j])``, ``j = a..b-1``.
-
-    One pass, shifted by the first point for accuracy. Non-finite input gives non-finite means.
-    """
-    n = b - a
-    u0 = ua[a]
-    v0 = sv * va[a]
-    s_u = 0.0
-    s_v = 0.0
-    s_uu = 0.0
-    s_uv = 0.0
-    s_vv = 0.0
-    for j in range(a, b):
-        du = ua[j] - u0
-        dv = sv * va[j] - v0
-        s_u += du
-        s_v += dv
-        s_uu += du * du
-        s_uv += du * dv
-        s_vv += dv * dv
-    m_u = s_u / n
-    m_v = s_v / n
-    suu = max(s_uu - s_u * m_u, 0.0)
-    svv = max(s_vv - s_v * m_v, 0.0)
-    suv = s_uv - s_u * m_v
-    return u0 + m_u, v0 + m_v, suu, suv, svv
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _clsq_point_sums(
-    ua: FloatArray, va: FloatArray, sv: float, a: int, b: int, mu: float, mv: float, k: float, suu: float
-) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - jitted
-    """Σ_j G_j Σ_j G_jᵀ split into its σd² part (R) and σθ² part (T); G_j = ∂(k, c)/∂(u_j, v_j).
-
-    ``Σ_j = (σd²/d²) p pᵀ + σθ² p⊥ p⊥ᵀ`` (eq. 22 with zero σdθ), p⊥ = (−v, u). With
-    ∂k/∂u_j = (e_vj − 2k e_uj)/S_uu, ∂k/∂v_j = e_uj/S_uu, ∂c/∂(·) = (−k, 1)/n − ū ∂k/∂(·), the
-    rows applied to p and p⊥ are ``ja = ∂k·p``, ``jb = (v − k u)/n − ū ja``, ``ka = ∂k·p⊥``,
-    ``kb = (u + k v)/n − ū ka``. Branch-free so that it vectorises. Returns ``R00, R01, R11, T00,
-    T01, T11``.
-    """
-    n = b - a
-    inv_n = 1.0 / n
-    inv_s = 1.0 / suu
-    r00 = 0.0
-    r01 = 0.0
-    r11 = 0.0
-    t00 = 0.0
-    t01 = 0.0
-    t11 = 0.0
-    for j in range(a, b):
-        pu = ua[j]
-        pv = sv * va[j]
-        eu = pu - mu
-        ev = pv - mv
-        gu = (ev - 2.0 * k * eu) * inv_s
-        gv = eu * inv_s
-        ja = gu * pu + gv * pv
-        jb = (pv - k * pu) * inv_n - mu * ja
-        ka = gv * pu - gu * pv
-        kb = (pu + k * pv) * inv_n - mu * ka
-        w = 1.0 / (pu * pu + pv * pv)
-        r00 += w * ja * ja
-        r01 += w * ja * jb
-        r11 += w * jb * jb
-        t00 += ka * ka
-        t01 += ka * kb
-        t11 += kb * kb
-    return r00, r01, r11, t00, t01, t11
-
-
-@njit(cache=True, error_model="numpy")
-def _fit_clsq(
-    x: FloatArray,
-    y: FloatArray,
-    a: int,
-    b: int,
-    mode: int,
-    sigma_d: float,
-    sigma_t: float,
-    out: FloatArray,
-) -> int:  # pragma: no cover - jitted
-    """cLSQ fit of points ``a:b``; writes ``r, ψ, c_rr, c_rψ, c_ψψ`` into ``out``; returns status."""
-    n = b - a
-    rot = abs(y[b - 1] - y[a]) > abs(x[b - 1] - x[a])  # Teslić eq. (10)
-    # working frame (u, v): rotated by -π/2 when eq. (10) holds, (x, y) -> (y, -x)
-    if rot:
-        ua = y
-        va = x
-        sv = -1.0
-    else:
-        ua = x
-        va = y
-        sv = 1.0
-    mu, mv, suu, suv, svv = _moments(ua, va, sv, a, b)
-    if not (np.isfinite(mu) and np.isfinite(mv) and np.isfinite(suv)):
-        return NON_FINITE
-    if not (suu > 1e-14 * (suu + svv)):
-        return DEGENERATE
-    k = suv / suu  # eq. (11): slope
-    c = mv - k * mu  # intercept
-    if abs(c) <= _ZERO_TOL * (abs(mv) + abs(k * mu)):  # rounding residue of a line through 0
-        c = 0.0
-    hk2 = k * k + 1.0
-    hk = np.sqrt(hk2)
-    rs = c / hk  # signed distance along the normal (-k, 1)/hk
-    s = 1.0 if rs >= 0.0 else -1.0
-    psi_w = np.arctan2(s / hk, -k * s / hk)  # eq. (12) in the working frame
-    psi = _wrap(psi_w + _HALF_PI) if rot else psi_w
-    if rs == 0.0 and (psi >= _HALF_PI or psi < -_HALF_PI):  # r = 0: ψ in [-π/2, π/2)
-        s = -1.0
-        psi_w = _wrap(psi_w + np.pi)
-        psi = _wrap(psi + np.pi)
-    r = abs(rs)
-    # eq. (19)
-    k_rk = -s * c * k / (hk * hk2)
-    k_rc = s / hk
-    k_pk = 1.0 / hk2
-    # covariance of (k, c)
-    if mode == _MODE_PROPAGATED:
-        var_d = sigma_d * sigma_d
-        var_t = sigma_t * sigma_t
-        r00, r01, r11, t00, t01, t11 = _clsq_point_sums(ua, va, sv, a, b, mu, mv, k, suu)
-        v_kk = var_d * r00 + var_t * t00
-        v_kc = var_d * r01 + var_t * t01
-        v_cc = var_d * r11 + var_t * t11
-    else:
-        if mode == _MODE_RESIDUAL:
-            ssr = max(svv - k * suv, 0.0)  # Σ (v - v̂)², eq. (17)
-            var_y = ssr / (n - 1)
-        else:
-            cp = np.cos(psi_w)
-            sp = np.sin(psi_w)
-            if abs(sp) < 1e-12:
-                return DEGENERATE
-            cst = np.cos(sigma_t)
-            snt = np.sin(sigma_t)
-            t1 = 0.0
-            t2 = 0.0
-            for j in range(a, b):
-                pu = ua[j]
-                pv = sv * va[j]
-                dj = np.sqrt(pu * pu + pv * pv)
-                if dj == 0.0:
-                    return GRAZING
-                ci = (pu * cp + pv * sp) / dj  # cos(θ_s - ψ)
-                si = (pv * cp - pu * sp) / dj  # sin(θ_s - ψ)
-                c2 = ci * cst - si * snt  # cos(θ_s + σθ - ψ)
-                if ci < _GRAZING_COS or c2 < _GRAZING_COS:
-                    return GRAZING
-                # eqs. (28)-(29): y_p - y_σd = σd cosθ cosψ / sinψ  ⇒  term = σd cos(θ-ψ)/sinψ
-                e1 = sigma_d * ci / sp
-                t1 += e1 * e1
-                # eq. (30): Δd_σθ = |P1| - |P2| along the beam, then the same vertical transform
-                dd = r / ci - r / c2
-                e2 = dd * ci / sp
-                t2 += e2 * e2
-            var_y = t1 / n + t2 / n  # eq. (28)
-        v_kk = var_y / suu  # eq. (16), (UᵀU)⁻¹ by cofactors in centred moments
-        v_kc = -var_y * mu / suu
-        v_cc = var_y * (1.0 / n + mu * mu / suu)
-    # eq. (20)
-    out[0] = r
-    out[1] = psi
-    out[2] = k_rk * k_rk * v_kk + k_rc * k_rc * v_cc + 2.0 * k_rk * k_rc * v_kc
-    out[3] = k_rk * k_pk * v_kk + k_rc * k_pk * v_kc
-    out[4] = k_pk * k_pk * v_kk
-    return OK
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _olsq_point_sums(
-    x: FloatArray,
-    y: FloatArray,
-    a: int,
-    b: int,
-    mx: float,
-    my: float,
-    num: float,
-    den: float,
-    c0: float,
-    s0: float,
-    s: float,
-) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - jitted
-    """Σ_j A_j Σ_j A_jᵀ (eq. 21) split into its σd² (R) and σθ² (T) parts.
-
-    ``A_j`` = ∂(r, ψ)/∂(x_j, y_j) (eq. 23), derived from eq. (13): with N = −2 S_xy,
-    D = S_y² − S_x², ψ = ½ atan2(N, D): ∂ψ/∂x_j = (N e_xj − D e_yj)/(N² + D²),
-    ∂ψ/∂y_j = −(D e_xj + N e_yj)/(N² + D²), ∂r/∂x_j = s (cos ψ/n + (−x̄ sin ψ + ȳ cos ψ) ∂ψ/∂x_j),
-    and likewise for y_j (s = ±1 makes r ≥ 0). Applied to p and p⊥ = (−y, x):
-    ``jb = ∂ψ·p``, ``ja = s (p·(cos ψ, sin ψ)/n + tang jb)``, the same with p⊥. Branch-free.
-    Returns ``R00, R01, R11, T00, T01, T11``.
-    """
-    n = b - a
-    inv_n = 1.0 / n
-    inv_q = 1.0 / (num * num + den * den)
-    tang = -mx * s0 + my * c0
-    r00 = 0.0
-    r01 = 0.0
-    r11 = 0.0
-    t00 = 0.0
-    t01 = 0.0
-    t11 = 0.0
-    for j in range(a, b):
-        px = x[j]
-        py = y[j]
-        ex = px - mx
-        ey = py - my
-        gx = (num * ex - den * ey) * inv_q
-        gy = -(den * ex + num * ey) * inv_q
-        jb = gx * px + gy * py
-        ja = s * ((c0 * px + s0 * py) * inv_n + tang * jb)
-        kb = gy * px - gx * py
-        ka = s * ((s0 * px - c0 * py) * inv_n + tang * kb)
-        w = 1.0 / (px * px + py * py)
-        r00 += w * ja * ja
-        r01 += w * ja * jb
-        r11 += w * jb * jb
-        t00 += ka * ka
-        t01 += ka * kb
-        t11 += kb * kb
-    return r00, r01, r11, t00, t01, t11
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _eq31_sums(
-    x: FloatArray, y: FloatArray, a: int, b: int, r: float, cp: float, sp: float
-) -> tuple[float, float]:  # pragma: no cover - jitted
-    """Eq. (31) sum of squared range residuals ``d_s − |P1|`` along the beams, and the smallest
-    cosine between a beam and the line's normal (grazing test)."""
-    res2 = 0.0
-    cmin = 1.0
-    for j in range(a, b):
-        px = x[j]
-        py = y[j]
-        dj = np.sqrt(px * px + py * py)
-        pn = px * cp + py * sp  # = d cos(θ - ψ)
-        cmin = min(cmin, pn / dj)
-        res = dj - r * dj / pn
-        res2 += res * res
-    return res2, cmin
-
-
-@njit(cache=True, error_model="numpy")
-def _fit_olsq(
-    x: FloatArray,
-    y: FloatArray,
-    a: int,
-    b: int,
-    mode: int,
-    sigma_d: float,
-    sigma_t: float,
-    out: FloatArray,
-) -> int:  # pragma: no cover - jitted
-    """oLSQ fit of points ``a:b`` (eqs. 13–14) with covariance eqs. (21)–(23)."""
-    n = b - a
-    mx, my, sxx, sxy, syy = _moments(x, y, 1.0, a, b)
-    if not (np.isfinite(mx) and np.isfinite(my) and np.isfinite(sxy)):
-        return NON_FINITE
-    num = -2.0 * sxy
-    den = syy - sxx
-    tot = sxx + syy
-    if tot == 0.0 or not (np.sqrt(num * num + den * den) > 1e-12 * tot):
-        return DEGENERATE
-    psi0 = 0.5 * np.arctan2(num, den)  # eq. (13), minimising branch
-    c0 = np.cos(psi0)
-    s0 = np.sin(psi0)
-    rs = mx * c0 + my * s0
-    if abs(rs) <= _ZERO_TOL * (abs(mx) + abs(my)):  # rounding residue of a line through 0
-        rs = 0.0
-    s = 1.0 if rs >= 0.0 else -1.0
-    if rs == 0.0 and psi0 >= _HALF_PI:  # r = 0: ψ in [-π/2, π/2)
-        s = -1.0
-    psi = _wrap(psi0 + np.pi) if s < 0.0 else _wrap(psi0)
-    r = abs(rs)
-    r00, r01, r11, t00, t01, t11 = _olsq_point_sums(x, y, a, b, mx, my, num, den, c0, s0, s)
-    if mode == _MODE_RESIDUAL:
-        res2, cmin = _eq31_sums(x, y, a, b, r, s * c0, s * s0)
-        if not (cmin >= _GRAZING_COS):
-            return GRAZING
-        var_d = res2 / (n - 1)  # eq. (31), σθ = 0
-        var_t = 0.0
-    else:
-        var_d = sigma_d * sigma_d
-        var_t = sigma_t * sigma_t
-    out[0] = r
-    out[1] = psi
-    out[2] = var_d * r00 + var_t * t00
-    out[3] = var_d * r01 + var_t * t01
-    out[4] = var_d * r11 + var_t * t11
-    return OK
-
-
-@njit(cache=True, error_model="numpy")
-def _fit_items(
-    x: FloatArray,
-    y: FloatArray,
-    starts: IntArray,
-    stops: IntArray,
-    method: int,
-    mode: int,
-    sigma_d: FloatArray,
-    sigma_t: FloatArray,
-    out_r: FloatArray,
-    out_psi: FloatArray,
-    out_cov: FloatArray,
-    out_status: IntArray,
-    lo: int,
-    hi: int,
-) -> None:  # pragma: no cover - jitted
-    """Fit items ``lo..hi-1`` of the ragged batch into the output arrays."""
-    buf = np.zeros(5)
-    for i in range(lo, hi):
-        a = starts[i]
-        b = stops[i]
-        if b - a < 3:
-            status = TOO_FEW_POINTS
-        elif method == 0:
-            status = _fit_clsq(x, y, a, b, mode, sigma_d[i], sigma_t[i], buf)
-        else:
-            status = _fit_olsq(x, y, a, b, mode, sigma_d[i], sigma_t[i], buf)
-        if status == OK and not (
-            np.isfinite(buf[0])
-            and np.isfinite(buf[1])
-            and np.isfinite(buf[2])
-            and np.isfinite(buf[3])
-            and np.isfinite(buf[4])
-        ):
-            status = DEGENERATE
-        out_status[i] = status
-        if status == OK:
-            out_r[i] = buf[0]
-            out_psi[i] = buf[1]
-            out_cov[i, 0, 0] = buf[2]
-            out_cov[i, 0, 1] = buf[3]
-            out_cov[i, 1, 0] = buf[3]
-            out_cov[i, 1, 1] = buf[4]
-        else:
-            out_r[i] = 0.0
-            out_psi[i] = 0.0
-            out_cov[i, 0, 0] = 0.0
-            out_cov[i, 0, 1] = 0.0
-            out_cov[i, 1, 0] = 0.0
-            out_cov[i, 1, 1] = 0.0
-
-
-# The ragged kernel behind `fit_ranges` and `fit_line`. loc2d.features.extract calls it directly
-# (with _method_code, _mode_code, _covariance_label) to skip input validation: keep its
-# signature stable.
-@njit(cache=True, error_model="numpy")
-def _fit_ranges_kernel(
-    x: FloatArray,
-    y: FloatArray,
-    starts: IntArray,
-    stops: IntArray,
-    method: int,
-    mode: int,
-    sigma_d: FloatArray,
-    sigma_t: FloatArray,
-    out_r: FloatArray,
-    out_psi: FloatArray,
-    out_cov: FloatArray,
-    out_status: IntArray,
-) -> None:  # pragma: no cover - jitted
-    _fit_items(
-        x, y, starts, stops, method, mode, sigma_d, sigma_t, out_r, out_psi, out_cov, out_status,
-        0, starts.shape[0],
-    )
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _fit_ranges_kernel_parallel(
-    x: FloatArray,
-    y: FloatArray,
-    starts: IntArray,
-    stops: IntArray,
-    method: int,
-    mode: int,
-    sigma_d: FloatArray,
-    sigma_t: FloatArray,
-    out_r: FloatArray,
-    out_psi: FloatArray,
-    out_cov: FloatArray,
-    out_status: IntArray,
-    n_chunks: int,
-) -> None:  # pragma: no cover - jitted
-    """`_fit_ranges_kernel` over ``n_chunks`` contiguous blocks of items on numba's threads."""
-    n_items = starts.shape[0]
-    for c in prange(n_chunks):
-        lo = c * n_items // n_chunks
-        hi = (c + 1) * n_items // n_chunks
-        _fit_items(
-            x, y, starts, stops, method, mode, sigma_d, sigma_t, out_r, out_psi, out_cov, out_status,
-            lo, hi,
-        )
-
-
 #: Batches with at least this many points are fitted on all of numba's threads (set the thread
 #: count with ``numba.set_num_threads``; 1 keeps every fit on the calling thread).
 PARALLEL_MIN_POINTS = 400_000
 _PARALLEL_LOCK = threading.Lock()
 
 
-def _run_kernel(
+def run_kernel(
     x: FloatArray,
     y: FloatArray,
     starts: IntArray,
@@ -615,22 +219,14 @@ def _run_kernel(
     k = starts.shape[0]
     if threads > 1 and n_points >= PARALLEL_MIN_POINTS and k >= 4 * threads:
         with _PARALLEL_LOCK:  # numba's default workqueue layer must not be entered concurrently
-            _fit_ranges_kernel_parallel(
+            fit_ranges_kernel_parallel(
                 x, y, starts, stops, method, mode, sigma_d, sigma_t, out_r, out_psi, out_cov, out_status,
                 4 * threads,
             )
     else:
-        _fit_ranges_kernel(
+        fit_ranges_kernel(
             x, y, starts, stops, method, mode, sigma_d, sigma_t, out_r, out_psi, out_cov, out_status
         )
-
-
-@njit(cache=True)
-def _ranges_valid(starts: IntArray, stops: IntArray, n: int) -> bool:  # pragma: no cover - jitted
-    for i in range(starts.shape[0]):  # noqa: SIM110 - a generator in all() does not jit
-        if starts[i] < 0 or stops[i] > n or starts[i] > stops[i]:
-            return False
-    return True
 
 
 # ----------------------------------------------------------------------------------------------
@@ -638,21 +234,23 @@ def _ranges_valid(starts: IntArray, stops: IntArray, n: int) -> bool:  # pragma:
 # ----------------------------------------------------------------------------------------------
 
 
-def _method_code(method: str) -> int:
+def method_code(method: str) -> int:
+    """The kernel's code of a fit method (`FitMethod` or its value); `InputError` otherwise."""
     try:
         return _METHODS[method]
     except KeyError:
         raise InputError(f"method must be 'clsq' or 'olsq', got {method!r}") from None
 
 
-def _mode_code(sigma_d: object, sigma_theta: object, covariance: str) -> int:
+def mode_code(sigma_d: object, sigma_theta: object, covariance: str) -> int:
+    """The kernel's covariance mode for the given sigmas (None: from the residuals) and `CovarianceMode`."""
     if covariance not in ("propagated", "paper"):
         raise InputError(f"covariance must be 'propagated' or 'paper', got {covariance!r}")
     if sigma_d is None:
         if sigma_theta is not None:
             raise InputError("sigma_theta needs sigma_d (eq. 31 estimates σd only with σθ = 0)")
-        return _MODE_RESIDUAL
-    return _MODE_PAPER if covariance == "paper" else _MODE_PROPAGATED
+        return MODE_RESIDUAL
+    return MODE_PAPER if covariance == "paper" else MODE_PROPAGATED
 
 
 def _sigma_array(value: ArrayLike | None, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -674,8 +272,9 @@ def _sigma_array(value: ArrayLike | None, shape: tuple[int, ...], name: str) -> 
     return np.array(v, dtype=np.float64, order="C").reshape(-1)  # a writable copy
 
 
-def _covariance_label(mode: int) -> str:
-    return ("residual", "paper", "propagated")[mode]
+def covariance_label(mode: int) -> str:
+    """How a kernel mode obtains the covariance: ``"residual"``, ``"paper"``, ``"propagated"``, ``"none"``."""
+    return ("residual", "paper", "propagated", "none")[mode]
 
 
 def fit_ranges(
@@ -683,11 +282,11 @@ def fit_ranges(
     y: ArrayLike,
     starts: ArrayLike,
     stops: ArrayLike,
-    method: Method = "clsq",
+    method: Method | str = FitMethod.CLSQ,
     sigma_d: ArrayLike | None = None,
     sigma_theta: ArrayLike | None = None,
     *,
-    covariance: CovarianceMode = "propagated",
+    covariance: CovarianceMode | str = CovarianceMode.PROPAGATED,
 ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
     """Fit lines to contiguous index ranges ``[starts[k], stops[k])`` of 1-D point arrays, in one call.
 
@@ -713,8 +312,8 @@ def fit_ranges(
 
     Equal to `fit_line` on each range.
     """
-    code = _method_code(method)
-    mode = _mode_code(sigma_d, sigma_theta, covariance)
+    code = method_code(method)
+    mode = mode_code(sigma_d, sigma_theta, covariance)
     xa = np.ascontiguousarray(x, dtype=np.float64)
     ya = np.ascontiguousarray(y, dtype=np.float64)
     if xa.ndim != 1 or xa.shape != ya.shape:
@@ -727,7 +326,7 @@ def fit_ranges(
         raise InputError("starts and stops must be integer arrays")
     sa = np.ascontiguousarray(s0, dtype=np.int64)
     sb = np.ascontiguousarray(s1, dtype=np.int64)
-    if sa.size and not _ranges_valid(sa, sb, xa.size):
+    if sa.size and not ranges_valid(sa, sb, xa.size):
         raise InputError(f"ranges must satisfy 0 <= starts <= stops <= {xa.size}")
     k = sa.size
     sd = _sigma_array(sigma_d, (k,), "sigma_d")
@@ -738,18 +337,18 @@ def fit_ranges(
     status = np.empty(k, dtype=np.int64)
     if k:
         n_points = int((sb - sa).sum()) if k > 64 else 0
-        _run_kernel(xa, ya, sa, sb, code, mode, sd, st, r, psi, cov, status, n_points)
+        run_kernel(xa, ya, sa, sb, code, mode, sd, st, r, psi, cov, status, n_points)
     return r, psi, cov, status.astype(np.intp, copy=False)
 
 
 def fit_line(
     x: ArrayLike,
     y: ArrayLike,
-    method: Method = "clsq",
+    method: Method | str = FitMethod.CLSQ,
     *,
     sigma_d: ArrayLike | None = None,
     sigma_theta: ArrayLike | None = None,
-    covariance: CovarianceMode = "propagated",
+    covariance: CovarianceMode | str = CovarianceMode.PROPAGATED,
 ) -> LineFit:
     """Fit ``x cos ψ + y sin ψ = r`` to points, with the covariance of ``(r, ψ)`` (Teslić §2.2–2.3).
 
@@ -783,8 +382,8 @@ def fit_line(
         raise InputError("x and y must have shape (..., n)")
     batch = xa.shape[:-1]
     n = xa.shape[-1]
-    code = _method_code(method)
-    mode = _mode_code(sigma_d, sigma_theta, covariance)
+    code = method_code(method)
+    mode = mode_code(sigma_d, sigma_theta, covariance)
     k = math.prod(batch)
     sd = _sigma_array(sigma_d, batch, "sigma_d")
     st = _sigma_array(sigma_theta, batch, "sigma_theta")
@@ -795,7 +394,7 @@ def fit_line(
     cov = np.empty((k, 2, 2))
     status = np.empty(k, dtype=np.int64)
     if k:
-        _run_kernel(
+        run_kernel(
             np.ascontiguousarray(xa).reshape(-1),
             np.ascontiguousarray(ya).reshape(-1),
             starts,
@@ -818,12 +417,12 @@ def fit_line(
         n=np.full(batch, n, dtype=np.intp),
         ok=reason == OK,
         reason=reason,
-        method=method,
-        covariance=_covariance_label(mode),
+        method=str(method),
+        covariance=covariance_label(mode),
     )
 
 
-def fit_jacobian(x: ArrayLike, y: ArrayLike, method: Method = "clsq") -> FloatArray:
+def fit_jacobian(x: ArrayLike, y: ArrayLike, method: Method | str = FitMethod.CLSQ) -> FloatArray:
     """Jacobian of the fitted ``(r, ψ)`` with respect to the points, shape ``(..., 2, n, 2)``.
 
     ``J[..., i, j, :]`` = ∂(r, ψ)[i] / ∂(x_j, y_j). For oLSQ these are the entries of Teslić's
@@ -836,7 +435,7 @@ def fit_jacobian(x: ArrayLike, y: ArrayLike, method: Method = "clsq") -> FloatAr
     ya = np.asarray(y, dtype=np.float64)
     if xa.shape != ya.shape or xa.ndim == 0:
         raise InputError(f"x and y must have the same shape (..., n), got {xa.shape} and {ya.shape}")
-    code = _method_code(method)
+    code = method_code(method)
     fit = fit_line(xa, ya, method)
     n = xa.shape[-1]
     jac = np.zeros((*xa.shape[:-1], 2, n, 2))

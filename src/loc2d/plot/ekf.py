@@ -6,14 +6,18 @@ matplotlib is imported inside the functions (Agg backend), never at module impor
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
 
 from loc2d._typing import FloatArray
 from loc2d.estimation.metrics import pose_errors
+from loc2d.io.files import atomic_path
 from loc2d.plot._mpl import pyplot as _pyplot
+
+if TYPE_CHECKING:
+    from loc2d.experiments.ekf_sim import EkfSimResult
 
 
 def ellipse_points(center: FloatArray, cov: FloatArray, n_sigma: float = 3.0, n: int = 60) -> FloatArray:
@@ -26,7 +30,7 @@ def ellipse_points(center: FloatArray, cov: FloatArray, n_sigma: float = 3.0, n:
 
 
 def plot_paths(
-    result: Any, path: str | Path, *, ellipse_every_s: float = 5.0, ekf_ellipse_scale: float = 100.0
+    result: EkfSimResult, path: str | Path, *, ellipse_every_s: float = 5.0, ekf_ellipse_scale: float = 100.0
 ) -> Path:
     """Map + true, dead-reckoned and EKF paths, with 3σ position ellipses every few seconds.
 
@@ -63,12 +67,15 @@ def plot_paths(
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return out
 
 
-def plot_errors(result: Any, path: str | Path) -> Path:
+def plot_errors(result: EkfSimResult, path: str | Path) -> Path:
     """EKF error vs time (x, y [m], heading [deg]) with ±3σ bands."""
     plt = _pyplot()
     t = result.stamps
@@ -89,12 +96,15 @@ def plot_errors(result: Any, path: str | Path) -> Path:
     axes[0].set_title(f"EKF ({result.config.method}) error against ground truth")
     fig.tight_layout()
     out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return out
 
 
-def plot_nees(result: Any, path: str | Path) -> Path:
+def plot_nees(result: EkfSimResult, path: str | Path) -> Path:
     """NEES vs time (3 dof) with the per-step 95 % χ² band, the running mean and the band of the mean."""
     plt = _pyplot()
     t = result.stamps
@@ -120,6 +130,9 @@ def plot_nees(result: Any, path: str | Path) -> Path:
     ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return out

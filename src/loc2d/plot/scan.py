@@ -6,13 +6,13 @@ matplotlib is optional: it is imported inside the functions (Agg backend), never
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray
-from loc2d.errors import InputError
+from loc2d.features.extract import ExtractedLines
 from loc2d.geometry.poses import transform_points
+from loc2d.io.files import atomic_path
 from loc2d.plot._mpl import pyplot as _pyplot
 
 
@@ -44,7 +44,7 @@ def plot_scan(
     path: str | Path,
     ranges: ArrayLike,
     angles: ArrayLike,
-    lines: Any = None,
+    lines: ExtractedLines | None = None,
     *,
     pose_sensor_in_world: ArrayLike | None = None,
     map_segments: ArrayLike | None = None,
@@ -117,10 +117,8 @@ def plot_scan(
         ax.grid(True, lw=0.3)
         ax.legend(loc="upper right", fontsize=8)
         out = Path(path)
-        try:
-            fig.savefig(out, dpi=120, bbox_inches="tight")
-        except OSError as exc:
-            raise InputError(f"{out}: cannot write figure: {exc.strerror}") from None
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight")
     finally:
         plt.close(fig)
     return out
