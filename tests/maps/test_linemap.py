@@ -95,3 +95,28 @@ def test_linemap_rejects_degenerate_segments(tmp_path: Path) -> None:
     assert str(p) in str(info.value)
     with pytest.raises(MapFormatError, match="finite"):
         LineMap.from_segments([[[0, 0], [np.inf, 1]]])
+
+
+def test_map_records_its_extraction_config(tmp_path: Path) -> None:
+    from loc2d.features.config import ExtractionConfig
+    from loc2d.features.segmentation import SegmentationConfig
+
+    ext = ExtractionConfig(method="olsq", sigma_d=0.02, sigma_theta=1e-3, segmentation=SegmentationConfig())
+    lm = LineMap.from_segments([[[0, 0], [1, 0]]], name="m", extraction=ext.to_dict())
+    lm.save(tmp_path / "m.json")
+    back = LineMap.load(tmp_path / "m.json")
+    assert back.extraction is not None
+    assert ExtractionConfig.from_dict(back.extraction) == ext
+    # a map written before the extraction was recorded still loads
+    data = json.loads((tmp_path / "m.json").read_text())
+    del data["extraction"]
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    assert LineMap.load(tmp_path / "old.json").extraction is None
+
+
+def test_ragged_segments_name_the_field_not_numpy(tmp_path: Path) -> None:
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps({"format": "loc2d.linemap/1", "segments": [[[0, 0], [1]]]}))
+    with pytest.raises(MapFormatError, match="field 'segments'") as info:
+        LineMap.load(p)
+    assert "inhomogeneous" not in str(info.value)

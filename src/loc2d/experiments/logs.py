@@ -45,7 +45,6 @@ from loc2d.maps.linemap import LineMap
 
 __all__ = [
     "BAG_SUFFIXES",
-    "LOG_EXTRACTION",
     "ExtractionConfig",
     "LocalizationRun",
     "LocalizeConfig",
@@ -302,6 +301,7 @@ def build_map_from_log(
         cfg,
         name=name or Path(path).name.split(".")[0],
         meta={"source": str(path), "n_scans": len(poses), "n_raw_segments": int(all_segs.shape[0])},
+        extraction=ext.to_dict(),
     )
     return MapBuildResult(
         lm,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -281,8 +282,10 @@ def merged_to_map(
     *,
     name: str = "map",
     meta: dict[str, object] | None = None,
+    extraction: dict[str, Any] | None = None,
 ) -> LineMap:
-    """Drop rarely seen or short merged segments and return the `LineMap` (with support counts)."""
+    """Drop rarely seen or short merged segments and return the `LineMap` (with support counts and the
+    extraction config the segments were cut with, as plain data)."""
     cfg = config or MapBuildConfig()
     lengths = (
         np.hypot(*(merged.segments[:, 1] - merged.segments[:, 0]).T) if len(merged.support) else np.zeros(0)
@@ -295,7 +298,9 @@ def merged_to_map(
         "min_length": float(cfg.min_length),
     }
     info.update(meta or {})
-    return LineMap.from_segments(merged.segments[keep], name=name, support=merged.support[keep], meta=info)
+    return LineMap.from_segments(
+        merged.segments[keep], name=name, support=merged.support[keep], meta=info, extraction=extraction
+    )
 
 
 def direction_difference(psi_a: ArrayLike, psi_b: ArrayLike) -> FloatArray:

@@ -29,6 +29,12 @@ class LineMap:
     support : ndarray, shape (M,)
         How many observations support each segment (1 for hand-made maps).
     name : str
+    meta : dict
+        Free-form information (source, counts, waypoints, ...).
+    extraction : dict or None
+        For a map built from scans: the line-extraction config it was built with, as plain data
+        (`loc2d.features.ExtractionConfig.to_dict`; ``ExtractionConfig.from_dict`` reads it back);
+        None for hand-made maps and maps saved before it was recorded.
     """
 
     segments: FloatArray
@@ -37,6 +43,7 @@ class LineMap:
     support: IntArray
     name: str = "map"
     meta: dict[str, Any] = field(default_factory=dict)
+    extraction: dict[str, Any] | None = None
 
     @classmethod
     def from_segments(
@@ -46,6 +53,7 @@ class LineMap:
         name: str = "map",
         support: ArrayLike | None = None,
         meta: dict[str, Any] | None = None,
+        extraction: dict[str, Any] | None = None,
     ) -> LineMap:
         """Build a map from segments ``(M, 2, 2)``; rejects zero-length or non-finite segments."""
         s = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
@@ -63,7 +71,9 @@ class LineMap:
         )
         for arr in (s, r, psi, sup):
             arr.setflags(write=False)
-        return cls(s, r, psi, sup, name, dict(meta or {}))
+        if extraction is not None and not isinstance(extraction, dict):
+            raise MapFormatError(f"map {name!r}: field 'extraction' must be an object")
+        return cls(s, r, psi, sup, name, dict(meta or {}), None if extraction is None else dict(extraction))
 
     def __len__(self) -> int:
         return int(self.segments.shape[0])
@@ -80,13 +90,17 @@ class LineMap:
         return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """The map as JSON-ready data (format ``loc2d.linemap/1``; ``extraction`` only when known)."""
+        out: dict[str, Any] = {
             "format": MAP_FORMAT,
             "name": self.name,
             "segments": self.segments.tolist(),
             "support": self.support.tolist(),
             "meta": self.meta,
         }
+        if self.extraction is not None:
+            out["extraction"] = self.extraction
+        return out
 
     @classmethod
     def from_dict(cls, data: Any, *, source: str = "<dict>") -> LineMap:
@@ -97,15 +111,14 @@ class LineMap:
                 f"{source}: field 'format' must be {MAP_FORMAT!r}, got {data.get('format')!r}"
             )
         segs = data.get("segments")
+        shape_msg = f"{source}: field 'segments' must be a list of [[x0, y0], [x1, y1]] with numbers"
         try:
             arr = np.asarray(segs, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise MapFormatError(f"{source}: field 'segments' is not numeric: {exc}") from None
+        except (TypeError, ValueError):
+            raise MapFormatError(shape_msg) from None
         if arr.ndim != 3 or arr.shape[1:] != (2, 2):
             if not (arr.size == 0):
-                raise MapFormatError(
-                    f"{source}: field 'segments' must be a list of [[x0, y0], [x1, y1]]"
-                )
+                raise MapFormatError(shape_msg)
             arr = arr.reshape(0, 2, 2)
         support = data.get("support")
         if support is not None and len(support) != len(arr):
@@ -116,6 +129,7 @@ class LineMap:
                 name=str(data.get("name", Path(source).stem)),
                 support=support,
                 meta=data.get("meta") or {},
+                extraction=data.get("extraction"),
             )
         except MapFormatError as exc:
             raise MapFormatError(f"{source}: {exc}") from None
