@@ -179,3 +179,19 @@ def test_update_valid_input_unchanged_by_the_checks() -> None:
     k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
     np.testing.assert_allclose(u.belief.mean, k @ nu, rtol=1e-12)
     assert np.all(np.linalg.eigvalsh(u.belief.cov) > 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 4), st.floats(1e-12, 1e3))
+def test_covariance_check_accepts_psd_rejects_negative_eigenvalues(seed: int, rank: int, scale: float) -> None:
+    from loc2d.estimation._ekf_kernel import COV_NOT_PSD, COV_OK, covariance_status
+
+    rng = np.random.default_rng(seed)
+    j = rng.normal(size=(4, rank)) * np.sqrt(scale)
+    psd = j @ j.T  # rank-deficient for rank < 4, with round-off
+    assert covariance_status(psd) == COV_OK
+    vals, vecs = np.linalg.eigh(psd + scale * np.eye(4))
+    vals[0] = -1e-6 * vals[-1]
+    bad = (vecs * vals) @ vecs.T
+    bad = 0.5 * (bad + bad.T)
+    assert covariance_status(bad) == COV_NOT_PSD

@@ -43,8 +43,18 @@ def _best(func: Callable[[], object], repeats: int, rounds: int) -> float:
 
 
 def run(quick: bool) -> list[BenchRow]:
+    """The line-EKF rows: one update, one office scan (step, extraction, end to end), a run."""
     repeats = 7 if quick else 25
     rounds = 1 if quick else 3
+    rows = _update_rows(repeats, rounds)
+    rows.extend(_scan_rows(repeats, rounds))
+    rows.extend(_run_rows(quick))
+    if not quick:
+        rows.append(_simulate_row())
+    return rows
+
+
+def _update_rows(repeats: int, rounds: int) -> list[BenchRow]:
     rows: list[BenchRow] = []
     # one EKF update with 6 lines: fused kernel vs the generic numpy update (3 lines as the reference)
     x, p, nu, h, r = _update_problem(6)
@@ -73,7 +83,12 @@ def run(quick: bool) -> list[BenchRow]:
     )
     rows.append(BenchRow("ekf", "EKF update, 6 lines (generic numpy ekf.update)", t_generic6 * 1e6, "µs"))
     rows.append(BenchRow("ekf", "speed-up fused / generic (6 lines)", t_generic6 / t_fused, "x"))
-    # one office scan
+    return rows
+
+
+def _scan_rows(repeats: int, rounds: int) -> list[BenchRow]:
+    """One office scan: where its time goes, one step, the extraction, end to end."""
+    rows: list[BenchRow] = []
     office = builtin_line_map("office")
     scanner = LaserScanner.lms200()
     scan = simulate(scanner, office, BENCH_POSE, rng=1)
@@ -138,31 +153,28 @@ def run(quick: bool) -> list[BenchRow]:
                 note=f"{t_e2e * 1e6:.0f} µs per scan = {1.0 / t_e2e / 75.0:.0f}x the LMS200's 75 Hz",
             )
         )
-    rows.extend(_run_rows(quick))
-    if not quick:
-        import time
-
-        from loc2d.experiments import ekf_sim
-
-        ekf_sim.run(ekf_sim.EkfSimConfig(seconds=2.0))  # warm-up (JIT)
-        t0 = time.perf_counter()
-        res = ekf_sim.run(ekf_sim.EkfSimConfig())
-        total = time.perf_counter() - t0
-        rows.append(
-            BenchRow(
-                "ekf",
-                "simulate ekf default run (120 s, sim + dead reckoning + EKF, no figures)",
-                total,
-                "s",
-                "a few seconds",
-                total <= 5.0,
-                note=(
-                    f"EKF loop {res.filter_seconds:.2f} s for {res.stamps.size} corrections "
-                    f"+ {res.n_ticks} predictions"
-                ),
-            )
-        )
     return rows
+
+
+def _simulate_row() -> BenchRow:
+    import time
+
+    from loc2d.experiments import ekf_sim
+
+    ekf_sim.run(ekf_sim.EkfSimConfig(seconds=2.0))  # warm-up (JIT)
+    t0 = time.perf_counter()
+    res = ekf_sim.run(ekf_sim.EkfSimConfig())
+    total = time.perf_counter() - t0
+    return BenchRow(
+        "ekf",
+        "simulate ekf default run (120 s, sim + dead reckoning + EKF, no figures)",
+        total,
+        "s",
+        "a few seconds",
+        total <= 5.0,
+        note=f"EKF loop {res.filter_seconds:.2f} s for {res.stamps.size} corrections "
+        f"+ {res.n_ticks} predictions",
+    )
 
 
 def _run_rows(quick: bool) -> list[BenchRow]:

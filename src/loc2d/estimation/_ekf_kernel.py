@@ -27,7 +27,8 @@ def joseph_into(
     """Joseph-form update written into ``x_out`` (n,), ``p_out`` (n, n), ``s`` (m, m), ``gain`` (n, m).
 
     Returns ``(νᵀ S⁻¹ ν, ok)``; ok is False (outputs undefined) when S is not positive definite.
-    Plain loops: no BLAS calls, no allocations beyond small work arrays.
+    Plain loops: no BLAS calls, no allocations beyond small work arrays. One function (~100
+    lines) on purpose: the Cholesky factor and the gain are reused by every later product.
     """
     n = x.shape[0]
     m = nu.shape[0]
@@ -115,3 +116,53 @@ def joseph_into(
             p_out[i, j] = acc
             p_out[j, i] = acc
     return d2, True
+
+
+#: `covariance_status` results.
+COV_OK, COV_NON_FINITE, COV_ASYMMETRIC, COV_NOT_PSD = range(4)
+
+
+@jit
+def all_finite(a: FloatArray) -> bool:  # pragma: no cover - compiled
+    """Whether every entry of ``a`` (any shape) is finite."""
+    for v in a.flat:  # noqa: SIM110 - a generator in all() does not compile
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@jit
+def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
+    """`COV_OK` for a finite, symmetric, positive semi-definite (n, n) matrix, else the first failed
+    test's code. Round-off is tolerated: asymmetry and negative eigenvalues down to 1e-9 of the
+    largest entry (the PSD test is a Cholesky factorisation of ``c + 1e-9·max|c|·I``)."""
+    n = c.shape[0]
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            v = c[i, j]
+            if not np.isfinite(v):
+                return COV_NON_FINITE
+            scale = max(scale, abs(v))
+    if scale == 0.0:
+        return COV_OK
+    tol = 1e-9 * scale
+    for i in range(n):
+        for j in range(i):
+            if abs(c[i, j] - c[j, i]) > tol:
+                return COV_ASYMMETRIC
+    low = np.zeros((n, n))
+    for j in range(n):
+        acc = c[j, j] + tol
+        for k in range(j):
+            acc -= low[j, k] * low[j, k]
+        if not acc > 0.0:
+            return COV_NOT_PSD
+        dj = np.sqrt(acc)
+        low[j, j] = dj
+        for i in range(j + 1, n):
+            acc_i = 0.5 * (c[i, j] + c[j, i])
+            for k in range(j):
+                acc_i -= low[i, k] * low[j, k]
+            low[i, j] = acc_i / dj
+    return COV_OK

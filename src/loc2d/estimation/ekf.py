@@ -13,7 +13,15 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
-from loc2d.estimation._ekf_kernel import joseph_into
+from loc2d.estimation._ekf_kernel import (
+    COV_ASYMMETRIC,
+    COV_NON_FINITE,
+    COV_NOT_PSD,
+    COV_OK,
+    all_finite,
+    covariance_status,
+    joseph_into,
+)
 from loc2d.geometry.angles import wrap_angle
 
 
@@ -53,12 +61,11 @@ class FilterInputError(InputError):
     finite, a covariance that is not symmetric positive (semi-)definite."""
 
 
-def _vector(value: ArrayLike, name: str, n: int | None = None) -> FloatArray:
+def _vector(value: ArrayLike, name: str) -> FloatArray:
     v = np.asarray(value, dtype=np.float64)
-    if v.ndim != 1 or (n is not None and v.shape[0] != n):
-        want = "(n,)" if n is None else f"({n},)"
-        raise FilterInputError(f"{name} must have shape {want}, got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if v.ndim != 1:
+        raise FilterInputError(f"{name} must have shape (n,), got {v.shape}")
+    if not all_finite(v):
         raise FilterInputError(f"{name} must be finite, got {v.tolist()}")
     return v
 
@@ -67,26 +74,29 @@ def _matrix(value: ArrayLike, name: str, shape: tuple[int, int]) -> FloatArray:
     a = np.asarray(value, dtype=np.float64)
     if a.shape != shape:
         raise FilterInputError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise FilterInputError(f"{name} must be finite")
     return a
 
 
+_COV_PROBLEM = {
+    COV_NON_FINITE: "must be finite",
+    COV_ASYMMETRIC: "must be symmetric",
+    COV_NOT_PSD: "must be positive semi-definite",
+}
+
+
 def _covariance(value: ArrayLike, name: str, n: int) -> FloatArray:
     """A finite symmetric positive semi-definite (n, n) matrix (round-off tolerated)."""
-    c = _matrix(value, name, (n, n))
-    scale = float(np.max(np.abs(c))) if c.size else 0.0
-    if not np.all(np.abs(c - c.T) <= 1e-9 * scale + 1e-300):
-        raise FilterInputError(f"{name} must be symmetric")
-    if n:
-        try:
-            np.linalg.cholesky(c)  # positive definite: the usual case, and the cheap test
-        except np.linalg.LinAlgError:
-            low = float(np.linalg.eigvalsh(0.5 * (c + c.T))[0])
-            if low < -1e-9 * scale:
-                raise FilterInputError(
-                    f"{name} must be positive semi-definite (smallest eigenvalue {low:.3g})"
-                ) from None
+    c = np.asarray(value, dtype=np.float64)
+    if c.shape != (n, n):
+        raise FilterInputError(f"{name} must have shape {(n, n)}, got {c.shape}")
+    status = covariance_status(c)
+    if status != COV_OK:
+        extra = ""
+        if status == COV_NOT_PSD:
+            extra = f" (smallest eigenvalue {float(np.linalg.eigvalsh(0.5 * (c + c.T))[0]):.3g})"
+        raise FilterInputError(f"{name} {_COV_PROBLEM[status]}{extra}")
     return c
 
 
@@ -131,13 +141,14 @@ def update(
     s = h @ ph_t + r
     s = 0.5 * (s + s.T)
     try:
-        np.linalg.cholesky(s)
+        k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
+        d2 = float(nu @ np.linalg.solve(s, nu))
     except np.linalg.LinAlgError:
+        d2 = -1.0
+    if not d2 >= 0.0:  # singular, or not positive definite (a negative νᵀ S⁻¹ ν)
         raise FilterInputError(
             "update: the innovation covariance S = H P Hᵀ + R is singular or not positive definite"
-        ) from None
-    k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
-    d2 = float(nu @ np.linalg.solve(s, nu))
+        )
     ikh = np.eye(n) - k @ h
     p_new = ikh @ p @ ikh.T + k @ r @ k.T
     return Update(Gaussian(x + k @ nu, 0.5 * (p_new + p_new.T)), nu, s, k, d2)

@@ -94,7 +94,8 @@ def guard_ranges(
     ranges to the two fitted lines differ by at least ``guard`` standard deviations of a range,
     and whose range on its own line is on that line's side of the corner. This selects the points
     by their beam angle and the two fitted lines, not by their own noise. Ends that are not at a
-    corner lose ``trim`` points.
+    corner lose ``trim`` points. (One function, ~80 lines: the corner pass and the trim share the
+    per-segment bounds.)
     """
     k_seg = starts.shape[0]
     a = starts.copy()

@@ -134,7 +134,10 @@ def fit_clsq(
     sigma_t: float,
     out: FloatArray,
 ) -> int:  # pragma: no cover - jitted
-    """cLSQ fit of points ``a:b``; writes ``r, ψ, c_rr, c_rψ, c_ψψ`` into ``out``; returns status."""
+    """cLSQ fit of points ``a:b``; writes ``r, ψ, c_rr, c_rψ, c_ψψ`` into ``out``; returns status.
+
+    One function (~100 lines) on purpose: eqs. (10)–(12), (16)–(20) and (28)–(30) share the
+    working-frame moments; split, they would be passed through several returns per fit."""
     n = b - a
     rot = abs(y[b - 1] - y[a]) > abs(x[b - 1] - x[a])  # Teslić eq. (10)
     # working frame (u, v): rotated by -π/2 when eq. (10) holds, (x, y) -> (y, -x)

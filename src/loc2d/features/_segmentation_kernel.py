@@ -84,7 +84,10 @@ def split_merge(
     part_s: IntArray,
     part_e: IntArray,
 ) -> int:  # pragma: no cover - jitted
-    """Split-and-merge of cluster [a, b); appends parts to out_s/out_e from n_out on."""
+    """Split-and-merge of cluster [a, b); appends parts to out_s/out_e from n_out on.
+
+    One function on purpose (~100 lines): split, merge and end trim share the part buffers, and a
+    helper taking the arrays would cost reference counting per call."""
     # --- split (iterative end-point fit), parts emitted in order
     n_parts = 0
     top = 0
@@ -225,7 +228,10 @@ def segment_kernel(
 
     Returns ``pts`` (3, N): rows x, y and the beam index (as float) of the valid points in
     processing order, and ``ss`` (2, K): segment starts and stops into that order. (Two arrays:
-    each returned array costs about a microsecond of boxing.)"""
+    each returned array costs about a microsecond of boxing.)
+
+    One function on purpose (~170 lines, steps 1–6 of `loc2d.features.segmentation`): the steps
+    share the point buffers, and helpers taking the arrays cost reference counting per call."""
     max_range = params[0]
     min_range = params[1]
     cluster_distance = params[2]

@@ -13,10 +13,6 @@ from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import as_points, as_poses
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    return np.asarray(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
-
-
 def normalize_line(r: ArrayLike, psi: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Bring ``(r, ψ)`` to the canonical form r ≥ 0, ψ ∈ [-π, π). Shapes ``[...]``."""
     r_ = np.asarray(r, dtype=np.float64)

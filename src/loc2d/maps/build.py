@@ -146,6 +146,9 @@ def _greedy_kernel(
     max_distance: float,
     max_gap: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray]:  # pragma: no cover - jitted
+    """Greedy merge of the segments in ``order`` (see `merge_segments`): each joins the first merged
+    segment within ``cos_tol`` / ``max_distance`` / ``max_gap``, else starts a new one. One function
+    on purpose (~90 lines): the running sums and the geometry cache are updated in the same loop."""
     n = order.shape[0]
     w = np.zeros(n)
     s1 = np.zeros((n, 2))

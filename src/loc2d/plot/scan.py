@@ -5,7 +5,9 @@ matplotlib is optional: it is imported inside the functions (Agg backend), never
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +40,25 @@ def band_polygon(
     upper = centre + half[:, None] * normal[None, :]
     lower = centre - half[:, None] * normal[None, :]
     return np.concatenate([upper, lower[::-1]])
+
+
+def _draw_lines(
+    ax: Any, cmap: Any, lines: ExtractedLines, to_plot: Callable[[FloatArray], FloatArray],
+    n_sigma: float, band_scale: float,
+) -> None:  # fmt: skip
+    """Each segment with its band (numbered), and the band's legend entry."""
+    fits = lines.fits
+    for k in range(len(lines)):
+        color = cmap(k % 10)
+        cov = np.asarray(fits.cov[k]) * band_scale**2
+        band = band_polygon(float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma)
+        poly = to_plot(band)
+        ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.3, lw=0, zorder=2)
+        e = to_plot(np.asarray(lines.endpoints[k]))
+        ax.plot(e[:, 0], e[:, 1], color=color, lw=2.2, zorder=4)
+        ax.annotate(str(k), e.mean(axis=0), color=color, fontsize=9, zorder=6)
+    label = f"{n_sigma:g}σ band" + (f" (×{band_scale:g})" if band_scale != 1 else "")
+    ax.fill([], [], color="0.5", alpha=0.3, label=label)
 
 
 def plot_scan(
@@ -90,21 +111,7 @@ def plot_scan(
         origin = to_plot(np.zeros((1, 2)))[0]
         ax.plot(origin[0], origin[1], marker="^", color="tab:red", ms=9, zorder=5, label="sensor")
         if lines is not None and len(lines):
-            cmap = plt.get_cmap("tab10")
-            fits = lines.fits
-            for k in range(len(lines)):
-                color = cmap(k % 10)
-                cov = np.asarray(fits.cov[k]) * band_scale**2
-                band = band_polygon(
-                    float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma
-                )
-                poly = to_plot(band)
-                ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.3, lw=0, zorder=2)
-                e = to_plot(np.asarray(lines.endpoints[k]))
-                ax.plot(e[:, 0], e[:, 1], color=color, lw=2.2, zorder=4)
-                ax.annotate(str(k), e.mean(axis=0), color=color, fontsize=9, zorder=6)
-            label = f"{n_sigma:g}σ band" + (f" (×{band_scale:g})" if band_scale != 1 else "")
-            ax.fill([], [], color="0.5", alpha=0.3, label=label)
+            _draw_lines(ax, plt.get_cmap("tab10"), lines, to_plot, n_sigma, band_scale)
         if len(pts):  # frame the scan (and the sensor) with a margin
             q = np.concatenate([to_plot(pts), origin[None, :]])
             lo, hi = q.min(axis=0) - 1.0, q.max(axis=0) + 1.0

@@ -400,11 +400,6 @@ def increment_covariance(delta: ArrayLike, noise: IncrementNoise) -> FloatArray:
     return cov
 
 
-def increment_jacobians(pose: ArrayLike, delta: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Jacobians of ``x ⊕ Δ`` with respect to x and Δ, each ``[..., 3, 3]``."""
-    return compose_poses_jacobians(pose, delta)
-
-
 def predict_increment(mean: ArrayLike, increment: PoseIncrement) -> Motion:
     """Evaluate the increment model at ``mean`` (3,) → `Motion` (``x ⊕ Δ``, A, ``J_Δ cov_Δ J_Δᵀ``)."""
     ja, jb = compose_poses_jacobians(mean, increment.delta)

@@ -77,6 +77,20 @@ class Trajectory:
         return compose_poses(self.poses[k], arc_increment(vel[..., 0], vel[..., 1], tau))
 
 
+def _check_drive(
+    wp: FloatArray, speed: float, turn_rate: float, dt: float, duration: float | None, closed: bool
+) -> None:
+    if wp.ndim != 2 or wp.shape[0] < 2:
+        raise InputError(f"waypoints must have shape (K ≥ 2, 2), got {wp.shape}")
+    for name, val in (("speed", speed), ("turn_rate", turn_rate), ("dt", dt)):
+        if not (math.isfinite(val) and val > 0):
+            raise InputError(f"{name} must be a positive number, got {val!r}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"duration must be a positive number, got {duration!r}")
+    if duration is not None and not closed:
+        raise InputError("duration needs a closed loop (closed=True)")
+
+
 def waypoint_trajectory(
     waypoints: ArrayLike,
     *,
@@ -107,15 +121,7 @@ def waypoint_trajectory(
         Initial heading [rad]; default the direction of the first leg (no initial turn).
     """
     wp = as_points(waypoints, "waypoints")
-    if wp.ndim != 2 or wp.shape[0] < 2:
-        raise InputError(f"waypoints must have shape (K ≥ 2, 2), got {wp.shape}")
-    for name, val in (("speed", speed), ("turn_rate", turn_rate), ("dt", dt)):
-        if not (math.isfinite(val) and val > 0):
-            raise InputError(f"{name} must be a positive number, got {val!r}")
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"duration must be a positive number, got {duration!r}")
-    if duration is not None and not closed:
-        raise InputError("duration needs a closed loop (closed=True)")
+    _check_drive(wp, speed, turn_rate, dt, duration, closed)
     legs = list(range(wp.shape[0] if closed else wp.shape[0] - 1))
     seg_len = [float(np.hypot(*(wp[(i + 1) % wp.shape[0]] - wp[i]))) for i in legs]
     if any(s == 0 for s in seg_len):
