@@ -183,7 +183,7 @@ def test_update_valid_input_unchanged_by_the_checks() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 10_000), st.integers(1, 4), st.floats(1e-12, 1e3))
-def test_covariance_check_accepts_psd_rejects_negative_eigenvalues(seed: int, rank: int, scale: float) -> None:
+def test_covariance_check_psd_and_negative_eigenvalues(seed: int, rank: int, scale: float) -> None:
     from loc2d.estimation._ekf_kernel import COV_NOT_PSD, COV_OK, covariance_status
 
     rng = np.random.default_rng(seed)
