@@ -16,7 +16,7 @@ import numpy as np
 from loc2d._kernels.angles import wrap_any
 from loc2d._kernels.core import jit
 from loc2d._typing import FloatArray, IntArray
-from loc2d.features._linefit_kernel import MODE_LINE_ONLY, fit_ranges_kernel
+from loc2d.features._linefit_kernel import MODE_LINE_ONLY, fit_items
 
 #: Layout of the packed parameters of `extract_kernel` (one float array, built once per config).
 P_METHOD, P_MODE, P_SIGMA_D, P_SIGMA_T, P_TRIM, P_MIN_POINTS, P_GUARD, P_REFINE, P_DEBIAS = range(9)
@@ -306,20 +306,6 @@ def project_ends(
     return ends
 
 
-@jit
-def _fit(
-    x: FloatArray, y: FloatArray, starts: IntArray, stops: IntArray, method: int, mode: int,
-    sigma_d: float, sigma_t: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:  # pragma: no cover - compiled
-    k = starts.shape[0]
-    r = np.empty(k)
-    psi = np.empty(k)
-    cov = np.empty((k, 2, 2))
-    status = np.empty(k, dtype=np.int64)
-    sd = np.full(k, sigma_d)
-    st = np.full(k, sigma_t)
-    fit_ranges_kernel(x, y, starts, stops, method, mode, sd, st, r, psi, cov, status)
-    return r, psi, cov, status
 
 
 @jit
@@ -340,19 +326,39 @@ def extract_kernel(
     trim = int(params[P_TRIM])
     min_points = int(params[P_MIN_POINTS])
     guard = params[P_GUARD]
-    s0 = ss[0].astype(np.int64)
-    s1 = ss[1].astype(np.int64)
-    if guard > 0.0 and s0.shape[0] > 1:
+    k_seg = ss.shape[1]
+    # (explicit loops, not array expressions: they compile much faster)
+    s0 = np.empty(k_seg, dtype=np.int64)
+    s1 = np.empty(k_seg, dtype=np.int64)
+    for q in range(k_seg):
+        s0[q] = ss[0, q]
+        s1[q] = ss[1, q]
+    sd = np.empty(k_seg)
+    st = np.empty(k_seg)
+    for q in range(k_seg):
+        sd[q] = sigma_d
+        st[q] = sigma_t
+    r = np.empty(k_seg)
+    psi = np.empty(k_seg)
+    cov = np.empty((k_seg, 2, 2))
+    status = np.empty(k_seg, dtype=np.int64)
+    if guard > 0.0 and k_seg > 1:
         # a first pass places the corners: r and ψ of the trimmed ranges (no covariance)
-        t0 = np.minimum(s0 + trim, s1)
-        t1 = np.maximum(s1 - trim, t0)
-        pr, ppsi, _pc, pst = _fit(x, y, t0, t1, method, MODE_LINE_ONLY, sigma_d, sigma_t)
-        starts, stops = guard_ranges(
-            x, y, s0, s1, pr, ppsi, pst, guard, sigma_d, sigma_t, trim, min_points
-        )
+        t0 = np.empty(k_seg, dtype=np.int64)
+        t1 = np.empty(k_seg, dtype=np.int64)
+        for q in range(k_seg):
+            t0[q] = min(s0[q] + trim, s1[q])
+            t1[q] = max(s1[q] - trim, t0[q])
+        fit_items(x, y, t0, t1, method, MODE_LINE_ONLY, sd, st, r, psi, cov, status, 0, k_seg)
+        starts, stops = guard_ranges(x, y, s0, s1, r, psi, status, guard, sigma_d, sigma_t, trim, min_points)
     else:
         starts, stops = trim_ranges(s0, s1, trim, min_points)
-    r, psi, cov, status = _fit(x, y, starts, stops, method, mode, sigma_d, sigma_t)
+    k = starts.shape[0]
+    fit_items(x, y, starts, stops, method, mode, sd, st, r, psi, cov, status, 0, k)
+    r = r[:k]
+    psi = psi[:k]
+    cov = cov[:k]
+    status = status[:k]
     if params[P_REFINE] > 0.0:
         refine_polar(x, y, starts, stops, r, psi, cov, status, sigma_d, sigma_t)
         if params[P_DEBIAS] > 0.0:

@@ -393,6 +393,7 @@ def segment_kernel(
             out_e[k] = out_e[q]
             k += 1
     ss = np.empty((2, k), dtype=np.intp)
-    ss[0] = out_s[:k]
-    ss[1] = out_e[:k]
+    for q in range(k):  # a loop compiles much faster than the slice assignment
+        ss[0, q] = out_s[q]
+        ss[1, q] = out_e[q]
     return pts, ss
