@@ -9,13 +9,29 @@ The defaults are the paper's extraction (segments as the segmentation cuts them,
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, replace
 from enum import StrEnum
 from typing import Any
 
+import numpy as np
+
+from loc2d._typing import FloatArray
 from loc2d.errors import InputError
-from loc2d.features.linefit import CovarianceMode, FitMethod
+from loc2d.features._extract_kernel import (
+    N_PARAMS,
+    P_DEBIAS,
+    P_GUARD,
+    P_METHOD,
+    P_MIN_POINTS,
+    P_MODE,
+    P_REFINE,
+    P_SIGMA_D,
+    P_SIGMA_T,
+    P_TRIM,
+)
+from loc2d.features.linefit import CovarianceMode, FitMethod, covariance_label, method_code, mode_code
 from loc2d.features.segmentation import SegmentationConfig
 
 __all__ = ["ExtractionConfig", "RefineMode"]
@@ -163,3 +179,25 @@ class ExtractionConfig:
             except TypeError as exc:
                 raise InputError(f"{where}.segmentation: {exc}") from None
         return cls(**kw)
+
+    @functools.cached_property
+    def kernel_params(self) -> tuple[FloatArray, str]:
+        """The extraction kernel's packed parameters and the covariance label (computed once)."""
+        config = self
+        needs_sigma = config.refine is RefineMode.POLAR or bool(config.corner_guard)
+        if needs_sigma and config.sigma_d is None:
+            raise InputError("extraction: refine='polar' and corner_guard need the scanner's sigma_d")
+        mode = mode_code(config.sigma_d, config.sigma_theta, str(config.covariance))
+        p = np.zeros(N_PARAMS)
+        p[P_METHOD] = method_code(str(config.method))
+        p[P_MODE] = mode
+        p[P_SIGMA_D] = config.sigma_d or 0.0
+        p[P_SIGMA_T] = config.sigma_theta or 0.0
+        p[P_TRIM] = config.trim_points
+        p[P_MIN_POINTS] = config.min_points
+        p[P_GUARD] = config.corner_guard or 0.0
+        p[P_REFINE] = 1.0 if config.refine is RefineMode.POLAR else 0.0
+        p[P_DEBIAS] = 1.0 if (config.debias and config.refine is RefineMode.POLAR) else 0.0
+        p.setflags(write=False)
+        label = "ml-polar" if config.refine is RefineMode.POLAR else covariance_label(mode)
+        return p, label

@@ -30,21 +30,9 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.features._extract_kernel import (
-    N_PARAMS,
-    P_DEBIAS,
-    P_GUARD,
-    P_METHOD,
-    P_MIN_POINTS,
-    P_MODE,
-    P_REFINE,
-    P_SIGMA_D,
-    P_SIGMA_T,
-    P_TRIM,
-    extract_kernel,
-)
-from loc2d.features.config import ExtractionConfig, RefineMode
-from loc2d.features.linefit import LineFit, Method, covariance_label, method_code, mode_code
+from loc2d.features._extract_kernel import extract_kernel
+from loc2d.features.config import ExtractionConfig
+from loc2d.features.linefit import LineFit, Method
 from loc2d.features.segmentation import DEFAULT_CONFIG, SegmentationConfig, as_scan_arrays, run_segmentation
 
 __all__ = ["ExtractedLines", "ExtractionConfig", "SegmentationConfig", "extract_lines"]
@@ -72,7 +60,8 @@ class ExtractedLines:
     n_points: IntArray
     n_failed: int
     _beam_index: FloatArray
-    _ss: IntArray
+    _starts: IntArray
+    _stops: IntArray
 
     def __len__(self) -> int:
         return int(self.n_points.shape[0])
@@ -81,7 +70,7 @@ class ExtractedLines:
     def indices(self) -> tuple[IntArray, ...]:
         """Beam indices of each segment's points: K int arrays (no point shared or lost)."""
         bi = self._beam_index.astype(np.intp)
-        return tuple(bi[a:b] for a, b in zip(self._ss[0].tolist(), self._ss[1].tolist(), strict=True))
+        return tuple(bi[a:b] for a, b in zip(self._starts.tolist(), self._stops.tolist(), strict=True))
 
     @property
     def lengths(self) -> FloatArray:
@@ -90,30 +79,16 @@ class ExtractedLines:
         return np.asarray(np.hypot(d[:, 0], d[:, 1]))
 
 
-@functools.lru_cache(maxsize=64)
-def _params(config: ExtractionConfig) -> tuple[FloatArray, str]:
-    """The kernel's packed parameters of a (validated) config, and its covariance label."""
-    needs_sigma = config.refine is RefineMode.POLAR or bool(config.corner_guard)
-    if needs_sigma and config.sigma_d is None:
-        raise InputError("extraction: refine='polar' and corner_guard need the scanner's sigma_d")
-    mode = mode_code(config.sigma_d, config.sigma_theta, str(config.covariance))
-    p = np.zeros(N_PARAMS)
-    p[P_METHOD] = method_code(str(config.method))
-    p[P_MODE] = mode
-    p[P_SIGMA_D] = config.sigma_d or 0.0
-    p[P_SIGMA_T] = config.sigma_theta or 0.0
-    p[P_TRIM] = config.trim_points
-    p[P_MIN_POINTS] = config.min_points
-    p[P_GUARD] = config.corner_guard or 0.0
-    p[P_REFINE] = 1.0 if config.refine is RefineMode.POLAR else 0.0
-    p[P_DEBIAS] = 1.0 if (config.debias and config.refine is RefineMode.POLAR) else 0.0
-    p.setflags(write=False)
-    label = "ml-polar" if config.refine is RefineMode.POLAR else covariance_label(mode)
-    return p, label
-
-
-@functools.lru_cache(maxsize=64)
 def _resolve(
+    config: ExtractionConfig | None, method: Method | None, sigma_d: float | None, sigma_theta: float | None
+) -> ExtractionConfig:
+    if method is None and sigma_d is None and sigma_theta is None and type(config) is ExtractionConfig:
+        return config  # the per-scan path: no copy, no hashing
+    return _resolve_changes(config, method, sigma_d, sigma_theta)
+
+
+@functools.lru_cache(maxsize=64)
+def _resolve_changes(
     config: ExtractionConfig | None, method: Method | None, sigma_d: float | None, sigma_theta: float | None
 ) -> ExtractionConfig:
     cfg = _DEFAULT if config is None else config
@@ -159,7 +134,7 @@ def extract_lines(
         ``.n_points`` (K,); segments whose fit failed are dropped and counted in ``.n_failed``.
     """
     cfg = _resolve(config, method, sigma_d, sigma_theta)
-    params, label = _params(cfg)
+    params, label = cfg.kernel_params
     r_arr, a_arr = as_scan_arrays(ranges, angles)
     seg = cfg.segmentation
     pts, ss = run_segmentation(r_arr, a_arr, DEFAULT_CONFIG if seg is None else seg)
@@ -181,4 +156,4 @@ def extract_lines(
         method=str(cfg.method),
         covariance=label,
     )
-    return ExtractedLines(fits, ends, n_pts, n_failed, pts[2], np.stack((starts, stops)))
+    return ExtractedLines(fits, ends, n_pts, n_failed, pts[2], starts, stops)

@@ -123,6 +123,26 @@ class SegmentationConfig:
             raise InputError(f"SegmentationConfig: wrap must be True, False or None, got {self.wrap!r}")
 
 
+    @functools.cached_property
+    def kernel_params(self) -> FloatArray:
+        """The segmentation kernel's packed parameters (computed once per config)."""
+        p = np.array(
+            [
+                self.max_range,
+                self.min_range,
+                self.cluster_distance,
+                self.n_min,
+                self.split_distance,
+                self.merge_chi2,
+                self.merge_sigma_floor,
+                -1.0 if self.wrap is None else (1.0 if self.wrap else 0.0),
+                0.0 if self.grazing_angle is None else self.grazing_angle,
+                0.0 if self.min_incidence is None else self.min_incidence,
+            ]
+        )
+        p.setflags(write=False)
+        return p
+
     @classmethod
     def paper(cls, max_range: float = math.inf) -> SegmentationConfig:
         """The paper's rules only where they differ: a fixed 15 cm clustering threshold and no
@@ -182,33 +202,13 @@ def as_scan_arrays(ranges: ArrayLike, angles: ArrayLike) -> tuple[FloatArray, Fl
     return r, a
 
 
-@functools.lru_cache(maxsize=64)
-def _params(config: SegmentationConfig, wrap: bool | None) -> FloatArray:
-    p = np.array(
-        [
-            config.max_range,
-            config.min_range,
-            config.cluster_distance,
-            config.n_min,
-            config.split_distance,
-            config.merge_chi2,
-            config.merge_sigma_floor,
-            -1.0 if wrap is None else (1.0 if wrap else 0.0),
-            0.0 if config.grazing_angle is None else config.grazing_angle,
-            0.0 if config.min_incidence is None else config.min_incidence,
-        ]
-    )
-    p.setflags(write=False)
-    return p
-
-
 def run_segmentation(
     r: FloatArray, a: FloatArray, config: SegmentationConfig
 ) -> tuple[FloatArray, IntArray]:
     """The kernel on validated arrays: ``pts`` (3, N) = x, y, beam index; ``ss`` (2, K) =
     segment starts, stops."""
     out: tuple[FloatArray, IntArray] = segment_kernel(
-        r, a, _params(config, config.wrap)
+        r, a, config.kernel_params
     )
     return out
 
