@@ -125,3 +125,17 @@ def test_paper_pipeline_at_the_full_rate_is_over_confident() -> None:
     assert bad.ekf.consistency.nees_mean > 5.0
     assert 2.0 < good.ekf.consistency.nees_mean < 4.0
     assert good.ekf.ate.position_rms < 0.02
+
+
+def test_progress_is_reported_and_the_config_is_nested() -> None:
+    seen: list[tuple[int | None, str]] = []
+
+    def progress(iterable, *, total=None, desc=""):  # type: ignore[no-untyped-def]
+        seen.append((total, desc))
+        return iterable
+
+    r = run_ekf_simulation(EkfSimConfig(seconds=2.0, seed=1), progress=progress)
+    assert seen == [(r.n_ticks + 1, "EKF")]
+    cfg = r.summary()["config"]
+    assert cfg["filter"]["extraction"]["min_points"] == 15
+    assert "min_points" not in cfg  # one place per setting
