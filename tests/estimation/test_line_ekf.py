@@ -441,7 +441,7 @@ def test_polar_refinement_removes_the_lsq_bias_and_is_calibrated() -> None:
     np.testing.assert_allclose(spread_polar, 1.0, atol=0.06)
 
 
-# ------------------------------------------------------------------ issue 3: repeatable line errors
+# ------------------------------------------------------------------ line errors that repeat from scan to scan
 def _batched_wall(r0: float, psi0: float, theta: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, ...]:
     """``n`` noisy scans (σd = 3 cm) of the line (r0, ψ0) along beams ``theta``, as ragged ranges."""
     rng = np.random.default_rng(seed)

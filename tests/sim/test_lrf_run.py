@@ -77,7 +77,7 @@ def test_clutter_is_seen_by_the_scanner() -> None:
 
 
 def test_odometry_covariance_matches_the_simulated_wheel_noise() -> None:
-    """Issue 3: dead reckoning alone over 1 s windows (75 ticks) from the true pose is consistent —
+    """Dead reckoning alone over 1 s windows (75 ticks) from the true pose is consistent —
     the filter's Q is the simulated wheel noise. 4 seeds × 30 windows = 120 NEES values of χ²₃:
     the standard error of their mean is 0.22."""
     from loc2d.geometry.angles import wrap_angle
