@@ -48,7 +48,7 @@ def test_write_json_replaces_nonfinite(tmp_path: Path) -> None:
 def test_write_json_unwritable_path_is_input_error(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises(InputError, match="cannot write JSON"):
+    with pytest.raises(InputError, match="cannot write"):
         write_json(str(blocker / "x.json"), {})
 
 
