@@ -12,6 +12,8 @@ from typing import Any, Literal, TypeVar, cast, overload
 
 from numba import njit
 
+from loc2d._typing import FloatArray
+
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 TWO_PI = 2.0 * math.pi
@@ -45,6 +47,18 @@ def jit(
     if func is not None:
         return deco(func)
     return deco
+
+
+def readonly(a: FloatArray) -> FloatArray:
+    """A read-only view of ``a`` (no copy), for a kernel's input arrays.
+
+    Numba compiles one specialisation per (dtype, layout, read-only flag) of each argument, so a
+    kernel fed a read-only array (a frozen value type's field) in one place and a writable one in
+    another compiles twice. Front ends pass every pure input through here: one specialisation.
+    """
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 @jit

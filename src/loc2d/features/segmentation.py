@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from loc2d._kernels.core import readonly
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.features._segmentation_kernel import segment_kernel
@@ -199,7 +200,7 @@ def as_scan_arrays(ranges: ArrayLike, angles: ArrayLike) -> tuple[FloatArray, Fl
     a = np.ascontiguousarray(angles, dtype=np.float64)
     if r.ndim != 1 or r.shape != a.shape:
         raise InputError(f"ranges and angles must be 1-D of equal length, got {r.shape} and {a.shape}")
-    return r, a
+    return readonly(r), readonly(a)
 
 
 def run_segmentation(

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from loc2d._kernels.core import readonly
 from loc2d._rng import RngLike, as_generator
 from loc2d._typing import ArrayLike, BoolArray, FloatArray
 from loc2d.errors import InputError
@@ -402,7 +403,11 @@ def cast_ranges(
         raise InputError("cast_ranges: angles must be evenly spaced and increasing")
     seg = _segments_of(line_map)
     out = _cast_kernel(
-        np.ascontiguousarray(pose.reshape(-1, 3)), scanner.mounting_pose, beam, seg, scanner.max_range
+        np.ascontiguousarray(pose.reshape(-1, 3)),
+        readonly(scanner.mounting_pose),
+        readonly(beam),
+        readonly(seg),
+        scanner.max_range,
     )
     return out.reshape(*pose.shape[:-1], beam.shape[0])
 
