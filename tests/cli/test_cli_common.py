@@ -192,3 +192,18 @@ def test_compile_watch_sees_a_real_compile(tmp_path, monkeypatch):
     assert said == [compile_watch.MESSAGE]
     assert compile_watch.compiled_count() == 1
     assert compile_watch.compile_seconds() > 0
+
+
+def test_atomic_files_get_the_ordinary_mode(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        write_text(tmp_path / "a.txt", "x")
+        with atomic_path(tmp_path / "b.png") as tmp:
+            tmp.write_bytes(b"x")
+    finally:
+        os.umask(mask)
+    for name in ("a.txt", "b.png"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644

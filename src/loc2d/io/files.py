@@ -39,6 +39,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent)
         os.close(fd)
+        os.chmod(tmp, _umask_mode())
     except OSError as exc:
         raise InputError(f"{target}: cannot write: {exc.strerror}") from None
     try:
@@ -59,6 +60,7 @@ def _atomic(target: Path, mode: str) -> Iterator[IO[str] | IO[bytes]]:
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
     except OSError as exc:
         raise InputError(f"{target}: cannot write: {exc.strerror}") from None
     try:
@@ -71,6 +73,13 @@ def _atomic(target: Path, mode: str) -> Iterator[IO[str] | IO[bytes]]:
     except BaseException:
         _remove(tmp)
         raise
+
+
+def _umask_mode() -> int:
+    """The mode an ordinary ``open(path, "w")`` would give a new file (0o666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def _remove(path: str) -> None:
