@@ -234,7 +234,7 @@ def test_projection_onto_full_space_reduces_to_eq_26() -> None:
 
 
 def test_small_solver_matches_numpy() -> None:
-    from loc2d.sets._kernels import solve_small
+    from loc2d._kernels.linalg import solve_small
 
     rng = np.random.default_rng(4)
     for n in (1, 2, 3, 5):

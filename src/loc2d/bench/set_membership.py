@@ -1,4 +1,4 @@
-"""Benchmarks of the set-membership tracker (issue 4 goals: step ≤ 20 µs, 10 cycles < 30 s)."""
+"""Benchmarks of the set-membership tracker (Hanebeck & Schmidt §4; goals: step ≤ 20 µs, 10 cycles < 30 s)."""
 
 from __future__ import annotations
 
@@ -11,16 +11,10 @@ from loc2d.bench import BenchRow, time_call
 
 
 def run(quick: bool) -> list[BenchRow]:
+    from loc2d.estimation._set_membership_kernel import repeat_step, step
     from loc2d.estimation.bearing_ekf import cov_from_box_shape, run_bearing_ekf, sigma_from_bound
     from loc2d.estimation.ekf import Gaussian
-    from loc2d.estimation.set_membership import (
-        KernelMap,
-        TrackerConfig,
-        _repeat_step,
-        _step,
-        track,
-        tracker_step,
-    )
+    from loc2d.estimation.set_membership import KernelMap, TrackerConfig, track, tracker_step
     from loc2d.experiments.hanebeck import HanebeckConfig, run_hanebeck, simulate_run
     from loc2d.sets import Ellipsoid, intersect_strip, minkowski_sum_bound
 
@@ -31,7 +25,6 @@ def run(quick: bool) -> list[BenchRow]:
     data = simulate_run(HanebeckConfig(cycles=1, seed=0))
     km = KernelMap.from_map(data.nominal_map)
     cfg = TrackerConfig()
-    size, crit, weight = cfg._codes()
     k = len(data.stamps) // 2
     truth = data.true_poses[k - 1]
     center = np.ascontiguousarray(truth + np.array([0.003, -0.002, 0.0005]))
@@ -41,21 +34,19 @@ def run(quick: bool) -> list[BenchRow]:
     alpha = float(data.bearings[k])
     ba = data.gonio.bound_alpha
 
+    params = cfg.kernel_params(ba, temporal=False)
+
     def kernel_step() -> object:
-        return _step(
-            center, shape, dz, cd, alpha, False, km.positions, km.shape_bounds, km.walls, ba, size, crit,
-            weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations, cfg.linearization_margin,
-            cfg.max_range,
-        )
+        return step(center, shape, dz, cd, alpha, km.positions, km.shape_bounds, km.walls, params)
 
     status = int(kernel_step()[2])  # type: ignore[index]
     n_rep = 2000
-    _repeat_step(2, center, shape, dz, cd, alpha, km.positions, km.shape_bounds, km.walls, ba, size, crit,
-                 weight, cfg.clip)
+    repeat_step(2, center, shape, dz, cd, alpha, km.positions, km.shape_bounds, km.walls, params)
 
     def repeated() -> object:
-        return _repeat_step(n_rep, center, shape, dz, cd, alpha, km.positions, km.shape_bounds, km.walls, ba,
-                            size, crit, weight, cfg.clip)
+        return repeat_step(
+            n_rep, center, shape, dz, cd, alpha, km.positions, km.shape_bounds, km.walls, params
+        )
 
     t_inner = time_call(repeated, repeats=max(5, repeats // 3), number=1) / n_rep
     rows.append(BenchRow(group, "tracker step: propagate + associate (22 landmarks) + fuse one bearing",
@@ -63,7 +54,7 @@ def run(quick: bool) -> list[BenchRow]:
                          f"inside jitted code, status {status}"))
     t_step = time_call(kernel_step, repeats=repeats)
     rows.append(BenchRow(group, "tracker step called from Python (one jitted call)", t_step * 1e6, "µs",
-                         "<= 20 µs", t_step <= 20e-6, "includes numba dispatch of 19 arguments"))
+                         "<= 20 µs", t_step <= 20e-6, "includes numba dispatch of 9 arguments"))
 
     state = Ellipsoid(center, shape)
 

@@ -23,15 +23,15 @@ from typing import Literal
 
 import numpy as np
 
+from loc2d._kernels.core import jit, wrap
+from loc2d._kernels.linalg import congruence, dot, matvec
+from loc2d._kernels.visibility import blocked
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian, Update, predict, update
-from loc2d.estimation.set_membership import _visible
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, compose_poses_jacobians
 from loc2d.maps.landmarks import LandmarkMap, line_of_sight
-from loc2d.sets import _kernels as _k
-from loc2d.sets._kernels import jit as _jit
 
 #: χ²(1) quantile at 99.9 %
 GATE_999 = 10.828
@@ -206,7 +206,7 @@ def run_bearing_ekf(
     return EkfTrack(means, covs, assoc, int(counts[0]), int(counts[1]), int(counts[2]))
 
 
-@_jit
+@jit
 def _ekf_kernel(
     mean0: FloatArray,
     cov0: FloatArray,
@@ -248,10 +248,10 @@ def _ekf_kernel(
         mean[0] += c * dx - s * dy
         mean[1] += s * dx + c * dy
         mean[2] += dz[k, 2]
-        cov = _k.congruence(ja, cov) + _k.congruence(jb, cq[k])
+        cov = congruence(ja, cov) + congruence(jb, cq[k])
         if (not has_stamps) or t[k] - t_vis >= vis_period:
             for j in range(m):
-                vis[j] = _visible(mean[0], mean[1], lm[j, 0], lm[j, 1], walls)
+                vis[j] = not blocked(mean[0], mean[1], lm[j, 0], lm[j, 1], walls, 0.0)
             t_vis = t[k]
         a = al[k]
         if math.isfinite(a):
@@ -268,7 +268,7 @@ def _ekf_kernel(
                 rho2 = ddx * ddx + ddy * ddy
                 if rho2 <= 0.0:
                     continue
-                nu = (a - (math.atan2(ddy, ddx) - mean[2]) + math.pi) % (2.0 * math.pi) - math.pi
+                nu = wrap(a - (math.atan2(ddy, ddx) - mean[2]))
                 ha = ddy / rho2
                 hb = -ddx / rho2
                 sv = (
@@ -292,14 +292,14 @@ def _ekf_kernel(
                     best_ha * best_ha * cl[j, 0, 0] + 2.0 * best_ha * best_hb * cl[j, 0, 1]
                     + best_hb * best_hb * cl[j, 1, 1]
                 )
-                ph = _k.matvec(cov, h)
-                sv = _k.dot(h, ph) + r
+                ph = matvec(cov, h)
+                sv = dot(h, ph) + r
                 gain = ph / sv
                 ikh = np.eye(3)
                 for i in range(3):
                     for q in range(3):
                         ikh[i, q] -= gain[i] * h[q]
-                cov = _k.congruence(ikh, cov)
+                cov = congruence(ikh, cov)
                 for i in range(3):
                     for q in range(3):
                         cov[i, q] += r * gain[i] * gain[q]
@@ -311,7 +311,7 @@ def _ekf_kernel(
                 counts[1] += 1
             else:
                 counts[2] += 1
-        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        mean[2] = wrap(mean[2])
         means[k] = mean
         covs[k] = cov
     return counts
@@ -366,7 +366,7 @@ def _run_reference(
             ddx = lm_x[idx] - mean[0]
             ddy = lm_y[idx] - mean[1]
             rho2 = ddx * ddx + ddy * ddy
-            nu = (al[k] - (np.arctan2(ddy, ddx) - mean[2]) + np.pi) % (2.0 * np.pi) - np.pi
+            nu = wrap_angle(al[k] - (np.arctan2(ddy, ddx) - mean[2]))
             # H_z = (a, b, −1), H_L = (−a, −b) with a = Δy/ρ², b = −Δx/ρ²: S = H_z P H_zᵀ + σ² + H_L C_L H_Lᵀ
             ha = ddy / rho2
             hb = -ddx / rho2
@@ -394,7 +394,7 @@ def _run_reference(
                 n_gated += 1
             else:
                 n_amb += 1
-        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        mean[2] = float(wrap_angle(mean[2]))
         means[k] = mean
         covs[k] = cov
     return EkfTrack(means, covs, assoc, n_fused, n_gated, n_amb)

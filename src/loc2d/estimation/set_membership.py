@@ -32,7 +32,8 @@ For every bearing event k:
    (kidnapping); `track` calls the caller's ``reinitialize`` (e.g. the interpretation-tree
    initialisation of §3, `loc2d.estimation.association.initialize_pose`) and resumes.
 
-The per-event work is one jitted kernel (`tracker_step` / `track`): about 5 µs per event.
+The per-event work is one compiled kernel (`loc2d.estimation._set_membership_kernel.event`, used by
+both `tracker_step` and `track`): about 2 µs per event.
 """
 
 from __future__ import annotations
@@ -40,41 +41,55 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import Literal
+from enum import IntEnum, StrEnum
 
 import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation.association import _blocked
+from loc2d.estimation import _set_membership_kernel as _sk
+from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets import _kernels as _k
 from loc2d.sets.ellipsoid import Ellipsoid
-from loc2d.sets.strips import FusionCase as _FusionCase
-from loc2d.sets.strips import Strip, StripFusion, intersect_strip
-
-_jit = _k.jit
+from loc2d.sets.minkowski import SizeMeasure
+from loc2d.sets.strips import Criterion, FusionCase, Strip, StripFusion, Weighting, intersect_strip
 
 
 class EventStatus(IntEnum):
     """What the tracker did with a bearing event."""
 
-    FUSED = 0  # associated and fused (the set shrank)
-    NO_REDUCTION = 1  # associated; the strip contained the whole set (Fig. 1.1 a)
-    AMBIGUOUS = 2  # several landmarks consistent: skipped
-    SKIPPED = 3  # too close to a neighbouring bearing of the same scan, or not a number: skipped
-    INCONSISTENT = 4  # no landmark consistent: skipped (a false bearing, or the robot is lost)
-    LOST = 5  # the consecutive-inconsistency limit was hit here
-    REINITIALIZED = 6  # the set was replaced by a re-initialisation after this event
-    UNCONFIRMED = 7  # associated, but not confirmed by the landmark's previous bearing: not fused
+    FUSED = _sk.ST_FUSED  # associated and fused (the set shrank)
+    NO_REDUCTION = _sk.ST_NO_REDUCTION  # associated; the strip contained the whole set (Fig. 1.1 a)
+    AMBIGUOUS = _sk.ST_AMBIGUOUS  # several landmarks consistent: skipped
+    SKIPPED = _sk.ST_SKIPPED  # too close to a neighbouring bearing of the same scan, or not a number
+    INCONSISTENT = _sk.ST_INCONSISTENT  # no landmark consistent: skipped (false bearing, or lost)
+    LOST = _sk.ST_LOST  # the consecutive-inconsistency limit was hit here
+    REINITIALIZED = _sk.ST_REINITIALIZED  # the set was replaced by a re-initialisation after this event
+    UNCONFIRMED = _sk.ST_UNCONFIRMED  # associated, not confirmed by the landmark's previous bearing
 
 
-SizeName = Literal["trace", "M", "volume"]
-CriterionName = Literal["volume", "projection"]
-WeightingName = Literal["none", "logistic"]
-TemporalName = Literal["off", "check", "confirm"]
-_TEMPORAL_CODES = {"off": 0, "check": 1, "confirm": 2}
+class TemporalTest(StrEnum):
+    """Temporal consistency of a landmark's bearings (`TrackerConfig.temporal`)."""
+
+    OFF = "off"
+    CHECK = "check"  # a bearing outside the predicted change is not fused
+    CONFIRM = "confirm"  # also defer a landmark's first bearing until the next one confirms it
+
+    @property
+    def code(self) -> int:
+        return {
+            TemporalTest.OFF: _sk.TEMPORAL_OFF,
+            TemporalTest.CHECK: _sk.TEMPORAL_CHECK,
+            TemporalTest.CONFIRM: _sk.TEMPORAL_CONFIRM,
+        }[self]
+
+
+def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
+    try:
+        return cls(str(value))
+    except ValueError:
+        raise InputError(f"{name} must be one of {', '.join(m.value for m in cls)}, got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -102,8 +117,8 @@ class TrackerConfig:
         it the set is not a guaranteed bound (the truth left it on a sparse course). The measurement
         margin is third order in the heading half-width Φ for the range term (ρΦ³/6) plus a joint
         ψ–position cross term (≈ ½ σψ σ_p), so it stays below the set's width along the strip
-        (≈ ρσψ) and the set keeps shrinking (issue 4: the former ½Φ²ρ + Φ r_p stopped every cut once
-        Φ ≳ 0.1 rad at ρ = 6 m). Regime limit: with one
+        (≈ ρσψ) and the set keeps shrinking; a second-order margin (½Φ²ρ + Φ r_p) stopped every cut once
+        Φ ≳ 0.1 rad at ρ = 6 m. Regime limit: with one
         bearing per event, the dead-reckoning heading bound added per event (√C^Δ_ψψ) must stay well
         below δα (e.g. 0.2° per event vs δα = 1° works on a ring of 8 landmarks at 6 m); when it is as
         large as δα (0.01 rad per event per axis with δα = 0.01 rad, H7's course) each bearing removes
@@ -146,9 +161,9 @@ class TrackerConfig:
         the remaining wrong fusions came from; those bearings are deferred instead.
     """
 
-    size: SizeName = "trace"
-    criterion: CriterionName = "projection"
-    weighting: WeightingName = "logistic"
+    size: SizeMeasure = SizeMeasure.TRACE
+    criterion: Criterion = Criterion.PROJECTION
+    weighting: Weighting = Weighting.LOGISTIC
     steepness: float = 10.0
     midpoint: float = 0.5
     clip: bool = True
@@ -161,546 +176,52 @@ class TrackerConfig:
     lost_rate: float = 0.35
     lost_beta: float = 0.1
     max_range: float = math.inf
-    temporal: TemporalName = "confirm"
+    temporal: TemporalTest = TemporalTest.CONFIRM
     temporal_margin: float = 2e-4
     temporal_max_age: float = 0.075
 
     def __post_init__(self) -> None:
-        if self.size not in ("trace", "M", "volume"):
-            raise InputError(f"TrackerConfig.size must be trace, M or volume, got {self.size!r}")
-        if self.criterion not in ("volume", "projection"):
-            raise InputError(f"TrackerConfig.criterion must be volume or projection, got {self.criterion!r}")
-        if self.weighting not in ("none", "logistic"):
-            raise InputError(f"TrackerConfig.weighting must be none or logistic, got {self.weighting!r}")
+        for name, cls in (("size", SizeMeasure), ("criterion", Criterion), ("weighting", Weighting),
+                          ("temporal", TemporalTest)):
+            object.__setattr__(self, name, _as_enum(cls, getattr(self, name), f"tracker {name}"))
         if self.n_iterations < 1:
-            raise InputError("TrackerConfig.n_iterations must be ≥ 1")
+            raise InputError("tracker n_iterations must be ≥ 1")
         if self.max_inconsistent < 1:
-            raise InputError("TrackerConfig.max_inconsistent must be ≥ 1")
+            raise InputError("tracker max_inconsistent must be ≥ 1")
         if not (0 < self.lost_beta <= 1 and 0 < self.lost_rate <= 1):
-            raise InputError("TrackerConfig: lost_beta and lost_rate must lie in (0, 1]")
+            raise InputError("tracker lost_beta and lost_rate must lie in (0, 1]")
         if not (self.min_separation >= 0 and self.duplicate_window >= 0):
-            raise InputError("TrackerConfig: min_separation and duplicate_window must be ≥ 0")
+            raise InputError("tracker min_separation and duplicate_window must be ≥ 0")
         if not (self.scan_period > 0 and self.max_range > 0):
-            raise InputError("TrackerConfig: scan_period and max_range must be positive")
-        if self.temporal not in _TEMPORAL_CODES:
-            raise InputError(f"TrackerConfig.temporal must be off, check or confirm, got {self.temporal!r}")
+            raise InputError("tracker scan_period and max_range must be positive")
         if not (self.temporal_margin >= 0 and self.temporal_max_age > 0):
-            raise InputError("TrackerConfig: temporal_margin must be ≥ 0 and temporal_max_age positive")
+            raise InputError("tracker temporal_margin must be ≥ 0 and temporal_max_age positive")
 
-    def _codes(self) -> tuple[int, int, int]:
-        size = {"trace": _k.SIZE_TRACE, "M": _k.SIZE_M, "volume": _k.SIZE_VOLUME}[self.size]
-        crit = _k.CRIT_VOLUME if self.criterion == "volume" else _k.CRIT_PROJECTION
-        weight = _k.WEIGHT_LOGISTIC if self.weighting == "logistic" else _k.WEIGHT_NONE
-        return size, crit, weight
+    @classmethod
+    def paper(cls) -> TrackerConfig:
+        """The paper's choices: κ by M (eq. (15)), λ for the xy projection (27)–(28), logistic (30)."""
+        return cls(size=SizeMeasure.M)
 
-
-# ---------------------------------------------------------------------------------------- kernels
-
-_XY = np.array([0, 1], dtype=np.intp)
-
-
-@_jit
-def _propagate(
-    center: FloatArray, shape: FloatArray, dz: FloatArray, shape_dz: FloatArray, size: int, margin: bool
-) -> tuple[FloatArray, FloatArray]:
-    """Eqs. (9)–(14) with κ by ``size``; returns (ẑ^P, C^P)."""
-    psi = center[2]
-    c, s = math.cos(psi), math.sin(psi)
-    b = np.zeros((3, 3))
-    b[0, 0] = c
-    b[0, 1] = -s
-    b[1, 0] = s
-    b[1, 1] = c
-    b[2, 2] = 1.0
-    dxw = c * dz[0] - s * dz[1]
-    dyw = s * dz[0] + c * dz[1]
-    new_c = np.empty(3)
-    new_c[0] = center[0] + dxw
-    new_c[1] = center[1] + dyw
-    new_c[2] = center[2] + dz[2]
-    # eq. (12): J^E with (x̂^P − x̂^E, ŷ^P − ŷ^E) = B̂ ẑ^Δ
-    j = np.eye(3)
-    j[0, 2] = -dyw
-    j[1, 2] = dxw
-    xi = _k.congruence(j, shape)
-    gamma = _k.congruence(b, shape_dz)
-    if margin:
-        # remainder of linearising B(ψ) z^Δ over the set: ½ wψ² ‖ẑ^Δ_xy‖ + wψ ‖z^Δ − ẑ^Δ‖_xy
-        w_psi = math.sqrt(max(shape[2, 2], 0.0))
-        w_dz = math.sqrt(max(shape_dz[0, 0] + shape_dz[1, 1], 0.0))
-        r_lin = 0.5 * w_psi * w_psi * math.hypot(dz[0], dz[1]) + w_psi * w_dz
-        if r_lin > 0.0:
-            # Γ ⊕ disc(r_lin) bounded with the trace-optimal κ (the disc lies in diag(2r², 2r², 0))
-            t_g = math.sqrt(max(gamma[0, 0] + gamma[1, 1] + gamma[2, 2], 0.0))
-            t_e = 2.0 * r_lin
-            kap = min(max(t_e / (t_g + t_e), 1e-12), 1.0 - 1e-12)
-            f = 1.0 / (1.0 - kap)
-            for i in range(3):
-                for m in range(3):
-                    gamma[i, m] *= f
-            gamma[0, 0] += 2.0 * r_lin * r_lin / kap
-            gamma[1, 1] += 2.0 * r_lin * r_lin / kap
-    new_p, _ = _k.minkowski_shape(xi, gamma, size, _XY, 2)
-    return new_c, new_p
-
-
-@_jit
-def _bearing_strip(
-    lin: FloatArray,
-    center: FloatArray,
-    shape: FloatArray,
-    alpha: float,
-    lx: float,
-    ly: float,
-    shape_lm: FloatArray,
-    bound_alpha: float,
-    margin: bool,
-) -> tuple[float, float, float, float, float]:
-    """Eqs. (18)–(20) linearised at ``lin``: (D_x, D_y, D_ψ, r, e_max) of ``|Dᵀz − r| ≤ e_max``.
-
-    (center, shape) is the set over which the linearisation remainder is bounded.
-    """
-    th = alpha + lin[2]
-    c1 = math.sin(th)
-    c2 = math.cos(th)
-    dx = lx - lin[0]
-    dy = ly - lin[1]
-    c3 = c2 * dx + c1 * dy
-    r = c1 * lx - c2 * ly - c3 * lin[2]
-    v0, v1 = -c1, c2
-    q = v0 * v0 * shape_lm[0, 0] + 2.0 * v0 * v1 * shape_lm[0, 1] + v1 * v1 * shape_lm[1, 1]
-    e_max = math.sqrt(max(q, 0.0))
-    e_max += abs(c3) * bound_alpha
-    if margin:
-        # Exact remainder of eq. (18) about ``lin``: with n(θ) = (sin θ, −cos θ), u = L − p and
-        # φ = δψ − Δα, n(θ+φ) = n cos φ + n′ sin φ, so beyond the linear terms (and the δα, δL terms
-        # above) R = (cos φ − 1) f₀ + (sin φ − φ) c3 + ⟨n(θ+φ) − n, δL − δp⟩ with f₀ = ⟨n, u₀⟩ the
-        # residual at ``lin`` and c3 = ⟨n′, u₀⟩ ≈ ρ. Hence, with |φ| ≤ Φ = wψ + δα over the set,
-        # |R| ≤ min(½Φ², 2)|f₀| + (Φ − sin Φ)|c3| + min(Φ, 2)(|δL| + |δp|).
-        # The ψ-only part is third order in Φ (ρΦ³/6), not ½Φ²ρ: the latter grows faster than the
-        # set's width along the strip normal (≈ ρΦ) and stopped every cut once Φ ≳ 0.1 rad (issue 4).
-        # The cross term |φ||δp| is bounded jointly over the ellipsoid: with s = ψ − ψ̂, q = p − p̂,
-        # max |s|‖q‖ ≤ ½(σψ √λmax(C_pp) + ‖C_pψ‖) (the two extremes are not reached together).
-        s_psi = math.sqrt(max(shape[2, 2], 0.0))
-        a_off = abs(lin[2] - center[2]) + bound_alpha
-        dth = s_psi + a_off
-        b_off = math.hypot(lin[0] - center[0], lin[1] - center[1])
-        tr = shape_lm[0, 0] + shape_lm[1, 1]
-        det = shape_lm[0, 0] * shape_lm[1, 1] - shape_lm[0, 1] ** 2
-        r_lm = math.sqrt(max(0.5 * tr + math.sqrt(max(0.25 * tr * tr - det, 0.0)), 0.0))
-        tp = shape[0, 0] + shape[1, 1]
-        dp = shape[0, 0] * shape[1, 1] - shape[0, 1] ** 2
-        q_max = math.sqrt(max(0.5 * tp + math.sqrt(max(0.25 * tp * tp - dp, 0.0)), 0.0))
-        sq = 0.5 * (s_psi * q_max + math.hypot(shape[0, 2], shape[1, 2]))
-        cross_p = sq + a_off * q_max + b_off * s_psi + a_off * b_off
-        f0 = c1 * dx - c2 * dy
-        e_max += (
-            min(0.5 * dth * dth, 2.0) * abs(f0)
-            + (dth - math.sin(dth)) * abs(c3)
-            + min(dth, 2.0) * r_lm
-            + cross_p
-        )
-    return c1, -c2, -c3, r, e_max
-
-
-@_jit
-def _strip_arrays(
-    lin: FloatArray,
-    center: FloatArray,
-    shape: FloatArray,
-    alpha: float,
-    lx: float,
-    ly: float,
-    shape_lm: FloatArray,
-    bound_alpha: float,
-    margin: bool,
-) -> tuple[FloatArray, float, float]:
-    """`_bearing_strip` as (A (3,), b, e_max) of the strip |Aᵀz − b| ≤ 1 (eq. (23))."""
-    d0, d1, d2, r, e_max = _bearing_strip(lin, center, shape, alpha, lx, ly, shape_lm, bound_alpha, margin)
-    a = np.empty(3)
-    a[0] = d0 / e_max
-    a[1] = d1 / e_max
-    a[2] = d2 / e_max
-    return a, r / e_max, e_max
-
-
-@_jit
-def _visible(px: float, py: float, lx: float, ly: float, walls: FloatArray) -> bool:
-    """No wall properly crosses the sight line from (px, py) to the landmark (a touch at it is fine)."""
-    return not _blocked(px, py, lx, ly, walls, 0.0)
-
-
-@_jit
-def _associate(
-    center: FloatArray,
-    shape: FloatArray,
-    alpha: float,
-    lm_pos: FloatArray,
-    lm_shape: FloatArray,
-    walls: FloatArray,
-    bound_alpha: float,
-    margin: bool,
-    max_range: float,
-) -> tuple[int, int]:
-    """(landmark index or −1, number of consistent candidates).
-
-    A cheap, conservative angular pre-test (the set's heading half-width plus the angle subtended by
-    its position extent and the landmark bound) skips landmarks that cannot be consistent before the
-    strip test; a candidate must face the bearing and be visible from the set's centre.
-    """
-    best = -1
-    n_cand = 0
-    th = alpha + center[2]
-    ct = math.cos(th)
-    st = math.sin(th)
-    w_psi = math.sqrt(max(shape[2, 2], 0.0))
-    r_p = math.sqrt(max(shape[0, 0] + shape[1, 1], 0.0))
-    for j in range(lm_pos.shape[0]):
-        lx = lm_pos[j, 0]
-        ly = lm_pos[j, 1]
-        dx = lx - center[0]
-        dy = ly - center[1]
-        rng = math.hypot(dx, dy)
-        if rng > max_range or rng == 0.0:
-            continue
-        along = ct * dx + st * dy
-        if along <= 0.0:  # the right direction, not the back-projected ray
-            continue
-        r_lm = math.sqrt(max(lm_shape[j, 0, 0] + lm_shape[j, 1, 1], 0.0))
-        reach = r_p + r_lm
-        if reach < rng:
-            ang = abs(math.atan2(ct * dy - st * dx, along))
-            if ang > 1.5 * (w_psi + bound_alpha + math.asin(reach / rng)) + 1e-9:
-                continue
-        d0, d1, d2, r, e_max = _bearing_strip(
-            center, center, shape, alpha, lx, ly, lm_shape[j], bound_alpha, margin
-        )
-        # G = DᵀPD / e², ε = (r − Dᵀc) / e
-        g = (
-            d0 * (shape[0, 0] * d0 + shape[0, 1] * d1 + shape[0, 2] * d2)
-            + d1 * (shape[1, 0] * d0 + shape[1, 1] * d1 + shape[1, 2] * d2)
-            + d2 * (shape[2, 0] * d0 + shape[2, 1] * d1 + shape[2, 2] * d2)
-        ) / (e_max * e_max)
-        eps = (r - (d0 * center[0] + d1 * center[1] + d2 * center[2])) / e_max
-        if abs(eps) > 1.0 + math.sqrt(max(g, 0.0)):
-            continue
-        if not _visible(center[0], center[1], lx, ly, walls):
-            continue
-        n_cand += 1
-        best = j
-    if n_cand != 1:
-        return -1, n_cand
-    return best, 1
-
-
-@_jit
-def _fuse(
-    pred_c: FloatArray,
-    pred_p: FloatArray,
-    alpha: float,
-    lx: float,
-    ly: float,
-    shape_lm: FloatArray,
-    bound_alpha: float,
-    margin: bool,
-    crit: int,
-    weighting: int,
-    steepness: float,
-    midpoint: float,
-    clip: bool,
-    n_iter: int,
-) -> tuple[FloatArray, FloatArray, int, float, float]:
-    """Fusion (24)–(30) with optional relinearisation; returns (ẑ^E, C^E, case, CM, λ)."""
-    lin = pred_c
-    out_c = pred_c
-    out_p = pred_p
-    case = _k.CASE_NO_REDUCTION
-    cm = 1.0
-    lam = 0.0
-    for _ in range(n_iter):
-        a, b, _ = _strip_arrays(lin, pred_c, pred_p, alpha, lx, ly, shape_lm, bound_alpha, margin)
-        out_c, out_p, lam, _, case, cm = _k.strip_fusion(
-            pred_c, pred_p, a, b, crit, _XY, weighting, steepness, midpoint, clip, -1.0
-        )
-        if case == _k.CASE_INCONSISTENT or case == _k.CASE_NO_REDUCTION:
-            break
-        lin = out_c
-    return out_c, out_p, case, cm, lam
-
-
-@_jit
-def _step(
-    center: FloatArray,
-    shape: FloatArray,
-    dz: FloatArray,
-    shape_dz: FloatArray,
-    alpha: float,
-    skip: bool,
-    lm_pos: FloatArray,
-    lm_shape: FloatArray,
-    walls: FloatArray,
-    bound_alpha: float,
-    size: int,
-    crit: int,
-    weighting: int,
-    steepness: float,
-    midpoint: float,
-    clip: bool,
-    n_iter: int,
-    margin: bool,
-    max_range: float,
-) -> tuple[FloatArray, FloatArray, int, int, float]:
-    """One event: propagate, associate, fuse. Returns (ẑ, C, status, landmark, CM)."""
-    pc, pp = _propagate(center, shape, dz, shape_dz, size, margin)
-    if skip or not math.isfinite(alpha):
-        return pc, pp, 3, -1, 0.0
-    j, n_cand = _associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
-    if n_cand == 0:
-        return pc, pp, 4, -1, 0.0
-    if j < 0:
-        return pc, pp, 2, -1, 0.0
-    nc, npp, case, cm, _ = _fuse(
-        pc, pp, alpha, lm_pos[j, 0], lm_pos[j, 1], lm_shape[j], bound_alpha, margin,
-        crit, weighting, steepness, midpoint, clip, n_iter,
-    )
-    if case == _k.CASE_INCONSISTENT:
-        return pc, pp, 4, -1, 0.0
-    # keep ψ wrapped
-    nc[2] = (nc[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return nc, npp, 1 if case == _k.CASE_NO_REDUCTION else 0, j, cm
-
-
-@_jit
-def _repeat_step(
-    n: int,
-    center: FloatArray,
-    shape: FloatArray,
-    dz: FloatArray,
-    shape_dz: FloatArray,
-    alpha: float,
-    lm_pos: FloatArray,
-    lm_shape: FloatArray,
-    walls: FloatArray,
-    bound_alpha: float,
-    size: int,
-    crit: int,
-    weighting: int,
-    clip: bool,
-) -> float:
-    """Benchmark helper: ``n`` identical steps from the same state inside jitted code."""
-    acc = 0.0
-    for _ in range(n):
-        _c, p, status, j, cm = _step(
-            center, shape, dz, shape_dz, alpha, False, lm_pos, lm_shape, walls, bound_alpha, size, crit,
-            weighting, 10.0, 0.5, clip, 1, True, np.inf,
-        )
-        acc += p[0, 0] + status + j + cm
-    return acc
-
-
-@_jit
-def _bearing_change(
-    ref_c: FloatArray,
-    ref_p: FloatArray,
-    ref_alpha: float,
-    ref_cum: FloatArray,
-    cum: FloatArray,
-    dw_psi: float,
-    dw_xy: float,
-    d_len: float,
-    lx: float,
-    ly: float,
-    r_lm: float,
-    bound_alpha: float,
-    margin: float,
-) -> tuple[float, float]:
-    """Predicted bearing of a static landmark from its reference bearing, and the tolerance.
-
-    The reference bearing ``ref_alpha`` was taken at a posture z_1 inside the set (ref_c, ref_p);
-    dead reckoning since then is ``Δ̂ = ref_cum⁻¹ ⊕ cum`` with heading and position error bounds
-    ``dw_psi`` and ``dw_xy + dw_psi · d_len`` (d_len the path length). With θ(u) the direction
-    of u, the bearing now is ``α_1 + θ(L − p_1 − R(ψ_1) Δ_t) − θ(L − p_1) − Δψ`` (+ noise); it is
-    evaluated at the set's centre and the nominal landmark. The landmark's offset and the posture's
-    error enter only through the difference of two directions: since ‖∇θ(u)‖ = 1/|u| and
-    ‖∇²θ(u)‖ = 1/|u|², they move the prediction by at most ``|Δ_t| (r_p + r_lm)/d² + |Δ_t| w_ψ/d``,
-    d the smallest landmark distance over the set. Adding the noise of both bearings (2 δα) and the
-    dead-reckoning error (``dw_psi + (dw_xy + dw_psi d_len)/d``) gives the tolerance. Returns
-    (predicted bearing, tolerance); the tolerance is inf when the landmark may be within reach.
-    """
-    dcx = cum[0] - ref_cum[0]
-    dcy = cum[1] - ref_cum[1]
-    co = math.cos(ref_cum[2])
-    si = math.sin(ref_cum[2])
-    tx = co * dcx + si * dcy  # Δ_t in the robot frame at the reference
-    ty = -si * dcx + co * dcy
-    dpsi = cum[2] - ref_cum[2]
-    c1 = math.cos(ref_c[2])
-    s1 = math.sin(ref_c[2])
-    px = ref_c[0] + c1 * tx - s1 * ty
-    py = ref_c[1] + s1 * tx + c1 * ty
-    th_ref = math.atan2(ly - ref_c[1], lx - ref_c[0])
-    th_now = math.atan2(ly - py, lx - px)
-    pred = ref_alpha + (th_now - th_ref) - dpsi
-    pred = (pred + math.pi) % (2.0 * math.pi) - math.pi
-    t = math.hypot(tx, ty)
-    r_p = math.sqrt(max(ref_p[0, 0] + ref_p[1, 1], 0.0))
-    w_psi = math.sqrt(max(ref_p[2, 2], 0.0))
-    e_t = dw_xy + dw_psi * d_len
-    d_lo = min(math.hypot(lx - ref_c[0], ly - ref_c[1]), math.hypot(lx - px, ly - py)) - (r_p + r_lm + e_t)
-    if not d_lo > 0.0:
-        return pred, math.inf
-    tol = 2.0 * bound_alpha + dw_psi + e_t / d_lo + t * (r_p + r_lm) / (d_lo * d_lo) + t * w_psi / d_lo
-    return pred, tol + margin
-
-
-@_jit
-def _track_kernel(
-    center: FloatArray,
-    shape: FloatArray,
-    start: int,
-    alphas: FloatArray,
-    skip: BoolArray,
-    next_close: BoolArray,
-    dz: FloatArray,
-    shape_dz: FloatArray,
-    lm_pos: FloatArray,
-    lm_shape: FloatArray,
-    walls: FloatArray,
-    bound_alpha: float,
-    size: int,
-    crit: int,
-    weighting: int,
-    steepness: float,
-    midpoint: float,
-    clip: bool,
-    n_iter: int,
-    margin: bool,
-    max_range: float,
-    max_inconsistent: int,
-    lost_rate: float,
-    lost_beta: float,
-    out_c: FloatArray,
-    out_p: FloatArray,
-    out_status: IntArray,
-    out_lm: IntArray,
-    out_cm: FloatArray,
-    stamps: FloatArray,
-    temporal: int,
-    temporal_margin: float,
-    temporal_max_age: float,
-) -> int:
-    """Run events from ``start``; returns the index where the tracker got lost, or len(alphas).
-
-    ``next_close[k]``: the next bearing belongs to the same scan and lies within the duplicate window;
-    if it associates to the same landmark as bearing k, both are skipped (one of them is false).
-    ``temporal``: 0 off, 1 check, 2 confirm (see `TrackerConfig.temporal`); the landmarks'
-    reference bearings live in this call only (a re-initialisation starts afresh).
-    """
-    c = center.copy()
-    p = shape.copy()
-    n_lm = lm_pos.shape[0]
-    has_ref = np.zeros(n_lm, dtype=np.bool_)
-    ref_alpha = np.zeros(n_lm)
-    ref_t = np.zeros(n_lm)
-    ref_c = np.zeros((n_lm, 3))
-    ref_p = np.zeros((n_lm, 3, 3))
-    ref_cum = np.zeros((n_lm, 3))
-    ref_w = np.zeros((n_lm, 3))  # cumulative heading bound, position bound, path length
-    cum = np.zeros(3)  # dead-reckoning pose since ``start`` (composition of the increments)
-    cw = np.zeros(3)
-    n_bad = 0
-    rate = 0.0
-    n_seen = 0
-    skip_next = False
-    n_all = alphas.shape[0]
-    for k in range(start, n_all):
-        pc, pp = _propagate(c, p, dz[k], shape_dz[k], size, margin)
-        c, p = pc, pp
-        if temporal > 0:
-            co = math.cos(cum[2])
-            si = math.sin(cum[2])
-            cum[0] += co * dz[k, 0] - si * dz[k, 1]
-            cum[1] += si * dz[k, 0] + co * dz[k, 1]
-            cum[2] += dz[k, 2]
-            cw[0] += math.sqrt(max(shape_dz[k, 2, 2], 0.0))
-            cw[1] += math.sqrt(max(shape_dz[k, 0, 0] + shape_dz[k, 1, 1], 0.0))
-            cw[2] += math.hypot(dz[k, 0], dz[k, 1])
-        j = -1
-        cm = 0.0
-        a = alphas[k]
-        if skip_next:
-            status = 2
-            skip_next = False
-        elif skip[k] or not math.isfinite(a):
-            status = 3
-        else:
-            jj, n_cand = _associate(pc, pp, a, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
-            if n_cand == 0:
-                status = 4
-            elif jj < 0:
-                status = 2
-            else:
-                dup = False
-                if next_close[k] and k + 1 < n_all and math.isfinite(alphas[k + 1]):
-                    j2, _ = _associate(pc, pp, alphas[k + 1], lm_pos, lm_shape, walls, bound_alpha, margin,
-                                       max_range)
-                    dup = j2 == jj
-                confirmed = True
-                if temporal > 0 and not dup:
-                    confirmed = temporal == 1
-                    if has_ref[jj] and stamps[k] - ref_t[jj] <= temporal_max_age:
-                        r_lm = math.sqrt(max(lm_shape[jj, 0, 0] + lm_shape[jj, 1, 1], 0.0))
-                        pred, tol = _bearing_change(
-                            ref_c[jj], ref_p[jj], ref_alpha[jj], ref_cum[jj], cum, cw[0] - ref_w[jj, 0],
-                            cw[1] - ref_w[jj, 1], cw[2] - ref_w[jj, 2], lm_pos[jj, 0], lm_pos[jj, 1], r_lm,
-                            bound_alpha, temporal_margin,
-                        )
-                        dev = abs((a - pred + math.pi) % (2.0 * math.pi) - math.pi)
-                        confirmed = dev <= tol
-                    has_ref[jj] = True
-                    ref_alpha[jj] = a
-                    ref_t[jj] = stamps[k]
-                    ref_c[jj] = pc
-                    ref_p[jj] = pp
-                    ref_cum[jj] = cum
-                    ref_w[jj] = cw
-                if dup:
-                    status = 2
-                    skip_next = True
-                elif not confirmed:
-                    status = 7
-                else:
-                    nc, npp, case, cm_f, _ = _fuse(
-                        pc, pp, a, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], bound_alpha, margin,
-                        crit, weighting, steepness, midpoint, clip, n_iter,
-                    )
-                    if case == _k.CASE_INCONSISTENT:
-                        status = 4
-                    else:
-                        nc[2] = (nc[2] + math.pi) % (2.0 * math.pi) - math.pi
-                        c, p = nc, npp
-                        status = 1 if case == _k.CASE_NO_REDUCTION else 0
-                        j = jj
-                        cm = cm_f
-        out_c[k] = c
-        out_p[k] = p
-        out_status[k] = status
-        out_lm[k] = j
-        out_cm[k] = cm
-        if status == 4:
-            n_bad += 1
-        elif status == 0 or status == 1:
-            n_bad = 0
-        if status <= 1 or status == 4:
-            n_seen += 1
-            rate = (1.0 - lost_beta) * rate + lost_beta * (1.0 if status == 4 else 0.0)
-        if n_bad >= max_inconsistent or (n_seen >= 2.0 / lost_beta and rate > lost_rate):
-            out_status[k] = 5
-            return k
-    return int(n_all)
-
-
-# ------------------------------------------------------------------------------------ public API
+    def kernel_params(self, bound_alpha: float, *, temporal: bool = True) -> FloatArray:
+        """The packed settings array of `loc2d.estimation._set_membership_kernel` (``P_*`` layout)."""
+        p = np.zeros(_sk.N_PARAMS)
+        p[_sk.P_BOUND_ALPHA] = bound_alpha
+        p[_sk.P_SIZE] = self.size.code
+        p[_sk.P_CRITERION] = _k.CRIT_VOLUME if self.criterion == Criterion.VOLUME else _k.CRIT_PROJECTION
+        p[_sk.P_WEIGHTING] = _k.WEIGHT_LOGISTIC if self.weighting == Weighting.LOGISTIC else _k.WEIGHT_NONE
+        p[_sk.P_STEEPNESS] = self.steepness
+        p[_sk.P_MIDPOINT] = self.midpoint
+        p[_sk.P_CLIP] = float(self.clip)
+        p[_sk.P_ITERATIONS] = self.n_iterations
+        p[_sk.P_MARGIN] = float(self.linearization_margin)
+        p[_sk.P_MAX_RANGE] = self.max_range
+        p[_sk.P_MAX_INCONSISTENT] = self.max_inconsistent
+        p[_sk.P_LOST_RATE] = self.lost_rate
+        p[_sk.P_LOST_BETA] = self.lost_beta
+        p[_sk.P_TEMPORAL] = self.temporal.code if temporal else _sk.TEMPORAL_OFF
+        p[_sk.P_TEMPORAL_MARGIN] = self.temporal_margin
+        p[_sk.P_TEMPORAL_MAX_AGE] = self.temporal_max_age
+        return p
 
 
 def _state_arrays(state: Ellipsoid) -> tuple[FloatArray, FloatArray]:
@@ -729,7 +250,7 @@ def propagate(
     increment: ArrayLike,
     shape_increment: ArrayLike,
     *,
-    size: SizeName = "trace",
+    size: SizeMeasure | str = SizeMeasure.TRACE,
     linearization_margin: bool = True,
 ) -> Ellipsoid:
     """Prediction set Ω_k^P (eqs. (9)–(14)) from Ω_{k−1}^E and the dead-reckoning set Ω_k^Δ.
@@ -752,8 +273,8 @@ def propagate(
         raise InputError(f"increment must be (3,) and its shape (3, 3), got {dz.shape} and {cd.shape}")
     if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
         raise InputError("increment and its shape matrix must be finite")
-    code = TrackerConfig(size=size)._codes()[0]
-    nc, np_ = _propagate(c, p, dz, cd, code, bool(linearization_margin))
+    code = SizeMeasure.parse(size).code
+    nc, np_ = _sk.propagate(c, p, dz, cd, code, bool(linearization_margin))
     return Ellipsoid(nc, np_)
 
 
@@ -779,7 +300,7 @@ def bearing_strip(
         raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
     if not (math.isfinite(bearing) and bound_alpha >= 0 and np.all(np.isfinite(lm))):
         raise InputError("bearing must be finite, bound_alpha ≥ 0 and the landmark finite")
-    a, b, _ = _strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
+    a, b, _ = _sk.strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
                              bool(linearization_margin))
     return Strip(a, b)
 
@@ -801,7 +322,7 @@ def fuse_bearing(
         steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
     )
     for _ in range(cfg.n_iterations - 1):
-        if out.case in (_FusionCase.INCONSISTENT, _FusionCase.NO_REDUCTION):
+        if out.case in (FusionCase.INCONSISTENT, FusionCase.NO_REDUCTION):
             break
         lin = Ellipsoid(out.center, state.shape)
         strip = bearing_strip(lin, bearing, landmark_xy, shape_landmark, bound_alpha,
@@ -856,13 +377,11 @@ def tracker_step(
     cfg = config or TrackerConfig()
     km = landmark_map if isinstance(landmark_map, KernelMap) else KernelMap.from_map(landmark_map)
     c, p = _state_arrays(state)
-    size, crit, weight = cfg._codes()
     dz = np.ascontiguousarray(increment, dtype=np.float64).reshape(3)
     cd = np.ascontiguousarray(shape_increment, dtype=np.float64).reshape(3, 3)
-    nc, np_, status, j, cm = _step(
-        c, p, dz, cd, float(bearing), False, km.positions, km.shape_bounds, km.walls, float(bound_alpha),
-        size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
-        cfg.linearization_margin, cfg.max_range,
+    params = cfg.kernel_params(float(bound_alpha), temporal=False)
+    nc, np_, status, j, cm = _sk.step(
+        c, p, dz, cd, float(bearing), km.positions, km.shape_bounds, km.walls, params
     )
     return StepResult(Ellipsoid(nc, np_), EventStatus(int(status)), int(j), float(cm))
 
@@ -913,7 +432,7 @@ def close_bearing_mask(
     mask = np.zeros(a.shape[0], dtype=bool)
     if a.shape[0] < 2 or min_separation <= 0:
         return mask
-    d = np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+    d = np.abs(wrap_angle(np.diff(a)))
     near = (d < min_separation) & (np.diff(t) < 0.5 * scan_period)
     mask[1:] |= near
     mask[:-1] |= near
@@ -980,29 +499,27 @@ def track(
             dtype=bool,
         )
         if k_all > 1 and cfg.duplicate_window > 0:
-            gap = np.abs((np.diff(alphas) + np.pi) % (2 * np.pi) - np.pi)
+            gap = np.abs(wrap_angle(np.diff(alphas)))
             next_close[:-1] = (gap < cfg.duplicate_window) & (np.diff(t) < 0.5 * cfg.scan_period)
     skip = skip | ~np.isfinite(alphas)
     t_events = np.zeros(k_all)
     if stamps is not None:
         t_events = np.ascontiguousarray(stamps, dtype=np.float64).reshape(-1)
-    size, crit, weight = cfg._codes()
+    params = cfg.kernel_params(float(bound_alpha))
+    usable = ~skip
     out_c = np.zeros((k_all, 3))
     out_p = np.zeros((k_all, 3, 3))
     out_s = np.zeros(k_all, dtype=np.intp)
     out_l = np.full(k_all, -1, dtype=np.intp)
     out_cm = np.zeros(k_all)
+    out = (out_c, out_p, out_s, out_l, out_cm)
     reinits: list[int] = []
     start = 0
     c, p = c0, p0
     while start < k_all:
-        stop = _track_kernel(
-            c, p, start, alphas, skip, next_close, dz, cd, km.positions, km.shape_bounds, km.walls,
-            float(bound_alpha),
-            size, crit, weight, cfg.steepness, cfg.midpoint, cfg.clip, cfg.n_iterations,
-            cfg.linearization_margin, cfg.max_range, cfg.max_inconsistent, cfg.lost_rate, cfg.lost_beta,
-            out_c, out_p, out_s, out_l, out_cm, t_events, _TEMPORAL_CODES[cfg.temporal],
-            float(cfg.temporal_margin), float(cfg.temporal_max_age),
+        stop = _sk.track_segment(
+            c, p, start, alphas, usable, next_close, dz, cd, t_events, km.positions, km.shape_bounds,
+            km.walls, params, out,
         )
         if stop >= k_all:
             break

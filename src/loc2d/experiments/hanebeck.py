@@ -46,6 +46,8 @@ from loc2d.geometry.angles import angle_diff, wrap_angle
 from loc2d.maps.landmarks import LandmarkMap, builtin_landmark_map
 from loc2d.sensors.goniometer import Goniometer, simulate_scan
 from loc2d.sets.ellipsoid import Ellipsoid
+from loc2d.sets.minkowski import SizeMeasure
+from loc2d.sets.strips import Criterion, Weighting
 from loc2d.sim.omni import (
     DeadReckoning,
     DeadReckoningModel,
@@ -499,10 +501,10 @@ def tracker_variants(base: TrackerConfig) -> dict[str, TrackerConfig]:
     """Ablations of the tracker run on the same data (the Fig. 2 question and the κ/λ choices)."""
     return {
         "default (logistic weighting, xy-projection λ, κ by trace)": base,
-        "κ by the paper's M, eqs. (15)-(17)": replace(base, size="M"),
-        "κ by volume": replace(base, size="volume"),
-        "common scheme: no consistency weighting (Fig. 2 top)": replace(base, weighting="none"),
-        "minimum-volume λ, eq. (26)": replace(base, criterion="volume"),
+        "κ by the paper's M, eqs. (15)-(17)": replace(base, size=SizeMeasure.M),
+        "κ by volume": replace(base, size=SizeMeasure.VOLUME),
+        "common scheme: no consistency weighting (Fig. 2 top)": replace(base, weighting=Weighting.NONE),
+        "minimum-volume λ, eq. (26)": replace(base, criterion=Criterion.VOLUME),
         "no strip clipping": replace(base, clip=False),
         "relinearised twice (Fig. 3 feedback)": replace(base, n_iterations=2),
     }

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._kernels.visibility import clear_lines
 from loc2d._rng import RngLike, as_generator
 from loc2d._typing import ArrayLike, BoolArray, FloatArray
 from loc2d.errors import InputError, MapFormatError
@@ -27,18 +28,15 @@ MAP_FORMAT = "loc2d.landmarkmap/1"
 #: Names accepted by `builtin_landmark_map`.
 BUILTIN_LANDMARK_MAPS = ("hanebeck_office",)
 
-#: A sight line counts as blocked only when it crosses a wall before this fraction of its length,
-#: so a landmark mounted on a wall's face is not hidden by the wall it sits on.
-_SIGHT_END = 1.0 - 1e-9
-
-
 def line_of_sight(
     origins: ArrayLike, targets: ArrayLike, walls: ArrayLike, *, margin: float = 0.0
 ) -> BoolArray:
     """Whether the straight segment from each origin to its target crosses no wall.
 
     With ``margin`` > 0 (m), a crossing within ``margin`` of a wall's end point does not count —
-    a lenient test for uncertain end points (the sight line may pass the wall's end).
+    a lenient test for uncertain end points (the sight line may pass the wall's end). A crossing
+    at the target itself does not count either (a landmark on a wall's face stays visible); the
+    test is `loc2d._kernels.visibility.blocked`.
 
     Parameters
     ----------
@@ -54,28 +52,14 @@ def line_of_sight(
     """
     o = np.asarray(origins, dtype=np.float64)
     t = np.asarray(targets, dtype=np.float64)
-    w = np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
+    w = np.ascontiguousarray(np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2))
     o, t = np.broadcast_arrays(o, t)
     shape = o.shape[:-1]
     if w.shape[0] == 0:
         return np.ones(shape, dtype=bool)
-    d = (t - o)[..., None, :]  # (..., 1, 2)
-    a = w[:, 0, :]
-    e = w[:, 1, :] - a  # (W, 2)
-    ao = a - o[..., None, :]  # (..., W, 2)
-    denom = d[..., 0] * e[:, 1] - d[..., 1] * e[:, 0]
-    num_s = ao[..., 0] * e[:, 1] - ao[..., 1] * e[:, 0]
-    num_u = ao[..., 0] * d[..., 1] - ao[..., 1] * d[..., 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = num_s / denom
-        u = num_u / denom
-    if margin > 0:
-        lim = margin / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-300)
-        u_ok = (u >= lim) & (u <= 1.0 - lim)
-    else:
-        u_ok = (u >= 0.0) & (u <= 1.0)
-    hit = (denom != 0) & (s > 1e-12) & (s < _SIGHT_END) & u_ok
-    return np.asarray(~np.any(hit, axis=-1))
+    flat_o = np.ascontiguousarray(o.reshape(-1, 2))
+    flat_t = np.ascontiguousarray(t.reshape(-1, 2))
+    return np.asarray(clear_lines(flat_o, flat_t, w, float(margin)).reshape(shape))
 
 
 @dataclass(frozen=True, eq=False)

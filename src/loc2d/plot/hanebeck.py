@@ -131,7 +131,7 @@ def plot_fusion_comparison(path: str | Path, *, offsets: Sequence[float] = (0.0,
             ax.axvspan(off - half, off + half, color="C1", alpha=0.25, lw=0)
             d = _ellipse_xy(disc.center, disc.shape)
             ax.plot(d[:, 0], d[:, 1], color="k", lw=1.0)
-            res = intersect_strip(disc, normal, b, weighting=weighting)  # type: ignore[arg-type]
+            res = intersect_strip(disc, normal, b, weighting=weighting)
             if res:
                 e = _ellipse_xy(res.center, res.shape)
                 ax.plot(e[:, 0], e[:, 1], color="C0", lw=1.5)

@@ -12,20 +12,12 @@ projection onto a subspace (eqs. (27)–(28)). Fusion cases (Fig. 1.1): 0 = no u
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar, cast
 
 import numpy as np
-from numba import njit
 
+from loc2d._kernels.core import jit
+from loc2d._kernels.linalg import dot, matvec, solve_small
 from loc2d._typing import FloatArray, IntArray
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def jit(func: _F) -> _F:
-    """``numba.njit(cache=True)`` keeping the function's static type."""
-    return cast(_F, njit(cache=True)(func))
 
 SIZE_TRACE = 0
 SIZE_M = 1
@@ -104,54 +96,6 @@ def _cubic_root(c3: float, c2: float, c1: float, c0: float, lo: float, hi: float
             return x_new
         x = x_new
     return x
-
-
-@jit
-def solve_small(a: FloatArray, b: FloatArray) -> tuple[FloatArray, bool]:
-    """X with A X = B for a small square A (n, n) and B (n, m): Gaussian elimination, partial pivoting.
-
-    Returns (X, ok); ok is False when A is numerically singular.
-    """
-    n = a.shape[0]
-    m = b.shape[1]
-    w = a.copy()
-    x = b.copy()
-    scale = 0.0
-    for i in range(n):
-        for j in range(n):
-            scale = max(scale, abs(w[i, j]))
-    if not scale > 0.0:
-        return x, False
-    for col in range(n):
-        piv = col
-        for r in range(col + 1, n):
-            if abs(w[r, col]) > abs(w[piv, col]):
-                piv = r
-        if abs(w[piv, col]) <= 1e-14 * scale:
-            return x, False
-        if piv != col:
-            for j in range(n):
-                t = w[col, j]
-                w[col, j] = w[piv, j]
-                w[piv, j] = t
-            for j in range(m):
-                t = x[col, j]
-                x[col, j] = x[piv, j]
-                x[piv, j] = t
-        for r in range(col + 1, n):
-            f = w[r, col] / w[col, col]
-            if f != 0.0:
-                for j in range(col, n):
-                    w[r, j] -= f * w[col, j]
-                for j in range(m):
-                    x[r, j] -= f * x[col, j]
-    for col in range(n - 1, -1, -1):
-        for j in range(m):
-            t = x[col, j]
-            for k in range(col + 1, n):
-                t -= w[col, k] * x[k, j]
-            x[col, j] = t / w[col, col]
-    return x, True
 
 
 @jit
@@ -374,47 +318,3 @@ def strip_fusion(
             new_shape[i, j] = v_ij
             new_shape[j, i] = v_ij
     return new_center, new_shape, lam, lam_opt, case, cm
-
-
-@jit
-def dot(a: FloatArray, b: FloatArray) -> float:
-    """aᵀb for 1-D arrays (no BLAS call for tiny vectors)."""
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-
-@jit
-def matvec(p: FloatArray, a: FloatArray) -> FloatArray:
-    """P a for a small square P."""
-    n = a.shape[0]
-    out = np.zeros(n)
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += p[i, j] * a[j]
-        out[i] = s
-    return out
-
-
-@jit
-def congruence(j: FloatArray, p: FloatArray) -> FloatArray:
-    """J P Jᵀ (symmetrised) for small square matrices."""
-    n = p.shape[0]
-    jp = np.zeros((n, n))
-    for i in range(n):
-        for k in range(n):
-            s = 0.0
-            for m in range(n):
-                s += j[i, m] * p[m, k]
-            jp[i, k] = s
-    out = np.empty((n, n))
-    for i in range(n):
-        for k in range(i, n):
-            s = 0.0
-            for m in range(n):
-                s += jp[i, m] * j[k, m]
-            out[i, k] = s
-            out[k, i] = s
-    return out

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from enum import StrEnum
 
 import numpy as np
 
@@ -11,15 +11,33 @@ from loc2d.errors import InputError
 from loc2d.sets import _kernels as _k
 from loc2d.sets.ellipsoid import Ellipsoid
 
-SizeMeasure = Literal["trace", "M", "volume"]
-_SIZE_CODES = {"trace": _k.SIZE_TRACE, "M": _k.SIZE_M, "volume": _k.SIZE_VOLUME}
+
+class SizeMeasure(StrEnum):
+    """What κ of the Minkowski-sum bound minimises (§4.1)."""
+
+    TRACE = "trace"  # tr(C), κ in closed form
+    M = "M"  # the paper's measure, eq. (15); κ from the cubic (16)–(17)
+    VOLUME = "volume"  # det(C), κ found numerically
+
+    @classmethod
+    def parse(cls, value: str) -> SizeMeasure:
+        """The member named ``value``; InputError naming the choices otherwise."""
+        try:
+            return cls(value)
+        except ValueError:
+            raise InputError(f"size must be one of {[m.value for m in cls]}, got {value!r}") from None
+
+    @property
+    def code(self) -> int:
+        """The kernel's code (`loc2d.sets._kernels` SIZE_*)."""
+        codes = {
+            SizeMeasure.TRACE: _k.SIZE_TRACE, SizeMeasure.M: _k.SIZE_M, SizeMeasure.VOLUME: _k.SIZE_VOLUME
+        }
+        return codes[self]
 
 
 def _size_code(size: str) -> int:
-    try:
-        return _SIZE_CODES[size]
-    except KeyError:
-        raise InputError(f"size must be one of {sorted(_SIZE_CODES)}, got {size!r}") from None
+    return SizeMeasure.parse(size).code
 
 
 def _m_axes(n: int, trace_axes: ArrayLike | None, width_axis: int | None) -> tuple[IntArray, int]:
@@ -33,7 +51,7 @@ def _m_axes(n: int, trace_axes: ArrayLike | None, width_axis: int | None) -> tup
 def minkowski_shape(
     shape_a: ArrayLike,
     shape_b: ArrayLike,
-    size: SizeMeasure = "trace",
+    size: SizeMeasure | str = SizeMeasure.TRACE,
     *,
     trace_axes: ArrayLike | None = None,
     width_axis: int | None = None,
@@ -72,7 +90,7 @@ def minkowski_shape(
 def minkowski_sum_bound(
     a: Ellipsoid,
     b: Ellipsoid,
-    size: SizeMeasure = "trace",
+    size: SizeMeasure | str = SizeMeasure.TRACE,
     *,
     trace_axes: ArrayLike | None = None,
     width_axis: int | None = None,
@@ -90,7 +108,7 @@ def minkowski_sum_bound(
 
 def size_measure(
     shape: ArrayLike,
-    size: SizeMeasure,
+    size: SizeMeasure | str,
     *,
     trace_axes: ArrayLike | None = None,
     width_axis: int | None = None,

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import Literal
+from enum import IntEnum, StrEnum
 
 import numpy as np
 
@@ -169,8 +168,18 @@ class StripFusion:
         return self.ellipsoid.volume()
 
 
-Criterion = Literal["volume", "projection"]
-Weighting = Literal["none", "logistic"]
+class Criterion(StrEnum):
+    """What λ of the strip intersection minimises (§4.3)."""
+
+    VOLUME = "volume"  # the bound's volume, eq. (26)
+    PROJECTION = "projection"  # the volume of its projection onto a subspace, eqs. (27)–(28)
+
+
+class Weighting(StrEnum):
+    """How λ_OPT is scaled by the consistency of ellipsoid and strip."""
+
+    NONE = "none"  # the common scheme (Fig. 2 top)
+    LOGISTIC = "logistic"  # eq. (30) of the consistency measure (29)
 
 
 def intersect_strip(
@@ -178,9 +187,9 @@ def intersect_strip(
     normal: ArrayLike,
     offset: float,
     *,
-    criterion: Criterion = "volume",
+    criterion: Criterion | str = Criterion.VOLUME,
     axes: ArrayLike | None = None,
-    weighting: Weighting = "none",
+    weighting: Weighting | str = Weighting.NONE,
     steepness: float = 10.0,
     midpoint: float = 0.5,
     clip: bool = False,
@@ -227,7 +236,7 @@ def intersect_strip(
             raise InputError(f"intersect_strip: axes {ax.tolist()} out of range for dimension {e.dim}")
     else:
         raise InputError(f"criterion must be 'volume' or 'projection', got {criterion!r}")
-    if weighting not in ("none", "logistic"):
+    if weighting not in tuple(Weighting):
         raise InputError(f"weighting must be 'none' or 'logistic', got {weighting!r}")
     if lam is not None and not (lam >= 0.0 and math.isfinite(lam)):
         raise InputError(f"intersect_strip: lam must be a finite number ≥ 0, got {lam}")
