@@ -1,8 +1,8 @@
 """A short reproduction of Hanebeck & Schmidt §5 pinned to the paper's figures.
 
 Paper (§5, Fig. 4): "Absolute accuracy has found to be about ±2 cm and ±0.5°" at 2 m/s, 20 scans/s,
-δα = 0.02°. Issue 4's goals: set-membership position error max ≤ 2 cm and heading max ≤ 0.5°, RMS
-≤ 1 cm / 0.2°, the true pose inside the bounding set at 100 % of the steps.
+δα = 0.02°. Pinned: set-membership position error max ≤ 2 cm and heading max ≤ 0.5°, RMS ≤ 1 cm /
+0.2°, the true pose inside the bounding set at 100 % of the steps.
 """
 
 from __future__ import annotations
@@ -12,19 +12,21 @@ import math
 import numpy as np
 import pytest
 
+from loc2d._result import Table
 from loc2d.errors import InputError
-from loc2d.experiments.hanebeck import HanebeckConfig, run_hanebeck, score
+from loc2d.experiments.hanebeck import HanebeckConfig, HanebeckResult, run, score
+from loc2d.sensors.goniometer import Goniometer
 
 
 @pytest.fixture(scope="module")
 def one_cycle():  # type: ignore[no-untyped-def]
-    return run_hanebeck(HanebeckConfig(cycles=1, seed=3, variants=True))
+    return run(HanebeckConfig(cycles=1, seed=3, variants=True))
 
 
 def test_one_cycle_meets_the_paper_figures(one_cycle) -> None:  # type: ignore[no-untyped-def]
     r = one_cycle
-    assert r.init_ok, r.init_reason
-    assert r.init_nodes > 0
+    assert r.init.ok, r.init.reason
+    assert r.init.nodes > 0
     sm = r.metrics["set_membership"]
     assert sm["pos_max_m"] <= 0.02  # paper: ±2 cm
     assert sm["head_max_deg"] <= 0.5  # paper: ±0.5°
@@ -37,16 +39,22 @@ def test_one_cycle_meets_the_paper_figures(one_cycle) -> None:  # type: ignore[n
     assert np.all(m2 <= 1.0)
     # dead reckoning alone drifts far beyond the tracker's errors
     assert r.metrics["dead_reckoning"]["pos_max_m"] > 5 * sm["pos_max_m"]
-    assert all(r.to_json()["goals"].values())
+    assert all(r.summary()["goals"].values())
 
 
 def test_table_and_json(one_cycle) -> None:  # type: ignore[no-untyped-def]
     rows = one_cycle.table_rows()
     assert [row[0] for row in rows] == ["dead reckoning", "set-membership", "EKF"]
     assert all(len(row) == 10 for row in rows)
-    data = one_cycle.to_json()
+    data = one_cycle.summary()
     assert data["metrics"]["ekf"]["pos_rms_m"] > 0
-    assert data["init"]["nodes_visited"] == one_cycle.init_nodes
+    assert data["init"]["nodes_visited"] == one_cycle.init.nodes
+    tables = one_cycle.tables()
+    assert all(isinstance(t, Table) for t in tables)
+    assert tables[0].title.startswith("Hanebeck & Schmidt office run: 1 cycles")
+    assert any(n.startswith("tracker: ") for n in tables[0].notes)
+    assert tables[1].title.startswith("tracker variants")
+    assert len(tables[1].rows) == 7
 
 
 def test_tracker_variants_run_on_the_same_data(one_cycle) -> None:  # type: ignore[no-untyped-def]
@@ -78,7 +86,9 @@ def test_bad_config() -> None:
     with pytest.raises(InputError):
         HanebeckConfig(speed=-1.0)
     with pytest.raises(InputError):
-        HanebeckConfig(p_miss=1.5)
+        HanebeckConfig(goniometer=Goniometer(p_miss=1.0))
+    with pytest.raises(InputError):
+        Goniometer(p_miss=1.5)
 
 
 def test_format_percent_never_rounds_up_to_100() -> None:
@@ -87,3 +97,38 @@ def test_format_percent_never_rounds_up_to_100() -> None:
     assert format_percent(0.9999763) == "99.997"
     assert format_percent(1.0) == "100"
     assert format_percent(math.nan) == "-"
+
+
+def test_score_reports_a_saturated_set_as_unbounded() -> None:
+    truth = np.zeros((4, 3))
+    est = np.full((4, 3), 0.01)
+    shapes = np.broadcast_to(np.diag([0.02**2, 0.02**2, 0.1**2]), (4, 3, 3)).copy()
+    shapes[2:] = np.diag([np.inf, np.inf, np.inf])
+    m = score(est, truth, shapes)
+    assert m["unbounded"] == 0.5
+    assert m["inside"] == 1.0  # an unbounded set contains every pose
+    assert m["area_m2"] == math.inf
+    assert m["head_width_deg"] == math.inf
+
+
+def test_dead_reckoning_bound_saturates_instead_of_overflowing(one_cycle) -> None:  # type: ignore[no-untyped-def]
+    """The dead-reckoning-only set overflowed (1.6e55° heading width, then NaN): it now saturates."""
+    dr: HanebeckResult = one_cycle
+    shapes = dr.dead_reckoning.shapes
+    assert not np.any(np.isnan(shapes))
+    finite = np.all(np.isfinite(shapes.reshape(len(shapes), -1)), axis=1)
+    # every finite shape is a bound with heading variance below (2π)², the rest is exactly unbounded
+    assert np.all(shapes[finite, 2, 2] < (2 * math.pi) ** 2)
+    assert np.all(np.linalg.eigvalsh(shapes[finite]) > 0)
+    m = dr.metrics["dead_reckoning"]
+    assert (m["unbounded"] > 0) == (not np.all(finite))
+    row = dr.table_rows()[0]
+    if m["unbounded"] > 0:
+        assert row[6] == "unbounded"
+        assert row[7] == "unbounded"
+
+
+def test_rng_argument_overrides_the_seed() -> None:
+    a = run(HanebeckConfig(cycles=1, seed=5), rng=3)
+    assert a.seed == 3
+    assert a.summary()["config"]["seed"] == 3

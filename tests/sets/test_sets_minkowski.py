@@ -98,8 +98,7 @@ def test_m_kappa_is_root_of_cubic_17() -> None:
 
 def test_zero_summand_gives_the_other() -> None:
     a = Ellipsoid([1.0, 2.0, 0.1], np.diag([0.1, 0.2, 0.01]))
-    b = Ellipsoid([0.5, 0.0, 0.0], np.zeros((3, 3)) + 1e-300 * 0)
-    # Ellipsoid accepts the zero matrix as a degenerate (point) set here
+    b = Ellipsoid.point([0.5, 0.0, 0.0])
     out = minkowski_sum_bound(a, b, "M")
     np.testing.assert_allclose(out.shape, a.shape)
     np.testing.assert_allclose(out.center, [1.5, 2.0, 0.1])

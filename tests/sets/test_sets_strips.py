@@ -216,7 +216,7 @@ def test_bad_input() -> None:
     with pytest.raises(InputError):
         intersect_strip(e, [1.0, 0.0, 0.0], 0.0, lam=-1.0)
     with pytest.raises(InputError):
-        intersect_strip(Ellipsoid(np.zeros(2), np.diag([1.0, -1.0])), [1.0, 0.0], 0.0)
+        intersect_strip(Ellipsoid.degenerate(np.zeros(2), np.diag([1.0, 0.0])), [1.0, 0.0], 0.0)
     with pytest.raises(InputError):
         Strip.from_bound([1.0, 0.0], 0.0, 0.0)
 

@@ -6,6 +6,8 @@ Matrices are C-contiguous float64 arrays.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from loc2d._kernels.core import jit
@@ -102,3 +104,50 @@ def congruence(j: FloatArray, p: FloatArray) -> FloatArray:  # pragma: no cover 
             out[i, k] = s
             out[k, i] = s
     return out
+
+
+@jit
+def is_positive_definite(p: FloatArray) -> bool:  # pragma: no cover - jitted
+    """Whether the symmetric matrix P (n, n) is positive definite (its Cholesky factor exists)."""
+    n = p.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        s = p[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        low[j, j] = d
+        for i in range(j + 1, n):
+            t = p[i, j]
+            for k in range(j):
+                t -= low[i, k] * low[j, k]
+            low[i, j] = t / d
+    return True
+
+
+SHAPE_OK = 0
+SHAPE_NOT_FINITE = 1
+SHAPE_NOT_SYMMETRIC = 2
+
+
+@jit
+def shape_check(p: FloatArray) -> tuple[int, float]:  # pragma: no cover - jitted
+    """(`SHAPE_OK` | `SHAPE_NOT_FINITE` | `SHAPE_NOT_SYMMETRIC`, max |P − Pᵀ|) of a square matrix.
+
+    Symmetric means ``max |P − Pᵀ| ≤ 1e-9 max |P|`` (rounding).
+    """
+    n = p.shape[0]
+    big = 0.0
+    asym = 0.0
+    for i in range(n):
+        for j in range(n):
+            v = p[i, j]
+            if not math.isfinite(v):
+                return SHAPE_NOT_FINITE, 0.0
+            big = max(big, abs(v))
+            asym = max(asym, abs(v - p[j, i]))
+    if asym > 1e-9 * max(big, 1e-300):
+        return SHAPE_NOT_SYMMETRIC, asym
+    return SHAPE_OK, asym

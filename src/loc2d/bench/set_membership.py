@@ -15,7 +15,8 @@ def run(quick: bool) -> list[BenchRow]:
     from loc2d.estimation.bearing_ekf import cov_from_box_shape, run_bearing_ekf, sigma_from_bound
     from loc2d.estimation.ekf import Gaussian
     from loc2d.estimation.set_membership import KernelMap, TrackerConfig, track, tracker_step
-    from loc2d.experiments.hanebeck import HanebeckConfig, run_hanebeck, simulate_run
+    from loc2d.experiments.hanebeck import HanebeckConfig, simulate_run
+    from loc2d.experiments.hanebeck import run as run_hanebeck
     from loc2d.sets import Ellipsoid, intersect_strip, minkowski_sum_bound
 
     repeats = 5 if quick else 30

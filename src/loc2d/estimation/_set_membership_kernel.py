@@ -33,6 +33,7 @@ ST_INCONSISTENT = 4
 ST_LOST = 5
 ST_REINITIALIZED = 6
 ST_UNCONFIRMED = 7
+ST_UNBOUNDED = 8
 
 # temporal-consistency modes
 TEMPORAL_OFF = 0
@@ -60,12 +61,36 @@ N_PARAMS = 16
 
 _XY = np.array([0, 1], dtype=np.intp)
 
+#: A set whose heading variance term C_ψψ reaches (2π)² bounds no heading at all; beyond it the
+#: linearised propagation feeds on itself (the heading remainder inflates the position, which
+#: inflates κ's scaling of the heading) and overflows. Such a set is saturated to `unbounded_shape`.
+HEADING_SATURATION = (2.0 * math.pi) ** 2
+
+
+@jit
+def unbounded_shape() -> FloatArray:  # pragma: no cover - jitted
+    """The shape of a saturated (unbounded) set: +inf on the diagonal, as `Ellipsoid.unbounded`."""
+    out = np.zeros((3, 3))
+    for i in range(3):
+        out[i, i] = math.inf
+    return out
+
+
+@jit
+def is_unbounded(shape: FloatArray) -> bool:  # pragma: no cover - jitted
+    """Whether a posture set's shape is saturated (heading beyond `HEADING_SATURATION`, or not finite)."""
+    return not (shape[2, 2] < HEADING_SATURATION and shape[0, 0] + shape[1, 1] < math.inf)
+
 
 @jit
 def propagate(
     center: FloatArray, shape: FloatArray, dz: FloatArray, shape_dz: FloatArray, size: int, margin: bool
-) -> tuple[FloatArray, FloatArray]:
-    """Eqs. (9)–(14) with κ by ``size``; returns (ẑ^P, C^P)."""
+) -> tuple[FloatArray, FloatArray]:  # pragma: no cover - jitted
+    """Eqs. (9)–(14) with κ by ``size``; returns (ẑ^P, C^P).
+
+    A saturated input stays saturated (only its centre moves); a result that saturates is returned
+    as `unbounded_shape` instead of overflowing.
+    """
     psi = center[2]
     c, s = math.cos(psi), math.sin(psi)
     b = np.zeros((3, 3))
@@ -80,6 +105,8 @@ def propagate(
     new_c[0] = center[0] + dxw
     new_c[1] = center[1] + dyw
     new_c[2] = center[2] + dz[2]
+    if is_unbounded(shape):
+        return new_c, unbounded_shape()
     # eq. (12): J^E with (x̂^P − x̂^E, ŷ^P − ŷ^E) = B̂ ẑ^Δ
     j = np.eye(3)
     j[0, 2] = -dyw
@@ -103,6 +130,8 @@ def propagate(
             gamma[0, 0] += 2.0 * r_lin * r_lin / kap
             gamma[1, 1] += 2.0 * r_lin * r_lin / kap
     new_p, _ = minkowski_shape(xi, gamma, size, _XY, 2)
+    if is_unbounded(new_p):
+        return new_c, unbounded_shape()
     return new_c, new_p
 
 
@@ -358,6 +387,86 @@ def new_references(n_landmarks: int) -> tuple[
     )
 
 
+#: `classify`: associated to one landmark, ready for the temporal test and the fusion
+PENDING = -1
+
+
+@jit
+def classify(
+    pc: FloatArray,
+    pp: FloatArray,
+    alpha: float,
+    usable: bool,
+    next_alpha: float,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    params: FloatArray,
+) -> tuple[int, int, bool]:  # pragma: no cover - jitted
+    """Association of a bearing with the predicted set: (status or `PENDING`, landmark, duplicate).
+
+    ``usable`` is False for a bearing skipped beforehand (too close to a neighbour of its scan).
+    ``next_alpha`` is the next bearing when it belongs to the same scan and lies within the duplicate
+    window (NaN otherwise): if it associates to the same landmark, this one is ambiguous and the
+    duplicate flag tells the caller to skip the next one too.
+    """
+    if not usable or not math.isfinite(alpha):
+        return ST_SKIPPED, -1, False
+    if is_unbounded(pp):
+        return ST_UNBOUNDED, -1, False
+    bound_alpha = params[P_BOUND_ALPHA]
+    margin = params[P_MARGIN] > 0.0
+    max_range = params[P_MAX_RANGE]
+    jj, n_cand = associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
+    if n_cand == 0:
+        return ST_INCONSISTENT, -1, False
+    if jj < 0:
+        return ST_AMBIGUOUS, -1, False
+    if math.isfinite(next_alpha):
+        j2, _ = associate(pc, pp, next_alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
+        if j2 == jj:
+            return ST_AMBIGUOUS, -1, True
+    return PENDING, jj, False
+
+
+@jit
+def conclude(
+    pc: FloatArray,
+    pp: FloatArray,
+    alpha: float,
+    jj: int,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    params: FloatArray,
+) -> tuple[FloatArray, FloatArray, int, int, float]:  # pragma: no cover - jitted
+    """Fuse the bearing associated to landmark ``jj``: (ẑ^E, C^E, status, landmark or −1, CM)."""
+    nc, npp, case, cm, _ = fuse(pc, pp, alpha, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], params)
+    if case == CASE_INCONSISTENT:
+        return pc, pp, ST_INCONSISTENT, -1, 0.0
+    nc[2] = wrap(nc[2])  # keep ψ wrapped
+    return nc, npp, ST_NO_REDUCTION if case == CASE_NO_REDUCTION else ST_FUSED, jj, cm
+
+
+@jit
+def step(
+    center: FloatArray,
+    shape: FloatArray,
+    dz: FloatArray,
+    shape_dz: FloatArray,
+    alpha: float,
+    lm_pos: FloatArray,
+    lm_shape: FloatArray,
+    walls: FloatArray,
+    params: FloatArray,
+) -> tuple[FloatArray, FloatArray, int, int, float]:  # pragma: no cover - jitted
+    """A lone event: propagate, `classify`, `conclude` (no scan neighbours, no temporal test)."""
+    pc, pp = propagate(center, shape, dz, shape_dz, int(params[P_SIZE]), params[P_MARGIN] > 0.0)
+    status, jj, _ = classify(pc, pp, alpha, True, math.nan, lm_pos, lm_shape, walls, params)
+    if status != PENDING:
+        return pc, pp, status, -1, 0.0
+    return conclude(pc, pp, alpha, jj, lm_pos, lm_shape, params)
+
+
 @jit
 def event(
     center: FloatArray,
@@ -376,20 +485,13 @@ def event(
     cum: FloatArray,
     cw: FloatArray,
 ) -> tuple[FloatArray, FloatArray, int, int, float, bool]:  # pragma: no cover - jitted
-    """One bearing event: propagate, associate, test, fuse. Returns (ẑ, C, status, landmark, CM, dup).
+    """One event of a track: `step` plus the temporal test. Returns (ẑ, C, status, landmark, CM, dup).
 
-    ``usable`` is False for a bearing skipped beforehand (too close to a neighbour of its scan).
-    ``next_alpha`` is the next bearing when it belongs to the same scan and lies within the duplicate
-    window (NaN otherwise): if it associates to the same landmark, this event is ambiguous and ``dup``
-    tells the caller to skip the next one too. With the temporal test on, ``refs`` (from
-    `new_references`) and the dead-reckoning accumulators ``cum`` (pose since the track segment's
-    start) and ``cw`` (its bounds) are updated in place.
+    With the temporal test on, ``refs`` (from `new_references`) and the dead-reckoning accumulators
+    ``cum`` (pose since the track segment's start) and ``cw`` (its bounds) are updated in place.
     """
-    bound_alpha = params[P_BOUND_ALPHA]
-    margin = params[P_MARGIN] > 0.0
-    max_range = params[P_MAX_RANGE]
     temporal = int(params[P_TEMPORAL])
-    pc, pp = propagate(center, shape, dz, shape_dz, int(params[P_SIZE]), margin)
+    pc, pp = propagate(center, shape, dz, shape_dz, int(params[P_SIZE]), params[P_MARGIN] > 0.0)
     if temporal != TEMPORAL_OFF:
         co = math.cos(cum[2])
         si = math.sin(cum[2])
@@ -399,17 +501,9 @@ def event(
         cw[0] += math.sqrt(max(shape_dz[2, 2], 0.0))
         cw[1] += math.sqrt(max(shape_dz[0, 0] + shape_dz[1, 1], 0.0))
         cw[2] += math.hypot(dz[0], dz[1])
-    if not usable or not math.isfinite(alpha):
-        return pc, pp, ST_SKIPPED, -1, 0.0, False
-    jj, n_cand = associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
-    if n_cand == 0:
-        return pc, pp, ST_INCONSISTENT, -1, 0.0, False
-    if jj < 0:
-        return pc, pp, ST_AMBIGUOUS, -1, 0.0, False
-    if math.isfinite(next_alpha):
-        j2, _ = associate(pc, pp, next_alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
-        if j2 == jj:
-            return pc, pp, ST_AMBIGUOUS, -1, 0.0, True
+    status, jj, dup = classify(pc, pp, alpha, usable, next_alpha, lm_pos, lm_shape, walls, params)
+    if status != PENDING:
+        return pc, pp, status, -1, 0.0, dup
     if temporal != TEMPORAL_OFF:
         has_ref, ref_alpha, ref_t, ref_c, ref_p, ref_cum, ref_w = refs
         confirmed = temporal == TEMPORAL_CHECK
@@ -418,7 +512,7 @@ def event(
             pred, tol = bearing_change(
                 ref_c[jj], ref_p[jj], ref_alpha[jj], ref_cum[jj], cum, cw[0] - ref_w[jj, 0],
                 cw[1] - ref_w[jj, 1], cw[2] - ref_w[jj, 2], lm_pos[jj, 0], lm_pos[jj, 1], r_lm,
-                bound_alpha, params[P_TEMPORAL_MARGIN],
+                params[P_BOUND_ALPHA], params[P_TEMPORAL_MARGIN],
             )
             confirmed = abs(wrap(alpha - pred)) <= tol
         has_ref[jj] = True
@@ -430,33 +524,8 @@ def event(
         ref_w[jj] = cw
         if not confirmed:
             return pc, pp, ST_UNCONFIRMED, -1, 0.0, False
-    nc, npp, case, cm, _ = fuse(pc, pp, alpha, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], params)
-    if case == CASE_INCONSISTENT:
-        return pc, pp, ST_INCONSISTENT, -1, 0.0, False
-    nc[2] = wrap(nc[2])  # keep ψ wrapped
-    return nc, npp, ST_NO_REDUCTION if case == CASE_NO_REDUCTION else ST_FUSED, jj, cm, False
-
-
-@jit
-def step(
-    center: FloatArray,
-    shape: FloatArray,
-    dz: FloatArray,
-    shape_dz: FloatArray,
-    alpha: float,
-    lm_pos: FloatArray,
-    lm_shape: FloatArray,
-    walls: FloatArray,
-    params: FloatArray,
-) -> tuple[FloatArray, FloatArray, int, int, float]:  # pragma: no cover - jitted
-    """A lone event (no neighbour in its scan, no reference bearings; ``params`` temporal off)."""
-    nothing = new_references(0)
-    acc = np.zeros(3)
-    c, p, status, j, cm, _ = event(
-        center, shape, dz, shape_dz, alpha, True, math.nan, 0.0, lm_pos, lm_shape, walls, params, nothing,
-        acc, acc,
-    )
-    return c, p, status, j, cm
+    c, p, status, j, cm = conclude(pc, pp, alpha, jj, lm_pos, lm_shape, params)
+    return c, p, status, j, cm, False
 
 
 @jit
@@ -499,7 +568,8 @@ def track_segment(
 ) -> int:  # pragma: no cover - jitted
     """Run `event` from ``start`` into ``out`` = (centres, shapes, status, landmark, CM).
 
-    Returns the index where the tracker got lost (status `ST_LOST`), or len(alphas): lost after
+    Returns the index where the tracker got lost (status `ST_LOST`), or len(alphas): lost when a
+    bearing meets a saturated (unbounded) set, after
     ``P_MAX_INCONSISTENT`` consecutive inconsistent events, or when the exponentially weighted
     rate (factor ``P_LOST_BETA``) of inconsistent among associated-or-inconsistent events exceeds
     ``P_LOST_RATE``. ``next_close[k]``: bearing k+1 is of the same scan and within the duplicate
@@ -541,7 +611,11 @@ def track_segment(
         if status in (ST_FUSED, ST_NO_REDUCTION, ST_INCONSISTENT):
             n_seen += 1
             rate = (1.0 - lost_beta) * rate + lost_beta * (1.0 if status == ST_INCONSISTENT else 0.0)
-        if n_bad >= max_inconsistent or (n_seen >= 2.0 / lost_beta and rate > lost_rate):
+        if (
+            status == ST_UNBOUNDED
+            or n_bad >= max_inconsistent
+            or (n_seen >= 2.0 / lost_beta and rate > lost_rate)
+        ):
             out_status[k] = ST_LOST
             return k
     return int(n_all)

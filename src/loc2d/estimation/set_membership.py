@@ -67,6 +67,7 @@ class EventStatus(IntEnum):
     LOST = _sk.ST_LOST  # the consecutive-inconsistency limit was hit here
     REINITIALIZED = _sk.ST_REINITIALIZED  # the set was replaced by a re-initialisation after this event
     UNCONFIRMED = _sk.ST_UNCONFIRMED  # associated, not confirmed by the landmark's previous bearing
+    UNBOUNDED = _sk.ST_UNBOUNDED  # the set had saturated (no heading bound left): bearing not used
 
 
 class TemporalTest(StrEnum):
@@ -275,6 +276,8 @@ def propagate(
         raise InputError("increment and its shape matrix must be finite")
     code = SizeMeasure.parse(size).code
     nc, np_ = _sk.propagate(c, p, dz, cd, code, bool(linearization_margin))
+    if _sk.is_unbounded(np_):
+        return Ellipsoid.unbounded(nc)
     return Ellipsoid(nc, np_)
 
 
@@ -383,7 +386,8 @@ def tracker_step(
     nc, np_, status, j, cm = _sk.step(
         c, p, dz, cd, float(bearing), km.positions, km.shape_bounds, km.walls, params
     )
-    return StepResult(Ellipsoid(nc, np_), EventStatus(int(status)), int(j), float(cm))
+    out = Ellipsoid.unbounded(nc) if _sk.is_unbounded(np_) else Ellipsoid(nc, np_)
+    return StepResult(out, EventStatus(int(status)), int(j), float(cm))
 
 
 @dataclass(frozen=True, eq=False)

@@ -4,12 +4,14 @@ Public contract: `Ellipsoid(center, shape)`, `minkowski_sum_bound(a, b, size=...
 `intersect_strip(e, normal, offset, ...)` for the strip ``|normalᵀ z − offset| ≤ 1``.
 """
 
-from loc2d.sets.ellipsoid import Ellipsoid
-from loc2d.sets.minkowski import minkowski_shape, minkowski_sum_bound, size_measure
+from loc2d.sets.ellipsoid import Ellipsoid, EllipsoidKind
+from loc2d.sets.minkowski import SizeMeasure, minkowski_shape, minkowski_sum_bound, size_measure
 from loc2d.sets.strips import (
+    Criterion,
     FusionCase,
     Strip,
     StripFusion,
+    Weighting,
     consistency_measure,
     fusion_case,
     intersect_strip,
@@ -17,10 +19,14 @@ from loc2d.sets.strips import (
 )
 
 __all__ = [
+    "Criterion",
     "Ellipsoid",
+    "EllipsoidKind",
     "FusionCase",
+    "SizeMeasure",
     "Strip",
     "StripFusion",
+    "Weighting",
     "consistency_measure",
     "fusion_case",
     "intersect_strip",

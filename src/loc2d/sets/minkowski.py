@@ -9,7 +9,7 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.sets import _kernels as _k
-from loc2d.sets.ellipsoid import Ellipsoid
+from loc2d.sets.ellipsoid import Ellipsoid, EllipsoidKind
 
 
 class SizeMeasure(StrEnum):
@@ -102,8 +102,12 @@ def minkowski_sum_bound(
     """
     if a.dim != b.dim:
         raise InputError(f"minkowski_sum_bound: dimensions differ ({a.dim} vs {b.dim})")
+    if not (a.bounded and b.bounded):
+        return Ellipsoid.unbounded(a.center + b.center)
     shape, _ = minkowski_shape(a.shape, b.shape, size, trace_axes=trace_axes, width_axis=width_axis)
-    return Ellipsoid(a.center + b.center, shape)
+    if a.kind == EllipsoidKind.PROPER or b.kind == EllipsoidKind.PROPER:
+        return Ellipsoid(a.center + b.center, shape)
+    return Ellipsoid.degenerate(a.center + b.center, shape)
 
 
 def size_measure(
