@@ -8,11 +8,11 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from loc2d.errors import InputError
+from loc2d.estimation._bearings_kernel import closed_form_numpy
 from loc2d.estimation.bearings import (
     STATUS_CIRCLE,
     STATUS_COLLINEAR,
     DegenerateGeometryError,
-    _closed_form,
     position_from_bearings,
     predict_bearings,
     predict_bearings_jacobians,
@@ -49,7 +49,7 @@ def test_exact_on_noise_free_bearings_off_the_degenerate_circle(
     al = predict_bearings(pose, lm)
     sol = solve_bearings(lm, al)
     assume(bool(sol) and sol.conditioning > 1e-2)  # off the degenerate circle / line
-    for est in (position_from_bearings(lm, al), _closed_form(lm, al, "pivot")[0], sol.pose):
+    for est in (position_from_bearings(lm, al), closed_form_numpy(lm, al, "pivot")[0], sol.pose):
         err = _pose_error(np.asarray(est), pose)
         assert err[:2].max() <= 1e-9 * max(1.0, float(d.max()))
         assert err[2] <= 1e-9
@@ -249,7 +249,8 @@ def test_threaded_n3_batch_equals_serial_and_stays_exact() -> None:
        z=st.floats(-1e6, 1e6, allow_nan=False))
 def test_polynomial_sincos_and_atan2_match_libm(x: float, y: float, z: float) -> None:
     """The kernel's libm-free sin/cos and atan2 agree with libm to a few ulp."""
-    from loc2d.estimation.bearings import _atan2, _sincos
+    from loc2d.estimation._bearings_kernel import atan2 as _atan2
+    from loc2d.estimation._bearings_kernel import sincos as _sincos
 
     s, c = _sincos(x)
     assert abs(s - np.sin(x)) <= 4e-16 * max(1.0, abs(x))

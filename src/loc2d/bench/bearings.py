@@ -11,10 +11,10 @@ import numpy as np
 from numba import njit
 
 from loc2d.bench import BenchRow, time_call
+from loc2d.estimation._bearings_kernel import closed_form_numpy
 from loc2d.estimation.association import Initialization, initialize_pose, prepare_grid
 from loc2d.estimation.bearings import (
     PARALLEL_MIN_BATCH,
-    _closed_form,
     position_from_bearings,
     predict_bearings,
 )
@@ -67,7 +67,7 @@ def _closed_form_rows(quick: bool) -> list[BenchRow]:
             return position_from_bearings(lm, al, on_degenerate="nan", threads=threads)
 
         def solve_np(lm: np.ndarray = lm, al: np.ndarray = al) -> object:
-            return _closed_form(lm, al, "pivot")
+            return closed_form_numpy(lm, al, "pivot")
 
         # serial and threaded timed one after the other in the same run, on the same batch
         t_ser = time_call(lambda: solve(threads=False), repeats=repeats, number=1)
