@@ -324,7 +324,7 @@ def test_temporal_confirmation_keeps_true_bearings() -> None:
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), w_psi=st.sampled_from([0.05, 0.3, 0.8]))
 def test_bearing_strip_margin_holds_for_wide_correlated_sets(seed: int, w_psi: float) -> None:
-    """Issue 4: the tightened linearisation margin (third order in the heading width, joint ψ–p cross
+    """The tightened linearisation margin (third order in the heading width, joint ψ–p cross
     term) still contains every compatible posture, including boundary postures of wide, correlated
     sets, an uncertain landmark and a large δα."""
     rng = np.random.default_rng(seed)
@@ -367,7 +367,7 @@ def _sparse_course(
 
 
 def test_track_sparse_landmarks_one_degree_stays_bounded() -> None:
-    """Issue 4 regression: few landmarks, one bearing per event, δα = 1°. With the old ½Φ²ρ + Φ·r_p
+    """Regression: few landmarks, one bearing per event, δα = 1°. With the old ½Φ²ρ + Φ·r_p
     margin the strip stopped cutting once the heading width reached ~0.1 rad, association became
     ambiguous and the set grew to 6–7 m semi-axes; now every bearing is fused, the truth stays inside
     and the set stays below 1.5 m."""

@@ -44,7 +44,7 @@ def _shape_at(e: Ellipsoid, a: np.ndarray, b: float, lam: float) -> np.ndarray:
 
 
 def test_unit_disc_and_strip_area_ratio_0_5724() -> None:
-    # DESIGN.md / issue 4: unit disc ∩ |x| ≤ 0.3, minimum-area bounding ellipse → area ratio 0.5724
+    # DESIGN.md (notes on eq. (26)): unit disc ∩ |x| ≤ 0.3, minimum-area bounding ellipse → area ratio 0.5724
     disc = Ellipsoid([0.0, 0.0], np.eye(2))
     out = intersect_strip(disc, [1 / 0.3, 0.0], 0.0)
     assert out.case == FusionCase.CONSISTENT

@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from loc2d.bench import BenchRow, time_call
 
+if TYPE_CHECKING:
+    from loc2d.estimation.set_membership import TrackerConfig
+    from loc2d.experiments.hanebeck import RunData
+
 
 def run(quick: bool) -> list[BenchRow]:
     from loc2d.estimation._set_membership_kernel import repeat_step, step
-    from loc2d.estimation.bearing_ekf import cov_from_box_shape, run_bearing_ekf, sigma_from_bound
-    from loc2d.estimation.ekf import Gaussian
-    from loc2d.estimation.set_membership import KernelMap, TrackerConfig, track, tracker_step
+    from loc2d.estimation.set_membership import KernelMap, TrackerConfig, tracker_step
     from loc2d.experiments.hanebeck import HanebeckConfig, simulate_run
     from loc2d.experiments.hanebeck import run as run_hanebeck
     from loc2d.sets import Ellipsoid, intersect_strip, minkowski_sum_bound
@@ -66,6 +69,38 @@ def run(quick: bool) -> list[BenchRow]:
     rows.append(BenchRow(group, "tracker_step() public API (validation + Ellipsoid)", t_api * 1e6, "µs",
                          note="same step through the Python wrapper"))
 
+    rows += _run_rows(data, cfg, repeats)
+    e3 = Ellipsoid(center, shape)
+    t_ms = time_call(lambda: minkowski_sum_bound(e3, Ellipsoid(dz, cd), "M"), repeats=repeats)
+    rows.append(BenchRow(group, "minkowski_sum_bound(size='M') public API", t_ms * 1e6, "µs"))
+    normal = np.array([30.0, -20.0, 5.0])
+    off = float(normal @ center) + 0.3
+    t_is = time_call(lambda: intersect_strip(e3, normal, off, criterion="projection", axes=(0, 1)),
+                     repeats=repeats)
+    rows.append(BenchRow(group, "intersect_strip(criterion='projection') public API", t_is * 1e6, "µs"))
+
+    if not quick:
+        t0 = time.perf_counter()
+        res = run_hanebeck(HanebeckConfig(cycles=10))
+        dt = time.perf_counter() - t0
+        rows.append(BenchRow(group, "reproduction: 10 cycles (simulate + init + DR + tracker + EKF)", dt, "s",
+                             "< 30 s", dt < 30.0,
+                             "simulation {:.1f} s, tracker {:.2f} s, EKF {:.2f} s".format(
+                                 res.timings_s["simulate"], res.timings_s["set_membership"],
+                                 res.timings_s["ekf"])))
+    return rows
+
+
+def _run_rows(data: RunData, cfg: TrackerConfig, repeats: int) -> list[BenchRow]:
+    """Whole-cycle rows: the tracker and the EKF baseline over one course cycle."""
+    from loc2d.estimation.bearing_ekf import cov_from_box_shape, run_bearing_ekf, sigma_from_bound
+    from loc2d.estimation.ekf import Gaussian
+    from loc2d.estimation.set_membership import track
+    from loc2d.sets import Ellipsoid
+
+    group = "set_membership"
+    rows: list[BenchRow] = []
+    ba = data.gonio.bound_alpha
     init = Ellipsoid(data.true_start, np.diag([0.02**2, 0.02**2, math.radians(0.5) ** 2]))
     n_ev = len(data.stamps)
 
@@ -88,23 +123,4 @@ def run(quick: bool) -> list[BenchRow]:
     t_ekf = time_call(ekf_run, repeats=max(3, repeats // 5), number=1)
     rows.append(BenchRow(group, "EKF baseline: one course cycle, per bearing event", t_ekf / n_ev * 1e6, "µs",
                          note="numba backend"))
-
-    e3 = Ellipsoid(center, shape)
-    t_ms = time_call(lambda: minkowski_sum_bound(e3, Ellipsoid(dz, cd), "M"), repeats=repeats)
-    rows.append(BenchRow(group, "minkowski_sum_bound(size='M') public API", t_ms * 1e6, "µs"))
-    normal = np.array([30.0, -20.0, 5.0])
-    off = float(normal @ center) + 0.3
-    t_is = time_call(lambda: intersect_strip(e3, normal, off, criterion="projection", axes=(0, 1)),
-                     repeats=repeats)
-    rows.append(BenchRow(group, "intersect_strip(criterion='projection') public API", t_is * 1e6, "µs"))
-
-    if not quick:
-        t0 = time.perf_counter()
-        res = run_hanebeck(HanebeckConfig(cycles=10))
-        dt = time.perf_counter() - t0
-        rows.append(BenchRow(group, "reproduction: 10 cycles (simulate + init + DR + tracker + EKF)", dt, "s",
-                             "< 30 s", dt < 30.0,
-                             "simulation {:.1f} s, tracker {:.2f} s, EKF {:.2f} s".format(
-                                 res.timings_s["simulate"], res.timings_s["set_membership"],
-                                 res.timings_s["ekf"])))
     return rows

@@ -211,7 +211,7 @@ def cf_batch(lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray) 
             cond[b] = -1.0
             continue
         cond[b] = cf_one_scratch(lm[b], al[b], out[b], ca, sa, lmc)
-        out[b, 2] = (out[b, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        out[b, 2] = wrap(out[b, 2])
 
 
 _TWO_PI = 2.0 * math.pi

@@ -168,15 +168,13 @@ def initialize_pose(
     if not isinstance(landmark_map, LandmarkMap) or len(landmark_map) == 0:
         raise InputError("initialize_pose needs a non-empty LandmarkMap")
     check_prior(prior)
-    n_in = al_in.shape[0]
-    if n_in < 3:
+    if (n_in := al_in.shape[0]) < 3:
         return InitFailure(f"need at least 3 bearings to initialise, got {n_in}")
     if grid is None:
         grid = prepare_grid(landmark_map, prior, bound_alpha, max_range=max_range, config=config)
     elif grid.visible.shape[1] != len(landmark_map):
         raise InputError("grid was prepared for a different landmark map")
     cfg = grid.config
-
     # step 1: which bearings a landmark visible from the prior can explain
     al_w = wrap_angle(al_in)
     order = np.argsort(al_w, kind="stable")
@@ -206,10 +204,8 @@ def initialize_pose(
     top_score, top_assign, top_pose = s.best[0]
     ambiguous = any(item[0][:2] == top_score[:2] and item[1] != top_assign for item in s.best[1:])
     assign_k, pose = _tree.complete(s, np.array(top_assign, dtype=np.intp), top_pose)
-    assoc_sorted = np.full(n_in, -1, dtype=np.intp)
-    assoc_sorted[keep] = assign_k
     association = np.full(n_in, -1, dtype=np.intp)
-    association[order] = assoc_sorted
+    association[order[keep]] = assign_k  # back to the input order of the bearings
     return _bounded_result(s, association, al_w, pose, bool(ambiguous), v_in)
 
 

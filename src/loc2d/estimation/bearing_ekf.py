@@ -197,11 +197,12 @@ def run_bearing_ekf(
     covs = np.zeros((k_all, 3, 3))
     assoc = np.full(k_all, -1, dtype=np.intp)
     walls = np.ascontiguousarray(landmark_map.walls if landmark_map.walls.size else np.zeros((0, 2, 2)))
+    params = np.array([float(sigma_bearing) ** 2, float(cfg.gate), float(cfg.visibility_period),
+                       float(stamps is not None)])
     counts = _ekf_kernel(
         mean0, cov0, np.ascontiguousarray(al), np.ascontiguousarray(dz), np.ascontiguousarray(cq),
         np.ascontiguousarray(lm, dtype=np.float64), np.ascontiguousarray(cl, dtype=np.float64), walls,
-        np.ascontiguousarray(t), stamps is not None, float(sigma_bearing) ** 2, float(cfg.gate),
-        float(cfg.visibility_period), means, covs, assoc,
+        np.ascontiguousarray(t), params, (means, covs, assoc),
     )
     return EkfTrack(means, covs, assoc, int(counts[0]), int(counts[1]), int(counts[2]))
 
@@ -217,15 +218,19 @@ def _ekf_kernel(
     cl: FloatArray,
     walls: FloatArray,
     t: FloatArray,
-    has_stamps: bool,
-    var_b: float,
-    gate: float,
-    vis_period: float,
-    means: FloatArray,
-    covs: FloatArray,
-    assoc: IntArray,
-) -> IntArray:
-    """The EKF loop: predict (z ⊕ Δ), gate all visible landmarks, scalar Joseph-form update."""
+    params: FloatArray,
+    out: tuple[FloatArray, FloatArray, IntArray],
+) -> IntArray:  # pragma: no cover - jitted
+    """The EKF loop: predict (z ⊕ Δ), gate all visible landmarks, scalar Joseph-form update.
+
+    ``params`` = (σ_α², χ² gate, visibility period, 1 if stamps are given); ``out`` = (means, covs,
+    landmarks) is written; returns the counts (fused, gated out, ambiguous). One loop (~100 lines)
+    on purpose: the per-event state (mean, covariance, visibility) stays in registers, and the same
+    steps are in `_run_reference` through `loc2d.estimation.ekf`, which the tests compare it to.
+    """
+    var_b, gate, vis_period = params[0], params[1], params[2]
+    has_stamps = params[3] > 0.0
+    means, covs, assoc = out
     m = lm.shape[0]
     mean = mean0.copy()
     cov = cov0.copy()
@@ -344,21 +349,9 @@ def _run_reference(
     lm_x, lm_y = lm[:, 0].copy(), lm[:, 1].copy()
     cl00, cl01, cl11 = cl[:, 0, 0].copy(), cl[:, 0, 1].copy(), cl[:, 1, 1].copy()
     t_vis = -math.inf
-    ja = np.eye(3)
-    jb = np.eye(3)
+    ja, jb = np.eye(3), np.eye(3)
     for k in range(k_all):
-        # prediction z ⊕ Δ (the Jacobians of `compose_poses_jacobians`, written out for speed)
-        c, s_ = math.cos(mean[2]), math.sin(mean[2])
-        dx, dy, dpsi = dz[k]
-        ja[0, 2] = -s_ * dx - c * dy
-        ja[1, 2] = c * dx - s_ * dy
-        jb[0, 0] = c
-        jb[0, 1] = -s_
-        jb[1, 0] = s_
-        jb[1, 1] = c
-        mean_pred = np.array([mean[0] + c * dx - s_ * dy, mean[1] + s_ * dx + c * dy, mean[2] + dpsi])
-        pred = predict(mean_pred, cov, ja, jb @ cq[k] @ jb.T)
-        mean, cov = pred.mean, pred.cov
+        mean, cov = _predict_reference(mean, cov, dz[k], cq[k], ja, jb)
         if not has_stamps or t[k] - t_vis >= cfg.visibility_period:
             idx = np.flatnonzero(line_of_sight(mean[:2], lm, landmark_map.walls))
             t_vis = float(t[k])
@@ -398,3 +391,21 @@ def _run_reference(
         means[k] = mean
         covs[k] = cov
     return EkfTrack(means, covs, assoc, n_fused, n_gated, n_amb)
+
+
+def _predict_reference(
+    mean: FloatArray, cov: FloatArray, dz: FloatArray, cq: FloatArray, ja: FloatArray, jb: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """z ⊕ Δ through `loc2d.estimation.ekf.predict` (the Jacobians of `compose_poses_jacobians`,
+    written out for speed into the work matrices ``ja``, ``jb``)."""
+    c, s_ = math.cos(mean[2]), math.sin(mean[2])
+    dx, dy, dpsi = dz
+    ja[0, 2] = -s_ * dx - c * dy
+    ja[1, 2] = c * dx - s_ * dy
+    jb[0, 0] = c
+    jb[0, 1] = -s_
+    jb[1, 0] = s_
+    jb[1, 1] = c
+    mean_pred = np.array([mean[0] + c * dx - s_ * dy, mean[1] + s_ * dx + c * dy, mean[2] + dpsi])
+    pred = predict(mean_pred, cov, ja, jb @ cq @ jb.T)
+    return pred.mean, pred.cov

@@ -336,18 +336,7 @@ def solve_bearings(
     pose, at_landmark, ok = _start(lm, al, rows)
     safe_lm = np.where(ok[..., None, None], lm, lm + np.array([1.0, 0.0]))  # keeps the maths finite
     model = _WeightedModel(safe_lm, var_b, cov_l)
-    for _ in range(refine if n > 3 else 0):
-        a, _g, wt, ata = model.normal_matrix(pose)
-        r = wrap_angle(al - predict_bearings(pose, safe_lm))
-        rhs = np.einsum("...ni,...n,...n->...i", a, wt, r)
-        try:
-            step = np.linalg.solve(ata + 1e-300 * np.eye(3), rhs[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            break
-        step = np.where(np.isfinite(step) & ok[..., None], step, 0.0)
-        pose = pose + step
-        pose[..., 2] = wrap_angle(pose[..., 2])
-
+    pose = model.refine(pose, al, ok, refine if n > 3 else 0)
     a, g, wt, ata = model.normal_matrix(pose)
     cond, good = _conditioning(a, safe_lm, pose, ok)
     det_w = np.linalg.det(ata)
@@ -361,12 +350,13 @@ def solve_bearings(
 
     status = _status(lm, ~good | (cond < min_conditioning), at_landmark)
     inval = status != STATUS_OK
-    pose = np.where(inval[..., None], 0.0, pose)
-    cov = np.where(inval[..., None, None], 0.0, cov)
-    jac_b = np.where(inval[..., None, None], 0.0, jac_b)
-    jac_l = np.where(inval[..., None, None, None], 0.0, jac_l)
-    residual = np.where(inval, 0.0, residual)
-    return BearingSolution(pose, cov, cond, residual, jac_b, jac_l, status)
+
+    def zeroed(x: FloatArray, item_dims: int) -> FloatArray:  # zeros for invalid items, never NaN
+        return np.where(inval.reshape(inval.shape + (1,) * item_dims), 0.0, x)
+
+    return BearingSolution(
+        zeroed(pose, 1), zeroed(cov, 2), cond, zeroed(residual, 0), zeroed(jac_b, 2), zeroed(jac_l, 3), status
+    )
 
 
 def _start(lm: FloatArray, al: FloatArray, rows: Rows) -> tuple[FloatArray, BoolArray, BoolArray]:
@@ -397,6 +387,21 @@ class _WeightedModel:
         wt = 1.0 / np.maximum(var, 1e-300)
         ata = np.einsum("...ni,...n,...nj->...ij", a, wt, a)
         return a, g, wt, ata
+
+    def refine(self, pose: FloatArray, al: FloatArray, ok: BoolArray, iters: int) -> FloatArray:
+        """``iters`` Gauss-Newton steps on the weighted bearing residuals (items where ``ok``)."""
+        for _ in range(iters):
+            a, _g, wt, ata = self.normal_matrix(pose)
+            r = wrap_angle(al - predict_bearings(pose, self.lm))
+            rhs = np.einsum("...ni,...n,...n->...i", a, wt, r)
+            try:
+                step = np.linalg.solve(ata + 1e-300 * np.eye(3), rhs[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                break
+            step = np.where(np.isfinite(step) & ok[..., None], step, 0.0)
+            pose = pose + step
+            pose[..., 2] = wrap_angle(pose[..., 2])
+        return pose
 
 
 def _conditioning(

@@ -41,188 +41,36 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum, StrEnum
 
 import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation import _set_membership_kernel as _sk
+from loc2d.estimation import _set_membership_ops as _ops
+from loc2d.estimation._set_membership_config import EventStatus, TemporalTest, TrackerConfig
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
-from loc2d.sets import _kernels as _k
 from loc2d.sets.ellipsoid import Ellipsoid
 from loc2d.sets.minkowski import SizeMeasure
-from loc2d.sets.strips import Criterion, FusionCase, Strip, StripFusion, Weighting, intersect_strip
+from loc2d.sets.strips import FusionCase, Strip, StripFusion, intersect_strip
 
-
-class EventStatus(IntEnum):
-    """What the tracker did with a bearing event."""
-
-    FUSED = _sk.ST_FUSED  # associated and fused (the set shrank)
-    NO_REDUCTION = _sk.ST_NO_REDUCTION  # associated; the strip contained the whole set (Fig. 1.1 a)
-    AMBIGUOUS = _sk.ST_AMBIGUOUS  # several landmarks consistent: skipped
-    SKIPPED = _sk.ST_SKIPPED  # too close to a neighbouring bearing of the same scan, or not a number
-    INCONSISTENT = _sk.ST_INCONSISTENT  # no landmark consistent: skipped (false bearing, or lost)
-    LOST = _sk.ST_LOST  # the consecutive-inconsistency limit was hit here
-    REINITIALIZED = _sk.ST_REINITIALIZED  # the set was replaced by a re-initialisation after this event
-    UNCONFIRMED = _sk.ST_UNCONFIRMED  # associated, not confirmed by the landmark's previous bearing
-    UNBOUNDED = _sk.ST_UNBOUNDED  # the set had saturated (no heading bound left): bearing not used
-
-
-class TemporalTest(StrEnum):
-    """Temporal consistency of a landmark's bearings (`TrackerConfig.temporal`)."""
-
-    OFF = "off"
-    CHECK = "check"  # a bearing outside the predicted change is not fused
-    CONFIRM = "confirm"  # also defer a landmark's first bearing until the next one confirms it
-
-    @property
-    def code(self) -> int:
-        return {
-            TemporalTest.OFF: _sk.TEMPORAL_OFF,
-            TemporalTest.CHECK: _sk.TEMPORAL_CHECK,
-            TemporalTest.CONFIRM: _sk.TEMPORAL_CONFIRM,
-        }[self]
-
-
-def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
-    try:
-        return cls(str(value))
-    except ValueError:
-        raise InputError(f"{name} must be one of {', '.join(m.value for m in cls)}, got {value!r}") from None
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """Configuration of the set-membership tracker.
-
-    Attributes
-    ----------
-    size : {"trace", "M", "volume"}
-        Size measure minimised by κ in the propagation (§4.1; "M" is eq. (15)). Default "trace": on
-        the office runs it gave smaller maximum position errors than the paper's M (1.2–1.9 cm vs
-        1.4–2.8 cm over seeds 0–3, with and without outliers) at similar heading errors.
-    criterion : {"volume", "projection"}
-        λ minimising the volume (26) or the x, y projection's area (27)–(28).
-    weighting : {"none", "logistic"}
-        Consistency weighting of λ (eqs. (29)–(30)).
-    steepness, midpoint : float
-        S and M of eq. (30) (10 and 0.5).
-    clip : bool
-        Narrow each strip to its overlap with the predicted set before fusing (tighter, still valid).
-    n_iterations : int
-        1 = single linearisation; > 1 relinearises eq. (18) around the fused centre (Fig. 3).
-    linearization_margin : bool
-        Add bounds of the linearisation remainders (propagation and measurement). Keep it on: without
-        it the set is not a guaranteed bound (the truth left it on a sparse course). The measurement
-        margin is third order in the heading half-width Φ for the range term (ρΦ³/6) plus a joint
-        ψ–position cross term (≈ ½ σψ σ_p), so it stays below the set's width along the strip
-        (≈ ρσψ) and the set keeps shrinking; a second-order margin (½Φ²ρ + Φ r_p) stopped every cut once
-        Φ ≳ 0.1 rad at ρ = 6 m. Regime limit: with one
-        bearing per event, the dead-reckoning heading bound added per event (√C^Δ_ψψ) must stay well
-        below δα (e.g. 0.2° per event vs δα = 1° works on a ring of 8 landmarks at 6 m); when it is as
-        large as δα (0.01 rad per event per axis with δα = 0.01 rad, H7's course) each bearing removes
-        less than the propagation adds and the bound grows without limit — give more bearings per
-        event, tighter odometry bounds or nearer landmarks, not a smaller margin.
-    min_separation : float
-        Bearings of one scan closer than this [rad] are skipped as ambiguous.
-    duplicate_window : float
-        Two consecutive bearings of one scan within this angle [rad] that associate to the same landmark
-        are both skipped (one is false); 0 disables the check.
-    scan_period : float
-        Bearings closer in time than half of this count as the same scan [s].
-    max_inconsistent : int
-        Consecutive inconsistent bearings after which the tracker is lost.
-    lost_rate, lost_beta : float
-        The tracker is also lost when the exponentially weighted rate (factor ``lost_beta``) of
-        inconsistent bearings among the associated-or-inconsistent ones exceeds ``lost_rate``.
-    max_range : float
-        Landmarks farther than this from the set's centre are not candidates [m].
-    temporal : {"off", "check", "confirm"}
-        Temporal consistency of a landmark's bearings (see `temporal_bearing_tolerance`). A false
-        bearing that falls inside the strip of a landmark whose real detection is missing from that
-        scan passes every single-bearing test; what tells it apart is that the landmark is static:
-        its unknown offset within the map bound (±1 cm, the bulk of the strip's width) is the same
-        in every scan, so the bearing *change* since the landmark's previous bearing is predicted by
-        dead reckoning to within 2 δα plus the dead-reckoning bound of the interval (over one scan
-        of the office run ≈ 0.1–0.3°, about half the angular window of the single-bearing test).
-        "check": a bearing outside that tolerance is not fused (`UNCONFIRMED`);
-        "confirm" (default) also defers a landmark's first bearing (no previous bearing in this
-        track segment) until the next one confirms it. Every associated bearing, fused or not,
-        becomes the landmark's reference, so a false reference costs one deferral, not a lock-out.
-        Not fusing a bearing never invalidates the bound, only leaves it larger.
-    temporal_margin : float
-        Extra tolerance [rad] on the predicted bearing change (second-order terms).
-    temporal_max_age : float
-        Reference bearings older than this [s] (needs ``stamps``) are forgotten. Default 1.5 scan
-        periods: only the previous scan's bearing confirms. Over longer gaps (a landmark back in view)
-        the dead-reckoning heading bound grows (~0.15° per scan on the office run) until the test no
-        longer separates a false bearing from the strip of a landmark within ~1 m, which is where
-        the remaining wrong fusions came from; those bearings are deferred instead.
-    """
-
-    size: SizeMeasure = SizeMeasure.TRACE
-    criterion: Criterion = Criterion.PROJECTION
-    weighting: Weighting = Weighting.LOGISTIC
-    steepness: float = 10.0
-    midpoint: float = 0.5
-    clip: bool = True
-    n_iterations: int = 1
-    linearization_margin: bool = True
-    min_separation: float = math.radians(1.0)
-    duplicate_window: float = math.radians(10.0)
-    scan_period: float = 0.05
-    max_inconsistent: int = 8
-    lost_rate: float = 0.35
-    lost_beta: float = 0.1
-    max_range: float = math.inf
-    temporal: TemporalTest = TemporalTest.CONFIRM
-    temporal_margin: float = 2e-4
-    temporal_max_age: float = 0.075
-
-    def __post_init__(self) -> None:
-        for name, cls in (("size", SizeMeasure), ("criterion", Criterion), ("weighting", Weighting),
-                          ("temporal", TemporalTest)):
-            object.__setattr__(self, name, _as_enum(cls, getattr(self, name), f"tracker {name}"))
-        if self.n_iterations < 1:
-            raise InputError("tracker n_iterations must be ≥ 1")
-        if self.max_inconsistent < 1:
-            raise InputError("tracker max_inconsistent must be ≥ 1")
-        if not (0 < self.lost_beta <= 1 and 0 < self.lost_rate <= 1):
-            raise InputError("tracker lost_beta and lost_rate must lie in (0, 1]")
-        if not (self.min_separation >= 0 and self.duplicate_window >= 0):
-            raise InputError("tracker min_separation and duplicate_window must be ≥ 0")
-        if not (self.scan_period > 0 and self.max_range > 0):
-            raise InputError("tracker scan_period and max_range must be positive")
-        if not (self.temporal_margin >= 0 and self.temporal_max_age > 0):
-            raise InputError("tracker temporal_margin must be ≥ 0 and temporal_max_age positive")
-
-    @classmethod
-    def paper(cls) -> TrackerConfig:
-        """The paper's choices: κ by M (eq. (15)), λ for the xy projection (27)–(28), logistic (30)."""
-        return cls(size=SizeMeasure.M)
-
-    def kernel_params(self, bound_alpha: float, *, temporal: bool = True) -> FloatArray:
-        """The packed settings array of `loc2d.estimation._set_membership_kernel` (``P_*`` layout)."""
-        p = np.zeros(_sk.N_PARAMS)
-        p[_sk.P_BOUND_ALPHA] = bound_alpha
-        p[_sk.P_SIZE] = self.size.code
-        p[_sk.P_CRITERION] = _k.CRIT_VOLUME if self.criterion == Criterion.VOLUME else _k.CRIT_PROJECTION
-        p[_sk.P_WEIGHTING] = _k.WEIGHT_LOGISTIC if self.weighting == Weighting.LOGISTIC else _k.WEIGHT_NONE
-        p[_sk.P_STEEPNESS] = self.steepness
-        p[_sk.P_MIDPOINT] = self.midpoint
-        p[_sk.P_CLIP] = float(self.clip)
-        p[_sk.P_ITERATIONS] = self.n_iterations
-        p[_sk.P_MARGIN] = float(self.linearization_margin)
-        p[_sk.P_MAX_RANGE] = self.max_range
-        p[_sk.P_MAX_INCONSISTENT] = self.max_inconsistent
-        p[_sk.P_LOST_RATE] = self.lost_rate
-        p[_sk.P_LOST_BETA] = self.lost_beta
-        p[_sk.P_TEMPORAL] = self.temporal.code if temporal else _sk.TEMPORAL_OFF
-        p[_sk.P_TEMPORAL_MARGIN] = self.temporal_margin
-        p[_sk.P_TEMPORAL_MAX_AGE] = self.temporal_max_age
-        return p
+__all__ = [
+    "EventStatus",
+    "KernelMap",
+    "Reinitializer",
+    "StepResult",
+    "TemporalTest",
+    "TrackResult",
+    "TrackerConfig",
+    "bearing_strip",
+    "close_bearing_mask",
+    "fuse_bearing",
+    "propagate",
+    "propagation_jacobians",
+    "track",
+    "tracker_step",
+]
 
 
 def _state_arrays(state: Ellipsoid) -> tuple[FloatArray, FloatArray]:
@@ -275,8 +123,8 @@ def propagate(
     if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
         raise InputError("increment and its shape matrix must be finite")
     code = SizeMeasure.parse(size).code
-    nc, np_ = _sk.propagate(c, p, dz, cd, code, bool(linearization_margin))
-    if _sk.is_unbounded(np_):
+    nc, np_ = _ops.propagate(c, p, dz, cd, code, bool(linearization_margin))
+    if _ops.is_unbounded(np_):
         return Ellipsoid.unbounded(nc)
     return Ellipsoid(nc, np_)
 
@@ -303,7 +151,7 @@ def bearing_strip(
         raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
     if not (math.isfinite(bearing) and bound_alpha >= 0 and np.all(np.isfinite(lm))):
         raise InputError("bearing must be finite, bound_alpha ≥ 0 and the landmark finite")
-    a, b, _ = _sk.strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
+    a, b, _ = _ops.strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
                              bool(linearization_margin))
     return Strip(a, b)
 
@@ -386,7 +234,7 @@ def tracker_step(
     nc, np_, status, j, cm = _sk.step(
         c, p, dz, cd, float(bearing), km.positions, km.shape_bounds, km.walls, params
     )
-    out = Ellipsoid.unbounded(nc) if _sk.is_unbounded(np_) else Ellipsoid(nc, np_)
+    out = Ellipsoid.unbounded(nc) if _ops.is_unbounded(np_) else Ellipsoid(nc, np_)
     return StepResult(out, EventStatus(int(status)), int(j), float(cm))
 
 
@@ -477,7 +325,7 @@ def track(
     """
     cfg = config or TrackerConfig()
     km = KernelMap.from_map(landmark_map)
-    c0, p0 = _state_arrays(initial)
+    c, p = _state_arrays(initial)
     alphas = np.ascontiguousarray(bearings, dtype=np.float64).reshape(-1)
     k_all = alphas.shape[0]
     dz = np.ascontiguousarray(increments, dtype=np.float64)
@@ -491,35 +339,15 @@ def track(
         raise InputError("dead-reckoning increments and shapes must be finite")
     if not (math.isfinite(bound_alpha) and bound_alpha >= 0):
         raise InputError(f"bound_alpha must be finite and ≥ 0, got {bound_alpha}")
-    next_close = np.zeros(k_all, dtype=bool)
-    if stamps is None:
-        skip = np.zeros(k_all, dtype=bool)
-    else:
-        t = np.asarray(stamps, dtype=np.float64).reshape(-1)
-        if t.shape != (k_all,):
-            raise InputError(f"stamps must have shape ({k_all},), got {t.shape}")
-        skip = np.asarray(
-            close_bearing_mask(alphas, t, min_separation=cfg.min_separation, scan_period=cfg.scan_period),
-            dtype=bool,
-        )
-        if k_all > 1 and cfg.duplicate_window > 0:
-            gap = np.abs(wrap_angle(np.diff(alphas)))
-            next_close[:-1] = (gap < cfg.duplicate_window) & (np.diff(t) < 0.5 * cfg.scan_period)
-    skip = skip | ~np.isfinite(alphas)
-    t_events = np.zeros(k_all)
-    if stamps is not None:
-        t_events = np.ascontiguousarray(stamps, dtype=np.float64).reshape(-1)
+    t_events, usable, next_close = _scan_masks(alphas, stamps, cfg)
     params = cfg.kernel_params(float(bound_alpha))
-    usable = ~skip
-    out_c = np.zeros((k_all, 3))
-    out_p = np.zeros((k_all, 3, 3))
-    out_s = np.zeros(k_all, dtype=np.intp)
-    out_l = np.full(k_all, -1, dtype=np.intp)
-    out_cm = np.zeros(k_all)
-    out = (out_c, out_p, out_s, out_l, out_cm)
+    out = (
+        np.zeros((k_all, 3)), np.zeros((k_all, 3, 3)), np.zeros(k_all, dtype=np.intp),
+        np.full(k_all, -1, dtype=np.intp), np.zeros(k_all),
+    )
+    out_c, out_p, out_s, out_l, out_cm = out
     reinits: list[int] = []
     start = 0
-    c, p = c0, p0
     while start < k_all:
         stop = _sk.track_segment(
             c, p, start, alphas, usable, next_close, dz, cd, t_events, km.positions, km.shape_bounds,
@@ -528,7 +356,7 @@ def track(
         if stop >= k_all:
             break
         res = reinitialize(stop) if reinitialize is not None else None
-        if res is None:
+        if res is None:  # go on from the lost set
             c, p = out_c[stop].copy(), out_p[stop].copy()
             start = stop + 1
             continue
@@ -538,10 +366,32 @@ def track(
         c, p = _state_arrays(new_set)
         out_c[stop + 1 : valid_after + 1] = c
         out_p[stop + 1 : valid_after + 1] = p
-        out_s[stop + 1 : valid_after + 1] = EventStatus.SKIPPED
+        out_s[stop + 1 : valid_after] = EventStatus.SKIPPED
         out_c[valid_after] = c
         out_p[valid_after] = p
         out_s[valid_after] = EventStatus.REINITIALIZED
         reinits.append(int(valid_after))
         start = valid_after + 1
     return TrackResult(out_c, out_p, out_s, out_l, out_cm, tuple(reinits))
+
+
+def _scan_masks(
+    alphas: FloatArray, stamps: ArrayLike | None, cfg: TrackerConfig
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """Event times (zeros without stamps), usable bearings, and "the next bearing may duplicate this one".
+
+    Bearings of one scan closer than ``min_separation`` are not usable; ``next_close[k]``: bearing
+    k+1 is of the same scan and within ``duplicate_window`` (see `TrackerConfig`).
+    """
+    k_all = alphas.shape[0]
+    next_close = np.zeros(k_all, dtype=bool)
+    if stamps is None:
+        return np.zeros(k_all), np.isfinite(alphas), next_close
+    t = np.ascontiguousarray(stamps, dtype=np.float64).reshape(-1)
+    if t.shape != (k_all,):
+        raise InputError(f"stamps must have shape ({k_all},), got {t.shape}")
+    skip = close_bearing_mask(alphas, t, min_separation=cfg.min_separation, scan_period=cfg.scan_period)
+    if k_all > 1 and cfg.duplicate_window > 0:
+        gap = np.abs(wrap_angle(np.diff(alphas)))
+        next_close[:-1] = (gap < cfg.duplicate_window) & (np.diff(t) < 0.5 * cfg.scan_period)
+    return t, ~(np.asarray(skip, dtype=bool) | ~np.isfinite(alphas)), next_close

@@ -112,40 +112,40 @@ def simulate_office_run(
     if t_kid is None:
         dr = simulate_dead_reckoning(pose_at, dr_stamps, dr_model, rng)
     else:
-        k_cut = int(np.searchsorted(dr_stamps, t_kid))  # first stamp after the kidnapping
-        k_cut = min(max(k_cut, 1), dr_stamps.size - 1)
-        before = simulate_dead_reckoning(pose_at, dr_stamps[:k_cut], dr_model, rng) if k_cut >= 2 else None
-
-        def odo_pose(t: FloatArray) -> FloatArray:  # the wheels' view: no jump
-            return course.pose_at(np.maximum(np.asarray(t) - t_rest, 0.0))
-
-        across = simulate_dead_reckoning(odo_pose, dr_stamps[k_cut - 1 : k_cut + 1], dr_model, rng)
-        after = simulate_dead_reckoning(pose_at, dr_stamps[k_cut:], dr_model, rng)
-        parts = [p for p in (before, across, after) if p is not None]
-        dr = DeadReckoning(
-            dr_stamps,
-            np.concatenate([p.increments for p in parts]),
-            np.concatenate([p.shape_bounds for p in parts]),
-            np.concatenate([p.errors for p in parts]),
-            np.concatenate([p.true_increments for p in parts]),
-        )
+        dr = _kidnapped_dead_reckoning(course, pose_at, dr_stamps, t_rest, t_kid, dr_model, rng)
     true_start = pose_at(np.array([t_rest]))[0]
     return RunData(
-        course,
-        nominal,
-        true_map,
-        gonio,
-        np.asarray(init_scan.bearings),
-        t_rest,
-        stamps,
-        bearings,
-        ids,
-        scan_index,
-        scan_bounds,
-        pose_at(stamps),
-        true_start,
-        dr,
-        pose_at,
+        course, nominal, true_map, gonio, np.asarray(init_scan.bearings), t_rest, stamps, bearings, ids,
+        scan_index, scan_bounds, pose_at(stamps), true_start, dr, pose_at,
+    )
+
+
+def _kidnapped_dead_reckoning(
+    course: OmniCourse,
+    pose_at: Callable[[FloatArray], FloatArray],
+    dr_stamps: FloatArray,
+    t_rest: float,
+    t_kid: float,
+    dr_model: DeadReckoningModel,
+    rng: np.random.Generator,
+) -> DeadReckoning:
+    """Dead reckoning across a kidnapping: the wheels see the course without the jump at ``t_kid``."""
+    k_cut = int(np.searchsorted(dr_stamps, t_kid))  # first stamp after the kidnapping
+    k_cut = min(max(k_cut, 1), dr_stamps.size - 1)
+    before = simulate_dead_reckoning(pose_at, dr_stamps[:k_cut], dr_model, rng) if k_cut >= 2 else None
+
+    def odo_pose(t: FloatArray) -> FloatArray:  # the wheels' view: no jump
+        return course.pose_at(np.maximum(np.asarray(t) - t_rest, 0.0))
+
+    across = simulate_dead_reckoning(odo_pose, dr_stamps[k_cut - 1 : k_cut + 1], dr_model, rng)
+    after = simulate_dead_reckoning(pose_at, dr_stamps[k_cut:], dr_model, rng)
+    parts = [p for p in (before, across, after) if p is not None]
+    return DeadReckoning(
+        dr_stamps,
+        np.concatenate([p.increments for p in parts]),
+        np.concatenate([p.shape_bounds for p in parts]),
+        np.concatenate([p.errors for p in parts]),
+        np.concatenate([p.true_increments for p in parts]),
     )
 
 

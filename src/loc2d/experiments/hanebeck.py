@@ -45,6 +45,20 @@ from loc2d.sets.minkowski import SizeMeasure
 from loc2d.sets.strips import Criterion, Weighting
 from loc2d.sim.omni import DeadReckoningModel
 
+__all__ = [
+    "CHI2_3_997",
+    "HanebeckConfig",
+    "HanebeckResult",
+    "InitOutcome",
+    "RunData",
+    "format_percent",
+    "goals",
+    "run",
+    "score",
+    "simulate_run",
+    "tracker_variants",
+]
+
 #: χ²₃ quantile at 99.7 % (the "3σ" ellipsoid of a 3-D Gaussian)
 CHI2_3_997 = 14.156
 
@@ -431,21 +445,8 @@ def run(
     )
     timings["ekf"] = time.perf_counter() - t0
 
-    truth = run_.true_poses
-    scored = np.ones(k_all, dtype=bool)
-    recovery: float | None = None
-    if cfg.kidnap_time is not None:
-        recovery = recovery_time(
-            run_.stamps, sm.centers, truth, cfg.kidnap_time, bound_pos=0.02, bound_head=math.radians(0.5)
-        )
-        t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
-        scored &= ~((run_.stamps >= cfg.kidnap_time) & (run_.stamps < t_back))
+    metrics, scored, recovery = _metrics(cfg, run_, dr_only, sm, ekf)
     variants = _variants(cfg, run_, init.pose_set) if cfg.variants and cfg.kidnap_time is None else {}
-    metrics = {
-        "dead_reckoning": score(dr_only.centers[scored], truth[scored], dr_only.shapes[scored]),
-        "set_membership": score(sm.centers[scored], truth[scored], sm.shapes[scored]),
-        "ekf": score(ekf.means[scored], truth[scored], ekf.covs[scored], inside_scale=CHI2_3_997),
-    }
     return HanebeckResult(
         cfg,
         seed,
@@ -463,6 +464,28 @@ def run(
         scored,
         variants,
     )
+
+
+def _metrics(
+    cfg: HanebeckConfig, run_: RunData, dr_only: TrackResult, sm: TrackResult, ekf: EkfTrack
+) -> tuple[dict[str, dict[str, float]], BoolArray, float | None]:
+    """The three estimators' figures over the scored events (all but those of a kidnapping until the
+    tracker recovered), the scored mask and the recovery time."""
+    truth = run_.true_poses
+    scored = np.ones(run_.stamps.size, dtype=bool)
+    recovery: float | None = None
+    if cfg.kidnap_time is not None:
+        recovery = recovery_time(
+            run_.stamps, sm.centers, truth, cfg.kidnap_time, bound_pos=0.02, bound_head=math.radians(0.5)
+        )
+        t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
+        scored &= ~((run_.stamps >= cfg.kidnap_time) & (run_.stamps < t_back))
+    metrics = {
+        "dead_reckoning": score(dr_only.centers[scored], truth[scored], dr_only.shapes[scored]),
+        "set_membership": score(sm.centers[scored], truth[scored], sm.shapes[scored]),
+        "ekf": score(ekf.means[scored], truth[scored], ekf.covs[scored], inside_scale=CHI2_3_997),
+    }
+    return metrics, scored, recovery
 
 
 def tracker_variants(base: TrackerConfig) -> dict[str, TrackerConfig]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from enum import StrEnum
 
 import numpy as np
 
@@ -31,7 +31,12 @@ from loc2d.errors import InputError
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import as_poses, relative_pose
 
-HeadingMode = Literal["tangent", "fixed"]
+
+class HeadingMode(StrEnum):
+    """How the robot's heading follows the course."""
+
+    TANGENT = "tangent"  # along the path tangent
+    FIXED = "fixed"  # constant (an omnidirectional base can do that)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +79,7 @@ class OmniCourse:
         speed: float = 2.0,
         corner_radius: float = 0.5,
         lateral_accel: float = 4.0,
-        heading: HeadingMode = "tangent",
+        heading: HeadingMode | str = HeadingMode.TANGENT,
         heading0: float = 0.0,
         resolution: float = 0.002,
     ) -> OmniCourse:
@@ -101,78 +106,16 @@ class OmniCourse:
         for name, v in (("speed", speed), ("corner_radius", corner_radius), ("lateral_accel", lateral_accel)):
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be positive and finite, got {v}")
-        if heading not in ("tangent", "fixed"):
+        if heading not in tuple(HeadingMode):
             raise InputError(f"heading must be 'tangent' or 'fixed', got {heading!r}")
-        k = w.shape[0]
-        seg = np.roll(w, -1, axis=0) - w
-        seg_len = np.linalg.norm(seg, axis=1)
-        if np.any(seg_len <= 1e-9):
-            raise InputError("course waypoints must not repeat consecutively")
-        u = seg / seg_len[:, None]
-        # fillet at corner i between segment i-1 (incoming) and segment i (outgoing)
-        u_in = np.roll(u, 1, axis=0)
-        turn = np.arctan2(u_in[:, 0] * u[:, 1] - u_in[:, 1] * u[:, 0], np.sum(u_in * u, axis=1))
-        tan_half = np.tan(np.abs(turn) / 2.0)
-        max_tangent = 0.5 * np.minimum(seg_len, np.roll(seg_len, 1))
-        with np.errstate(divide="ignore"):
-            rad = np.where(tan_half > 1e-12, np.minimum(corner_radius, max_tangent / tan_half), np.inf)
-        tangent_len = np.where(np.isfinite(rad), rad * tan_half, 0.0)
-        # pieces: for each corner i an arc, then the straight part of segment i
-        pieces_s: list[FloatArray] = []
-        pieces_xy: list[FloatArray] = []
-        pieces_th: list[FloatArray] = []
-        pieces_v: list[FloatArray] = []
-        s0 = 0.0
-        for i in range(k):
-            j = (i + 1) % k
-            # arc at corner i
-            if np.isfinite(rad[i]) and abs(turn[i]) > 1e-12:
-                start = w[i] - u_in[i] * tangent_len[i]
-                th0 = math.atan2(u_in[i, 1], u_in[i, 0])
-                sign = 1.0 if turn[i] > 0 else -1.0
-                normal = np.array([-math.sin(th0), math.cos(th0)]) * sign
-                centre = start + normal * rad[i]
-                arc_len = rad[i] * abs(turn[i])
-                n = max(math.ceil(arc_len / resolution), 2)
-                ss = np.linspace(0.0, arc_len, n, endpoint=False)
-                th = th0 + sign * ss / rad[i]
-                xy = centre + rad[i] * np.stack([np.sin(th), -np.cos(th)], axis=-1) * sign
-                pieces_s.append(s0 + ss)
-                pieces_xy.append(xy)
-                pieces_th.append(th)
-                pieces_v.append(np.full(n, min(speed, math.sqrt(lateral_accel * float(rad[i])))))
-                s0 += arc_len
-            # straight part of segment i (between the fillets at i and j)
-            a = w[i] + u[i] * tangent_len[i]
-            b = w[j] - u[i] * tangent_len[j]
-            lin_len = float(np.linalg.norm(b - a))
-            n = max(math.ceil(lin_len / resolution), 2)
-            ss = np.linspace(0.0, lin_len, n, endpoint=False)
-            pieces_s.append(s0 + ss)
-            pieces_xy.append(a + ss[:, None] * u[i])
-            pieces_th.append(np.full(n, math.atan2(u[i, 1], u[i, 0])))
-            pieces_v.append(np.full(n, speed))
-            s0 += lin_len
-        s = np.concatenate([*pieces_s, [s0]])
-        xy = np.concatenate([*pieces_xy, pieces_xy[0][:1]])
-        th = np.unwrap(np.concatenate([*pieces_th, pieces_th[0][:1]]))
-        v_tab = np.concatenate([*pieces_v, pieces_v[0][:1]])
+        s, xy, th, v_tab, s0 = _fillet_tables(w, speed, corner_radius, lateral_accel, resolution)
         dt = np.diff(s) / v_tab[:-1]
         t = np.concatenate([[0.0], np.cumsum(dt)])
         for arr in (s, t, xy, th, w):
             arr.setflags(write=False)
         return cls(
-            w,
-            float(speed),
-            float(lateral_accel),
-            float(s0),
-            float(t[-1]),
-            heading,
-            float(heading0),
-            s,
-            t,
-            xy,
-            th,
+            w, float(speed), float(lateral_accel), float(s0), float(t[-1]), HeadingMode(heading),
+            float(heading0), s, t, xy, th,
         )
 
     def pose_at(self, t: ArrayLike) -> FloatArray:
@@ -199,7 +142,7 @@ class OmniCourse:
 
 
 def office_course(
-    speed: float = 2.0, *, corner_radius: float = 0.5, heading: HeadingMode = "tangent"
+    speed: float = 2.0, *, corner_radius: float = 0.5, heading: HeadingMode | str = HeadingMode.TANGENT
 ) -> OmniCourse:
     """The closed course through the built-in ``hanebeck_office`` map (`loc2d.maps.landmarks`)."""
     from loc2d.maps.landmarks import hanebeck_course
@@ -382,3 +325,69 @@ def simulate_dead_reckoning(
     )
     meas = true_inc + err
     return DeadReckoning(t, meas, m.shape_bounds(meas), err, true_inc)
+
+
+def _fillet_tables(
+    w: FloatArray, speed: float, corner_radius: float, lateral_accel: float, resolution: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
+    """Dense arc-length tables (s, xy, tangent angle, speed) of the filleted closed polygon ``w``.
+
+    For each corner i an arc (radius ``corner_radius``, reduced where a segment is too short; speed
+    ``min(speed, √(lateral_accel ρ))``), then the straight part of segment i. Returns the tables
+    (closed: the first sample repeated at the end) and the path length.
+    """
+    k = w.shape[0]
+    seg = np.roll(w, -1, axis=0) - w
+    seg_len = np.linalg.norm(seg, axis=1)
+    if np.any(seg_len <= 1e-9):
+        raise InputError("course waypoints must not repeat consecutively")
+    u = seg / seg_len[:, None]
+    # fillet at corner i between segment i-1 (incoming) and segment i (outgoing)
+    u_in = np.roll(u, 1, axis=0)
+    turn = np.arctan2(u_in[:, 0] * u[:, 1] - u_in[:, 1] * u[:, 0], np.sum(u_in * u, axis=1))
+    tan_half = np.tan(np.abs(turn) / 2.0)
+    max_tangent = 0.5 * np.minimum(seg_len, np.roll(seg_len, 1))
+    with np.errstate(divide="ignore"):
+        rad = np.where(tan_half > 1e-12, np.minimum(corner_radius, max_tangent / tan_half), np.inf)
+    tangent_len = np.where(np.isfinite(rad), rad * tan_half, 0.0)
+    # pieces: for each corner i an arc, then the straight part of segment i
+    pieces_s: list[FloatArray] = []
+    pieces_xy: list[FloatArray] = []
+    pieces_th: list[FloatArray] = []
+    pieces_v: list[FloatArray] = []
+    s0 = 0.0
+    for i in range(k):
+        j = (i + 1) % k
+        # arc at corner i
+        if np.isfinite(rad[i]) and abs(turn[i]) > 1e-12:
+            start = w[i] - u_in[i] * tangent_len[i]
+            th0 = math.atan2(u_in[i, 1], u_in[i, 0])
+            sign = 1.0 if turn[i] > 0 else -1.0
+            normal = np.array([-math.sin(th0), math.cos(th0)]) * sign
+            centre = start + normal * rad[i]
+            arc_len = rad[i] * abs(turn[i])
+            n = max(math.ceil(arc_len / resolution), 2)
+            ss = np.linspace(0.0, arc_len, n, endpoint=False)
+            th = th0 + sign * ss / rad[i]
+            xy = centre + rad[i] * np.stack([np.sin(th), -np.cos(th)], axis=-1) * sign
+            pieces_s.append(s0 + ss)
+            pieces_xy.append(xy)
+            pieces_th.append(th)
+            pieces_v.append(np.full(n, min(speed, math.sqrt(lateral_accel * float(rad[i])))))
+            s0 += arc_len
+        # straight part of segment i (between the fillets at i and j)
+        a = w[i] + u[i] * tangent_len[i]
+        b = w[j] - u[i] * tangent_len[j]
+        lin_len = float(np.linalg.norm(b - a))
+        n = max(math.ceil(lin_len / resolution), 2)
+        ss = np.linspace(0.0, lin_len, n, endpoint=False)
+        pieces_s.append(s0 + ss)
+        pieces_xy.append(a + ss[:, None] * u[i])
+        pieces_th.append(np.full(n, math.atan2(u[i, 1], u[i, 0])))
+        pieces_v.append(np.full(n, speed))
+        s0 += lin_len
+    s = np.concatenate([*pieces_s, [s0]])
+    xy = np.concatenate([*pieces_xy, pieces_xy[0][:1]])
+    th = np.unwrap(np.concatenate([*pieces_th, pieces_th[0][:1]]))
+    v_tab = np.concatenate([*pieces_v, pieces_v[0][:1]])
+    return s, xy, th, v_tab, s0
