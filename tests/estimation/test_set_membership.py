@@ -388,3 +388,69 @@ def test_track_sparse_landmarks_one_degree_stays_bounded() -> None:
     semi = np.sqrt(np.linalg.eigvalsh(res.shapes[:, :2, :2])[:, -1])
     assert semi.max() < 1.5
     assert np.sqrt(res.shapes[-1, 2, 2]) < 0.3
+
+
+def test_tracker_step_is_the_first_event_of_track() -> None:
+    """One per-event implementation: `tracker_step` equals `track` on a single event (no stamps)."""
+    nominal, course, gonio, _stamps, bearings, _ids, dr = _short_run(0.5)
+    cfg = TrackerConfig(temporal="off")
+    start = course.pose_at(np.array([0.0]))[0]
+    init = Ellipsoid(start, np.diag([0.02**2, 0.02**2, math.radians(0.5) ** 2]))
+    for k in range(5):
+        one = tracker_step(init, dr.increments[k], dr.shape_bounds[k], float(bearings[k]), nominal,
+                           gonio.bound_alpha, cfg)
+        tr = track(init, bearings[k : k + 1], dr.increments[k : k + 1], dr.shape_bounds[k : k + 1], nominal,
+                   gonio.bound_alpha, config=cfg)
+        assert one.status == EventStatus(int(tr.status[0]))
+        assert one.landmark == int(tr.landmarks[0])
+        np.testing.assert_array_equal(one.state.center, tr.centers[0])
+        np.testing.assert_array_equal(one.state.shape, tr.shapes[0])
+
+
+def test_a_saturated_set_is_unbounded_not_overflowing() -> None:
+    """A heading bound beyond 2π saturates to `Ellipsoid.unbounded` (it overflowed to NaN before)."""
+    wide = Ellipsoid([1.0, 2.0, 0.0], np.diag([1.0, 1.0, 7.0**2]))
+    out = propagate(wide, [0.5, 0.0, 0.1], np.diag([1e-4, 1e-4, 1e-4]))
+    assert not out.bounded
+    np.testing.assert_allclose(out.center, [1.5, 2.0, 0.1])
+    again = propagate(out, [0.5, 0.0, 0.0], np.diag([1e-4, 1e-4, 1e-4]))
+    assert not again.bounded
+    np.testing.assert_allclose(again.center[:2], [1.5 + 0.5 * math.cos(0.1), 2.0 + 0.5 * math.sin(0.1)])
+    nominal = builtin_landmark_map()
+    step = tracker_step(wide, [0.5, 0.0, 0.1], np.diag([1e-4, 1e-4, 1e-4]), 0.3, nominal, 1e-3)
+    assert step.status == EventStatus.UNBOUNDED
+    assert not step.state.bounded
+    # a track meeting a bearing with a saturated set is lost there
+    res = track(wide, [0.3, 0.4], np.zeros((2, 3)), np.zeros((2, 3, 3)) + 1e-6 * np.eye(3), nominal, 1e-3)
+    assert res.status[0] == EventStatus.LOST
+    assert np.all(np.isinf(np.diagonal(res.shapes[0])))
+
+
+def test_dead_reckoning_only_track_saturates_and_stays_finite_elsewhere() -> None:
+    nominal, course, gonio, _stamps, bearings, _ids, dr = _short_run(1.0)
+    init = Ellipsoid(course.pose_at(np.array([0.0]))[0], np.diag([0.01, 0.01, 3.0**2]))
+    grow = dr.shape_bounds * 1e4  # a very loose odometry bound: the heading grows beyond 2π
+    res = track(init, np.full(len(bearings), np.nan), dr.increments, grow, nominal, gonio.bound_alpha)
+    assert not np.any(np.isnan(res.shapes))
+    sat = np.isinf(res.shapes[:, 2, 2])
+    assert np.any(sat)
+    first = int(np.argmax(sat))
+    assert np.all(sat[first:])  # once unbounded, unbounded
+    assert np.all(res.shapes[:first, 2, 2] < (2 * math.pi) ** 2)
+    assert np.all(res.status == EventStatus.SKIPPED)
+
+
+def test_modes_are_enums_and_bad_modes_name_the_setting() -> None:
+    from loc2d.estimation.set_membership import TemporalTest
+    from loc2d.sets import Criterion, SizeMeasure, Weighting
+
+    cfg = TrackerConfig(size="M", criterion="volume", weighting="none", temporal="check")
+    assert cfg.size is SizeMeasure.M
+    assert cfg.criterion is Criterion.VOLUME
+    assert cfg.weighting is Weighting.NONE
+    assert cfg.temporal is TemporalTest.CHECK
+    assert TrackerConfig.paper().size is SizeMeasure.M
+    with pytest.raises(InputError, match="tracker size"):
+        TrackerConfig(size="area")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="size must be one of"):
+        propagate(Ellipsoid(np.zeros(3), np.eye(3)), np.zeros(3), np.eye(3) * 1e-6, size="area")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from loc2d.errors import InputError, MapFormatError
 from loc2d.maps.landmarks import (
@@ -154,3 +156,34 @@ def test_visible_respects_range_and_input_shape() -> None:
     assert not np.any(near & (d > 2.5))
     with pytest.raises(InputError):
         m.visible([1.0, 2.0, 3.0])
+
+
+def _crossing_reference(o: np.ndarray, t: np.ndarray, walls: np.ndarray, margin: float) -> np.ndarray:
+    """The wall-crossing test written out with numpy (the former `line_of_sight`)."""
+    d = (t - o)[..., None, :]
+    a = walls[:, 0, :]
+    e = walls[:, 1, :] - a
+    ao = a - o[..., None, :]
+    denom = d[..., 0] * e[:, 1] - d[..., 1] * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (ao[..., 0] * e[:, 1] - ao[..., 1] * e[:, 0]) / denom
+        u = (ao[..., 0] * d[..., 1] - ao[..., 1] * d[..., 0]) / denom
+    lim = margin / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-300)
+    hit = (denom != 0) & (s > 1e-12) & (s < 1.0 - 1e-9) & (u >= lim) & (u <= 1.0 - lim)
+    return ~np.any(hit, axis=-1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), margin=st.sampled_from([0.0, 0.05, 0.3]))
+def test_line_of_sight_matches_the_reference_crossing_test(seed: int, margin: float) -> None:
+    """One compiled wall-crossing test (`loc2d._kernels.visibility`) = the numpy formula, broadcast."""
+    rng = np.random.default_rng(seed)
+    walls = rng.uniform(0.0, 10.0, (7, 2, 2))
+    o = rng.uniform(0.0, 10.0, (40, 1, 2))
+    t = rng.uniform(0.0, 10.0, (1, 9, 2))
+    ob, tb = np.broadcast_arrays(o, t)
+    got = line_of_sight(o, t, walls, margin=margin)
+    np.testing.assert_array_equal(got, _crossing_reference(ob, tb, walls, margin))
+    # a target on a wall's face stays visible; the empty wall set blocks nothing
+    assert line_of_sight([0.0, 0.0], [1.0, 0.0], [[[1.0, -1.0], [1.0, 1.0]]])
+    assert np.all(line_of_sight(o, t, np.zeros((0, 2, 2))))
