@@ -262,3 +262,14 @@ def test_polynomial_sincos_and_atan2_match_libm(x: float, y: float, z: float) ->
         assert abs(a - np.arctan2(y, z)) <= 1e-15
     for yy, zz in ((0.0, 1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 1.0), (-2.0, -2.0), (0.0, 0.0)):
         assert abs(_atan2(yy, zz) - np.arctan2(yy, zz)) <= 1e-15
+
+
+def test_status_is_a_named_enum() -> None:
+    from loc2d.estimation.bearings import BearingStatus
+
+    assert STATUS_COLLINEAR is BearingStatus.COLLINEAR
+    assert STATUS_CIRCLE is BearingStatus.CIRCLE
+    lm = np.array([[4.0, 0.0], [0.0, 4.0], [-4.0, 0.0]])
+    good = solve_bearings(lm, predict_bearings(np.array([0.2, 0.1, 0.3]), lm))
+    assert BearingStatus(int(good.status)) is BearingStatus.OK
+    assert good.reason == "ok"

@@ -116,3 +116,12 @@ def test_dead_reckoning_bad_input() -> None:
         DeadReckoningModel(bound_scale=-0.1)
     with pytest.raises(InputError):
         DeadReckoningModel(bound_scale=0.6)
+
+
+def test_heading_mode_is_an_enum() -> None:
+    from loc2d.sim.omni import HeadingMode
+
+    c = OmniCourse.from_waypoints(SQUARE, speed=1.0, heading="fixed", heading0=0.3)
+    assert c.heading is HeadingMode.FIXED
+    with pytest.raises(InputError, match="heading must be"):
+        OmniCourse.from_waypoints(SQUARE, heading="sideways")

@@ -114,7 +114,7 @@ class HanebeckConfig:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 10):
             raise InputError(f"speed must lie in (0, 10] m/s, got {self.speed}")
         if not self.bound_landmark > 0:
-            raise InputError("bound_landmark must be > 0")
+            raise InputError(f"bound_landmark_m must be > 0, got {self.bound_landmark}")
         if not self.goniometer.p_miss < 1:
             raise InputError("p_miss must lie in [0, 1)")
         if self.kidnap_time is not None and not self.kidnap_time > 0:
