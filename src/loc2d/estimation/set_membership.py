@@ -328,15 +328,7 @@ def track(
     c, p = _state_arrays(initial)
     alphas = np.ascontiguousarray(bearings, dtype=np.float64).reshape(-1)
     k_all = alphas.shape[0]
-    dz = np.ascontiguousarray(increments, dtype=np.float64)
-    cd = np.ascontiguousarray(shape_increments, dtype=np.float64)
-    if dz.shape != (k_all, 3) or cd.shape != (k_all, 3, 3):
-        raise InputError(
-            f"increments must be ({k_all}, 3) and shape_increments ({k_all}, 3, 3), "
-            f"got {dz.shape}, {cd.shape}"
-        )
-    if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
-        raise InputError("dead-reckoning increments and shapes must be finite")
+    dz, cd = _increment_arrays(increments, shape_increments, k_all)
     if not (math.isfinite(bound_alpha) and bound_alpha >= 0):
         raise InputError(f"bound_alpha must be finite and ≥ 0, got {bound_alpha}")
     t_events, usable, next_close = _scan_masks(alphas, stamps, cfg)
@@ -373,6 +365,22 @@ def track(
         reinits.append(int(valid_after))
         start = valid_after + 1
     return TrackResult(out_c, out_p, out_s, out_l, out_cm, tuple(reinits))
+
+
+def _increment_arrays(
+    increments: ArrayLike, shape_increments: ArrayLike, k_all: int
+) -> tuple[FloatArray, FloatArray]:
+    """The dead-reckoning increments (K, 3) and their shapes (K, 3, 3), checked."""
+    dz = np.ascontiguousarray(increments, dtype=np.float64)
+    cd = np.ascontiguousarray(shape_increments, dtype=np.float64)
+    if dz.shape != (k_all, 3) or cd.shape != (k_all, 3, 3):
+        raise InputError(
+            f"increments must be ({k_all}, 3) and shape_increments ({k_all}, 3, 3), "
+            f"got {dz.shape}, {cd.shape}"
+        )
+    if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
+        raise InputError("dead-reckoning increments and shapes must be finite")
+    return dz, cd
 
 
 def _scan_masks(

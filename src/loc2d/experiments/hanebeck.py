@@ -171,15 +171,8 @@ TABLE_HEADERS = (
     "init nodes",
     "init [ms]",
 )
-VARIANT_HEADERS = (
-    "variant",
-    "pos RMS [cm]",
-    "pos max [cm]",
-    "head max [deg]",
-    "inside [%]",
-    "xy area [cm2]",
-    "wrong assoc.",
-)
+VARIANT_HEADERS = ("variant", "pos RMS [cm]", "pos max [cm]", "head max [deg]", "inside [%]", "xy area [cm2]",
+                   "wrong assoc.")
 ESTIMATORS = (("dead reckoning", "dead_reckoning"), ("set-membership", "set_membership"), ("EKF", "ekf"))
 
 

@@ -221,6 +221,38 @@ def logistic_weight(cm: float, steepness: float, midpoint: float) -> float:
 
 
 @jit
+def projected_gain(shape: FloatArray, pa: FloatArray, scale: float, axes: IntArray, g: float) -> float:
+    """H of eq. (27): ``vᵀ (P_SS)⁻¹ v`` with ``v = scale · (P A)_S`` on the subspace S = ``axes``.
+
+    Closed form for a plane (the x, y projection), a small solve otherwise (G when it is singular).
+    """
+    m = axes.shape[0]
+    if m == 2:
+        i0 = axes[0]
+        i1 = axes[1]
+        s00 = shape[i0, i0]
+        s01 = shape[i0, i1]
+        s11 = shape[i1, i1]
+        v0 = scale * pa[i0]
+        v1 = scale * pa[i1]
+        det = s00 * s11 - s01 * s01
+        return float((s11 * v0 * v0 - 2.0 * s01 * v0 * v1 + s00 * v1 * v1) / det)
+    sub = np.empty((m, m))
+    v = np.empty(m)
+    for i in range(m):
+        v[i] = scale * pa[axes[i]]
+        for j in range(m):
+            sub[i, j] = shape[axes[i], axes[j]]
+    sol, ok = solve_small(sub, v.reshape((m, 1)))
+    if not ok:
+        return g
+    h = 0.0
+    for i in range(m):
+        h += v[i] * sol[i, 0]
+    return h
+
+
+@jit
 def strip_fusion(
     center: FloatArray,
     shape: FloatArray,
@@ -273,31 +305,7 @@ def strip_fusion(
     if criterion == CRIT_VOLUME:
         lam_opt = lambda_volume(g, eps, n)
     else:
-        m = axes.shape[0]
-        if m == 2:
-            i0 = axes[0]
-            i1 = axes[1]
-            s00 = shape[i0, i0]
-            s01 = shape[i0, i1]
-            s11 = shape[i1, i1]
-            v0 = scale * pa[i0]
-            v1 = scale * pa[i1]
-            det = s00 * s11 - s01 * s01
-            h = (s11 * v0 * v0 - 2.0 * s01 * v0 * v1 + s00 * v1 * v1) / det
-        else:
-            sub = np.empty((m, m))
-            v = np.empty(m)
-            for i in range(m):
-                v[i] = scale * pa[axes[i]]
-                for j in range(m):
-                    sub[i, j] = shape[axes[i], axes[j]]
-            sol, ok = solve_small(sub, v.reshape((m, 1)))
-            h = 0.0
-            for i in range(m):
-                h += v[i] * sol[i, 0]
-            if not ok:
-                h = g
-        lam_opt = lambda_projection(g, h, eps, m, n)
+        lam_opt = lambda_projection(g, projected_gain(shape, pa, scale, axes, g), eps, axes.shape[0], n)
     if lam_fixed >= 0.0:
         lam = lam_fixed
     elif weighting == WEIGHT_LOGISTIC:
