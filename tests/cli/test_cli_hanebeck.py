@@ -55,3 +55,17 @@ def test_out_of_range_flags_are_rejected_by_the_parser(
         main(["reproduce", "hanebeck", *argv])
     assert exc.value.code != 0
     assert f"argument {argv[0]}" in capsys.readouterr().err
+
+
+def test_flags_not_given_take_the_config_defaults() -> None:
+    from loc2d.cli import build_parser
+    from loc2d.cli.hanebeck import config_from_args
+    from loc2d.experiments.hanebeck import HanebeckConfig
+
+    args = build_parser().parse_args(["reproduce", "hanebeck"])
+    assert config_from_args(args) == HanebeckConfig()
+    args = build_parser().parse_args(["reproduce", "hanebeck", "--cycles", "3", "--false-rate", "0.05"])
+    cfg = config_from_args(args)
+    assert cfg.cycles == 3
+    assert cfg.goniometer.false_rate == 0.05
+    assert cfg.speed == HanebeckConfig().speed

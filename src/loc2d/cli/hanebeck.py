@@ -23,7 +23,7 @@ from loc2d.cli._common import (
 from loc2d.errors import InputError
 
 if TYPE_CHECKING:
-    from loc2d.experiments.hanebeck import HanebeckResult
+    from loc2d.experiments.hanebeck import HanebeckConfig, HanebeckResult
 
 
 def register_reproduce(sub: Any) -> None:
@@ -31,15 +31,14 @@ def register_reproduce(sub: Any) -> None:
         "hanebeck",
         help="Hanebeck & Schmidt: fast omni robot, bearings + set-membership tracker vs EKF (Fig. 4)",
     )
-    p.add_argument("--cycles", type=positive_int, default=10,
-                   help="cycles of the office course (default 10)")
-    p.add_argument("--speed", type=positive_float, default=2.0,
-                   help="top speed in m/s, at most 10 (default 2.0)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-    p.add_argument("--false-rate", type=fraction, default=0.0,
-                   help="false bearings as a fraction of the detections, in [0, 1] (e.g. 0.05)")
-    p.add_argument("--p-miss", type=fraction, default=0.0,
-                   help="missed-detection probability, in [0, 1) (e.g. 0.1)")
+    # defaults live in HanebeckConfig / Goniometer (the paper's setting); None here means "not given"
+    p.add_argument("--cycles", type=positive_int, help="cycles of the office course (default 10)")
+    p.add_argument("--speed", type=positive_float, help="top speed in m/s, at most 10 (default 2)")
+    p.add_argument("--seed", type=nonnegative_int, help="random seed (default 0)")
+    p.add_argument("--false-rate", type=fraction,
+                   help="false bearings as a fraction of the detections, in [0, 1] (default 0; e.g. 0.05)")
+    p.add_argument("--p-miss", type=fraction,
+                   help="missed-detection probability, in [0, 1) (default 0; e.g. 0.1)")
     p.add_argument("--kidnap-at", type=positive_float, default=None, metavar="SECONDS",
                    help="carry the robot half a cycle along the course at this time (no odometry)")
     p.add_argument("--variants", action="store_true",
@@ -52,20 +51,9 @@ def register_reproduce(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from loc2d.experiments.hanebeck import HanebeckConfig
     from loc2d.experiments.hanebeck import run as run_hanebeck
-    from loc2d.sensors.goniometer import Goniometer
 
-    if not args.speed <= 10:
-        raise InputError(f"--speed must lie in (0, 10] m/s, got {args.speed:g}")
-    if not args.p_miss < 1:
-        raise InputError(f"--p-miss must lie in [0, 1), got {args.p_miss:g}")
-    cfg = HanebeckConfig(
-        cycles=args.cycles, speed=args.speed, seed=args.seed,
-        goniometer=Goniometer(p_miss=args.p_miss, false_rate=args.false_rate),
-        kidnap_time=args.kidnap_at, variants=args.variants,
-    )
-    res = run_hanebeck(cfg, progress=progress_from_args(args))
+    res = run_hanebeck(config_from_args(args), progress=progress_from_args(args))
     print(format_tables(res.tables()))
     data = res.summary()
     if not args.no_figures:
@@ -75,6 +63,25 @@ def run(args: argparse.Namespace) -> int:
             wrote(p)
     write_json(args.json, data)
     return 0
+
+
+def config_from_args(args: argparse.Namespace) -> HanebeckConfig:
+    """The run's configuration: the flags given, every other setting from `HanebeckConfig`'s defaults."""
+    from loc2d.experiments.hanebeck import HanebeckConfig
+    from loc2d.sensors.goniometer import Goniometer
+
+    if args.speed is not None and not args.speed <= 10:
+        raise InputError(f"--speed must lie in (0, 10] m/s, got {args.speed:g}")
+    if args.p_miss is not None and not args.p_miss < 1:
+        raise InputError(f"--p-miss must lie in [0, 1), got {args.p_miss:g}")
+    given = {"cycles": args.cycles, "speed": args.speed, "seed": args.seed}
+    sensor = {"p_miss": args.p_miss, "false_rate": args.false_rate}
+    cfg = HanebeckConfig(
+        **{k: v for k, v in given.items() if v is not None},
+        goniometer=Goniometer(**{k: v for k, v in sensor.items() if v is not None}),
+        kidnap_time=args.kidnap_at, variants=args.variants,
+    )
+    return cfg
 
 
 def _figures(res: HanebeckResult, out: str) -> list[Path]:
