@@ -74,9 +74,11 @@ __all__ = [
 
 
 def _state_arrays(state: Ellipsoid) -> tuple[FloatArray, FloatArray]:
+    """Writable copies of the set's centre and shape (the kernels' one specialisation: an
+    `Ellipsoid`'s arrays are read-only, and numba compiles read-only arguments separately)."""
     if state.dim != 3:
         raise InputError(f"the posture set must be 3-D (x, y, ψ), got dimension {state.dim}")
-    return np.ascontiguousarray(state.center), np.ascontiguousarray(state.shape)
+    return np.array(state.center), np.array(state.shape)
 
 
 def propagation_jacobians(center: ArrayLike, increment: ArrayLike) -> tuple[FloatArray, FloatArray]:
