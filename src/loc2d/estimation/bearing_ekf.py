@@ -23,15 +23,15 @@ from typing import Literal
 
 import numpy as np
 
+from loc2d._kernels.core import jit, wrap
+from loc2d._kernels.linalg import congruence, dot, matvec
+from loc2d._kernels.visibility import blocked
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian, Update, predict, update
-from loc2d.estimation.set_membership import _visible
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, compose_poses_jacobians
 from loc2d.maps.landmarks import LandmarkMap, line_of_sight
-from loc2d.sets import _kernels as _k
-from loc2d.sets._kernels import jit as _jit
 
 #: χ²(1) quantile at 99.9 %
 GATE_999 = 10.828
@@ -197,16 +197,17 @@ def run_bearing_ekf(
     covs = np.zeros((k_all, 3, 3))
     assoc = np.full(k_all, -1, dtype=np.intp)
     walls = np.ascontiguousarray(landmark_map.walls if landmark_map.walls.size else np.zeros((0, 2, 2)))
+    params = np.array([float(sigma_bearing) ** 2, float(cfg.gate), float(cfg.visibility_period),
+                       float(stamps is not None)])
     counts = _ekf_kernel(
         mean0, cov0, np.ascontiguousarray(al), np.ascontiguousarray(dz), np.ascontiguousarray(cq),
         np.ascontiguousarray(lm, dtype=np.float64), np.ascontiguousarray(cl, dtype=np.float64), walls,
-        np.ascontiguousarray(t), stamps is not None, float(sigma_bearing) ** 2, float(cfg.gate),
-        float(cfg.visibility_period), means, covs, assoc,
+        np.ascontiguousarray(t), params, (means, covs, assoc),
     )
     return EkfTrack(means, covs, assoc, int(counts[0]), int(counts[1]), int(counts[2]))
 
 
-@_jit
+@jit
 def _ekf_kernel(
     mean0: FloatArray,
     cov0: FloatArray,
@@ -217,15 +218,19 @@ def _ekf_kernel(
     cl: FloatArray,
     walls: FloatArray,
     t: FloatArray,
-    has_stamps: bool,
-    var_b: float,
-    gate: float,
-    vis_period: float,
-    means: FloatArray,
-    covs: FloatArray,
-    assoc: IntArray,
-) -> IntArray:
-    """The EKF loop: predict (z ⊕ Δ), gate all visible landmarks, scalar Joseph-form update."""
+    params: FloatArray,
+    out: tuple[FloatArray, FloatArray, IntArray],
+) -> IntArray:  # pragma: no cover - jitted
+    """The EKF loop: predict (z ⊕ Δ), gate all visible landmarks, scalar Joseph-form update.
+
+    ``params`` = (σ_α², χ² gate, visibility period, 1 if stamps are given); ``out`` = (means, covs,
+    landmarks) is written; returns the counts (fused, gated out, ambiguous). One loop (~100 lines)
+    on purpose: the per-event state (mean, covariance, visibility) stays in registers, and the same
+    steps are in `_run_reference` through `loc2d.estimation.ekf`, which the tests compare it to.
+    """
+    var_b, gate, vis_period = params[0], params[1], params[2]
+    has_stamps = params[3] > 0.0
+    means, covs, assoc = out
     m = lm.shape[0]
     mean = mean0.copy()
     cov = cov0.copy()
@@ -248,10 +253,10 @@ def _ekf_kernel(
         mean[0] += c * dx - s * dy
         mean[1] += s * dx + c * dy
         mean[2] += dz[k, 2]
-        cov = _k.congruence(ja, cov) + _k.congruence(jb, cq[k])
+        cov = congruence(ja, cov) + congruence(jb, cq[k])
         if (not has_stamps) or t[k] - t_vis >= vis_period:
             for j in range(m):
-                vis[j] = _visible(mean[0], mean[1], lm[j, 0], lm[j, 1], walls)
+                vis[j] = not blocked(mean[0], mean[1], lm[j, 0], lm[j, 1], walls, 0.0)
             t_vis = t[k]
         a = al[k]
         if math.isfinite(a):
@@ -268,7 +273,7 @@ def _ekf_kernel(
                 rho2 = ddx * ddx + ddy * ddy
                 if rho2 <= 0.0:
                     continue
-                nu = (a - (math.atan2(ddy, ddx) - mean[2]) + math.pi) % (2.0 * math.pi) - math.pi
+                nu = wrap(a - (math.atan2(ddy, ddx) - mean[2]))
                 ha = ddy / rho2
                 hb = -ddx / rho2
                 sv = (
@@ -292,14 +297,14 @@ def _ekf_kernel(
                     best_ha * best_ha * cl[j, 0, 0] + 2.0 * best_ha * best_hb * cl[j, 0, 1]
                     + best_hb * best_hb * cl[j, 1, 1]
                 )
-                ph = _k.matvec(cov, h)
-                sv = _k.dot(h, ph) + r
+                ph = matvec(cov, h)
+                sv = dot(h, ph) + r
                 gain = ph / sv
                 ikh = np.eye(3)
                 for i in range(3):
                     for q in range(3):
                         ikh[i, q] -= gain[i] * h[q]
-                cov = _k.congruence(ikh, cov)
+                cov = congruence(ikh, cov)
                 for i in range(3):
                     for q in range(3):
                         cov[i, q] += r * gain[i] * gain[q]
@@ -311,7 +316,7 @@ def _ekf_kernel(
                 counts[1] += 1
             else:
                 counts[2] += 1
-        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        mean[2] = wrap(mean[2])
         means[k] = mean
         covs[k] = cov
     return counts
@@ -344,21 +349,9 @@ def _run_reference(
     lm_x, lm_y = lm[:, 0].copy(), lm[:, 1].copy()
     cl00, cl01, cl11 = cl[:, 0, 0].copy(), cl[:, 0, 1].copy(), cl[:, 1, 1].copy()
     t_vis = -math.inf
-    ja = np.eye(3)
-    jb = np.eye(3)
+    ja, jb = np.eye(3), np.eye(3)
     for k in range(k_all):
-        # prediction z ⊕ Δ (the Jacobians of `compose_poses_jacobians`, written out for speed)
-        c, s_ = math.cos(mean[2]), math.sin(mean[2])
-        dx, dy, dpsi = dz[k]
-        ja[0, 2] = -s_ * dx - c * dy
-        ja[1, 2] = c * dx - s_ * dy
-        jb[0, 0] = c
-        jb[0, 1] = -s_
-        jb[1, 0] = s_
-        jb[1, 1] = c
-        mean_pred = np.array([mean[0] + c * dx - s_ * dy, mean[1] + s_ * dx + c * dy, mean[2] + dpsi])
-        pred = predict(mean_pred, cov, ja, jb @ cq[k] @ jb.T)
-        mean, cov = pred.mean, pred.cov
+        mean, cov = _predict_reference(mean, cov, dz[k], cq[k], ja, jb)
         if not has_stamps or t[k] - t_vis >= cfg.visibility_period:
             idx = np.flatnonzero(line_of_sight(mean[:2], lm, landmark_map.walls))
             t_vis = float(t[k])
@@ -366,7 +359,7 @@ def _run_reference(
             ddx = lm_x[idx] - mean[0]
             ddy = lm_y[idx] - mean[1]
             rho2 = ddx * ddx + ddy * ddy
-            nu = (al[k] - (np.arctan2(ddy, ddx) - mean[2]) + np.pi) % (2.0 * np.pi) - np.pi
+            nu = wrap_angle(al[k] - (np.arctan2(ddy, ddx) - mean[2]))
             # H_z = (a, b, −1), H_L = (−a, −b) with a = Δy/ρ², b = −Δx/ρ²: S = H_z P H_zᵀ + σ² + H_L C_L H_Lᵀ
             ha = ddy / rho2
             hb = -ddx / rho2
@@ -394,7 +387,25 @@ def _run_reference(
                 n_gated += 1
             else:
                 n_amb += 1
-        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        mean[2] = float(wrap_angle(mean[2]))
         means[k] = mean
         covs[k] = cov
     return EkfTrack(means, covs, assoc, n_fused, n_gated, n_amb)
+
+
+def _predict_reference(
+    mean: FloatArray, cov: FloatArray, dz: FloatArray, cq: FloatArray, ja: FloatArray, jb: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """z ⊕ Δ through `loc2d.estimation.ekf.predict` (the Jacobians of `compose_poses_jacobians`,
+    written out for speed into the work matrices ``ja``, ``jb``)."""
+    c, s_ = math.cos(mean[2]), math.sin(mean[2])
+    dx, dy, dpsi = dz
+    ja[0, 2] = -s_ * dx - c * dy
+    ja[1, 2] = c * dx - s_ * dy
+    jb[0, 0] = c
+    jb[0, 1] = -s_
+    jb[1, 0] = s_
+    jb[1, 1] = c
+    mean_pred = np.array([mean[0] + c * dx - s_ * dy, mean[1] + s_ * dx + c * dy, mean[2] + dpsi])
+    pred = predict(mean_pred, cov, ja, jb @ cq @ jb.T)
+    return pred.mean, pred.cov
