@@ -18,7 +18,7 @@ from loc2d.estimation.metrics import (
     effective_sample_size,
     nees_band,
     nees_per_step,
-    pose_errors,
+    pose_difference,
 )
 from loc2d.geometry.poses import compose_poses
 from loc2d.testing import nees
@@ -128,6 +128,6 @@ def test_effective_sample_size() -> None:
     assert 60 < effective_sample_size(ar) < 260
 
 
-def test_pose_errors_shape_check() -> None:
+def test_pose_difference_shape_check() -> None:
     with pytest.raises(InputError):
-        pose_errors(np.zeros((2, 2)), np.zeros((2, 2)))
+        pose_difference(np.zeros((2, 2)), np.zeros((2, 2)))

@@ -41,8 +41,8 @@ def test_intel_first_scans(datasets_dir: Path) -> None:
 
     The issue's goals are for the full log and measured by ``loc2d bench --only logs``.
     """
+    from loc2d.estimation.metrics import pose_errors
     from loc2d.io.carmen import read_carmen
-    from loc2d.io.relations import pose_errors
 
     d = datasets_dir / "intel_lab"
     mres = build_map_from_log(d / "intel-corrected.log.gz")

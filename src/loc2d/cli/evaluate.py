@@ -50,8 +50,9 @@ def reference_format(path: str) -> str:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from loc2d.estimation.metrics import pose_errors, relation_error
     from loc2d.io.carmen import read_carmen
-    from loc2d.io.relations import pose_errors, read_relations, relation_error
+    from loc2d.io.relations import read_relations
     from loc2d.io.tum import read_tum
 
     if not args.max_dt >= 0:
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if fmt == "relations":
         rel = read_relations(args.reference)
         if args.time_offset:
-            from loc2d.io.relations import Relations
+            from loc2d.estimation.metrics import Relations
 
             rel = Relations(rel.t1 + args.time_offset, rel.t2 + args.time_offset, rel.delta)
         err = relation_error(t_est, p_est, rel, max_dt=args.max_dt)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from loc2d._typing import FloatArray
+from loc2d.estimation.metrics import PoseErrors, RelationError, pose_errors, relation_error
 from loc2d.experiments.logs import (
     BAG_SUFFIXES,
     ExtractionConfig,
@@ -34,7 +35,7 @@ from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose
 from loc2d.io.carmen import read_carmen
 from loc2d.io.records import ReadReport
-from loc2d.io.relations import PoseErrors, RelationError, pose_errors, read_relations, relation_error
+from loc2d.io.relations import read_relations
 from loc2d.maps.build import MapBuildConfig
 
 __all__ = [
@@ -83,7 +84,7 @@ def initial_pose_from_reference(
 ) -> FloatArray | None:
     """The map-frame pose at the first scan, from the first reference pose matched to a scan: the
     reference pose composed with the odometry from that scan back to the first (None if no match)."""
-    from loc2d.io.relations import match_stamps
+    from loc2d.estimation.metrics import match_stamps
 
     idx, found = match_stamps(ref_stamps, log.stamps, max_dt)
     if not np.any(found):

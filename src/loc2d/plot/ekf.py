@@ -12,7 +12,7 @@ import numpy as np
 from scipy import stats
 
 from loc2d._typing import FloatArray
-from loc2d.estimation.metrics import pose_errors
+from loc2d.estimation.metrics import pose_difference
 from loc2d.plot._mpl import pyplot as _pyplot
 
 
@@ -72,7 +72,7 @@ def plot_errors(result: Any, path: str | Path) -> Path:
     """EKF error vs time (x, y [m], heading [deg]) with ±3σ bands."""
     plt = _pyplot()
     t = result.stamps
-    err = pose_errors(result.ekf.means, result.truth)
+    err = pose_difference(result.ekf.means, result.truth)
     sig = np.sqrt(np.maximum(np.diagonal(result.ekf.covs, axis1=1, axis2=2), 0.0))
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     labels = ("x error [m]", "y error [m]", "heading error [deg]")
