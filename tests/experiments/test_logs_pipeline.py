@@ -14,14 +14,17 @@ from hypothesis import strategies as st
 from loc2d.errors import InputError
 from loc2d.experiments.logs import (
     LocalizeConfig,
-    ScanLog,
-    build_map_from_log,
-    load_scan_log,
+    LogLocalizeConfig,
+    MapFromLogConfig,
+    StartNotInMapError,
+    build_map,
     localize,
-    parse_pose_deg,
+    run,
 )
 from loc2d.geometry.poses import compose_poses, relative_pose
-from loc2d.io.records import ReadReport, interpolate_poses, monotone_stamps
+from loc2d.io.records import LaserRecord, interpolate_poses, monotone_stamps
+from loc2d.io.scanlog import LogSource, open_scan_log
+from loc2d.maps.linemap import LineMap
 
 HEAD = "intel/intel-corrected-head.log.gz"
 
@@ -59,19 +62,15 @@ def test_interpolate_poses_wraps_heading() -> None:
         interpolate_poses([1.0, 0.0], p, [0.5])
 
 
-def test_parse_pose_deg() -> None:
-    np.testing.assert_allclose(parse_pose_deg("1, -2.5, 90"), [1.0, -2.5, math.pi / 2])
-    for bad in ("1,2", "a,b,c", "1,2,nan"):
-        with pytest.raises(InputError):
-            parse_pose_deg(bad)
-
-
 def test_scan_log_and_map_from_fixture(test_data_dir: Path) -> None:
-    log = load_scan_log(test_data_dir / HEAD)
-    assert len(log) == 16
-    assert all(r.shape == (180,) for r in log.ranges)
-    assert log.pose_sensor is not None
-    res = build_map_from_log(test_data_dir / HEAD)
+    with open_scan_log(test_data_dir / HEAD) as stream:
+        scans = list(stream)
+    assert len(scans) == 16
+    assert all(r.ranges.shape == (180,) for r in scans)
+    assert all(r.pose_sensor is not None and r.pose_odometry is not None for r in scans)
+    res = build_map(MapFromLogConfig(LogSource(str(test_data_dir / HEAD))))
+    assert res.summary()["n_scans"] == 16
+    assert res.tables()[0].rows[0] == ("scans", 16)
     lm = res.line_map
     assert len(lm) >= 3
     assert np.all(lm.support >= 3)
@@ -81,7 +80,7 @@ def test_scan_log_and_map_from_fixture(test_data_dir: Path) -> None:
     assert np.mean(d < 0.05) > 0.6
 
 
-def _office_log(n: int, rng: np.random.Generator) -> tuple[ScanLog, np.ndarray]:
+def _office_log(n: int, rng: np.random.Generator) -> tuple[list[LaserRecord], np.ndarray]:
     from loc2d.maps.builtin import builtin_line_map
     from loc2d.sensors.lrf import LaserScanner, simulate
 
@@ -97,16 +96,10 @@ def _office_log(n: int, rng: np.random.Generator) -> tuple[ScanLog, np.ndarray]:
     odo = [np.zeros(3)]
     for d in inc:
         odo.append(compose_poses(odo[-1], d))
-    log = ScanLog(
-        np.arange(n, dtype=float),
-        tuple(np.where(s.no_return, np.inf, s.ranges) for s in scans),
-        tuple(s.angles for s in scans),
-        np.array(odo),
-        None,
-        80.0,
-        ReadReport(),
-        "office-sim",
-    )
+    log = [
+        LaserRecord(float(k), np.where(s.no_return, np.inf, s.ranges), s.angles, 80.0, pose_odometry=o)
+        for k, (s, o) in enumerate(zip(scans, odo, strict=True))
+    ]
     return log, truth
 
 
@@ -119,7 +112,8 @@ def test_localize_simulated_office_beats_odometry() -> None:
     cfg = LocalizeConfig(mounting_pose=(0.0, 0.0, -math.pi / 2))
     run = localize(log, office, config=cfg, initial_pose=truth[0])
     err = np.hypot(*(run.poses[:, :2] - truth[:, :2]).T)
-    dead = compose_poses(truth[0], relative_pose(log.odometry[0], log.odometry))
+    odometry = np.array([r.pose_odometry for r in log])
+    dead = compose_poses(truth[0], relative_pose(odometry[0], odometry))
     err_dead = np.hypot(*(dead[:, :2] - truth[:, :2]).T)
     assert np.median(run.n_matched) >= 2
     # across the corridor and in heading the walls hold the estimate; along it only door niches do
@@ -127,3 +121,39 @@ def test_localize_simulated_office_beats_odometry() -> None:
     assert np.degrees(np.median(np.abs(run.poses[:, 2] - truth[:, 2]))) < 1.0
     assert err[-1] < 0.5 * err_dead[-1]
     assert not run.summary()["lost"]
+
+
+def test_localize_streams_a_generator_and_checks_the_start() -> None:
+    from loc2d.maps.builtin import builtin_line_map
+
+    rng = np.random.default_rng(3)
+    log, truth = _office_log(60, rng)
+    office = builtin_line_map("office")
+    cfg = LocalizeConfig(mounting_pose=(0.0, 0.0, -math.pi / 2))
+    listed = localize(log, office, config=cfg, initial_pose=truth[0], check_start=10)
+    streamed = localize((r for r in log), office, config=cfg, initial_pose=truth[0])
+    np.testing.assert_array_equal(listed.poses, streamed.poses)
+    assert len(streamed) == 60
+    assert streamed.seconds > 0
+    # a start pose far outside the map: nothing matches, and the run stops with a message naming the flag
+    far = truth[0] + np.array([40.0, 40.0, 0.0])
+    with pytest.raises(StartNotInMapError, match="--initial-pose"):
+        localize(log, office, config=cfg, initial_pose=far, check_start=10)
+    # without the check the run goes on (and is lost, unmatched, with no error)
+    lost = localize(log, office, config=cfg, initial_pose=far)
+    assert int(lost.n_matched.sum()) == 0
+
+
+def test_run_localizes_the_fixture_log(test_data_dir: Path, tmp_path: Path) -> None:
+    from loc2d.io.linemaps import save_line_map
+
+    res = build_map(MapFromLogConfig(LogSource(str(test_data_dir / HEAD))))
+    mp = save_line_map(res.line_map, tmp_path / "m.json")
+    out = run(LogLocalizeConfig(LogSource(str(test_data_dir / HEAD), max_scans=10), str(mp)))
+    assert len(out.run) == 10
+    assert out.summary()["summary"]["n_scans"] == 10
+    assert not out.summary()["summary"]["lost"]
+    assert out.tables()[0].rows[0] == ("scans", 10)
+    empty = save_line_map(LineMap.from_segments(np.zeros((0, 2, 2))), tmp_path / "e.json")
+    with pytest.raises(InputError, match="no segments"):
+        run(LogLocalizeConfig(LogSource(str(test_data_dir / HEAD)), str(empty)))

@@ -14,8 +14,9 @@ pytest.importorskip("rosbags", reason="rosbags (the 'logs' extra) is not install
 from rosbags.typesys import Stores, get_typestore
 
 from loc2d.errors import InputError, LogFormatError
-from loc2d.io.records import LaserRecord, OdometryRecord, ReadReport
+from loc2d.io.records import LaserRecord, OdometryRecord, ReadReport, interpolate_poses, monotone_stamps
 from loc2d.io.rosbag import bag_topics, iter_rosbag, read_rosbag_odometry
+from loc2d.io.scanlog import open_scan_log
 
 N_BEAMS = 11
 # stamps with one glitch (scan 3 is stamped late), as in the Intel bag
@@ -180,10 +181,72 @@ def test_bad_topics_and_not_a_bag(ros1_bag: Path, tmp_path: Path) -> None:
         list(iter_rosbag(ros1_bag, scan_topic="/odom"))
     junk = tmp_path / "junk.bag"
     junk.write_text("this is not a bag\n")
-    with pytest.raises(LogFormatError, match="not a readable ROS bag"):
+    with pytest.raises(LogFormatError, match="not a ROS bag"):
         list(iter_rosbag(junk))
+    noise = tmp_path / "noise.bag"
+    noise.write_bytes(np.random.default_rng(0).bytes(5000))
+    with pytest.raises(LogFormatError, match="not a ROS bag") as exc:
+        list(iter_rosbag(noise))
+    assert "codec" not in str(exc.value)
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(LogFormatError, match=r"folder without metadata\.yaml"):
+        list(iter_rosbag(tmp_path / "folder"))
     with pytest.raises(LogFormatError, match="no such file"):
         list(iter_rosbag(tmp_path / "missing.bag"))
+
+
+def _reference_scans(bag: Path, order: str = "auto") -> tuple[list[LaserRecord], np.ndarray]:
+    """The scans and the odometry at each as a whole-bag read gives them (the streaming reader's spec)."""
+    recs = list(iter_rosbag(bag, order=order))
+    scans = [r for r in recs if isinstance(r, LaserRecord)]
+    odo = [r for r in recs if isinstance(r, OdometryRecord)]
+    t_scan, _ = monotone_stamps([r.stamp for r in scans])
+    t_odo, _ = monotone_stamps([r.stamp for r in odo])
+    return scans, interpolate_poses(t_odo, np.array([r.pose for r in odo]), t_scan)
+
+
+def test_open_scan_log_ros1_streams_in_seq_order(ros1_bag: Path) -> None:
+    with open_scan_log(ros1_bag) as stream:
+        assert stream.n_scans == 10  # indexed; scan 6 is found corrupt when decoded
+        scans = list(stream)
+        rep = stream.report
+    assert [s.seq for s in scans] == [0, 1, 2, 3, 4, 5, 7, 8, 9]
+    assert rep.n_skipped["wrong beam count"] == 1
+    assert rep.n_read["laser"] == 9
+    assert rep.n_read["odometry"] == 20
+    assert rep.n_out_of_order["laser"] == 1  # scan 3's late stamp, repaired for the odometry lookup
+    assert "out of time order" in rep.summary()
+    ref, _ = _reference_scans(ros1_bag)
+    assert [s.stamp for s in scans] == [r.stamp for r in ref]
+    for s, r in zip(scans, ref, strict=True):
+        np.testing.assert_array_equal(s.ranges, r.ranges)
+        assert s.pose_odometry is not None
+    # the odometry at each scan: the repaired stamps' interpolation (corrupt scan 6 included in the index)
+    with open_scan_log(ros1_bag, max_scans=3) as stream:
+        first = list(stream)
+    assert [s.seq for s in first] == [0, 1, 2]
+    for a, b in zip(first, scans, strict=False):
+        np.testing.assert_array_equal(a.pose_odometry, b.pose_odometry)
+    np.testing.assert_allclose(scans[0].pose_odometry, [0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(scans[1].pose_odometry, [0.2, 0.0, 0.1], atol=1e-9)
+
+
+def test_open_scan_log_orders_start_and_ros2(ros1_bag: Path, ros2_bag: Path) -> None:
+    with open_scan_log(ros1_bag, order="stamp") as stream:
+        assert [s.seq for s in stream] == [0, 1, 2, 4, 5, 7, 3, 8, 9]
+    with open_scan_log(ros1_bag, start=1.0) as stream:
+        stamps = [s.stamp for s in stream]
+    assert min(stamps) >= 11.0 - 1e-9
+    with open_scan_log(ros2_bag) as stream:
+        stamps = [s.stamp for s in stream]
+    assert stamps == sorted(stamps)
+    assert len(stamps) == 9
+    with pytest.raises(InputError, match="seq"), open_scan_log(ros2_bag, order="seq"):
+        pass
+    with pytest.raises(InputError, match="order"), open_scan_log(ros1_bag, order="time"):
+        pass
+    with pytest.raises(LogFormatError, match="no odometry"), open_scan_log(ros1_bag, odom_topic=""):
+        pass
 
 
 # The full Intel bag (13,631 scans, 26,915 odometry messages, seq order) is checked once, in

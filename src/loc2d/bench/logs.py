@@ -1,42 +1,36 @@
-"""Real-log figures (issue 5): Intel Research Lab read, map-build and localization times and errors.
+"""Real-log figures: Intel Research Lab read, map-build and localization times and errors.
 
-The datasets folder is ``$LOC2D_DATASETS`` or ``../shared/datasets`` from the project root; without it
-the rows say so. ``quick`` localizes only the first 3,000 scans.
+The datasets folder is found by `loc2d.bench.find_datasets`; without it the rows say so. ``quick``
+localizes only the first 3,000 scans. The bag is streamed: its read time is the time spent reading
+(index pass and decoding) inside the localization run; the streaming reader's own row reads the whole
+bag without the filter.
 """
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
-from loc2d.bench import BenchRow
+from loc2d.bench import BenchRow, find_datasets
 
 GROUP = "logs"
 
 
-def datasets_dir() -> Path | None:
-    env = os.environ.get("LOC2D_DATASETS")
-    candidates = [Path(env)] if env else []
-    candidates.append(Path(__file__).resolve().parents[3].parent / "shared" / "datasets")
-    for c in candidates:
-        if (c / "intel_lab" / "intel.orig.bag").is_file():
-            return c
-    return None
-
-
 def run(quick: bool) -> list[BenchRow]:
-    from loc2d.experiments.intel import IntelConfig, run_intel
+    from loc2d.experiments.intel import IntelConfig
+    from loc2d.experiments.intel import run as run_intel
 
-    d = datasets_dir()
-    if d is None:
-        return [BenchRow(GROUP, "intel", float("nan"), "", note="datasets not found (set LOC2D_DATASETS)")]
-    cfg = IntelConfig(max_scans=3000 if quick else None)
+    d = find_datasets()
+    if d is None or not (d / "intel_lab" / "intel.orig.bag").is_file():
+        note = "datasets not found (loc2d bench --datasets DIR, or LOC2D_DATASETS)"
+        return [BenchRow(GROUP, "intel", float("nan"), "", note=note)]
+    cfg = IntelConfig(str(d), max_scans=3000 if quick else None)
     # warm-up (numba caches) on a short prefix so the timed run measures the filter, not compilation
-    run_intel(d, IntelConfig(max_scans=50))
+    run_intel(IntelConfig(str(d), max_scans=50))
     t0 = time.perf_counter()
-    res = run_intel(d, cfg)
+    res = run_intel(cfg)
     total = time.perf_counter() - t0
+    stream_s = _stream_seconds(d / "intel_lab" / "intel.orig.bag")
     s = res.summary()
     loc = s["localization"]
     pe = s["pose_errors"]
@@ -106,5 +100,17 @@ def run(quick: bool) -> list[BenchRow]:
             GROUP, "intel relation error (rotational mean)", rel.get("rot_deg_mean", float("nan")), "deg"
         ),
         BenchRow(GROUP, "intel whole evaluation (map + read + localize + metrics)", total, "s"),
+        BenchRow(GROUP, "intel bag streamed alone (open_scan_log, all scans)", stream_s, "s"),
     ]
     return rows
+
+
+def _stream_seconds(bag: Path) -> float:
+    """Wall time of streaming every scan of the bag through `open_scan_log` (no filter)."""
+    from loc2d.io.scanlog import open_scan_log
+
+    t0 = time.perf_counter()
+    with open_scan_log(bag, beam_angles="carmen") as stream:
+        for _ in stream:
+            pass
+    return time.perf_counter() - t0

@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from loc2d.cli._common import add_json_arg, format_table, write_json
+from loc2d.cli._common import (
+    add_json_arg,
+    add_progress_arg,
+    finite_float,
+    format_table,
+    nonnegative_float,
+    write_json,
+)
 from loc2d.errors import InputError
 
 REFERENCE_FORMATS = ("auto", "tum", "relations", "carmen")
@@ -27,13 +34,16 @@ def register(sub: Any) -> None:
     p.add_argument("--reference-format", choices=REFERENCE_FORMATS, default="auto")
     p.add_argument(
         "--time-offset",
-        type=float,
+        type=finite_float,
         default=0.0,
         metavar="S",
         help="added to the reference stamps before matching (default 0)",
     )
-    p.add_argument("--max-dt", type=float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)")
+    p.add_argument(
+        "--max-dt", type=nonnegative_float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)"
+    )
     p.add_argument("--interpolate", action="store_true", help="interpolate the estimate at reference stamps")
+    add_progress_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
 
@@ -55,8 +65,6 @@ def run(args: argparse.Namespace) -> int:
     from loc2d.io.relations import read_relations
     from loc2d.io.tum import read_tum
 
-    if not args.max_dt >= 0:
-        raise InputError(f"--max-dt must be >= 0, got {args.max_dt}")
     t_est, p_est = read_tum(args.estimate)
     if t_est.size == 0:
         raise InputError(f"{args.estimate}: the estimate has no poses")

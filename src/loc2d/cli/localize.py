@@ -1,5 +1,8 @@
-"""``loc2d localize``: line-EKF localization over a CARMEN log or ROS bag against a line map, or
-bearing-only localization of an MRCLAM robot."""
+"""``loc2d localize``: line-EKF localization over a CARMEN log or ROS bag against a line map.
+
+Writes ``trajectory.tum`` and ``odometry.tum`` (sorted by stamp, the format evo reads), ``status.csv``
+(one row per scan) and a figure into ``--out``.
+"""
 
 from __future__ import annotations
 
@@ -8,22 +11,55 @@ import math
 from pathlib import Path
 from typing import Any
 
-from loc2d.cli._common import add_json_arg, add_out_arg, ensure_dir, format_table, write_json
-from loc2d.errors import InputError
+from loc2d.cli._common import (
+    add_json_arg,
+    add_out_arg,
+    add_progress_arg,
+    ensure_dir,
+    format_tables,
+    nonnegative_float,
+    parse_numbers,
+    positive_float,
+    positive_int,
+    progress_from_args,
+    write_json,
+    wrote,
+)
+
+#: The header of ``status.csv``.
+STATUS_COLUMNS = (
+    "stamp",
+    "status",
+    "x",
+    "y",
+    "heading",
+    "sigma_xy_m",
+    "sigma_heading_deg",
+    "protection_m",
+    "matched",
+    "explained",
+)
 
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
-        "localize",
-        help="localize over a real log: line EKF on a CARMEN log / ROS bag, or bearings on MRCLAM",
+        "localize", help="line-EKF localization over a CARMEN log or ROS bag against a line map"
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--log", metavar="FILE", help="CARMEN log (.log/.clf, gz ok) with laser + odometry")
     src.add_argument("--bag", metavar="FILE", help="ROS 1 bag or ROS 2 bag folder (needs loc2d[logs])")
-    src.add_argument("--mrclam", metavar="DIR", help="MRCLAM dataset folder (bearing-only localization)")
-    p.add_argument("--map", metavar="MAP.json", help="line map (loc2d map build) for --log/--bag")
+    p.add_argument("--map", metavar="MAP.json", required=True, help="line map (loc2d map build)")
     p.add_argument("--method", choices=("clsq", "olsq"), default="clsq", help="line fit (clsq)")
-    p.add_argument("--initial-pose", metavar="x,y,deg", default=None, help="robot pose at the first scan")
+    p.add_argument(
+        "--initial-pose",
+        metavar="X,Y,DEG",
+        default=None,
+        help="robot pose in the map at the first scan (default: the odometry pose, when the log's "
+        "odometry frame is the map's)",
+    )
+    p.add_argument(
+        "--start", type=nonnegative_float, default=0.0, metavar="SECONDS", help="skip the first seconds"
+    )
     p.add_argument("--scan-topic", default=None, help="LaserScan topic (default: the only one)")
     p.add_argument("--odom-topic", default=None, help="Odometry topic (default: the only one)")
     p.add_argument("--order", choices=("auto", "seq", "stamp", "bag"), default="auto", help="bag order")
@@ -33,111 +69,84 @@ def register(sub: Any) -> None:
         default="message",
         help="bag beam angles: the message's, or CARMEN's rule for bags converted from CARMEN",
     )
-    p.add_argument("--sigma-d", type=float, default=0.02, help="range noise σd [m] (0.02)")
-    p.add_argument("--max-scans", type=int, default=None, help="only the first N scans")
-    p.add_argument("--robot", default="all", help="MRCLAM robot number 1-5 or 'all' (all)")
-    p.add_argument(
-        "--estimator",
-        choices=("all", "both", "sm", "ekf", "smoother", "snapshot"),
-        default="all",
-        help="MRCLAM: set-membership, EKF bank, offline smoother (needs the bank), both trackers, or all; "
-        "with --association barcodes also 'snapshot' (each frame's N-bearing solve alone, no tracking)",
-    )
-    p.add_argument(
-        "--mrclam-init",
-        choices=("groundtruth", "bearings"),
-        default="bearings",
-        help="MRCLAM start: the multi-frame bearing-window initialiser (default) or, labelled as "
-        "tracking only, the Vicon pose at the first bearing",
-    )
-    p.add_argument(
-        "--no-reinit", action="store_true", help="MRCLAM: never re-initialise a lost tracker (bearings)"
-    )
-    p.add_argument(
-        "--association",
-        choices=("bearings", "barcodes"),
-        default="bearings",
-        help="MRCLAM: associate by bearing (default, the result) or, labelled [barcodes], use the barcode "
-        "identities to measure the ceiling a bearing tracker reaches when association is solved",
-    )
-    p.add_argument(
-        "--estimate-camera-offset",
-        action="store_true",
-        help="MRCLAM: the smoother also estimates the camera's position in the robot frame (self-calibrates)",
-    )
-    p.add_argument(
-        "--camera-offset",
-        metavar="X,Y",
-        default="0,0",
-        help="MRCLAM: the camera's position in the robot frame [m] (known extrinsic; all estimators)",
-    )
+    p.add_argument("--sigma-d", type=positive_float, default=0.02, help="range noise σd [m] (0.02)")
+    p.add_argument("--max-scans", type=positive_int, default=None, help="only the first N scans")
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_arg(p)
     add_json_arg(p)
-    add_out_arg(p, "out/localize")
+    add_out_arg(p, "loc2d_localize")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.mrclam:
-        return _run_mrclam(args)
-    return _run_lines(args)
+def _initial_pose(text: str | None) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    x, y, deg = parse_numbers(text, 3, "--initial-pose", "X,Y,DEG")
+    return (x, y, math.radians(deg))
 
 
-def _run_lines(args: argparse.Namespace) -> int:
+def write_status(path: Path, result: Any, order: Any) -> Path:
+    """``status.csv``: one row per scan in ``order`` (the TUM files' order).
+
+    ``protection_m`` is for now a 3-sigma position radius (3 × the largest position standard deviation),
+    not yet a protection level with a stated integrity risk; ``explained`` is the share of the scan's
+    extracted lines that matched the map (empty where the scan had no line).
+    """
     import numpy as np
 
-    from loc2d.experiments.logs import (
-        ExtractionConfig,
-        LocalizeConfig,
-        load_scan_log,
-        localize,
-        parse_pose_deg,
-    )
-    from loc2d.io.tum import write_tum
-    from loc2d.maps.linemap import LineMap
+    from loc2d.io.files import atomic_write
 
-    if not args.map:
-        raise InputError("--map MAP.json is needed with --log/--bag (build one with 'loc2d map build')")
-    if args.max_scans is not None and args.max_scans < 1:
-        raise InputError(f"--max-scans must be >= 1, got {args.max_scans}")
-    if not args.sigma_d > 0:
-        raise InputError(f"--sigma-d must be > 0, got {args.sigma_d}")
-    line_map = LineMap.load(args.map)
-    if len(line_map) == 0:
-        raise InputError(f"{args.map}: the map has no segments")
+    run_ = result.run
+    sp = run_.sigma_position
+    sh = np.degrees(np.sqrt(np.maximum(run_.covs[:, 2, 2], 0.0)))
+    lost = run_.lost
+    with atomic_write(path) as fh:
+        fh.write(",".join(STATUS_COLUMNS) + "\n")
+        for k in order:
+            x, y, th = run_.poses[k]
+            n_lines, n_match = int(run_.n_lines[k]), int(run_.n_matched[k])
+            explained = f"{n_match / n_lines:.4f}" if n_lines else ""
+            fh.write(
+                f"{run_.stamps[k]:.9f},{'lost' if lost[k] else 'tracking'},{x:.9f},{y:.9f},{th:.9f},"
+                f"{sp[k]:.6f},{sh[k]:.6f},{3.0 * sp[k]:.6f},{n_match},{explained}\n"
+            )
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from loc2d.experiments.logs import ExtractionConfig, LocalizeConfig, LogLocalizeConfig
+    from loc2d.experiments.logs import run as run_log
+    from loc2d.io.scanlog import LogKind, LogSource
+    from loc2d.io.tum import write_tum
+
+    x0 = _initial_pose(args.initial_pose)
     path = args.log or args.bag
-    log = load_scan_log(
+    source = LogSource(
         path,
-        kind="carmen" if args.log else "bag",
-        on_error="error" if args.strict else "skip",
+        kind=LogKind.CARMEN if args.log else LogKind.BAG,
+        on_error="error" if args.strict else "skip",  # type: ignore[arg-type]
         scan_topic=args.scan_topic,
         odom_topic=args.odom_topic,
         order=args.order,
         beam_angles=args.beam_angles,
+        max_scans=args.max_scans,
+        start=args.start,
     )
-    print(log.report.summary())
-    if args.max_scans is not None:
-        log = log.head(args.max_scans)
-    x0 = parse_pose_deg(args.initial_pose) if args.initial_pose else None
     cfg = LocalizeConfig(extraction=ExtractionConfig(method=args.method, sigma_d=args.sigma_d))
-    run_ = localize(log, line_map, config=cfg, initial_pose=x0, progress=not args.no_progress)
+    res = run_log(LogLocalizeConfig(source, args.map, cfg, x0), progress=progress_from_args(args))
+    print(res.report.summary())
+    print(format_tables(res.tables()))
+    run_ = res.run
     out_dir = ensure_dir(args.out)
-    traj = write_tum(out_dir / "trajectory.tum", run_.stamps, run_.poses, header="loc2d localize: line EKF")
-    odo = write_tum(out_dir / "odometry.tum", run_.stamps, run_.odometry, header="raw odometry at the scans")
-    s = run_.summary()
-    rows = [
-        ("scans", s["n_scans"]),
-        ("corrupt records skipped", log.report.total_skipped),
-        ("filter time [s]", s["seconds"]),
-        ("time per scan [ms]", s["ms_per_scan"]),
-        ("matched lines per scan (mean)", s["matched_lines_mean"]),
-        ("scans without a match", s["scans_without_match"]),
-        ("largest position sigma [m]", s["sigma_position_max_m"]),
-        ("lost (sigma > 1 m)", "yes" if s["lost"] else "no"),
-    ]
-    print(format_table(["figure", "value"], rows))
-    print(f"wrote {traj}\nwrote {odo}")
+    order = np.argsort(run_.stamps, kind="stable")
+    stamps = run_.stamps[order]
+    wrote(write_tum(out_dir / "trajectory.tum", stamps, run_.poses[order], header="loc2d localize: line EKF"))
+    wrote(
+        write_tum(out_dir / "odometry.tum", stamps, run_.odometry[order], header="raw odometry at the scans")
+    )
+    wrote(write_status(out_dir / "status.csv", res, order))
     try:
         from loc2d.plot.logs import plot_trajectories
 
@@ -145,67 +154,14 @@ def _run_lines(args: argparse.Namespace) -> int:
             out_dir / "trajectory.png",
             run_.poses,
             odometry=run_.odometry,
-            line_map=line_map,
+            line_map=res.line_map,
             title=f"{Path(path).name}: line EKF ({args.method})",
         )
-        print(f"wrote {png}")
+        wrote(png)
     except ImportError:  # pragma: no cover
         pass
-    write_json(
-        args.json,
-        {
-            "source": str(path),
-            "map": args.map,
-            "method": args.method,
-            "summary": s,
-            "read_report": log.report.to_dict(),
-            "trajectory": str(traj),
-            "final_pose": np.asarray(run_.poses[-1]).tolist(),
-        },
-    )
-    return 0
-
-
-def _offset(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"--camera-offset must be X,Y in metres, got {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise InputError(f"--camera-offset must be finite, got {text!r}")
-    return x, y
-
-
-def _run_mrclam(args: argparse.Namespace) -> int:
-    from loc2d.experiments.mrclam import MrclamConfig, format_rows, run_mrclam
-
-    if args.robot == "all":
-        robots = [1, 2, 3, 4, 5]
-    else:
-        try:
-            robots = [int(args.robot)]
-        except ValueError:
-            raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
-    named = {"all": ("sm", "ekf", "smoother"), "both": ("sm", "ekf")}
-    estimators = named.get(args.estimator, (args.estimator,))
-    cfg = MrclamConfig(
-        estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association,
-        estimate_camera_offset=args.estimate_camera_offset, camera_offset=_offset(args.camera_offset),
-    )  # fmt: skip
-    if args.mrclam_init == "groundtruth":
-        print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
-    if args.association == "barcodes":
-        print("MRCLAM: association given by the barcodes (the association ceiling, not bearing-only results)")
-    out_dir = ensure_dir(args.out)
-    results = run_mrclam(args.mrclam, robots, cfg, progress=not args.no_progress, out_dir=out_dir)
-    headers, rows = format_rows(results)
-    print(format_table(headers, rows))
-    if args.estimate_camera_offset:
-        for r in results:
-            for e in r.estimators:
-                if e.camera_offset is not None:
-                    x, y = e.camera_offset
-                    name = e.name
-                    print(f"robot {r.robot}: {name} camera offset in the robot frame ({x:+.3f}, {y:+.3f}) m")
-    write_json(args.json, {"dataset": args.mrclam, "results": [r.summary() for r in results]})
+    if args.json:
+        data = res.summary()
+        data.update({"map": args.map, "method": args.method, "trajectory": str(out_dir / "trajectory.tum")})
+        write_json(args.json, data)
     return 0

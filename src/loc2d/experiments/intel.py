@@ -1,73 +1,56 @@
-"""The Intel Research Lab evaluation (issue 5): map from the corrected log, line-EKF localization of the
-raw bag, errors against the corrected poses and the relations.
+"""The Intel Research Lab evaluation: map from the corrected log, line-EKF localization of the raw bag,
+errors against the corrected poses and the relations (Kümmerle et al. 2009).
 
-Only `IntelConfig` / `run_intel` (and `initial_pose_from_reference`) know the Intel files; the generic
-CARMEN / ROS-bag pipelines they call live in `loc2d.experiments.logs`. Their public names are
-re-exported here for existing callers; new code should import them from `loc2d.experiments.logs`.
+Only `IntelConfig` / `run` (and `initial_pose_from_reference`) know the Intel files; the generic
+CARMEN / ROS-bag pipelines they call live in `loc2d.experiments.logs`.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from loc2d._progress import Progress
+from loc2d._result import Table
 from loc2d._typing import FloatArray
-from loc2d.estimation.metrics import PoseErrors, RelationError, pose_errors, relation_error
+from loc2d.errors import InputError
+from loc2d.estimation.metrics import PoseErrors, RelationError, match_stamps, pose_errors, relation_error
 from loc2d.experiments.logs import (
-    BAG_SUFFIXES,
-    ExtractionConfig,
     LocalizationRun,
     LocalizeConfig,
     MapBuildResult,
-    ScanLog,
-    build_map_from_log,
-    detect_log_kind,
-    iter_log_scans,
-    load_scan_log,
+    MapFromLogConfig,
+    build_map,
     localize,
-    parse_pose_deg,
+    track_records,
 )
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose
 from loc2d.io.carmen import read_carmen
-from loc2d.io.records import ReadReport
+from loc2d.io.records import LaserRecord, ReadReport
 from loc2d.io.relations import read_relations
+from loc2d.io.scanlog import LogSource
 from loc2d.maps.build import MapBuildConfig
 
-__all__ = [
-    "BAG_SUFFIXES",
-    "ExtractionConfig",
-    "IntelConfig",
-    "IntelResult",
-    "LocalizationRun",
-    "LocalizeConfig",
-    "MapBuildResult",
-    "ScanLog",
-    "build_map_from_log",
-    "detect_log_kind",
-    "initial_pose_from_reference",
-    "iter_log_scans",
-    "load_scan_log",
-    "localize",
-    "parse_pose_deg",
-    "run_intel",
-]
+__all__ = ["IntelConfig", "IntelResult", "initial_pose_from_reference", "run"]
 
 
-# ---------------------------------------------------------------------------------------- Intel Lab
 @dataclass(frozen=True)
 class IntelConfig:
     """The Intel Research Lab evaluation (files in ``datasets/intel_lab``).
 
+    ``datasets``: the datasets folder (or its ``intel_lab`` folder).
     ``time_offset``: the corrected log's stamps are seconds since the log's start; the bag's stamps are
     Unix seconds: bag = corrected + 976052857.337 (dataset README, ±0.01 s), matched within ``max_dt``.
     The bag's ``angle_increment`` is the converter's π/179; CARMEN's rule (1°) is used instead.
     """
 
+    datasets: str
     corrected_log: str = "intel-corrected.log.gz"
     bag: str = "intel.orig.bag"
     relations: str = "intel.relations"
@@ -78,20 +61,24 @@ class IntelConfig:
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     max_scans: int | None = None
 
+    @property
+    def folder(self) -> Path:
+        d = Path(self.datasets)
+        return d / "intel_lab" if (d / "intel_lab").is_dir() else d
+
 
 def initial_pose_from_reference(
-    log: ScanLog, ref_stamps: FloatArray, ref_poses: FloatArray, max_dt: float
+    stamps: FloatArray, odometry: FloatArray, ref_stamps: FloatArray, ref_poses: FloatArray, max_dt: float
 ) -> FloatArray | None:
-    """The map-frame pose at the first scan, from the first reference pose matched to a scan: the
-    reference pose composed with the odometry from that scan back to the first (None if no match)."""
-    from loc2d.estimation.metrics import match_stamps
-
-    idx, found = match_stamps(ref_stamps, log.stamps, max_dt)
+    """The map-frame pose at the first scan, from the first reference pose matched to a scan stamp
+    (``stamps`` (N,), ``odometry`` (N, 3) at the scans): the reference pose composed with the odometry
+    from that scan back to the first (None if no match)."""
+    idx, found = match_stamps(ref_stamps, stamps, max_dt)
     if not np.any(found):
         return None
     j = int(np.flatnonzero(found)[0])
     k = int(idx[j])
-    back = compose_poses(inverse_pose(log.odometry[k]), log.odometry[0])
+    back = compose_poses(inverse_pose(odometry[k]), odometry[0])
     out = compose_poses(ref_poses[j], back)
     out[2] = float(wrap_angle(out[2]))
     return out
@@ -99,7 +86,7 @@ def initial_pose_from_reference(
 
 @dataclass(frozen=True, eq=False)
 class IntelResult:
-    """What `run_intel` measured."""
+    """What `run` measured."""
 
     map_result: MapBuildResult
     run: LocalizationRun
@@ -122,28 +109,74 @@ class IntelResult:
             "read_report": self.log_report.to_dict(),
         }
 
+    def tables(self) -> tuple[Table, ...]:
+        loc = self.run.summary()
+        pe = self.pose_errors.summary()
+        rel = self.relation_error.summary()
+        rows = [
+            ("map segments", len(self.map_result.line_map)),
+            ("scans localized", loc["n_scans"]),
+            ("bag read [s]", self.read_seconds),
+            ("filter [ms/scan]", loc["ms_per_scan"]),
+            ("lost", "yes" if loc["lost"] else "no"),
+            ("position error median [m]", pe.get("position_median_m", float("nan"))),
+            ("position error p95 [m]", pe.get("position_p95_m", float("nan"))),
+            ("heading error median [deg]", pe.get("heading_median_deg", float("nan"))),
+            ("relation error mean [m]", rel.get("trans_m_mean", float("nan"))),
+            ("relation error mean [deg]", rel.get("rot_deg_mean", float("nan"))),
+            ("relations used", rel["n_used"]),
+        ]
+        return (Table.of("Intel Research Lab", ["figure", "value"], rows),)
 
-def run_intel(
-    datasets_dir: str | Path, config: IntelConfig | None = None, *, progress: bool = False
-) -> IntelResult:
-    """Build the map from the corrected log, localize all bag scans with the raw odometry, evaluate
-    against the corrected poses and the relations."""
-    cfg = config or IntelConfig()
-    d = Path(datasets_dir)
-    if (d / "intel_lab").is_dir():
-        d = d / "intel_lab"
-    mres = build_map_from_log(d / cfg.corrected_log, config=cfg.map_build, extraction=cfg.localize.extraction)
-    t0 = time.perf_counter()
-    log = load_scan_log(d / cfg.bag, beam_angles=cfg.beam_angles)
-    read_s = time.perf_counter() - t0
-    if cfg.max_scans is not None:
-        log = log.head(cfg.max_scans)
-    ref = read_carmen(d / cfg.corrected_log, odometry=False)
-    ref_t = ref.scan_stamps + cfg.time_offset
+
+class _Timed:
+    """Wraps an iterator and adds up the time spent in ``next`` (the reading, in a streamed run)."""
+
+    def __init__(self, items: Iterator[LaserRecord]) -> None:
+        self.items = items
+        self.seconds = 0.0
+
+    def __iter__(self) -> Iterator[LaserRecord]:
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(self.items)
+            except StopIteration:
+                self.seconds += time.perf_counter() - t0
+                return
+            self.seconds += time.perf_counter() - t0
+            yield item
+
+
+def run(config: IntelConfig, *, rng: Any = None, progress: Progress | None = None) -> IntelResult:
+    """Build the map from the corrected log, localize the bag's scans (streamed) with the raw odometry,
+    evaluate against the corrected poses and the relations. ``rng`` is unused (deterministic)."""
+    d = config.folder
+    if not (d / config.bag).exists():
+        raise InputError(
+            f"{d / config.bag}: the Intel bag is not there (datasets folder {config.datasets!r})"
+        )
+    mres = build_map(
+        MapFromLogConfig(
+            LogSource(str(d / config.corrected_log)),
+            build=config.map_build,
+            extraction=config.localize.extraction,
+        )
+    )
+    ref = read_carmen(d / config.corrected_log, odometry=False)
+    ref_t = ref.scan_stamps + config.time_offset
     ref_p = ref.scan_poses
-    x0 = initial_pose_from_reference(log, ref_t, ref_p, cfg.max_dt)
-    run = localize(log, mres.line_map, config=cfg.localize, initial_pose=x0, progress=progress)
-    perr = pose_errors(run.stamps, run.poses, ref_t, ref_p, max_dt=cfg.max_dt)
-    rel = read_relations(d / cfg.relations)
-    rerr = relation_error(run.stamps, run.poses, rel, max_dt=1e-3)
-    return IntelResult(mres, run, perr, rerr, read_s, log.report)
+    source = LogSource(str(d / config.bag), beam_angles=config.beam_angles, max_scans=config.max_scans)
+    t0 = time.perf_counter()
+    with source.open() as stream:
+        timed = _Timed(iter(stream))
+        index_seconds = time.perf_counter() - t0
+        if stream.stamps is None or stream.odometry is None:
+            raise InputError(f"{source.path}: the Intel log must be the bag")
+        x0 = initial_pose_from_reference(stream.stamps, stream.odometry, ref_t, ref_p, config.max_dt)
+        scans = track_records(timed, progress, total=stream.n_scans, desc="localize")
+        result = localize(scans, mres.line_map, config=config.localize, initial_pose=x0)
+    perr = pose_errors(result.stamps, result.poses, ref_t, ref_p, max_dt=config.max_dt)
+    rel = read_relations(d / config.relations)
+    rerr = relation_error(result.stamps, result.poses, rel, max_dt=1e-3)
+    return IntelResult(mres, result, perr, rerr, index_seconds + timed.seconds, stream.report)

@@ -1,230 +1,110 @@
-"""Generic real-log pipelines: the CARMEN / ROS-bag line-EKF pipelines (map building, localization)
-that any log of those kinds uses (issue 5).
+"""Generic real-log pipelines: a line map from a corrected log, and line-EKF localization over a log.
 
 Nothing here knows a particular data set (the Intel Research Lab evaluation is
-`loc2d.experiments.intel`); any CARMEN log or ROS bag with LaserScan + Odometry works:
+`loc2d.experiments.intel`); any CARMEN log or ROS bag with LaserScan + Odometry works. The scans are
+streamed from `loc2d.io.scanlog.open_scan_log` and processed as they come (memory does not grow with
+the log beyond a few numbers per scan):
 
-- `load_scan_log` reads a CARMEN log or a bag into a `ScanLog`: per scan its stamp, ranges (no return =
-  ``inf``), beam angles and the odometry pose at the scan (CARMEN: the pose stored in the laser record;
-  bags: the odometry stream interpolated at the scan stamps after both streams are put in ``header.seq``
-  order and their stamp glitches repaired with `loc2d.io.records.monotone_stamps`).
-- `build_map_from_log` extracts the lines of each scan of a *corrected* log at its stored laser pose,
-  moves them to the world and merges them (`loc2d.maps.build`).
-- `localize` runs the line EKF (`loc2d.estimation.line_ekf`) over a `ScanLog` with the raw odometry
-  increments between scans.
+- `build_map` extracts the lines of each scan of a *corrected* log at its stored laser pose, moves
+  them to the world and merges them (`loc2d.maps.build`).
+- `localize` runs the line EKF (`loc2d.estimation.line_ekf`) over a stream of scans with the raw
+  odometry increments between scans; `run` does it for a log and a map file.
+
+A Ctrl-C while a pipeline runs is taken between two scans (never inside a compiled kernel), so it
+surfaces as a plain `KeyboardInterrupt`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import math
+import signal
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
+from loc2d._progress import Progress, track
+from loc2d._result import Table
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_ekf import LineEkfConfig
 from loc2d.geometry.poses import transform_points
-from loc2d.io.carmen import iter_carmen
-from loc2d.io.records import (
-    LaserRecord,
-    OdometryRecord,
-    OnError,
-    ReadReport,
-    interpolate_poses,
-    monotone_stamps,
-)
+from loc2d.io.linemaps import load_line_map
+from loc2d.io.records import LaserRecord, ReadReport
+from loc2d.io.scanlog import LogSource
 from loc2d.maps.build import MapBuildConfig, merge_segments, merged_to_map
 from loc2d.maps.linemap import LineMap
+from loc2d.sensors.odometry import IncrementNoise
 
 __all__ = [
-    "BAG_SUFFIXES",
     "ExtractionConfig",
     "LocalizationRun",
     "LocalizeConfig",
+    "LogLocalization",
+    "LogLocalizeConfig",
     "MapBuildResult",
-    "ScanLog",
-    "build_map_from_log",
-    "detect_log_kind",
-    "iter_log_scans",
-    "load_scan_log",
+    "MapFromLogConfig",
+    "StartNotInMapError",
+    "build_map",
     "localize",
-    "parse_pose_deg",
+    "run",
+    "track_records",
 ]
 
-BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+T = TypeVar("T")
+
+#: Without an initial pose, localization stops when none of the first this many scans matched a map
+#: line at the odometry start (the log's odometry frame is then not the map's).
+START_CHECK_SCANS = 50
 
 
-def detect_log_kind(path: str | Path) -> str:
-    """``"bag"`` for a ROS bag (``.bag``/``.db3``/``.mcap`` file, or a folder with ``metadata.yaml``), else
-    ``"carmen"``."""
-    p = Path(path)
-    if p.is_dir():
-        return "bag"
-    name = p.name.lower()
-    return "bag" if name.endswith(BAG_SUFFIXES) else "carmen"
+@contextlib.contextmanager
+def _deferred_interrupt() -> Iterator[list[bool]]:
+    """Hold SIGINT while the block runs: the handler only sets a flag that `_interruptible` checks
+    between scans (a signal arriving inside a numba dispatcher call otherwise surfaces as
+    ``SystemError: ... returned a result with an exception set``). Outside the main thread: no-op."""
+    flag = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        flag[0] = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if flag[0]:
+        raise KeyboardInterrupt
 
 
-@dataclass(frozen=True, eq=False)
-class ScanLog:
-    """The scans of a log with the odometry pose at each.
-
-    Attributes
-    ----------
-    stamps : (N,) [s] as recorded
-    ranges : tuple of N arrays (n_k,) [m], no-return beams ``inf``
-    angles : tuple of N arrays (n_k,) [rad], sensor frame
-    odometry : (N, 3) odometry pose of the robot at each scan
-    pose_sensor : (N, 3) or None, laser poses stored in the log (CARMEN)
-    max_range : float
-    report : ReadReport
-    source : str
-    """
-
-    stamps: FloatArray
-    ranges: tuple[FloatArray, ...]
-    angles: tuple[FloatArray, ...]
-    odometry: FloatArray
-    pose_sensor: FloatArray | None
-    max_range: float
-    report: ReadReport
-    source: str
-
-    def __len__(self) -> int:
-        return int(self.stamps.shape[0])
-
-    def head(self, n: int) -> ScanLog:
-        """The first ``n`` scans."""
-        ps = None if self.pose_sensor is None else self.pose_sensor[:n]
-        return ScanLog(
-            self.stamps[:n],
-            self.ranges[:n],
-            self.angles[:n],
-            self.odometry[:n],
-            ps,
-            self.max_range,
-            self.report,
-            self.source,
-        )
+def track_records(
+    items: Iterable[T], progress: Progress | None, *, total: int | None, desc: str
+) -> Iterator[T]:
+    """`track`, with the progress display started only once the first item has been read (a log
+    that fails on its first record gives its one-line error without a bar before it)."""
+    it = iter(items)
+    for first in it:
+        yield from track(itertools.chain((first,), it), progress, total=total, desc=desc)
+        return
 
 
-def iter_log_scans(
-    path: str | Path,
-    *,
-    kind: str = "auto",
-    on_error: OnError | str = OnError.SKIP,
-    report: ReadReport | None = None,
-    scan_topic: str | None = None,
-    beam_angles: str = "message",
-    max_range: float | None = None,
-) -> Iterator[LaserRecord]:
-    """Stream only the laser records of a CARMEN log or a bag (e.g. for map building)."""
-    k = detect_log_kind(path) if kind == "auto" else kind
-    if k == "carmen":
-        for rec in iter_carmen(path, on_error=on_error, report=report, max_range=max_range, odometry=False):
-            if isinstance(rec, LaserRecord):
-                yield rec
-    elif k == "bag":
-        from loc2d.io.rosbag import iter_rosbag
-
-        for rec in iter_rosbag(
-            path,
-            scan_topic=scan_topic,
-            odom_topic="",
-            beam_angles=beam_angles,
-            on_error=on_error,
-            report=report,
-        ):
-            if isinstance(rec, LaserRecord):
-                yield rec
-    else:
-        raise InputError(f"log kind must be 'auto', 'carmen' or 'bag', got {kind!r}")
-
-
-def load_scan_log(
-    path: str | Path,
-    *,
-    kind: str = "auto",
-    on_error: OnError | str = OnError.SKIP,
-    scan_topic: str | None = None,
-    odom_topic: str | None = None,
-    order: str = "auto",
-    beam_angles: str = "message",
-    max_range: float | None = None,
-) -> ScanLog:
-    """Read the scans of a CARMEN log or a ROS bag with the odometry pose at each scan.
-
-    CARMEN laser records carry the odometry pose; a bag's odometry topic is interpolated at the scan
-    stamps (both streams in ``order``, stamp glitches repaired). Raises `LogFormatError` when the log has
-    no scans or (bags) no odometry.
-    """
-    p = Path(path)
-    k = detect_log_kind(p) if kind == "auto" else kind
-    rep = ReadReport(str(p))
-    stamps: list[float] = []
-    ranges: list[FloatArray] = []
-    angles: list[FloatArray] = []
-    odo: list[FloatArray] = []
-    sensor: list[FloatArray] = []
-    od_stamps: list[float] = []
-    od_poses: list[FloatArray] = []
-    rmax = math.inf
-    if k == "carmen":
-        for rec in iter_carmen(p, on_error=on_error, report=rep, max_range=max_range, odometry=False):
-            if isinstance(rec, LaserRecord):
-                stamps.append(rec.stamp)
-                ranges.append(rec.ranges_inf())
-                angles.append(rec.angles)
-                odo.append(rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3))
-                sensor.append(rec.pose_sensor if rec.pose_sensor is not None else np.zeros(3))
-                rmax = rec.max_range
-    elif k == "bag":
-        from loc2d.io.rosbag import iter_rosbag
-
-        for rec_any in iter_rosbag(
-            p,
-            scan_topic=scan_topic,
-            odom_topic=odom_topic,
-            order=order,
-            beam_angles=beam_angles,
-            on_error=on_error,
-            report=rep,
-        ):
-            if isinstance(rec_any, LaserRecord):
-                stamps.append(rec_any.stamp)
-                ranges.append(rec_any.ranges_inf())
-                angles.append(rec_any.angles)
-                rmax = rec_any.max_range
-            elif isinstance(rec_any, OdometryRecord):
-                od_stamps.append(rec_any.stamp)
-                od_poses.append(rec_any.pose)
-        if not stamps:
-            raise LogFormatError(str(p), None, None, "the bag has no laser scans")
-        if not od_stamps:
-            raise LogFormatError(
-                str(p), None, None, "the bag has no odometry: choose the topic with --odom-topic"
-            )
-        t_scan, _ = monotone_stamps(np.array(stamps))
-        t_odom, _ = monotone_stamps(np.array(od_stamps))
-        odo = list(interpolate_poses(t_odom, np.array(od_poses), t_scan))
-    else:
-        raise InputError(f"log kind must be 'auto', 'carmen' or 'bag', got {kind!r}")
-    if not stamps:
-        raise LogFormatError(str(p), None, None, "the log has no laser scans")
-    return ScanLog(
-        np.array(stamps, dtype=np.float64),
-        tuple(ranges),
-        tuple(angles),
-        np.array(odo, dtype=np.float64).reshape(-1, 3),
-        np.array(sensor, dtype=np.float64).reshape(-1, 3) if sensor else None,
-        float(rmax),
-        rep,
-        str(p),
-    )
+def _interruptible(items: Iterable[T]) -> Iterator[T]:
+    """``items`` with a pending Ctrl-C raised as `KeyboardInterrupt` between two items."""
+    with _deferred_interrupt() as flag:
+        for item in items:
+            if flag[0]:
+                raise KeyboardInterrupt
+            yield item
 
 
 # ------------------------------------------------------------------------------------------ mapping
@@ -252,10 +132,22 @@ def _extract(ranges: FloatArray, angles: FloatArray, cfg: ExtractionConfig) -> A
     return extract_lines(ranges, angles, **kw)
 
 
+@dataclass(frozen=True)
+class MapFromLogConfig:
+    """A line map from a corrected log: the log, the merge rules, the extraction, and every
+    ``point_stride``-th scan's points kept for the figure (0: none)."""
+
+    source: LogSource
+    build: MapBuildConfig = field(default_factory=MapBuildConfig)
+    extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    point_stride: int = 4
+    name: str | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class MapBuildResult:
     """A built map with what it was built from: the scan poses (N, 3), a subsample of world points
-    (P, 2) for plotting, the number of raw segments, the read report."""
+    (P, 2) for plotting, the number of raw segments, the read report, the wall time [s]."""
 
     line_map: LineMap
     poses: FloatArray
@@ -264,105 +156,139 @@ class MapBuildResult:
     report: ReadReport
     seconds: float
 
+    def summary(self) -> dict[str, Any]:
+        lm = self.line_map
+        return {
+            "n_scans": len(self.poses),
+            "n_raw_segments": self.n_segments,
+            "n_segments": len(lm),
+            "total_length_m": float(lm.lengths.sum()) if len(lm) else 0.0,
+            "median_support": float(sorted(lm.support.tolist())[len(lm) // 2]) if len(lm) else 0.0,
+            "read_report": self.report.to_dict(),
+            "seconds": self.seconds,
+        }
 
-def build_map_from_log(
-    path: str | Path,
-    *,
-    config: MapBuildConfig | None = None,
-    extraction: ExtractionConfig | None = None,
-    on_error: OnError | str = OnError.SKIP,
-    kind: str = "auto",
-    max_range: float | None = None,
-    point_stride: int = 4,
-    name: str | None = None,
+    def tables(self) -> tuple[Table, ...]:
+        s = self.summary()
+        rows = [
+            ("scans", s["n_scans"]),
+            ("raw segments", s["n_raw_segments"]),
+            ("map segments", s["n_segments"]),
+            ("total length [m]", s["total_length_m"]),
+            ("median support", s["median_support"]),
+            ("corrupt records skipped", self.report.total_skipped),
+            ("seconds", s["seconds"]),
+        ]
+        return (Table.of("", ["figure", "value"], rows),)
+
+
+def _scan_segments(
+    rec: LaserRecord, pose_sensor: FloatArray, ext: ExtractionConfig
+) -> tuple[FloatArray, FloatArray]:
+    """The scan's segments in the world (S, 2, 2) at its laser pose (3,) and their point counts (S,)."""
+    lines = _extract(rec.ranges_inf(), rec.angles, ext)
+    if not len(lines):
+        return np.zeros((0, 2, 2)), np.zeros(0)
+    ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
+    end = np.asarray(lines.endpoints, dtype=np.float64).reshape(-1, 2, 2)[ok]
+    world = transform_points(pose_sensor, end.reshape(-1, 2)).reshape(-1, 2, 2)
+    return world, np.asarray(lines.n_points, dtype=np.float64).reshape(-1)[ok]
+
+
+def build_map(
+    config: MapFromLogConfig, *, rng: Any = None, progress: Progress | None = None
 ) -> MapBuildResult:
     """Build a line map from a log whose laser records carry (corrected) poses.
 
     Each scan is streamed, cut into lines (`loc2d.features.extract.extract_lines`), its segments moved
     to the world with the scan's stored laser pose, and all segments merged (`merge_segments`, weights =
-    points per segment); segments seen fewer than ``config.min_support`` times are dropped.
+    points per segment); segments seen fewer than ``config.build.min_support`` times are dropped.
+    ``rng`` is unused (the pipeline is deterministic).
     """
-    cfg = config or MapBuildConfig()
-    ext = extraction or ExtractionConfig()
+    path = config.source.path
     t0 = time.perf_counter()
-    rep = ReadReport(str(path))
     segs: list[FloatArray] = []
     wts: list[FloatArray] = []
     poses: list[FloatArray] = []
     pts: list[FloatArray] = []
-    for i, rec in enumerate(
-        iter_log_scans(path, kind=kind, on_error=on_error, report=rep, max_range=max_range)
-    ):
-        if rec.pose_sensor is None:
-            raise LogFormatError(str(path), rec.line, None, "laser records carry no pose: cannot build a map")
-        r = rec.ranges_inf()
-        lines = _extract(r, rec.angles, ext)
-        poses.append(rec.pose_sensor)
-        if len(lines):
-            ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
-            end = np.asarray(lines.endpoints, dtype=np.float64).reshape(-1, 2, 2)[ok]
-            segs.append(transform_points(rec.pose_sensor, end.reshape(-1, 2)).reshape(-1, 2, 2))
-            wts.append(np.asarray(lines.n_points, dtype=np.float64).reshape(-1)[ok])
-        if point_stride > 0 and i % point_stride == 0:
-            fin = np.isfinite(r)
-            local = np.stack([r[fin] * np.cos(rec.angles[fin]), r[fin] * np.sin(rec.angles[fin])], axis=-1)
-            pts.append(transform_points(rec.pose_sensor, local))
+    with config.source.open() as stream:
+        scans = track_records(stream, progress, total=stream.n_scans, desc="map build")
+        for i, rec in enumerate(_interruptible(scans)):
+            if rec.pose_sensor is None:
+                raise LogFormatError(path, rec.line, None, "laser records carry no pose: cannot build a map")
+            seg, w = _scan_segments(rec, rec.pose_sensor, config.extraction)
+            poses.append(rec.pose_sensor)
+            segs.append(seg)
+            wts.append(w)
+            if config.point_stride > 0 and i % config.point_stride == 0:
+                r = rec.ranges_inf()
+                fin = np.isfinite(r)
+                local = np.stack(
+                    [r[fin] * np.cos(rec.angles[fin]), r[fin] * np.sin(rec.angles[fin])], axis=-1
+                )
+                pts.append(transform_points(rec.pose_sensor, local))
     if not poses:
-        raise LogFormatError(str(path), None, None, "the log has no laser scans")
-    all_segs = np.concatenate(segs) if segs else np.zeros((0, 2, 2))
-    all_w = np.concatenate(wts) if wts else np.zeros(0)
-    merged = merge_segments(all_segs, all_w, cfg)
+        raise LogFormatError(path, None, None, "the log has no laser scans")
+    all_segs = np.concatenate(segs)
+    merged = merge_segments(all_segs, np.concatenate(wts), config.build)
     lm = merged_to_map(
         merged,
-        cfg,
-        name=name or Path(path).name.split(".")[0],
+        config.build,
+        name=config.name or Path(path).name.split(".")[0],
         meta={"source": str(path), "n_scans": len(poses), "n_raw_segments": int(all_segs.shape[0])},
     )
+    points = np.concatenate(pts) if pts else np.zeros((0, 2))
     return MapBuildResult(
-        lm,
-        np.array(poses),
-        np.concatenate(pts) if pts else np.zeros((0, 2)),
-        int(all_segs.shape[0]),
-        rep,
-        time.perf_counter() - t0,
+        lm, np.array(poses), points, int(all_segs.shape[0]), stream.report, time.perf_counter() - t0
     )
 
 
 # ------------------------------------------------------------------------------------- localization
+def _log_filter() -> LineEkfConfig:
+    """The line EKF's settings for real logs: segments of 5 points after dropping 1 at each end."""
+    return LineEkfConfig(min_points=5, trim_points=1)
+
+
+def _log_odometry() -> IncrementNoise:
+    """15 % of the distance and 30 % of the turn (σ), plus 0.3 rad per metre of heading drift (the
+    Intel robot's raw odometry turns ≈ 0.1 rad/m too far, at times 0.13 rad/m), floors 5 mm / 2 mrad."""
+    return IncrementNoise(
+        sigma_trans_per_m=0.15,
+        sigma_rot_per_rad=0.3,
+        sigma_rot_per_m=0.3,
+        sigma_trans_floor=0.005,
+        sigma_rot_floor=0.002,
+    )
+
+
 @dataclass(frozen=True)
 class LocalizeConfig:
     """Line-EKF localization over a log.
 
     Attributes
     ----------
-    extraction : ExtractionConfig
+    extraction : how scans are cut into lines (the same as for the map)
+    filter : the line EKF's matching and correction (`LineEkfConfig`; its ``method`` and
+        ``segmentation`` are taken from ``extraction``)
+    odometry : the noise of the raw odometry increments between scans
     mounting_pose : (3,) the laser in the robot frame
     sigma_xy0, sigma_heading0 : initial standard deviations [m], [rad]
-    odometry_noise : `loc2d.sensors.odometry.IncrementNoise` or None: 15 % of the distance and
-        30 % of the turn (σ), plus 0.3 rad per metre of heading drift (the Intel robot's raw odometry
-        turns ≈ 0.1 rad/m too far, at times 0.13 rad/m), floors 5 mm / 2 mrad per scan
-    overlap_min, gate_prob : matching parameters of `LineEkfConfig`
-    lost_sigma : position σ [m] above which the run counts as lost (diverged)
+    lost_sigma : position σ [m] above which a scan's status is ``lost`` (diverged)
     sigma_map_r, sigma_map_psi : uncertainty [m], [rad] of the map's lines, added to each extracted
         line's covariance before matching: a built map is only good to a few cm / a degree, and
         without this term the filter reads the map's small inconsistencies (two corridor walls a
         degree off parallel) as information along a corridor.
-    min_points, trim_points : segments with fewer points after dropping ``trim_points`` at each end
-        are not used (`LineEkfConfig`).
     """
 
     extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    filter: LineEkfConfig = field(default_factory=_log_filter)
+    odometry: IncrementNoise = field(default_factory=_log_odometry)
     mounting_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sigma_xy0: float = 0.1
     sigma_heading0: float = math.radians(3.0)
-    odometry_noise: Any = None
-    overlap_min: float = 0.5
-    gate_prob: float = 0.999
     lost_sigma: float = 1.0
     sigma_map_r: float = 0.04
     sigma_map_psi: float = 0.03
-    min_points: int = 5
-    trim_points: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -371,13 +297,14 @@ class LocalizationRun:
 
     Attributes
     ----------
-    stamps : (N,) scan stamps
+    stamps : (N,) scan stamps as recorded
     poses : (N, 3) posterior means (robot in the map frame)
     covs : (N, 3, 3)
     odometry : (N, 3) raw odometry at each scan
     n_lines, n_matched : (N,) extracted and matched lines per scan
     nis : (N,) normalised innovation squared (0 when nothing matched)
-    seconds : wall time of the filter loop
+    seconds : time spent in the filter (prediction, extraction, correction), reading excluded
+    lost_sigma : position σ [m] above which a scan counts as lost
     """
 
     stamps: FloatArray
@@ -388,6 +315,7 @@ class LocalizationRun:
     n_matched: IntArray
     nis: FloatArray
     seconds: float
+    lost_sigma: float = 1.0
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
@@ -398,7 +326,12 @@ class LocalizationRun:
         ev = np.linalg.eigvalsh(self.covs[:, :2, :2])
         return np.asarray(np.sqrt(np.maximum(ev[:, -1], 0.0)))
 
-    def summary(self, lost_sigma: float = 1.0) -> dict[str, float | int]:
+    @property
+    def lost(self) -> np.ndarray:
+        """(N,) bool: the position σ exceeds ``lost_sigma`` (status ``lost``, else ``tracking``)."""
+        return np.asarray(self.sigma_position > self.lost_sigma)
+
+    def summary(self) -> dict[str, float | int]:
         sp = self.sigma_position
         return {
             "n_scans": len(self),
@@ -407,114 +340,192 @@ class LocalizationRun:
             "matched_lines_mean": float(np.mean(self.n_matched)) if len(self) else 0.0,
             "scans_without_match": int(np.count_nonzero(self.n_matched == 0)),
             "sigma_position_max_m": float(sp.max()) if len(self) else 0.0,
-            "lost": bool(np.any(sp > lost_sigma)),
+            "lost": bool(np.any(self.lost)),
         }
 
 
-def parse_pose_deg(text: str) -> FloatArray:
-    """``"x,y,deg"`` → pose (3,) in radians; `InputError` otherwise."""
-    parts = text.replace(" ", "").split(",")
-    try:
-        vals = [float(v) for v in parts]
-    except ValueError:
-        raise InputError(f"--initial-pose must be x,y,deg (numbers), got {text!r}") from None
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise InputError(f"--initial-pose must be x,y,deg (three finite numbers), got {text!r}")
-    return np.array([vals[0], vals[1], math.radians(vals[2])])
+class _Rows:
+    """Per-scan outputs in arrays that grow by doubling (no Python object per scan)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.cap = 1024
+        self.stamps = np.zeros(self.cap)
+        self.poses = np.zeros((self.cap, 3))
+        self.covs = np.zeros((self.cap, 3, 3))
+        self.odometry = np.zeros((self.cap, 3))
+        self.n_lines = np.zeros(self.cap, dtype=np.intp)
+        self.n_matched = np.zeros(self.cap, dtype=np.intp)
+        self.nis = np.zeros(self.cap)
+
+    def add(self, stamp: float, belief: Gaussian, odometry: FloatArray, corr: Any) -> None:
+        if self.n == self.cap:
+            self.cap *= 2
+            for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis"):
+                a = getattr(self, name)
+                grown = np.zeros((self.cap, *a.shape[1:]), dtype=a.dtype)
+                grown[: self.n] = a
+                setattr(self, name, grown)
+        k = self.n
+        self.stamps[k] = stamp
+        self.poses[k] = belief.mean
+        self.covs[k] = belief.cov
+        self.odometry[k] = odometry
+        self.n_lines[k] = len(corr.matches)
+        self.n_matched[k] = corr.n_matched
+        self.nis[k] = corr.nis
+        self.n += 1
+
+    def run(self, seconds: float, lost_sigma: float) -> LocalizationRun:
+        n = self.n
+        return LocalizationRun(
+            self.stamps[:n].copy(), self.poses[:n].copy(), self.covs[:n].copy(), self.odometry[:n].copy(),
+            self.n_lines[:n].copy(), self.n_matched[:n].copy(), self.nis[:n].copy(), seconds, lost_sigma,
+        )  # fmt: skip
 
 
-def localize(
-    log: ScanLog,
-    line_map: LineMap,
-    *,
-    config: LocalizeConfig | None = None,
-    initial_pose: ArrayLike | None = None,
-    progress: bool = False,
-) -> LocalizationRun:
-    """Run the line EKF over every scan of ``log`` against ``line_map``.
+class StartNotInMapError(InputError):
+    """No scan matched the map at the start pose: the odometry frame is not the map's frame."""
 
-    Prediction: the raw odometry increment between consecutive scans (`PoseIncrement`, proportional
-    noise); correction: the scan's lines matched to the map (`line_ekf.step`). ``initial_pose``
-    (robot in the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame
-    at the start).
-    """
-    from loc2d.estimation.line_ekf import (
-        LineEkfConfig,
-        LineEkfModel,
-        ObservedLines,
-        correct,
-        extract,
-        predict_odometry,
-    )
-    from loc2d.sensors.odometry import IncrementNoise, PoseIncrement
 
-    cfg = config or LocalizeConfig()
+def _model(line_map: LineMap, cfg: LocalizeConfig, max_range: float) -> Any:
+    from dataclasses import replace
+
+    from loc2d.estimation.line_ekf import LineEkfModel
+
     ext = cfg.extraction
-    seg = ext.segmentation
-    ekf_cfg = LineEkfConfig(
-        method=ext.method,  # type: ignore[arg-type]
-        overlap_min=cfg.overlap_min,
-        gate_prob=cfg.gate_prob,
-        segmentation=seg,
-        min_points=cfg.min_points,
-        trim_points=cfg.trim_points,
-    )
-    model = LineEkfModel.create(
+    ekf_cfg = replace(cfg.filter, method=ext.method, segmentation=ext.segmentation)  # type: ignore[arg-type]
+    return LineEkfModel.create(
         line_map,
         mounting_pose=cfg.mounting_pose,
         sigma_d=ext.sigma_d,
         sigma_theta=ext.sigma_theta,
-        max_range=log.max_range,
+        max_range=max_range,
         config=ekf_cfg,
     )
-    noise = cfg.odometry_noise or IncrementNoise(
-        sigma_trans_per_m=0.15,
-        sigma_rot_per_rad=0.3,
-        sigma_rot_per_m=0.3,
-        sigma_trans_floor=0.005,
-        sigma_rot_floor=0.002,
-    )
-    cov_map = np.diag([cfg.sigma_map_r**2, cfg.sigma_map_psi**2])
-    n = len(log)
-    x0 = log.odometry[0] if initial_pose is None else np.asarray(initial_pose, dtype=np.float64).reshape(3)
-    p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
-    belief = Gaussian(np.array(x0, dtype=np.float64), p0)
-    poses = np.zeros((n, 3))
-    covs = np.zeros((n, 3, 3))
-    n_lines = np.zeros(n, dtype=np.intp)
-    n_match = np.zeros(n, dtype=np.intp)
-    nis = np.zeros(n)
-    bar = None
-    if progress:
-        try:
-            from tqdm import tqdm
 
-            bar = tqdm(total=n, unit="scan", desc="localize", mininterval=0.5)
-        except ImportError:  # pragma: no cover
-            bar = None
-    t0 = time.perf_counter()
-    for k in range(n):
-        if k:
-            inc = PoseIncrement.from_odometry_poses(log.odometry[k - 1], log.odometry[k], noise)
-            predicted = predict_odometry(belief, inc)
-        else:
-            predicted = belief
-        raw = extract(model, log.ranges[k], log.angles[k])
-        lines = ObservedLines.from_arrays(
-            raw.fits.r, raw.fits.psi, np.asarray(raw.fits.cov) + cov_map, raw.endpoints, raw.fits.ok
-        )
-        corr = correct(model, predicted, lines)
-        belief = corr.belief
-        poses[k] = belief.mean
-        covs[k] = belief.cov
-        n_lines[k] = len(corr.matches)
-        n_match[k] = corr.n_matched
-        nis[k] = corr.nis
-        if bar is not None:
-            bar.update(1)
-    seconds = time.perf_counter() - t0
-    if bar is not None:
-        bar.close()
-    return LocalizationRun(
-        log.stamps.copy(), poses, covs, log.odometry.copy(), n_lines, n_match, nis, seconds
+
+def _correct_scan(model: Any, predicted: Gaussian, rec: LaserRecord, cov_map: FloatArray) -> Any:
+    """Extract the scan's lines, widen their covariances by the map's, and correct."""
+    from loc2d.estimation.line_ekf import ObservedLines, correct, extract
+
+    raw = extract(model, rec.ranges_inf(), rec.angles)
+    lines = ObservedLines.from_arrays(
+        raw.fits.r, raw.fits.psi, np.asarray(raw.fits.cov) + cov_map, raw.endpoints, raw.fits.ok
     )
+    return correct(model, predicted, lines)
+
+
+def localize(
+    scans: Iterable[LaserRecord],
+    line_map: LineMap,
+    *,
+    config: LocalizeConfig | None = None,
+    initial_pose: ArrayLike | None = None,
+    check_start: int | None = None,
+) -> LocalizationRun:
+    """Run the line EKF over ``scans`` (records with ``pose_odometry``) against ``line_map``.
+
+    Prediction: the raw odometry increment between consecutive scans (`PoseIncrement`, proportional
+    noise); correction: the scan's lines matched to the map (`line_ekf.correct`). ``initial_pose``
+    (robot in the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame
+    at the start). With ``check_start`` = n, raise `StartNotInMapError` when none of the first n scans
+    matched a map line.
+    """
+    from loc2d.estimation.line_ekf import predict_odometry
+    from loc2d.sensors.odometry import PoseIncrement
+
+    cfg = config or LocalizeConfig()
+    cov_map = np.diag([cfg.sigma_map_r**2, cfg.sigma_map_psi**2])
+    p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
+    rows = _Rows()
+    model: Any = None
+    belief = Gaussian(np.zeros(3), p0)
+    prev = np.zeros(3)
+    matched_any = False
+    seconds = 0.0
+    for rec in _interruptible(scans):
+        odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
+        t0 = time.perf_counter()
+        if model is None:
+            model = _model(line_map, cfg, rec.max_range)
+            x0 = odo if initial_pose is None else np.asarray(initial_pose, dtype=np.float64).reshape(3)
+            belief = predicted = Gaussian(np.array(x0, dtype=np.float64), p0)
+        else:
+            predicted = predict_odometry(belief, PoseIncrement.from_odometry_poses(prev, odo, cfg.odometry))
+        corr = _correct_scan(model, predicted, rec, cov_map)
+        belief = corr.belief
+        seconds += time.perf_counter() - t0
+        prev = odo
+        rows.add(rec.stamp, belief, odo, corr)
+        matched_any = matched_any or corr.n_matched > 0
+        if check_start is not None and rows.n == check_start and not matched_any:
+            raise StartNotInMapError(
+                f"none of the first {check_start} scans matched a map line at the start pose: the log's "
+                "odometry frame is not the map's; give the robot's pose at the first scan "
+                "(--initial-pose X,Y,DEG)"
+            )
+    return rows.run(seconds, cfg.lost_sigma)
+
+
+@dataclass(frozen=True)
+class LogLocalizeConfig:
+    """Localize the scans of ``source`` against the map file ``map_path`` (`loc2d.maps.linemap.LineMap`).
+
+    ``initial_pose`` (x [m], y [m], heading [rad]) is the robot's pose in the map at the first scan;
+    None starts at the odometry pose, and the run stops (`StartNotInMapError`) when the first
+    `START_CHECK_SCANS` scans match nothing there.
+    """
+
+    source: LogSource
+    map_path: str
+    localize: LocalizeConfig = field(default_factory=LocalizeConfig)
+    initial_pose: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class LogLocalization:
+    """What `run` measured: the run, the map, the read report."""
+
+    run: LocalizationRun
+    line_map: LineMap
+    report: ReadReport
+    source: str
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "summary": self.run.summary(),
+            "read_report": self.report.to_dict(),
+            "final_pose": np.asarray(self.run.poses[-1]).tolist() if len(self.run) else None,
+        }
+
+    def tables(self) -> tuple[Table, ...]:
+        s = self.run.summary()
+        rows = [
+            ("scans", s["n_scans"]),
+            ("corrupt records skipped", self.report.total_skipped),
+            ("filter time [s]", s["seconds"]),
+            ("time per scan [ms]", s["ms_per_scan"]),
+            ("matched lines per scan (mean)", s["matched_lines_mean"]),
+            ("scans without a match", s["scans_without_match"]),
+            ("largest position sigma [m]", s["sigma_position_max_m"]),
+            (f"lost (sigma > {self.run.lost_sigma:g} m)", "yes" if s["lost"] else "no"),
+        ]
+        return (Table.of("", ["figure", "value"], rows),)
+
+
+def run(config: LogLocalizeConfig, *, rng: Any = None, progress: Progress | None = None) -> LogLocalization:
+    """Load the map, stream the log's scans through `localize`. ``rng`` is unused (deterministic)."""
+    line_map = load_line_map(config.map_path)
+    if len(line_map) == 0:
+        raise InputError(f"{config.map_path}: the map has no segments")
+    check = START_CHECK_SCANS if config.initial_pose is None else None
+    with config.source.open() as stream:
+        scans = track_records(stream, progress, total=stream.n_scans, desc="localize")
+        result = localize(
+            scans, line_map, config=config.localize, initial_pose=config.initial_pose, check_start=check
+        )
+    if not len(result):
+        raise LogFormatError(config.source.path, None, None, "the log has no laser scans")
+    return LogLocalization(result, line_map, stream.report, config.source.path)

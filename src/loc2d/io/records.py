@@ -67,6 +67,9 @@ class ReadReport:
         The first `max_examples` skip messages (``path:line: field ...: why``).
     n_ignored : int
         Lines of kinds the reader does not handle (comments, other message types): not errors.
+    n_out_of_order : Counter
+        Records stamped before an earlier one, by kind: kept in the log's order (CARMEN) or, for bags,
+        with their stamps repaired (`monotone_stamps`); not errors, but worth knowing.
     """
 
     path: str = ""
@@ -74,6 +77,7 @@ class ReadReport:
     n_skipped: Counter[str] = field(default_factory=Counter)
     examples: list[str] = field(default_factory=list)
     n_ignored: int = 0
+    n_out_of_order: Counter[str] = field(default_factory=Counter)
     max_examples: int = 5
 
     @property
@@ -105,6 +109,9 @@ class ReadReport:
             text += f"; skipped {self.total_skipped} corrupt record(s) ({why})"
         else:
             text += "; no corrupt records"
+        if self.n_out_of_order:
+            late = ", ".join(f"{n} {k}" for k, n in sorted(self.n_out_of_order.items()))
+            text += f"; stamps out of time order: {late}"
         return text
 
     def to_dict(self) -> dict[str, object]:
@@ -114,6 +121,7 @@ class ReadReport:
             "skipped": dict(self.n_skipped),
             "total_skipped": self.total_skipped,
             "examples": list(self.examples),
+            "out_of_order": dict(self.n_out_of_order),
         }
 
 
@@ -201,6 +209,8 @@ def open_text(path: str | Path) -> IO[str]:
     Raises `LogFormatError` for a missing/unreadable file.
     """
     p = Path(path)
+    if p.is_dir():
+        raise LogFormatError(str(p), None, None, "is a folder, not a log file")
     if not p.is_file():
         raise LogFormatError(str(p), None, None, "no such file")
     magic = _magic(p)

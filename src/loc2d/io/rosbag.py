@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,11 @@ __all__ = [
     "BagTopic",
     "bag_topics",
     "iter_rosbag",
+    "laser_record",
+    "odometry_record",
+    "open_bag",
+    "pick_topic",
+    "raw_header",
 ]
 
 LASER_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/LaserScan")
@@ -65,9 +71,33 @@ def _anyreader() -> Any:
     return AnyReader
 
 
-def _open(path: Path) -> Any:
+#: The first bytes of a ROS 1 bag, an SQLite (ROS 2 ``.db3``) and an MCAP file.
+_MAGIC = {b"#ROSBAG V2.0\n": "ROS 1", b"SQLite format 3\x00": "db3", b"\x89MCAP0\r\n": "mcap"}
+
+
+def _check_bag_path(path: Path) -> None:
+    """`LogFormatError` (one line, naming the file) when ``path`` cannot be a bag."""
     if not path.exists():
         raise LogFormatError(str(path), None, None, "no such file or folder")
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise LogFormatError(str(path), None, None, "is a folder without metadata.yaml: not a ROS 2 bag")
+        return
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        raise LogFormatError(str(path), None, None, f"cannot open: {exc.strerror}") from None
+    if not any(head.startswith(m) for m in _MAGIC):
+        raise LogFormatError(
+            str(path), None, None, "not a ROS bag (no ROS 1 bag, SQLite or MCAP header at the start)"
+        )
+
+
+def open_bag(path: Path) -> Any:
+    """An opened rosbags ``AnyReader`` for a ROS 1 bag or ROS 2 bag folder; `LogFormatError` when the
+    path does not exist or is not a bag, `MissingExtraError` without rosbags."""
+    _check_bag_path(path)
     reader_cls = _anyreader()
     from rosbags.highlevel import AnyReaderError
     from rosbags.typesys import Stores, get_typestore
@@ -86,14 +116,14 @@ def _open(path: Path) -> Any:
 
 def bag_topics(path: str | Path) -> list[BagTopic]:
     """The topics of a bag (or ROS 2 bag folder) with their types and counts."""
-    reader = _open(Path(path))
+    reader = open_bag(Path(path))
     try:
         return [BagTopic(c.topic, c.msgtype, int(c.msgcount)) for c in reader.connections]
     finally:
         reader.close()
 
 
-def _pick(
+def pick_topic(
     topics: list[BagTopic], name: str | None, types: Sequence[str], what: str, path: Path
 ) -> str | None:
     """Resolve a topic name; ``""`` disables the kind, None picks the only topic of the type."""
@@ -114,6 +144,25 @@ def _pick(
     return name
 
 
+def raw_header(raw: bytes | memoryview, ros2: bool) -> tuple[int | None, float] | None:
+    """``(seq, stamp)`` of a serialized stamped message without decoding it, None when too short.
+
+    ROS 1 messages start with the ``std_msgs/Header`` fields ``uint32 seq, uint32 sec, uint32 nsec``
+    (little endian); ROS 2 CDR messages with a 4-byte encapsulation header (its second byte 1 for little
+    endian) and ``int32 sec, uint32 nanosec`` (no seq). The stamp is computed as `laser_record` does.
+    """
+    if ros2:
+        if len(raw) < 12:
+            return None
+        end = "<" if raw[1] == 1 else ">"
+        sec, nsec = struct.unpack_from(end + "iI", raw, 4)
+        return None, float(sec) + 1e-9 * float(nsec)
+    if len(raw) < 12:
+        return None
+    seq, sec, nsec = struct.unpack_from("<III", raw, 0)
+    return int(seq), float(sec) + 1e-9 * float(nsec)
+
+
 def _stamp(header: Any) -> float:
     st = header.stamp
     return float(st.sec) + 1e-9 * float(st.nanosec)
@@ -123,7 +172,11 @@ def _yaw(q: Any) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), q.w * q.w + q.x * q.x - q.y * q.y - q.z * q.z)
 
 
-def _laser_record(msg: Any, rule: str, index: int, topic: str, path: Path) -> LaserRecord:
+def laser_record(
+    msg: Any, rule: str, index: int, topic: str, path: Path, pose_odometry: FloatArray | None = None
+) -> LaserRecord:
+    """A decoded LaserScan as a `LaserRecord` (REP 117 no-returns as ``inf``); `LogFormatError` when its
+    beam count disagrees with its angle fields or a field is not finite."""
     ranges = np.asarray(msg.ranges, dtype=np.float64).reshape(-1)
     n = ranges.shape[0]
     inc = float(msg.angle_increment)
@@ -150,12 +203,14 @@ def _laser_record(msg: Any, rule: str, index: int, topic: str, path: Path) -> La
         ranges=ranges,
         angles=angles,
         max_range=rmax,
+        pose_odometry=pose_odometry,
         seq=int(getattr(msg.header, "seq", index)),
         topic=topic,
     )
 
 
-def _odometry_record(msg: Any, index: int, topic: str, path: Path) -> OdometryRecord:
+def odometry_record(msg: Any, index: int, topic: str, path: Path) -> OdometryRecord:
+    """A decoded Odometry message as an `OdometryRecord`; `LogFormatError` when not finite."""
     pos = msg.pose.pose.position
     yaw = _yaw(msg.pose.pose.orientation)
     pose = np.array([pos.x, pos.y, yaw], dtype=np.float64)
@@ -209,11 +264,11 @@ def iter_rosbag(
         raise InputError(f"reorder_window must be >= 1, got {reorder_window}")
     rep = report if report is not None else ReadReport()
     rep.path = str(p)
-    reader = _open(p)
+    reader = open_bag(p)
     try:
         topics = [BagTopic(c.topic, c.msgtype, int(c.msgcount)) for c in reader.connections]
-        laser_t = _pick(topics, scan_topic, LASER_TYPES, "LaserScan", p)
-        odom_t = _pick(topics, odom_topic, ODOMETRY_TYPES, "Odometry", p)
+        laser_t = pick_topic(topics, scan_topic, LASER_TYPES, "LaserScan", p)
+        odom_t = pick_topic(topics, odom_topic, ODOMETRY_TYPES, "Odometry", p)
         if laser_t is None and odom_t is None:
             raise InputError(
                 f"{p}: no LaserScan or Odometry topic to read (topics: {[t.topic for t in topics]})"
@@ -243,9 +298,9 @@ def iter_rosbag(
                     raise LogFormatError(str(p), None, f"{topic}[{index}]", f"cannot decode: {exc}") from None
                 rec: LaserRecord | OdometryRecord
                 if topic == laser_t:
-                    rec = _laser_record(msg, beam_angles, index, topic, p)
+                    rec = laser_record(msg, beam_angles, index, topic, p)
                 else:
-                    rec = _odometry_record(msg, index, topic, p)
+                    rec = odometry_record(msg, index, topic, p)
             except LogFormatError as err:
                 reason = "wrong beam count" if "beams" in str(err) else "bad message"
                 rep.handle(err, reason, policy)

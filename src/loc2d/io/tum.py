@@ -14,6 +14,7 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.geometry.angles import wrap_angle
+from loc2d.io.files import write_text
 
 _FIELDS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
@@ -39,7 +40,7 @@ def poses_to_tum_rows(stamps: ArrayLike, poses: ArrayLike) -> FloatArray:
 
 
 def write_tum(path: str | Path, stamps: ArrayLike, poses: ArrayLike, *, header: str | None = None) -> Path:
-    """Write stamps ``(K,)`` [s] and poses ``(K, 3)`` to a TUM file; returns the path.
+    """Write stamps ``(K,)`` [s] and poses ``(K, 3)`` to a TUM file (atomically); returns the path.
 
     ``header`` (optional) is written as ``#`` comment lines first.
     """
@@ -52,11 +53,7 @@ def write_tum(path: str | Path, stamps: ArrayLike, poses: ArrayLike, *, header: 
         f"{r[0]:.9f} {r[1]:.9f} {r[2]:.9f} {r[3]:.9f} {r[4]:.9f} {r[5]:.9f} {r[6]:.9f} {r[7]:.9f}"
         for r in rows
     )
-    try:
-        p.write_text("\n".join(lines) + ("\n" if lines else ""))
-    except OSError as exc:
-        raise InputError(f"{p}: cannot write TUM trajectory: {exc.strerror}") from None
-    return p
+    return write_text(p, "\n".join(lines) + ("\n" if lines else ""))
 
 
 def read_tum(path: str | Path) -> tuple[FloatArray, FloatArray]:
