@@ -430,7 +430,7 @@ def localize(
     noise); correction: the scan's lines matched to the map (`line_ekf.correct`). ``initial_pose``
     (robot in the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame
     at the start). With ``check_start`` = n, raise `StartNotInMapError` when none of the first n scans
-    matched a map line.
+    (all of them, in a shorter log) matched a map line.
     """
     from loc2d.estimation.line_ekf import predict_odometry
     from loc2d.sensors.odometry import PoseIncrement
@@ -460,12 +460,17 @@ def localize(
         rows.add(rec.stamp, belief, odo, corr)
         matched_any = matched_any or corr.n_matched > 0
         if check_start is not None and rows.n == check_start and not matched_any:
-            raise StartNotInMapError(
-                f"none of the first {check_start} scans matched a map line at the start pose: the log's "
-                "odometry frame is not the map's; give the robot's pose at the first scan "
-                "(--initial-pose X,Y,DEG)"
-            )
+            _start_not_in_map(rows.n)
+    if check_start is not None and 0 < rows.n < check_start and not matched_any:
+        _start_not_in_map(rows.n)
     return rows.run(seconds, cfg.lost_sigma)
+
+
+def _start_not_in_map(n: int) -> None:
+    raise StartNotInMapError(
+        f"none of the first {n} scans matched a map line at the start pose: the log's odometry frame "
+        "is not the map's; give the robot's pose at the first scan (--initial-pose X,Y,DEG)"
+    )
 
 
 @dataclass(frozen=True)
