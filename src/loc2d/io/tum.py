@@ -14,7 +14,7 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.geometry.angles import wrap_angle
-from loc2d.io.files import write_text
+from loc2d.io.files import atomic_write
 
 _FIELDS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
@@ -46,14 +46,14 @@ def write_tum(path: str | Path, stamps: ArrayLike, poses: ArrayLike, *, header: 
     """
     rows = poses_to_tum_rows(stamps, poses)
     p = Path(path)
-    lines: list[str] = []
-    if header:
-        lines.extend(f"# {h}" for h in header.splitlines())
-    lines.extend(
-        f"{r[0]:.9f} {r[1]:.9f} {r[2]:.9f} {r[3]:.9f} {r[4]:.9f} {r[5]:.9f} {r[6]:.9f} {r[7]:.9f}"
-        for r in rows
-    )
-    return write_text(p, "\n".join(lines) + ("\n" if lines else ""))
+    with atomic_write(p) as fh:
+        if header:
+            fh.writelines(f"# {h}\n" for h in header.splitlines())
+        fh.writelines(
+            f"{r[0]:.9f} {r[1]:.9f} {r[2]:.9f} {r[3]:.9f} {r[4]:.9f} {r[5]:.9f} {r[6]:.9f} {r[7]:.9f}\n"
+            for r in rows
+        )
+    return p
 
 
 def read_tum(path: str | Path) -> tuple[FloatArray, FloatArray]:

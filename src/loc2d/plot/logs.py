@@ -1,7 +1,7 @@
 """Figures for real logs: a built line map over the scan points, trajectories, error curves.
 
 matplotlib is optional: it is imported inside each function (Agg backend) and every function writes a
-PNG and returns its path.
+PNG (atomically) and returns its path.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from loc2d._typing import ArrayLike
+from loc2d.io.files import atomic_path
 from loc2d.maps.linemap import LineMap
 from loc2d.plot._mpl import pyplot as _pyplot
 
@@ -48,9 +49,21 @@ def plot_map(
     ax.set_title(title or f"{line_map.name}: {len(line_map)} segments")
     ax.legend(loc="upper right")
     p = Path(path)
-    fig.savefig(p, dpi=130, bbox_inches="tight")
+    with atomic_path(p) as tmp:
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")
     plt.close(fig)
     return p
+
+
+#: Paths with more poses are drawn through every k-th pose (a 9-inch figure shows ~1,200 pixels; the
+#: full path only costs memory in the renderer).
+MAX_PLOTTED_POSES = 20_000
+
+
+def _thin(poses: ArrayLike) -> np.ndarray:
+    a = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    step = -(-a.shape[0] // MAX_PLOTTED_POSES)
+    return a if step <= 1 else np.concatenate([a[::step], a[-1:]])
 
 
 def plot_trajectories(
@@ -63,7 +76,8 @@ def plot_trajectories(
     landmarks: ArrayLike | None = None,
     title: str = "trajectory",
 ) -> Path:
-    """Estimated path ``(K, 3)`` with optional reference, raw odometry, map and landmarks ``(M, 2)``."""
+    """Estimated path ``(K, 3)`` with optional reference, raw odometry, map and landmarks ``(M, 2)``
+    (paths of more than `MAX_PLOTTED_POSES` poses drawn through every k-th pose and the last)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 9))
     if line_map is not None:
@@ -72,12 +86,12 @@ def plot_trajectories(
         lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
         ax.plot(lm[:, 0], lm[:, 1], "k^", ms=6, label="landmarks")
     if odometry is not None:
-        od = np.asarray(odometry, dtype=np.float64).reshape(-1, 3)
+        od = _thin(odometry)
         ax.plot(od[:, 0], od[:, 1], "-", color="C7", lw=0.6, label="odometry")
     if reference is not None:
-        ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+        ref = _thin(reference)
         ax.plot(ref[:, 0], ref[:, 1], ".", color="C2", ms=2, label="reference")
-    est = np.asarray(estimate, dtype=np.float64).reshape(-1, 3)
+    est = _thin(estimate)
     ax.plot(est[:, 0], est[:, 1], "-", color="C0", lw=0.8, label="estimate")
     ax.set_aspect("equal")
     ax.autoscale()
@@ -86,7 +100,8 @@ def plot_trajectories(
     ax.set_title(title)
     ax.legend(loc="upper right")
     p = Path(path)
-    fig.savefig(p, dpi=130, bbox_inches="tight")
+    with atomic_path(p) as tmp:
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")
     plt.close(fig)
     return p
 
@@ -111,6 +126,7 @@ def plot_errors(
     axes[1].set_xlabel("time [s]")
     axes[0].set_title(title)
     p = Path(path)
-    fig.savefig(p, dpi=120, bbox_inches="tight")
+    with atomic_path(p) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return p
