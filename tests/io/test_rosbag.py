@@ -14,8 +14,8 @@ pytest.importorskip("rosbags", reason="rosbags (the 'logs' extra) is not install
 from rosbags.typesys import Stores, get_typestore
 
 from loc2d.errors import InputError, LogFormatError
-from loc2d.io.records import LaserRecord, OdometryRecord, ReadReport, interpolate_poses, monotone_stamps
-from loc2d.io.rosbag import bag_topics, iter_rosbag, read_rosbag_odometry
+from loc2d.io.records import LaserRecord, ReadReport
+from loc2d.io.rosbag import bag_topics, odometry_record, open_bag, raw_header
 from loc2d.io.scanlog import open_scan_log
 
 N_BEAMS = 11
@@ -127,11 +127,13 @@ def test_topics(ros1_bag: Path) -> None:
     assert topics["/odom"] == ("nav_msgs/msg/Odometry", 20)
 
 
+def _scans(bag: Path, **kw: Any) -> tuple[list[LaserRecord], ReadReport]:
+    with open_scan_log(bag, **kw) as stream:
+        return list(stream), stream.report
+
+
 def test_ros1_seq_order_skip_and_rep117(ros1_bag: Path) -> None:
-    rep = ReadReport()
-    recs = list(iter_rosbag(ros1_bag, scan_topic="/scan", odom_topic="/odom", report=rep))
-    scans = [r for r in recs if isinstance(r, LaserRecord)]
-    odo = [r for r in recs if isinstance(r, OdometryRecord)]
+    scans, rep = _scans(ros1_bag, scan_topic="/scan", odom_topic="/odom")
     # scan 6 (wrong beam count) skipped and counted; the rest in header.seq order despite the stamp glitch
     assert [s.seq for s in scans] == [0, 1, 2, 3, 4, 5, 7, 8, 9]
     assert rep.n_skipped["wrong beam count"] == 1
@@ -142,67 +144,69 @@ def test_ros1_seq_order_skip_and_rep117(ros1_bag: Path) -> None:
     assert np.isinf(s.ranges[2])
     assert s.ranges[0] == pytest.approx(2.0)
     np.testing.assert_allclose(s.angles, np.linspace(-math.pi / 2, math.pi / 2, N_BEAMS))
-    assert [o.seq for o in odo] == list(range(20))
-    np.testing.assert_allclose(odo[5].pose, [0.5, 0.0, 0.25], atol=1e-12)
-    np.testing.assert_allclose(odo[5].velocity, [1.0, 0.5])
     # stamp order instead: the glitched scan 3 moves after scan 8
-    by_stamp = [
-        r.seq for r in iter_rosbag(ros1_bag, odom_topic="", order="stamp") if isinstance(r, LaserRecord)
-    ]
-    assert by_stamp == [0, 1, 2, 4, 5, 7, 3, 8, 9]
+    by_stamp, _ = _scans(ros1_bag, order="stamp")
+    assert [r.seq for r in by_stamp] == [0, 1, 2, 4, 5, 7, 3, 8, 9]
 
 
-def test_carmen_angles_and_error_policy(ros1_bag: Path) -> None:
-    scans = [
-        r for r in iter_rosbag(ros1_bag, odom_topic="", beam_angles="carmen") if isinstance(r, LaserRecord)
-    ]
+def test_odometry_record_and_carmen_angles(ros1_bag: Path) -> None:
+    store = get_typestore(Stores.ROS1_NOETIC)
+    _, odo = _msgs(store, ros1=True)
+    rec = odometry_record(odo[5][1], 5, "/odom", ros1_bag)
+    np.testing.assert_allclose(rec.pose, [0.5, 0.0, 0.25], atol=1e-12)
+    np.testing.assert_allclose(rec.velocity, [1.0, 0.5])
+    assert rec.seq == 5
+    scans, _ = _scans(ros1_bag, beam_angles="carmen")
     # 11 beams is not a CARMEN special count: spread over 180°
     np.testing.assert_allclose(scans[0].angles, -math.pi / 2 + np.arange(N_BEAMS) * math.pi / (N_BEAMS - 1))
     with pytest.raises(LogFormatError, match="beams"):
-        list(iter_rosbag(ros1_bag, on_error="error"))
+        _scans(ros1_bag, on_error="error")
+
+
+def test_raw_header_matches_the_decoded_header(ros1_bag: Path, ros2_bag: Path) -> None:
+    for bag, ros2 in ((ros1_bag, False), (ros2_bag, True)):
+        reader = open_bag(bag)
+        try:
+            for conn, _t, raw in reader.messages():
+                msg = reader.deserialize(raw, conn.msgtype)
+                head = raw_header(raw, ros2)
+                assert head is not None
+                assert head[1] == float(msg.header.stamp.sec) + 1e-9 * float(msg.header.stamp.nanosec)
+                assert head[0] == (None if ros2 else msg.header.seq)
+        finally:
+            reader.close()
+    assert raw_header(b"short", False) is None
 
 
 def test_ros2_bag_orders_by_stamp(ros2_bag: Path) -> None:
-    scans = [r for r in iter_rosbag(ros2_bag, odom_topic="") if isinstance(r, LaserRecord)]
+    scans, rep = _scans(ros2_bag)
     stamps = [s.stamp for s in scans]
     assert stamps == sorted(stamps)
     assert len(scans) == 9
+    assert rep.n_read["odometry"] == 20
     with pytest.raises(InputError, match="seq"):
-        list(iter_rosbag(ros2_bag, order="seq"))
-    t, p = read_rosbag_odometry(ros2_bag)
-    assert t.shape == (20,)
-    assert p.shape == (20, 3)
+        _scans(ros2_bag, order="seq")
 
 
 def test_bad_topics_and_not_a_bag(ros1_bag: Path, tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no topic"):
-        list(iter_rosbag(ros1_bag, scan_topic="/nope"))
+        _scans(ros1_bag, scan_topic="/nope")
     with pytest.raises(InputError, match="not a LaserScan"):
-        list(iter_rosbag(ros1_bag, scan_topic="/odom"))
+        _scans(ros1_bag, scan_topic="/odom")
     junk = tmp_path / "junk.bag"
     junk.write_text("this is not a bag\n")
     with pytest.raises(LogFormatError, match="not a ROS bag"):
-        list(iter_rosbag(junk))
+        _scans(junk)
     noise = tmp_path / "noise.bag"
     noise.write_bytes(np.random.default_rng(0).bytes(5000))
     with pytest.raises(LogFormatError, match="not a ROS bag") as exc:
-        list(iter_rosbag(noise))
+        _scans(noise)
     assert "codec" not in str(exc.value)
     (tmp_path / "folder").mkdir()
     with pytest.raises(LogFormatError, match=r"folder without metadata\.yaml"):
-        list(iter_rosbag(tmp_path / "folder"))
+        _scans(tmp_path / "folder")
     with pytest.raises(LogFormatError, match="no such file"):
-        list(iter_rosbag(tmp_path / "missing.bag"))
-
-
-def _reference_scans(bag: Path, order: str = "auto") -> tuple[list[LaserRecord], np.ndarray]:
-    """The scans and the odometry at each as a whole-bag read gives them (the streaming reader's spec)."""
-    recs = list(iter_rosbag(bag, order=order))
-    scans = [r for r in recs if isinstance(r, LaserRecord)]
-    odo = [r for r in recs if isinstance(r, OdometryRecord)]
-    t_scan, _ = monotone_stamps([r.stamp for r in scans])
-    t_odo, _ = monotone_stamps([r.stamp for r in odo])
-    return scans, interpolate_poses(t_odo, np.array([r.pose for r in odo]), t_scan)
+        _scans(tmp_path / "missing.bag")
 
 
 def test_open_scan_log_ros1_streams_in_seq_order(ros1_bag: Path) -> None:
@@ -216,12 +220,10 @@ def test_open_scan_log_ros1_streams_in_seq_order(ros1_bag: Path) -> None:
     assert rep.n_read["odometry"] == 20
     assert rep.n_out_of_order["laser"] == 1  # scan 3's late stamp, repaired for the odometry lookup
     assert "out of time order" in rep.summary()
-    ref, _ = _reference_scans(ros1_bag)
-    assert [s.stamp for s in scans] == [r.stamp for r in ref]
-    for s, r in zip(scans, ref, strict=True):
-        np.testing.assert_array_equal(s.ranges, r.ranges)
-        assert s.pose_odometry is not None
-    # the odometry at each scan: the repaired stamps' interpolation (corrupt scan 6 included in the index)
+    # the odometry at each scan: interpolated at the repaired stamps (scan 3's 11.5 s becomes 10.6 s)
+    odo = np.array([s.pose_odometry for s in scans])
+    np.testing.assert_allclose(odo[3], [0.6, 0.0, 0.3], atol=1e-9)
+    np.testing.assert_allclose(odo[:, 0], [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.4, 1.6, 1.8], atol=1e-9)
     with open_scan_log(ros1_bag, max_scans=3) as stream:
         first = list(stream)
     assert [s.seq for s in first] == [0, 1, 2]

@@ -27,7 +27,6 @@ from loc2d.experiments.logs import (
     MapFromLogConfig,
     build_map,
     localize,
-    track_records,
 )
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose
@@ -35,6 +34,7 @@ from loc2d.io.carmen import read_carmen
 from loc2d.io.records import LaserRecord, ReadReport
 from loc2d.io.relations import read_relations
 from loc2d.io.scanlog import LogSource
+from loc2d.io.streaming import track_records
 from loc2d.maps.build import MapBuildConfig
 
 __all__ = ["IntelConfig", "IntelResult", "initial_pose_from_reference", "run"]

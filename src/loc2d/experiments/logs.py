@@ -11,25 +11,21 @@ the log beyond a few numbers per scan):
   odometry increments between scans; `run` does it for a log and a map file.
 
 A Ctrl-C while a pipeline runs is taken between two scans (never inside a compiled kernel), so it
-surfaces as a plain `KeyboardInterrupt`.
+surfaces as a plain `KeyboardInterrupt` (`loc2d.io.streaming.interruptible`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import itertools
 import math
-import signal
-import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
-from loc2d._progress import Progress, track
+from loc2d._progress import Progress
 from loc2d._result import Table
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, LogFormatError
@@ -39,6 +35,7 @@ from loc2d.geometry.poses import transform_points
 from loc2d.io.linemaps import load_line_map
 from loc2d.io.records import LaserRecord, ReadReport
 from loc2d.io.scanlog import LogSource
+from loc2d.io.streaming import interruptible, track_records
 from loc2d.maps.build import MapBuildConfig, merge_segments, merged_to_map
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.odometry import IncrementNoise
@@ -55,56 +52,11 @@ __all__ = [
     "build_map",
     "localize",
     "run",
-    "track_records",
 ]
-
-T = TypeVar("T")
 
 #: Without an initial pose, localization stops when none of the first this many scans matched a map
 #: line at the odometry start (the log's odometry frame is then not the map's).
 START_CHECK_SCANS = 50
-
-
-@contextlib.contextmanager
-def _deferred_interrupt() -> Iterator[list[bool]]:
-    """Hold SIGINT while the block runs: the handler only sets a flag that `_interruptible` checks
-    between scans (a signal arriving inside a numba dispatcher call otherwise surfaces as
-    ``SystemError: ... returned a result with an exception set``). Outside the main thread: no-op."""
-    flag = [False]
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        flag[0] = True
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if flag[0]:
-        raise KeyboardInterrupt
-
-
-def track_records(
-    items: Iterable[T], progress: Progress | None, *, total: int | None, desc: str
-) -> Iterator[T]:
-    """`track`, with the progress display started only once the first item has been read (a log
-    that fails on its first record gives its one-line error without a bar before it)."""
-    it = iter(items)
-    for first in it:
-        yield from track(itertools.chain((first,), it), progress, total=total, desc=desc)
-        return
-
-
-def _interruptible(items: Iterable[T]) -> Iterator[T]:
-    """``items`` with a pending Ctrl-C raised as `KeyboardInterrupt` between two items."""
-    with _deferred_interrupt() as flag:
-        for item in items:
-            if flag[0]:
-                raise KeyboardInterrupt
-            yield item
 
 
 # ------------------------------------------------------------------------------------------ mapping
@@ -213,7 +165,7 @@ def build_map(
     pts: list[FloatArray] = []
     with config.source.open() as stream:
         scans = track_records(stream, progress, total=stream.n_scans, desc="map build")
-        for i, rec in enumerate(_interruptible(scans)):
+        for i, rec in enumerate(interruptible(scans)):
             if rec.pose_sensor is None:
                 raise LogFormatError(path, rec.line, None, "laser records carry no pose: cannot build a map")
             seg, w = _scan_segments(rec, rec.pose_sensor, config.extraction)
@@ -444,7 +396,7 @@ def localize(
     prev = np.zeros(3)
     matched_any = False
     seconds = 0.0
-    for rec in _interruptible(scans):
+    for rec in interruptible(scans):
         odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
         t0 = time.perf_counter()
         if model is None:

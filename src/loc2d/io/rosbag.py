@@ -1,10 +1,10 @@
 """ROS 1 and ROS 2 bags through the optional ``rosbags`` package: ``sensor_msgs/LaserScan`` and
 ``nav_msgs/Odometry`` topics chosen by name.
 
-Install with ``pip install 'loc2d[logs]'``. Messages are streamed (nothing is cached) and put in order
-per topic by a bounded reorder buffer keyed by ``header.seq`` (ROS 1) or ``header.stamp``: in some logs
-the stamps are not monotonic in recording order while ``seq`` is (``order="auto"`` uses ``seq`` where the
-messages carry one, i.e. ROS 1, and the stamp otherwise).
+Install with ``pip install 'loc2d[logs]'``. This module opens bags, picks topics and turns messages into
+records; `loc2d.io.scanlog.open_scan_log` streams a bag's scans in ``header.seq`` (ROS 1) or
+``header.stamp`` order: in some logs the stamps are not monotonic in recording order while ``seq`` is
+(``order="auto"`` uses ``seq`` where the messages carry one, i.e. ROS 1, and the stamp otherwise).
 
 LaserScan ranges follow REP 117: NaN, ±inf and values outside ``[range_min, range_max]`` mean "no
 return" and are kept as ``inf`` (the `Scan` convention). The beam angles come from the message
@@ -16,10 +16,9 @@ counted (or raised, ``on_error="error"``).
 
 from __future__ import annotations
 
-import heapq
 import math
 import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,12 +28,11 @@ import numpy as np
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError, Loc2dError, LogFormatError
 from loc2d.io.carmen import carmen_beam_angles
-from loc2d.io.records import LaserRecord, OdometryRecord, OnError, ReadReport, as_on_error
+from loc2d.io.records import LaserRecord, OdometryRecord
 
 __all__ = [
     "BagTopic",
     "bag_topics",
-    "iter_rosbag",
     "laser_record",
     "odometry_record",
     "open_bag",
@@ -224,129 +222,3 @@ def odometry_record(msg: Any, index: int, topic: str, path: Path) -> OdometryRec
         seq=int(getattr(msg.header, "seq", index)),
         topic=topic,
     )
-
-
-def iter_rosbag(
-    path: str | Path,
-    *,
-    scan_topic: str | None = None,
-    odom_topic: str | None = None,
-    order: str = "auto",
-    beam_angles: str = "message",
-    on_error: OnError | str = OnError.SKIP,
-    report: ReadReport | None = None,
-    reorder_window: int = 1000,
-) -> Iterator[LaserRecord | OdometryRecord]:
-    """Stream LaserScan and Odometry messages of a ROS 1 or ROS 2 bag as loc2d records.
-
-    Parameters
-    ----------
-    path : a ROS 1 ``.bag`` file or a ROS 2 bag folder.
-    scan_topic, odom_topic : topic names; None picks the only topic of that type (if any), ``""``
-        reads none.
-    order : ``"seq"`` (``header.seq``), ``"stamp"`` (``header.stamp``), ``"auto"`` (seq for ROS 1, stamp
-        for ROS 2) or ``"bag"`` (recording order). Each topic is ordered on its own; records of the two
-        topics come interleaved as they leave the buffers.
-    beam_angles : ``"message"`` or ``"carmen"`` (see the module docstring).
-    on_error, report : the skip-and-count policy (`loc2d.io.records`).
-    reorder_window : messages held per topic to restore the order; a message arriving after a later
-        one has already left the buffer is skipped and counted (``"out of order"``).
-
-    Each record's ``seq`` is ``header.seq`` (ROS 1) or the per-topic message index (ROS 2).
-    """
-    p = Path(path)
-    policy = as_on_error(on_error)
-    if order not in ORDERS:
-        raise InputError(f"order must be one of {ORDERS}, got {order!r}")
-    if beam_angles not in BEAM_ANGLE_RULES:
-        raise InputError(f"beam_angles must be one of {BEAM_ANGLE_RULES}, got {beam_angles!r}")
-    if reorder_window < 1:
-        raise InputError(f"reorder_window must be >= 1, got {reorder_window}")
-    rep = report if report is not None else ReadReport()
-    rep.path = str(p)
-    reader = open_bag(p)
-    try:
-        topics = [BagTopic(c.topic, c.msgtype, int(c.msgcount)) for c in reader.connections]
-        laser_t = pick_topic(topics, scan_topic, LASER_TYPES, "LaserScan", p)
-        odom_t = pick_topic(topics, odom_topic, ODOMETRY_TYPES, "Odometry", p)
-        if laser_t is None and odom_t is None:
-            raise InputError(
-                f"{p}: no LaserScan or Odometry topic to read (topics: {[t.topic for t in topics]})"
-            )
-        conns = [c for c in reader.connections if c.topic in (laser_t, odom_t)]
-        buffers: dict[str, list[tuple[float, int, LaserRecord | OdometryRecord]]] = {}
-        last_key: dict[str, float] = {}
-        arrivals = 0
-        counts: dict[str, int] = {}
-
-        def release(topic: str, force: bool) -> Iterator[LaserRecord | OdometryRecord]:
-            buf = buffers.get(topic, [])
-            while buf and (force or len(buf) > reorder_window):
-                key, _, rec = heapq.heappop(buf)
-                last_key[topic] = key
-                rep.n_read["laser" if isinstance(rec, LaserRecord) else "odometry"] += 1
-                yield rec
-
-        for conn, _bag_time, raw in reader.messages(connections=conns):
-            topic = conn.topic
-            index = counts.get(topic, 0)
-            counts[topic] = index + 1
-            try:
-                try:
-                    msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:  # a broken message: rosbags raises assorted errors
-                    raise LogFormatError(str(p), None, f"{topic}[{index}]", f"cannot decode: {exc}") from None
-                rec: LaserRecord | OdometryRecord
-                if topic == laser_t:
-                    rec = laser_record(msg, beam_angles, index, topic, p)
-                else:
-                    rec = odometry_record(msg, index, topic, p)
-            except LogFormatError as err:
-                reason = "wrong beam count" if "beams" in str(err) else "bad message"
-                rep.handle(err, reason, policy)
-                continue
-            has_seq = hasattr(msg.header, "seq")
-            if order == "bag":
-                key = float(arrivals)
-            elif order == "seq" or (order == "auto" and has_seq):
-                if not has_seq:
-                    raise InputError(f"{p}: ROS 2 messages have no header.seq; use order='stamp'")
-                key = float(rec.seq)
-            else:
-                key = rec.stamp
-            if topic in last_key and key < last_key[topic]:
-                rep.handle(
-                    LogFormatError(
-                        str(p), None, f"{topic}[{index}]", "out of order beyond the reorder window"
-                    ),
-                    "out of order",
-                    policy,
-                )
-                continue
-            heapq.heappush(buffers.setdefault(topic, []), (key, arrivals, rec))
-            arrivals += 1
-            yield from release(topic, force=False)
-        for topic in list(buffers):
-            yield from release(topic, force=True)
-    finally:
-        reader.close()
-
-
-def read_rosbag_odometry(
-    path: str | Path,
-    *,
-    odom_topic: str | None = None,
-    order: str = "auto",
-    on_error: OnError | str = OnError.SKIP,
-    report: ReadReport | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """All odometry of a bag as ``(stamps (K,), poses (K, 3))`` in the chosen order."""
-    stamps: list[float] = []
-    poses: list[FloatArray] = []
-    for rec in iter_rosbag(
-        path, scan_topic="", odom_topic=odom_topic, order=order, on_error=on_error, report=report
-    ):
-        if isinstance(rec, OdometryRecord):
-            stamps.append(rec.stamp)
-            poses.append(rec.pose)
-    return np.array(stamps, dtype=np.float64), np.array(poses, dtype=np.float64).reshape(-1, 3)

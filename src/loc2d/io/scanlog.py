@@ -124,7 +124,11 @@ def open_scan_log(
     path : a CARMEN log file, a ROS 1 ``.bag`` or a ROS 2 bag folder / file.
     kind : ``"auto"``, ``"carmen"`` or ``"bag"``.
     on_error : ``"skip"`` (count corrupt records) or ``"error"`` (raise `LogFormatError`).
-    scan_topic, odom_topic, order, beam_angles : bags only (`loc2d.io.rosbag.iter_rosbag`).
+    scan_topic, odom_topic : bag topic names; None picks the only topic of the type.
+    order : bags: ``"seq"``, ``"stamp"``, ``"auto"`` (seq for ROS 1, stamp for ROS 2) or ``"bag"``
+        (recording order).
+    beam_angles : bags: ``"message"`` (``angle_min + i·angle_increment``) or ``"carmen"`` (CARMEN's rule,
+        for bags converted from CARMEN logs).
     max_range : CARMEN FLASER readings at or above are "no return" (default: the log's PARAM).
     max_scans : stop after this many scans (None: all).
     start : skip the scans of the first ``start`` seconds (from the first scan's stamp).
