@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from loc2d.bench import BenchRow, find_datasets
 
@@ -31,14 +32,17 @@ def run(quick: bool) -> list[BenchRow]:
     res = run_intel(cfg)
     total = time.perf_counter() - t0
     stream_s = _stream_seconds(d / "intel_lab" / "intel.orig.bag")
-    s = res.summary()
+    return _rows(res.summary(), total, stream_s)
+
+
+def _rows(s: dict[str, Any], total: float, stream_s: float) -> list[BenchRow]:
     loc = s["localization"]
     pe = s["pose_errors"]
     rel = s["relations"]
     n = loc["n_scans"]
     full = n == 13631
     rows = [
-        BenchRow(GROUP, "intel bag read (13,631 scans + 26,915 odometry)", res.read_seconds, "s"),
+        BenchRow(GROUP, "intel bag read (13,631 scans + 26,915 odometry)", s["read_seconds"], "s"),
         BenchRow(
             GROUP,
             "intel map build (910 corrected scans)",

@@ -224,6 +224,35 @@ def _parse_odom(tokens: list[str], seq: int, line: int) -> OdometryRecord:
     )
 
 
+#: The record kinds read (others are counted as ignored).
+_RECORDS = ("FLASER", "RLASER", "ROBOTLASER1", "ODOM")
+
+
+def _param_max_range(tokens: list[str], current: float, fixed: bool) -> float:
+    """The front laser's maximum range from a ``PARAM`` line, unless fixed by the caller."""
+    if fixed or len(tokens) < 3 or tokens[1] not in _MAX_RANGE_PARAMS:
+        return current
+    try:
+        value = float(tokens[2])
+    except ValueError:
+        return current
+    return value if value > 0 and math.isfinite(value) else current
+
+
+def _not_a_message(
+    path: str, number: int, kind: str, rep: ReadReport, policy: OnError, sniffing: bool
+) -> None:
+    """A line that does not start with a message name: not a CARMEN log at all (while ``sniffing`` the
+    first lines), else one corrupt record."""
+    if sniffing:
+        raise LogFormatError(path, number, None, f"not a CARMEN log (line starts with {kind[:20]!r})")
+    rep.handle(
+        LogFormatError(path, number, "message", f"not a CARMEN message: {kind[:20]!r}"),
+        "not a record",
+        policy,
+    )
+
+
 def iter_carmen(
     path: str | Path,
     *,
@@ -268,54 +297,39 @@ def iter_carmen(
         kind = tokens[0]
         content_lines += 1
         if not _MESSAGE.match(kind):
-            if not seen_message and content_lines >= _SNIFF_LINES:
-                raise LogFormatError(
-                    str(path), number, None, f"not a CARMEN log (line starts with {kind[:20]!r})"
-                )
-            rep.handle(
-                LogFormatError(str(path), number, "message", f"not a CARMEN message: {kind[:20]!r}"),
-                "not a record",
+            _not_a_message(
+                str(path),
+                number,
+                kind,
+                rep,
                 policy,
+                sniffing=not seen_message and content_lines >= _SNIFF_LINES,
             )
             continue
         seen_message = True
+        if kind == "PARAM":
+            current_max = _param_max_range(tokens, current_max, fixed_range)
+        if kind not in _RECORDS or not (laser if kind != "ODOM" else odometry):
+            rep.n_ignored += 1 if kind not in _RECORDS else 0
+            continue
         try:
-            if kind in ("FLASER", "RLASER"):
-                if laser:
-                    rec_l = _parse_flaser(tokens, current_max, n_laser, number)
-                    n_laser += 1
-                    rep.n_read["laser"] += 1
-                    yield rec_l
-            elif kind == "ROBOTLASER1":
-                if laser:
-                    rec_l = _parse_robotlaser(tokens, n_laser, number)
-                    n_laser += 1
-                    rep.n_read["laser"] += 1
-                    yield rec_l
-            elif kind == "ODOM":
-                if odometry:
-                    rec_o = _parse_odom(tokens, n_odom, number)
-                    n_odom += 1
-                    rep.n_read["odometry"] += 1
-                    yield rec_o
+            if kind == "ODOM":
+                rec: LaserRecord | OdometryRecord = _parse_odom(tokens, n_odom, number)
+                n_odom += 1
+                rep.n_read["odometry"] += 1
             else:
-                if (
-                    kind == "PARAM"
-                    and len(tokens) >= 3
-                    and tokens[1] in _MAX_RANGE_PARAMS
-                    and not fixed_range
-                ):
-                    try:
-                        value = float(tokens[2])
-                    except ValueError:
-                        value = -1.0
-                    if value > 0 and math.isfinite(value):
-                        current_max = value
-                rep.n_ignored += 1
+                if kind == "ROBOTLASER1":
+                    rec = _parse_robotlaser(tokens, n_laser, number)
+                else:
+                    rec = _parse_flaser(tokens, current_max, n_laser, number)
+                n_laser += 1
+                rep.n_read["laser"] += 1
         except _BadFieldError as bad:
             rep.handle(
                 LogFormatError(str(path), number, f"{kind} {bad.field}", bad.message), bad.reason, policy
             )
+            continue
+        yield rec
     if not seen_message:
         raise LogFormatError(str(path), None, None, "not a CARMEN log (no CARMEN message lines)")
 
