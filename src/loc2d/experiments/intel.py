@@ -168,7 +168,7 @@ def run(config: IntelConfig, *, rng: Any = None, progress: Progress | None = Non
     ref_p = ref.scan_poses
     source = LogSource(str(d / config.bag), beam_angles=config.beam_angles, max_scans=config.max_scans)
     t0 = time.perf_counter()
-    with source.open() as stream:
+    with source.open(progress) as stream:
         timed = _Timed(iter(stream))
         index_seconds = time.perf_counter() - t0
         if stream.stamps is None or stream.odometry is None:

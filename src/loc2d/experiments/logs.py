@@ -478,7 +478,7 @@ def run(config: LogLocalizeConfig, *, rng: Any = None, progress: Progress | None
     if len(line_map) == 0:
         raise InputError(f"{config.map_path}: the map has no segments")
     check = START_CHECK_SCANS if config.initial_pose is None else None
-    with config.source.open() as stream:
+    with config.source.open(progress) as stream:
         scans = track_records(stream, progress, total=stream.n_scans, desc="localize")
         result = localize(
             scans, line_map, config=config.localize, initial_pose=config.initial_pose, check_start=check

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._progress import Progress, track
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.io.carmen import iter_carmen
@@ -116,6 +117,7 @@ def open_scan_log(
     max_range: float | None = None,
     max_scans: int | None = None,
     start: float = 0.0,
+    progress: Progress | None = None,
 ) -> Iterator[ScanStream]:
     """Open a CARMEN log or a ROS bag and stream its scans in time order (see the module docstring).
 
@@ -132,6 +134,7 @@ def open_scan_log(
     max_range : CARMEN FLASER readings at or above are "no return" (default: the log's PARAM).
     max_scans : stop after this many scans (None: all).
     start : skip the scans of the first ``start`` seconds (from the first scan's stamp).
+    progress : reports the bags' index pass (the scans themselves are reported by the consumer).
 
     Raises `LogFormatError` for a missing file, a folder given as a CARMEN log, a file that is not a log
     of the kind, and (bags) a bag without scans or odometry.
@@ -158,7 +161,7 @@ def open_scan_log(
     reader = open_bag(p)
     try:
         bag = _BagScans(reader, p, policy, rep, scan_topic, odom_topic, order, beam_angles)
-        bag.index(None if max_scans is None else max_scans + ORDER_MARGIN)
+        bag.index(None if max_scans is None else max_scans + ORDER_MARGIN, progress)
         n = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
         m = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
         yield ScanStream(
@@ -246,7 +249,7 @@ class _BagScans:
             return float(seq)
         return stamp
 
-    def index(self, scan_limit: int | None) -> None:
+    def index(self, scan_limit: int | None, progress: Progress | None = None) -> None:
         """Pass 1: scan headers and odometry; the scans' order and the odometry at each scan."""
         from loc2d.io.rosbag import odometry_record, raw_header
 
@@ -260,7 +263,9 @@ class _BagScans:
         cached: list[bytes] = []
         n_arrived = 0
         n_odom = 0
-        for conn, _t, raw in self.reader.messages(connections=conns):
+        total = sum(int(c.msgcount) for c in conns) if scan_limit is None else None
+        messages = track(self.reader.messages(connections=conns), progress, total=total, desc="index bag")
+        for conn, _t, raw in messages:
             if conn.topic == self.scan_topic:
                 arrival = n_arrived
                 n_arrived += 1
@@ -386,7 +391,7 @@ class LogSource:
     max_scans: int | None = None
     start: float = 0.0
 
-    def open(self) -> contextlib.AbstractContextManager[ScanStream]:
+    def open(self, progress: Progress | None = None) -> contextlib.AbstractContextManager[ScanStream]:
         """`open_scan_log` with these settings."""
         return open_scan_log(
             self.path,
@@ -399,4 +404,5 @@ class LogSource:
             max_range=self.max_range,
             max_scans=self.max_scans,
             start=self.start,
+            progress=progress,
         )
