@@ -83,13 +83,16 @@ def _msgs(store: Any, ros1: bool) -> tuple[list[tuple[int, Any]], list[tuple[int
     return scans, odo
 
 
-def _write(path: Path, ros1: bool) -> Path:
+def _write(path: Path, ros1: bool, compression: str = "none") -> Path:
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     scans, odo = _msgs(store, ros1)
     if ros1:
         from rosbags.rosbag1 import Writer as Writer1
 
         w1 = Writer1(path)
+        if compression != "none":
+            w1.set_compression(Writer1.CompressionFormat[compression.upper()])
+            w1.chunk_threshold = 2000  # several chunks
         w1.open()
         cs = w1.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=store)
         co = w1.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
@@ -249,6 +252,29 @@ def test_open_scan_log_orders_start_and_ros2(ros1_bag: Path, ros2_bag: Path) -> 
         pass
     with pytest.raises(LogFormatError, match="no odometry"), open_scan_log(ros1_bag, odom_topic=""):
         pass
+
+
+@pytest.mark.parametrize("compression", ["none", "bz2", "lz4"])
+def test_ros1_chunk_reader_equals_rosbags(tmp_path: Path, compression: str) -> None:
+    from rosbags.highlevel import AnyReader
+
+    bag = _write(tmp_path / f"{compression}.bag", ros1=True, compression=compression)
+    ours = open_bag(bag)
+    try:
+        assert not ours.is2
+        mine = [(c.topic, t, bytes(raw)) for c, t, raw in ours.messages()]
+        counts = {c.topic: c.msgcount for c in ours.connections}
+        first = next(iter(ours.messages(connections=[c for c in ours.connections if c.topic == "/odom"])))
+        assert first[0].topic == "/odom"
+        odo = ours.deserialize(first[2], first[0].msgtype)
+        assert odo.header.seq == 0
+    finally:
+        ours.close()
+    with AnyReader([bag]) as theirs:
+        ref = [(c.topic, t, bytes(raw)) for c, t, raw in theirs.messages()]
+        assert counts == {c.topic: c.msgcount for c in theirs.connections}
+    assert sorted(mine, key=lambda m: m[1]) == sorted(ref, key=lambda m: m[1])
+    assert [m[1] for m in mine] == sorted(m[1] for m in mine)  # written in time order
 
 
 # The full Intel bag (13,631 scans, 26,915 odometry messages, seq order) is checked once, in

@@ -29,6 +29,8 @@ from loc2d._typing import FloatArray
 from loc2d.errors import InputError, Loc2dError, LogFormatError
 from loc2d.io.carmen import carmen_beam_angles
 from loc2d.io.records import LaserRecord, OdometryRecord
+from loc2d.io.ros1_chunks import MAGIC as ROS1_MAGIC
+from loc2d.io.ros1_chunks import Ros1Bag
 
 __all__ = [
     "BagTopic",
@@ -92,13 +94,31 @@ def _check_bag_path(path: Path) -> None:
         )
 
 
+def _ros1(path: Path) -> Ros1Bag:
+    from rosbags.typesys import TypesysError
+
+    try:
+        return Ros1Bag(path)
+    except TypesysError as exc:
+        raise LogFormatError(str(path), None, None, f"not a readable ROS bag: {exc}") from None
+
+
 def open_bag(path: Path) -> Any:
-    """An opened rosbags ``AnyReader`` for a ROS 1 bag or ROS 2 bag folder; `LogFormatError` when the
-    path does not exist or is not a bag, `MissingExtraError` without rosbags."""
+    """An opened bag reader: `loc2d.io.ros1_chunks.Ros1Bag` for a ROS 1 bag (it reads only the chunks
+    iterated), a rosbags ``AnyReader`` for a ROS 2 bag folder or file. Both have ``connections``
+    (``topic``, ``msgtype``, ``msgcount``), ``messages(connections=...)``, ``deserialize`` and
+    ``close``. `LogFormatError` when the path does not exist or is not a bag, `MissingExtraError`
+    without rosbags."""
     _check_bag_path(path)
     reader_cls = _anyreader()
     from rosbags.highlevel import AnyReaderError
     from rosbags.typesys import Stores, get_typestore
+
+    if path.is_file():
+        with path.open("rb") as fh:
+            ros1 = fh.read(len(ROS1_MAGIC)) == ROS1_MAGIC
+        if ros1:
+            return _ros1(path)
 
     try:
         reader = reader_cls([path], default_typestore=get_typestore(Stores.LATEST))

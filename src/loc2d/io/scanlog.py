@@ -17,7 +17,9 @@ stops when the consumer stops (``max_scans``) or leaves the ``with`` block.
   scan (`interpolate_poses`). The second pass decodes the scans one at a time and yields them in the
   decided order (messages arriving early wait, serialized, until their turn). With ``max_scans`` the first
   pass stops after ``max_scans`` + `ORDER_MARGIN` scans and keeps their serialized bytes, so a short run
-  reads only the start of the bag.
+  reads only the start of the bag (ROS 1 bags are read chunk by chunk by `loc2d.io.ros1_chunks`,
+  without loading the bag's whole message index first: ``--max-scans 1000`` reads 9.6 % of the
+  Intel bag's bytes).
 """
 
 from __future__ import annotations
