@@ -9,6 +9,7 @@ import numpy as np
 from loc2d.bench import BenchRow, time_call
 from loc2d.estimation.ekf import Gaussian, update, update_fused
 from loc2d.estimation.line_ekf import LineEkfConfig, LineEkfModel, correct, extract
+from loc2d.features.config import ExtractionConfig
 from loc2d.maps.builtin import builtin_line_map
 from loc2d.sensors.lrf import LaserScanner, simulate
 from loc2d.sensors.odometry import DiffDrive, WheelTick, predict_wheels_fused
@@ -32,14 +33,28 @@ def _update_problem(n_lines: int, seed: int = 0) -> tuple[np.ndarray, ...]:
     return x, p, nu, h, r
 
 
+def _config(method: str) -> LineEkfConfig:
+    return LineEkfConfig(extraction=ExtractionConfig.refined(method=method))
+
+
 def _best(func: Callable[[], object], repeats: int, rounds: int) -> float:
     """The lowest of ``rounds`` medians (the machine is shared: the minimum is the least disturbed)."""
     return min(time_call(func, repeats=repeats) for _ in range(rounds))
 
 
 def run(quick: bool) -> list[BenchRow]:
+    """The line-EKF rows: one update, one office scan (step, extraction, end to end), a run."""
     repeats = 7 if quick else 25
     rounds = 1 if quick else 3
+    rows = _update_rows(repeats, rounds)
+    rows.extend(_scan_rows(repeats, rounds))
+    rows.extend(_run_rows(quick))
+    if not quick:
+        rows.append(_simulate_row())
+    return rows
+
+
+def _update_rows(repeats: int, rounds: int) -> list[BenchRow]:
     rows: list[BenchRow] = []
     # one EKF update with 6 lines: fused kernel vs the generic numpy update (3 lines as the reference)
     x, p, nu, h, r = _update_problem(6)
@@ -68,7 +83,12 @@ def run(quick: bool) -> list[BenchRow]:
     )
     rows.append(BenchRow("ekf", "EKF update, 6 lines (generic numpy ekf.update)", t_generic6 * 1e6, "µs"))
     rows.append(BenchRow("ekf", "speed-up fused / generic (6 lines)", t_generic6 / t_fused, "x"))
-    # one office scan
+    return rows
+
+
+def _scan_rows(repeats: int, rounds: int) -> list[BenchRow]:
+    """One office scan: where its time goes, one step, the extraction, end to end."""
+    rows: list[BenchRow] = []
     office = builtin_line_map("office")
     scanner = LaserScanner.lms200()
     scan = simulate(scanner, office, BENCH_POSE, rng=1)
@@ -80,15 +100,16 @@ def run(quick: bool) -> list[BenchRow]:
     from loc2d.features.segmentation import segment_scan
 
     seg_model = LineEkfModel.for_scanner(office, scanner)
-    seg = segment_scan(scan.ranges, scan.angles, seg_model.segmentation)
-    t_seg = _best(lambda: segment_scan(scan.ranges, scan.angles, seg_model.segmentation), repeats, rounds)
+    seg_cfg = seg_model.extraction.segmentation
+    seg = segment_scan(scan.ranges, scan.angles, seg_cfg)
+    t_seg = _best(lambda: segment_scan(scan.ranges, scan.angles, seg_cfg), repeats, rounds)
     t_fit = _best(lambda: fit_ranges(seg.x, seg.y, seg.starts, seg.stops, "clsq", 0.03, 0.0), repeats, rounds)
     rows.append(BenchRow("ekf", "  of which: segmentation (features.segmentation)", t_seg * 1e6, "µs"))
     rows.append(
         BenchRow("ekf", f"  of which: {len(seg)} ragged cLSQ fits (features.linefit)", t_fit * 1e6, "µs")
     )
     for method in ("clsq", "olsq"):
-        model = LineEkfModel.for_scanner(office, scanner, config=LineEkfConfig(method=method), drive=drive)
+        model = LineEkfModel.for_scanner(office, scanner, config=_config(method), drive=drive)
         lines = extract(model, scan.ranges, scan.angles)
         n_used = len(lines)
 
@@ -132,31 +153,28 @@ def run(quick: bool) -> list[BenchRow]:
                 note=f"{t_e2e * 1e6:.0f} µs per scan = {1.0 / t_e2e / 75.0:.0f}x the LMS200's 75 Hz",
             )
         )
-    rows.extend(_run_rows(quick))
-    if not quick:
-        import time
-
-        from loc2d.experiments.ekf_sim import EkfSimConfig, run_ekf_simulation
-
-        run_ekf_simulation(EkfSimConfig(seconds=2.0))  # warm-up (JIT)
-        t0 = time.perf_counter()
-        res = run_ekf_simulation(EkfSimConfig())
-        total = time.perf_counter() - t0
-        rows.append(
-            BenchRow(
-                "ekf",
-                "simulate ekf default run (120 s, sim + dead reckoning + EKF, no figures)",
-                total,
-                "s",
-                "a few seconds",
-                total <= 5.0,
-                note=(
-                    f"EKF loop {res.filter_seconds:.2f} s for {res.stamps.size} corrections "
-                    f"+ {res.n_ticks} predictions"
-                ),
-            )
-        )
     return rows
+
+
+def _simulate_row() -> BenchRow:
+    import time
+
+    from loc2d.experiments import ekf_sim
+
+    ekf_sim.run(ekf_sim.EkfSimConfig(seconds=2.0))  # warm-up (JIT)
+    t0 = time.perf_counter()
+    res = ekf_sim.run(ekf_sim.EkfSimConfig())
+    total = time.perf_counter() - t0
+    return BenchRow(
+        "ekf",
+        "simulate ekf default run (120 s, sim + dead reckoning + EKF, no figures)",
+        total,
+        "s",
+        "a few seconds",
+        total <= 5.0,
+        note=f"EKF loop {res.filter_seconds:.2f} s for {res.stamps.size} corrections "
+        f"+ {res.n_ticks} predictions",
+    )
 
 
 def _run_rows(quick: bool) -> list[BenchRow]:
@@ -168,9 +186,7 @@ def _run_rows(quick: bool) -> list[BenchRow]:
     line_map, run = simulate_run(EkfSimConfig(seconds=10.0 if quick else 20.0, process_every=1, seed=7))
     rows = []
     for method in ("clsq", "olsq"):
-        model = LineEkfModel.for_scanner(
-            line_map, run.scanner, config=LineEkfConfig(method=method), drive=run.drive
-        )
+        model = LineEkfModel.for_scanner(line_map, run.scanner, config=_config(method), drive=run.drive)
         best = float("inf")
         for _ in range(1 if quick else 3):
             x = run.true_poses[0].copy()

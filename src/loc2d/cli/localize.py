@@ -114,9 +114,11 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     import numpy as np
 
-    from loc2d.experiments.logs import ExtractionConfig, LocalizeConfig, LogLocalizeConfig
+    from loc2d.experiments.logs import LOG_EXTRACTION, LocalizeConfig, LogLocalizeConfig
     from loc2d.experiments.logs import run as run_log
     from loc2d.io.scanlog import LogKind, LogSource
     from loc2d.io.tum import write_tum
@@ -134,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.max_scans,
         start=args.start,
     )
-    cfg = LocalizeConfig(extraction=ExtractionConfig(method=args.method, sigma_d=args.sigma_d))
+    cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.method, sigma_d=args.sigma_d))
     res = run_log(LogLocalizeConfig(source, args.map, cfg, x0), progress=progress_from_args(args))
     print(res.report.summary())
     print(format_tables(res.tables()))

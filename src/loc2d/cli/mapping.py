@@ -56,7 +56,9 @@ def register(sub: Any) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from loc2d.experiments.logs import ExtractionConfig, MapFromLogConfig, build_map
+    from dataclasses import replace
+
+    from loc2d.experiments.logs import LOG_EXTRACTION, MapFromLogConfig, build_map
     from loc2d.io.linemaps import save_line_map
     from loc2d.io.scanlog import LogKind, LogSource
     from loc2d.maps.build import MapBuildConfig
@@ -77,7 +79,7 @@ def run_build(args: argparse.Namespace) -> int:
         max_range=args.max_range,
     )
     config = MapFromLogConfig(
-        source, build=cfg, extraction=ExtractionConfig(method=args.method), name=Path(args.out).stem
+        source, build=cfg, extraction=replace(LOG_EXTRACTION, method=args.method), name=Path(args.out).stem
     )
     res = build_map(config, progress=progress_from_args(args))
     print(res.report.summary())

@@ -31,6 +31,8 @@ from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.estimation.ekf import Gaussian
 from loc2d.estimation.line_ekf import LineEkfConfig
+from loc2d.features.config import ExtractionConfig
+from loc2d.features.extract import extract_lines
 from loc2d.geometry.poses import transform_points
 from loc2d.io.linemaps import load_line_map
 from loc2d.io.records import LaserRecord, ReadReport
@@ -41,7 +43,7 @@ from loc2d.maps.linemap import LineMap
 from loc2d.sensors.odometry import IncrementNoise
 
 __all__ = [
-    "ExtractionConfig",
+    "LOG_EXTRACTION",
     "LocalizationRun",
     "LocalizeConfig",
     "LogLocalization",
@@ -60,28 +62,10 @@ START_CHECK_SCANS = 50
 
 
 # ------------------------------------------------------------------------------------------ mapping
-@dataclass(frozen=True)
-class ExtractionConfig:
-    """How scans are cut into lines for mapping and localization.
-
-    ``sigma_d`` [m] / ``sigma_theta`` [rad]: the scanner's a-priori noise for the line covariances;
-    ``segmentation``: an `loc2d.features.extract.SegmentationConfig` or None (its defaults);
-    ``method``: ``"clsq"`` or ``"olsq"``.
-    """
-
-    method: str = "clsq"
-    sigma_d: float = 0.02
-    sigma_theta: float = 1e-3
-    segmentation: Any = None
-
-
-def _extract(ranges: FloatArray, angles: FloatArray, cfg: ExtractionConfig) -> Any:
-    from loc2d.features.extract import extract_lines
-
-    kw: dict[str, Any] = {"method": cfg.method, "sigma_d": cfg.sigma_d, "sigma_theta": cfg.sigma_theta}
-    if cfg.segmentation is not None:
-        kw["config"] = cfg.segmentation
-    return extract_lines(ranges, angles, **kw)
+#: The log pipelines' extraction: the paper's (`ExtractionConfig`) with a laser of σd = 2 cm,
+#: σθ = 1 mrad (map building; localization runs the filter's refined pipeline with its method,
+#: segmentation and sigmas).
+LOG_EXTRACTION = ExtractionConfig(sigma_d=0.02, sigma_theta=1e-3)
 
 
 @dataclass(frozen=True)
@@ -91,7 +75,7 @@ class MapFromLogConfig:
 
     source: LogSource
     build: MapBuildConfig = field(default_factory=MapBuildConfig)
-    extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    extraction: ExtractionConfig = LOG_EXTRACTION
     point_stride: int = 4
     name: str | None = None
 
@@ -138,7 +122,7 @@ def _scan_segments(
     rec: LaserRecord, pose_sensor: FloatArray, ext: ExtractionConfig
 ) -> tuple[FloatArray, FloatArray]:
     """The scan's segments in the world (S, 2, 2) at its laser pose (3,) and their point counts (S,)."""
-    lines = _extract(rec.ranges_inf(), rec.angles, ext)
+    lines = extract_lines(rec.ranges_inf(), rec.angles, config=ext)
     if not len(lines):
         return np.zeros((0, 2, 2)), np.zeros(0)
     ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
@@ -152,7 +136,7 @@ def build_map(
 ) -> MapBuildResult:
     """Build a line map from a log whose laser records carry (corrected) poses.
 
-    Each scan is streamed, cut into lines (`loc2d.features.extract.extract_lines`), its segments moved
+    Each scan is streamed, cut into lines (`loc2d.features.extract_lines`), its segments moved
     to the world with the scan's stored laser pose, and all segments merged (`merge_segments`, weights =
     points per segment); segments seen fewer than ``config.build.min_support`` times are dropped.
     ``rng`` is unused (the pipeline is deterministic).
@@ -188,6 +172,7 @@ def build_map(
         config.build,
         name=config.name or Path(path).name.split(".")[0],
         meta={"source": str(path), "n_scans": len(poses), "n_raw_segments": int(all_segs.shape[0])},
+        extraction=config.extraction.to_dict(),
     )
     points = np.concatenate(pts) if pts else np.zeros((0, 2))
     return MapBuildResult(
@@ -197,8 +182,13 @@ def build_map(
 
 # ------------------------------------------------------------------------------------- localization
 def _log_filter() -> LineEkfConfig:
-    """The line EKF's settings for real logs: segments of 5 points after dropping 1 at each end."""
-    return LineEkfConfig(min_points=5, trim_points=1)
+    """The line EKF for real logs: the refined extraction with segments of 5 points after dropping 1 at
+    each end, and a built map's line uncertainty of 4 cm / 0.03 rad added to each line's covariance (a
+    built map is only good to a few cm / a degree; without this the filter reads the map's small
+    inconsistencies, two corridor walls a degree off parallel, as information along a corridor)."""
+    return LineEkfConfig(
+        extraction=ExtractionConfig.refined(min_points=5, trim_points=1), sigma_map_r=0.04, sigma_map_psi=0.03
+    )
 
 
 def _log_odometry() -> IncrementNoise:
@@ -219,28 +209,22 @@ class LocalizeConfig:
 
     Attributes
     ----------
-    extraction : how scans are cut into lines (the same as for the map)
-    filter : the line EKF's matching and correction (`LineEkfConfig`; its ``method`` and
-        ``segmentation`` are taken from ``extraction``)
+    extraction : how the map's scans were cut into lines; the filter's refined extraction takes its
+        ``method``, ``segmentation`` and the scanner's sigmas from here
+    filter : the line EKF's extraction, matching and correction (`LineEkfConfig`)
     odometry : the noise of the raw odometry increments between scans
     mounting_pose : (3,) the laser in the robot frame
     sigma_xy0, sigma_heading0 : initial standard deviations [m], [rad]
     lost_sigma : position σ [m] above which a scan's status is ``lost`` (diverged)
-    sigma_map_r, sigma_map_psi : uncertainty [m], [rad] of the map's lines, added to each extracted
-        line's covariance before matching: a built map is only good to a few cm / a degree, and
-        without this term the filter reads the map's small inconsistencies (two corridor walls a
-        degree off parallel) as information along a corridor.
     """
 
-    extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    extraction: ExtractionConfig = LOG_EXTRACTION
     filter: LineEkfConfig = field(default_factory=_log_filter)
     odometry: IncrementNoise = field(default_factory=_log_odometry)
     mounting_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sigma_xy0: float = 0.1
     sigma_heading0: float = math.radians(3.0)
     lost_sigma: float = 1.0
-    sigma_map_r: float = 0.04
-    sigma_map_psi: float = 0.03
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,26 +330,22 @@ def _model(line_map: LineMap, cfg: LocalizeConfig, max_range: float) -> Any:
     from loc2d.estimation.line_ekf import LineEkfModel
 
     ext = cfg.extraction
-    ekf_cfg = replace(cfg.filter, method=ext.method, segmentation=ext.segmentation)  # type: ignore[arg-type]
+    pipeline = replace(cfg.filter.extraction, method=ext.method, segmentation=ext.segmentation)
     return LineEkfModel.create(
         line_map,
         mounting_pose=cfg.mounting_pose,
-        sigma_d=ext.sigma_d,
-        sigma_theta=ext.sigma_theta,
+        sigma_d=ext.sigma_d or 0.0,
+        sigma_theta=ext.sigma_theta or 0.0,
         max_range=max_range,
-        config=ekf_cfg,
+        config=replace(cfg.filter, extraction=pipeline),
     )
 
 
-def _correct_scan(model: Any, predicted: Gaussian, rec: LaserRecord, cov_map: FloatArray) -> Any:
-    """Extract the scan's lines, widen their covariances by the map's, and correct."""
-    from loc2d.estimation.line_ekf import ObservedLines, correct, extract
+def _correct_scan(model: Any, predicted: Gaussian, rec: LaserRecord) -> Any:
+    """Extract the scan's lines (the model's pipeline) and correct."""
+    from loc2d.estimation.line_ekf import correct, extract
 
-    raw = extract(model, rec.ranges_inf(), rec.angles)
-    lines = ObservedLines.from_arrays(
-        raw.fits.r, raw.fits.psi, np.asarray(raw.fits.cov) + cov_map, raw.endpoints, raw.fits.ok
-    )
-    return correct(model, predicted, lines)
+    return correct(model, predicted, extract(model, rec.ranges_inf(), rec.angles))
 
 
 def localize(
@@ -388,7 +368,6 @@ def localize(
     from loc2d.sensors.odometry import PoseIncrement
 
     cfg = config or LocalizeConfig()
-    cov_map = np.diag([cfg.sigma_map_r**2, cfg.sigma_map_psi**2])
     p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
     rows = _Rows()
     model: Any = None
@@ -405,7 +384,7 @@ def localize(
             belief = predicted = Gaussian(np.array(x0, dtype=np.float64), p0)
         else:
             predicted = predict_odometry(belief, PoseIncrement.from_odometry_poses(prev, odo, cfg.odometry))
-        corr = _correct_scan(model, predicted, rec, cov_map)
+        corr = _correct_scan(model, predicted, rec)
         belief = corr.belief
         seconds += time.perf_counter() - t0
         prev = odo

@@ -5,14 +5,16 @@ matplotlib is optional: it is imported inside the functions (Agg backend), never
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray
-from loc2d.errors import InputError
+from loc2d.features.extract import ExtractedLines
 from loc2d.geometry.poses import transform_points
+from loc2d.io.files import atomic_path
 from loc2d.plot._mpl import pyplot as _pyplot
 
 
@@ -40,11 +42,30 @@ def band_polygon(
     return np.concatenate([upper, lower[::-1]])
 
 
+def _draw_lines(
+    ax: Any, cmap: Any, lines: ExtractedLines, to_plot: Callable[[FloatArray], FloatArray],
+    n_sigma: float, band_scale: float,
+) -> None:  # fmt: skip
+    """Each segment with its band (numbered), and the band's legend entry."""
+    fits = lines.fits
+    for k in range(len(lines)):
+        color = cmap(k % 10)
+        cov = np.asarray(fits.cov[k]) * band_scale**2
+        band = band_polygon(float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma)
+        poly = to_plot(band)
+        ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.3, lw=0, zorder=2)
+        e = to_plot(np.asarray(lines.endpoints[k]))
+        ax.plot(e[:, 0], e[:, 1], color=color, lw=2.2, zorder=4)
+        ax.annotate(str(k), e.mean(axis=0), color=color, fontsize=9, zorder=6)
+    label = f"{n_sigma:g}σ band" + (f" (×{band_scale:g})" if band_scale != 1 else "")
+    ax.fill([], [], color="0.5", alpha=0.3, label=label)
+
+
 def plot_scan(
     path: str | Path,
     ranges: ArrayLike,
     angles: ArrayLike,
-    lines: Any = None,
+    lines: ExtractedLines | None = None,
     *,
     pose_sensor_in_world: ArrayLike | None = None,
     map_segments: ArrayLike | None = None,
@@ -90,21 +111,7 @@ def plot_scan(
         origin = to_plot(np.zeros((1, 2)))[0]
         ax.plot(origin[0], origin[1], marker="^", color="tab:red", ms=9, zorder=5, label="sensor")
         if lines is not None and len(lines):
-            cmap = plt.get_cmap("tab10")
-            fits = lines.fits
-            for k in range(len(lines)):
-                color = cmap(k % 10)
-                cov = np.asarray(fits.cov[k]) * band_scale**2
-                band = band_polygon(
-                    float(fits.r[k]), float(fits.psi[k]), cov, lines.endpoints[k], n_sigma=n_sigma
-                )
-                poly = to_plot(band)
-                ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.3, lw=0, zorder=2)
-                e = to_plot(np.asarray(lines.endpoints[k]))
-                ax.plot(e[:, 0], e[:, 1], color=color, lw=2.2, zorder=4)
-                ax.annotate(str(k), e.mean(axis=0), color=color, fontsize=9, zorder=6)
-            label = f"{n_sigma:g}σ band" + (f" (×{band_scale:g})" if band_scale != 1 else "")
-            ax.fill([], [], color="0.5", alpha=0.3, label=label)
+            _draw_lines(ax, plt.get_cmap("tab10"), lines, to_plot, n_sigma, band_scale)
         if len(pts):  # frame the scan (and the sensor) with a margin
             q = np.concatenate([to_plot(pts), origin[None, :]])
             lo, hi = q.min(axis=0) - 1.0, q.max(axis=0) + 1.0
@@ -117,10 +124,8 @@ def plot_scan(
         ax.grid(True, lw=0.3)
         ax.legend(loc="upper right", fontsize=8)
         out = Path(path)
-        try:
-            fig.savefig(out, dpi=120, bbox_inches="tight")
-        except OSError as exc:
-            raise InputError(f"{out}: cannot write figure: {exc.strerror}") from None
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight")
     finally:
         plt.close(fig)
     return out
