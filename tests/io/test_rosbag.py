@@ -242,6 +242,8 @@ def test_open_scan_log_orders_start_and_ros2(ros1_bag: Path, ros2_bag: Path) -> 
     with open_scan_log(ros1_bag, start=1.0) as stream:
         stamps = [s.stamp for s in stream]
     assert min(stamps) >= 11.0 - 1e-9
+    with open_scan_log(ros1_bag, start=1.0, max_scans=2) as stream:
+        assert [s.stamp for s in stream] == stamps[:2]
     with open_scan_log(ros2_bag) as stream:
         stamps = [s.stamp for s in stream]
     assert stamps == sorted(stamps)

@@ -163,7 +163,7 @@ def open_scan_log(
     reader = open_bag(p)
     try:
         bag = _BagScans(reader, p, policy, rep, scan_topic, odom_topic, order, beam_angles)
-        bag.index(None if max_scans is None else max_scans + ORDER_MARGIN, progress)
+        bag.index(None if max_scans is None else max_scans + ORDER_MARGIN, progress, start)
         n = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
         m = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
         yield ScanStream(
@@ -251,8 +251,11 @@ class _BagScans:
             return float(seq)
         return stamp
 
-    def index(self, scan_limit: int | None, progress: Progress | None = None) -> None:
-        """Pass 1: scan headers and odometry; the scans' order and the odometry at each scan."""
+    def index(self, scan_limit: int | None, progress: Progress | None = None, start: float = 0.0) -> None:
+        """Pass 1: scan headers and odometry; the scans' order and the odometry at each scan.
+
+        With ``scan_limit``, stop after that many scans stamped ``start`` seconds or more after the
+        first (the serialized scans are kept for pass 2)."""
         from loc2d.io.rosbag import odometry_record, raw_header
 
         conns = [c for c in self.reader.connections if c.topic in (self.scan_topic, self.odom_topic)]
@@ -265,6 +268,7 @@ class _BagScans:
         cached: list[bytes] = []
         n_arrived = 0
         n_odom = 0
+        n_counted = 0
         total = sum(int(c.msgcount) for c in conns) if scan_limit is None else None
         messages = track(self.reader.messages(connections=conns), progress, total=total, desc="index bag")
         for conn, _t, raw in messages:
@@ -285,7 +289,8 @@ class _BagScans:
                 s_arrival.append(arrival)
                 if scan_limit is not None:
                     cached.append(bytes(raw))
-                    if len(s_arrival) >= scan_limit:
+                    n_counted += head[1] - s_stamp[0] >= start
+                    if n_counted >= scan_limit:
                         break
                 continue
             index = n_odom
