@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from loc2d.cli._common import add_json_arg, format_table, write_json
+from loc2d.cli._common import (
+    add_json_arg,
+    add_progress_arg,
+    finite_float,
+    format_table,
+    nonnegative_float,
+    write_json,
+)
 from loc2d.errors import InputError
 
 REFERENCE_FORMATS = ("auto", "tum", "relations", "carmen")
@@ -27,13 +34,16 @@ def register(sub: Any) -> None:
     p.add_argument("--reference-format", choices=REFERENCE_FORMATS, default="auto")
     p.add_argument(
         "--time-offset",
-        type=float,
+        type=finite_float,
         default=0.0,
         metavar="S",
         help="added to the reference stamps before matching (default 0)",
     )
-    p.add_argument("--max-dt", type=float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)")
+    p.add_argument(
+        "--max-dt", type=nonnegative_float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)"
+    )
     p.add_argument("--interpolate", action="store_true", help="interpolate the estimate at reference stamps")
+    add_progress_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
 
@@ -50,12 +60,11 @@ def reference_format(path: str) -> str:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from loc2d.estimation.metrics import pose_errors, relation_error
     from loc2d.io.carmen import read_carmen
-    from loc2d.io.relations import pose_errors, read_relations, relation_error
+    from loc2d.io.relations import read_relations
     from loc2d.io.tum import read_tum
 
-    if not args.max_dt >= 0:
-        raise InputError(f"--max-dt must be >= 0, got {args.max_dt}")
     t_est, p_est = read_tum(args.estimate)
     if t_est.size == 0:
         raise InputError(f"{args.estimate}: the estimate has no poses")
@@ -64,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if fmt == "relations":
         rel = read_relations(args.reference)
         if args.time_offset:
-            from loc2d.io.relations import Relations
+            from loc2d.estimation.metrics import Relations
 
             rel = Relations(rel.t1 + args.time_offset, rel.t2 + args.time_offset, rel.delta)
         err = relation_error(t_est, p_est, rel, max_dt=args.max_dt)
