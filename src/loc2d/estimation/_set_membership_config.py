@@ -13,8 +13,38 @@ import numpy as np
 
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
-from loc2d.estimation import _set_membership_kernel as _sk
-from loc2d.sets import _kernels as _k
+from loc2d.estimation._set_membership_kernel import (
+    N_PARAMS,
+    P_BOUND_ALPHA,
+    P_CLIP,
+    P_CRITERION,
+    P_ITERATIONS,
+    P_LOST_BETA,
+    P_LOST_RATE,
+    P_MARGIN,
+    P_MAX_INCONSISTENT,
+    P_MAX_RANGE,
+    P_MIDPOINT,
+    P_SIZE,
+    P_STEEPNESS,
+    P_TEMPORAL,
+    P_TEMPORAL_MARGIN,
+    P_TEMPORAL_MAX_AGE,
+    P_WEIGHTING,
+    ST_AMBIGUOUS,
+    ST_FUSED,
+    ST_INCONSISTENT,
+    ST_LOST,
+    ST_NO_REDUCTION,
+    ST_REINITIALIZED,
+    ST_SKIPPED,
+    ST_UNBOUNDED,
+    ST_UNCONFIRMED,
+    TEMPORAL_CHECK,
+    TEMPORAL_CONFIRM,
+    TEMPORAL_OFF,
+)
+from loc2d.sets._kernels import CRIT_PROJECTION, CRIT_VOLUME, WEIGHT_LOGISTIC, WEIGHT_NONE
 from loc2d.sets.minkowski import SizeMeasure
 from loc2d.sets.strips import Criterion, Weighting
 
@@ -22,15 +52,15 @@ from loc2d.sets.strips import Criterion, Weighting
 class EventStatus(IntEnum):
     """What the tracker did with a bearing event."""
 
-    FUSED = _sk.ST_FUSED  # associated and fused (the set shrank)
-    NO_REDUCTION = _sk.ST_NO_REDUCTION  # associated; the strip contained the whole set (Fig. 1.1 a)
-    AMBIGUOUS = _sk.ST_AMBIGUOUS  # several landmarks consistent: skipped
-    SKIPPED = _sk.ST_SKIPPED  # too close to a neighbouring bearing of the same scan, or not a number
-    INCONSISTENT = _sk.ST_INCONSISTENT  # no landmark consistent: skipped (false bearing, or lost)
-    LOST = _sk.ST_LOST  # the consecutive-inconsistency limit was hit here
-    REINITIALIZED = _sk.ST_REINITIALIZED  # the set was replaced by a re-initialisation after this event
-    UNCONFIRMED = _sk.ST_UNCONFIRMED  # associated, not confirmed by the landmark's previous bearing
-    UNBOUNDED = _sk.ST_UNBOUNDED  # the set had saturated (no heading bound left): bearing not used
+    FUSED = ST_FUSED  # associated and fused (the set shrank)
+    NO_REDUCTION = ST_NO_REDUCTION  # associated; the strip contained the whole set (Fig. 1.1 a)
+    AMBIGUOUS = ST_AMBIGUOUS  # several landmarks consistent: skipped
+    SKIPPED = ST_SKIPPED  # too close to a neighbouring bearing of the same scan, or not a number
+    INCONSISTENT = ST_INCONSISTENT  # no landmark consistent: skipped (false bearing, or lost)
+    LOST = ST_LOST  # the consecutive-inconsistency limit was hit here
+    REINITIALIZED = ST_REINITIALIZED  # the set was replaced by a re-initialisation after this event
+    UNCONFIRMED = ST_UNCONFIRMED  # associated, not confirmed by the landmark's previous bearing
+    UNBOUNDED = ST_UNBOUNDED  # the set had saturated (no heading bound left): bearing not used
 
 
 class TemporalTest(StrEnum):
@@ -43,9 +73,9 @@ class TemporalTest(StrEnum):
     @property
     def code(self) -> int:
         return {
-            TemporalTest.OFF: _sk.TEMPORAL_OFF,
-            TemporalTest.CHECK: _sk.TEMPORAL_CHECK,
-            TemporalTest.CONFIRM: _sk.TEMPORAL_CONFIRM,
+            TemporalTest.OFF: TEMPORAL_OFF,
+            TemporalTest.CHECK: TEMPORAL_CHECK,
+            TemporalTest.CONFIRM: TEMPORAL_CONFIRM,
         }[self]
 
 
@@ -168,21 +198,21 @@ class TrackerConfig:
 
     def kernel_params(self, bound_alpha: float, *, temporal: bool = True) -> FloatArray:
         """The packed settings array of `loc2d.estimation._set_membership_kernel` (``P_*`` layout)."""
-        p = np.zeros(_sk.N_PARAMS)
-        p[_sk.P_BOUND_ALPHA] = bound_alpha
-        p[_sk.P_SIZE] = self.size.code
-        p[_sk.P_CRITERION] = _k.CRIT_VOLUME if self.criterion == Criterion.VOLUME else _k.CRIT_PROJECTION
-        p[_sk.P_WEIGHTING] = _k.WEIGHT_LOGISTIC if self.weighting == Weighting.LOGISTIC else _k.WEIGHT_NONE
-        p[_sk.P_STEEPNESS] = self.steepness
-        p[_sk.P_MIDPOINT] = self.midpoint
-        p[_sk.P_CLIP] = float(self.clip)
-        p[_sk.P_ITERATIONS] = self.n_iterations
-        p[_sk.P_MARGIN] = float(self.linearization_margin)
-        p[_sk.P_MAX_RANGE] = self.max_range
-        p[_sk.P_MAX_INCONSISTENT] = self.max_inconsistent
-        p[_sk.P_LOST_RATE] = self.lost_rate
-        p[_sk.P_LOST_BETA] = self.lost_beta
-        p[_sk.P_TEMPORAL] = self.temporal.code if temporal else _sk.TEMPORAL_OFF
-        p[_sk.P_TEMPORAL_MARGIN] = self.temporal_margin
-        p[_sk.P_TEMPORAL_MAX_AGE] = self.temporal_max_age
+        p = np.zeros(N_PARAMS)
+        p[P_BOUND_ALPHA] = bound_alpha
+        p[P_SIZE] = self.size.code
+        p[P_CRITERION] = CRIT_VOLUME if self.criterion == Criterion.VOLUME else CRIT_PROJECTION
+        p[P_WEIGHTING] = WEIGHT_LOGISTIC if self.weighting == Weighting.LOGISTIC else WEIGHT_NONE
+        p[P_STEEPNESS] = self.steepness
+        p[P_MIDPOINT] = self.midpoint
+        p[P_CLIP] = float(self.clip)
+        p[P_ITERATIONS] = self.n_iterations
+        p[P_MARGIN] = float(self.linearization_margin)
+        p[P_MAX_RANGE] = self.max_range
+        p[P_MAX_INCONSISTENT] = self.max_inconsistent
+        p[P_LOST_RATE] = self.lost_rate
+        p[P_LOST_BETA] = self.lost_beta
+        p[P_TEMPORAL] = self.temporal.code if temporal else TEMPORAL_OFF
+        p[P_TEMPORAL_MARGIN] = self.temporal_margin
+        p[P_TEMPORAL_MAX_AGE] = self.temporal_max_age
         return p

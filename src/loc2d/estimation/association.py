@@ -34,7 +34,6 @@ import numpy as np
 from loc2d._kernels.core import TWO_PI
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation import _interpretation_tree as _tree
 from loc2d.estimation._association_grid import (
     InitConfig,
     VisibilityGrid,
@@ -50,7 +49,8 @@ from loc2d.estimation._association_kernel import (
     H_SLACK,
     N_PARAMS,
 )
-from loc2d.estimation._interpretation_tree import Ordering
+from loc2d.estimation._interpretation_tree import Ordering, Search, bearing_bounds, complete, dfs
+from loc2d.estimation._interpretation_tree import pose_set as kernel_pose_set
 from loc2d.estimation.bearings import solve_bearings
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
@@ -203,7 +203,7 @@ def initialize_pose(
     s.best.sort(key=lambda item: item[0], reverse=True)
     top_score, top_assign, top_pose = s.best[0]
     ambiguous = any(item[0][:2] == top_score[:2] and item[1] != top_assign for item in s.best[1:])
-    assign_k, pose = _tree.complete(s, np.array(top_assign, dtype=np.intp), top_pose)
+    assign_k, pose = complete(s, np.array(top_assign, dtype=np.intp), top_pose)
     association = np.full(n_in, -1, dtype=np.intp)
     association[order[keep]] = assign_k  # back to the input order of the bearings
     return _bounded_result(s, association, al_w, pose, bool(ambiguous), v_in)
@@ -216,7 +216,7 @@ def _search(
     landmark_map: LandmarkMap,
     prior: Ellipsoid,
     bound_alpha: float,
-) -> _tree.Search:
+) -> Search:
     """Run the tree on the sorted, explainable bearings ``al_k`` with their visibility rows ``vk``.
 
     The pairwise constraint per bearing pair (i < k in CCW order) is a lookup of the grid's
@@ -250,7 +250,7 @@ def _search(
     params[H_EXTRA_HEADING] = cfg.bound_heading_extra
     params[H_SLACK] = cfg.residual_slack
     params[H_MAX_RANGE] = grid.max_range
-    s = _tree.Search(
+    s = Search(
         n=nk,
         m=m_lm,
         cand=[list(np.flatnonzero(vk[i]).tolist()) for i in range(nk)],
@@ -270,14 +270,14 @@ def _search(
         no_gate=np.empty(m_lm),
     )
     for max_nulls in range(nk - cfg.min_pairings + 1):
-        _tree.dfs(s, 0, 0, [-1] * nk, [False] * s.m, -1, -1, False, None, max_nulls)
+        dfs(s, 0, 0, [-1] * nk, [False] * s.m, -1, -1, False, None, max_nulls)
         if s.best or s.aborted:
             break
     return s
 
 
 def _bounded_result(
-    s: _tree.Search,
+    s: Search,
     association: IntArray,
     al_w: FloatArray,
     pose: FloatArray,
@@ -290,12 +290,12 @@ def _bounded_result(
     js = association[sel]
     lm_sel = landmark_map.positions[js]
     al_sel = al_w[sel]
-    e = _tree.bearing_bounds(pose, lm_sel, landmark_map.bound_radii[js], bound_alpha, cfg)
+    e = bearing_bounds(pose, lm_sel, landmark_map.bound_radii[js], bound_alpha, cfg)
     sol = solve_bearings(lm_sel, al_sel, sigma_bearing=e, refine=3, min_conditioning=1e-6)
     if sol:
         pose = sol.pose
     try:
-        centre, shape = _tree.pose_set(pose, lm_sel, al_sel, e)
+        centre, shape = kernel_pose_set(pose, lm_sel, al_sel, e)
         pose_set = Ellipsoid(centre, shape)
     except (np.linalg.LinAlgError, InputError):
         return InitFailure(

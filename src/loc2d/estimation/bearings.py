@@ -36,13 +36,13 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError, Loc2dError
-from loc2d.estimation import _bearings_kernel as _bk
+from loc2d.estimation._bearings_kernel import PARALLEL_MIN_BATCH as PARALLEL_MIN_BATCH
+from loc2d.estimation._bearings_kernel import cf3_batch, cf3_batch_parallel, cf_batch, closed_form_numpy
 from loc2d.geometry.angles import wrap_angle
 
 Rows = Literal["pivot", "follower"]
 
 #: Batches at least this large run on numba's thread pool (thread start-up costs a few µs).
-PARALLEL_MIN_BATCH = _bk.PARALLEL_MIN_BATCH
 
 class BearingStatus(IntEnum):
     """Outcome of one solve in `BearingSolution.status`."""
@@ -106,7 +106,7 @@ def _closed_form_fast(
     N = 3 batches of at least `PARALLEL_MIN_BATCH` solves run threaded unless ``threads`` is False.
     """
     if rows != "pivot":
-        return _bk.closed_form_numpy(lm, al, rows)
+        return closed_form_numpy(lm, al, rows)
     batch, n = al.shape[:-1], al.shape[-1]
     lm2 = np.ascontiguousarray(lm, dtype=np.float64).reshape(-1, n, 2)
     al2 = np.ascontiguousarray(al, dtype=np.float64).reshape(-1, n)
@@ -114,11 +114,11 @@ def _closed_form_fast(
     cond = np.empty(al2.shape[0])
     if n == 3:
         if threads and al2.shape[0] >= PARALLEL_MIN_BATCH:
-            _bk.cf3_batch_parallel(lm2, al2, out, cond)
+            cf3_batch_parallel(lm2, al2, out, cond)
         else:
-            _bk.cf3_batch(lm2, al2, out, cond)
+            cf3_batch(lm2, al2, out, cond)
     else:
-        _bk.cf_batch(lm2, al2, out, cond)
+        cf_batch(lm2, al2, out, cond)
     if np.any(cond < 0):
         raise InputError("bearings and landmark positions must be finite (got NaN or inf)")
     return out.reshape(*batch, 3), cond.reshape(batch)

@@ -46,9 +46,10 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation import _set_membership_kernel as _sk
-from loc2d.estimation import _set_membership_ops as _ops
 from loc2d.estimation._set_membership_config import EventStatus, TemporalTest, TrackerConfig
+from loc2d.estimation._set_membership_kernel import step, track_segment
+from loc2d.estimation._set_membership_ops import is_unbounded, strip_arrays
+from loc2d.estimation._set_membership_ops import propagate as kernel_propagate
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
@@ -125,8 +126,8 @@ def propagate(
     if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(cd))):
         raise InputError("increment and its shape matrix must be finite")
     code = SizeMeasure.parse(size).code
-    nc, np_ = _ops.propagate(c, p, dz, cd, code, bool(linearization_margin))
-    if _ops.is_unbounded(np_):
+    nc, np_ = kernel_propagate(c, p, dz, cd, code, bool(linearization_margin))
+    if is_unbounded(np_):
         return Ellipsoid.unbounded(nc)
     return Ellipsoid(nc, np_)
 
@@ -153,7 +154,7 @@ def bearing_strip(
         raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
     if not (math.isfinite(bearing) and bound_alpha >= 0 and np.all(np.isfinite(lm))):
         raise InputError("bearing must be finite, bound_alpha ≥ 0 and the landmark finite")
-    a, b, _ = _ops.strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
+    a, b, _ = strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
                              bool(linearization_margin))
     return Strip(a, b)
 
@@ -233,10 +234,10 @@ def tracker_step(
     dz = np.ascontiguousarray(increment, dtype=np.float64).reshape(3)
     cd = np.ascontiguousarray(shape_increment, dtype=np.float64).reshape(3, 3)
     params = cfg.kernel_params(float(bound_alpha), temporal=False)
-    nc, np_, status, j, cm = _sk.step(
+    nc, np_, status, j, cm = step(
         c, p, dz, cd, float(bearing), km.positions, km.shape_bounds, km.walls, params
     )
-    out = Ellipsoid.unbounded(nc) if _ops.is_unbounded(np_) else Ellipsoid(nc, np_)
+    out = Ellipsoid.unbounded(nc) if is_unbounded(np_) else Ellipsoid(nc, np_)
     return StepResult(out, EventStatus(int(status)), int(j), float(cm))
 
 
@@ -343,7 +344,7 @@ def track(
     reinits: list[int] = []
     start = 0
     while start < k_all:
-        stop = _sk.track_segment(
+        stop = track_segment(
             c, p, start, alphas, usable, next_close, dz, cd, t_events, km.positions, km.shape_bounds,
             km.walls, params, out,
         )

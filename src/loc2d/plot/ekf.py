@@ -1,23 +1,60 @@
 """Figures of a simulated line-EKF run (`loc2d.experiments.ekf_sim.EkfSimResult`).
 
-matplotlib is imported inside the functions (Agg backend), never at module import.
+matplotlib is imported inside the functions (Agg backend), never at module import. The figures take
+any value with the fields they draw (`SimulatedRun`, a structural type), so this layer does not
+import the experiments layer above it.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from scipy import stats
 
 from loc2d._typing import FloatArray
-from loc2d.estimation.metrics import pose_difference
+from loc2d.estimation.metrics import Consistency, pose_difference
 from loc2d.io.files import atomic_path
+from loc2d.maps.linemap import LineMap
 from loc2d.plot._mpl import pyplot as _pyplot
 
-if TYPE_CHECKING:
-    from loc2d.experiments.ekf_sim import EkfSimResult
+
+class _Method(Protocol):
+    @property
+    def method(self) -> str: ...
+
+
+class EstimatorPath(Protocol):
+    """One estimator's output at the processed scans: means (S, 3), covariances (S, 3, 3), NEES (S,)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def means(self) -> FloatArray: ...
+    @property
+    def covs(self) -> FloatArray: ...
+    @property
+    def nees(self) -> FloatArray: ...
+    @property
+    def consistency(self) -> Consistency: ...
+
+
+class SimulatedRun(Protocol):
+    """What the figures draw: the map, stamps (S,), truth (S, 3), dead reckoning and EKF paths."""
+
+    @property
+    def line_map(self) -> LineMap: ...
+    @property
+    def stamps(self) -> FloatArray: ...
+    @property
+    def truth(self) -> FloatArray: ...
+    @property
+    def dead_reckoning(self) -> EstimatorPath: ...
+    @property
+    def ekf(self) -> EstimatorPath: ...
+    @property
+    def config(self) -> _Method: ...
 
 
 def ellipse_points(center: FloatArray, cov: FloatArray, n_sigma: float = 3.0, n: int = 60) -> FloatArray:
@@ -30,7 +67,7 @@ def ellipse_points(center: FloatArray, cov: FloatArray, n_sigma: float = 3.0, n:
 
 
 def plot_paths(
-    result: EkfSimResult, path: str | Path, *, ellipse_every_s: float = 5.0, ekf_ellipse_scale: float = 100.0
+    result: SimulatedRun, path: str | Path, *, ellipse_every_s: float = 5.0, ekf_ellipse_scale: float = 100.0
 ) -> Path:
     """Map + true, dead-reckoned and EKF paths, with 3σ position ellipses every few seconds.
 
@@ -75,7 +112,7 @@ def plot_paths(
     return out
 
 
-def plot_errors(result: EkfSimResult, path: str | Path) -> Path:
+def plot_errors(result: SimulatedRun, path: str | Path) -> Path:
     """EKF error vs time (x, y [m], heading [deg]) with ±3σ bands."""
     plt = _pyplot()
     t = result.stamps
@@ -104,7 +141,7 @@ def plot_errors(result: EkfSimResult, path: str | Path) -> Path:
     return out
 
 
-def plot_nees(result: EkfSimResult, path: str | Path) -> Path:
+def plot_nees(result: SimulatedRun, path: str | Path) -> Path:
     """NEES vs time (3 dof) with the per-step 95 % χ² band, the running mean and the band of the mean."""
     plt = _pyplot()
     t = result.stamps

@@ -8,7 +8,8 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.sets import _kernels as _k
+from loc2d.sets._kernels import SIZE_M, SIZE_TRACE, SIZE_VOLUME
+from loc2d.sets._kernels import minkowski_shape as kernel_minkowski_shape
 from loc2d.sets.ellipsoid import Ellipsoid, EllipsoidKind
 
 
@@ -31,7 +32,7 @@ class SizeMeasure(StrEnum):
     def code(self) -> int:
         """The kernel's code (`loc2d.sets._kernels` SIZE_*)."""
         codes = {
-            SizeMeasure.TRACE: _k.SIZE_TRACE, SizeMeasure.M: _k.SIZE_M, SizeMeasure.VOLUME: _k.SIZE_VOLUME
+            SizeMeasure.TRACE: SIZE_TRACE, SizeMeasure.M: SIZE_M, SizeMeasure.VOLUME: SIZE_VOLUME
         }
         return codes[self]
 
@@ -79,11 +80,11 @@ def minkowski_shape(
     if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(ga))):
         raise InputError("shape matrices must be finite")
     code = _size_code(size)
-    if code == _k.SIZE_M:
+    if code == SIZE_M:
         ta, wa = _m_axes(xi.shape[0], trace_axes, width_axis)
     else:
         ta, wa = np.zeros(1, dtype=np.intp), 0
-    out, kappa = _k.minkowski_shape(xi, ga, code, ta, wa)
+    out, kappa = kernel_minkowski_shape(xi, ga, code, ta, wa)
     return np.asarray(out), float(kappa)
 
 
@@ -120,9 +121,9 @@ def size_measure(
     """The value of a size measure of a shape matrix (n, n): trace, M (eq. (15)) or det."""
     p = np.asarray(shape, dtype=np.float64)
     code = _size_code(size)
-    if code == _k.SIZE_TRACE:
+    if code == SIZE_TRACE:
         return float(np.trace(p))
-    if code == _k.SIZE_VOLUME:
+    if code == SIZE_VOLUME:
         return float(np.linalg.det(p))
     ta, wa = _m_axes(p.shape[0], trace_axes, width_axis)
     return float(np.trace(p[np.ix_(ta, ta)]) * p[wa, wa])

@@ -17,17 +17,27 @@ import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray
 from loc2d.errors import InputError
-from loc2d.sets import _kernels as _k
+from loc2d.sets._kernels import (
+    CASE_CONSISTENT,
+    CASE_INCONSISTENT,
+    CASE_NO_REDUCTION,
+    CASE_PARTIAL,
+    CRIT_PROJECTION,
+    CRIT_VOLUME,
+    WEIGHT_LOGISTIC,
+    WEIGHT_NONE,
+    strip_fusion,
+)
 from loc2d.sets.ellipsoid import Ellipsoid
 
 
 class FusionCase(IntEnum):
     """The four configurations of strip and ellipsoid, Fig. 1.1."""
 
-    NO_REDUCTION = _k.CASE_NO_REDUCTION  # (a) the strip contains the ellipsoid
-    CONSISTENT = _k.CASE_CONSISTENT  # (b) both planes cut the ellipsoid
-    PARTIAL = _k.CASE_PARTIAL  # (c) one plane cuts it
-    INCONSISTENT = _k.CASE_INCONSISTENT  # (d) no common point
+    NO_REDUCTION = CASE_NO_REDUCTION  # (a) the strip contains the ellipsoid
+    CONSISTENT = CASE_CONSISTENT  # (b) both planes cut the ellipsoid
+    PARTIAL = CASE_PARTIAL  # (c) one plane cuts it
+    INCONSISTENT = CASE_INCONSISTENT  # (d) no common point
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,10 +235,10 @@ def intersect_strip(
     """
     s = _as_strip(e, normal, offset)
     if criterion == "volume":
-        crit = _k.CRIT_VOLUME
+        crit = CRIT_VOLUME
         ax = np.arange(e.dim)
     elif criterion == "projection":
-        crit = _k.CRIT_PROJECTION
+        crit = CRIT_PROJECTION
         if axes is None:
             raise InputError("intersect_strip: criterion='projection' needs axes")
         ax = np.unique(np.asarray(axes, dtype=np.intp).reshape(-1))
@@ -242,14 +252,14 @@ def intersect_strip(
         raise InputError(f"intersect_strip: lam must be a finite number ≥ 0, got {lam}")
     if not e.is_valid():
         raise InputError("intersect_strip: the ellipsoid's shape matrix is not positive definite")
-    c, p, lam_used, lam_opt, case, cm = _k.strip_fusion(
+    c, p, lam_used, lam_opt, case, cm = strip_fusion(
         np.ascontiguousarray(e.center),
         np.ascontiguousarray(e.shape),
         np.ascontiguousarray(s.normal),
         s.offset,
         crit,
         np.ascontiguousarray(ax),
-        _k.WEIGHT_LOGISTIC if weighting == "logistic" else _k.WEIGHT_NONE,
+        WEIGHT_LOGISTIC if weighting == "logistic" else WEIGHT_NONE,
         float(steepness),
         float(midpoint),
         bool(clip),
