@@ -83,13 +83,13 @@ def _interrupted(exc: BaseException) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(join_value_options(sys.argv[1:] if argv is None else argv))
-    func = getattr(args, "func", None)
-    if func is None:
-        parser.print_help()
-        return 2
     try:
+        parser = build_parser()
+        args = parser.parse_args(join_value_options(sys.argv[1:] if argv is None else argv))
+        func = getattr(args, "func", None)
+        if func is None:
+            parser.print_help()
+            return 2
         if args.command != "evaluate":
             from loc2d._kernels.compile_watch import watch_compilation
 
