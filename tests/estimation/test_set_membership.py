@@ -408,8 +408,10 @@ def test_tracker_step_is_the_first_event_of_track() -> None:
 
 
 def test_a_saturated_set_is_unbounded_not_overflowing() -> None:
-    """A heading bound beyond 2π saturates to `Ellipsoid.unbounded` (it overflowed to NaN before)."""
-    wide = Ellipsoid([1.0, 2.0, 0.0], np.diag([1.0, 1.0, 7.0**2]))
+    """A runaway heading bound saturates to `Ellipsoid.unbounded` (it overflowed to NaN before)."""
+    from loc2d.estimation._set_membership_ops import HEADING_SATURATION
+
+    wide = Ellipsoid([1.0, 2.0, 0.0], np.diag([1.0, 1.0, 2.0 * HEADING_SATURATION]))
     out = propagate(wide, [0.5, 0.0, 0.1], np.diag([1e-4, 1e-4, 1e-4]))
     assert not out.bounded
     np.testing.assert_allclose(out.center, [1.5, 2.0, 0.1])
@@ -436,7 +438,9 @@ def test_dead_reckoning_only_track_saturates_and_stays_finite_elsewhere() -> Non
     assert np.any(sat)
     first = int(np.argmax(sat))
     assert np.all(sat[first:])  # once unbounded, unbounded
-    assert np.all(res.shapes[:first, 2, 2] < (2 * math.pi) ** 2)
+    from loc2d.estimation._set_membership_ops import HEADING_SATURATION
+
+    assert np.all(res.shapes[:first, 2, 2] < HEADING_SATURATION)
     assert np.all(res.status == EventStatus.SKIPPED)
 
 

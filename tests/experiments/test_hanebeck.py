@@ -117,8 +117,10 @@ def test_dead_reckoning_bound_saturates_instead_of_overflowing(one_cycle) -> Non
     shapes = dr.dead_reckoning.shapes
     assert not np.any(np.isnan(shapes))
     finite = np.all(np.isfinite(shapes.reshape(len(shapes), -1)), axis=1)
-    # every finite shape is a bound with heading variance below (2π)², the rest is exactly unbounded
-    assert np.all(shapes[finite, 2, 2] < (2 * math.pi) ** 2)
+    # every finite shape is a bound below the saturation, the rest is exactly unbounded
+    from loc2d.estimation._set_membership_ops import HEADING_SATURATION
+
+    assert np.all(shapes[finite, 2, 2] < HEADING_SATURATION)
     assert np.all(np.linalg.eigvalsh(shapes[finite]) > 0)
     m = dr.metrics["dead_reckoning"]
     assert (m["unbounded"] > 0) == (not np.all(finite))

@@ -20,10 +20,13 @@ from loc2d.sets._kernels import minkowski_shape
 
 _XY = np.array([0, 1], dtype=np.intp)
 
-#: A set whose heading variance term C_ψψ reaches (2π)² bounds no heading at all; beyond it the
+#: A set whose heading variance term C_ψψ passes (2π)² no longer bounds the heading; beyond it the
 #: linearised propagation feeds on itself (the heading remainder inflates the position, which
-#: inflates κ's scaling of the heading) and overflows. Such a set is saturated to `unbounded_shape`.
-HEADING_SATURATION = (2.0 * math.pi) ** 2
+#: inflates κ's scaling of the heading) and grows exponentially until it overflows. Such a set is
+#: saturated to `unbounded_shape` once its heading half-width passes 1000 turns: late enough that a
+#: large but finite set stays as it was for callers that judge it themselves (e.g. by its trace),
+#: a few steps before the overflow (inf, then NaN) that the saturation exists to prevent.
+HEADING_SATURATION = (1000.0 * 2.0 * math.pi) ** 2
 
 
 @jit

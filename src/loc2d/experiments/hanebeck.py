@@ -249,7 +249,7 @@ class HanebeckResult:
         ]
         if self.metrics["dead_reckoning"]["unbounded"] > 0:
             notes.append(
-                "dead reckoning: the bound saturates (heading half-width beyond 2π) for "
+                "dead reckoning: the bound runs away (heading half-width past 1000 turns) for "
                 f"{format_percent(self.metrics['dead_reckoning']['unbounded'])} % of the events: unbounded"
             )
         if cfg.kidnap_time is not None:
