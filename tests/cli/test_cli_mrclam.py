@@ -1,4 +1,4 @@
-"""`loc2d localize --mrclam` on the committed fixture (robot 1, the first 30 s of Dataset 7)."""
+"""`loc2d mrclam` on the committed fixture (robot 1, the first 30 s of Dataset 7)."""
 
 from __future__ import annotations
 
@@ -6,18 +6,30 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from loc2d.cli import main
 
 
 @pytest.mark.parametrize("init", ["groundtruth", "bearings"])
-def test_localize_mrclam_fixture_prints_and_writes_json(
+def test_mrclam_fixture_prints_and_writes_json(
     test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], init: str
 ) -> None:
     out = tmp_path / "r.json"
-    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init", init,
-            "--json", str(out), "--out", str(tmp_path / "figs"), "--no-progress"]  # fmt: skip
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--mrclam-init",
+        init,
+        "--json",
+        str(out),
+        "--out",
+        str(tmp_path / "figs"),
+        "--no-progress",
+    ]
     code = main(argv)
     text = capsys.readouterr().out
     if init == "bearings" and code != 0:
@@ -48,35 +60,56 @@ CHOICES = [("both", {"EKF bank", "set-membership"}), ("smoother", {"smoother"})]
 
 
 @pytest.mark.parametrize(("choice", "names"), CHOICES)
-def test_localize_mrclam_estimator_choice(
-    test_data_dir: Path, tmp_path: Path, choice: str, names: set[str]
-) -> None:
+def test_mrclam_estimator_choice(test_data_dir: Path, tmp_path: Path, choice: str, names: set[str]) -> None:
     out = tmp_path / "r.json"
-    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init",
-            "groundtruth", "--estimator", choice, "--json", str(out), "--out", str(tmp_path / "figs"),
-            "--no-progress"]  # fmt: skip
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--mrclam-init",
+        "groundtruth",
+        "--estimator",
+        choice,
+        "--json",
+        str(out),
+        "--out",
+        str(tmp_path / "figs"),
+        "--no-progress",
+    ]
     assert main(argv) == 0
     res = json.loads(out.read_text())["results"][0]
     assert {e["estimator"] for e in res["estimators"]} == names
 
 
-def test_localize_mrclam_bad_robot_is_one_line(
-    test_data_dir: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    code = main(["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "7", "--no-progress"])
+def test_mrclam_bad_robot_is_one_line(test_data_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["mrclam", str(test_data_dir / "mrclam"), "--robot", "7", "--no-progress"])
     err = capsys.readouterr().err
     assert code != 0
     assert "Robot7" in err
     assert len(err.strip().splitlines()) == 1
 
 
-def test_localize_mrclam_barcode_ceiling_is_labelled(
+def test_mrclam_barcode_ceiling_is_labelled(
     test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "r.json"
-    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--mrclam-init",
-            "groundtruth", "--association", "barcodes", "--json", str(out), "--out", str(tmp_path / "figs"),
-            "--no-progress", "--estimate-camera-offset"]  # fmt: skip
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--mrclam-init",
+        "groundtruth",
+        "--association",
+        "barcodes",
+        "--json",
+        str(out),
+        "--out",
+        str(tmp_path / "figs"),
+        "--no-progress",
+        "--estimate-camera-offset",
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "association ceiling" in text
@@ -91,12 +124,90 @@ def test_localize_mrclam_barcode_ceiling_is_labelled(
 
 
 @pytest.mark.parametrize("bad", ["0.1", "a,b", "0.1,inf"])
-def test_localize_mrclam_bad_camera_offset_is_one_line(
+def test_mrclam_bad_camera_offset_is_one_line(
     test_data_dir: Path, capsys: pytest.CaptureFixture[str], bad: str
 ) -> None:
-    argv = ["localize", "--mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--camera-offset", bad,
-            "--no-progress"]  # fmt: skip
+    argv = ["mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--camera-offset", bad, "--no-progress"]
     assert main(argv) != 0
     err = capsys.readouterr().err
     assert "--camera-offset" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_mrclam_writes_one_sorted_tum_per_robot_and_estimator(
+    test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from loc2d.io.tum import read_tum
+
+    out = tmp_path / "figs"
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--init",
+        "groundtruth",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-reinit",
+    ]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    for stem in ("set_membership", "ekf_bank", "smoother"):
+        path = out / f"robot1_{stem}.tum"
+        assert f"wrote {path}" in text
+        stamps, _poses = read_tum(path)
+        assert stamps.size > 10
+        assert np.all(np.diff(stamps) > 0)
+    assert "files:" not in text
+
+
+def test_mrclam_default_out_is_under_the_current_folder(
+    test_data_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--init",
+        "groundtruth",
+        "--estimator",
+        "ekf",
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    assert (tmp_path / "loc2d_mrclam" / "robot1_ekf_bank.tum").is_file()
+
+
+def test_mrclam_negative_camera_offset_is_accepted(
+    test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [
+        "mrclam",
+        str(test_data_dir / "mrclam"),
+        "--robot",
+        "1",
+        "--init",
+        "groundtruth",
+        "--estimator",
+        "ekf",
+        "--camera-offset",
+        "-0.05,0.01",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    assert "EKF bank" in capsys.readouterr().out
+
+
+def test_mrclam_help_imports_no_numba() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys; from loc2d.cli import build_parser; build_parser(); print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -51,12 +51,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import overload
 
 import numpy as np
 
+from loc2d._kernels.core import wrap
+from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_mht_model import (
+    Hypothesis,
+    MhtConfig,
+    bearing_jacobians,
+    check_known,
+    predict_hypothesis,
+    predict_jacobian,
+)
 from loc2d.geometry.angles import wrap_angle
 
 __all__ = [
@@ -70,159 +79,6 @@ __all__ = [
     "predict_jacobian",
     "track_mht",
 ]
-
-
-@dataclass(frozen=True)
-class MhtConfig:
-    """Parameters of the multi-hypothesis bearing EKF (radians, metres, seconds).
-
-    sigma_bearing : bearing noise σ_β.
-    gate : χ²(1) gate on a landmark's squared normalised innovation (11.0: p = 0.999).
-    fov : half field of view; landmarks predicted outside ``|β| ≤ fov`` are not candidates.
-    max_range : landmarks farther than this are not candidates.
-    p_clutter : prior probability that a bearing is not from a map landmark.
-    max_hypotheses : hypotheses kept after each bearing.
-    per_root : at most this many of them descend from the same initial (or seeded) hypothesis, so that
-        distinct initial modes (e.g. the two poses a nearly point-symmetric map allows) are kept until the
-        bearings tell them apart by ``prune_log_ratio`` instead of being crowded out by the children of one.
-    merge_threshold : squared Mahalanobis distance (x, y, ψ) under which a child merges into a better one.
-    moment_merge : merged children are combined by moment matching (the Gaussian-sum reduction: weights
-        add, mean and covariance of the mixture; within a group of landmarks closer than the bearing
-        noise this is the probabilistic data association of the group's members and the clutter
-        hypothesis); else the worse child is dropped.
-    prune_log_ratio : hypotheses this many nats below the best are dropped.
-    gain_walk : random walk of the turn gain g [1/√s].
-    estimate_gain : estimate g (else it keeps its initial value).
-    scale_walk : random walk of the translation scale k [1/√s].
-    estimate_scale : estimate k (else it keeps its initial value).
-    confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
-        landmark's gate within this many seconds before (temporal confirmation: a landmark is static
-        and seen again, a false bearing that happens to fall inside a gate usually is not; the first
-        bearing of each sighting only confirms). 0 disables it.
-    """
-
-    sigma_bearing: float = 0.02
-    gate: float = 11.0
-    fov: float = 0.7
-    max_range: float = 10.0
-    p_clutter: float = 0.2
-    max_hypotheses: int = 12
-    per_root: int = 3
-    merge_threshold: float = 2.0
-    moment_merge: bool = False
-    prune_log_ratio: float = 20.0
-    gain_walk: float = 0.002
-    estimate_gain: bool = True
-    scale_walk: float = 0.002
-    estimate_scale: bool = False
-    confirm_window: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (self.sigma_bearing > 0 and self.gate > 0 and 0 < self.fov <= math.pi and self.max_range > 0):
-            raise InputError("sigma_bearing, gate, fov (≤ π) and max_range must be > 0")
-        if not (0.0 < self.p_clutter < 1.0):
-            raise InputError(f"p_clutter must be in (0, 1), got {self.p_clutter}")
-        if self.per_root < 1 or self.max_hypotheses < 1 or not self.prune_log_ratio > 0:
-            raise InputError("max_hypotheses and per_root must be ≥ 1 and prune_log_ratio > 0")
-        if not (self.gain_walk >= 0 and self.scale_walk >= 0 and self.confirm_window >= 0
-                and self.merge_threshold >= 0):  # fmt: skip
-            raise InputError("gain_walk, scale_walk, confirm_window and merge_threshold must be ≥ 0")
-
-
-@dataclass(frozen=True, eq=False)
-class Hypothesis:
-    """One EKF of the bank: mean (5,) = (x, y, ψ, g, k), covariance (5, 5), log-weight (relative)."""
-
-    mean: FloatArray
-    cov: FloatArray
-    log_weight: float = 0.0
-
-    @classmethod
-    def from_pose(
-        cls, pose: ArrayLike, cov_pose: ArrayLike, *, gain: float = 1.0, sigma_gain: float = 0.1,
-        scale: float = 1.0, sigma_scale: float = 0.0, log_weight: float = 0.0,
-    ) -> Hypothesis:  # fmt: skip
-        """A hypothesis from a pose (3,), its covariance (3, 3) and the priors of the turn gain g and the
-        translation scale k."""
-        p = np.asarray(pose, dtype=np.float64).reshape(-1)
-        c = np.asarray(cov_pose, dtype=np.float64)
-        if p.shape != (3,) or c.shape != (3, 3):
-            raise InputError(f"pose must be (3,) and cov_pose (3, 3), got {p.shape} and {c.shape}")
-        scalars = (gain, scale, sigma_gain, sigma_scale)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(c)) and all(math.isfinite(v) for v in scalars)):
-            raise InputError("pose, cov_pose, gain, scale and their sigmas must be finite")
-        mean = np.array([p[0], p[1], float(wrap_angle(p[2])), gain, scale])
-        cov = np.zeros((5, 5))
-        cov[:3, :3] = c
-        cov[3, 3] = sigma_gain**2
-        cov[4, 4] = sigma_scale**2
-        return cls(mean, cov, float(log_weight))
-
-
-def predict_jacobian(mean: ArrayLike, increment: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """F = ∂s'/∂s (5, 5) and G = ∂s'/∂u (5, 3) of the motion model at ``mean`` (5,) for u (3,)."""
-    s = np.asarray(mean, dtype=np.float64)
-    u = np.asarray(increment, dtype=np.float64)
-    c, si = math.cos(s[2]), math.sin(s[2])
-    k = s[4]
-    rx, ry = c * u[0] - si * u[1], si * u[0] + c * u[1]
-    f = np.eye(5)
-    f[0, 2] = -k * ry
-    f[1, 2] = k * rx
-    f[0, 4] = rx
-    f[1, 4] = ry
-    f[2, 3] = u[2]
-    g = np.zeros((5, 3))
-    g[0, 0], g[0, 1], g[1, 0], g[1, 1] = k * c, -k * si, k * si, k * c
-    g[2, 2] = s[3]
-    return f, g
-
-
-def predict_hypothesis(
-    hyp: Hypothesis, increment: ArrayLike, cov_increment: ArrayLike, dt: float, config: MhtConfig
-) -> Hypothesis:
-    """Propagate one hypothesis by an odometry increment (3,) with error covariance (3, 3) over dt [s]."""
-    s = hyp.mean
-    u = np.asarray(increment, dtype=np.float64)
-    q = np.asarray(cov_increment, dtype=np.float64)
-    f, g = predict_jacobian(s, u)
-    p = hyp.cov
-    fixed = [i for i, est in ((3, config.estimate_gain), (4, config.estimate_scale)) if not est]
-    if fixed:  # a fixed gain or scale has no uncertainty to carry into the pose
-        p = p.copy()
-        p[fixed, :] = 0.0
-        p[:, fixed] = 0.0
-    c, si = math.cos(s[2]), math.sin(s[2])
-    k = s[4]
-    mean = np.array([s[0] + k * (c * u[0] - si * u[1]), s[1] + k * (si * u[0] + c * u[1]), s[2] + s[3] * u[2],
-                     s[3], k])  # fmt: skip
-    mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
-    # the noise of Q is the increment's error: scaled by g and k like the increment
-    cov = f @ p @ f.T + g @ q @ g.T
-    ddt = max(dt, 0.0)
-    if config.estimate_gain:
-        cov[3, 3] += config.gain_walk**2 * ddt
-    if config.estimate_scale:
-        cov[4, 4] += config.scale_walk**2 * ddt
-    if fixed:
-        cov[fixed, :] = 0.0
-        cov[:, fixed] = 0.0
-    return Hypothesis(mean, 0.5 * (cov + cov.T), hyp.log_weight)
-
-
-def bearing_jacobians(mean: ArrayLike, landmarks: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Predicted bearings (M,), their Jacobians (M, 5) w.r.t. (x, y, ψ, g, k) and ranges (M,)."""
-    s = np.asarray(mean, dtype=np.float64)
-    lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
-    dx = lm[:, 0] - s[0]
-    dy = lm[:, 1] - s[1]
-    q = np.maximum(dx * dx + dy * dy, 1e-12)
-    h = wrap_angle(np.arctan2(dy, dx) - s[2])
-    jac = np.zeros((lm.shape[0], 5))
-    jac[:, 0] = dy / q
-    jac[:, 1] = -dx / q
-    jac[:, 2] = -1.0
-    return h, jac, np.sqrt(q)
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,7 +143,7 @@ def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, 
             continue
         k = ph[j] / s[j]
         mean = hyp.mean + k * nu[j]
-        mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        mean[2] = wrap(float(mean[2]))
         cov = hyp.cov - np.outer(k, ph[j])
         lw = hyp.log_weight + log_detect - 0.5 * d2[j] - 0.5 * math.log(2.0 * math.pi * s[j])
         out.append(_Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
@@ -305,12 +161,12 @@ def _merged(group: list[_Node]) -> _Node:
     tot = float(w.sum())
     w /= tot
     d = np.array([n.hyp.mean - head.hyp.mean for n in group])
-    d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    d[:, 2] = wrap_angle(d[:, 2])
     dm = w @ d
     e = d - dm
     cov = np.einsum("n,nij->ij", w, np.array([n.hyp.cov for n in group])) + np.einsum("n,ni,nj->ij", w, e, e)
     mean = head.hyp.mean + dm
-    mean[2] = (mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+    mean[2] = wrap(float(mean[2]))
     hyp = Hypothesis(mean, 0.5 * (cov + cov.T), top + math.log(tot))
     used = 0
     for n in group:  # the mixture already holds every member's update: none of their landmarks again
@@ -328,7 +184,7 @@ def _prune(children: list[_Node], cfg: MhtConfig) -> list[_Node]:
         dup = -1
         for i, ki in enumerate(inv):
             e = c.hyp.mean[:3] - kept[i][0].hyp.mean[:3]
-            e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
+            e[2] = wrap(float(e[2]))
             if float(e @ ki @ e) < cfg.merge_threshold:
                 dup = i
                 break
@@ -410,22 +266,6 @@ def _check_objects(obj: tuple[FloatArray, FloatArray] | None) -> tuple[FloatArra
     return (pos, cov) if pos.shape[0] else None
 
 
-@overload
-def check_known(known: None, k_all: int, m: int) -> None: ...
-@overload
-def check_known(known: ArrayLike, k_all: int, m: int) -> IntArray: ...
-def check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:
-    """Landmark identities (K,) of K bearings over M landmarks (−1: not a landmark), validated."""
-    if known is None:
-        return None
-    ids = np.asarray(known)
-    if ids.shape != (k_all,) or not np.issubdtype(ids.dtype, np.integer):
-        raise InputError(f"known must be K = {k_all} integer landmark indices, got {ids.shape} {ids.dtype}")
-    if np.any((ids < -1) | (ids >= m)):
-        raise InputError(f"known landmark indices must be −1 or in [0, {m}), got {ids.min()}..{ids.max()}")
-    return ids.astype(np.intp)
-
-
 def track_mht(
     hypotheses: list[Hypothesis],
     stamps: ArrayLike,
@@ -438,6 +278,8 @@ def track_mht(
     seed: SeedFn | None = None,
     objects: ObjectFn | None = None,
     known: ArrayLike | None = None,
+    progress: Progress | None = None,
+    desc: str = "EKF bank",
 ) -> MhtTrack:
     """Run the bank over K bearing events.
 
@@ -461,6 +303,7 @@ def track_mht(
     known : (K,) optional identities: bearing k may only be associated with landmark ``known[k]``
         (−1: it is not from a map landmark), still subject to the gate and the clutter child. For
         identified landmarks (barcodes, tags), and to measure what association costs a bearing tracker.
+    progress, desc : progress report (`loc2d._progress.Progress`), one step per frame, labelled ``desc``.
     """
     cfg = config or MhtConfig()
     t = np.asarray(stamps, dtype=np.float64).reshape(-1)
@@ -481,49 +324,82 @@ def track_mht(
     log_detect = math.log1p(-cfg.p_clutter)
     never = np.full(lm.shape[0], -np.inf)
     nodes = _prune([_Node(h, 0, -1, never, i) for i, h in enumerate(hypotheses)], cfg)
-    n_roots = len(hypotheses)
-    centers = np.zeros((k_all, 3))
-    covs = np.zeros((k_all, 3, 3))
-    gains = np.zeros(k_all)
-    scales = np.zeros(k_all)
-    assoc = np.full(k_all, -1, dtype=np.intp)
-    n_h = np.zeros(k_all, dtype=np.intp)
-    runner = np.full(k_all, -np.inf)
-    seeded: list[int] = []
+    out = _Recorder.empty(k_all, len(hypotheses))
     obj: tuple[FloatArray, FloatArray] | None = None
-    for k in range(k_all):
-        new_frame = k == 0 or t[k] > t[k - 1]
-        if new_frame:
-            dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
-            if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
-                nodes = [_Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
-                         for n in nodes]  # fmt: skip
-            else:
-                nodes = [_Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
-            if seed is not None:
-                extra = seed(k, nodes[0].hyp, assoc[:k])
-                if extra:
-                    seeded.append(k)
-                    fresh = [_Node(h, 0, -1, never, n_roots + i) for i, h in enumerate(extra)]
-                    n_roots += len(extra)
-                    nodes = _prune(nodes + fresh, cfg)
-            if objects is not None:
-                obj = _check_objects(objects(k))
-        children: list[_Node] = []
-        for n in nodes:
-            only = None if ids is None else int(ids[k])
-            children.extend(_children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
-            if obj is not None:
-                children.extend(_object_children(n, float(b[k]), obj, cfg, log_detect))
-        nodes = _prune(children, cfg)
+    edges = np.r_[np.flatnonzero(np.r_[True, t[1:] > t[:-1]]), k_all] if k_all else np.zeros(1, dtype=np.intp)
+    for f in track(range(edges.size - 1), progress, total=edges.size - 1, desc=desc):
+        k0 = int(edges[f])
+        nodes = _start_frame(nodes, k0, t, inc, qinc, cfg, seed, out, never)
+        if objects is not None:
+            obj = _check_objects(objects(k0))
+        for k in range(k0, int(edges[f + 1])):
+            children: list[_Node] = []
+            for n in nodes:
+                only = None if ids is None else int(ids[k])
+                children.extend(
+                    _children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only)
+                )
+                if obj is not None:
+                    children.extend(_object_children(n, float(b[k]), obj, cfg, log_detect))
+            nodes = _prune(children, cfg)
+            out.record(k, nodes)
+    return out.track()
+
+
+def _start_frame(
+    nodes: list[_Node], k: int, t: FloatArray, inc: FloatArray, qinc: FloatArray, cfg: MhtConfig,
+    seed: SeedFn | None, out: _Recorder, never: FloatArray,
+) -> list[_Node]:  # fmt: skip
+    """Predict the hypotheses to the first event k of a frame, clear their per-frame landmark masks and
+    add the hypotheses the ``seed`` callback asks for."""
+    dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
+    if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
+        nodes = [_Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
+                 for n in nodes]  # fmt: skip
+    else:
+        nodes = [_Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
+    if seed is not None:
+        extra = seed(k, nodes[0].hyp, out.assoc[:k])
+        if extra:
+            out.seeded.append(k)
+            fresh = [_Node(h, 0, -1, never, out.n_roots + i) for i, h in enumerate(extra)]
+            out.n_roots += len(extra)
+            nodes = _prune(nodes + fresh, cfg)
+    return nodes
+
+
+@dataclass(eq=False)
+class _Recorder:
+    """The best hypothesis after each event, collected into an `MhtTrack`."""
+
+    centers: FloatArray
+    covs: FloatArray
+    gains: FloatArray
+    scales: FloatArray
+    assoc: IntArray
+    n_h: IntArray
+    runner: FloatArray
+    seeded: list[int]
+    n_roots: int
+
+    @classmethod
+    def empty(cls, k_all: int, n_roots: int) -> _Recorder:
+        return cls(np.zeros((k_all, 3)), np.zeros((k_all, 3, 3)), np.zeros(k_all), np.zeros(k_all),
+                   np.full(k_all, -1, dtype=np.intp), np.zeros(k_all, dtype=np.intp), np.full(k_all, -np.inf),
+                   [], n_roots)  # fmt: skip
+
+    def record(self, k: int, nodes: list[_Node]) -> None:
         rep = nodes[0]
         if len(nodes) > 1:
-            runner[k] = nodes[1].hyp.log_weight
+            self.runner[k] = nodes[1].hyp.log_weight
         best = rep.hyp
-        centers[k] = best.mean[:3]
-        covs[k] = best.cov[:3, :3]
-        gains[k] = best.mean[3]
-        scales[k] = best.mean[4]
-        assoc[k] = rep.landmark
-        n_h[k] = len(nodes)
-    return MhtTrack(centers, covs, gains, scales, assoc, n_h, runner, np.array(seeded, dtype=np.intp))
+        self.centers[k] = best.mean[:3]
+        self.covs[k] = best.cov[:3, :3]
+        self.gains[k] = best.mean[3]
+        self.scales[k] = best.mean[4]
+        self.assoc[k] = rep.landmark
+        self.n_h[k] = len(nodes)
+
+    def track(self) -> MhtTrack:
+        return MhtTrack(self.centers, self.covs, self.gains, self.scales, self.assoc, self.n_h, self.runner,
+                        np.array(self.seeded, dtype=np.intp))  # fmt: skip

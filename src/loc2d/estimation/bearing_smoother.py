@@ -40,7 +40,7 @@ from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import check_known
 from loc2d.geometry.angles import wrap_angle
-from loc2d.geometry.poses import compose_poses
+from loc2d.geometry.sensor_offset import to_sensor
 
 __all__ = ["SmootherConfig", "SmootherResult", "associate_bearings", "smooth_bearings"]
 
@@ -98,13 +98,13 @@ class SmootherConfig:
         for name in pos:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise InputError(f"SmootherConfig.{name} must be finite and > 0, got {v}")
+                raise InputError(f"smoother {name} must be finite and > 0, got {v}")
         v = self.odometry_robust_scale
         if not (isinstance(v, int | float) and v > 0 and not math.isnan(v)):
-            raise InputError(f"SmootherConfig.odometry_robust_scale must be > 0 (inf: Gaussian), got {v}")
+            raise InputError(f"smoother odometry_robust_scale must be > 0 (inf: Gaussian), got {v}")
         off = self.camera_offset
         if not (len(off) == 2 and all(isinstance(v, int | float) and math.isfinite(v) for v in off)):
-            raise InputError(f"SmootherConfig.camera_offset must be two finite numbers, got {off}")
+            raise InputError(f"smoother camera_offset must be two finite numbers, got {off}")
         its = (self.outer_iterations, self.inner_iterations)
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in its) or min(its) < 1:
             raise InputError("outer_iterations and inner_iterations must be integers ≥ 1")
@@ -246,7 +246,7 @@ def smooth_bearings(
     xv[n_pose + 2 * n_s :] = cfg.camera_offset
     c = cfg.robust_scale
     if known is None:
-        assoc = associate_bearings(_camera_poses(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
+        assoc = associate_bearings(to_sensor(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
     else:
         assoc = check_known(known, k_all, lm.shape[0])
     n_changed = 0
@@ -297,7 +297,7 @@ def smooth_bearings(
             if converged:
                 break
             continue
-        cam = _camera_poses(poses_f, xv[n_pose + 2 * n_s :])
+        cam = to_sensor(poses_f, xv[n_pose + 2 * n_s :])
         new_assoc = associate_bearings(cam[frame], b, frame, lm, cfg)
         n_changed = int(np.count_nonzero(new_assoc != assoc))
         assoc = new_assoc
@@ -306,7 +306,7 @@ def smooth_bearings(
     r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
     cost = total(r)
     off = xv[n_pose + 2 * n_s :].copy()
-    rb = _bearing_residuals(_camera_poses(xv[:n_pose].reshape(n_f, 3), off), b, frame, assoc, lm, cfg)
+    rb = _bearing_residuals(to_sensor(xv[:n_pose].reshape(n_f, 3), off), b, frame, assoc, lm, cfg)
     weights[assoc >= 0] = _cauchy_weight(rb, c)
     poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
     gains = xv[n_pose : n_pose + n_s].copy()
@@ -327,11 +327,6 @@ def _rho(r: FloatArray, c: float) -> float:
 
 def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
     return 2 * n_s + 2 * (n_s - 1) + 2
-
-
-def _camera_poses(poses: FloatArray, offset: FloatArray) -> FloatArray:
-    """Camera poses (N, 3): robot poses (N, 3) with the position moved by R(ψ)·offset (2,)."""
-    return compose_poses(poses, np.array([offset[0], offset[1], 0.0]))
 
 
 def _bearing_residuals(

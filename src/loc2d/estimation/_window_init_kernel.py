@@ -1,0 +1,117 @@
+"""Compiled vote of the bearing-window initialiser (`loc2d.estimation.window_init`)."""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+import numpy as np
+
+from loc2d._kernels.core import jit, wrap
+from loc2d._typing import FloatArray, IntArray
+
+__all__ = ["VoteParam", "vote_kernel", "vote_params"]
+
+
+class VoteParam(IntEnum):
+    """Indices into the packed scalar parameters of `vote_kernel`."""
+
+    TOLERANCE = 0
+    MAX_RANGE = 1
+    FOV = 2
+    SEEN_RANGE = 3
+    MISS_WEIGHT = 4
+
+
+def vote_params(
+    tolerance: float, max_range: float, fov: float, seen_range: float, miss_weight: float
+) -> FloatArray:
+    """The packed parameters (5,) of `vote_kernel`, in `VoteParam` order."""
+    return np.array([tolerance, max_range, fov, seen_range, miss_weight], dtype=np.float64)
+
+
+@jit
+def vote_kernel(
+    gx: FloatArray,
+    gy: FloatArray,
+    headings: FloatArray,
+    bearings: FloatArray,
+    rel: FloatArray,
+    landmarks: FloatArray,
+    frame_start: IntArray,
+    params: FloatArray,
+) -> tuple[IntArray, FloatArray]:  # pragma: no cover - jitted
+    """Votes (H, G) and residual costs of every grid pose (heading h, position g) for K bearings taken at
+    odometry offsets ``rel`` (K, 3) from the window start.
+
+    A vote is a bearing explained by some landmark within the tolerance; a landmark predicted inside the
+    field of view ``|α| < fov`` and within ``seen_range`` in a frame without a bearing explaining it is
+    a miss and costs ``miss_weight`` votes (negative evidence; 0 disables it). ``frame_start`` (F + 1,)
+    indexes the bearings of each frame. The predicted landmark bearings are computed once per run of
+    equal offsets (the bearings of one frame), in the order a per-bearing loop would compute them.
+    """
+    tol = params[VoteParam.TOLERANCE]
+    max_range = params[VoteParam.MAX_RANGE]
+    max_r2 = max_range * max_range
+    fov = params[VoteParam.FOV]
+    seen_range = params[VoteParam.SEEN_RANGE]
+    seen_r2 = seen_range * seen_range
+    miss_weight = params[VoteParam.MISS_WEIGHT]
+    n_h, n_g, k, m = headings.shape[0], gx.shape[0], bearings.shape[0], landmarks.shape[0]
+    votes = np.zeros((n_h, n_g), dtype=np.intp)
+    cost = np.zeros((n_h, n_g))
+    pred = np.zeros(m)  # atan2(l − p) − θ of each landmark from the current offset
+    near = np.zeros(m, dtype=np.bool_)
+    n_frames = frame_start.shape[0] - 1 if miss_weight > 0 else 0
+    for h in range(n_h):
+        th0 = headings[h]
+        c = math.cos(th0)
+        s = math.sin(th0)
+        for g in range(n_g):
+            v = 0
+            cs = 0.0
+            for i in range(k):
+                moved = i == 0 or rel[i, 0] != rel[i - 1, 0] or rel[i, 1] != rel[i - 1, 1]
+                if moved or rel[i, 2] != rel[i - 1, 2]:
+                    px = gx[g] + c * rel[i, 0] - s * rel[i, 1]
+                    py = gy[g] + s * rel[i, 0] + c * rel[i, 1]
+                    th = th0 + rel[i, 2]
+                    for j in range(m):
+                        dx = landmarks[j, 0] - px
+                        dy = landmarks[j, 1] - py
+                        near[j] = not (dx * dx + dy * dy > max_r2)
+                        if near[j]:
+                            pred[j] = math.atan2(dy, dx) - th
+                best = tol
+                for j in range(m):
+                    if near[j]:
+                        e = abs(wrap(bearings[i] - pred[j]))
+                        if e < best:
+                            best = e
+                if best < tol:
+                    v += 1
+                cs += best
+            misses = 0
+            for f in range(n_frames):
+                i0 = frame_start[f]
+                px = gx[g] + c * rel[i0, 0] - s * rel[i0, 1]
+                py = gy[g] + s * rel[i0, 0] + c * rel[i0, 1]
+                th = th0 + rel[i0, 2]
+                for j in range(m):
+                    dx = landmarks[j, 0] - px
+                    dy = landmarks[j, 1] - py
+                    if dx * dx + dy * dy > seen_r2:
+                        continue
+                    a = wrap(math.atan2(dy, dx) - th)
+                    if abs(a) > fov:
+                        continue
+                    seen = False
+                    for i in range(i0, frame_start[f + 1]):
+                        if abs(wrap(bearings[i] - a)) < tol:
+                            seen = True
+                            break
+                    if not seen:
+                        misses += 1
+            votes[h, g] = v - round(miss_weight * misses)
+            cost[h, g] = cs
+    return votes, cost
