@@ -204,10 +204,10 @@ def test_mrclam_negative_camera_offset_is_accepted(
     assert "EKF bank" in capsys.readouterr().out
 
 
-def test_mrclam_help_imports_no_numba() -> None:
+def test_mrclam_cli_module_imports_no_numba() -> None:
     import subprocess
     import sys
 
-    code = "import sys; from loc2d.cli import build_parser; build_parser(); print('numba' in sys.modules)"
+    code = "import sys, loc2d.cli.mrclam; print('numba' in sys.modules, 'numpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "False"
+    assert out.strip() == "False False"
