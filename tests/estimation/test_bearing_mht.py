@@ -39,6 +39,7 @@ from loc2d.estimation.bearing_mht import (
     predict_jacobian,
     track_mht,
 )
+from loc2d.geometry.angles import wrap_angle
 from loc2d.testing import assert_jacobian, nees
 
 FOV = 0.6
@@ -88,7 +89,7 @@ def _loop_pose(s: FloatArray) -> FloatArray:
         out[inside] = np.stack([px[:-1], py[:-1], pp[:-1]], axis=-1)
         x, y, psi = float(px[-1]), float(py[-1]), float(pp[-1])
         s0 += length
-    out[:, 2] = (out[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    out[:, 2] = wrap_angle(out[:, 2])
     return out
 
 
@@ -96,7 +97,7 @@ def _rel(a: FloatArray, b: FloatArray) -> FloatArray:
     """Pose b (3,) in the frame of pose a (3,)."""
     c, si = math.cos(a[2]), math.sin(a[2])
     d = b[:2] - a[:2]
-    dpsi = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
+    dpsi = wrap_angle(b[2] - a[2])
     return np.array([c * d[0] + si * d[1], -si * d[0] + c * d[1], dpsi])
 
 
@@ -149,7 +150,7 @@ def make_scenario(
     for i in range(n_frames):
         p = poses[i]
         d = landmarks - p[:2]
-        beta = (np.arctan2(d[:, 1], d[:, 0]) - p[2] + math.pi) % (2.0 * math.pi) - math.pi
+        beta = wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - p[2])
         visible = np.flatnonzero((np.abs(beta) <= FOV) & (np.hypot(d[:, 0], d[:, 1]) <= MAX_RANGE))
         seen = visible[rng.uniform(size=visible.size) < p_detect]
         n_false = rng.poisson(clutter_fraction / (1.0 - clutter_fraction) * p_detect * visible.size)
@@ -159,7 +160,7 @@ def make_scenario(
         lab = np.concatenate([seen, np.full(n_false, -1)])
         if objects is not None:  # (drawn only here, so that the streams without objects do not change)
             do = np.asarray(objects(float(t_frames[i])), dtype=np.float64).reshape(-1, 2) - p[:2]
-            b_o = (np.arctan2(do[:, 1], do[:, 0]) - p[2] + math.pi) % (2.0 * math.pi) - math.pi
+            b_o = wrap_angle(np.arctan2(do[:, 1], do[:, 0]) - p[2])
             vis_o = np.flatnonzero((np.abs(b_o) <= FOV) & (np.hypot(do[:, 0], do[:, 1]) <= MAX_RANGE))
             seen_o = vis_o[rng.uniform(size=vis_o.size) < p_detect_object]
             z = np.concatenate([z, b_o[seen_o] + rng.normal(0.0, SIGMA_BEARING, seen_o.size)])
@@ -178,7 +179,7 @@ def make_scenario(
                 incs.append(np.zeros(3))
                 covs.append(np.zeros((3, 3)))
             stamps.append(float(t_frames[i]))
-            bearings.append(float((z[idx] + math.pi) % (2.0 * math.pi) - math.pi))
+            bearings.append(float(wrap_angle(z[idx])))
             labels.append(int(lab[idx]))
             ev_poses.append(p)
     return Scenario(
@@ -209,7 +210,7 @@ def motion(s: FloatArray, u: FloatArray) -> FloatArray:
     """Reference motion model (independent of the module): (x + k·R(ψ)(dx, dy), ψ + g·dψ, g, k)."""
     c, si = math.cos(s[2]), math.sin(s[2])
     k = s[4]
-    psi = (s[2] + s[3] * u[2] + math.pi) % (2.0 * math.pi) - math.pi
+    psi = wrap_angle(s[2] + s[3] * u[2])
     return np.array([s[0] + k * (c * u[0] - si * u[1]), s[1] + k * (si * u[0] + c * u[1]), psi, s[3], k])
 
 
@@ -238,7 +239,7 @@ def test_predict_jacobian_matches_finite_differences(
 # ---------------------------------------------------------------- 2. bearing Jacobians
 def _bearings_ref(s: FloatArray, lm: FloatArray) -> FloatArray:
     b = np.arctan2(lm[:, 1] - s[1], lm[:, 0] - s[0]) - s[2]
-    return np.asarray((b + math.pi) % (2.0 * math.pi) - math.pi)
+    return np.asarray(wrap_angle(b))
 
 
 def test_bearing_jacobians_match_finite_differences() -> None:
@@ -562,7 +563,7 @@ def test_nees_single_hypothesis_is_consistent() -> None:
         tr = run(sc, [Hypothesis.from_pose(start, p0, gain=1.0, sigma_gain=0.0)], cfg)
         np.testing.assert_array_equal(tr.gains, 1.0)
         e = tr.centers[-1] - sc.poses[-1]
-        e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
+        e[2] = wrap_angle(e[2])
         vals.append(float(nees(e, tr.covs[-1])))
     lo, hi = chi2.ppf(0.005, 3 * n) / n, chi2.ppf(0.995, 3 * n) / n
     assert lo < float(np.mean(vals)) < hi

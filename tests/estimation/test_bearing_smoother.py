@@ -26,13 +26,14 @@ from hypothesis import strategies as st
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError, Loc2dError
+from loc2d.estimation._bearing_smoother_terms import linearize
 from loc2d.estimation.bearing_smoother import (
     SmootherConfig,
     SmootherResult,
-    _linearize,
     associate_bearings,
     smooth_bearings,
 )
+from loc2d.geometry.angles import wrap_angle
 from loc2d.testing import numerical_jacobian
 
 FOV = 0.6
@@ -51,7 +52,7 @@ CONFIG = SmootherConfig(sigma_bearing=SIGMA_BEARING, fov=FOV, max_range=MAX_RANG
 
 
 def _wrap(a: FloatArray) -> FloatArray:
-    out: FloatArray = (a + math.pi) % (2.0 * math.pi) - math.pi
+    out: FloatArray = wrap_angle(a)
     return out
 
 
@@ -173,7 +174,7 @@ def _pos_rms(est: FloatArray, truth: FloatArray) -> float:
 
 
 # ---------------------------------------------------------------------------------------------------
-# 1. the sparse Jacobian of _linearize against central differences
+# 1. the sparse Jacobian of linearize against central differences
 
 
 Problem = tuple[
@@ -222,9 +223,9 @@ def test_linearize_jacobian_matches_finite_differences(estimate: bool, seed: int
     assert n_s == 2
 
     def resid(x: FloatArray) -> FloatArray:
-        return _linearize(x, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)[0]
+        return linearize(x, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)[0]
 
-    r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
+    r, jac = linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
     n_assoc = int(np.count_nonzero(assoc >= 0))
     n_rows = 3 * (n_f - 1) + n_assoc + 2 * (2 * n_s - 1) + 2
     assert r.shape == (n_rows,)

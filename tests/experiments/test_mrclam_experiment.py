@@ -99,7 +99,7 @@ def test_mrclam_snapshot_baseline_robot2(datasets_dir: Path) -> None:
     """The per-frame N-bearing solve with the barcodes (no tracking) on robot 2: only ~10 % of the
     frames hold ≥ 3 distinct landmarks, and those are often one tight group, so the solve is poor.
     Measured: 203 frames, median 0.231 m, p90 1.70 m (all robots: medians 0.15–0.38 m, p90 1.6–3.9 m),
-    not the median ≈ 0.10 m and p90 ≈ 0.9 m the issue quotes for such a solve."""
+    well above the median ≈ 0.10 m and p90 ≈ 0.9 m once expected of such a solve."""
     cfg = MrclamConfig(
         init=InitConfig(start=Start.GROUNDTRUTH),
         reseed=ReseedConfig(enabled=False),

@@ -10,7 +10,7 @@ import numpy as np
 from loc2d._kernels.core import jit, wrap
 from loc2d._typing import FloatArray, IntArray
 
-__all__ = ["VoteParam", "vote_kernel", "vote_params"]
+__all__ = ["VoteParam", "count_misses", "vote_kernel", "vote_params"]
 
 
 class VoteParam(IntEnum):
@@ -92,26 +92,52 @@ def vote_kernel(
                     v += 1
                 cs += best
             misses = 0
-            for f in range(n_frames):
-                i0 = frame_start[f]
-                px = gx[g] + c * rel[i0, 0] - s * rel[i0, 1]
-                py = gy[g] + s * rel[i0, 0] + c * rel[i0, 1]
-                th = th0 + rel[i0, 2]
-                for j in range(m):
-                    dx = landmarks[j, 0] - px
-                    dy = landmarks[j, 1] - py
-                    if dx * dx + dy * dy > seen_r2:
-                        continue
-                    a = wrap(math.atan2(dy, dx) - th)
-                    if abs(a) > fov:
-                        continue
-                    seen = False
-                    for i in range(i0, frame_start[f + 1]):
-                        if abs(wrap(bearings[i] - a)) < tol:
-                            seen = True
-                            break
-                    if not seen:
-                        misses += 1
+            if n_frames:
+                misses = count_misses(
+                    gx[g], gy[g], c, s, th0, bearings, rel, landmarks, frame_start, tol, fov, seen_r2
+                )
             votes[h, g] = v - round(miss_weight * misses)
             cost[h, g] = cs
     return votes, cost
+
+
+@jit
+def count_misses(
+    x0: float,
+    y0: float,
+    c: float,
+    s: float,
+    th0: float,
+    bearings: FloatArray,
+    rel: FloatArray,
+    landmarks: FloatArray,
+    frame_start: IntArray,
+    tol: float,
+    fov: float,
+    seen_r2: float,
+) -> int:  # pragma: no cover - jitted
+    """Landmarks predicted in view (``|α| ≤ fov``, squared range ≤ ``seen_r2``) in a frame without a
+    bearing within ``tol`` of them, from the window start (x0, y0, th0) (c, s = cos, sin th0)."""
+    m = landmarks.shape[0]
+    misses = 0
+    for f in range(frame_start.shape[0] - 1):
+        i0 = frame_start[f]
+        px = x0 + c * rel[i0, 0] - s * rel[i0, 1]
+        py = y0 + s * rel[i0, 0] + c * rel[i0, 1]
+        th = th0 + rel[i0, 2]
+        for j in range(m):
+            dx = landmarks[j, 0] - px
+            dy = landmarks[j, 1] - py
+            if dx * dx + dy * dy > seen_r2:
+                continue
+            a = wrap(math.atan2(dy, dx) - th)
+            if abs(a) > fov:
+                continue
+            seen = False
+            for i in range(i0, frame_start[f + 1]):
+                if abs(wrap(bearings[i] - a)) < tol:
+                    seen = True
+                    break
+            if not seen:
+                misses += 1
+    return misses

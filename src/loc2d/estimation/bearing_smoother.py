@@ -38,9 +38,20 @@ import scipy.sparse.linalg as spla
 
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation._bearing_smoother_terms import (
+    bearing_residuals,
+    cauchy_weight,
+    linearize,
+    n_prior_rows,
+    rho,
+)
 from loc2d.estimation.bearing_mht import check_known
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.sensor_offset import to_sensor
+
+#: Marquardt damping: the start (and floor) and the ceiling.
+_LM_START = 1e-6
+_LM_MAX = 1e8
 
 __all__ = ["SmootherConfig", "SmootherResult", "associate_bearings", "smooth_bearings"]
 
@@ -170,11 +181,6 @@ def associate_bearings(
     return out
 
 
-def _cauchy_weight(r: FloatArray, c: float) -> FloatArray:
-    w: FloatArray = 1.0 / (1.0 + (r / c) ** 2)
-    return w
-
-
 def smooth_bearings(
     stamps: ArrayLike,
     bearings: ArrayLike,
@@ -205,6 +211,49 @@ def smooth_bearings(
         ceiling of a log).
     """
     cfg = config or SmootherConfig()
+    t, b, inc, q, lm, x0 = _checked(stamps, bearings, increments, cov_increments, landmarks, initial)
+    k_all = t.shape[0]
+    pb = _Problem.build(t, b, inc, q, lm, cfg)
+    n_f, n_s, n_pose, frame = pb.n_f, pb.n_s, 3 * pb.n_f, pb.frame
+    xv = np.zeros(n_pose + 2 * n_s + 2)
+    xv[:n_pose] = x0[pb.first].reshape(-1)
+    xv[n_pose : n_pose + n_s] = cfg.prior_gain if initial_gain is None else initial_gain
+    xv[n_pose + n_s : n_pose + 2 * n_s] = cfg.prior_scale if initial_scale is None else initial_scale
+    xv[n_pose + 2 * n_s :] = cfg.camera_offset
+    if known is None:
+        assoc = associate_bearings(to_sensor(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
+    else:
+        assoc = check_known(known, k_all, lm.shape[0])
+    n_changed = 0
+    lam = _LM_START
+    for outer in range(cfg.outer_iterations):
+        xv, lam, converged = _gauss_newton(pb, xv, assoc, lam)
+        if known is not None:  # fixed association: only more Gauss–Newton steps, until they converge
+            if converged:
+                break
+            continue
+        cam = to_sensor(xv[:n_pose].reshape(n_f, 3), xv[n_pose + 2 * n_s :])
+        new_assoc = associate_bearings(cam[frame], b, frame, lm, cfg)
+        n_changed = int(np.count_nonzero(new_assoc != assoc))
+        assoc = new_assoc
+        if n_changed == 0 and outer > 0:
+            break
+    cost = pb.total(pb.linearize(xv, assoc)[0])
+    off = xv[n_pose + 2 * n_s :].copy()
+    rb = bearing_residuals(to_sensor(xv[:n_pose].reshape(n_f, 3), off), b, frame, assoc, lm, cfg)
+    weights = np.zeros(k_all)
+    weights[assoc >= 0] = cauchy_weight(rb, cfg.robust_scale)
+    poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
+    gains = xv[n_pose : n_pose + n_s].copy()
+    scales = xv[n_pose + n_s : n_pose + 2 * n_s].copy()
+    return SmootherResult(poses, assoc, gains, scales, pb.seg_f[frame], weights, cost, n_changed, off)
+
+
+def _checked(
+    stamps: ArrayLike, bearings: ArrayLike, increments: ArrayLike, cov_increments: ArrayLike,
+    landmarks: ArrayLike, initial: ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:  # fmt: skip
+    """The inputs of `smooth_bearings` as float arrays, their shapes and values validated."""
     t = np.asarray(stamps, dtype=np.float64).reshape(-1)
     b = np.asarray(bearings, dtype=np.float64).reshape(-1)
     inc = np.asarray(increments, dtype=np.float64)
@@ -227,232 +276,93 @@ def smooth_bearings(
         raise InputError("smooth_bearings needs at least 2 events")
     if np.any(np.diff(t) < 0):
         raise InputError("stamps must be non-decreasing")
-    new = np.r_[True, np.diff(t) > 0]
-    frame = np.cumsum(new) - 1
-    first = np.flatnonzero(new)
-    n_f = first.size
-    # increments between frames: summed over the events of a frame (all but the first are zero)
-    u = inc[first]
-    var = np.maximum(np.stack([q[first, 0, 0], q[first, 1, 1], q[first, 2, 2]], axis=1), cfg.min_variance)
-    wsd = 1.0 / np.sqrt(var)  # (F, 3)
-    seg_f = np.floor((t[first] - t[0]) / cfg.segment).astype(np.intp)
-    n_s = int(seg_f[-1]) + 1
-    n_pose = 3 * n_f
-    n_var = n_pose + 2 * n_s + 2
-    xv = np.zeros(n_var)
-    xv[:n_pose] = x0[first].reshape(-1)
-    xv[n_pose : n_pose + n_s] = cfg.prior_gain if initial_gain is None else initial_gain
-    xv[n_pose + n_s : n_pose + 2 * n_s] = cfg.prior_scale if initial_scale is None else initial_scale
-    xv[n_pose + 2 * n_s :] = cfg.camera_offset
+    return t, b, inc, q, lm, x0
+
+
+@dataclass(frozen=True, eq=False)
+class _Problem:
+    """The fixed data of one smoothing problem: F frames (``first`` event of each, ``frame`` of each
+    event), the increments between frames (F, 3) and their whitening (F, 3), S segments (``seg_f`` of
+    each frame), the bearings, the landmarks and the configuration."""
+
+    n_f: int
+    n_s: int
+    first: IntArray
+    frame: IntArray
+    u: FloatArray
+    wsd: FloatArray
+    seg_f: IntArray
+    b: FloatArray
+    lm: FloatArray
+    cfg: SmootherConfig
+
+    @classmethod
+    def build(
+        cls, t: FloatArray, b: FloatArray, inc: FloatArray, q: FloatArray, lm: FloatArray, cfg: SmootherConfig
+    ) -> _Problem:
+        new = np.r_[True, np.diff(t) > 0]
+        frame = np.cumsum(new) - 1
+        first = np.flatnonzero(new)
+        # increments between frames: summed over the events of a frame (all but the first are zero)
+        u = inc[first]
+        var = np.maximum(np.stack([q[first, 0, 0], q[first, 1, 1], q[first, 2, 2]], axis=1), cfg.min_variance)
+        wsd = 1.0 / np.sqrt(var)  # (F, 3)
+        seg_f = np.floor((t[first] - t[0]) / cfg.segment).astype(np.intp)
+        return cls(first.size, int(seg_f[-1]) + 1, first, frame, u, wsd, seg_f, b, lm, cfg)
+
+    @property
+    def n_odo(self) -> int:
+        return 3 * (self.n_f - 1)
+
+    @property
+    def n_prior(self) -> int:
+        return n_prior_rows(self.n_s, self.cfg)
+
+    def linearize(self, xv: FloatArray, assoc: IntArray) -> tuple[FloatArray, sp.csr_matrix]:
+        return linearize(xv, self.n_f, self.n_s, self.u, self.wsd, self.seg_f, self.b, self.frame, assoc,
+                          self.lm, self.cfg)  # fmt: skip
+
+    def total(self, r: FloatArray) -> float:
+        """The robust objective of whitened residuals r."""
+        n_odo, n_prior = self.n_odo, self.n_prior
+        return (rho(r[:n_odo], self.cfg.odometry_robust_scale) + rho(r[n_odo : r.size - n_prior],
+                self.cfg.robust_scale) + rho(r[r.size - n_prior :], math.inf))  # fmt: skip
+
+
+def _gauss_newton(
+    pb: _Problem, xv: FloatArray, assoc: IntArray, lam: float
+) -> tuple[FloatArray, float, bool]:
+    """Up to ``inner_iterations`` IRLS steps at a fixed association: (state, damping, converged)."""
+    cfg = pb.cfg
     c = cfg.robust_scale
-    if known is None:
-        assoc = associate_bearings(to_sensor(x0, np.asarray(cfg.camera_offset)), b, frame, lm, cfg)
-    else:
-        assoc = check_known(known, k_all, lm.shape[0])
-    n_changed = 0
-    weights = np.zeros(k_all)
-    n_odo = 3 * (n_f - 1)
-    n_prior = _n_prior_rows(n_s, cfg)
-
-    def total(r: FloatArray) -> float:
-        return (_rho(r[:n_odo], cfg.odometry_robust_scale) + _rho(r[n_odo : r.size - n_prior], c)
-                + _rho(r[r.size - n_prior :], math.inf))  # fmt: skip
-
-    lam = _LM_START
-    for outer in range(cfg.outer_iterations):
-        converged = False
-        for _ in range(cfg.inner_iterations):
-            # one IRLS step, Marquardt-damped and accepted only if the robust cost does not rise (a bearing
-            # linearised far from its minimum can ask for a step of metres: a wrong start, few bearings)
-            r, jac = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
-            w = _cauchy_weight(r, c)
-            w[:n_odo] = _cauchy_weight(r[:n_odo], cfg.odometry_robust_scale)
-            w[r.size - n_prior :] = 1.0  # the gain, scale and camera-offset terms are Gaussian
-            jw = sp.diags(w) @ jac
-            h = (jac.T @ jw).tocsc()
-            g = jac.T @ (w * r)
-            d_h = h.diagonal()
-            c0 = total(r)
-            while True:
-                damped = h + sp.diags(lam * d_h + 1e-9)
-                dx = spla.spsolve(damped.tocsc(), -g)
-                if not np.all(np.isfinite(dx)):
-                    raise InputError("smooth_bearings: the normal equations are singular")
-                x_new = xv + dx
-                x_new[2:n_pose:3] = wrap_angle(x_new[2:n_pose:3])
-                c1 = total(_linearize(x_new, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)[0])
-                if c1 <= c0 or lam >= _LM_MAX:
-                    break
-                lam *= 10.0
-            if c1 > c0:  # no step lowers the cost: at a minimum
-                converged = True
+    n_odo, n_prior, n_pose = pb.n_odo, pb.n_prior, 3 * pb.n_f
+    for _ in range(cfg.inner_iterations):
+        # one IRLS step, Marquardt-damped and accepted only if the robust cost does not rise (a bearing
+        # linearised far from its minimum can ask for a step of metres: a wrong start, few bearings)
+        r, jac = pb.linearize(xv, assoc)
+        w = cauchy_weight(r, c)
+        w[:n_odo] = cauchy_weight(r[:n_odo], cfg.odometry_robust_scale)
+        w[r.size - n_prior :] = 1.0  # the gain, scale and camera-offset terms are Gaussian
+        jw = sp.diags(w) @ jac
+        h = (jac.T @ jw).tocsc()
+        g = jac.T @ (w * r)
+        d_h = h.diagonal()
+        c0 = pb.total(r)
+        while True:
+            damped = h + sp.diags(lam * d_h + 1e-9)
+            dx = spla.spsolve(damped.tocsc(), -g)
+            if not np.all(np.isfinite(dx)):
+                raise InputError("smooth_bearings: the normal equations are singular")
+            x_new = xv + dx
+            x_new[2:n_pose:3] = wrap_angle(x_new[2:n_pose:3])
+            c1 = pb.total(pb.linearize(x_new, assoc)[0])
+            if c1 <= c0 or lam >= _LM_MAX:
                 break
-            xv = x_new
-            lam = max(lam / 10.0, _LM_START)
-            if float(np.max(np.abs(dx[:n_pose]))) < 1e-6:
-                converged = True
-                break
-        poses_f = xv[:n_pose].reshape(n_f, 3)
-        if known is not None:  # fixed association: only more Gauss–Newton steps, until they converge
-            if converged:
-                break
-            continue
-        cam = to_sensor(poses_f, xv[n_pose + 2 * n_s :])
-        new_assoc = associate_bearings(cam[frame], b, frame, lm, cfg)
-        n_changed = int(np.count_nonzero(new_assoc != assoc))
-        assoc = new_assoc
-        if n_changed == 0 and outer > 0:
-            break
-    r, _ = _linearize(xv, n_f, n_s, u, wsd, seg_f, b, frame, assoc, lm, cfg)
-    cost = total(r)
-    off = xv[n_pose + 2 * n_s :].copy()
-    rb = _bearing_residuals(to_sensor(xv[:n_pose].reshape(n_f, 3), off), b, frame, assoc, lm, cfg)
-    weights[assoc >= 0] = _cauchy_weight(rb, c)
-    poses = xv[:n_pose].reshape(n_f, 3)[frame].copy()
-    gains = xv[n_pose : n_pose + n_s].copy()
-    scales = xv[n_pose + n_s : n_pose + 2 * n_s].copy()
-    return SmootherResult(poses, assoc, gains, scales, seg_f[frame], weights, cost, n_changed, off)
-
-
-_LM_START = 1e-6
-_LM_MAX = 1e8
-
-
-def _rho(r: FloatArray, c: float) -> float:
-    """Σ ρ(r): Cauchy ``c²/2 · log(1 + (r/c)²)``, or ``r²/2`` for c = inf."""
-    if math.isinf(c):
-        return float(0.5 * np.sum(r * r))
-    return float(np.sum(0.5 * c * c * np.log1p((r / c) ** 2)))
-
-
-def _n_prior_rows(n_s: int, cfg: SmootherConfig) -> int:
-    return 2 * n_s + 2 * (n_s - 1) + 2
-
-
-def _bearing_residuals(
-    poses_f: FloatArray, b: FloatArray, frame: IntArray, assoc: IntArray, lm: FloatArray, cfg: SmootherConfig
-) -> FloatArray:
-    e = np.flatnonzero(assoc >= 0)
-    p = poses_f[frame[e]]
-    l_ = lm[assoc[e]]
-    h = np.arctan2(l_[:, 1] - p[:, 1], l_[:, 0] - p[:, 0]) - p[:, 2]
-    r: FloatArray = wrap_angle(b[e] - h) / cfg.sigma_bearing
-    return r
-
-
-def _linearize(
-    xv: FloatArray, n_f: int, n_s: int, u: FloatArray, wsd: FloatArray, seg_f: IntArray, b: FloatArray,
-    frame: IntArray, assoc: IntArray, lm: FloatArray, cfg: SmootherConfig,
-) -> tuple[FloatArray, sp.csr_matrix]:  # fmt: skip
-    """Whitened residuals and their sparse Jacobian w.r.t. (poses (3F), gains (S), scales (S))."""
-    n_pose = 3 * n_f
-    p = xv[:n_pose].reshape(n_f, 3)
-    gains = xv[n_pose : n_pose + n_s]
-    scales = xv[n_pose + n_s : n_pose + 2 * n_s]
-    off = xv[n_pose + 2 * n_s :]
-    rows: list[IntArray] = []
-    cols: list[IntArray] = []
-    vals: list[FloatArray] = []
-    res: list[FloatArray] = []
-    # odometry, frames a = f−1, b = f
-    fa = np.arange(n_f - 1)
-    fb = fa + 1
-    d = p[fb, :2] - p[fa, :2]
-    ca, sa = np.cos(p[fa, 2]), np.sin(p[fa, 2])
-    delta = np.stack([ca * d[:, 0] + sa * d[:, 1], -sa * d[:, 0] + ca * d[:, 1]], axis=1)
-    s_b = seg_f[fb]
-    kk, gg = scales[s_b], gains[s_b]
-    uu = u[fb]
-    ww = wsd[fb]
-    rxy = ww[:, :2] * (delta - kk[:, None] * uu[:, :2])
-    rpsi = ww[:, 2] * wrap_angle(p[fb, 2] - p[fa, 2] - gg * uu[:, 2])
-    n_o = fa.size
-    r0 = 0
-    rx_row = r0 + 3 * np.arange(n_o)
-    ry_row = rx_row + 1
-    rp_row = rx_row + 2
-    ia, ib = 3 * fa, 3 * fb
-    ddelta = np.stack([-sa * d[:, 0] + ca * d[:, 1], -ca * d[:, 0] - sa * d[:, 1]], axis=1)  # ∂Δ/∂ψa
-    ks = n_pose + n_s + s_b
-    gs = n_pose + s_b
-    entries = [
-        (rx_row, ib, ww[:, 0] * ca), (rx_row, ib + 1, ww[:, 0] * sa), (rx_row, ia, -ww[:, 0] * ca),
-        (rx_row, ia + 1, -ww[:, 0] * sa), (rx_row, ia + 2, ww[:, 0] * ddelta[:, 0]),
-        (ry_row, ib, -ww[:, 1] * sa), (ry_row, ib + 1, ww[:, 1] * ca), (ry_row, ia, ww[:, 1] * sa),
-        (ry_row, ia + 1, -ww[:, 1] * ca), (ry_row, ia + 2, ww[:, 1] * ddelta[:, 1]),
-        (rp_row, ib + 2, ww[:, 2]), (rp_row, ia + 2, -ww[:, 2]),
-    ]  # fmt: skip
-    if cfg.estimate_scale:
-        entries += [(rx_row, ks, -ww[:, 0] * uu[:, 0]), (ry_row, ks, -ww[:, 1] * uu[:, 1])]
-    if cfg.estimate_gain:
-        entries += [(rp_row, gs, -ww[:, 2] * uu[:, 2])]
-    for rr, cc, vv in entries:
-        rows.append(rr)
-        cols.append(np.asarray(cc, dtype=np.intp))
-        vals.append(vv)
-    res.append(np.stack([rxy[:, 0], rxy[:, 1], rpsi], axis=1).reshape(-1))
-    r0 = 3 * n_o
-    # bearings
-    # bearings, taken at the camera c = (x, y) + R(ψ)·o
-    e = np.flatnonzero(assoc >= 0)
-    pf = p[frame[e]]
-    l_ = lm[assoc[e]]
-    cp, sn = np.cos(pf[:, 2]), np.sin(pf[:, 2])
-    dx = l_[:, 0] - (pf[:, 0] + cp * off[0] - sn * off[1])
-    dy = l_[:, 1] - (pf[:, 1] + sn * off[0] + cp * off[1])
-    qd = np.maximum(dx * dx + dy * dy, 1e-12)
-    h = np.arctan2(dy, dx) - pf[:, 2]
-    sb = cfg.sigma_bearing
-    res.append(wrap_angle(b[e] - h) / sb)
-    brow = r0 + np.arange(e.size)
-    ic = 3 * frame[e]
-    hx, hy = dy / qd, -dx / qd  # ∂h/∂c
-    dh_dpsi = -1.0 + hx * (-sn * off[0] - cp * off[1]) + hy * (cp * off[0] - sn * off[1])
-    b_entries = [(ic, -hx / sb), (ic + 1, -hy / sb), (ic + 2, -dh_dpsi / sb)]
-    if cfg.estimate_camera_offset:
-        io = n_pose + 2 * n_s
-        b_entries += [(np.full(e.size, io), -(hx * cp + hy * sn) / sb),
-                      (np.full(e.size, io + 1), -(-hx * sn + hy * cp) / sb)]  # fmt: skip
-    for cc, vv in b_entries:
-        rows.append(brow)
-        cols.append(np.asarray(cc, dtype=np.intp))
-        vals.append(vv)
-    r0 += e.size
-    # gain and scale: random walk between segments, weak priors on the first
-    terms = ((n_pose, cfg.sigma_gain_walk, cfg.prior_gain, cfg.sigma_prior_gain),
-             (n_pose + n_s, cfg.sigma_scale_walk, cfg.prior_scale, cfg.sigma_prior_scale))  # fmt: skip
-    for base, sw, prior, sp_ in terms:
-        v = xv[base : base + n_s]
-        fixed = not (cfg.estimate_gain if base == n_pose else cfg.estimate_scale)
-        if fixed:  # stiff terms keep a fixed gain / scale at its prior
-            sw, sp_ = 1e-6, 1e-6
-        walk_rows = r0 + np.arange(n_s - 1)
-        res.append((v[1:] - v[:-1]) / sw)
-        rows += [walk_rows, walk_rows]
-        cols += [base + np.arange(1, n_s), base + np.arange(n_s - 1)]
-        vals += [np.full(n_s - 1, 1.0 / sw), np.full(n_s - 1, -1.0 / sw)]
-        r0 += n_s - 1
-        prior_rows = r0 + np.arange(n_s)
-        res.append((v - prior) / sp_ * _prior_mask(n_s))
-        rows.append(prior_rows)
-        cols.append(base + np.arange(n_s))
-        vals.append(_prior_mask(n_s) / sp_)
-        r0 += n_s
-    # camera offset: prior (stiff when it is fixed)
-    so = cfg.sigma_camera_offset if cfg.estimate_camera_offset else 1e-6
-    res.append((off - np.asarray(cfg.camera_offset)) / so)
-    rows.append(r0 + np.arange(2))
-    cols.append(n_pose + 2 * n_s + np.arange(2))
-    vals.append(np.full(2, 1.0 / so))
-    r0 += 2
-    r = np.concatenate(res)
-    coo = (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols)))
-    jac = sp.csr_matrix(coo, shape=(r0, xv.size))
-    return r, jac
-
-
-def _prior_mask(n_s: int) -> FloatArray:
-    """The prior acts on the first segment only (the random walk ties the others to it)."""
-    m = np.zeros(n_s)
-    m[0] = 1.0
-    return m
+            lam *= 10.0
+        if c1 > c0:  # no step lowers the cost: at a minimum
+            return xv, lam, True
+        xv = x_new
+        lam = max(lam / 10.0, _LM_START)
+        if float(np.max(np.abs(dx[:n_pose]))) < 1e-6:
+            return xv, lam, True
+    return xv, lam, False

@@ -194,7 +194,8 @@ class Reseeder:
     """The bank's ``seed`` callback: while the bank looks lost, new hypotheses compete with it —
     the vote modes of the last window (association by bearings) or the N-bearing solve of the current
     frame (identities given); at most every ``reseed.interval`` seconds, never without ``reseed.enabled``.
-    Called with global event indices and the associations of the events fed to the bank so far."""
+    Called with full event indices and the associations (k − start,) of the events fed to the bank so far
+    (the bank starts at event ``start``)."""
 
     def __init__(self, data: RobotData, cfg: MrclamConfig, start: int, last_seed: float) -> None:
         self.data, self.cfg, self.start, self.last_seed = data, cfg, start, last_seed
@@ -203,6 +204,8 @@ class Reseeder:
         rs = self.cfg.reseed
         if not rs.enabled or self.data.events.stamps[k] - self.last_seed < rs.interval:
             return []
+        if self.start:  # the bank was fed events start..: its associations back in full event indexing
+            assoc = np.concatenate([np.full(self.start, -1, dtype=np.intp), assoc])
         if self.data.known is not None:
             return self._identified(k, best, assoc)
         return self._voted(k, best, assoc)
