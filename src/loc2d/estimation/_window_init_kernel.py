@@ -10,7 +10,12 @@ import numpy as np
 from loc2d._kernels.core import jit, wrap
 from loc2d._typing import FloatArray, IntArray
 
-__all__ = ["VoteParam", "count_misses", "vote_kernel", "vote_params"]
+__all__ = ["SCREEN_MARGIN", "VoteParam", "count_misses", "vote_kernel", "vote_params"]
+
+
+#: Angular margin [rad] of the screen that skips landmarks far off a bearing's direction: far larger
+#: than the rounding of the screen's products, so a skipped landmark's error is ≥ the tolerance.
+SCREEN_MARGIN = 1e-6
 
 
 class VoteParam(IntEnum):
@@ -47,8 +52,10 @@ def vote_kernel(
     A vote is a bearing explained by some landmark within the tolerance; a landmark predicted inside the
     field of view ``|α| < fov`` and within ``seen_range`` in a frame without a bearing explaining it is
     a miss and costs ``miss_weight`` votes (negative evidence; 0 disables it). ``frame_start`` (F + 1,)
-    indexes the bearings of each frame. The predicted landmark bearings are computed once per run of
-    equal offsets (the bearings of one frame), in the order a per-bearing loop would compute them.
+    indexes the bearings of each frame. The landmark offsets are computed once per run of equal offsets
+    (the bearings of one frame); a landmark whose direction is provably more than the tolerance off a
+    bearing's (dot and cross products with a `SCREEN_MARGIN` margin) cannot earn or improve its vote and
+    is skipped, the others' errors are computed exactly as a plain per-bearing loop computes them.
     """
     tol = params[VoteParam.TOLERANCE]
     max_range = params[VoteParam.MAX_RANGE]
@@ -60,16 +67,27 @@ def vote_kernel(
     n_h, n_g, k, m = headings.shape[0], gx.shape[0], bearings.shape[0], landmarks.shape[0]
     votes = np.zeros((n_h, n_g), dtype=np.intp)
     cost = np.zeros((n_h, n_g))
-    pred = np.zeros(m)  # atan2(l − p) − θ of each landmark from the current offset
+    ldx = np.zeros(m)  # landmark offsets from the current pose
+    ldy = np.zeros(m)
     near = np.zeros(m, dtype=np.bool_)
+    cu = np.zeros(k)  # world direction of each bearing from its pose
+    su = np.zeros(k)
+    # a landmark more than tol + SCREEN_MARGIN off a bearing's direction cannot beat tol: skip its atan2
+    screen = tol + SCREEN_MARGIN < 0.5 * math.pi
+    sin_screen = math.sin(tol + SCREEN_MARGIN)
+    sin2 = sin_screen * sin_screen
     n_frames = frame_start.shape[0] - 1 if miss_weight > 0 else 0
     for h in range(n_h):
         th0 = headings[h]
         c = math.cos(th0)
         s = math.sin(th0)
+        for i in range(k):
+            cu[i] = math.cos(bearings[i] + th0 + rel[i, 2])
+            su[i] = math.sin(bearings[i] + th0 + rel[i, 2])
         for g in range(n_g):
             v = 0
             cs = 0.0
+            th = 0.0
             for i in range(k):
                 moved = i == 0 or rel[i, 0] != rel[i - 1, 0] or rel[i, 1] != rel[i - 1, 1]
                 if moved or rel[i, 2] != rel[i - 1, 2]:
@@ -77,17 +95,21 @@ def vote_kernel(
                     py = gy[g] + s * rel[i, 0] + c * rel[i, 1]
                     th = th0 + rel[i, 2]
                     for j in range(m):
-                        dx = landmarks[j, 0] - px
-                        dy = landmarks[j, 1] - py
-                        near[j] = not (dx * dx + dy * dy > max_r2)
-                        if near[j]:
-                            pred[j] = math.atan2(dy, dx) - th
+                        ldx[j] = landmarks[j, 0] - px
+                        ldy[j] = landmarks[j, 1] - py
+                        near[j] = not (ldx[j] * ldx[j] + ldy[j] * ldy[j] > max_r2)
                 best = tol
                 for j in range(m):
-                    if near[j]:
-                        e = abs(wrap(bearings[i] - pred[j]))
-                        if e < best:
-                            best = e
+                    if not near[j]:
+                        continue
+                    dx, dy = ldx[j], ldy[j]
+                    cross = cu[i] * dy - su[i] * dx
+                    far = cu[i] * dx + su[i] * dy <= 0.0 or cross * cross > sin2 * (dx * dx + dy * dy)
+                    if screen and far:
+                        continue
+                    e = abs(wrap(bearings[i] - (math.atan2(dy, dx) - th)))
+                    if e < best:
+                        best = e
                 if best < tol:
                     v += 1
                 cs += best
