@@ -211,3 +211,13 @@ def test_mrclam_cli_module_imports_no_numba() -> None:
     code = "import sys, loc2d.cli.mrclam; print('numba' in sys.modules, 'numpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False False"
+
+
+def test_mrclam_snapshot_without_barcodes_names_the_flags(
+    test_data_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["mrclam", str(test_data_dir / "mrclam"), "--estimator", "snapshot", "--no-progress"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "--estimator snapshot" in err
+    assert "--association barcodes" in err

@@ -92,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
     from loc2d.experiments.mrclam_config import Association, Estimator, InitConfig, ReseedConfig, Start
 
     robots = _robots(args.robot)
+    if args.estimator == "snapshot" and args.association != "barcodes":
+        raise InputError("--estimator snapshot needs --association barcodes (it solves frames alone)")
     x, y = parse_numbers(args.camera_offset, 2, "--camera-offset", "X,Y [m]")
     cfg = experiment.MrclamConfig(
         estimators=tuple(Estimator(e) for e in NAMED_ESTIMATORS.get(args.estimator, (args.estimator,))),
