@@ -56,6 +56,8 @@ def vote_kernel(
     (the bearings of one frame); a landmark whose direction is provably more than the tolerance off a
     bearing's (dot and cross products with a `SCREEN_MARGIN` margin) cannot earn or improve its vote and
     is skipped, the others' errors are computed exactly as a plain per-bearing loop computes them.
+    The loop nest stays in one function (over 80 lines): it runs H·G·K·M times per window, and a call
+    per grid pose or bearing would cost more than the screen saves.
     """
     tol = params[VoteParam.TOLERANCE]
     max_range = params[VoteParam.MAX_RANGE]
