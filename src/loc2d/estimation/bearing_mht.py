@@ -27,23 +27,17 @@ with ``gain_walk`` [1/√s]. With ``estimate_gain=False`` it stays at its initia
 ``k`` does the same for the translation (MRCLAM's commanded speeds overstate the distance driven by
 8–12 %), with ``scale_walk`` and ``estimate_scale``.
 
-Motion model between events (increment ``u = (dx, dy, dψ)`` in the robot frame at the previous event,
-covariance ``Q`` of the increment's error):
-
-    x' = x + k·(cos ψ·dx − sin ψ·dy),   y' = y + k·(sin ψ·dx + cos ψ·dy),   ψ' = ψ + g·dψ,   g' = g,
-    k' = k
+The motion and measurement models of each hypothesis, `Hypothesis` and `MhtConfig` live in
+`loc2d.estimation.bearing_mht_model` (re-exported here).
 
 Moving unmapped objects (other robots of a team, whose positions their own localizers estimate) can
 be given per frame (``objects`` of `track_mht`): each adds, for every hypothesis, a child that explains
 the bearing by object j without updating the state or the confirmation history (the object's
-estimate is correlated with nothing
-this bank knows, and a wrong object estimate should cost at most one bearing), log-weight
+estimate is correlated with nothing this bank knows, and a wrong object estimate should cost at most
+one bearing), log-weight
 ``+ log(1 − p_clutter) + log N(ν_j; 0, S_j)`` with ``S_j = H P Hᵀ + H_o C_j H_oᵀ + σ_β²`` (C_j the
 object's position covariance). Without it those bearings can only be clutter, and an object near a
 landmark's sight line is fused as that landmark.
-
-Measurement: ``β = atan2(l_y − y, l_x − x) − ψ + n``, ``n ~ N(0, σ_β²)`` (the bearing model of
-`loc2d.estimation.bearing_ekf`, extended by zero columns for g and k).
 """
 
 from __future__ import annotations
