@@ -177,35 +177,7 @@ def _offset(text: str) -> tuple[float, float]:
 
 
 def _run_mrclam(args: argparse.Namespace) -> int:
-    from loc2d.experiments.mrclam import MrclamConfig, format_rows, run_mrclam
+    from loc2d.cli import mrclam
 
-    if args.robot == "all":
-        robots = [1, 2, 3, 4, 5]
-    else:
-        try:
-            robots = [int(args.robot)]
-        except ValueError:
-            raise InputError(f"--robot must be 1-5 or 'all', got {args.robot!r}") from None
-    named = {"all": ("sm", "ekf", "smoother"), "both": ("sm", "ekf")}
-    estimators = named.get(args.estimator, (args.estimator,))
-    cfg = MrclamConfig(
-        estimators=estimators, init=args.mrclam_init, reinit=not args.no_reinit, association=args.association,
-        estimate_camera_offset=args.estimate_camera_offset, camera_offset=_offset(args.camera_offset),
-    )  # fmt: skip
-    if args.mrclam_init == "groundtruth":
-        print("MRCLAM: trackers start at the Vicon pose of each robot's first bearing (tracking only)")
-    if args.association == "barcodes":
-        print("MRCLAM: association given by the barcodes (the association ceiling, not bearing-only results)")
-    out_dir = ensure_dir(args.out)
-    results = run_mrclam(args.mrclam, robots, cfg, progress=not args.no_progress, out_dir=out_dir)
-    headers, rows = format_rows(results)
-    print(format_table(headers, rows))
-    if args.estimate_camera_offset:
-        for r in results:
-            for e in r.estimators:
-                if e.camera_offset is not None:
-                    x, y = e.camera_offset
-                    name = e.name
-                    print(f"robot {r.robot}: {name} camera offset in the robot frame ({x:+.3f}, {y:+.3f}) m")
-    write_json(args.json, {"dataset": args.mrclam, "results": [r.summary() for r in results]})
-    return 0
+    args.dataset = args.mrclam
+    return mrclam.run(args)
