@@ -215,3 +215,25 @@ def test_run_on_the_fixture_is_a_result_without_side_effects(
     assert est.file_stem() == "ekf_bank"
     with pytest.raises(FrozenInstanceError):
         res.dataset = "x"  # type: ignore[misc]
+
+
+def test_reseeder_reads_the_bank_associations_from_its_start() -> None:
+    """A bank fed from event ``start`` > 0 hands the seed callback its own associations (k − start,);
+    the re-seeder indexes them in full event indexing (here: the last 12 identified bearings, all
+    explained, so no re-seed; reading them at full indices would run past the bank's array)."""
+    from loc2d.estimation.bearing_mht import Hypothesis
+    from loc2d.experiments.mrclam_trackers import Events, Reseeder, RobotData
+
+    k_all, start, k = 40, 5, 30
+    stamps = np.arange(k_all, dtype=float)
+    truth = np.zeros(k_all, dtype=np.intp)
+    ev = Events(stamps, np.zeros(k_all), truth)
+    z3, z33 = np.zeros((k_all, 3)), np.zeros((k_all, 3, 3))
+    lm = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    data = RobotData(2, ev, lm, np.array([[-1.0, -1.0], [2.0, 2.0]]), np.zeros(3, dtype=np.intp), z3, z33, z3,
+                     z3, z33, np.zeros(2), stamps, z3, truth)  # fmt: skip
+    cfg = MrclamConfig(association=Association.BARCODES)
+    reseed = Reseeder(data, cfg, start, last_seed=0.0)
+    best = Hypothesis.from_pose([0.5, 0.5, 0.0], np.eye(3) * 1e-4)
+    assert reseed(k, best, np.zeros(k - start, dtype=np.intp)) == []
+    assert reseed.last_seed == 0.0
