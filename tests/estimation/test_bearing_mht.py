@@ -26,14 +26,12 @@ from scipy.stats import chi2
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation._bearing_mht_nodes import Node, merged, prune
 from loc2d.estimation.bearing_mht import (
     OBJECT_BASE,
     Hypothesis,
     MhtConfig,
     MhtTrack,
-    _merged,
-    _Node,
-    _prune,
     bearing_jacobians,
     predict_hypothesis,
     predict_jacobian,
@@ -480,8 +478,8 @@ def test_bad_objects_raise(ret: tuple[FloatArray, FloatArray]) -> None:
 
 
 # ---------------------------------------------------------------- 4d. moment-matched merge
-def _node(mean: list[float], cov: FloatArray, lw: float, landmark: int = -1, root: int = 0) -> _Node:
-    return _Node(Hypothesis(np.array(mean), cov, lw), 0, landmark, None, root)
+def _node(mean: list[float], cov: FloatArray, lw: float, landmark: int = -1, root: int = 0) -> Node:
+    return Node(Hypothesis(np.array(mean), cov, lw), 0, landmark, None, root)
 
 
 def test_merged_is_the_moment_matched_mixture_across_pi() -> None:
@@ -505,7 +503,7 @@ def test_merged_is_the_moment_matched_mixture_across_pi() -> None:
     mean = np.array([1.04, 1.94, math.pi + 0.018, 0.908, 1.0])
     np.testing.assert_allclose(w @ mu, mean, atol=1e-12)  # the hand figures
     cov = sum(wi * (ci + np.outer(m - mean, m - mean)) for wi, ci, m in zip(w, covs, mu, strict=True))
-    out = _merged([head, n2, n3])
+    out = merged([head, n2, n3])
     got = out.hyp.mean.copy()
     assert got[2] == pytest.approx(-math.pi + 0.018, abs=1e-12)
     got[2] += 2.0 * math.pi
@@ -515,12 +513,12 @@ def test_merged_is_the_moment_matched_mixture_across_pi() -> None:
     assert out.hyp.log_weight == pytest.approx(math.log(2.5), abs=1e-12)
     assert (out.landmark, out.root) == (4, 2)  # the head's association and root
     # log-sum-exp is stable for large log-weights and independent of their offset
-    big = _merged([_node(list(n.hyp.mean), n.hyp.cov, n.hyp.log_weight - 800.0) for n in (head, n2, n3)])
+    big = merged([_node(list(n.hyp.mean), n.hyp.cov, n.hyp.log_weight - 800.0) for n in (head, n2, n3)])
     assert big.hyp.log_weight == pytest.approx(math.log(2.5) - 800.0, abs=1e-9)
     np.testing.assert_allclose(big.hyp.mean, out.hyp.mean, atol=1e-12)
     # two nodes: a one-node group is returned as is
-    assert _merged([head]) is head
-    two = _merged([head, n2])
+    assert merged([head]) is head
+    two = merged([head, n2])
     assert two.hyp.mean[2] == pytest.approx(math.pi + 0.01 - 2.0 * math.pi, abs=1e-12)  # π − 0.01 + 0.02
     assert two.hyp.log_weight == pytest.approx(math.log(2.0), abs=1e-12)
 
@@ -532,8 +530,8 @@ def test_prune_moment_merge_adds_the_mass_of_duplicates() -> None:
     a = _node([0.0, 0.0, 0.0, 1.0, 1.0], cov, 0.0, landmark=0)
     a2 = _node([0.0, 0.0, 1e-4, 1.0, 1.0], cov, 0.0, landmark=1)
     b = _node([1.0, 0.0, 0.0, 1.0, 1.0], cov, 0.0, landmark=2)
-    drop = _prune([a, a2, b], MhtConfig(moment_merge=False))
-    merge = _prune([a, a2, b], MhtConfig(moment_merge=True))
+    drop = prune([a, a2, b], MhtConfig(moment_merge=False))
+    merge = prune([a, a2, b], MhtConfig(moment_merge=True))
     assert len(drop) == len(merge) == 2
     assert [n.hyp.log_weight for n in drop] == [0.0, 0.0]
     assert merge[0].landmark in (0, 1)

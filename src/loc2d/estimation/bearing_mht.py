@@ -48,10 +48,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from loc2d._kernels.core import wrap
 from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, branch, branch_objects, prune
 from loc2d.estimation.bearing_mht_model import (
     Hypothesis,
     MhtConfig,
@@ -60,7 +60,6 @@ from loc2d.estimation.bearing_mht_model import (
     predict_hypothesis,
     predict_jacobian,
 )
-from loc2d.geometry.angles import wrap_angle
 
 __all__ = [
     "OBJECT_BASE",
@@ -73,132 +72,6 @@ __all__ = [
     "predict_jacobian",
     "track_mht",
 ]
-
-
-@dataclass(frozen=True, eq=False)
-class _Node:
-    hyp: Hypothesis
-    used: int  # bit mask of the landmarks this hypothesis used in the current frame
-    landmark: int  # association of the last bearing (−1 clutter)
-    near: FloatArray | None = None  # (M,) last time a bearing fell inside each landmark's gate
-    root: int = 0  # index of the initial / seeded hypothesis this one descends from
-
-
-OBJECT_BASE = -2
-"""Association code of moving object j: ``OBJECT_BASE − j`` (−1 is clutter, ≥ 0 a landmark)."""
-
-
-def _object_children(node: _Node, bearing: float, objects: tuple[FloatArray, FloatArray], cfg: MhtConfig,
-                     log_detect: float) -> list[_Node]:  # fmt: skip
-    hyp = node.hyp
-    pos, cov_o = objects
-    h, jac, rng = bearing_jacobians(hyp.mean, pos)
-    nu = wrap_angle(bearing - h)
-    jo = -jac[:, :2]  # ∂β/∂(object position)
-    s = (np.einsum("mi,ij,mj->m", jac, hyp.cov, jac) + np.einsum("mi,mij,mj->m", jo, cov_o, jo)
-         + cfg.sigma_bearing**2)  # fmt: skip
-    d2 = nu * nu / s
-    out: list[_Node] = []
-    for j in np.flatnonzero((d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)):
-        bit = 1 << (64 + int(j))
-        if node.used & bit:
-            continue
-        lw = hyp.log_weight + log_detect - 0.5 * float(d2[j]) - 0.5 * math.log(2.0 * math.pi * float(s[j]))
-        out.append(_Node(Hypothesis(hyp.mean, hyp.cov, lw), node.used | bit, OBJECT_BASE - int(j), node.near,
-                         node.root))  # fmt: skip
-    return out
-
-
-def _children(node: _Node, bearing: float, stamp: float, landmarks: FloatArray, cfg: MhtConfig,
-              log_clutter: float, log_detect: float, only: int | None = None) -> list[_Node]:  # fmt: skip
-    """Clutter child plus one updated child per gated landmark (``only``: that landmark alone, −1 none)."""
-    hyp = node.hyp
-    h, jac, rng = bearing_jacobians(hyp.mean, landmarks)
-    nu = wrap_angle(bearing - h)
-    ph = jac @ hyp.cov  # (M, 5)
-    s = np.einsum("mi,mi->m", ph, jac) + cfg.sigma_bearing**2
-    d2 = nu * nu / s
-    gated = (d2 < cfg.gate) & (np.abs(h) <= cfg.fov) & (rng <= cfg.max_range)
-    if only is not None:  # identified landmark: the association is given, the gate still applies
-        gated &= np.arange(landmarks.shape[0]) == only
-    cand = np.flatnonzero(gated)
-    near = node.near
-    if cfg.confirm_window > 0 and near is not None:
-        confirmed = stamp - near <= cfg.confirm_window
-        if cand.size:
-            near = near.copy()
-            near[cand] = stamp
-    else:
-        confirmed = np.ones(landmarks.shape[0], dtype=bool)
-    out = [_Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
-    for j in cand:
-        bit = 1 << int(j)
-        if node.used & bit or not confirmed[j]:
-            continue
-        k = ph[j] / s[j]
-        mean = hyp.mean + k * nu[j]
-        mean[2] = wrap(float(mean[2]))
-        cov = hyp.cov - np.outer(k, ph[j])
-        lw = hyp.log_weight + log_detect - 0.5 * d2[j] - 0.5 * math.log(2.0 * math.pi * s[j])
-        out.append(_Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
-    return out
-
-
-def _merged(group: list[_Node]) -> _Node:
-    """Moment-matched merge of a best node and the children absorbed by it (weights exp(log-weight))."""
-    head = group[0]
-    if len(group) == 1:
-        return head
-    lw = np.array([n.hyp.log_weight for n in group])
-    top = float(lw.max())
-    w = np.exp(lw - top)
-    tot = float(w.sum())
-    w /= tot
-    d = np.array([n.hyp.mean - head.hyp.mean for n in group])
-    d[:, 2] = wrap_angle(d[:, 2])
-    dm = w @ d
-    e = d - dm
-    cov = np.einsum("n,nij->ij", w, np.array([n.hyp.cov for n in group])) + np.einsum("n,ni,nj->ij", w, e, e)
-    mean = head.hyp.mean + dm
-    mean[2] = wrap(float(mean[2]))
-    hyp = Hypothesis(mean, 0.5 * (cov + cov.T), top + math.log(tot))
-    used = 0
-    for n in group:  # the mixture already holds every member's update: none of their landmarks again
-        used |= n.used
-    return _Node(hyp, used, head.landmark, head.near, head.root)
-
-
-def _prune(children: list[_Node], cfg: MhtConfig) -> list[_Node]:
-    """Merge, cap and prune the children; log-weights re-normalised to the best."""
-    children.sort(key=lambda n: -n.hyp.log_weight)
-    kept: list[list[_Node]] = []
-    inv: list[FloatArray] = []
-    per: dict[int, int] = {}
-    for c in children:
-        dup = -1
-        for i, ki in enumerate(inv):
-            e = c.hyp.mean[:3] - kept[i][0].hyp.mean[:3]
-            e[2] = wrap(float(e[2]))
-            if float(e @ ki @ e) < cfg.merge_threshold:
-                dup = i
-                break
-        if dup >= 0:
-            if cfg.moment_merge:
-                kept[dup].append(c)
-            continue
-        if per.get(c.root, 0) >= cfg.per_root or len(kept) >= cfg.max_hypotheses:
-            continue
-        kept.append([c])
-        per[c.root] = per.get(c.root, 0) + 1
-        inv.append(np.asarray(np.linalg.inv(c.hyp.cov[:3, :3] + 1e-12 * np.eye(3)), dtype=np.float64))
-    nodes = [_merged(g) for g in kept]
-    best = max(n.hyp.log_weight for n in nodes)
-    nodes.sort(key=lambda n: -n.hyp.log_weight)
-    return [
-        _Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight - best), n.used, n.landmark, n.near, n.root)
-        for n in nodes
-        if n.hyp.log_weight - best > -cfg.prune_log_ratio
-    ]
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,7 +190,7 @@ def track_mht(
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
     never = np.full(lm.shape[0], -np.inf)
-    nodes = _prune([_Node(h, 0, -1, never, i) for i, h in enumerate(hypotheses)], cfg)
+    nodes = prune([Node(h, 0, -1, never, i) for i, h in enumerate(hypotheses)], cfg)
     out = _Recorder.empty(k_all, len(hypotheses))
     obj: tuple[FloatArray, FloatArray] | None = None
     edges = np.r_[np.flatnonzero(np.r_[True, t[1:] > t[:-1]]), k_all] if k_all else np.zeros(1, dtype=np.intp)
@@ -327,38 +200,36 @@ def track_mht(
         if objects is not None:
             obj = _check_objects(objects(k0))
         for k in range(k0, int(edges[f + 1])):
-            children: list[_Node] = []
+            kids: list[Node] = []
+            only = None if ids is None else int(ids[k])
             for n in nodes:
-                only = None if ids is None else int(ids[k])
-                children.extend(
-                    _children(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only)
-                )
+                kids.extend(branch(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
                 if obj is not None:
-                    children.extend(_object_children(n, float(b[k]), obj, cfg, log_detect))
-            nodes = _prune(children, cfg)
+                    kids.extend(branch_objects(n, float(b[k]), obj, cfg, log_detect))
+            nodes = prune(kids, cfg)
             out.record(k, nodes)
     return out.track()
 
 
 def _start_frame(
-    nodes: list[_Node], k: int, t: FloatArray, inc: FloatArray, qinc: FloatArray, cfg: MhtConfig,
+    nodes: list[Node], k: int, t: FloatArray, inc: FloatArray, qinc: FloatArray, cfg: MhtConfig,
     seed: SeedFn | None, out: _Recorder, never: FloatArray,
-) -> list[_Node]:  # fmt: skip
+) -> list[Node]:  # fmt: skip
     """Predict the hypotheses to the first event k of a frame, clear their per-frame landmark masks and
     add the hypotheses the ``seed`` callback asks for."""
     dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
     if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
-        nodes = [_Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
+        nodes = [Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
                  for n in nodes]  # fmt: skip
     else:
-        nodes = [_Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
+        nodes = [Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
     if seed is not None:
         extra = seed(k, nodes[0].hyp, out.assoc[:k])
         if extra:
             out.seeded.append(k)
-            fresh = [_Node(h, 0, -1, never, out.n_roots + i) for i, h in enumerate(extra)]
+            fresh = [Node(h, 0, -1, never, out.n_roots + i) for i, h in enumerate(extra)]
             out.n_roots += len(extra)
-            nodes = _prune(nodes + fresh, cfg)
+            nodes = prune(nodes + fresh, cfg)
     return nodes
 
 
@@ -382,7 +253,7 @@ class _Recorder:
                    np.full(k_all, -1, dtype=np.intp), np.zeros(k_all, dtype=np.intp), np.full(k_all, -np.inf),
                    [], n_roots)  # fmt: skip
 
-    def record(self, k: int, nodes: list[_Node]) -> None:
+    def record(self, k: int, nodes: list[Node]) -> None:
         rep = nodes[0]
         if len(nodes) > 1:
             self.runner[k] = nodes[1].hyp.log_weight
