@@ -44,7 +44,7 @@ def _shape_at(e: Ellipsoid, a: np.ndarray, b: float, lam: float) -> np.ndarray:
 
 
 def test_unit_disc_and_strip_area_ratio_0_5724() -> None:
-    # DESIGN.md / issue 4: unit disc ∩ |x| ≤ 0.3, minimum-area bounding ellipse → area ratio 0.5724
+    # DESIGN.md (notes on eq. (26)): unit disc ∩ |x| ≤ 0.3, minimum-area bounding ellipse → area ratio 0.5724
     disc = Ellipsoid([0.0, 0.0], np.eye(2))
     out = intersect_strip(disc, [1 / 0.3, 0.0], 0.0)
     assert out.case == FusionCase.CONSISTENT
@@ -216,7 +216,7 @@ def test_bad_input() -> None:
     with pytest.raises(InputError):
         intersect_strip(e, [1.0, 0.0, 0.0], 0.0, lam=-1.0)
     with pytest.raises(InputError):
-        intersect_strip(Ellipsoid(np.zeros(2), np.diag([1.0, -1.0])), [1.0, 0.0], 0.0)
+        intersect_strip(Ellipsoid.degenerate(np.zeros(2), np.diag([1.0, 0.0])), [1.0, 0.0], 0.0)
     with pytest.raises(InputError):
         Strip.from_bound([1.0, 0.0], 0.0, 0.0)
 
@@ -234,7 +234,7 @@ def test_projection_onto_full_space_reduces_to_eq_26() -> None:
 
 
 def test_small_solver_matches_numpy() -> None:
-    from loc2d.sets._kernels import solve_small
+    from loc2d._kernels.linalg import solve_small
 
     rng = np.random.default_rng(4)
     for n in (1, 2, 3, 5):
