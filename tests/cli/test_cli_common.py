@@ -207,3 +207,26 @@ def test_atomic_files_get_the_ordinary_mode(tmp_path):
         os.umask(mask)
     for name in ("a.txt", "b.png"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644
+
+
+def test_stopwatch_leaves_compilation_out(monkeypatch):
+    import time
+
+    import numba
+
+    from loc2d._kernels import compile_watch
+
+    monkeypatch.setattr(compile_watch, "_WATCH", None)
+    compile_watch.watch_compilation(lambda text: None)
+
+    def g(x):
+        return x * 2.0
+
+    g.__module__ = "loc2d.tests_fake_stopwatch"
+    t0 = time.perf_counter()
+    with compile_watch.Stopwatch() as sw:
+        numba.njit(g)(1.0)
+    wall = time.perf_counter() - t0
+    assert sw.compile_seconds > 0
+    assert sw.seconds + sw.compile_seconds == pytest.approx(wall, abs=0.05)
+    assert sw.seconds < 0.5 * wall

@@ -87,3 +87,27 @@ def compile_seconds() -> float:
 def compiled_count() -> int:
     """How many loc2d kernels were compiled since `watch_compilation`."""
     return 0 if _WATCH is None else _WATCH.count
+
+
+class Stopwatch:
+    """Wall time of a block without the kernel compilation inside it.
+
+    ``with Stopwatch() as sw: ...`` then ``sw.seconds`` (run time) and ``sw.compile_seconds`` (the
+    part spent compiling loc2d kernels, counted when `watch_compilation` is on, as under the CLI).
+    """
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.compile_seconds = 0.0
+        self._t0 = 0.0
+        self._c0 = 0.0
+
+    def __enter__(self) -> Stopwatch:
+        self._c0 = compile_seconds()
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        wall = time.perf_counter() - self._t0
+        self.compile_seconds = compile_seconds() - self._c0
+        self.seconds = max(wall - self.compile_seconds, 0.0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import time
 from typing import Any
 
 from loc2d.cli._common import (
@@ -34,6 +33,7 @@ def register_reproduce(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from loc2d._kernels.compile_watch import Stopwatch
     from loc2d.experiments.teslic2010 import Teslic2010Config
     from loc2d.experiments.teslic2010 import run as run_teslic
     from loc2d.io.files import atomic_path
@@ -42,9 +42,11 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 2:
         raise InputError(f"--trials must be >= 2, got {args.trials}")
     out_dir = ensure_dir(args.out)
-    t0 = time.perf_counter()
-    res = run_teslic(Teslic2010Config(trials=args.trials, seed=args.seed), progress=progress_from_args(args))
-    elapsed = time.perf_counter() - t0
+    with Stopwatch() as sw:  # run time without a first run's kernel compilation
+        res = run_teslic(
+            Teslic2010Config(trials=args.trials, seed=args.seed), progress=progress_from_args(args)
+        )
+    elapsed = sw.seconds
     print(format_tables(res.tables()))
     print(
         f"\n{res.n_within}/{res.n_compared} published Table 4-5 cells reproduced within tolerance "

@@ -17,12 +17,12 @@ bounding set (for the EKF: in its 99.7 % ellipsoid, χ²₃ = 14.16).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from loc2d._kernels.compile_watch import Stopwatch
 from loc2d._progress import Progress
 from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
@@ -337,14 +337,14 @@ def _initialize(cfg: HanebeckConfig, run_: RunData, rng: np.random.Generator) ->
     u = rng.uniform(-1.0, 1.0, 3) * np.array([0.4, 0.4, 0.4])
     half = np.array([cfg.prior_radius, cfg.prior_radius, math.radians(cfg.prior_heading_deg)])
     prior = Ellipsoid(run_.true_start + u * half, np.diag(half**2))
-    t0 = time.perf_counter()
-    try:
-        init: Initialization | InitFailure = initialize_pose(
-            run_.init_bearings, run_.nominal_map, prior, run_.gonio.bound_alpha, config=cfg.init
-        )
-    except np.linalg.LinAlgError as exc:
-        init = InitFailure(f"linear algebra failure: {exc}")
-    dt = time.perf_counter() - t0
+    with Stopwatch() as sw:  # run time, without a first run's kernel compilation
+        try:
+            init: Initialization | InitFailure = initialize_pose(
+                run_.init_bearings, run_.nominal_map, prior, run_.gonio.bound_alpha, config=cfg.init
+            )
+        except np.linalg.LinAlgError as exc:
+            init = InitFailure(f"linear algebra failure: {exc}")
+    dt = sw.seconds
     if isinstance(init, Initialization):
         cov0 = init.cov if np.all(np.linalg.eigvalsh(init.cov) > 0) else init.pose_set.shape / 9.0
         return InitOutcome(True, "ok", int(init.nodes_visited), dt, init.pose_set, cov0)
@@ -354,19 +354,19 @@ def _initialize(cfg: HanebeckConfig, run_: RunData, rng: np.random.Generator) ->
 def _variants(cfg: HanebeckConfig, run_: RunData, init_set: Ellipsoid) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for name, vcfg in tracker_variants(cfg.tracker).items():
-        t0 = time.perf_counter()
-        v = track_set(
-            init_set,
-            run_.bearings,
-            run_.dr.increments,
-            run_.dr.shape_bounds,
-            run_.nominal_map,
-            run_.gonio.bound_alpha,
-            stamps=run_.stamps,
-            config=vcfg,
-        )
+        with Stopwatch() as sw:
+            v = track_set(
+                init_set,
+                run_.bearings,
+                run_.dr.increments,
+                run_.dr.shape_bounds,
+                run_.nominal_map,
+                run_.gonio.bound_alpha,
+                stamps=run_.stamps,
+                config=vcfg,
+            )
         m = score(v.centers, run_.true_poses, v.shapes)
-        m["time_s"] = time.perf_counter() - t0
+        m["time_s"] = sw.seconds
         m["wrong_associations"] = float(
             np.count_nonzero((v.landmarks >= 0) & (v.landmarks != run_.landmark_ids))
         )
@@ -397,46 +397,46 @@ def run(
     seed = cfg.seed if rng is None else (int(rng) if isinstance(rng, int | np.integer) else None)
     sim_rng = as_generator(seed) if seed is not None else as_generator(rng)
     prior_rng = as_generator(seed + 7919) if seed is not None else sim_rng
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    run_ = simulate_run(cfg, rng=sim_rng, progress=progress)
-    timings["simulate"] = time.perf_counter() - t0
+    timings: dict[str, float] = {}  # run times, without a first run's kernel compilation
+    with Stopwatch() as sw:
+        run_ = simulate_run(cfg, rng=sim_rng, progress=progress)
+    timings["simulate"] = sw.seconds
     init = _initialize(cfg, run_, prior_rng)
     timings["initialize"] = init.time_s
     k_all = run_.stamps.size
     dz, cd, ba, tcfg = run_.dr.increments, run_.dr.shape_bounds, run_.gonio.bound_alpha, cfg.tracker
 
     # dead reckoning only: propagate the set without fusing anything
-    t0 = time.perf_counter()
-    dr_only = track_set(init.pose_set, np.full(k_all, np.nan), dz, cd, run_.nominal_map, ba, config=tcfg)
-    timings["dead_reckoning"] = time.perf_counter() - t0
+    with Stopwatch() as sw:
+        dr_only = track_set(init.pose_set, np.full(k_all, np.nan), dz, cd, run_.nominal_map, ba, config=tcfg)
+    timings["dead_reckoning"] = sw.seconds
 
     reinit = Reinitializer(cfg.init, cfg.speed, run_)
-    t0 = time.perf_counter()
-    sm = track_set(
-        init.pose_set,
-        run_.bearings,
-        dz,
-        cd,
-        run_.nominal_map,
-        ba,
-        stamps=run_.stamps,
-        config=tcfg,
-        reinitialize=reinit if cfg.kidnap_time is not None else None,
-    )
-    timings["set_membership"] = time.perf_counter() - t0
+    with Stopwatch() as sw:
+        sm = track_set(
+            init.pose_set,
+            run_.bearings,
+            dz,
+            cd,
+            run_.nominal_map,
+            ba,
+            stamps=run_.stamps,
+            config=tcfg,
+            reinitialize=reinit if cfg.kidnap_time is not None else None,
+        )
+    timings["set_membership"] = sw.seconds
 
-    t0 = time.perf_counter()
-    ekf = run_bearing_ekf(
-        Gaussian(init.pose_set.center, init.cov),
-        run_.bearings,
-        dz,
-        cov_from_box_shape(cd),
-        run_.nominal_map,
-        float(sigma_from_bound(ba)),
-        stamps=run_.stamps,
-    )
-    timings["ekf"] = time.perf_counter() - t0
+    with Stopwatch() as sw:
+        ekf = run_bearing_ekf(
+            Gaussian(init.pose_set.center, init.cov),
+            run_.bearings,
+            dz,
+            cov_from_box_shape(cd),
+            run_.nominal_map,
+            float(sigma_from_bound(ba)),
+            stamps=run_.stamps,
+        )
+    timings["ekf"] = sw.seconds
 
     metrics, scored, recovery = _metrics(cfg, run_, dr_only, sm, ekf)
     variants = _variants(cfg, run_, init.pose_set) if cfg.variants and cfg.kidnap_time is None else {}

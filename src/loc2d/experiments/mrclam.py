@@ -39,12 +39,12 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from loc2d._kernels.compile_watch import Stopwatch
 from loc2d._progress import Progress
 from loc2d._rng import RngLike
 from loc2d.errors import InputError
@@ -130,21 +130,21 @@ def _run_bank(
         hyps = hypotheses(modes, cfg, gains=gains)
     reseed = Reseeder(data, cfg, start, float(ev.stamps[s0]))
     known = data.known
-    t0 = time.perf_counter()
-    tr = track_mht(
-        hyps,
-        ev.stamps[start:],
-        ev.bearings[start:],
-        data.increments[start:],
-        data.covariances[start:],
-        data.landmarks,
-        cfg.bank.mht,
-        seed=lambda k, best, a: reseed(k + start, best, a),
-        known=None if known is None else known[start:],
-        progress=progress,
-        desc=f"robot {data.robot}",
-    )
-    return start, s0, _padded(tr, start), time.perf_counter() - t0
+    with Stopwatch() as sw:  # run time without a first run's kernel compilation
+        tr = track_mht(
+            hyps,
+            ev.stamps[start:],
+            ev.bearings[start:],
+            data.increments[start:],
+            data.covariances[start:],
+            data.landmarks,
+            cfg.bank.mht,
+            seed=lambda k, best, a: reseed(k + start, best, a),
+            known=None if known is None else known[start:],
+            progress=progress,
+            desc=f"robot {data.robot}",
+        )
+    return start, s0, _padded(tr, start), sw.seconds
 
 
 def run_robot(
