@@ -25,10 +25,10 @@ import numpy as np
 from loc2d._progress import Progress, track
 from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
-from loc2d._typing import FloatArray
+from loc2d._typing import BoolArray, FloatArray
 from loc2d.errors import InputError
 from loc2d.features.cost import TABLE1_OLSQ, TABLE2_CLSQ, cost_clsq, cost_olsq, cost_ratio
-from loc2d.features.linefit import Method, fit_line
+from loc2d.features.linefit import LineFit, Method, fit_line
 from loc2d.geometry.angles import wrap_angle
 
 __all__ = [
@@ -347,6 +347,45 @@ def _stats(values: FloatArray) -> tuple[float, float]:
     return float(np.mean(values)), float(np.std(values))
 
 
+def _cell_values(
+    plain: LineFit, prior: LineFit, ok: BoolArray, r_e: float, psi_e: float, *, own: bool
+) -> dict[str, float | None]:
+    """One (table, line, method) column of Tables 4–5 from the trials' fits (mm, rad, mm·rad).
+
+    ``own``: the method's covariance from the points alone is reported (cLSQ eq. 17 always; oLSQ
+    eq. 31 only for σθ = 0, empty in the paper otherwise).
+    """
+    mm = 1000.0
+    dr = plain.r[ok] - r_e
+    dpsi = wrap_angle(plain.psi[ok] - psi_e)
+    values: dict[str, float | None] = {
+        "sigma_ru": mm * float(np.sqrt(np.mean(dr**2))),  # eq. (27)
+        "sigma_psiu": float(np.sqrt(np.mean(dpsi**2))),
+        "cov_u": mm * float(np.mean(dr * dpsi)),
+    }
+    groups: list[tuple[str, LineFit]] = [("ap_", prior)]
+    if own:
+        groups.append(("", plain))
+    else:
+        for key in ("mean_sigma_r", "std_sigma_r", "mean_sigma_psi", "std_sigma_psi", "mean_cov", "std_cov"):
+            values[key] = None
+    for prefix, fit in groups:
+        m_r, s_r = _stats(mm * fit.sigma_r[ok])
+        m_p, s_p = _stats(fit.sigma_psi[ok])
+        m_c, s_c = _stats(mm * fit.cov[ok][:, 0, 1])
+        values.update(
+            {
+                f"{prefix}mean_sigma_r": m_r,
+                f"{prefix}std_sigma_r": s_r,
+                f"{prefix}mean_sigma_psi": m_p,
+                f"{prefix}std_sigma_psi": s_p,
+                f"{prefix}mean_cov": m_c,
+                f"{prefix}std_cov": s_c,
+            }
+        )
+    return values
+
+
 def run(
     config: Teslic2010Config | None = None, *, rng: RngLike = None, progress: Progress | None = None
 ) -> Teslic2010Result:
@@ -379,35 +418,7 @@ def run(
             prior = fit_line(x, y, method, sigma_d=SIGMA_D, sigma_theta=sigma_t, covariance="paper")
             ok = plain.ok & prior.ok
             failures += int(np.sum(~ok))
-            dr = plain.r[ok] - r_e
-            dpsi = wrap_angle(plain.psi[ok] - psi_e)
-            values: dict[str, float | None] = {
-                "sigma_ru": mm * float(np.sqrt(np.mean(dr**2))),  # eq. (27)
-                "sigma_psiu": float(np.sqrt(np.mean(dpsi**2))),
-                "cov_u": mm * float(np.mean(dr * dpsi)),
-            }
-            own = method == "clsq" or sigma_t == 0.0  # eq. (31) only for σθ = 0
-            groups: list[tuple[str, Any]] = [("ap_", prior)]
-            if own:
-                groups.append(("", plain))
-            else:
-                for key in ("mean_sigma_r", "std_sigma_r", "mean_sigma_psi", "std_sigma_psi"):
-                    values[key] = None
-                values["mean_cov"] = values["std_cov"] = None
-            for prefix, fit in groups:
-                m_r, s_r = _stats(mm * fit.sigma_r[ok])
-                m_p, s_p = _stats(fit.sigma_psi[ok])
-                m_c, s_c = _stats(mm * fit.cov[ok][:, 0, 1])
-                values.update(
-                    {
-                        f"{prefix}mean_sigma_r": m_r,
-                        f"{prefix}std_sigma_r": s_r,
-                        f"{prefix}mean_sigma_psi": m_p,
-                        f"{prefix}std_sigma_psi": s_p,
-                        f"{prefix}mean_cov": m_c,
-                        f"{prefix}std_cov": s_c,
-                    }
-                )
+            values = _cell_values(plain, prior, ok, r_e, psi_e, own=method == "clsq" or sigma_t == 0.0)
             if method == "clsq":
                 prop = fit_line(x, y, "clsq", sigma_d=SIGMA_D, sigma_theta=sigma_t)
                 propagated[(table, line_no)] = {
