@@ -8,6 +8,7 @@ import types
 
 import pytest
 
+from loc2d._files import atomic_path, atomic_write, write_text
 from loc2d._result import Table
 from loc2d.cli import _interrupted, main
 from loc2d.cli._common import (
@@ -20,7 +21,6 @@ from loc2d.cli._common import (
     positive_float,
 )
 from loc2d.errors import InputError
-from loc2d.io.files import atomic_path, atomic_write, write_text
 
 
 @pytest.mark.parametrize(

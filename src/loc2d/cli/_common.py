@@ -184,7 +184,7 @@ def write_json(path: str | None, data: Any) -> None:
     """Write ``data`` as JSON to ``path`` atomically (NaN/inf become null) and say so; no-op for None."""
     if path is None:
         return
-    from loc2d.io.files import write_text
+    from loc2d._files import write_text
 
     wrote(write_text(path, json.dumps(_jsonable(data), indent=2)))
 

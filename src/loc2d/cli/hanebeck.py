@@ -88,9 +88,9 @@ def _figures(res: HanebeckResult, out: str) -> list[Path]:
     """Fig. 4 (course, paths, bounding sets), the errors against time and Fig. 2, each written atomically."""
     import numpy as np
 
+    from loc2d._files import atomic_path
     from loc2d.experiments.hanebeck import CHI2_3_997
     from loc2d.geometry.angles import angle_diff
-    from loc2d.io.files import atomic_path
     from loc2d.plot.hanebeck import plot_course, plot_errors, plot_fusion_comparison
 
     out_dir = ensure_dir(out)

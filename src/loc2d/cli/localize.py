@@ -94,7 +94,7 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
     """
     import numpy as np
 
-    from loc2d.io.files import atomic_write
+    from loc2d._files import atomic_write
 
     run_ = result.run
     sp = run_.sigma_position

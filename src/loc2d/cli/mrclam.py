@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _write_trajectories(result: Any, out_dir: Path) -> None:
     """One TUM file per robot and estimator (sorted by stamp), and a figure per robot."""
-    from loc2d.io.files import atomic_path
+    from loc2d._files import atomic_path
     from loc2d.io.tum import write_tum
 
     for r in result.robots:

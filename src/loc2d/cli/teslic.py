@@ -33,10 +33,10 @@ def register_reproduce(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from loc2d._files import atomic_path
     from loc2d._kernels.compile_watch import Stopwatch
     from loc2d.experiments.teslic2010 import Teslic2010Config
     from loc2d.experiments.teslic2010 import run as run_teslic
-    from loc2d.io.files import atomic_path
     from loc2d.plot.teslic import plot_fig2
 
     if args.trials < 2:

@@ -9,8 +9,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from loc2d._files import write_text
 from loc2d.errors import MapFormatError
-from loc2d.io.files import write_text
 from loc2d.maps.linemap import LineMap
 
 __all__ = ["load_line_map", "save_line_map"]

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from loc2d._files import atomic_write
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError, LogFormatError
 from loc2d.geometry.angles import wrap_angle
-from loc2d.io.files import atomic_write
 
 _FIELDS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 

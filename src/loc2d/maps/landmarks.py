@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._files import read_json, write_text
 from loc2d._kernels.visibility import clear_lines
 from loc2d._rng import RngLike, as_generator
 from loc2d._typing import ArrayLike, BoolArray, FloatArray
@@ -269,22 +270,13 @@ class LandmarkMap:
             raise MapFormatError(f"{source}: {exc}") from None
 
     def save(self, path: str | Path) -> None:
-        """Write the map as JSON (format ``loc2d.landmarkmap/1``)."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+        """Write the map as JSON (format ``loc2d.landmarkmap/1``), atomically."""
+        write_text(path, json.dumps(self.to_dict(), indent=1))
 
     @classmethod
     def load(cls, path: str | Path) -> LandmarkMap:
         """Read a map written by `save`. Errors name the file and the field."""
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise MapFormatError(f"{p}: cannot read landmark map: {exc.strerror}") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise MapFormatError(f"{p}:{exc.lineno}: not valid JSON: {exc.msg}") from None
-        return cls.from_dict(data, source=str(p))
+        return cls.from_dict(read_json(path, "landmark map", MapFormatError), source=str(path))
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._files import read_json, write_text
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import MapFormatError
 from loc2d.geometry.lines import segment_lengths, segments_to_lines
@@ -135,19 +136,10 @@ class LineMap:
             raise MapFormatError(f"{source}: {exc}") from None
 
     def save(self, path: str | Path) -> None:
-        """Write the map as JSON (format ``loc2d.linemap/1``)."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+        """Write the map as JSON (format ``loc2d.linemap/1``), atomically."""
+        write_text(path, json.dumps(self.to_dict(), indent=1))
 
     @classmethod
     def load(cls, path: str | Path) -> LineMap:
         """Read a map written by `save`. Errors name the file and the field."""
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise MapFormatError(f"{p}: cannot read map: {exc.strerror}") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise MapFormatError(f"{p}:{exc.lineno}: not valid JSON: {exc.msg}") from None
-        return cls.from_dict(data, source=str(p))
+        return cls.from_dict(read_json(path, "map", MapFormatError), source=str(path))

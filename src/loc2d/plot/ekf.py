@@ -13,9 +13,9 @@ from typing import Protocol
 import numpy as np
 from scipy import stats
 
+from loc2d._files import atomic_path
 from loc2d._typing import FloatArray
 from loc2d.estimation.metrics import Consistency, pose_difference
-from loc2d.io.files import atomic_path
 from loc2d.maps.linemap import LineMap
 from loc2d.plot._mpl import pyplot as _pyplot
 

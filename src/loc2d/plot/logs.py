@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._files import atomic_path
 from loc2d._typing import ArrayLike
-from loc2d.io.files import atomic_path
 from loc2d.maps.linemap import LineMap
 from loc2d.plot._mpl import pyplot as _pyplot
 

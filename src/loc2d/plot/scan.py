@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from loc2d._files import atomic_path
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.features.extract import ExtractedLines
 from loc2d.geometry.poses import transform_points
-from loc2d.io.files import atomic_path
 from loc2d.plot._mpl import pyplot as _pyplot
 
 

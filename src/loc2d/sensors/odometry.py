@@ -149,22 +149,29 @@ def diff_drive_motion(pose: ArrayLike, wheel_rates: ArrayLike, dt: ArrayLike, dr
     return np.stack(np.broadcast_arrays(x, y, th), axis=-1)
 
 
+def _arc(
+    pose: ArrayLike, wheel_rates: ArrayLike, dt: ArrayLike, drive: DiffDrive
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, tuple[int, ...]]:
+    """The terms both odometry Jacobians share: rates ``u``, ``T``, the arc ``Δs``, cos and sin of
+    the mid-arc heading θ + Δθ/2 (Teslić eq. (1)), and the broadcast batch shape."""
+    p = as_poses(pose)
+    u = _rates(wheel_rates)
+    t = _dt(dt)
+    sl = drive.radius_left * u[..., 0] * t
+    sr = drive.radius_right * u[..., 1] * t
+    ds = 0.5 * (sl + sr)
+    mid = p[..., 2] + 0.5 * (sr - sl) / drive.axle_length
+    shape = np.broadcast_shapes(p.shape[:-1], u.shape[:-1], t.shape)
+    return u, t, ds, np.cos(mid), np.sin(mid), shape
+
+
 def diff_drive_jacobians(
     pose: ArrayLike, wheel_rates: ArrayLike, dt: ArrayLike, drive: DiffDrive
 ) -> tuple[FloatArray, FloatArray]:
     """Jacobians of `diff_drive_motion`: ``A = ∂f/∂x`` ``[..., 3, 3]`` (Teslić eq. (2)) and
     ``B = ∂f/∂u`` ``[..., 3, 2]`` with respect to ``u = [ω_L, ω_R]``."""
-    p = as_poses(pose)
-    u = _rates(wheel_rates)
-    t = _dt(dt)
+    _, t, ds, c, s, shape = _arc(pose, wheel_rates, dt, drive)
     rl, rr, ax = drive.radius_left, drive.radius_right, drive.axle_length
-    sl = rl * u[..., 0] * t
-    sr = rr * u[..., 1] * t
-    ds = 0.5 * (sl + sr)
-    dth = (sr - sl) / ax
-    mid = p[..., 2] + 0.5 * dth
-    c, s = np.cos(mid), np.sin(mid)
-    shape = np.broadcast_shapes(p.shape[:-1], u.shape[:-1], t.shape)
     a = np.zeros((*shape, 3, 3))
     a[..., 0, 0] = 1.0
     a[..., 1, 1] = 1.0
@@ -200,17 +207,8 @@ def _angle_jacobian_and_variance(
 
     ``B diag(var ω) Bᵀ = B_φ diag(var Δφ) B_φᵀ``; the angle form has no division by T.
     """
-    p = as_poses(pose)
-    u = _rates(wheel_rates)
-    t = _dt(dt)
+    u, t, ds, c, s, shape = _arc(pose, wheel_rates, dt, drive)
     rl, rr, ax = drive.radius_left, drive.radius_right, drive.axle_length
-    sl = rl * u[..., 0] * t
-    sr = rr * u[..., 1] * t
-    ds = 0.5 * (sl + sr)
-    dth = (sr - sl) / ax
-    mid = p[..., 2] + 0.5 * dth
-    c, s = np.cos(mid), np.sin(mid)
-    shape = np.broadcast_shapes(p.shape[:-1], u.shape[:-1], t.shape)
     b = np.zeros((*shape, 3, 2))
     for col, dds, ddth in ((0, 0.5 * rl, -rl / ax), (1, 0.5 * rr, rr / ax)):
         b[..., 0, col] = dds * c - ds * s * 0.5 * ddth

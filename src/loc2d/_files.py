@@ -1,20 +1,22 @@
-"""Atomic file output: a file is either the old one or the complete new one, never half-written.
+"""File output and JSON input for every layer: atomic writes, JSON read with one-line errors.
 
 Every writer in loc2d (TUM, CSV, JSON, maps, figures) goes through `atomic_write`: it writes to a
 temporary file in the target's folder and renames it over the target when the block ends without an
-exception (an interrupt or error leaves the old file untouched and removes the temporary one).
+exception (an interrupt or error leaves the old file untouched and removes the temporary one). It
+sits below the layers (beside `loc2d.errors`) so that maps can save themselves atomically too.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
-from loc2d.errors import InputError
+from loc2d.errors import InputError, Loc2dError
 
 
 def atomic_write(path: str | Path) -> contextlib.AbstractContextManager[IO[str]]:
@@ -101,3 +103,19 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     with atomic_write_binary(p) as fh:
         fh.write(data)
     return p
+
+
+def read_json(path: str | Path, what: str, error: type[Loc2dError] = InputError) -> Any:
+    """The JSON in ``path``; an unreadable file or invalid JSON raises ``error`` naming the file (and
+    line), e.g. ``map.json:3: not valid JSON: Expecting ','``. ``what`` names the content."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise error(f"{p}: not a {what} (not UTF-8 text)") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{p}:{exc.lineno}: not valid JSON: {exc.msg}") from None
