@@ -431,7 +431,7 @@ def test_a_saturated_set_is_unbounded_not_overflowing() -> None:
 def test_dead_reckoning_only_track_saturates_and_stays_finite_elsewhere() -> None:
     nominal, course, gonio, _stamps, bearings, _ids, dr = _short_run(1.0)
     init = Ellipsoid(course.pose_at(np.array([0.0]))[0], np.diag([0.01, 0.01, 3.0**2]))
-    grow = dr.shape_bounds * 1e4  # a very loose odometry bound: the heading grows beyond 2π
+    grow = dr.shape_bounds * 1e6  # a very loose odometry bound: the heading bound runs away
     res = track(init, np.full(len(bearings), np.nan), dr.increments, grow, nominal, gonio.bound_alpha)
     assert not np.any(np.isnan(res.shapes))
     sat = np.isinf(res.shapes[:, 2, 2])
