@@ -230,3 +230,19 @@ def test_stopwatch_leaves_compilation_out(monkeypatch):
     assert sw.compile_seconds > 0
     assert sw.seconds + sw.compile_seconds == pytest.approx(wall, abs=0.05)
     assert sw.seconds < 0.5 * wall
+
+
+def test_every_output_folder_defaults_to_loc2d_command_in_the_current_folder():
+    from loc2d.cli import build_parser
+
+    parser = build_parser()
+    argv = {
+        "loc2d_demo": ["demo"],
+        "loc2d_teslic2010": ["reproduce", "teslic2010"],
+        "loc2d_hanebeck": ["reproduce", "hanebeck"],
+        "loc2d_simulate_ekf": ["simulate", "ekf"],
+        "loc2d_localize": ["localize", "--log", "x.log", "--map", "m.json"],
+        "loc2d_mrclam": ["mrclam", "d"],
+    }
+    for default, args in argv.items():
+        assert parser.parse_args(args).out == default, args

@@ -45,7 +45,7 @@ def register_reproduce(sub: Any) -> None:
                    help="also run tracker variants (no consistency weighting, κ/λ choices) on the same data")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     add_json_arg(p)
-    add_out_arg(p, "out/hanebeck")
+    add_out_arg(p, "loc2d_hanebeck")
     add_progress_arg(p)
     p.set_defaults(func=run)
 

@@ -59,7 +59,7 @@ def register_simulate(sub: Any) -> None:
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     add_json_arg(p)
-    add_out_arg(p, "out/simulate_ekf")
+    add_out_arg(p, "loc2d_simulate_ekf")
     add_progress_arg(p)
     p.set_defaults(func=run)
 

@@ -27,7 +27,7 @@ def register_reproduce(sub: Any) -> None:
     p.add_argument("--trials", type=int, default=10_000, help="Monte Carlo trials N_tr (default 10000)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     add_json_arg(p)
-    add_out_arg(p, "out/teslic2010")
+    add_out_arg(p, "loc2d_teslic2010")
     add_progress_arg(p)
     p.set_defaults(func=run)
 
