@@ -107,12 +107,12 @@ def congruence(j: FloatArray, p: FloatArray) -> FloatArray:  # pragma: no cover 
 
 
 @jit
-def is_positive_definite(p: FloatArray) -> bool:  # pragma: no cover - jitted
-    """Whether the symmetric matrix P (n, n) is positive definite (its Cholesky factor exists)."""
-    n = p.shape[0]
-    low = np.zeros((n, n))
+def cholesky_into(a: FloatArray, low: FloatArray) -> bool:  # pragma: no cover - jitted
+    """Lower Cholesky factor of the symmetric (n, n) ``a`` written into ``low`` (zeros above the
+    diagonal expected), ``a = L Lᵀ``; False (``low`` partial) when ``a`` is not positive definite."""
+    n = a.shape[0]
     for j in range(n):
-        s = p[j, j]
+        s = a[j, j]
         for k in range(j):
             s -= low[j, k] * low[j, k]
         if not s > 0.0:
@@ -120,11 +120,17 @@ def is_positive_definite(p: FloatArray) -> bool:  # pragma: no cover - jitted
         d = np.sqrt(s)
         low[j, j] = d
         for i in range(j + 1, n):
-            t = p[i, j]
+            t = a[i, j]
             for k in range(j):
                 t -= low[i, k] * low[j, k]
             low[i, j] = t / d
     return True
+
+
+@jit
+def is_positive_definite(p: FloatArray) -> bool:  # pragma: no cover - jitted
+    """Whether the symmetric matrix P (n, n) is positive definite (its Cholesky factor exists)."""
+    return cholesky_into(p, np.zeros(p.shape))
 
 
 SHAPE_OK = 0

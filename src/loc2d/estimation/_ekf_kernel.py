@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from loc2d._kernels.core import jit
+from loc2d._kernels.linalg import cholesky_into
 from loc2d._typing import FloatArray
 
 
@@ -27,8 +28,8 @@ def joseph_into(
     """Joseph-form update written into ``x_out`` (n,), ``p_out`` (n, n), ``s`` (m, m), ``gain`` (n, m).
 
     Returns ``(νᵀ S⁻¹ ν, ok)``; ok is False (outputs undefined) when S is not positive definite.
-    Plain loops: no BLAS calls, no allocations beyond small work arrays. One function (~100
-    lines) on purpose: the Cholesky factor and the gain are reused by every later product.
+    Plain loops: no BLAS calls, no allocations beyond small work arrays. One function on
+    purpose: the Cholesky factor and the gain are reused by every later product.
     """
     n = x.shape[0]
     m = nu.shape[0]
@@ -48,19 +49,8 @@ def joseph_into(
             s[i, j] = v
             s[j, i] = v
     lo = np.zeros((m, m))  # Cholesky factor S = L Lᵀ
-    for j in range(m):
-        acc = s[j, j]
-        for k in range(j):
-            acc -= lo[j, k] * lo[j, k]
-        if not acc > 0.0:
-            return 0.0, False
-        d = np.sqrt(acc)
-        lo[j, j] = d
-        for i in range(j + 1, m):
-            acc = s[i, j]
-            for k in range(j):
-                acc -= lo[i, k] * lo[j, k]
-            lo[i, j] = acc / d
+    if not cholesky_into(s, lo):
+        return 0.0, False
     tmp = np.empty(m)
     for i in range(n):  # row i of K solves S kᵢ = (P Hᵀ)ᵢ
         for j in range(m):
