@@ -121,6 +121,16 @@ def test_localize_simulated_office_beats_odometry() -> None:
     assert np.degrees(np.median(np.abs(run.poses[:, 2] - truth[:, 2]))) < 1.0
     assert err[-1] < 0.5 * err_dead[-1]
     assert not run.summary()["lost"]
+    # the matched map segments per scan, ragged: one entry per extracted line, −1 where unmatched
+    np.testing.assert_array_equal(np.diff(run.offsets), run.n_lines)
+    assert run.offsets[-1] == run.match_ids.shape[0] == int(run.n_lines.sum())
+    for k in range(len(run)):
+        seg = run.matched_segments(k)
+        assert seg.shape == (run.n_matched[k],)
+        assert np.all((seg >= 0) & (seg < len(office)))
+        np.testing.assert_array_equal(run.line_matches(k)[run.line_matches(k) >= 0], seg)
+    with pytest.raises(IndexError):
+        run.matched_segments(len(run))
 
 
 def test_localize_streams_a_generator_and_checks_the_start() -> None:

@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -241,6 +241,10 @@ class LocalizationRun:
     nis : (N,) normalised innovation squared (0 when nothing matched)
     seconds : time spent in the filter (prediction, extraction, correction), reading excluded
     lost_sigma : position σ [m] above which a scan counts as lost
+    match_ids : (total,) int, ragged over the scans: scan k's entries are
+        ``match_ids[match_offsets[k]:match_offsets[k + 1]]``, one per extracted line, the map segment it
+        matched or −1 (`loc2d.estimation.line_ekf.Correction.matches`); total = ``n_lines.sum()``
+    match_offsets : (N + 1,) int, starts at 0 and ends at ``len(match_ids)``
     """
 
     stamps: FloatArray
@@ -252,9 +256,43 @@ class LocalizationRun:
     nis: FloatArray
     seconds: float
     lost_sigma: float = 1.0
+    match_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    match_offsets: IntArray | None = None
+
+    def __post_init__(self) -> None:
+        n = int(self.stamps.shape[0])
+        if self.match_offsets is None:
+            if self.match_ids.size:
+                raise InputError("LocalizationRun: match_ids without match_offsets")
+            object.__setattr__(self, "match_offsets", np.zeros(n + 1, dtype=np.intp))
+        off = self.offsets
+        total = self.match_ids.shape[0]
+        if off.shape != (n + 1,) or off[0] != 0 or off[-1] != total or np.any(np.diff(off) < 0):
+            raise InputError(
+                f"LocalizationRun: match_offsets must be (N + 1,) = ({n + 1},), rising from 0 to "
+                f"len(match_ids) = {total}"
+            )
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
+
+    @property
+    def offsets(self) -> IntArray:
+        """``match_offsets`` (N + 1,) as an array (never None after construction)."""
+        return cast(IntArray, self.match_offsets)
+
+    def line_matches(self, k: int) -> IntArray:
+        """Scan k's matches, one per extracted line: the map segment index or −1 (unmatched), (K,)."""
+        if not 0 <= k < len(self):
+            raise IndexError(f"scan {k} out of range for a run of {len(self)} scans")
+        off = self.offsets
+        return self.match_ids[off[k] : off[k + 1]]
+
+    def matched_segments(self, k: int) -> IntArray:
+        """The map segments (indices into the map's segments) that scan k's lines matched, (n_matched[k],),
+        in the order of the scan's lines."""
+        m = self.line_matches(k)
+        return m[m >= 0]
 
     @property
     def sigma_position(self) -> FloatArray:
@@ -280,6 +318,13 @@ class LocalizationRun:
         }
 
 
+def _grown(a: np.ndarray, cap: int) -> np.ndarray:
+    """``a`` copied into a zero array of ``cap`` rows (same trailing shape and dtype)."""
+    out = np.zeros((cap, *a.shape[1:]), dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
 class _Rows:
     """Per-scan outputs in arrays that grow by doubling (no Python object per scan)."""
 
@@ -293,16 +338,22 @@ class _Rows:
         self.n_lines = np.zeros(self.cap, dtype=np.intp)
         self.n_matched = np.zeros(self.cap, dtype=np.intp)
         self.nis = np.zeros(self.cap)
+        self.offsets = np.zeros(self.cap + 1, dtype=np.intp)
+        self.match_ids = np.zeros(4 * self.cap, dtype=np.intp)
 
     def add(self, stamp: float, belief: Gaussian, odometry: FloatArray, corr: Any) -> None:
         if self.n == self.cap:
             self.cap *= 2
             for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis"):
-                a = getattr(self, name)
-                grown = np.zeros((self.cap, *a.shape[1:]), dtype=a.dtype)
-                grown[: self.n] = a
-                setattr(self, name, grown)
+                setattr(self, name, _grown(getattr(self, name), self.cap))
+            self.offsets = _grown(self.offsets, self.cap + 1)
         k = self.n
+        start = int(self.offsets[k])
+        end = start + len(corr.matches)
+        if end > self.match_ids.shape[0]:
+            self.match_ids = _grown(self.match_ids, max(2 * self.match_ids.shape[0], end))
+        self.match_ids[start:end] = corr.matches
+        self.offsets[k + 1] = end
         self.stamps[k] = stamp
         self.poses[k] = belief.mean
         self.covs[k] = belief.cov
@@ -317,6 +368,7 @@ class _Rows:
         return LocalizationRun(
             self.stamps[:n].copy(), self.poses[:n].copy(), self.covs[:n].copy(), self.odometry[:n].copy(),
             self.n_lines[:n].copy(), self.n_matched[:n].copy(), self.nis[:n].copy(), seconds, lost_sigma,
+            self.match_ids[: self.offsets[n]].copy(), self.offsets[: n + 1].copy(),
         )  # fmt: skip
 
 
