@@ -1,6 +1,8 @@
-"""``loc2d localize``: line-EKF localization over a CARMEN log or ROS bag against a line map.
+"""``loc2d localize``: localization over a CARMEN log or ROS bag against a line map.
 
-Writes ``trajectory.tum`` and ``odometry.tum`` (sorted by stamp, the format evo reads), ``status.csv``
+``--method`` picks the estimator (`METHODS`; ``lines``: the line EKF, run through the streaming
+`loc2d.estimation.localizer.Localizer`), ``--fit`` its line fit. Writes ``trajectory.tum`` and
+``odometry.tum`` (sorted by stamp, the format evo reads), ``status.csv``
 (one row per scan) and a figure into ``--out``.
 """
 
@@ -25,6 +27,10 @@ from loc2d.cli._common import (
     write_json,
     wrote,
 )
+from loc2d.errors import InputError
+
+#: The localization methods (``--method``); `loc2d.experiments.logs.localizer_for` builds each.
+METHODS = ("lines",)
 
 #: The header of ``status.csv``.
 STATUS_COLUMNS = (
@@ -43,13 +49,16 @@ STATUS_COLUMNS = (
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
-        "localize", help="line-EKF localization over a CARMEN log or ROS bag against a line map"
+        "localize", help="localization over a CARMEN log or ROS bag against a line map (line EKF)"
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--log", metavar="FILE", help="CARMEN log (.log/.clf, gz ok) with laser + odometry")
     src.add_argument("--bag", metavar="FILE", help="ROS 1 bag or ROS 2 bag folder (needs loc2d[logs])")
     p.add_argument("--map", metavar="MAP.json", required=True, help="line map (loc2d map build)")
-    p.add_argument("--method", choices=("clsq", "olsq"), default="clsq", help="line fit (clsq)")
+    p.add_argument(
+        "--method", choices=METHODS, default="lines", help="estimator: lines = the line-map EKF (lines)"
+    )
+    p.add_argument("--fit", choices=("clsq", "olsq"), default="clsq", help="line fit, --method lines (clsq)")
     p.add_argument(
         "--initial-pose",
         metavar="X,Y,DEG",
@@ -99,7 +108,7 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
     run_ = result.run
     sp = run_.sigma_position
     sh = np.degrees(np.sqrt(np.maximum(run_.covs[:, 2, 2], 0.0)))
-    lost = run_.lost
+    status = run_.statuses
     with atomic_write(path) as fh:
         fh.write(",".join(STATUS_COLUMNS) + "\n")
         for k in order:
@@ -107,18 +116,32 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
             n_lines, n_match = int(run_.n_lines[k]), int(run_.n_matched[k])
             explained = f"{n_match / n_lines:.4f}" if n_lines else ""
             fh.write(
-                f"{run_.stamps[k]:.9f},{'lost' if lost[k] else 'tracking'},{x:.9f},{y:.9f},{th:.9f},"
+                f"{run_.stamps[k]:.9f},{status[k]},{x:.9f},{y:.9f},{th:.9f},"
                 f"{sp[k]:.6f},{sh[k]:.6f},{3.0 * sp[k]:.6f},{n_match},{explained}\n"
             )
     return path
 
 
-def run(args: argparse.Namespace) -> int:
+def _log_config(args: argparse.Namespace, source: Any, x0: tuple[float, float, float] | None) -> Any:
+    """The batch run's configuration for ``--method`` (one branch per method)."""
     from dataclasses import replace
 
+    from loc2d.experiments.logs import LOG_EXTRACTION, LocalizeConfig, LogLocalizeConfig
+
+    if args.method == "lines":
+        cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.fit, sigma_d=args.sigma_d))
+        return LogLocalizeConfig(source, args.map, cfg, x0, method="lines")
+    raise InputError(f"--method: unknown method {args.method!r}")  # pragma: no cover - argparse choices
+
+
+def _label(args: argparse.Namespace) -> str:
+    """The figure's name for the method."""
+    return f"line EKF ({args.fit})" if args.method == "lines" else str(args.method)
+
+
+def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from loc2d.experiments.logs import LOG_EXTRACTION, LocalizeConfig, LogLocalizeConfig
     from loc2d.experiments.logs import run as run_log
     from loc2d.io.scanlog import LogKind, LogSource
     from loc2d.io.tum import write_tum
@@ -136,8 +159,7 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.max_scans,
         start=args.start,
     )
-    cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.method, sigma_d=args.sigma_d))
-    res = run_log(LogLocalizeConfig(source, args.map, cfg, x0), progress=progress_from_args(args))
+    res = run_log(_log_config(args, source, x0), progress=progress_from_args(args))
     print(res.report.summary())
     print(format_tables(res.tables()))
     run_ = res.run
@@ -157,13 +179,14 @@ def run(args: argparse.Namespace) -> int:
             run_.poses,
             odometry=run_.odometry,
             line_map=res.line_map,
-            title=f"{Path(path).name}: line EKF ({args.method})",
+            title=f"{Path(path).name}: {_label(args)}",
         )
         wrote(png)
     except ImportError:  # pragma: no cover
         pass
     if args.json:
         data = res.summary()
-        data.update({"map": args.map, "method": args.method, "trajectory": str(out_dir / "trajectory.tum")})
+        traj = str(out_dir / "trajectory.tum")
+        data.update({"map": args.map, "method": args.method, "fit": args.fit, "trajectory": traj})
         write_json(args.json, data)
     return 0

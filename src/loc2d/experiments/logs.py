@@ -16,7 +16,6 @@ surfaces as a plain `KeyboardInterrupt` (`loc2d.io.streaming.interruptible`).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -29,8 +28,14 @@ from loc2d._progress import Progress
 from loc2d._result import Table
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError, LogFormatError
-from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_ekf import LineEkfConfig
+from loc2d.estimation.localizer import Estimate, Localizer
+from loc2d.estimation.localizer_config import (
+    LOG_EXTRACTION,
+    LocalizeConfig,
+    LocalizerStatus,
+    log_filter_config,
+    log_odometry_noise,
+)
 from loc2d.features.config import ExtractionConfig
 from loc2d.features.extract import extract_lines
 from loc2d.geometry.poses import transform_points
@@ -40,7 +45,6 @@ from loc2d.io.scanlog import LogSource
 from loc2d.io.streaming import interruptible, track_records
 from loc2d.maps.build import MapBuildConfig, merge_segments, merged_to_map
 from loc2d.maps.linemap import LineMap
-from loc2d.sensors.odometry import IncrementNoise
 
 __all__ = [
     "LOG_EXTRACTION",
@@ -53,6 +57,7 @@ __all__ = [
     "StartNotInMapError",
     "build_map",
     "localize",
+    "localizer_for",
     "run",
 ]
 
@@ -62,12 +67,6 @@ START_CHECK_SCANS = 50
 
 
 # ------------------------------------------------------------------------------------------ mapping
-#: The log pipelines' extraction: the paper's (`ExtractionConfig`) with a laser of σd = 2 cm,
-#: σθ = 1 mrad (map building; localization runs the filter's refined pipeline with its method,
-#: segmentation and sigmas).
-LOG_EXTRACTION = ExtractionConfig(sigma_d=0.02, sigma_theta=1e-3)
-
-
 @dataclass(frozen=True)
 class MapFromLogConfig:
     """A line map from a corrected log: the log, the merge rules, the extraction, and every
@@ -181,50 +180,9 @@ def build_map(
 
 
 # ------------------------------------------------------------------------------------- localization
-def _log_filter() -> LineEkfConfig:
-    """The line EKF for real logs: the refined extraction with segments of 5 points after dropping 1 at
-    each end, and a built map's line uncertainty of 4 cm / 0.03 rad added to each line's covariance (a
-    built map is only good to a few cm / a degree; without this the filter reads the map's small
-    inconsistencies, two corridor walls a degree off parallel, as information along a corridor)."""
-    return LineEkfConfig(
-        extraction=ExtractionConfig.refined(min_points=5, trim_points=1), sigma_map_r=0.04, sigma_map_psi=0.03
-    )
-
-
-def _log_odometry() -> IncrementNoise:
-    """15 % of the distance and 30 % of the turn (σ), plus 0.3 rad per metre of heading drift (the
-    Intel robot's raw odometry turns ≈ 0.1 rad/m too far, at times 0.13 rad/m), floors 5 mm / 2 mrad."""
-    return IncrementNoise(
-        sigma_trans_per_m=0.15,
-        sigma_rot_per_rad=0.3,
-        sigma_rot_per_m=0.3,
-        sigma_trans_floor=0.005,
-        sigma_rot_floor=0.002,
-    )
-
-
-@dataclass(frozen=True)
-class LocalizeConfig:
-    """Line-EKF localization over a log.
-
-    Attributes
-    ----------
-    extraction : how the map's scans were cut into lines; the filter's refined extraction takes its
-        ``method``, ``segmentation`` and the scanner's sigmas from here
-    filter : the line EKF's extraction, matching and correction (`LineEkfConfig`)
-    odometry : the noise of the raw odometry increments between scans
-    mounting_pose : (3,) the laser in the robot frame
-    sigma_xy0, sigma_heading0 : initial standard deviations [m], [rad]
-    lost_sigma : position σ [m] above which a scan's status is ``lost`` (diverged)
-    """
-
-    extraction: ExtractionConfig = LOG_EXTRACTION
-    filter: LineEkfConfig = field(default_factory=_log_filter)
-    odometry: IncrementNoise = field(default_factory=_log_odometry)
-    mounting_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    sigma_xy0: float = 0.1
-    sigma_heading0: float = math.radians(3.0)
-    lost_sigma: float = 1.0
+#: The real-log filter and odometry noise (`loc2d.estimation.localizer_config`).
+_log_filter = log_filter_config
+_log_odometry = log_odometry_noise
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,6 +203,8 @@ class LocalizationRun:
         ``match_ids[match_offsets[k]:match_offsets[k + 1]]``, one per extracted line, the map segment it
         matched or −1 (`loc2d.estimation.line_ekf.Correction.matches`); total = ``n_lines.sum()``
     match_offsets : (N + 1,) int, starts at 0 and ends at ``len(match_ids)``
+    status : (N,) str, each scan's `LocalizerStatus` word as the localizer reported it (None: from the
+        σ rule, ``lost`` where the position σ exceeds ``lost_sigma``)
     """
 
     stamps: FloatArray
@@ -258,9 +218,15 @@ class LocalizationRun:
     lost_sigma: float = 1.0
     match_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     match_offsets: IntArray | None = None
+    status: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = int(self.stamps.shape[0])
+        if self.status is None:
+            words = np.where(self._sigma_lost(), LocalizerStatus.LOST.value, LocalizerStatus.TRACKING.value)
+            object.__setattr__(self, "status", words.astype(_STATUS_DTYPE))
+        elif np.shape(self.status) != (n,):
+            raise InputError(f"LocalizationRun: status must be ({n},), got {np.shape(self.status)}")
         if self.match_offsets is None:
             if self.match_ids.size:
                 raise InputError("LocalizationRun: match_ids without match_offsets")
@@ -300,10 +266,18 @@ class LocalizationRun:
         ev = np.linalg.eigvalsh(self.covs[:, :2, :2])
         return np.asarray(np.sqrt(np.maximum(ev[:, -1], 0.0)))
 
+    def _sigma_lost(self) -> np.ndarray:
+        return np.asarray(self.sigma_position > self.lost_sigma)
+
+    @property
+    def statuses(self) -> np.ndarray:
+        """(N,) str: each scan's status word (``status``, never None after construction)."""
+        return cast(np.ndarray, self.status)
+
     @property
     def lost(self) -> np.ndarray:
-        """(N,) bool: the position σ exceeds ``lost_sigma`` (status ``lost``, else ``tracking``)."""
-        return np.asarray(self.sigma_position > self.lost_sigma)
+        """(N,) bool: the scan's status is ``lost`` (the position σ exceeded ``lost_sigma``)."""
+        return np.asarray(self.statuses == LocalizerStatus.LOST.value)
 
     def summary(self) -> dict[str, float | int]:
         sp = self.sigma_position
@@ -316,6 +290,12 @@ class LocalizationRun:
             "sigma_position_max_m": float(sp.max()) if len(self) else 0.0,
             "lost": bool(np.any(self.lost)),
         }
+
+
+#: The status words in `LocalizationRun.status`, and their array dtype.
+_STATUS_WORDS = tuple(s.value for s in LocalizerStatus)
+_STATUS_DTYPE = f"<U{max(len(w) for w in _STATUS_WORDS)}"
+_STATUS_CODE = {w: i for i, w in enumerate(_STATUS_WORDS)}
 
 
 def _grown(a: np.ndarray, cap: int) -> np.ndarray:
@@ -340,35 +320,38 @@ class _Rows:
         self.nis = np.zeros(self.cap)
         self.offsets = np.zeros(self.cap + 1, dtype=np.intp)
         self.match_ids = np.zeros(4 * self.cap, dtype=np.intp)
+        self.status = np.zeros(self.cap, dtype=np.int8)
 
-    def add(self, stamp: float, belief: Gaussian, odometry: FloatArray, corr: Any) -> None:
+    def add(self, est: Estimate, odometry: FloatArray) -> None:
         if self.n == self.cap:
             self.cap *= 2
-            for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis"):
+            for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis", "status"):
                 setattr(self, name, _grown(getattr(self, name), self.cap))
             self.offsets = _grown(self.offsets, self.cap + 1)
         k = self.n
         start = int(self.offsets[k])
-        end = start + len(corr.matches)
+        end = start + est.n_lines
         if end > self.match_ids.shape[0]:
             self.match_ids = _grown(self.match_ids, max(2 * self.match_ids.shape[0], end))
-        self.match_ids[start:end] = corr.matches
+        self.match_ids[start:end] = est.matches
         self.offsets[k + 1] = end
-        self.stamps[k] = stamp
-        self.poses[k] = belief.mean
-        self.covs[k] = belief.cov
+        self.stamps[k] = est.stamp
+        self.poses[k] = est.pose
+        self.covs[k] = est.cov
         self.odometry[k] = odometry
-        self.n_lines[k] = len(corr.matches)
-        self.n_matched[k] = corr.n_matched
-        self.nis[k] = corr.nis
+        self.n_lines[k] = est.n_lines
+        self.n_matched[k] = est.n_matched
+        self.nis[k] = est.nis
+        self.status[k] = _STATUS_CODE[est.status]
         self.n += 1
 
     def run(self, seconds: float, lost_sigma: float) -> LocalizationRun:
         n = self.n
+        words = np.asarray(_STATUS_WORDS, dtype=_STATUS_DTYPE)[self.status[:n]]
         return LocalizationRun(
             self.stamps[:n].copy(), self.poses[:n].copy(), self.covs[:n].copy(), self.odometry[:n].copy(),
             self.n_lines[:n].copy(), self.n_matched[:n].copy(), self.nis[:n].copy(), seconds, lost_sigma,
-            self.match_ids[: self.offsets[n]].copy(), self.offsets[: n + 1].copy(),
+            self.match_ids[: self.offsets[n]].copy(), self.offsets[: n + 1].copy(), words,
         )  # fmt: skip
 
 
@@ -376,28 +359,13 @@ class StartNotInMapError(InputError):
     """No scan matched the map at the start pose: the odometry frame is not the map's frame."""
 
 
-def _model(line_map: LineMap, cfg: LocalizeConfig, max_range: float) -> Any:
-    from dataclasses import replace
-
-    from loc2d.estimation.line_ekf import LineEkfModel
-
-    ext = cfg.extraction
-    pipeline = replace(cfg.filter.extraction, method=ext.method, segmentation=ext.segmentation)
-    return LineEkfModel.create(
-        line_map,
-        mounting_pose=cfg.mounting_pose,
-        sigma_d=ext.sigma_d or 0.0,
-        sigma_theta=ext.sigma_theta or 0.0,
-        max_range=max_range,
-        config=replace(cfg.filter, extraction=pipeline),
-    )
-
-
-def _correct_scan(model: Any, predicted: Gaussian, rec: LaserRecord) -> Any:
-    """Extract the scan's lines (the model's pipeline) and correct."""
-    from loc2d.estimation.line_ekf import correct, extract
-
-    return correct(model, predicted, extract(model, rec.ranges_inf(), rec.angles))
+def localizer_for(
+    method: str, line_map: LineMap, config: LocalizeConfig, initial_pose: ArrayLike | None
+) -> Localizer:
+    """The streaming localizer of ``method`` (``lines``: the line EKF, `loc2d.estimation.localizer`)."""
+    if method == "lines":
+        return Localizer(line_map, config, initial_pose=initial_pose)
+    raise InputError(f"unknown localization method {method!r} (--method): lines")
 
 
 def localize(
@@ -407,41 +375,32 @@ def localize(
     config: LocalizeConfig | None = None,
     initial_pose: ArrayLike | None = None,
     check_start: int | None = None,
+    method: str = "lines",
 ) -> LocalizationRun:
-    """Run the line EKF over ``scans`` (records with ``pose_odometry``) against ``line_map``.
+    """Run the streaming localizer over ``scans`` (records with ``pose_odometry``) against ``line_map``.
 
-    Prediction: the raw odometry increment between consecutive scans (`PoseIncrement`, proportional
-    noise); correction: the scan's lines matched to the map (`line_ekf.correct`). ``initial_pose``
-    (robot in the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame
-    at the start). With ``check_start`` = n, raise `StartNotInMapError` when none of the first n scans
-    (all of them, in a shorter log) matched a map line.
+    Each record is given to the localizer (`localizer_for`) as it comes: its odometry pose
+    (``add_odometry``; the origin when the record has none, so the filter still adds the odometry
+    noise floor between scans), then its scan (``add_scan``). For the line EKF the prediction is the
+    raw odometry increment between consecutive scans (`PoseIncrement`, proportional noise) and the
+    correction the scan's lines matched to the map (`line_ekf.correct`). ``initial_pose`` (robot in
+    the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame at the
+    start). With ``check_start`` = n, raise `StartNotInMapError` when none of the first n scans (all
+    of them, in a shorter log) matched a map line.
     """
-    from loc2d.estimation.line_ekf import predict_odometry
-    from loc2d.sensors.odometry import PoseIncrement
-
     cfg = config or LocalizeConfig()
-    p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
+    loc = localizer_for(method, line_map, cfg, initial_pose)
     rows = _Rows()
-    model: Any = None
-    belief = Gaussian(np.zeros(3), p0)
-    prev = np.zeros(3)
     matched_any = False
     seconds = 0.0
     for rec in interruptible(scans):
         odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
         t0 = time.perf_counter()
-        if model is None:
-            model = _model(line_map, cfg, rec.max_range)
-            x0 = odo if initial_pose is None else np.asarray(initial_pose, dtype=np.float64).reshape(3)
-            belief = predicted = Gaussian(np.array(x0, dtype=np.float64), p0)
-        else:
-            predicted = predict_odometry(belief, PoseIncrement.from_odometry_poses(prev, odo, cfg.odometry))
-        corr = _correct_scan(model, predicted, rec)
-        belief = corr.belief
+        loc.add_odometry(rec.stamp, odo)
+        est = loc.add_scan(rec.stamp, rec.ranges, rec.angles, max_range=rec.max_range)
         seconds += time.perf_counter() - t0
-        prev = odo
-        rows.add(rec.stamp, belief, odo, corr)
-        matched_any = matched_any or corr.n_matched > 0
+        rows.add(est, odo)
+        matched_any = matched_any or est.n_matched > 0
         if check_start is not None and rows.n == check_start and not matched_any:
             _start_not_in_map(rows.n)
     if check_start is not None and 0 < rows.n < check_start and not matched_any:
@@ -462,13 +421,14 @@ class LogLocalizeConfig:
 
     ``initial_pose`` (x [m], y [m], heading [rad]) is the robot's pose in the map at the first scan;
     None starts at the odometry pose, and the run stops (`StartNotInMapError`) when the first
-    `START_CHECK_SCANS` scans match nothing there.
+    `START_CHECK_SCANS` scans match nothing there. ``method`` picks the localizer (`localizer_for`).
     """
 
     source: LogSource
     map_path: str
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     initial_pose: tuple[float, float, float] | None = None
+    method: str = "lines"
 
 
 @dataclass(frozen=True, eq=False)
@@ -512,7 +472,12 @@ def run(config: LogLocalizeConfig, *, rng: Any = None, progress: Progress | None
     with config.source.open(progress) as stream:
         scans = track_records(stream, progress, total=stream.n_scans, desc="localize")
         result = localize(
-            scans, line_map, config=config.localize, initial_pose=config.initial_pose, check_start=check
+            scans,
+            line_map,
+            config=config.localize,
+            initial_pose=config.initial_pose,
+            check_start=check,
+            method=config.method,
         )
     if not len(result):
         raise LogFormatError(config.source.path, None, None, "the log has no laser scans")

@@ -1,0 +1,292 @@
+"""A streaming line-map localizer: odometry and scans in, one estimate per scan out.
+
+`Localizer` wraps the line EKF of Teslić et al. 2010 (`loc2d.estimation.line_ekf`: prediction eq. (2),
+correction eqs. (4)–(8)) for a live loop or a ROS node: raw odometry poses arrive through
+`Localizer.add_odometry` (any number between two scans), scans through `Localizer.add_scan`, which
+predicts through the odometry increments received since the previous scan, extracts the scan's
+lines, matches them to the map and corrects. Nothing reads ahead: an estimate depends only on what
+was added before it. The batch log pipeline (`loc2d.experiments.logs.localize`) is this loop over a
+log's records, so a log gives the same poses whether it is run in batch or call by call.
+
+Frames: the odometry poses are the robot in the odometry frame (only their increments are used); the
+estimate is the robot in the map frame. Without an initial pose the map frame is taken to be the
+odometry frame: the belief starts at the odometry pose at the first scan.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_ekf import LineEkfModel, correct, extract, predict_odometry
+from loc2d.estimation.line_matching import Correction
+from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy
+from loc2d.maps.linemap import LineMap
+from loc2d.sensors.odometry import PoseIncrement
+
+__all__ = ["Estimate", "Localizer", "LocalizerStatus"]
+
+
+class Estimate(NamedTuple):
+    """The localizer's answer to one scan (an immutable value; arrays are read-only).
+
+    Attributes
+    ----------
+    stamp : float
+        The scan's stamp [s], as given.
+    pose : ndarray, shape (3,)
+        Posterior mean, robot in the map frame ``[x, y, heading]``.
+    cov : ndarray, shape (3, 3)
+        Posterior covariance.
+    status : str
+        A `LocalizerStatus` word: ``tracking``, or ``lost`` when the largest position σ exceeds
+        `LocalizeConfig.lost_sigma`.
+    n_lines : int
+        Lines extracted from the scan.
+    n_matched : int
+        Lines matched to the map and fused.
+    matches : ndarray of int, shape (n_lines,)
+        The map segment each extracted line matched, −1 when unmatched
+        (`loc2d.estimation.line_ekf.Correction.matches`).
+    nis : float
+        Normalised innovation squared of the update (``2 · n_matched`` dof; 0 when nothing matched).
+    """
+
+    stamp: float
+    pose: FloatArray
+    cov: FloatArray
+    status: str
+    n_lines: int
+    n_matched: int
+    matches: IntArray
+    nis: float
+
+    @property
+    def sigma_position(self) -> float:
+        """sqrt of the largest eigenvalue of the position covariance [m]."""
+        return _sigma_position(self.cov)
+
+    def matched_segments(self) -> IntArray:
+        """The map segments the scan's lines matched, (n_matched,)."""
+        return self.matches[self.matches >= 0]
+
+
+def _sigma_position(cov: FloatArray) -> float:
+    """sqrt(λ_max) of the 2×2 position block of ``cov`` (3, 3), in closed form."""
+    a, b, c = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+    lam = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    return math.sqrt(max(lam, 0.0))
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.setflags(write=False)
+    return v
+
+
+def _stamp(stamp: float, what: str) -> float:
+    try:
+        t = float(stamp)
+    except (TypeError, ValueError):
+        raise InputError(f"{what}: stamp must be a number, got {stamp!r}") from None
+    if not math.isfinite(t):
+        raise InputError(f"{what}: stamp must be finite, got {t}")
+    return t
+
+
+def _pose(pose: ArrayLike, what: str) -> FloatArray:
+    p = np.array(pose, dtype=np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise InputError(f"{what} must be 3 finite numbers [x, y, heading], got shape {p.shape}")
+    return p
+
+
+def _cov(cov: ArrayLike, what: str) -> FloatArray:
+    p = np.array(cov, dtype=np.float64)
+    if p.shape != (3, 3) or not np.all(np.isfinite(p)) or not np.allclose(p, p.T):
+        raise InputError(f"{what} must be a finite symmetric (3, 3) matrix, got shape {p.shape}")
+    try:
+        np.linalg.cholesky(p)
+    except np.linalg.LinAlgError:
+        raise InputError(f"{what} must be positive definite") from None
+    return p
+
+
+class Localizer:
+    """Line-EKF localization against ``line_map``, fed one odometry pose and one scan at a time.
+
+    Parameters
+    ----------
+    line_map : LineMap
+        The map (at least one segment).
+    config : LocalizeConfig
+        Extraction, filter, odometry noise, initial σ, the ``lost`` rule, the stamp policy.
+    initial_pose : (3,) or None
+        The robot in the map at the first odometry pose (or the first scan, when no odometry came
+        before it). None: the map frame is the odometry frame, the belief starts at the odometry
+        pose at the first scan (at the origin without odometry).
+    initial_cov : (3, 3) or None
+        Its covariance (default: diag(σxy0², σxy0², σheading0²) of the config).
+    mounting_pose : (3,) or None
+        The laser in the robot frame (default: ``config.mounting_pose``).
+
+    Odometry that arrives between two scans is applied as consecutive increments (`PoseIncrement`,
+    Teslić eq. (2)) at the next scan; a scan without odometry since the previous one is not predicted.
+    The first odometry pose only anchors the increments (no motion is known before it).
+    """
+
+    def __init__(
+        self,
+        line_map: LineMap,
+        config: LocalizeConfig | None = None,
+        *,
+        initial_pose: ArrayLike | None = None,
+        initial_cov: ArrayLike | None = None,
+        mounting_pose: ArrayLike | None = None,
+    ) -> None:
+        if not isinstance(line_map, LineMap):
+            raise InputError(f"Localizer: line_map must be a LineMap, got {type(line_map).__name__}")
+        if len(line_map) == 0:
+            raise InputError("Localizer: the map has no segments")
+        self.config = config if config is not None else LocalizeConfig()
+        if not isinstance(self.config, LocalizeConfig):
+            raise InputError(f"Localizer: config must be a LocalizeConfig, got {type(config).__name__}")
+        cfg = self.config
+        self.line_map = line_map
+        mount = cfg.mounting_pose if mounting_pose is None else mounting_pose
+        self.mounting_pose = _pose(mount, "Localizer: mounting_pose")
+        self._cov0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
+        self._models: dict[float, LineEkfModel] = {}
+        self._belief: Gaussian | None = None
+        self._start_cov = self._cov0
+        self._anchor: FloatArray | None = None  # the odometry pose the belief was last predicted to
+        self._pending: list[FloatArray] = []  # odometry poses since then, in arrival order
+        self._last_scan_stamp = -math.inf
+        self._last_odometry_stamp = -math.inf
+        self.n_scans = 0
+        self.n_odometry = 0
+        self.backward_stamps = 0
+        self.last_correction: Correction | None = None
+        self.reset(initial_pose, initial_cov)
+
+    # ------------------------------------------------------------------------------------ state
+    @property
+    def belief(self) -> Gaussian | None:
+        """The current belief (robot in the map; None until the first scan without an initial pose)."""
+        return self._belief
+
+    def reset(self, pose: ArrayLike | None = None, cov: ArrayLike | None = None) -> None:
+        """Restart the filter at ``pose`` (3,) with ``cov`` (3, 3) (default: the config's initial σ).
+
+        ``pose`` is the robot in the map now, at the latest odometry pose received; odometry not yet
+        used by a scan is dropped. None: start again at the odometry pose at the next scan (the map
+        frame is the odometry frame), with ``cov``.
+        """
+        c = self._cov0 if cov is None else _cov(cov, "Localizer.reset: cov")
+        self._start_cov = c
+        self._belief = None if pose is None else Gaussian(_pose(pose, "Localizer.reset: pose"), c)
+        if self._pending:
+            self._anchor = self._pending[-1]
+            self._pending = []
+
+    # ------------------------------------------------------------------------------------ input
+    def _check_order(self, t: float, last: float, what: str) -> None:
+        if t < last:
+            if self.config.backward_stamps is StampPolicy.ERROR:
+                raise InputError(f"{what}: stamp {t!r} is before the previous one ({last!r})")
+            self.backward_stamps += 1
+
+    def add_odometry(self, stamp: float, pose_odometry: ArrayLike) -> None:
+        """Add a raw odometry pose (3,) (the robot in the odometry frame) at ``stamp`` [s]."""
+        t = _stamp(stamp, "add_odometry")
+        p = _pose(pose_odometry, "add_odometry: pose_odometry")
+        self._check_order(t, self._last_odometry_stamp, "add_odometry")
+        self._last_odometry_stamp = t
+        self.n_odometry += 1
+        if self._anchor is None:
+            self._anchor = p
+        else:
+            self._pending.append(p)
+
+    def _model(self, max_range: float) -> LineEkfModel:
+        """The line-EKF model for a scanner of range ``max_range`` (built once per range)."""
+        model = self._models.get(max_range)
+        if model is None:
+            from dataclasses import replace
+
+            cfg = self.config
+            ext = cfg.extraction
+            pipeline = replace(cfg.filter.extraction, method=ext.method, segmentation=ext.segmentation)
+            model = LineEkfModel.create(
+                self.line_map,
+                mounting_pose=self.mounting_pose,
+                sigma_d=ext.sigma_d or 0.0,
+                sigma_theta=ext.sigma_theta or 0.0,
+                max_range=max_range,
+                config=replace(cfg.filter, extraction=pipeline),
+            )
+            self._models[max_range] = model
+        return model
+
+    def _predicted(self) -> Gaussian:
+        """The belief predicted through the pending odometry (the start belief at the first scan)."""
+        anchor = self._anchor
+        if self._belief is None:
+            x0 = self._pending[-1] if self._pending else (anchor if anchor is not None else np.zeros(3))
+            g = Gaussian(np.array(x0, dtype=np.float64), self._start_cov)
+        else:
+            g = self._belief
+            noise = self.config.odometry
+            for p in self._pending:  # pending poses come after the anchor (never None here)
+                if anchor is not None:
+                    g = predict_odometry(g, PoseIncrement.from_odometry_poses(anchor, p, noise))
+                anchor = p
+        if self._pending:
+            self._anchor = self._pending[-1]
+            self._pending = []
+        return g
+
+    def add_scan(
+        self, stamp: float, ranges: ArrayLike, angles: ArrayLike, *, max_range: float = math.inf
+    ) -> Estimate:
+        """Localize with one scan: predict through the odometry since the previous scan, correct.
+
+        ``ranges``, ``angles`` (n,) [m], [rad] are the scan in the sensor frame; readings
+        ``>= max_range`` are no-return beams (set to ``inf``), and NaN, inf or non-positive ranges are
+        dropped by the extraction, as in the batch pipeline. Returns the `Estimate` after the scan.
+        """
+        t = _stamp(stamp, "add_scan")
+        r = np.asarray(ranges, dtype=np.float64)
+        a = np.asarray(angles, dtype=np.float64)
+        if r.ndim != 1 or a.shape != r.shape:
+            raise InputError(
+                f"add_scan: ranges and angles must be 1-D of one length, got shapes {r.shape}, {a.shape}"
+            )
+        mr = float(max_range)
+        if not mr > 0:
+            raise InputError(f"add_scan: max_range must be positive, got {max_range!r}")
+        if math.isfinite(mr):
+            r = np.where(r >= mr, np.inf, r)
+        self._check_order(t, self._last_scan_stamp, "add_scan")
+        self._last_scan_stamp = t
+        model = self._model(mr)
+        corr = correct(model, self._predicted(), extract(model, r, a))
+        self._belief = belief = corr.belief
+        self.last_correction = corr
+        self.n_scans += 1
+        status = self._status(belief)
+        return Estimate(
+            t, _readonly(belief.mean), _readonly(belief.cov), status,
+            len(corr.matches), corr.n_matched, _readonly(corr.matches), corr.nis,
+        )  # fmt: skip
+
+    def _status(self, belief: Gaussian) -> str:
+        """The scan's status word (the σ rule: ``lost`` above `LocalizeConfig.lost_sigma`)."""
+        if _sigma_position(belief.cov) > self.config.lost_sigma:
+            return LocalizerStatus.LOST
+        return LocalizerStatus.TRACKING
