@@ -150,13 +150,35 @@ def test_numeric_flags_rejected(
         assert flag in capsys.readouterr().err
 
 
-def test_ctrl_c_during_bag_localize(datasets_dir: Path, tmp_path: Path) -> None:
+def test_method_and_fit(
+    head_map: Path, test_data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--method lines`` is the line EKF, ``--fit`` its line fit (formerly ``--method clsq|olsq``)."""
+    import json
+
+    runs = {}
+    for fit in ("clsq", "olsq"):
+        js = tmp_path / f"{fit}.json"
+        assert _localize(test_data_dir / HEAD, head_map, tmp_path / fit, "--method", "lines", "--fit", fit,
+                         "--json", str(js)) == 0  # fmt: skip
+        data = json.loads(js.read_text())
+        assert (data["method"], data["fit"]) == ("lines", fit)
+        runs[fit] = read_tum(tmp_path / fit / "trajectory.tum")[1]
+    assert runs["clsq"].shape == runs["olsq"].shape == (16, 3)
+    assert not np.array_equal(runs["clsq"], runs["olsq"])  # the fit reaches the filter
+    assert _localize(test_data_dir / HEAD, head_map, tmp_path / "d") == 0
+    np.testing.assert_array_equal(read_tum(tmp_path / "d" / "trajectory.tum")[1], runs["clsq"])
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        _localize(test_data_dir / HEAD, head_map, tmp_path / "o", "--method", "olsq")
+    assert "--method" in capsys.readouterr().err
+
+
+def test_ctrl_c_during_bag_localize(datasets_dir: Path, test_data_dir: Path, tmp_path: Path) -> None:
     """SIGINT at several moments of a bag run: exit 130, "interrupted", never a traceback."""
     pytest.importorskip("rosbags")
     d = datasets_dir / "intel_lab"
-    mp = tmp_path / "m.json"
-    assert main(["map", "build", "--log", str(d / "intel-corrected.log.gz"), "--out", str(mp),
-                 "--no-progress"]) == 0  # fmt: skip
+    mp = test_data_dir / "intel" / "intel-map.json"  # the map `loc2d map build` makes of the corrected log
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
     cmd = [sys.executable, "-m", "loc2d", "localize", "--bag", str(d / "intel.orig.bag"), "--map", str(mp),
            "--beam-angles", "carmen", "--out", str(tmp_path / "o")]  # fmt: skip
