@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from loc2d.errors import InputError
 from loc2d.estimation.localizer import Estimate, Localizer
@@ -190,6 +192,63 @@ def test_odometry_between_scans_is_composed(office_run: tuple) -> None:
     again = loc.add_scan(2.0, *blind, max_range=80.0)
     np.testing.assert_array_equal(again.pose, est.pose)
     np.testing.assert_array_equal(again.cov, est.cov)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(st.floats(-50, 50), min_size=3, max_size=3),
+    st.lists(st.floats(-50, 50), min_size=3, max_size=3),
+    st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
+    st.floats(1e-4, 1.0),
+    st.floats(-0.9, 0.9),
+)
+def test_prediction_bit_equal_to_the_odometry_model(
+    pose: list[float], odom_a: list[float], step: list[float], var: float, corr: float
+) -> None:
+    """The localizer's prediction gives exactly ``predict_odometry`` of the `PoseIncrement` between
+    two odometry poses (the same float operations, without the per-call checks)."""
+    from loc2d.estimation.ekf import Gaussian
+    from loc2d.estimation.line_ekf import predict_odometry
+    from loc2d.maps.builtin import builtin_line_map
+    from loc2d.sensors.odometry import PoseIncrement
+
+    a = np.array(odom_a)
+    b = a + np.array(step)
+    cov = var * np.array([[1.0, corr, 0.1 * corr], [corr, 1.0, 0.0], [0.1 * corr, 0.0, 0.5]])
+    loc = Localizer(builtin_line_map("office"), CFG, initial_pose=pose, initial_cov=cov)
+    loc.add_odometry(0.0, a)
+    loc.add_odometry(1.0, b)
+    est = loc.add_scan(1.0, np.full(5, np.inf), np.linspace(0.0, 1.0, 5))
+    increment = PoseIncrement.from_odometry_poses(a, b, CFG.odometry)
+    ref = predict_odometry(Gaussian(np.array(pose), cov), increment)
+    np.testing.assert_array_equal(est.pose, ref.mean)
+    np.testing.assert_array_equal(est.cov, ref.cov)
+
+
+def test_prediction_bit_equal_where_squaring_rounds_differently() -> None:
+    """A step of the Intel run where the odometry model's ``σ**2`` (pow) and ``σ * σ`` differ by 1 ulp:
+    the localizer's prediction still equals the model's exactly."""
+    from loc2d.estimation.ekf import Gaussian
+    from loc2d.estimation.line_ekf import predict_odometry
+    from loc2d.maps.builtin import builtin_line_map
+    from loc2d.sensors.odometry import PoseIncrement
+
+    pose = np.array([9.615587388088018, -18.956404036849314, -3.1317622268971954])
+    cov = np.array([
+        [0.000501371896670088, 1.893842732403384e-05, -1.8360202487141922e-05],
+        [1.893842732403384e-05, 0.00024256487722103644, -1.6609588564719832e-06],
+        [-1.8360202487141922e-05, -1.6609588564719832e-06, 0.00020199288524480483],
+    ])  # fmt: skip
+    a = np.array([-5.723826687116564, -6.095755322988091, 0.9623889999999999])
+    b = np.array([-5.689889703449011, -6.0478414487079535, 0.9623466392308853])
+    loc = Localizer(builtin_line_map("office"), initial_pose=pose, initial_cov=cov)
+    loc.add_odometry(0.0, a)
+    loc.add_odometry(1.0, b)
+    est = loc.add_scan(1.0, np.full(5, np.inf), np.linspace(0.0, 1.0, 5))
+    increment = PoseIncrement.from_odometry_poses(a, b, LocalizeConfig().odometry)
+    ref = predict_odometry(Gaussian(pose, cov), increment)
+    np.testing.assert_array_equal(est.pose, ref.mean)
+    np.testing.assert_array_equal(est.cov, ref.cov)
 
 
 def test_reset(office_run: tuple) -> None:

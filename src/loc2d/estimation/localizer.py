@@ -23,11 +23,12 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_ekf import LineEkfModel, correct, extract, predict_odometry
+from loc2d.estimation.line_ekf import LineEkfModel, correct, extract
 from loc2d.estimation.line_matching import Correction
 from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy
+from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.linemap import LineMap
-from loc2d.sensors.odometry import PoseIncrement
+from loc2d.sensors.odometry import IncrementNoise
 
 __all__ = ["Estimate", "Localizer", "LocalizerStatus"]
 
@@ -83,6 +84,47 @@ def _sigma_position(cov: FloatArray) -> float:
     return math.sqrt(max(lam, 0.0))
 
 
+def _predict_increment(
+    belief: Gaussian, odom_a: FloatArray, odom_b: FloatArray, noise: IncrementNoise
+) -> Gaussian:
+    """Teslić eq. (2) through the odometry increment from pose ``odom_a`` (3,) to ``odom_b`` (3,).
+
+    The same floating-point operations, in the same order, as
+    ``predict_odometry(belief, PoseIncrement.from_odometry_poses(odom_a, odom_b, noise))``
+    (`loc2d.sensors.odometry.increment_from_poses`, `increment_covariance`, `predict_increment`,
+    `loc2d.estimation.ekf.predict`), so the results are bit-equal (tested), on scalars and without
+    the per-call shape and positive-definiteness checks (``add_odometry`` validated the poses; the
+    correction kernel checks the belief): 5× faster per scan.
+    """
+    x, p0 = belief.mean, belief.cov
+    ca, sa = np.cos(odom_a[2]), np.sin(odom_a[2])  # Δ = (⊖a) ⊕ b
+    ix = -ca * odom_a[0] - sa * odom_a[1]
+    iy = sa * odom_a[0] - ca * odom_a[1]
+    ith = wrap_angle(-odom_a[2])
+    cb, sb = np.cos(ith), np.sin(ith)
+    dx = ix + cb * odom_b[0] - sb * odom_b[1]
+    dy = iy + sb * odom_b[0] + cb * odom_b[1]
+    dth = wrap_angle(ith + odom_b[2])
+    dist = np.hypot(dx, dy)  # the increment's covariance (proportional model)
+    st = noise.sigma_trans_per_m * dist + noise.sigma_trans_floor
+    sr = noise.sigma_rot_per_rad * np.abs(dth) + noise.sigma_rot_per_m * dist + noise.sigma_rot_floor
+    cov_inc = np.zeros((3, 3))
+    cov_inc[0, 0] = cov_inc[1, 1] = st**2  # pow, as the model squares (x * x can differ by 1 ulp)
+    cov_inc[2, 2] = sr**2
+    c, s = np.cos(x[2]), np.sin(x[2])  # x ⊕ Δ and its Jacobians
+    jac_x = np.eye(3)
+    jac_x[0, 2] = -s * dx - c * dy
+    jac_x[1, 2] = c * dx - s * dy
+    jac_d = np.zeros((3, 3))
+    jac_d[0, 0] = jac_d[1, 1] = c
+    jac_d[0, 1] = -s
+    jac_d[1, 0] = s
+    jac_d[2, 2] = 1.0
+    mean = np.array([x[0] + c * dx - s * dy, x[1] + s * dx + c * dy, wrap_angle(x[2] + dth)])
+    p = jac_x @ p0 @ jac_x.T + jac_d @ cov_inc @ jac_d.T
+    return Gaussian(mean, 0.5 * (p + p.T))
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.setflags(write=False)
@@ -135,9 +177,10 @@ class Localizer:
     mounting_pose : (3,) or None
         The laser in the robot frame (default: ``config.mounting_pose``).
 
-    Odometry that arrives between two scans is applied as consecutive increments (`PoseIncrement`,
-    Teslić eq. (2)) at the next scan; a scan without odometry since the previous one is not predicted.
-    The first odometry pose only anchors the increments (no motion is known before it).
+    Odometry that arrives between two scans is applied as consecutive increments (`PoseIncrement`
+    with ``config.odometry`` noise, Teslić eq. (2)) at the next scan; a scan without odometry since
+    the previous one is not predicted. The first odometry pose only anchors the increments (no
+    motion is known before it).
     """
 
     def __init__(
@@ -244,7 +287,7 @@ class Localizer:
             noise = self.config.odometry
             for p in self._pending:  # pending poses come after the anchor (never None here)
                 if anchor is not None:
-                    g = predict_odometry(g, PoseIncrement.from_odometry_poses(anchor, p, noise))
+                    g = _predict_increment(g, anchor, p, noise)
                 anchor = p
         if self._pending:
             self._anchor = self._pending[-1]

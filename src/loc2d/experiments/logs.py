@@ -7,8 +7,10 @@ the log beyond a few numbers per scan):
 
 - `build_map` extracts the lines of each scan of a *corrected* log at its stored laser pose, moves
   them to the world and merges them (`loc2d.maps.build`).
-- `localize` runs the line EKF (`loc2d.estimation.line_ekf`) over a stream of scans with the raw
-  odometry increments between scans; `run` does it for a log and a map file.
+- `localize` feeds a stream of scans with their raw odometry poses, one record at a time, to the
+  streaming localizer (`loc2d.estimation.localizer.Localizer`, the line EKF of
+  `loc2d.estimation.line_ekf`): the batch run and a live loop are one implementation. `run` does it
+  for a log and a map file.
 
 A Ctrl-C while a pipeline runs is taken between two scans (never inside a compiled kernel), so it
 surfaces as a plain `KeyboardInterrupt` (`loc2d.io.streaming.interruptible`).
@@ -33,8 +35,6 @@ from loc2d.estimation.localizer_config import (
     LOG_EXTRACTION,
     LocalizeConfig,
     LocalizerStatus,
-    log_filter_config,
-    log_odometry_noise,
 )
 from loc2d.features.config import ExtractionConfig
 from loc2d.features.extract import extract_lines
@@ -180,9 +180,8 @@ def build_map(
 
 
 # ------------------------------------------------------------------------------------- localization
-#: The real-log filter and odometry noise (`loc2d.estimation.localizer_config`).
-_log_filter = log_filter_config
-_log_odometry = log_odometry_noise
+# `LocalizeConfig` and `LOG_EXTRACTION` live in `loc2d.estimation.localizer_config` (the real-log
+# filter `log_filter_config` and odometry noise `log_odometry_noise` with them); re-exported here.
 
 
 @dataclass(frozen=True, eq=False)
