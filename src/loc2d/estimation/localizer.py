@@ -238,17 +238,19 @@ class Localizer:
             self._pending = []
 
     # ------------------------------------------------------------------------------------ input
-    def _check_order(self, t: float, last: float, what: str) -> None:
+    def _backwards(self, t: float, last: float, what: str) -> bool:
+        """Whether ``t`` is before ``last`` (raises under `StampPolicy.ERROR`)."""
         if t < last:
             if self.config.backward_stamps is StampPolicy.ERROR:
                 raise InputError(f"{what}: stamp {t!r} is before the previous one ({last!r})")
-            self.backward_stamps += 1
+            return True
+        return False
 
     def add_odometry(self, stamp: float, pose_odometry: ArrayLike) -> None:
         """Add a raw odometry pose (3,) (the robot in the odometry frame) at ``stamp`` [s]."""
         t = _stamp(stamp, "add_odometry")
         p = _pose(pose_odometry, "add_odometry: pose_odometry")
-        self._check_order(t, self._last_odometry_stamp, "add_odometry")
+        self.backward_stamps += self._backwards(t, self._last_odometry_stamp, "add_odometry")
         self._last_odometry_stamp = t
         self.n_odometry += 1
         if self._anchor is None:
@@ -280,8 +282,7 @@ class Localizer:
         """The belief predicted through the pending odometry (the start belief at the first scan)."""
         anchor = self._anchor
         if self._belief is None:
-            x0 = self._pending[-1] if self._pending else (anchor if anchor is not None else np.zeros(3))
-            g = Gaussian(np.array(x0, dtype=np.float64), self._start_cov)
+            g = self._start_belief(self._pending[-1] if self._pending else anchor)
         else:
             g = self._belief
             noise = self.config.odometry
@@ -293,6 +294,13 @@ class Localizer:
             self._anchor = self._pending[-1]
             self._pending = []
         return g
+
+    def _start_belief(self, odometry: FloatArray | None) -> Gaussian:
+        """The belief at the first scan without a pose: the odometry pose ``odometry`` (3,) (the origin
+        without odometry) with the start covariance, the map frame taken as the odometry frame.
+        (A global start from the scan's lines replaces this.)"""
+        x0 = np.zeros(3) if odometry is None else np.array(odometry, dtype=np.float64)
+        return Gaussian(x0, self._start_cov)
 
     def add_scan(
         self, stamp: float, ranges: ArrayLike, angles: ArrayLike, *, max_range: float = math.inf
@@ -315,10 +323,12 @@ class Localizer:
             raise InputError(f"add_scan: max_range must be positive, got {max_range!r}")
         if math.isfinite(mr):
             r = np.where(r >= mr, np.inf, r)
-        self._check_order(t, self._last_scan_stamp, "add_scan")
-        self._last_scan_stamp = t
+        backwards = self._backwards(t, self._last_scan_stamp, "add_scan")
         model = self._model(mr)
-        corr = correct(model, self._predicted(), extract(model, r, a))
+        lines = extract(model, r, a)  # before the prediction: a scan it rejects leaves the state as it was
+        corr = correct(model, self._predicted(), lines)
+        self.backward_stamps += backwards
+        self._last_scan_stamp = t
         self._belief = belief = corr.belief
         self.last_correction = corr
         self.n_scans += 1
@@ -329,7 +339,8 @@ class Localizer:
         )  # fmt: skip
 
     def _status(self, belief: Gaussian) -> str:
-        """The scan's status word (the σ rule: ``lost`` above `LocalizeConfig.lost_sigma`)."""
+        """The scan's status word (the σ rule: ``lost`` above `LocalizeConfig.lost_sigma`; an integrity
+        monitor of the innovations and the explained beams refines this)."""
         if _sigma_position(belief.cov) > self.config.lost_sigma:
             return LocalizerStatus.LOST
         return LocalizerStatus.TRACKING
