@@ -1,0 +1,230 @@
+"""A bank of line EKFs, one per pose hypothesis, run until one wins.
+
+A global start (`loc2d.estimation.global_lines`) leaves several poses that explain the first scan.
+Each becomes a line EKF (`loc2d.estimation.line_ekf`); every later scan is predicted with the same
+odometry increment and corrected in every filter, and each hypothesis's weight is multiplied by the
+likelihood of the scan under it. The likelihood is the gated (truncated) Gaussian one of
+multi-hypothesis tracking: every extracted line contributes ``exp(-d²/2)``, with ``d²`` its line
+Mahalanobis distance ``νᵀ S⁻¹ ν`` to the matched map line, or the gate ``d²_gate`` when it matched
+nothing (a missed or spurious line costs as much as the worst accepted match). Hypotheses whose
+weight falls below ``prune_ratio`` of the best are dropped, and two whose poses are within the merge
+distance (a χ²₃ quantile of the Mahalanobis distance between them) are merged (the lighter one's
+weight goes to the heavier one).
+
+Status of the bank (`BankStatus`, the integrity vocabulary of DESIGN.md):
+- ``initializing`` while no hypothesis holds ``dominance`` of the total weight after ``min_scans``;
+- ``tracking`` once one does (the caller then keeps that single EKF);
+- ``ambiguous`` when two or more hypotheses still hold weight after ``ambiguous_scans`` scans (a
+  symmetric map never resolves: the bank says so and reports the candidates instead of picking one);
+- ``lost`` when no hypothesis has matched a line for ``lost_scans`` scans.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from loc2d._typing import FloatArray
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_ekf import LineEkfModel, LinesLike, correct, predict_odometry
+from loc2d.geometry.angles import wrap_angle
+from loc2d.sensors.odometry import PoseIncrement
+
+__all__ = [
+    "BankConfig",
+    "BankState",
+    "BankStatus",
+    "BankStep",
+    "bank_init",
+    "bank_step",
+    "scan_log_likelihood",
+]
+
+
+class BankStatus(enum.StrEnum):
+    INITIALIZING = "initializing"
+    TRACKING = "tracking"
+    AMBIGUOUS = "ambiguous"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class BankConfig:
+    """When the bank declares a winner, prunes, merges, and gives up.
+
+    Attributes
+    ----------
+    dominance : share of the total weight the best hypothesis needs to win (0.99)
+    min_scans : scans every hypothesis must have been weighed on before one can win (3)
+    prune_ratio : a hypothesis below this fraction of the best one's weight is dropped (1e-4)
+    merge_prob : two hypotheses closer than this χ²₃ quantile (Mahalanobis, summed covariances) merge
+    ambiguous_scans : scans after which ≥ 2 surviving hypotheses make the bank ``ambiguous`` (30)
+    lost_scans : scans without any matched line, in any hypothesis, after which it is ``lost`` (20)
+    max_hypotheses : the heaviest this many are kept (64)
+    """
+
+    dominance: float = 0.99
+    min_scans: int = 3
+    prune_ratio: float = 1e-4
+    merge_prob: float = 0.99
+    ambiguous_scans: int = 30
+    lost_scans: int = 20
+    max_hypotheses: int = 64
+
+    def __post_init__(self) -> None:
+        if not 0.5 < self.dominance < 1.0:
+            raise InputError(f"bank dominance must be in (0.5, 1), got {self.dominance}")
+        if not 0.0 < self.prune_ratio < 1.0:
+            raise InputError(f"bank prune_ratio must be in (0, 1), got {self.prune_ratio}")
+        if not 0.0 < self.merge_prob < 1.0:
+            raise InputError(f"bank merge_prob must be in (0, 1), got {self.merge_prob}")
+        for key in ("min_scans", "ambiguous_scans", "lost_scans", "max_hypotheses"):
+            if int(getattr(self, key)) < 1:
+                raise InputError(f"bank {key} must be ≥ 1, got {getattr(self, key)}")
+
+    @property
+    def merge_d2(self) -> float:
+        return float(stats.chi2.ppf(self.merge_prob, 3))
+
+
+@dataclass(frozen=True, eq=False)
+class BankState:
+    """The hypotheses: beliefs (H,) with log weights (H,) normalised to log-sum-exp 0, the scans
+    processed and the scans since any hypothesis last matched a line."""
+
+    beliefs: tuple[Gaussian, ...]
+    log_weights: FloatArray
+    n_scans: int = 0
+    scans_unmatched: int = 0
+
+    def __len__(self) -> int:
+        return len(self.beliefs)
+
+    @property
+    def weights(self) -> FloatArray:
+        return np.asarray(np.exp(self.log_weights))
+
+    @property
+    def best(self) -> int:
+        return int(np.argmax(self.log_weights))
+
+    @property
+    def means(self) -> FloatArray:
+        """(H, 3) hypothesis poses."""
+        return np.array([b.mean for b in self.beliefs]).reshape(-1, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class BankStep:
+    """One bank update: the new state, its status, the best belief and the per-hypothesis scan log
+    likelihoods (H,) (before pruning, in the order of the previous state's hypotheses)."""
+
+    state: BankState
+    status: BankStatus
+    best: Gaussian
+    log_likelihoods: FloatArray
+    n_matched: int
+
+
+def _normalise(log_w: FloatArray) -> FloatArray:
+    m = float(np.max(log_w))
+    return np.asarray(log_w - (m + math.log(float(np.sum(np.exp(log_w - m))))))
+
+
+def bank_init(hypotheses: Sequence[Gaussian], log_weights: Sequence[float] | None = None) -> BankState:
+    """A bank from hypotheses (each a pose Gaussian) and optional prior log weights (default equal)."""
+    if not hypotheses:
+        raise InputError("a hypothesis bank needs at least one hypothesis")
+    for h in hypotheses:
+        if np.shape(h.mean) != (3,) or np.shape(h.cov) != (3, 3):
+            raise InputError("every hypothesis must be a pose (3,) with covariance (3, 3)")
+        if not (np.all(np.isfinite(h.mean)) and np.all(np.isfinite(h.cov))):
+            raise InputError("hypothesis poses and covariances must be finite")
+    lw = np.zeros(len(hypotheses)) if log_weights is None else np.asarray(log_weights, dtype=np.float64)
+    if lw.shape != (len(hypotheses),) or not np.all(np.isfinite(lw)):
+        raise InputError("log_weights must be finite, one per hypothesis")
+    return BankState(tuple(hypotheses), _normalise(lw))
+
+
+def scan_log_likelihood(nis_lines: FloatArray, ok: FloatArray | None, gate_d2: float) -> float:
+    """The gated likelihood of one scan's lines, ``-½ Σ min(d²_i, d²_gate)`` over the usable lines."""
+    d2 = np.minimum(np.asarray(nis_lines, dtype=np.float64), gate_d2)
+    if ok is not None:
+        d2 = d2[np.asarray(ok, dtype=bool)]
+    return -0.5 * float(np.sum(d2))
+
+
+def _merge(beliefs: list[Gaussian], log_w: FloatArray, d2_max: float) -> tuple[list[Gaussian], FloatArray]:
+    order = np.argsort(-log_w)
+    kept: list[int] = []
+    acc: dict[int, float] = {}
+    for i in order.tolist():
+        bi = beliefs[i]
+        home = -1
+        for j in kept:
+            bj = beliefs[j]
+            d = bi.mean - bj.mean
+            d[2] = wrap_angle(d[2])
+            s = bi.cov + bj.cov
+            try:
+                d2 = float(d @ np.linalg.solve(s, d))
+            except np.linalg.LinAlgError:
+                d2 = math.inf
+            if d2 <= d2_max:
+                home = j
+                break
+        if home < 0:
+            kept.append(i)
+            acc[i] = float(log_w[i])
+        else:
+            acc[home] = float(np.logaddexp(acc[home], log_w[i]))
+    return [beliefs[j] for j in kept], np.array([acc[j] for j in kept])
+
+
+def bank_step(
+    model: LineEkfModel,
+    state: BankState,
+    increment: PoseIncrement | None,
+    lines: LinesLike,
+    config: BankConfig | None = None,
+) -> BankStep:
+    """Predict every hypothesis with ``increment`` (None: no motion), correct it with ``lines``,
+    reweigh, prune, merge, and classify the bank (`BankStatus`)."""
+    cfg = config or BankConfig()
+    gate = model.config.gate_d2
+    ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
+    beliefs: list[Gaussian] = []
+    ll = np.zeros(len(state))
+    any_match = 0
+    for i, b in enumerate(state.beliefs):
+        pred = b if increment is None else predict_odometry(b, increment)
+        corr = correct(model, pred, lines)
+        beliefs.append(corr.belief)
+        ll[i] = scan_log_likelihood(corr.nis_lines, ok, gate)
+        any_match = max(any_match, corr.n_matched)
+    log_w = _normalise(state.log_weights + ll)
+    keep = log_w >= log_w.max() + math.log(cfg.prune_ratio)
+    kept = [beliefs[i] for i in np.flatnonzero(keep)]
+    merged, log_m = _merge(kept, log_w[keep], cfg.merge_d2)
+    if len(merged) > cfg.max_hypotheses:
+        top = np.argsort(-log_m)[: cfg.max_hypotheses]
+        merged, log_m = [merged[i] for i in top], log_m[top]
+    n = state.n_scans + 1
+    unmatched = 0 if any_match else state.scans_unmatched + 1
+    new = BankState(tuple(merged), _normalise(log_m), n, unmatched)
+    w = new.weights
+    if unmatched >= cfg.lost_scans:
+        status = BankStatus.LOST
+    elif n >= cfg.min_scans and float(w.max()) >= cfg.dominance:
+        status = BankStatus.TRACKING
+    elif n >= cfg.ambiguous_scans and len(new) >= 2:
+        status = BankStatus.AMBIGUOUS
+    else:
+        status = BankStatus.INITIALIZING
+    return BankStep(new, status, new.beliefs[new.best], ll, any_match)
