@@ -13,6 +13,7 @@ from loc2d.estimation.line_bank import (
     BankConfig,
     BankStatus,
     BankStep,
+    bank_add,
     bank_init,
     bank_step,
     scan_log_likelihood,
@@ -85,6 +86,32 @@ def test_symmetric_map_ends_ambiguous_not_wrong() -> None:
     assert statuses[-1] is BankStatus.AMBIGUOUS
     assert len(state) == 2
     np.testing.assert_allclose(state.weights, [0.5, 0.5], atol=1e-6)
+
+
+def test_a_lone_wrong_hypothesis_never_wins() -> None:
+    lm = builtin_line_map("office")
+    truth = np.array([6.0, 6.5, 0.0])
+    wrong = np.array([6.0, 6.5, math.pi / 2])
+    steps, _ = _run(lm, truth, [wrong], 12)
+    assert all(s.status is not BankStatus.TRACKING for s in steps)
+
+
+def test_a_newcomer_can_overtake_a_wrong_incumbent() -> None:
+    lm = builtin_line_map("office")
+    truth = np.array([6.0, 6.5, 0.0])
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    state = bank_init([Gaussian(np.array([10.0, 3.0, 1.0]), COV0)])
+    state = bank_add(state, [Gaussian(truth, COV0)], math.log(1e-3))
+    assert state.weights[1] == pytest.approx(1e-3 / (1 + 1e-3))
+    rng = np.random.default_rng(5)
+    out = None
+    for _ in range(5):
+        scan = simulate(SCANNER, lm, truth, rng)
+        out = bank_step(model, state, None, extract(model, scan.ranges, scan.angles))
+        state = out.state
+    assert out is not None
+    assert out.status is BankStatus.TRACKING
+    assert np.linalg.norm(out.best.mean[:2] - truth[:2]) < 0.05
 
 
 def test_duplicates_merge_and_weights_stay_normalised() -> None:

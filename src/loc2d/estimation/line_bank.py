@@ -13,7 +13,9 @@ weight goes to the heavier one).
 
 Status of the bank (`BankStatus`, the integrity vocabulary of DESIGN.md):
 - ``initializing`` while no hypothesis holds ``dominance`` of the total weight after ``min_scans``;
-- ``tracking`` once one does (the caller then keeps that single EKF);
+- ``tracking`` once one does and has itself matched at least ``min_match_share`` of the usable lines
+  it was shown (weights are relative: a bank left with one wrong hypothesis must not win by default);
+  the caller then keeps that single EKF;
 - ``ambiguous`` when two or more hypotheses still hold weight after ``ambiguous_scans`` scans (a
   symmetric map never resolves: the bank says so and reports the candidates instead of picking one);
 - ``lost`` when no hypothesis has matched a line for ``lost_scans`` scans.
@@ -41,6 +43,7 @@ __all__ = [
     "BankState",
     "BankStatus",
     "BankStep",
+    "bank_add",
     "bank_init",
     "bank_step",
     "scan_log_likelihood",
@@ -67,6 +70,7 @@ class BankConfig:
     ambiguous_scans : scans after which ≥ 2 surviving hypotheses make the bank ``ambiguous`` (30)
     lost_scans : scans without any matched line, in any hypothesis, after which it is ``lost`` (20)
     max_hypotheses : the heaviest this many are kept (64)
+    min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.5)
     """
 
     dominance: float = 0.99
@@ -76,6 +80,7 @@ class BankConfig:
     ambiguous_scans: int = 30
     lost_scans: int = 20
     max_hypotheses: int = 64
+    min_match_share: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.5 < self.dominance < 1.0:
@@ -84,6 +89,8 @@ class BankConfig:
             raise InputError(f"bank prune_ratio must be in (0, 1), got {self.prune_ratio}")
         if not 0.0 < self.merge_prob < 1.0:
             raise InputError(f"bank merge_prob must be in (0, 1), got {self.merge_prob}")
+        if not 0.0 <= self.min_match_share <= 1.0:
+            raise InputError(f"bank min_match_share must be in [0, 1], got {self.min_match_share}")
         for key in ("min_scans", "ambiguous_scans", "lost_scans", "max_hypotheses"):
             if int(getattr(self, key)) < 1:
                 raise InputError(f"bank {key} must be ≥ 1, got {getattr(self, key)}")
@@ -95,11 +102,13 @@ class BankConfig:
 
 @dataclass(frozen=True, eq=False)
 class BankState:
-    """The hypotheses: beliefs (H,) with log weights (H,) normalised to log-sum-exp 0, the scans
-    processed and the scans since any hypothesis last matched a line."""
+    """The hypotheses: beliefs (H,) with log weights (H,) normalised to log-sum-exp 0, the lines each
+    matched and was shown (H,), the scans processed and the scans since any hypothesis last matched."""
 
     beliefs: tuple[Gaussian, ...]
     log_weights: FloatArray
+    matched: FloatArray
+    shown: FloatArray
     n_scans: int = 0
     scans_unmatched: int = 0
 
@@ -149,7 +158,21 @@ def bank_init(hypotheses: Sequence[Gaussian], log_weights: Sequence[float] | Non
     lw = np.zeros(len(hypotheses)) if log_weights is None else np.asarray(log_weights, dtype=np.float64)
     if lw.shape != (len(hypotheses),) or not np.all(np.isfinite(lw)):
         raise InputError("log_weights must be finite, one per hypothesis")
-    return BankState(tuple(hypotheses), _normalise(lw))
+    z = np.zeros(len(hypotheses))
+    return BankState(tuple(hypotheses), _normalise(lw), z, z.copy())
+
+
+def bank_add(state: BankState, hypotheses: Sequence[Gaussian], log_weight: float) -> BankState:
+    """Add hypotheses to a running bank, each with ``log_weight`` relative to the current total
+    (e.g. ``log(1e-3)``: a newcomer must earn its weight); their line counts start at zero."""
+    if not hypotheses:
+        return state
+    fresh = bank_init(hypotheses)
+    lw = np.concatenate([state.log_weights, np.full(len(fresh), float(log_weight))])
+    return BankState(
+        state.beliefs + fresh.beliefs, _normalise(lw), np.concatenate([state.matched, fresh.matched]),
+        np.concatenate([state.shown, fresh.shown]), state.n_scans, state.scans_unmatched,
+    )  # fmt: skip
 
 
 def scan_log_likelihood(nis_lines: FloatArray, ok: FloatArray | None, gate_d2: float) -> float:
@@ -160,7 +183,8 @@ def scan_log_likelihood(nis_lines: FloatArray, ok: FloatArray | None, gate_d2: f
     return -0.5 * float(np.sum(d2))
 
 
-def _merge(beliefs: list[Gaussian], log_w: FloatArray, d2_max: float) -> tuple[list[Gaussian], FloatArray]:
+def _merge(beliefs: list[Gaussian], log_w: FloatArray, d2_max: float) -> tuple[list[int], FloatArray]:
+    """Indices of the hypotheses kept (heaviest first) and their merged log weights."""
     order = np.argsort(-log_w)
     kept: list[int] = []
     acc: dict[int, float] = {}
@@ -184,7 +208,7 @@ def _merge(beliefs: list[Gaussian], log_w: FloatArray, d2_max: float) -> tuple[l
             acc[i] = float(log_w[i])
         else:
             acc[home] = float(np.logaddexp(acc[home], log_w[i]))
-    return [beliefs[j] for j in kept], np.array([acc[j] for j in kept])
+    return kept, np.array([acc[j] for j in kept])
 
 
 def bank_step(
@@ -202,26 +226,32 @@ def bank_step(
     beliefs: list[Gaussian] = []
     ll = np.zeros(len(state))
     any_match = 0
+    n_ok = float(np.count_nonzero(ok))
+    matched = state.matched.copy()
     for i, b in enumerate(state.beliefs):
         pred = b if increment is None else predict_odometry(b, increment)
         corr = correct(model, pred, lines)
         beliefs.append(corr.belief)
         ll[i] = scan_log_likelihood(corr.nis_lines, ok, gate)
         any_match = max(any_match, corr.n_matched)
+        matched[i] += corr.n_matched
+    shown = state.shown + n_ok
     log_w = _normalise(state.log_weights + ll)
-    keep = log_w >= log_w.max() + math.log(cfg.prune_ratio)
-    kept = [beliefs[i] for i in np.flatnonzero(keep)]
-    merged, log_m = _merge(kept, log_w[keep], cfg.merge_d2)
-    if len(merged) > cfg.max_hypotheses:
-        top = np.argsort(-log_m)[: cfg.max_hypotheses]
-        merged, log_m = [merged[i] for i in top], log_m[top]
+    idx = np.flatnonzero(log_w >= log_w.max() + math.log(cfg.prune_ratio))
+    kept, log_m = _merge([beliefs[i] for i in idx], log_w[idx], cfg.merge_d2)
+    sel = idx[np.asarray(kept, dtype=np.intp)][: cfg.max_hypotheses]
+    log_m = log_m[: cfg.max_hypotheses]
     n = state.n_scans + 1
     unmatched = 0 if any_match else state.scans_unmatched + 1
-    new = BankState(tuple(merged), _normalise(log_m), n, unmatched)
+    new = BankState(
+        tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched
+    )
     w = new.weights
+    ib = new.best
+    share = float(new.matched[ib] / new.shown[ib]) if new.shown[ib] > 0 else 0.0
     if unmatched >= cfg.lost_scans:
         status = BankStatus.LOST
-    elif n >= cfg.min_scans and float(w.max()) >= cfg.dominance:
+    elif n >= cfg.min_scans and float(w[ib]) >= cfg.dominance and share >= cfg.min_match_share:
         status = BankStatus.TRACKING
     elif n >= cfg.ambiguous_scans and len(new) >= 2:
         status = BankStatus.AMBIGUOUS
