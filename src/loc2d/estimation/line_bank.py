@@ -34,7 +34,7 @@ from scipy import stats
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_ekf import LineEkfModel, LinesLike, correct, predict_odometry
+from loc2d.estimation.line_ekf import Correction, LineEkfModel, LinesLike, correct, predict_odometry
 from loc2d.geometry.angles import wrap_angle
 from loc2d.sensors.odometry import PoseIncrement
 
@@ -131,14 +131,16 @@ class BankState:
 
 @dataclass(frozen=True, eq=False)
 class BankStep:
-    """One bank update: the new state, its status, the best belief and the per-hypothesis scan log
-    likelihoods (H,) (before pruning, in the order of the previous state's hypotheses)."""
+    """One bank update: the new state, its status, the best belief, the per-hypothesis scan log
+    likelihoods (H,) (before pruning, in the order of the previous state's hypotheses), the most lines
+    any hypothesis matched, and the best hypothesis's correction record."""
 
     state: BankState
     status: BankStatus
     best: Gaussian
     log_likelihoods: FloatArray
     n_matched: int
+    correction: Correction
 
 
 def _normalise(log_w: FloatArray) -> FloatArray:
@@ -224,6 +226,7 @@ def bank_step(
     gate = model.config.gate_d2
     ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
     beliefs: list[Gaussian] = []
+    corrections: list[Correction] = []
     ll = np.zeros(len(state))
     any_match = 0
     n_ok = float(np.count_nonzero(ok))
@@ -232,6 +235,7 @@ def bank_step(
         pred = b if increment is None else predict_odometry(b, increment)
         corr = correct(model, pred, lines)
         beliefs.append(corr.belief)
+        corrections.append(corr)
         ll[i] = scan_log_likelihood(corr.nis_lines, ok, gate)
         any_match = max(any_match, corr.n_matched)
         matched[i] += corr.n_matched
@@ -257,4 +261,4 @@ def bank_step(
         status = BankStatus.AMBIGUOUS
     else:
         status = BankStatus.INITIALIZING
-    return BankStep(new, status, new.beliefs[new.best], ll, any_match)
+    return BankStep(new, status, new.beliefs[ib], ll, any_match, corrections[int(sel[ib])])

@@ -1,0 +1,295 @@
+"""A line-map localizer that starts itself and recovers: global search, hypothesis bank, EKF tracking.
+
+The three modes (`Mode`) and what moves between them:
+
+``search``  no pose yet. Every ``search_every``-th scan a global attempt (the injected `Hypothesize`,
+            e.g. `loc2d.estimation.global_lines`) proposes poses from the scan's lines (or a window of
+            recent scans joined by odometry); when it finds some, they seed a bank. Status
+            ``initializing``.
+``bank``    several hypotheses weighed scan by scan (`loc2d.estimation.line_bank`); status
+            ``initializing`` (or ``ambiguous`` when the bank cannot decide, e.g. a symmetric map);
+            when one wins, its EKF is kept and the mode is ``track``; a bank that matches nothing for
+            a while goes back to ``search``. While searching or weighing, a new global attempt every
+            ``search_every`` scans adds the poses not already in the bank.
+``track``   one line EKF (`loc2d.estimation.line_ekf`); each scan's status and protection radius come
+            from the injected integrity `Monitor`. When the status is not ``tracking`` for
+            ``relocalize_after_s`` of log time (a kidnapping, a wrong lock), a global attempt every
+            ``relocalize_every_s`` runs in the background of tracking; poses it finds away from the
+            current one start a bank together with the current belief, and the bank decides. The
+            status stays the monitor's until then.
+
+With an initial pose (a prior) the tracker starts in ``track`` with it.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from loc2d._typing import FloatArray
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_bank import BankConfig, BankState, BankStatus, bank_add, bank_init, bank_step
+from loc2d.estimation.line_ekf import LineEkfModel, correct, predict_odometry
+from loc2d.estimation.line_matching import Correction
+from loc2d.features.extract import ExtractedLines
+from loc2d.geometry.angles import wrap_angle
+from loc2d.sensors.odometry import PoseIncrement
+
+__all__ = [
+    "Hypothesize",
+    "IntegrityLike",
+    "LineTracker",
+    "Mode",
+    "Monitor",
+    "TrackerConfig",
+    "TrackerStep",
+    "WindowScan",
+]
+
+
+class Mode(enum.StrEnum):
+    SEARCH = "search"
+    BANK = "bank"
+    TRACK = "track"
+
+
+class WindowScan(NamedTuple):
+    """One scan of the recent window: its lines and the odometry increment that led to it."""
+
+    lines: ExtractedLines
+    increment: PoseIncrement | None
+
+
+#: A global attempt: (recent scans, oldest first; the last scan's ranges and angles) -> candidate poses.
+Hypothesize = Callable[[Sequence[WindowScan], FloatArray, FloatArray], Sequence[Gaussian]]
+
+
+class IntegrityLike(Protocol):
+    @property
+    def status(self) -> str: ...
+    @property
+    def protection_m(self) -> float: ...
+    @property
+    def explained(self) -> float: ...
+
+
+class Monitor(Protocol):
+    """The integrity monitor of the tracked EKF (e.g. `loc2d.estimation.line_integrity`)."""
+
+    def reset(self) -> None: ...
+
+    def update(
+        self,
+        model: LineEkfModel,
+        correction: Correction,
+        ranges: FloatArray,
+        angles: FloatArray,
+        stamp: float,
+    ) -> IntegrityLike: ...
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """When to search, relocalize and hand over (seconds are log time).
+
+    Attributes
+    ----------
+    bank : the hypothesis bank's rules
+    search_every : scans between global attempts while there is no pose (1: every scan)
+    window : scans joined by odometry that a global attempt sees (1: the current scan only)
+    relocalize_after_s : a status other than ``tracking`` held this long starts background relocalization
+    relocalize_every_s : log time between background global attempts
+    newcomer_log_weight : log weight (relative to the bank's total) of a pose added to a running bank
+    """
+
+    bank: BankConfig = field(default_factory=BankConfig)
+    search_every: int = 2
+    window: int = 1
+    relocalize_after_s: float = 1.0
+    relocalize_every_s: float = 1.0
+    newcomer_log_weight: float = math.log(1e-2)
+
+    def __post_init__(self) -> None:
+        if self.search_every < 1 or self.window < 1:
+            raise InputError("search_every and window must be ≥ 1 scan")
+        for key in ("relocalize_after_s", "relocalize_every_s"):
+            v = float(getattr(self, key))
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"{key} must be a finite non-negative time, got {v}")
+
+
+class TrackerStep(NamedTuple):
+    """One scan's result: the belief (the best hypothesis while weighing; None before any), the status,
+    the protection radius [m] (inf unless ``tracking``), matched and extracted lines, the share of the
+    scan explained (NaN when not computed), the mode, the candidate poses (H, 3), the global attempt's
+    CPU time [s] on this scan (0 if none)."""
+
+    belief: Gaussian | None
+    status: str
+    protection_m: float
+    n_matched: int
+    n_lines: int
+    explained: float
+    mode: Mode
+    candidates: FloatArray
+    global_cpu: float
+
+
+def _far_from(candidates: Sequence[Gaussian], others: Sequence[Gaussian], d2_max: float) -> list[Gaussian]:
+    out = []
+    for c in candidates:
+        near = False
+        for o in others:
+            d = c.mean - o.mean
+            d[2] = wrap_angle(d[2])
+            try:
+                near = float(d @ np.linalg.solve(c.cov + o.cov, d)) <= d2_max
+            except np.linalg.LinAlgError:
+                near = False
+            if near:
+                break
+        if not near:
+            out.append(c)
+    return out
+
+
+class LineTracker:
+    """The self-starting line localizer (see the module docstring). Feed it `step` once per scan."""
+
+    def __init__(
+        self,
+        model: LineEkfModel,
+        hypothesize: Hypothesize,
+        monitor: Monitor,
+        config: TrackerConfig | None = None,
+        *,
+        prior: Gaussian | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        import time
+
+        self.model = model
+        self.hypothesize = hypothesize
+        self.monitor = monitor
+        self.config = config or TrackerConfig()
+        self.clock = clock or time.process_time
+        self.window: deque[WindowScan] = deque(maxlen=self.config.window)
+        self.reset(prior)
+
+    def reset(self, prior: Gaussian | None = None) -> None:
+        """Forget everything; start tracking ``prior`` or searching without one."""
+        self.mode = Mode.TRACK if prior is not None else Mode.SEARCH
+        self.belief: Gaussian | None = prior
+        self.bank: BankState | None = None
+        self.recovering = False
+        self.scans = 0
+        self.bad_since: float | None = None
+        self.last_attempt = -math.inf
+        self.since_attempt = self.config.search_every - 1
+        self.last_status = "tracking" if prior is not None else "initializing"
+        self.window.clear()
+        self.monitor.reset()
+
+    # ------------------------------------------------------------------------------ global attempts
+    def _attempt(self, ranges: FloatArray, angles: FloatArray) -> tuple[list[Gaussian], float]:
+        t0 = self.clock()
+        found = list(self.hypothesize(tuple(self.window), ranges, angles))
+        return found, self.clock() - t0
+
+    def _seed(self, found: list[Gaussian], keep: Sequence[Gaussian] = ()) -> None:
+        new = _far_from(found, keep, self.config.bank.merge_d2)
+        if self.bank is None:
+            if not keep and not new:
+                return
+            self.bank = bank_init([*keep, *new])
+        elif new:
+            self.bank = bank_add(self.bank, new, self.config.newcomer_log_weight)
+        self.mode = Mode.BANK
+
+    # ------------------------------------------------------------------------------------- one scan
+    def step(
+        self, stamp: float, increment: PoseIncrement | None, lines: ExtractedLines, ranges: FloatArray,
+        angles: FloatArray,
+    ) -> TrackerStep:  # fmt: skip
+        """Process one scan: the odometry ``increment`` since the previous scan (None for the first
+        scan or no motion), the scan's ``lines`` and its ``ranges``/``angles`` (n,)."""
+        self.scans += 1
+        self.window.append(WindowScan(lines, increment))
+        n_lines = int(np.count_nonzero(np.asarray(lines.fits.ok)))
+        if self.mode is Mode.TRACK:
+            return self._track(stamp, increment, lines, ranges, angles, n_lines)
+        if self.belief is not None and increment is not None and self.bank is None:
+            self.belief = predict_odometry(self.belief, increment)
+        cpu = 0.0
+        self.since_attempt += 1
+        if self.since_attempt >= self.config.search_every:
+            self.since_attempt = 0
+            found, cpu = self._attempt(ranges, angles)
+            self._seed(found, () if self.bank is None else self.bank.beliefs)
+        if self.bank is None:
+            status = "lost" if self.recovering else "initializing"
+            return TrackerStep(self.belief, status, math.inf, 0, n_lines, math.nan, self.mode,
+                               np.zeros((0, 3)), cpu)  # fmt: skip
+        out = bank_step(self.model, self.bank, increment, lines, self.config.bank)
+        self.bank = out.state
+        self.belief = out.best
+        cands = out.state.means
+        if out.status is BankStatus.TRACKING:
+            self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
+            self.monitor.reset()
+            status = "tracking"
+        elif out.status is BankStatus.LOST:
+            self.mode, self.bank = Mode.SEARCH, None
+            self.since_attempt = self.config.search_every - 1
+            status = "lost" if self.recovering else "initializing"
+        elif self.recovering:
+            status = "lost"
+        else:
+            status = str(out.status)
+        prot = math.inf
+        if status == "tracking":
+            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
+            prot = float(rep.protection_m)
+        self.last_status = status
+        return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu)
+
+    def _track(
+        self, stamp: float, increment: PoseIncrement | None, lines: ExtractedLines, ranges: FloatArray,
+        angles: FloatArray, n_lines: int,
+    ) -> TrackerStep:  # fmt: skip
+        if self.belief is None:
+            raise InputError("a tracker in track mode needs a belief (reset it with a prior)")
+        pred = self.belief if increment is None else predict_odometry(self.belief, increment)
+        corr = correct(self.model, pred, lines)
+        self.belief = corr.belief
+        rep = self.monitor.update(self.model, corr, ranges, angles, stamp)
+        status = str(rep.status)
+        cpu = 0.0
+        cands = np.zeros((0, 3))
+        if status == "tracking":
+            self.bad_since = None
+        else:
+            if self.bad_since is None:
+                self.bad_since = stamp
+            held = stamp - self.bad_since >= self.config.relocalize_after_s
+            due = stamp - self.last_attempt >= self.config.relocalize_every_s
+            if held and due:
+                self.last_attempt = stamp
+                found, cpu = self._attempt(ranges, angles)
+                far = _far_from(found, [self.belief], self.config.bank.merge_d2)
+                if far:
+                    self.bank = bank_init([self.belief, *far])
+                    self.mode, self.recovering = Mode.BANK, True
+                    self.since_attempt = 0
+                    cands = self.bank.means
+        prot = float(rep.protection_m) if status == "tracking" else math.inf
+        self.last_status = status
+        return TrackerStep(self.belief, status, prot, corr.n_matched, n_lines, float(rep.explained),
+                           self.mode, cands, cpu)  # fmt: skip
