@@ -130,3 +130,68 @@ def plot_errors(
         fig.savefig(tmp, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return p
+
+
+#: Colour of each integrity status in the status figure.
+STATUS_COLORS = {
+    "initializing": "0.6",
+    "tracking": "C2",
+    "degraded": "C1",
+    "lost": "C3",
+    "ambiguous": "C4",
+}
+
+
+def plot_status(
+    path: str | Path,
+    stamps: ArrayLike,
+    poses: ArrayLike,
+    status: ArrayLike,
+    protection: ArrayLike,
+    *,
+    line_map: LineMap | None = None,
+    title: str = "integrity status",
+) -> Path:
+    """The path ``(N, 3)`` coloured by status (N,) over the map, and the protection radius [m] (N,)
+    against time with the status below it (radii that are infinite, i.e. not ``tracking``, are not
+    drawn)."""
+    plt = _pyplot()
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    t = t - (t.min() if t.size else 0.0)
+    ps = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    st = np.asarray(status).astype(str).reshape(-1)
+    prot = np.asarray(protection, dtype=np.float64).reshape(-1)
+    fig = plt.figure(figsize=(14, 7))
+    ax = fig.add_subplot(1, 2, 1)
+    if line_map is not None:
+        _segments(ax, line_map, color="0.4", lw=0.8)
+    step = max(1, -(-ps.shape[0] // MAX_PLOTTED_POSES))
+    for name, color in STATUS_COLORS.items():
+        sel = np.flatnonzero(st == name)[::step]
+        if sel.size:
+            share = f"{np.mean(st == name):.1%}"
+            ax.plot(ps[sel, 0], ps[sel, 1], ".", ms=2, color=color, label=f"{name} ({share})")
+    ax.set_aspect("equal")
+    ax.autoscale()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(loc="upper right", markerscale=5)
+    top = fig.add_subplot(2, 2, 2)
+    fin = np.isfinite(prot)
+    top.plot(t[fin], prot[fin], ".", ms=2, color="C0")
+    top.set_ylabel("protection radius [m]")
+    top.set_yscale("log")
+    bottom = fig.add_subplot(2, 2, 4, sharex=top)
+    names = list(STATUS_COLORS)
+    level = np.array([names.index(s) if s in STATUS_COLORS else -1 for s in st])
+    for i, color in enumerate(STATUS_COLORS.values()):
+        sel = level == i
+        bottom.plot(t[sel], level[sel], "|", ms=8, color=color)
+    bottom.set_yticks(range(len(names)), names)
+    bottom.set_xlabel("time [s]")
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return p
