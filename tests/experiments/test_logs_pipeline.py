@@ -167,3 +167,29 @@ def test_run_localizes_the_fixture_log(test_data_dir: Path, tmp_path: Path) -> N
     empty = save_line_map(LineMap.from_segments(np.zeros((0, 2, 2))), tmp_path / "e.json")
     with pytest.raises(InputError, match="no segments"):
         run(LogLocalizeConfig(LogSource(str(test_data_dir / HEAD)), str(empty)))
+
+
+def test_localization_run_ragged_matches_and_status_checked() -> None:
+    from loc2d.experiments.logs import LocalizationRun
+
+    n = 3
+    covs = np.tile(np.eye(3) * 0.01, (n, 1, 1))
+    covs[1, :2, :2] = np.diag([4.0, 0.01])  # σ = 2 m > lost_sigma
+    args = (np.arange(n, dtype=float), np.zeros((n, 3)), covs, np.zeros((n, 3)),
+            np.array([2, 0, 1]), np.array([1, 0, 1]), np.zeros(n), 0.1)  # fmt: skip
+    run_ = LocalizationRun(*args, 1.0, np.array([4, -1, 7]), np.array([0, 2, 2, 3]))
+    np.testing.assert_array_equal(run_.matched_segments(0), [4])
+    np.testing.assert_array_equal(run_.line_matches(0), [4, -1])
+    assert run_.matched_segments(1).shape == (0,)
+    np.testing.assert_array_equal(run_.matched_segments(2), [7])
+    # without statuses the σ rule gives them; given ones are kept
+    assert run_.statuses.tolist() == ["tracking", "lost", "tracking"]
+    np.testing.assert_array_equal(run_.lost, [False, True, False])
+    given_ = LocalizationRun(*args, 1.0, status=np.array(["tracking", "tracking", "lost"]))
+    np.testing.assert_array_equal(given_.lost, [False, False, True])
+    assert given_.offsets.tolist() == [0, 0, 0, 0]  # no matches recorded
+    for ids, off in (([4, -1, 7], [0, 2, 3]), ([4, -1, 7], [0, 2, 1, 3]), ([4], [0, 0, 0, 2])):
+        with pytest.raises(InputError, match="match_offsets"):
+            LocalizationRun(*args, 1.0, np.array(ids), np.array(off))
+    with pytest.raises(InputError, match="status"):
+        LocalizationRun(*args, status=np.array(["lost"]))
