@@ -1,5 +1,6 @@
 """Estimation: EKF steps, the line-map EKF localizer, the closed-form bearing solution, the
-interpretation-tree initialisation, the set-membership tracker and its EKF baseline, metrics."""
+interpretation-tree initialisation, global localization on a line map, the set-membership tracker
+and its EKF baseline, metrics."""
 
 from __future__ import annotations
 
@@ -18,6 +19,11 @@ if TYPE_CHECKING:
     from loc2d.estimation.ekf import Update as Update
     from loc2d.estimation.ekf import predict as predict
     from loc2d.estimation.ekf import update as update
+    from loc2d.estimation.global_lines import GlobalConfig as GlobalConfig
+    from loc2d.estimation.global_lines import GlobalFailure as GlobalFailure
+    from loc2d.estimation.global_lines import GlobalResult as GlobalResult
+    from loc2d.estimation.global_lines import global_localize as global_localize
+    from loc2d.estimation.global_lines_window import global_localize_window as global_localize_window
     from loc2d.estimation.metrics import (
         absolute_trajectory_error as absolute_trajectory_error,
     )
@@ -26,10 +32,15 @@ if TYPE_CHECKING:
 _EXPORTS = {
     "BearingSolution": "bearings",
     "Gaussian": "ekf",
+    "GlobalConfig": "global_lines",
+    "GlobalFailure": "global_lines",
+    "GlobalResult": "global_lines",
     "InitFailure": "association",
     "Initialization": "association",
     "Update": "ekf",
     "absolute_trajectory_error": "metrics",
+    "global_localize": "global_lines",
+    "global_localize_window": "global_lines_window",
     "initialize_pose": "association",
     "position_from_bearings": "bearings",
     "predict": "ekf",
@@ -40,10 +51,15 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 __all__ = [
     "BearingSolution",
     "Gaussian",
+    "GlobalConfig",
+    "GlobalFailure",
+    "GlobalResult",
     "InitFailure",
     "Initialization",
     "Update",
     "absolute_trajectory_error",
+    "global_localize",
+    "global_localize_window",
     "initialize_pose",
     "position_from_bearings",
     "predict",
