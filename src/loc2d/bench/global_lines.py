@@ -7,11 +7,15 @@
   the share of scans whose top hypothesis is within 0.3 m / 5° of the reference, the share with the
   reference among the top-K, the share whose top hypothesis is wrong (> 1 m or > 10°), and why the
   others returned nothing.
+* Intel, a window of 3 scans (`global_localize_window`): each attempt's scan with the two corrected
+  scans before it, joined by the corrected poses' increments with the log pipeline's odometry noise
+  as their covariance (so the figure shows what the window adds, not the raw odometry's error).
 * The built-in office: random poses along the ring corridor, a 360° scanner (0.5°, 15 m, σd 1 cm).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections import Counter
@@ -21,11 +25,17 @@ from typing import Any
 import numpy as np
 
 from loc2d.bench import BenchRow, find_datasets
-from loc2d.estimation.global_lines import GlobalConfig, GlobalResult, global_localize
+from loc2d.errors import LogFormatError
+from loc2d.estimation.global_lines import GlobalConfig, GlobalFailure, GlobalResult, global_localize
+from loc2d.estimation.global_lines_window import global_localize_window
 from loc2d.estimation.line_ekf import LineEkfModel, extract
 from loc2d.geometry.angles import wrap_angle
+from loc2d.geometry.poses import relative_pose
+from loc2d.sensors.odometry import PoseIncrement, increment_covariance
 
 GROUP = "global_lines"
+#: Scans in the window rows.
+WINDOW = 3
 
 
 def _near(a: np.ndarray, b: np.ndarray, dist: float, angle_deg: float) -> bool:
@@ -33,15 +43,22 @@ def _near(a: np.ndarray, b: np.ndarray, dist: float, angle_deg: float) -> bool:
     return bool(np.hypot(*(a[:2] - b[:2])) <= dist and turn <= math.radians(angle_deg))
 
 
+def _attempt(lines: Any, model: LineEkfModel, scan: Any, cfg: GlobalConfig) -> GlobalResult | GlobalFailure:
+    """One scan's lines, or (scans' lines, odometry increments) for a window."""
+    if isinstance(lines, tuple):
+        return global_localize_window(lines[0], lines[1], model, scan=scan, config=cfg)
+    return global_localize(lines, model, scan=scan, config=cfg)
+
+
 def _attempts(cases: list[tuple[Any, tuple[np.ndarray, np.ndarray], np.ndarray]], model: LineEkfModel,
               cfg: GlobalConfig) -> dict[str, Any]:  # fmt: skip
     """Run one attempt per (lines, scan, reference pose); CPU times and outcomes."""
-    global_localize(cases[0][0], model, scan=cases[0][1], config=cfg)  # warm-up: compile or load the cache
+    _attempt(cases[0][0], model, cases[0][1], cfg)  # warm-up: compile or load the cache
     cpu, top1, topk, wrong, nodes = [], 0, 0, 0, []
     reasons: Counter[str] = Counter()
     for lines, scan, ref in cases:
         t0 = time.process_time()
-        res = global_localize(lines, model, scan=scan, config=cfg)
+        res = _attempt(lines, model, scan, cfg)
         cpu.append(time.process_time() - t0)
         if res.stats is not None:
             nodes.append(res.stats.nodes)
@@ -78,7 +95,7 @@ def _rows(label: str, r: dict[str, Any], cfg: GlobalConfig, cpu_goal: bool) -> l
     ]  # fmt: skip
 
 
-def _intel_cases(d: Any, stride: int) -> tuple[list[Any], LineEkfModel]:
+def _intel_cases(d: Any, stride: int) -> tuple[list[Any], list[Any], LineEkfModel]:
     from loc2d.experiments.logs import LocalizeConfig, MapFromLogConfig, build_map
     from loc2d.io.scanlog import LogSource
 
@@ -87,7 +104,9 @@ def _intel_cases(d: Any, stride: int) -> tuple[list[Any], LineEkfModel]:
     lc = LocalizeConfig()
     ext = lc.extraction
     model: LineEkfModel | None = None
-    cases = []
+    cases: list[Any] = []
+    window: list[Any] = []
+    recent: list[tuple[Any, np.ndarray]] = []
     with source.open() as stream:
         for i, rec in enumerate(stream):
             if model is None:
@@ -97,12 +116,24 @@ def _intel_cases(d: Any, stride: int) -> tuple[list[Any], LineEkfModel]:
                     sigma_theta=ext.sigma_theta or 0.0, max_range=rec.max_range,
                     config=replace(lc.filter, extraction=pipeline),
                 )  # fmt: skip
-            if i % stride or rec.pose_sensor is None:
+            if rec.pose_sensor is None:
                 continue
             z = rec.ranges_inf()
-            cases.append((extract(model, z, rec.angles), (z, rec.angles), np.asarray(rec.pose_sensor)))
-    assert model is not None
-    return cases, model
+            lines = extract(model, z, rec.angles)
+            recent = [*recent[-(WINDOW - 1) :], (lines, np.asarray(rec.pose_sensor))]
+            if i % stride:
+                continue
+            cases.append((lines, (z, rec.angles), np.asarray(rec.pose_sensor)))
+            if len(recent) == WINDOW:
+                incs = []
+                for (_la, pa), (_lb, pb) in itertools.pairwise(recent):
+                    d_ab = relative_pose(pa, pb)
+                    incs.append(PoseIncrement(d_ab, increment_covariance(d_ab, lc.odometry)))
+                scans_lines = [lw for lw, _p in recent]
+                window.append(((scans_lines, incs), (z, rec.angles), np.asarray(rec.pose_sensor)))
+    if model is None:
+        raise LogFormatError(str(source.path), None, None, "the corrected log has no laser scans")
+    return cases, window, model
 
 
 def _office_cases(n: int) -> tuple[list[Any], LineEkfModel]:
@@ -130,6 +161,7 @@ def run(quick: bool) -> list[BenchRow]:
     if d is None or not (d / "intel_lab" / "intel-corrected.log.gz").is_file():
         note = "datasets not found (loc2d bench --datasets DIR, or LOC2D_DATASETS)"
         return [*rows, BenchRow(GROUP, "intel", float("nan"), "", note=note)]
-    cases, model = _intel_cases(d, 5 if quick else 1)
-    return rows + _rows(f"intel ({model.meta.get('map', 'map')}, {len(model)} segments)",
-                        _attempts(cases, model, cfg), cfg, True)  # fmt: skip
+    cases, window, model = _intel_cases(d, 5 if quick else 1)
+    label = f"intel ({len(model)} segments)"
+    rows += _rows(label, _attempts(cases, model, cfg), cfg, True)
+    return rows + _rows(f"{label}, window of {WINDOW} scans", _attempts(window, model, cfg), cfg, True)

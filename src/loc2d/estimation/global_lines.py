@@ -192,19 +192,23 @@ def _params(cfg: GlobalConfig, has_prior: bool) -> FloatArray:
     return p
 
 
-def _seed_pairs(psi: FloatArray, use: IntArray, lengths: FloatArray, cfg: GlobalConfig) -> IntArray:
-    """Non-parallel pairs of lines of at least ``min_seed_length``, (P, 2): ranked by the shorter line
-    of the pair (the longer first in each pair), each line in at most ``n_seed_lines`` pairs."""
+def _seed_pairs(
+    psi: FloatArray, use: IntArray, lengths: FloatArray, priority: FloatArray, cfg: GlobalConfig
+) -> IntArray:
+    """Non-parallel pairs of lines of at least ``min_seed_length``, (P, 2): ranked by the larger
+    ``priority`` of the two, then by the shorter line of the pair (the longer first in each pair),
+    each line in at most ``n_seed_lines`` pairs."""
     cand = [int(k) for k in use if lengths[k] >= cfg.min_seed_length]
     pairs = []
     for u in range(len(cand)):
         for v in range(u + 1, len(cand)):
             if abs(math.sin(psi[cand[u]] - psi[cand[v]])) >= math.sin(cfg.min_pair_angle):
-                pairs.append((v, u, cand[u], cand[v]))
+                rank = max(float(priority[cand[u]]), float(priority[cand[v]]))
+                pairs.append((rank, v, u, cand[u], cand[v]))
     pairs.sort()
     count: dict[int, int] = {}
     out = []
-    for _v, _u, a, b in pairs:
+    for *_rank, a, b in pairs:
         if count.get(a, 0) < cfg.n_seed_lines and count.get(b, 0) < cfg.n_seed_lines:
             out.append((a, b))
             count[a] = count.get(a, 0) + 1
@@ -243,6 +247,7 @@ def global_localize(
     scan: tuple[ArrayLike, ArrayLike] | None = None,
     prior: Gaussian | None = None,
     mounting_pose: ArrayLike | None = None,
+    seed_priority: ArrayLike | None = None,
 ) -> GlobalResult | GlobalFailure:
     """The robot's pose from one scan's lines and a line map, without an initial pose.
 
@@ -261,6 +266,9 @@ def global_localize(
         A robot pose (3,) with covariance (3, 3) that gates the search.
     mounting_pose : (3,), optional
         The scanner in the robot frame, with a `LineMap` only (default the origin).
+    seed_priority : (K,), optional
+        Seed pairs come from the lines of the smallest values first (a window passes each line's
+        scan age: the newest scan's lines, free of odometry error, seed first); default all equal.
 
     Returns
     -------
@@ -290,7 +298,10 @@ def global_localize(
     use = use[np.argsort(-lengths[use], kind="stable")].astype(np.int64)
     if use.size < 2:
         return GlobalFailure(FailureReason.NO_LINES, f"{use.size} usable line(s) of {k}: a pose needs two")
-    seeds = _seed_pairs(z_psi, use, lengths, cfg)
+    prio = np.zeros(k) if seed_priority is None else np.asarray(seed_priority, dtype=np.float64).reshape(-1)
+    if prio.shape != (k,):
+        raise InputError(f"seed_priority must have one value per line ({k}), got {prio.shape}")
+    seeds = _seed_pairs(z_psi, use, lengths, prio, cfg)
     if seeds.shape[0] == 0:
         return GlobalFailure(FailureReason.NO_PAIR, "no two non-parallel lines long enough to seed the "
                              "search (a corridor?): try a window of scans")  # fmt: skip

@@ -127,7 +127,11 @@ def global_localize_window(
 ) -> GlobalResult | GlobalFailure:
     """`global_localize` on the lines of K scans joined by K − 1 odometry increments: the robot's pose
     at the last scan. ``scan`` (the last scan's ranges, angles) verifies; ``prior`` is at the last
-    scan. The hypotheses' ``matches`` index the stacked lines (scan by scan, in order)."""
+    scan. The newest scan's lines seed the tree first (``seed_priority``: their scan's age). The
+    hypotheses' ``matches`` index the stacked lines (scan by scan, in order)."""
     model = as_model(line_map, mounting_pose)
     stacked = stack_window(scans_lines, odometry_increments, model.mounting_pose)
-    return global_localize(stacked, model, config=config, scan=scan, prior=prior)
+    n = len(scans_lines)
+    sizes = [len(line_arrays(lines)[0]) for lines in scans_lines]
+    age = np.concatenate([np.full(size, n - 1 - i) for i, size in enumerate(sizes)])
+    return global_localize(stacked, model, config=config, scan=scan, prior=prior, seed_priority=age)
