@@ -12,8 +12,13 @@ features of Teslić et al. 2010 (normal-form lines (r, ψ) with covariances, eq.
    lines' ψ covariances (a binary search over the sorted oriented angles). The pair's pose is
    solved in closed form (`two_line_pose`); the position of the lines' intersection relative to
    both segments is checked by placing the observed segments on the map (``overlap_min``).
-3. Deeper levels: each further line goes to the map segment near it (a grid index) with the
-   least Mahalanobis distance under the pair pose's covariance and the χ²₂ gate, or is spurious.
+3. Deeper levels: each further line goes to the map segment near it (a grid index) that it lies
+   on (``overlap_min``), not longer beyond noise, with the least Mahalanobis distance under the
+   pair pose's covariance within the χ²₂ gate; or it is spurious. The gate is the pairwise
+   constraints with both seed lines taken jointly (the angle to them, for parallel lines the
+   distance between them): tested one pair at a time with the map's stated line uncertainty they
+   rejected the right pairing for 2.7 % of the Intel scans' line pairs (a built map's short
+   segments are off by several degrees), the joint gate with the pose's covariance does not.
 4. Weighted least squares (Gauss–Newton on the line EKF's (r, ψ) model, the same measurement
    function, Jacobian and line covariances as `loc2d.estimation.line_ekf.correct`) over all pairings
    gives the pose and its covariance (Σ HᵀR⁻¹H)⁻¹; lines it leaves outside the gate are dropped.
