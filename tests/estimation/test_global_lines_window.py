@@ -88,3 +88,25 @@ def test_lines_in_frame_jacobians() -> None:
     j = numerical_jacobian(moved, pose, angle_outputs=(1, 3)).reshape(2, 2, 3)
     np.testing.assert_allclose(cov_b, j @ np.swapaxes(j, 1, 2), atol=1e-6)
     assert_jacobian(inverse_pose, inverse_pose_jacobian(pose), pose, angle_outputs=(2,))
+
+
+def test_hypothesizer_feeds_a_tracker_window() -> None:
+    """The tracker-facing adapter returns the window's poses as Gaussians, best first."""
+    from loc2d.estimation.global_lines_window import hypothesizer
+    from loc2d.estimation.line_tracker import WindowScan
+
+    line_map = _corridor()
+    model = LineEkfModel.for_scanner(line_map, SCANNER)
+    rng = np.random.default_rng(8)
+    poses = np.array([[10.2 + 0.8 * k, 1.2, 0.0] for k in range(5)])
+    scans = [simulate(SCANNER, line_map, p, rng) for p in poses]
+    cov = np.diag([0.01**2, 0.01**2, 0.003**2])
+    window = [WindowScan(extract(model, s.ranges, s.angles),
+                         None if k == 0 else PoseIncrement(relative_pose(poses[k - 1], poses[k]), cov))
+              for k, s in enumerate(scans)]  # fmt: skip
+    attempt = hypothesizer(model)
+    got = attempt(window, scans[-1].ranges, scans[-1].angles)
+    assert got
+    assert np.hypot(*(got[0].mean[:2] - poses[-1, :2])) < 0.1
+    assert got[0].cov.shape == (3, 3)
+    assert attempt(window[-1:], scans[-1].ranges, scans[-1].angles) == []  # one corridor scan: no pose

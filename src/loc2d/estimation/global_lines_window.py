@@ -12,7 +12,8 @@ approximation that matters only when the odometry's covariance is not small agai
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -28,7 +29,14 @@ from loc2d.geometry.poses import compose_poses, compose_poses_jacobians, inverse
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.odometry import PoseIncrement
 
-__all__ = ["global_localize_window", "inverse_pose_jacobian", "lines_in_frame", "stack_window"]
+__all__ = [
+    "WindowScanLike",
+    "global_localize_window",
+    "hypothesizer",
+    "inverse_pose_jacobian",
+    "lines_in_frame",
+    "stack_window",
+]
 
 
 def inverse_pose_jacobian(pose: ArrayLike) -> FloatArray:
@@ -135,3 +143,36 @@ def global_localize_window(
     sizes = [len(line_arrays(lines)[0]) for lines in scans_lines]
     age = np.concatenate([np.full(size, n - 1 - i) for i, size in enumerate(sizes)])
     return global_localize(stacked, model, config=config, scan=scan, prior=prior, seed_priority=age)
+
+
+class WindowScanLike(Protocol):
+    """One scan of a window: its lines and the odometry increment that led to it (None for the first)."""
+
+    @property
+    def lines(self) -> LinesLike: ...
+    @property
+    def increment(self) -> PoseIncrement | None: ...
+
+
+def hypothesizer(
+    line_map: LineMap | LineEkfModel, config: GlobalConfig | None = None
+) -> Callable[[Sequence[WindowScanLike], FloatArray, FloatArray], list[Gaussian]]:
+    """A global attempt for a self-starting tracker (`loc2d.estimation.line_tracker.Hypothesize`):
+    ``(recent scans oldest first, last scan's ranges, angles) -> candidate poses`` (best first; empty
+    when the search fails). One scan runs `global_localize`, several `global_localize_window`."""
+    model = as_model(line_map)
+
+    def attempt(window: Sequence[WindowScanLike], ranges: FloatArray, angles: FloatArray) -> list[Gaussian]:
+        if not window:
+            return []
+        scans_lines = [w.lines for w in window]
+        incs = [w.increment for w in window[1:]]
+        if any(inc is None for inc in incs):
+            raise InputError("window: every scan after the first needs its odometry increment")
+        res = global_localize_window(scans_lines, [inc for inc in incs if inc is not None], model,
+                                     config=config, scan=(ranges, angles))  # fmt: skip
+        if not isinstance(res, GlobalResult):
+            return []
+        return [Gaussian(h.pose, h.cov) for h in res.hypotheses]
+
+    return attempt
