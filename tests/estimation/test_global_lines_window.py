@@ -21,7 +21,7 @@ from loc2d.geometry.poses import inverse_pose, relative_pose
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.lrf import LaserScanner, simulate
 from loc2d.sensors.odometry import PoseIncrement
-from loc2d.testing import assert_jacobian
+from loc2d.testing import assert_jacobian, numerical_jacobian
 
 SCANNER = LaserScanner.create(fov_deg=360.0, resolution_deg=0.5, max_range=4.0, sigma_d=0.01)
 
@@ -83,11 +83,19 @@ def test_lines_in_frame_jacobians() -> None:
 
     # the propagated covariance of a unit pose covariance is J Jᵀ: compare with J from differences
     _, _, cov_b = lines_in_frame(r, psi, cov_line, pose, np.eye(3))
-    from loc2d.testing import numerical_jacobian
-
     j = numerical_jacobian(moved, pose, angle_outputs=(1, 3)).reshape(2, 2, 3)
     np.testing.assert_allclose(cov_b, j @ np.swapaxes(j, 1, 2), atol=1e-6)
     assert_jacobian(inverse_pose, inverse_pose_jacobian(pose), pose, angle_outputs=(2,))
+    # and with respect to each line: a unit line covariance propagates to J_l J_lᵀ
+    _, _, cov_l = lines_in_frame(r, psi, np.tile(np.eye(2), (2, 1, 1)), pose, np.zeros((3, 3)))
+    for k in range(2):
+
+        def one(z: np.ndarray, k: int = k) -> np.ndarray:
+            rb, sb, _ = lines_in_frame(z[:1], z[1:], np.zeros((1, 2, 2)), pose, np.zeros((3, 3)))
+            return np.array([rb[0], sb[0]])
+
+        jl = numerical_jacobian(one, np.array([r[k], psi[k]]), angle_outputs=(1,))
+        np.testing.assert_allclose(cov_l[k], jl @ jl.T, atol=1e-6)
 
 
 def test_hypothesizer_feeds_a_tracker_window() -> None:
