@@ -111,6 +111,8 @@ def test_symmetric_map_gives_the_symmetric_poses(maker: str) -> None:
     assert len(res) >= 2
     top2 = res.hypotheses[:2]
     assert abs(top2[0].score - top2[1].score) < 2.0
+    assert res.weights[0] < 0.9  # never one confident answer
+    assert res.weights.sum() == pytest.approx(1.0)
     found = {_close(h.pose, pose) or 2 * _close(h.pose, twin) for h in top2}
     assert found == {1, 2}
 
@@ -210,6 +212,11 @@ def _no_lines() -> ObservedLines:
 
 def test_bad_inputs(office: LineEkfModel) -> None:
     res = global_localize(_no_lines(), office)
+    assert not res
+    assert res.reason == FailureReason.NO_LINES
+    # an empty scan (every beam without a return) through the extraction
+    blank = np.full(SCANNER.n_beams, np.inf)
+    res = global_localize(extract(office, blank, SCANNER.angles), office, scan=(blank, SCANNER.angles))
     assert not res
     assert res.reason == FailureReason.NO_LINES
     empty = LineMap.from_segments(np.zeros((0, 2, 2)), name="empty")

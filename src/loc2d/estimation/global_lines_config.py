@@ -187,6 +187,14 @@ class GlobalResult:
     def scores(self) -> FloatArray:
         return np.array([h.score for h in self.hypotheses])
 
+    @property
+    def weights(self) -> FloatArray:
+        """The hypotheses' scores as relative weights, ``exp(score)`` normalised (sum 1): near-equal
+        weights mean the scan cannot tell the poses apart (a symmetric map)."""
+        s = self.scores
+        w = np.exp(s - s.max()) if s.size else s
+        return np.asarray(w / w.sum()) if s.size else w
+
     def summary(self) -> dict[str, Any]:
         s = self.stats
         return {"reason": self.reason, "nodes": s.nodes, "budget": s.budget, "exhausted": s.exhausted,
