@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from loc2d._kernels.core import readonly
-from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation._global_lines_kernel import (
     G_CELL,
@@ -295,12 +295,7 @@ def global_localize(
         return GlobalFailure(FailureReason.MAP_EMPTY, "the map has no segments")
     z_r, z_psi, z_cov, z_ok, z_end = line_arrays(lines)
     k = z_r.shape[0]
-    d = z_end[:, 1] - z_end[:, 0]
-    lengths = np.hypot(d[:, 0], d[:, 1])
-    good = z_ok & np.isfinite(z_r) & np.isfinite(z_psi) & np.all(np.isfinite(z_cov), axis=(1, 2))
-    good &= np.all(np.isfinite(z_end), axis=(1, 2)) & (lengths >= cfg.min_line_length)
-    use = np.flatnonzero(good)
-    use = use[np.argsort(-lengths[use], kind="stable")].astype(np.int64)
+    lengths, use = _usable(z_r, z_psi, z_cov, z_ok, z_end, cfg)
     if use.size < 2:
         return GlobalFailure(FailureReason.NO_LINES, f"{use.size} usable line(s) of {k}: a pose needs two")
     prio = np.zeros(k) if seed_priority is None else np.asarray(seed_priority, dtype=np.float64).reshape(-1)
@@ -316,18 +311,12 @@ def global_localize(
     else:
         prior_mean = np.asarray(prior.mean, dtype=np.float64)
         prior_cov = np.asarray(prior.cov, dtype=np.float64)
-    hmax = cfg.max_hypotheses
-    hyp_pose = np.zeros((hmax, 3))
-    hyp_cov = np.zeros((hmax, 3, 3))
-    hyp_score = np.full(hmax, -np.inf)
-    hyp_nm = np.zeros(hmax, dtype=np.int64)
-    hyp_match = np.full((hmax, k), -1, dtype=np.int64)
+    table = _empty_table(cfg.max_hypotheses, k)
     n_hyp, nodes, status = search_kernel(
         model.map_table, idx.orient_phi, idx.orient_seg, idx.orient_side, idx.grid, idx.cell_start,
         idx.cell_items, model.mounting_pose, z_r, z_psi, z_cov, z_end, readonly(lengths), use, seeds,
         readonly(np.ascontiguousarray(prior_mean)), readonly(np.ascontiguousarray(prior_cov)),
-        readonly(_params(cfg, prior is not None)), model.params,
-        hyp_pose, hyp_cov, hyp_score, hyp_nm, hyp_match,
+        readonly(_params(cfg, prior is not None)), model.params, *table,
     )  # fmt: skip
     exhausted = status == SearchStatus.BUDGET
 
@@ -339,11 +328,7 @@ def global_localize(
         if exhausted:
             return GlobalFailure(FailureReason.BUDGET, f"{nodes} nodes searched, no hypothesis", stats(0))
         return GlobalFailure(FailureReason.NO_PAIR, "no map pair is consistent with the seed lines", stats(0))
-    order = np.argsort(-hyp_score[:n_hyp], kind="stable").astype(np.int64)
-    keep = np.empty(cfg.max_verify, dtype=np.int64)
-    n_keep = merge_kernel(order, hyp_pose, cfg.merge_distance, cfg.merge_angle, keep)
-    sel = keep[:n_keep]
-    hyps = _hypotheses(sel, hyp_pose, hyp_cov, hyp_score, hyp_nm, hyp_match, model, cfg, scan)
+    hyps = _hypotheses(_distinct(n_hyp, table[0], table[2], cfg), *table, model, cfg, scan)
     passed = [h for h in hyps if not (h.explained < cfg.min_explained or h.through > cfg.max_through)]
     passed.sort(key=lambda h: -h.score)
     if not passed:
@@ -352,6 +337,35 @@ def global_localize(
                              f"scan (min_explained {cfg.min_explained}, max_through {cfg.max_through})",
                              stats(len(hyps)), tuple(hyps[: cfg.top_k]))  # fmt: skip
     return GlobalResult(tuple(passed[: cfg.top_k]), stats(len(hyps)))
+
+
+def _empty_table(rows: int, k: int) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, IntArray]:
+    """The kernel's hypothesis table: poses (H, 3), covariances (H, 3, 3), line scores (H,), matched
+    counts (H,), the map segment of each line (H, K)."""
+    counts = np.zeros(rows, dtype=np.int64)
+    return (np.zeros((rows, 3)), np.zeros((rows, 3, 3)), np.full(rows, -np.inf), counts,
+            np.full((rows, k), -1, dtype=np.int64))  # fmt: skip
+
+
+def _usable(
+    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_ok: BoolArray, z_end: FloatArray,
+    cfg: GlobalConfig,
+) -> tuple[FloatArray, IntArray]:
+    """Each line's length (K,) and the usable lines (finite, fit ok, ``min_line_length``), longest first."""
+    d = z_end[:, 1] - z_end[:, 0]
+    lengths = np.hypot(d[:, 0], d[:, 1])
+    good = z_ok & np.isfinite(z_r) & np.isfinite(z_psi) & np.all(np.isfinite(z_cov), axis=(1, 2))
+    good &= np.all(np.isfinite(z_end), axis=(1, 2)) & (lengths >= cfg.min_line_length)
+    use = np.flatnonzero(good)
+    return lengths, use[np.argsort(-lengths[use], kind="stable")].astype(np.int64)
+
+
+def _distinct(n_hyp: int, hyp_pose: FloatArray, hyp_score: FloatArray, cfg: GlobalConfig) -> IntArray:
+    """Rows of the ``max_verify`` best distinct poses by line score (duplicates merged into the best)."""
+    order = np.argsort(-hyp_score[:n_hyp], kind="stable").astype(np.int64)
+    keep = np.empty(cfg.max_verify, dtype=np.int64)
+    n_keep = merge_kernel(order, hyp_pose, cfg.merge_distance, cfg.merge_angle, keep)
+    return keep[:n_keep]
 
 
 def _hypotheses(
