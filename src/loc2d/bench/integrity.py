@@ -1,0 +1,199 @@
+"""``loc2d bench`` rows of the line-EKF integrity monitor (`loc2d.estimation.line_integrity`).
+
+- The monitor's added cost per scan relative to the filter's step (prediction, extraction,
+  correction), both timed in one run over the same scans: on the Intel Research Lab bag when the
+  datasets are found (its real scans and built map), else on a simulated office run.
+- Integrity over the Intel bag (the filter of `loc2d.experiments.intel`, started at the reference pose):
+  share of scans per status, the fraction of scans whose error against the corrected poses exceeds
+  the protection radius while ``tracking``, median σ and protection radius.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from loc2d.bench import BenchRow, find_datasets
+
+GROUP = "integrity"
+
+
+@dataclass
+class IntegrityLogRun:
+    """Per-scan figures of a monitored run: stamps (N,), poses (N, 3), status strings (N,),
+    protection radii, σ, explained fractions (N,), and the filter's and monitor's seconds."""
+
+    stamps: np.ndarray
+    poses: np.ndarray
+    status: np.ndarray
+    protection: np.ndarray
+    sigma: np.ndarray
+    explained: np.ndarray
+    filter_seconds: float
+    monitor_seconds: float
+    reasons: dict[str, int]
+
+
+def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any = None) -> dict[str, Any]:
+    """Run the Intel evaluation's filter over the bag with the monitor beside it; figures against the
+    corrected poses (the Intel evaluation's stamp matching)."""
+    from loc2d.estimation.line_integrity import IntegrityConfig
+    from loc2d.estimation.metrics import match_stamps
+    from loc2d.experiments.intel import IntelConfig, initial_pose_from_reference
+    from loc2d.experiments.logs import MapFromLogConfig, build_map
+    from loc2d.io.carmen import read_carmen
+    from loc2d.io.scanlog import LogSource
+
+    ic = IntelConfig(str(datasets), max_scans=max_scans)
+    d = ic.folder
+    mres = build_map(MapFromLogConfig(LogSource(str(d / ic.corrected_log)), build=ic.map_build,
+                                      extraction=ic.localize.extraction))  # fmt: skip
+    ref = read_carmen(d / ic.corrected_log, odometry=False)
+    ref_t = ref.scan_stamps + ic.time_offset
+    source = LogSource(str(d / ic.bag), beam_angles=ic.beam_angles, max_scans=max_scans)
+    with source.open() as stream:
+        assert stream.stamps is not None
+        assert stream.odometry is not None
+        x0 = initial_pose_from_reference(stream.stamps, stream.odometry, ref_t, ref.scan_poses, ic.max_dt)
+        run = _monitored(iter(stream), mres.line_map, ic.localize, x0, config or IntegrityConfig())
+    idx, found = match_stamps(ref_t, run.stamps, ic.max_dt)
+    err = np.hypot(*(run.poses[idx[found], :2] - ref.scan_poses[found, :2]).T)
+    st = run.status[idx[found]]
+    prot = run.protection[idx[found]]
+    tracking = st == "tracking"
+    out: dict[str, Any] = {
+        "n_scans": int(run.stamps.shape[0]),
+        "n_reference": int(found.sum()),
+        "fractions": {s: float(np.mean(run.status == s)) for s in ("tracking", "degraded", "lost")},
+        "exceed_while_tracking": float(np.mean((err > prot) & tracking)) if err.size else math.nan,
+        "exceed_any_status": float(np.mean(err > prot)) if err.size else math.nan,
+        "error_median_m": float(np.median(err)) if err.size else math.nan,
+        "sigma_median_m": float(np.median(run.sigma)),
+        "protection_median_m": float(np.median(run.protection)),
+        "protection_tracking_median_m": float(np.median(run.protection[run.status == "tracking"]))
+        if np.any(run.status == "tracking") else math.nan,
+        "explained_median": float(np.nanmedian(run.explained)),
+        "filter_ms_per_scan": 1e3 * run.filter_seconds / max(run.stamps.shape[0], 1),
+        "monitor_ms_per_scan": 1e3 * run.monitor_seconds / max(run.stamps.shape[0], 1),
+        "reasons": run.reasons,
+    }  # fmt: skip
+    return out
+
+
+def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> IntegrityLogRun:
+    """`loc2d.experiments.logs.localize`'s loop with the monitor after each correction (timed apart)."""
+    from loc2d.estimation.ekf import Gaussian
+    from loc2d.estimation.line_ekf import LineEkfModel, correct, extract, predict_odometry
+    from loc2d.estimation.line_integrity import IntegrityMonitor
+    from loc2d.sensors.odometry import PoseIncrement
+
+    p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
+    rows: list[tuple[Any, ...]] = []
+    reasons: dict[str, int] = {}
+    model = monitor = None
+    belief = Gaussian(np.zeros(3), p0)
+    prev = np.zeros(3)
+    t_filter = t_mon = 0.0
+    for rec in scans:
+        odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
+        t0 = time.perf_counter()
+        if model is None:
+            ext = cfg.extraction
+            pipeline = replace(cfg.filter.extraction, method=ext.method, segmentation=ext.segmentation)
+            model = LineEkfModel.create(line_map, mounting_pose=cfg.mounting_pose, sigma_d=ext.sigma_d or 0.0,
+                                        sigma_theta=ext.sigma_theta or 0.0, max_range=rec.max_range,
+                                        config=replace(cfg.filter, extraction=pipeline))  # fmt: skip
+            monitor = IntegrityMonitor(model, icfg, max_range=rec.max_range)
+            start = odo if x0 is None else np.asarray(x0, dtype=np.float64)
+            predicted = Gaussian(np.array(start, dtype=np.float64), p0)
+        else:
+            predicted = predict_odometry(belief, PoseIncrement.from_odometry_poses(prev, odo, cfg.odometry))
+        ranges = rec.ranges_inf()
+        corr = correct(model, predicted, extract(model, ranges, rec.angles))
+        belief = corr.belief
+        t1 = time.perf_counter()
+        assert monitor is not None
+        rep = monitor.update(corr, ranges, rec.angles, rec.stamp)
+        t_mon += time.perf_counter() - t1
+        t_filter += t1 - t0
+        prev = odo
+        for why in rep.reasons:
+            key = why.split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+        rows.append(
+            (rec.stamp, belief.mean, rep.status.value, rep.protection_m, rep.sigma_xy_m, rep.explained)
+        )
+    if not rows:
+        raise ValueError("no scans")
+    cols = list(zip(*rows, strict=True))
+    return IntegrityLogRun(np.array(cols[0]), np.array(cols[1]), np.array(cols[2]), np.array(cols[3]),
+                           np.array(cols[4]), np.array(cols[5]), t_filter, t_mon, reasons)  # fmt: skip
+
+
+def _office_cost(quick: bool) -> tuple[float, float]:
+    """Filter and monitor seconds per scan on a simulated office run (no datasets)."""
+    from loc2d.estimation.ekf import Gaussian
+    from loc2d.estimation.line_ekf import LineEkfModel, correct, extract
+    from loc2d.estimation.line_integrity import IntegrityMonitor
+    from loc2d.maps.builtin import builtin_line_map, office_waypoints
+    from loc2d.sensors.lrf import LaserScanner, simulate
+    from loc2d.sim.trajectory import waypoint_trajectory
+
+    lm = builtin_line_map("office")
+    sc = LaserScanner.lms200(sigma_d=0.03)
+    tr = waypoint_trajectory(office_waypoints(), dt=0.1, duration=20.0 if quick else 60.0)
+    rng = np.random.default_rng(0)
+    scans = [simulate(sc, lm, p, rng) for p in tr.poses]
+    model = LineEkfModel.for_scanner(lm, sc)
+    mon = IntegrityMonitor(model, max_range=sc.max_range)
+    p0 = np.diag([0.02, 0.02, 0.01]) ** 2
+    mon.update(
+        correct(model, Gaussian(tr.poses[0], p0), extract(model, scans[0].ranges, scans[0].angles)),
+        scans[0].ranges,
+        scans[0].angles,
+        -1.0,
+    )  # fmt: skip  (warm the kernels)
+    t_f = t_m = 0.0
+    for k, (pose, s) in enumerate(zip(tr.poses, scans, strict=True)):
+        t0 = time.perf_counter()
+        c = correct(model, Gaussian(pose, p0), extract(model, s.ranges, s.angles))
+        t1 = time.perf_counter()
+        mon.update(c, s.ranges, s.angles, float(k))
+        t_m += time.perf_counter() - t1
+        t_f += t1 - t0
+    n = len(scans)
+    return t_f / n, t_m / n
+
+
+def run(quick: bool) -> list[BenchRow]:
+    d = find_datasets()
+    if d is None or not (d / "intel_lab" / "intel.orig.bag").is_file():
+        f, m = _office_cost(quick)
+        ratio = m / f
+        return [
+            BenchRow(GROUP, "monitor cost / filter cost per scan (simulated office)", ratio, "ratio",
+                     "<= 0.2", ratio <= 0.2, f"filter {1e3 * f:.3f} ms, monitor {1e3 * m:.3f} ms"),
+            BenchRow(GROUP, "intel integrity", float("nan"), "", note="datasets not found"),
+        ]  # fmt: skip
+    monitor_intel(d, max_scans=50)  # warm the kernels
+    s = monitor_intel(d, max_scans=3000 if quick else None)
+    full = s["n_scans"] == 13631
+    ratio = s["monitor_ms_per_scan"] / s["filter_ms_per_scan"]
+    fr = s["fractions"]
+    return [
+        BenchRow(GROUP, "monitor cost / filter cost per scan (intel bag)", ratio, "ratio", "<= 0.2",
+                 ratio <= 0.2,
+                 f"filter {s['filter_ms_per_scan']:.3f} ms, monitor {s['monitor_ms_per_scan']:.3f} ms"),
+        BenchRow(GROUP, f"intel scans tracking ({s['n_scans']} scans)", fr["tracking"], "fraction",
+                 note=f"degraded {fr['degraded']:.3f}, lost {fr['lost']:.3f}"),
+        BenchRow(GROUP, "intel error > protection while tracking", s["exceed_while_tracking"], "fraction",
+                 "<= 0.005", s["exceed_while_tracking"] <= 0.005 if full else None,
+                 f"{s['n_reference']} corrected poses; any status {s['exceed_any_status']:.4f}"),
+        BenchRow(GROUP, "intel protection radius median (tracking)", s["protection_tracking_median_m"], "m",
+                 note=f"sigma median {s['sigma_median_m']:.3f} m, error median {s['error_median_m']:.3f} m"),
+    ]  # fmt: skip

@@ -1,0 +1,459 @@
+"""Integrity status and protection radius of the line-map EKF (`loc2d.estimation.line_ekf`), per scan.
+
+The monitor only observes: it takes each scan's `Correction` (matches, NIS, prior and posterior),
+the `LineEkfModel` (map, mounting pose, scanner noise) and the scan, and returns an
+`IntegrityReport`: a status ``tracking | degraded | lost`` (``initializing`` and ``ambiguous``
+belong to a global start, `IntegrityStatus` holds the whole vocabulary), the reasons, and a
+protection radius. Three tests, each with a stated false-alarm probability under its noise model:
+
+(a) **Windowed NIS.** The innovations of a consistent EKF are white and Gaussian, so the sum of the
+    last W scans' NIS (each ``νᵀ S⁻¹ ν`` with ``2·n_matched`` dof) is χ² with the summed dof D; the
+    test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). Lines the
+    EKF's own χ²₂ gate dropped do not enter (at the gate's 0.999 this truncation is negligible).
+(b) **Explained beams.** The map is ray cast from the posterior mean (`loc2d.sensors.lrf.cast_ranges`,
+    every ``beam_stride``-th beam). A returned beam is explained when
+    ``|measured − cast| ≤ k_b · sqrt(σd² + σ_map² + λmax(P_xy) + cast² · (P_θθ + σθ²))`` (range and
+    map noise, the position spread along the beam bounded by its largest eigenvalue, the heading spread as a
+    tangential shift). No-return beams (``inf``, beyond the range) carry no evidence and are not
+    counted; a return where the map has none is unexplained. Noise model: under a correct pose each
+    returned beam is explained independently with probability ≥ ``explained_prob`` (the beams that
+    hit mapped walls within the gate; clutter, people and map gaps take the rest); the test fails
+    when the explained count is below the binomial ``α_explained`` quantile of ``Bin(n, p)``.
+(c) **Geometry.** The position information the matched lines add, ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` (H of Teslić
+    eq. (6), `loc2d.estimation.line_matching.map_lines_in_sensor`), equals ``P⁺⁻¹ − P⁻⁻¹`` of the
+    EKF update; marginalised over heading and summed over the window it must have its smallest
+    eigenvalue ≥ ``1 / geometry_sigma_m²``. When the largest passes and the smallest fails, the lines
+    are (nearly) parallel: a corridor, whose along-track direction (the eigenvector of the smallest
+    eigenvalue, world frame) is reported as unobserved; when both fail too few lines matched.
+
+Status: ``lost`` when the position σ exceeds ``lost_sigma_m`` or a failure of (a), (b) or "no lines"
+has lasted ``lost_after_s``; else ``degraded`` on any failure (a corridor counts once the robot has
+moved ``corridor_after_m`` with the direction unobserved), and for ``recover_after_s`` after the
+last one; else ``tracking``.
+
+**Protection radius** (a bound on ``‖x̂_xy − x_xy‖`` that holds with probability ``1 − risk``):
+with the posterior position covariance ``P`` (2×2), the window's NIS ratio ``q = NIS_W / D`` scales
+it when ``q > 1`` (the residuals say the covariance is optimistic by q: ``P' = max(q, 1)·P``), the
+map's own line uncertainty is common to every scan and never averages out, so it is added whole
+(``P'' = P' + σ_map² I``, σ_map from the config or the filter's ``sigma_map_r``). For a Gaussian error
+``e ~ N(0, P'')``, ``‖e‖² ≤ λmax · eᵀ P''⁻¹ e`` and ``eᵀ P''⁻¹ e ~ χ²₂``, so
+``P(‖e‖ > k·σmax) ≤ P(χ²₂ > k²) = exp(−k²/2)``: ``k = sqrt(−2 ln risk)`` (the Rayleigh quantile,
+3.72 for 10⁻³). Along a direction the lines leave unobserved the filter only dead-reckons, and
+odometry errors that the proportional noise model treats as independent per increment (a wheel
+scale error) add up linearly: a bias ``b = drift_per_m · s`` after s metres without the direction
+observed. The radius is ``k·σmax(P'') + b`` (a bound on a Gaussian plus a bounded bias).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+from scipy import stats
+
+from loc2d._kernels.core import readonly
+from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.estimation import _line_integrity_kernel as kern
+from loc2d.estimation.line_ekf import LineEkfModel
+from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
+from loc2d.sensors.lrf import LaserScanner, cast_ranges
+
+__all__ = [
+    "IntegrityConfig",
+    "IntegrityMonitor",
+    "IntegrityReport",
+    "IntegrityState",
+    "IntegrityStatus",
+    "integrity_step",
+    "line_information",
+    "protection_k",
+]
+
+CORRIDOR_REASON = "corridor: along-track unobserved"
+
+
+class IntegrityStatus(StrEnum):
+    """The integrity vocabulary shared by every estimator."""
+
+    INITIALIZING = "initializing"
+    TRACKING = "tracking"
+    DEGRADED = "degraded"
+    LOST = "lost"
+    AMBIGUOUS = "ambiguous"
+
+
+def _prob(value: float, key: str) -> None:
+    if not (isinstance(value, int | float) and 0.0 < value < 1.0):
+        raise InputError(f"integrity.{key} must be in (0, 1), got {value!r}")
+
+
+def _nonneg(value: float, key: str, *, positive: bool = False) -> None:
+    ok = isinstance(value, int | float) and math.isfinite(value) and (value > 0 if positive else value >= 0)
+    if not ok:
+        raise InputError(
+            f"integrity.{key} must be a finite number {'> 0' if positive else '>= 0'}, got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class IntegrityConfig:
+    """Settings of the integrity monitor (JSON keys ``integrity.<name>``; see the module notes).
+
+    Attributes
+    ----------
+    window : int
+        W, the scans summed by the NIS and geometry tests.
+    nis_false_alarm : float
+        α of the windowed-NIS test (per scan).
+    explained_gate_sigma : float
+        k_b of the per-beam gate.
+    explained_prob : float
+        The noise model of the beam test: share of returned beams explained at a correct pose.
+    explained_false_alarm : float
+        α of the beam test (under the binomial model).
+    beam_stride : int
+        Cast every n-th beam (1: all).
+    beams_every : int
+        Run the beam test on every n-th scan (the ray cast is the monitor's main cost); the scans
+        between reuse its verdict.
+    geometry_sigma_m : float
+        The window's lines must constrain every position direction to this σ [m].
+    integrity_risk : float
+        Probability that the error exceeds the protection radius while tracking.
+    drift_per_m : float
+        Dead-reckoning bias per metre travelled along an unobserved direction [m/m].
+    corridor_after_m : float
+        A direction unobserved over less than this distance travelled keeps ``tracking`` (the
+        radius holds its drift); from there on the corridor degrades the status.
+    sigma_map_m : float or None
+        Position uncertainty of the map [m]; None: the filter's ``sigma_map_r``.
+    lost_after_s : float
+        Failed NIS / beam / no-lines tests held this long [s] → ``lost``.
+    recover_after_s : float
+        Scans after a failure stay ``degraded`` this long [s].
+    lost_sigma_m : float
+        Position σ [m] above which the status is ``lost`` at once.
+    """
+
+    window: int = 10
+    nis_false_alarm: float = 1e-3
+    explained_gate_sigma: float = 3.0
+    explained_prob: float = 0.8
+    explained_false_alarm: float = 1e-3
+    beam_stride: int = 2
+    beams_every: int = 4
+    geometry_sigma_m: float = 0.1
+    integrity_risk: float = 1e-3
+    drift_per_m: float = 0.05
+    corridor_after_m: float = 1.0
+    sigma_map_m: float | None = None
+    lost_after_s: float = 5.0
+    recover_after_s: float = 1.0
+    lost_sigma_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        for key in ("window", "beam_stride", "beams_every"):
+            v = getattr(self, key)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise InputError(f"integrity.{key} must be an integer >= 1, got {v!r}")
+        for key in ("nis_false_alarm", "explained_prob", "explained_false_alarm", "integrity_risk"):
+            _prob(getattr(self, key), key)
+        for key in ("explained_gate_sigma", "geometry_sigma_m", "lost_sigma_m"):
+            _nonneg(getattr(self, key), key, positive=True)
+        for key in ("drift_per_m", "corridor_after_m", "lost_after_s", "recover_after_s"):
+            _nonneg(getattr(self, key), key)
+        if self.sigma_map_m is not None:
+            _nonneg(self.sigma_map_m, "sigma_map_m")
+
+    @property
+    def protection_k(self) -> float:
+        """k of the protection radius, ``sqrt(−2 ln risk)``."""
+        return protection_k(self.integrity_risk)
+
+
+def protection_k(risk: float) -> float:
+    """``k`` with ``P(χ²₂ > k²) = exp(−k²/2) = risk``: the Rayleigh quantile of a 2-D Gaussian error."""
+    _prob(risk, "integrity_risk")
+    return math.sqrt(-2.0 * math.log(risk))
+
+
+@lru_cache(maxsize=4096)
+def _chi2_bound(dof: int, alpha: float) -> float:
+    return float(stats.chi2.ppf(1.0 - alpha, dof)) if dof > 0 else math.inf
+
+
+@lru_cache(maxsize=4096)
+def _explained_min(n: int, p: float, alpha: float) -> int:
+    """The smallest explained count that passes: k with ``P(Bin(n, p) < k) ≤ α`` (largest such k)."""
+    if n == 0:
+        return 0
+    return int(stats.binom.ppf(alpha, n, p))
+
+
+class IntegrityReport(NamedTuple):
+    """One scan's integrity figures (a named tuple: built at the scan rate).
+
+    ``status`` and ``reasons`` (empty while tracking); ``protection_m`` [m]; ``sigma_xy_m`` (largest
+    position σ of the posterior), ``sigma_heading`` [rad]; ``nis_window`` over ``nis_dof`` dof against
+    ``nis_bound``; ``explained`` (fraction of counted beams, NaN when none returned), ``n_beams``
+    counted, ``n_no_return``, ``explained_min`` (the passing fraction); ``info_min``, ``info_max``
+    [1/m²] of the window's position information and ``unobserved`` (2,) its weakest direction
+    (world frame, unit) or None when observed; ``inflation`` (max(q, 1)); ``drift_m`` (the bias term)
+    and ``unobserved_m`` (distance moved with a direction unobserved); ``n_matched``.
+    """
+
+    status: IntegrityStatus
+    reasons: tuple[str, ...]
+    protection_m: float
+    sigma_xy_m: float
+    sigma_heading: float
+    nis_window: float
+    nis_dof: int
+    nis_bound: float
+    explained: float
+    n_beams: int
+    n_no_return: int
+    explained_min: float
+    info_min: float
+    info_max: float
+    unobserved: FloatArray | None
+    inflation: float
+    drift_m: float
+    unobserved_m: float
+    n_matched: int
+
+    @property
+    def tracking(self) -> bool:
+        return self.status is IntegrityStatus.TRACKING
+
+
+class IntegrityState(NamedTuple):
+    """What the monitor carries from scan to scan (immutable; `integrity_step` returns a new one).
+
+    Rings of the last W scans: ``nis`` (W,), ``dof`` (W,), ``info`` (W, 3) (xx, xy, yy of the
+    position information); ``n_scans`` seen; ``last_mean`` (3,) the previous posterior mean (None
+    before the first scan); ``unobserved_m``; ``stamp`` of the last scan; ``hard_fail_since`` and
+    ``last_fail`` stamps (NaN: none); ``status`` of the last scan; ``beams`` (explained, counted,
+    no-return) of the last beam test.
+    """
+
+    nis: FloatArray
+    dof: IntArray
+    info: FloatArray
+    n_scans: int
+    last_mean: FloatArray | None
+    unobserved_m: float
+    stamp: float
+    hard_fail_since: float
+    last_fail: float
+    status: IntegrityStatus
+    beams: tuple[int, int, int]
+
+    @classmethod
+    def initial(cls, config: IntegrityConfig) -> IntegrityState:
+        w = config.window
+        nan = math.nan
+        return cls(np.zeros(w), np.zeros(w, dtype=np.int64), np.zeros((w, 3)), 0, None, 0.0, -math.inf,
+                   nan, nan, IntegrityStatus.TRACKING, (0, 0, 0))  # fmt: skip
+
+
+def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
+    p = np.zeros(kern.N_PARAMS)
+    ext = model.extraction
+    sig_map = model.config.sigma_map_r if config.sigma_map_m is None else config.sigma_map_m
+    p[kern.P_GATE_SIGMA] = config.explained_gate_sigma
+    p[kern.P_VAR_D] = (ext.sigma_d or 0.0) ** 2
+    p[kern.P_VAR_THETA] = (ext.sigma_theta or 0.0) ** 2
+    p[kern.P_K_PROTECT] = config.protection_k
+    p[kern.P_VAR_MAP] = sig_map**2
+    p[kern.P_DRIFT_PER_M] = config.drift_per_m
+    p[kern.P_INFO_MIN] = 1.0 / config.geometry_sigma_m**2
+    p.setflags(write=False)
+    return p
+
+
+def _scan_arrays(ranges: ArrayLike, angles: ArrayLike, stride: int) -> tuple[FloatArray, FloatArray]:
+    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    a = np.asarray(angles, dtype=np.float64).reshape(-1)
+    if r.shape != a.shape:
+        raise InputError(f"integrity: ranges {r.shape} and angles {a.shape} must have the same length")
+    if stride > 1:
+        r, a = r[::stride], a[::stride]
+    return np.ascontiguousarray(r), np.ascontiguousarray(a)
+
+
+def integrity_step(
+    config: IntegrityConfig,
+    state: IntegrityState,
+    correction: Correction,
+    model: LineEkfModel,
+    scanner: LaserScanner,
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    stamp: float,
+    *,
+    params: FloatArray | None = None,
+) -> tuple[IntegrityState, IntegrityReport]:
+    """One scan of the monitor (a pure step): the new state and the scan's report.
+
+    ``scanner`` gives the ray cast its mounting pose and range (`IntegrityMonitor` builds it from
+    the model); ``ranges``, ``angles`` (n,) the scan (no-return beams ``inf``; angles evenly spaced);
+    ``stamp`` [s]: hold times run on the largest stamp seen (a log's stamps may go back a little).
+    ``params``: `_params` of (config, model), precomputed.
+    """
+    if not isinstance(stamp, int | float) or not math.isfinite(stamp):
+        raise InputError(f"integrity: scan stamp must be a finite number, got {stamp!r}")
+    stamp = max(float(stamp), state.stamp)  # hold times on a monotone clock (logs have stamps out of order)
+    post = correction.belief
+    mean = np.ascontiguousarray(post.mean, dtype=np.float64)
+    if mean.shape != (3,) or post.cov.shape != (3, 3) or correction.prior.cov.shape != (3, 3):
+        raise InputError("integrity: the correction's beliefs must be poses (3,) with covariances (3, 3)")
+    if not (np.isfinite(mean).all() and np.isfinite(post.cov).all()):
+        raise InputError("integrity: the correction's belief is not finite")
+    r, a = _scan_arrays(ranges, angles, config.beam_stride)
+    beams_now = state.n_scans % config.beams_every == 0
+    if not beams_now:
+        r = r[:0]
+    cast = cast_ranges(scanner, model.segments, mean, angles=a) if r.size else r
+    prev = state.last_mean
+    step_m = 0.0 if prev is None else math.hypot(mean[0] - prev[0], mean[1] - prev[1])
+    w = config.window
+    slot = state.n_scans % w
+    nis_ring, dof_ring, info_ring = state.nis.copy(), state.dof.copy(), state.info.copy()
+    out = np.empty(kern.N_OUT)
+    prior_cov = np.ascontiguousarray(correction.prior.cov, dtype=np.float64)
+    kern.integrity_kernel(
+        prior_cov, np.ascontiguousarray(post.cov, dtype=np.float64), step_m, float(correction.nis),
+        int(correction.n_matched), readonly(r), readonly(cast), nis_ring, dof_ring, info_ring, slot,
+        state.unobserved_m,
+        _params(config, model) if params is None else params, out,
+    )  # fmt: skip
+    if not beams_now:
+        out[kern.O_EXPLAINED], out[kern.O_COUNTED], out[kern.O_NO_RETURN] = state.beams
+    return _decide(config, state, out, nis_ring, dof_ring, info_ring, mean, stamp, int(correction.n_matched))
+
+
+def _decide(
+    config: IntegrityConfig,
+    state: IntegrityState,
+    out: FloatArray,
+    nis_ring: FloatArray,
+    dof_ring: IntArray,
+    info_ring: FloatArray,
+    mean: FloatArray,
+    stamp: float,
+    n_matched: int,
+) -> tuple[IntegrityState, IntegrityReport]:
+    """The tests' verdicts, the status with its hold times, the radius, the new state."""
+    dof = int(out[kern.O_DOF_SUM])
+    nis_w = float(out[kern.O_NIS_SUM])
+    bound = _chi2_bound(dof, config.nis_false_alarm)
+    n_beams = int(out[kern.O_COUNTED])
+    n_expl = int(out[kern.O_EXPLAINED])
+    k_min = _explained_min(n_beams, config.explained_prob, config.explained_false_alarm)
+    info_lo, info_hi = float(out[kern.O_INFO_MIN]), float(out[kern.O_INFO_MAX])
+    info_min = 1.0 / config.geometry_sigma_m**2
+    sigma_xy = float(out[kern.O_SIGMA_XY])
+    hard: list[str] = []
+    soft: list[str] = []
+    if nis_w > bound:
+        hard.append(
+            f"NIS: {nis_w:.1f} > chi2_{dof}({1 - config.nis_false_alarm:g}) = {bound:.1f} "
+            f"over {config.window} scans"
+        )
+    if n_beams == 0:
+        hard.append("explained: no beam returned")
+    elif n_expl < k_min:
+        hard.append(f"explained: {n_expl}/{n_beams} beams < {k_min} (p={config.explained_prob:g})")
+    unobserved = None
+    unobs_m = float(out[kern.O_UNOBSERVED_M])
+    if info_hi < info_min:
+        hard.append("geometry: no matched lines" if dof == 0 else "geometry: too few matched lines")
+    elif info_lo < info_min:
+        unobserved = np.array([out[kern.O_DIR_X], out[kern.O_DIR_Y]])
+        if unobs_m >= config.corridor_after_m:
+            soft.append(
+                f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; {unobs_m:.1f} m)"
+            )
+    since = state.hard_fail_since
+    since = (stamp if math.isnan(since) else since) if hard else math.nan
+    failed = bool(hard or soft)
+    last_fail = stamp if failed else state.last_fail
+    if sigma_xy > config.lost_sigma_m:
+        status = IntegrityStatus.LOST
+        hard.append(f"diverged: position sigma {sigma_xy:.2f} m > {config.lost_sigma_m:g} m")
+    elif hard and stamp - since >= config.lost_after_s:
+        status = IntegrityStatus.LOST
+    elif failed:
+        status = IntegrityStatus.DEGRADED
+    elif not math.isnan(last_fail) and stamp - last_fail < config.recover_after_s:
+        status = IntegrityStatus.DEGRADED
+        soft.append(f"recovering: tests passed for {stamp - last_fail:.2f} s < {config.recover_after_s:g} s")
+    else:
+        status = IntegrityStatus.TRACKING
+    drift = float(out[kern.O_DRIFT])
+    protection = config.protection_k * float(out[kern.O_SIGMA_PROTECT]) + drift
+    beams = (n_expl, n_beams, int(out[kern.O_NO_RETURN]))
+    new_state = IntegrityState(nis_ring, dof_ring, info_ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
+                               since, last_fail, status, beams)  # fmt: skip
+    report = IntegrityReport(
+        status, tuple(hard + soft), protection, sigma_xy, float(out[kern.O_SIGMA_HEADING]), nis_w, dof, bound,
+        n_expl / n_beams if n_beams else math.nan, n_beams, int(out[kern.O_NO_RETURN]),
+        k_min / n_beams if n_beams else math.nan, info_lo, info_hi, unobserved, float(out[kern.O_INFLATION]),
+        drift, unobs_m, n_matched,
+    )  # fmt: skip
+    return new_state, report
+
+
+class IntegrityMonitor:
+    """The monitor of one line-EKF run: `integrity_step` over a held state.
+
+    ``max_range`` [m] of the scanner (beams beyond it are no-returns); ``update(correction, ranges,
+    angles, stamp)`` → `IntegrityReport`. The monitor only reads the correction; the filter's
+    trajectory does not depend on it.
+    """
+
+    def __init__(
+        self, model: LineEkfModel, config: IntegrityConfig | None = None, *, max_range: float = math.inf
+    ):
+        if not isinstance(model, LineEkfModel):
+            raise InputError("IntegrityMonitor needs a LineEkfModel")
+        self.config = config or IntegrityConfig()
+        if not isinstance(self.config, IntegrityConfig):
+            raise InputError("IntegrityMonitor: config must be an IntegrityConfig")
+        if not (max_range > 0):
+            raise InputError(f"IntegrityMonitor: max_range must be > 0, got {max_range!r}")
+        self.model = model
+        rng = float(max_range) if math.isfinite(max_range) else 1e9
+        self.scanner = LaserScanner(0.0, 2 * math.pi, math.pi, rng, model.mounting_pose)
+        self.params = _params(self.config, model)
+        self.state = IntegrityState.initial(self.config)
+
+    def update(
+        self, correction: Correction, ranges: ArrayLike, angles: ArrayLike, stamp: float
+    ) -> IntegrityReport:
+        """Monitor one scan; see `integrity_step`."""
+        self.state, report = integrity_step(self.config, self.state, correction, self.model, self.scanner,
+                                            ranges, angles, stamp, params=self.params)  # fmt: skip
+        return report
+
+
+def line_information(
+    model: LineEkfModel, pose_robot_in_world: ArrayLike, segments: ArrayLike, cov_lines: ArrayLike
+) -> FloatArray:
+    """``Σ Hᵢᵀ Cᵢ⁻¹ Hᵢ`` (3, 3): the pose information of lines matched to map ``segments`` (K,) with
+    (r, ψ) covariances ``cov_lines`` (K, 2, 2), H of Teslić eq. (6) at the pose (3,)
+    (`map_lines_in_sensor`). The numpy reference of the information the kernel reads off the
+    EKF update."""
+    seg = np.asarray(segments, dtype=np.intp).reshape(-1)
+    cov = np.asarray(cov_lines, dtype=np.float64).reshape(seg.shape[0], 2, 2)
+    if seg.size and (seg.min() < 0 or seg.max() >= len(model)):
+        raise InputError(f"line_information: segment index out of range 0..{len(model) - 1}")
+    _, _, h = map_lines_in_sensor(model, pose_robot_in_world)
+    hs = h[seg]  # (K, 2, 3)
+    return np.asarray(np.einsum("kji,kjl,klm->im", hs, np.linalg.inv(cov), hs))

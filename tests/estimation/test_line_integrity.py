@@ -1,0 +1,273 @@
+"""Unit, property and bad-input tests of the line-EKF integrity monitor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy import stats
+
+from loc2d.errors import InputError
+from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.line_ekf import (
+    LineEkfConfig,
+    LineEkfModel,
+    correct_reference,
+    map_lines_in_sensor,
+    map_segments_in_sensor,
+)
+from loc2d.estimation.line_integrity import (
+    CORRIDOR_REASON,
+    IntegrityConfig,
+    IntegrityMonitor,
+    IntegrityState,
+    IntegrityStatus,
+    integrity_step,
+    line_information,
+    protection_k,
+)
+from loc2d.estimation.line_matching import Correction, ObservedLines
+from loc2d.maps.linemap import LineMap
+from loc2d.sensors.lrf import LaserScanner, cast_ranges
+from loc2d.testing import assert_jacobian
+
+ROOM = np.array([[[0, 0], [6, 0]], [[6, 0], [6, 4]], [[6, 4], [0, 4]], [[0, 4], [0, 0]]], dtype=float)
+CORRIDOR = np.array([[[0, 0], [40, 0]], [[0, 2], [40, 2]]], dtype=float)
+ANGLES = np.deg2rad(np.arange(-90.0, 90.5, 1.0))
+
+
+def _model(segments: np.ndarray = ROOM, **cfg: object) -> LineEkfModel:
+    config = LineEkfConfig(cov_at_prediction=False, **cfg)  # type: ignore[arg-type]
+    return LineEkfModel.create(LineMap.from_segments(segments), sigma_d=0.01, max_range=8.0, config=config)
+
+
+def _correction(prior: Gaussian | None, post: Gaussian, nis: float, n_matched: int) -> Correction:
+    """A correction record; without a prior, one 10× wider in σ (the lines observed every direction)."""
+    prior = prior or Gaussian(post.mean, 100.0 * post.cov)
+    k = max(n_matched, 1)
+    m = np.arange(k) if n_matched else -np.ones(k, dtype=np.intp)
+    return Correction(post, prior, m, np.zeros((k, 2)), np.zeros(k), np.ones(k), nis, n_matched, "ok")
+
+
+def _scanner(model: LineEkfModel) -> LaserScanner:
+    return LaserScanner(0.0, 2 * math.pi, math.pi, 8.0, model.mounting_pose)
+
+
+def test_config_validation_names_the_key() -> None:
+    for bad, key in (
+        ({"window": 0}, "window"),
+        ({"nis_false_alarm": 1.5}, "nis_false_alarm"),
+        ({"integrity_risk": 0.0}, "integrity_risk"),
+        ({"geometry_sigma_m": -1.0}, "geometry_sigma_m"),
+        ({"drift_per_m": math.nan}, "drift_per_m"),
+        ({"beam_stride": 1.5}, "beam_stride"),
+        ({"sigma_map_m": -0.1}, "sigma_map_m"),
+    ):
+        with pytest.raises(InputError, match=f"integrity.{key}"):
+            IntegrityConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_protection_k_is_the_rayleigh_quantile() -> None:
+    k = protection_k(1e-3)
+    assert k == pytest.approx(math.sqrt(-2 * math.log(1e-3)))
+    assert stats.chi2.sf(k**2, 2) == pytest.approx(1e-3)
+    assert IntegrityConfig(integrity_risk=0.01).protection_k == pytest.approx(protection_k(0.01))
+
+
+@given(st.floats(0.05, 1.0), st.floats(0.0, math.pi), st.floats(0.01, 0.2))
+def test_radius_bounds_a_gaussian_error(ratio: float, angle: float, risk: float) -> None:
+    """P(|e| > k·σmax) ≤ risk for any 2-D Gaussian (Monte Carlo, 4 binomial σ of slack)."""
+    rng = np.random.default_rng(0)
+    c, s = math.cos(angle), math.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    cov = rot @ np.diag([1.0, ratio**2]) @ rot.T
+    e = rng.multivariate_normal(np.zeros(2), cov, 20000)
+    frac = np.mean(np.hypot(e[:, 0], e[:, 1]) > protection_k(risk) * 1.0)
+    assert frac <= risk + 4 * math.sqrt(risk * (1 - risk) / 20000)
+
+
+def test_information_of_the_update_is_the_lines_information() -> None:
+    """P⁺⁻¹ − P⁻⁻¹ of the EKF update equals Σ Hᵀ R⁻¹ H of the matched lines, and the monitor reports
+    its heading-marginal eigenvalues."""
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    r, psi, _ = map_lines_in_sensor(model, pose)
+    seg = np.arange(len(model))
+    cov = np.array([[[1e-4, 2e-6], [2e-6, 5e-5]]] * len(model))
+    lines = ObservedLines.from_arrays(r, psi, cov, map_segments_in_sensor(model, pose))
+    prior = Gaussian(pose, np.diag([0.05, 0.05, 0.02]) ** 2)
+    corr = correct_reference(model, prior, lines)
+    assert corr.n_matched == len(model)
+    info = line_information(model, pose, seg, cov)
+    diff = np.linalg.inv(corr.belief.cov) - np.linalg.inv(prior.cov)
+    np.testing.assert_allclose(info, diff, rtol=1e-6, atol=1e-3)
+    schur = info[:2, :2] - np.outer(info[:2, 2], info[:2, 2]) / info[2, 2]
+    mon = IntegrityMonitor(model, IntegrityConfig(window=1), max_range=8.0)
+    rep = mon.update(corr, cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES), ANGLES, 0.0)
+    np.testing.assert_allclose([rep.info_min, rep.info_max], np.linalg.eigvalsh(schur), rtol=1e-6)
+
+
+def test_line_jacobian_by_finite_differences() -> None:
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    _, _, h = map_lines_in_sensor(model, pose)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        r, psi, _ = map_lines_in_sensor(model, x)
+        return np.stack([r, psi], axis=-1).reshape(-1)
+
+    assert_jacobian(f, h.reshape(-1, 3), pose, angle_outputs=tuple(range(1, 2 * len(model), 2)))
+
+
+def test_explained_counts_beams_and_skips_no_returns() -> None:
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    truth = cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES)
+    ranges = truth.copy()
+    ranges[:40] += 1.0  # seen through a wall: unexplained
+    ranges[40:60] = np.inf  # no return: not counted
+    g = Gaussian(pose, np.diag([1e-3, 1e-3, 1e-4]) ** 2)
+    cfg = IntegrityConfig(beam_stride=1, beams_every=1)
+    rep = IntegrityMonitor(model, cfg, max_range=8.0).update(
+        _correction(None, g, 2.0, 2), ranges, ANGLES, 0.0
+    )
+    n = ANGLES.size
+    assert rep.n_no_return == 20
+    assert rep.n_beams == n - 20
+    assert rep.explained == pytest.approx((n - 60) / (n - 20))
+    k_min = stats.binom.ppf(cfg.explained_false_alarm, n - 20, cfg.explained_prob)
+    assert rep.explained_min == pytest.approx(k_min / (n - 20))
+
+
+def test_windowed_nis_sums_the_last_w_scans() -> None:
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    ranges = cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES)
+    g = Gaussian(pose, np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    cfg = IntegrityConfig(window=3, lost_after_s=100.0)
+    mon = IntegrityMonitor(model, cfg, max_range=8.0)
+    values = [1.0, 2.0, 3.0, 40.0, 5.0]
+    for i, v in enumerate(values):
+        rep = mon.update(_correction(None, g, v, 2), ranges, ANGLES, float(i))
+        assert rep.nis_window == pytest.approx(sum(values[max(0, i - 2) : i + 1]))
+        assert rep.nis_dof == 4 * min(i + 1, 3)
+        assert rep.nis_bound == pytest.approx(stats.chi2.ppf(1 - cfg.nis_false_alarm, rep.nis_dof))
+    assert rep.status is IntegrityStatus.DEGRADED
+    assert any(r.startswith("NIS") for r in rep.reasons)
+    assert rep.inflation == pytest.approx(48.0 / 12.0)
+    assert rep.protection_m == pytest.approx(cfg.protection_k * math.sqrt(4.0 * 1e-4))
+
+
+def _corridor_run(cfg: IntegrityConfig, n: int = 60) -> list:
+    """Only the two corridor walls matched (their information along y), moving 0.1 m per scan along x."""
+    model = _model(CORRIDOR)
+    mon = IntegrityMonitor(model, cfg, max_range=8.0)
+    prior_cov = np.diag([0.05, 0.05, 0.01]) ** 2
+    reps = []
+    for i in range(n):
+        pose = np.array([1.0 + 0.1 * i, 1.0, 0.0])
+        info = np.diag([0.0, 2 / 0.01**2, 2 / 0.005**2])
+        post = Gaussian(pose, np.linalg.inv(np.linalg.inv(prior_cov) + info))
+        ranges = cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES)
+        reps.append(mon.update(_correction(Gaussian(pose, prior_cov), post, 4.0, 2), ranges, ANGLES, 0.1 * i))
+    return reps
+
+
+def test_corridor_is_degraded_with_the_along_track_direction() -> None:
+    cfg = IntegrityConfig(corridor_after_m=1.0, drift_per_m=0.05)
+    reps = _corridor_run(cfg)
+    early, late = reps[5], reps[-1]
+    assert early.status is IntegrityStatus.TRACKING
+    assert early.unobserved is not None
+    assert late.status is IntegrityStatus.DEGRADED
+    assert any(r.startswith(CORRIDOR_REASON) for r in late.reasons)
+    assert late.unobserved is not None
+    assert abs(late.unobserved[0]) == pytest.approx(1.0, abs=1e-6)
+    # the drift bound grows with the distance moved unobserved (5.9 m after 60 scans)
+    assert late.unobserved_m == pytest.approx(5.9)
+    assert late.drift_m == pytest.approx(0.05 * 5.9)
+    assert late.protection_m > late.drift_m
+
+
+def test_lost_after_the_hold_and_recovery_hold() -> None:
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    truth = cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES)
+    g = Gaussian(pose, np.diag([1e-3, 1e-3, 1e-4]) ** 2)
+    cfg = IntegrityConfig(lost_after_s=1.0, recover_after_s=0.5, beams_every=1)
+    mon = IntegrityMonitor(model, cfg, max_range=8.0)
+    status = []
+    for i in range(30):
+        bad = 5 <= i < 20
+        ranges = truth + (2.0 if bad else 0.0)
+        status.append(mon.update(_correction(None, g, 2.0, 2), ranges, ANGLES, 0.1 * i).status)
+    assert status[4] is IntegrityStatus.TRACKING
+    assert status[5] is IntegrityStatus.DEGRADED
+    assert status[14] is IntegrityStatus.DEGRADED
+    assert status[15] is IntegrityStatus.LOST
+    assert status[19] is IntegrityStatus.LOST
+    assert status[20] is IntegrityStatus.DEGRADED
+    assert status[23] is IntegrityStatus.DEGRADED
+    assert status[26] is IntegrityStatus.TRACKING
+
+
+def test_diverged_is_lost_at_once() -> None:
+    model = _model()
+    g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([2.0, 2.0, 0.1]) ** 2)
+    rep = IntegrityMonitor(model, max_range=8.0).update(_correction(None, g, 2.0, 2), [1.0], [0.0], 0.0)
+    assert rep.status is IntegrityStatus.LOST
+    assert rep.reasons[-1].startswith("diverged")
+
+
+def test_step_is_pure() -> None:
+    model = _model()
+    cfg = IntegrityConfig()
+    state = IntegrityState.initial(cfg)
+    g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    ranges = cast_ranges(_scanner(model), model.segments, g.mean, angles=ANGLES)
+    s1, r1 = integrity_step(
+        cfg, state, _correction(None, g, 3.0, 2), model, _scanner(model), ranges, ANGLES, 0.0
+    )
+    assert state.n_scans == 0
+    assert not state.nis.any()
+    assert state.last_mean is None
+    s2, r2 = integrity_step(
+        cfg, state, _correction(None, g, 3.0, 2), model, _scanner(model), ranges, ANGLES, 0.0
+    )
+    assert r1 == r2 or (r1.protection_m == r2.protection_m and r1.status == r2.status)
+    assert s1.n_scans == s2.n_scans == 1
+
+
+def test_no_lines_and_no_returns_are_reported() -> None:
+    model = _model()
+    g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    rep = IntegrityMonitor(model, max_range=8.0).update(
+        _correction(None, g, 0.0, 0), np.full(ANGLES.size, np.inf), ANGLES, 0.0
+    )
+    assert rep.status is IntegrityStatus.DEGRADED
+    assert "geometry: no matched lines" in rep.reasons
+    assert "explained: no beam returned" in rep.reasons
+    assert math.isnan(rep.explained)
+    assert rep.n_no_return == ANGLES[:: IntegrityConfig().beam_stride].size
+
+
+def test_bad_input() -> None:
+    model = _model()
+    g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    mon = IntegrityMonitor(model, max_range=8.0)
+    with pytest.raises(InputError, match="same length"):
+        mon.update(_correction(None, g, 1.0, 1), [1.0, 2.0], [0.0], 0.0)
+    with pytest.raises(InputError, match="stamp"):
+        mon.update(_correction(None, g, 1.0, 1), [1.0], [0.0], math.nan)
+    bad = Gaussian(np.array([np.nan, 0.0, 0.0]), g.cov)
+    with pytest.raises(InputError, match="not finite"):
+        mon.update(_correction(None, bad, 1.0, 1), [1.0], [0.0], 0.0)
+    with pytest.raises(InputError, match="LineEkfModel"):
+        IntegrityMonitor("map")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="max_range"):
+        IntegrityMonitor(model, max_range=0.0)
+    with pytest.raises(InputError, match="out of range"):
+        line_information(model, g.mean, [7], np.eye(2)[None])
