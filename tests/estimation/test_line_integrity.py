@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from loc2d.errors import InputError
+from loc2d.estimation._line_integrity_kernel import cast_sorted
 from loc2d.estimation.ekf import Gaussian
 from loc2d.estimation.line_ekf import (
     LineEkfConfig,
@@ -30,6 +31,7 @@ from loc2d.estimation.line_integrity import (
     protection_k,
 )
 from loc2d.estimation.line_matching import Correction, ObservedLines
+from loc2d.maps.builtin import builtin_line_map
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.lrf import LaserScanner, cast_ranges
 from loc2d.testing import assert_jacobian
@@ -142,6 +144,40 @@ def test_explained_counts_beams_and_skips_no_returns() -> None:
     assert rep.explained_min == pytest.approx(k_min / (n - 20))
 
 
+@given(st.floats(-3.0, 25.0), st.floats(-3.0, 12.0), st.floats(-math.pi, math.pi), st.sampled_from([1, 2, 5]))
+def test_nearest_first_cast_equals_cast_ranges(x: float, y: float, heading: float, stride: int) -> None:
+    """The monitor's ray cast (nearest wall first, hidden walls skipped) is `cast_ranges`."""
+    line_map = builtin_line_map("office")
+    mount = np.array([0.1, -0.05, -math.pi / 2])
+    scanner = LaserScanner(0.0, 2 * math.pi, math.pi, 8.0, mount)
+    angles = np.ascontiguousarray(np.deg2rad(np.arange(0.0, 180.5, 0.5))[::stride])
+    pose = np.array([x, y, heading])
+    want = cast_ranges(scanner, line_map, pose, angles=angles)
+    c, s = math.cos(heading), math.sin(heading)
+    sensor = (x + c * mount[0] - s * mount[1], y + s * mount[0] + c * mount[1], heading + mount[2])
+    got = np.empty(angles.size)
+    no_cull = (np.zeros(0), 1.0, 0.0, 1.0)  # k2 · var_turn ≥ 1: nothing left out
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got)
+    # leaving out the walls beyond the farthest return changes no beam the gate could explain
+    rng = np.random.default_rng(int(1e3 * (x + y)) % 2**31)
+    measured = np.where(rng.random(angles.size) < 0.7, want + rng.normal(0, 0.02, angles.size), np.inf)
+    measured[rng.random(angles.size) < 0.2] *= 0.5
+    k2, base, var_turn = 9.0, 0.02**2 + 0.01**2, 1e-4
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got)
+
+    def explained(c: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return (
+                np.isfinite(measured)
+                & np.isfinite(c)
+                & ((measured - c) ** 2 <= k2 * (base + c**2 * var_turn))
+            )
+
+    np.testing.assert_array_equal(explained(got), explained(want))
+
+
 def test_windowed_nis_sums_the_last_w_scans() -> None:
     model = _model()
     pose = np.array([2.0, 1.5, 0.3])
@@ -228,15 +264,12 @@ def test_step_is_pure() -> None:
     state = IntegrityState.initial(cfg)
     g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([1e-2, 1e-2, 1e-3]) ** 2)
     ranges = cast_ranges(_scanner(model), model.segments, g.mean, angles=ANGLES)
-    s1, r1 = integrity_step(
-        cfg, state, _correction(None, g, 3.0, 2), model, _scanner(model), ranges, ANGLES, 0.0
-    )
+    corr = _correction(None, g, 3.0, 2)
+    s1, r1 = integrity_step(cfg, state, corr, model, ranges, ANGLES, 0.0, max_range=8.0)
     assert state.n_scans == 0
     assert not state.nis.any()
     assert state.last_mean is None
-    s2, r2 = integrity_step(
-        cfg, state, _correction(None, g, 3.0, 2), model, _scanner(model), ranges, ANGLES, 0.0
-    )
+    s2, r2 = integrity_step(cfg, state, corr, model, ranges, ANGLES, 0.0, max_range=8.0)
     assert r1 == r2 or (r1.protection_m == r2.protection_m and r1.status == r2.status)
     assert s1.n_scans == s2.n_scans == 1
 

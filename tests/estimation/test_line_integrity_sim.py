@@ -11,7 +11,12 @@ import pytest
 
 from loc2d.estimation.ekf import Gaussian
 from loc2d.estimation.line_ekf import LineEkfConfig, LineEkfModel, correct, extract, predict_odometry
-from loc2d.estimation.line_integrity import CORRIDOR_REASON, IntegrityConfig, IntegrityMonitor, IntegrityReport
+from loc2d.estimation.line_integrity import (
+    CORRIDOR_REASON,
+    IntegrityConfig,
+    IntegrityMonitor,
+    IntegrityReport,
+)
 from loc2d.features.config import ExtractionConfig
 from loc2d.maps.builtin import builtin_line_map, office_waypoints
 from loc2d.maps.linemap import LineMap
@@ -30,7 +35,8 @@ def corridor_map(length: float = 40.0, width: float = 2.0, depth: float = 2.0) -
     for y0, y1 in ((0.0, -depth), (width, width + depth)):
         cur = 0.0
         for a, w in openings:
-            segs += [[[cur, y0], [a, y0]], [[a, y0], [a, y1]], [[a, y1], [a + w, y1]], [[a + w, y1], [a + w, y0]]]
+            segs += [[[cur, y0], [a, y0]], [[a, y0], [a, y1]]]
+            segs += [[[a, y1], [a + w, y1]], [[a + w, y1], [a + w, y0]]]
             cur = a + w
         segs.append([[cur, y0], [length, y0]])
     segs += [[[0, 0], [0, width]], [[length, 0], [length, width]]]
@@ -158,8 +164,8 @@ def office_runs() -> list[Run]:
                            sigma_trans_floor=1e-3, sigma_rot_floor=1e-3)  # fmt: skip
     scanner = LaserScanner.lms200(180.0, 0.5, "mm", sigma_d=0.03)
     configs = [IntegrityConfig(), IntegrityConfig(nis_false_alarm=0.05, integrity_risk=0.05)]
-    return [simulate_run(lm, tr.poses, tr.stamps, configs, seed=s, noise=noise, scanner=scanner, min_points=15)
-            for s in range(4)]  # fmt: skip
+    kw = {"noise": noise, "scanner": scanner, "min_points": 15}
+    return [simulate_run(lm, tr.poses, tr.stamps, configs, seed=s, **kw) for s in range(4)]  # type: ignore[arg-type]
 
 
 def _binomial_tol(p: float, n: int) -> float:
@@ -181,7 +187,9 @@ def test_windowed_nis_false_alarm_rate(office_runs: list[Run]) -> None:
 
 
 @pytest.mark.parametrize(("index", "risk"), [(0, 1e-3), (1, 0.05)])
-def test_error_outside_radius_while_tracking_within_risk(office_runs: list[Run], index: int, risk: float) -> None:
+def test_error_outside_radius_while_tracking_within_risk(
+    office_runs: list[Run], index: int, risk: float
+) -> None:
     err = np.concatenate([r.error() for r in office_runs])
     status = np.concatenate([r.status(index) for r in office_runs])
     prot = np.concatenate([r.protection(index) for r in office_runs])

@@ -44,8 +44,10 @@ N_PARAMS = 7
     O_SIGMA_PROTECT,
     O_DRIFT,
     O_UNOBSERVED_M,
-) = range(15)
-N_OUT = 15
+    O_PROTECTION,
+    O_STEP_M,
+) = range(17)
+N_OUT = 17
 
 
 @jit
@@ -92,8 +94,9 @@ def eig2(a: float, b: float, c: float) -> tuple[float, float, float, float]:  # 
 @jit
 def integrity_kernel(
     prior_cov: FloatArray,
+    post_mean: FloatArray,
     post_cov: FloatArray,
-    step_m: float,
+    last_mean: FloatArray,
     nis: float,
     n_matched: int,
     measured: FloatArray,
@@ -105,16 +108,28 @@ def integrity_kernel(
     unobserved_m: float,
     params: FloatArray,
     out: FloatArray,
-) -> None:  # pragma: no cover - compiled
-    """One scan of the monitor; writes the scan into ring slot ``slot`` and the figures into ``out``.
+) -> bool:  # pragma: no cover - compiled
+    """One scan of the monitor; writes the scan into ring slot ``slot`` and the figures into ``out``;
+    False (and nothing written) when the posterior is not finite.
 
     Rings (length W): ``nis_ring``, ``dof_ring`` and ``info_ring`` (W, 3) = the position information
     (xx, xy, yy) of each scan's matched lines, ``P_post⁻¹ − P_prior⁻¹`` (the EKF update adds
-    ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` to the information) marginalised over heading (Schur complement). ``step_m``
-    is the distance moved since the last scan, ``unobserved_m`` the distance moved so far with an
-    unobserved direction. ``measured``, ``cast`` (n,) are the scan's and the map's ranges (inf: no
-    return). One function: numba cannot share the intermediate 3×3 matrices with helpers cheaply.
+    ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` to the information) marginalised over heading (Schur complement).
+    ``last_mean`` (3,) is the previous posterior mean (NaN before the first scan), ``unobserved_m``
+    the distance moved so far with an unobserved direction. ``measured``, ``cast`` (n,) are the
+    scan's and the map's ranges (inf: no return). One function: numba cannot share the intermediate
+    3×3 matrices with helpers cheaply.
     """
+    for i in range(3):
+        if not math.isfinite(post_mean[i]):
+            return False
+        for j in range(3):
+            if not (math.isfinite(post_cov[i, j]) and math.isfinite(prior_cov[i, j])):
+                return False
+    step_m = math.hypot(post_mean[0] - last_mean[0], post_mean[1] - last_mean[1])
+    if not math.isfinite(step_m):
+        step_m = 0.0
+    out[O_STEP_M] = step_m
     # --- windowed NIS
     nis_ring[slot] = nis
     dof_ring[slot] = 2 * n_matched
@@ -125,13 +140,13 @@ def integrity_kernel(
     if n_matched > 0:
         a = _inv3(post_cov)
         b = _inv3(prior_cov)
-        j = 0.5 * ((a - b) + (a - b).T)
-        if j[2, 2] > 0.0:
-            jxx = j[0, 0] - j[0, 2] * j[0, 2] / j[2, 2]
-            jxy = j[0, 1] - j[0, 2] * j[1, 2] / j[2, 2]
-            jyy = j[1, 1] - j[1, 2] * j[1, 2] / j[2, 2]
+        jm = 0.5 * ((a - b) + (a - b).T)
+        if jm[2, 2] > 0.0:
+            jxx = jm[0, 0] - jm[0, 2] * jm[0, 2] / jm[2, 2]
+            jxy = jm[0, 1] - jm[0, 2] * jm[1, 2] / jm[2, 2]
+            jyy = jm[1, 1] - jm[1, 2] * jm[1, 2] / jm[2, 2]
         else:
-            jxx, jxy, jyy = j[0, 0], j[0, 1], j[1, 1]
+            jxx, jxy, jyy = jm[0, 0], jm[0, 1], jm[1, 1]
     info_ring[slot, 0] = jxx
     info_ring[slot, 1] = jxy
     info_ring[slot, 2] = jyy
@@ -156,6 +171,7 @@ def integrity_kernel(
     out[O_INFLATION] = infl
     out[O_SIGMA_PROTECT] = math.sqrt(infl * pmax + params[P_VAR_MAP])
     out[O_DRIFT] = params[P_DRIFT_PER_M] * unobserved_m
+    out[O_PROTECTION] = params[P_K_PROTECT] * out[O_SIGMA_PROTECT] + out[O_DRIFT]
     # --- beams the map explains (cast from the posterior)
     k2 = params[P_GATE_SIGMA] ** 2
     base = params[P_VAR_D] + params[P_VAR_MAP] + pmax
@@ -177,3 +193,114 @@ def integrity_kernel(
     out[O_EXPLAINED] = float(explained)
     out[O_COUNTED] = float(counted)
     out[O_NO_RETURN] = float(no_return)
+    return True
+
+
+@jit
+def cast_sorted(
+    sx: float,
+    sy: float,
+    sth: float,
+    angles: FloatArray,
+    seg: FloatArray,
+    max_range: float,
+    measured: FloatArray,
+    k2: float,
+    base: float,
+    var_turn: float,
+    out: FloatArray,
+) -> bool:  # pragma: no cover - compiled
+    """Ranges along beams ``angles`` (n,) (sensor frame, evenly spaced, increasing) from the sensor at
+    (sx, sy, heading sth) to the segments (M, 2, 2) into ``out`` (n,); ``inf`` without a hit within
+    ``max_range``: the result of `loc2d.sensors.lrf.cast_ranges` (tested equal) for every beam that
+    the beam test could call explained. Segments are taken nearest first, and a beam already hit
+    closer than a segment's nearest point skips its intersection test; a segment whose nearest point
+    d is beyond the farthest ``measured`` return m by more than the gate,
+    ``(d − m)² > k2 · (base + d² · var_turn)``, is left out (it could only explain a return farther
+    than m; exact while ``k2 · var_turn < 1``, else nothing is left out). False when the beams are
+    not evenly spaced and increasing. One loop: numba inlines nothing across closures.
+    """
+    n = angles.shape[0]
+    m = seg.shape[0]
+    for i in range(n):
+        out[i] = math.inf
+    two_pi = 2.0 * math.pi
+    a0 = angles[0] if n else 0.0
+    step = (angles[n - 1] - a0) / (n - 1) if n > 1 else 1.0
+    for i in range(1, n):
+        if not (step > 0.0 and abs(angles[i] - angles[i - 1] - step) <= 1e-6 * max(1.0, step)):
+            return False
+    if n == 0 or m == 0:
+        return True
+    cb = np.empty(n)
+    sb = np.empty(n)
+    for i in range(n):
+        cb[i] = math.cos(sth + angles[i])
+        sb[i] = math.sin(sth + angles[i])
+    m_max = 0.0
+    for i in range(measured.shape[0]):
+        if math.isfinite(measured[i]) and measured[i] > m_max:
+            m_max = measured[i]
+    cull = k2 * var_turn < 1.0
+    dmin = np.empty(m)
+    keep = np.empty(m, dtype=np.int64)
+    n_keep = 0
+    for j in range(m):
+        ax = seg[j, 0, 0] - sx
+        ay = seg[j, 0, 1] - sy
+        ex = seg[j, 1, 0] - seg[j, 0, 0]
+        ey = seg[j, 1, 1] - seg[j, 0, 1]
+        ll = ex * ex + ey * ey
+        u = 0.0 if ll == 0.0 else min(max(-(ax * ex + ay * ey) / ll, 0.0), 1.0)
+        d = math.hypot(ax + u * ex, ay + u * ey)
+        dmin[j] = d
+        if d > max_range or (cull and d > m_max and (d - m_max) ** 2 > k2 * (base + d * d * var_turn)):
+            continue
+        keep[n_keep] = j
+        n_keep += 1
+    keep = keep[:n_keep]
+    order = keep[np.argsort(dmin[keep])]
+    a_base = sth + a0
+    for j in order:
+        ax = seg[j, 0, 0] - sx
+        ay = seg[j, 0, 1] - sy
+        bx = seg[j, 1, 0] - sx
+        by = seg[j, 1, 1] - sy
+        ex = bx - ax
+        ey = by - ay
+        pa = math.atan2(ay, ax) - a_base
+        pa -= two_pi * math.floor(pa / two_pi)
+        span = math.atan2(ax * by - ay * bx, ax * bx + ay * by)
+        if span < 0.0:
+            pa += span
+            span = -span
+            if pa < 0.0:
+                pa += two_pi
+        if span > math.pi - 1e-9 or n == 1:
+            lo0, hi0, lo1, hi1 = 0, n - 1, 0, -1
+        else:
+            lo0 = max(math.floor(pa / step) - 1, 0)
+            hi0 = min(math.ceil((pa + span) / step) + 1, n - 1)
+            lo1 = max(math.floor((pa - two_pi) / step) - 1, 0)
+            hi1 = min(math.ceil((pa + span - two_pi) / step) + 1, n - 1)
+        d0 = dmin[j]
+        for q in range(2):
+            lo, hi = (lo0, hi0) if q == 0 else (lo1, hi1)
+            for i in range(lo, hi + 1):
+                if out[i] <= d0:
+                    continue
+                dx = cb[i]
+                dy = sb[i]
+                den = dx * ey - dy * ex
+                if den == 0.0:
+                    continue
+                t = (ax * ey - ay * ex) / den
+                if t <= 0.0 or t >= out[i]:
+                    continue
+                u = (ax * dy - ay * dx) / den
+                if 0.0 <= u <= 1.0:
+                    out[i] = t
+    for i in range(n):
+        if out[i] > max_range:
+            out[i] = math.inf
+    return True

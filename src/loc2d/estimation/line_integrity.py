@@ -10,15 +10,17 @@ protection radius. Three tests, each with a stated false-alarm probability under
     last W scans' NIS (each ``νᵀ S⁻¹ ν`` with ``2·n_matched`` dof) is χ² with the summed dof D; the
     test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). Lines the
     EKF's own χ²₂ gate dropped do not enter (at the gate's 0.999 this truncation is negligible).
-(b) **Explained beams.** The map is ray cast from the posterior mean (`loc2d.sensors.lrf.cast_ranges`,
-    every ``beam_stride``-th beam). A returned beam is explained when
-    ``|measured − cast| ≤ k_b · sqrt(σd² + σ_map² + λmax(P_xy) + cast² · (P_θθ + σθ²))`` (range and
-    map noise, the position spread along the beam bounded by its largest eigenvalue, the heading spread as a
-    tangential shift). No-return beams (``inf``, beyond the range) carry no evidence and are not
-    counted; a return where the map has none is unexplained. Noise model: under a correct pose each
-    returned beam is explained independently with probability ≥ ``explained_prob`` (the beams that
-    hit mapped walls within the gate; clutter, people and map gaps take the rest); the test fails
-    when the explained count is below the binomial ``α_explained`` quantile of ``Bin(n, p)``.
+(b) **Explained beams.** The map is ray cast from the posterior mean (every ``beam_stride``-th
+    beam; the result of `loc2d.sensors.lrf.cast_ranges`, nearest wall first). A returned beam is
+    explained when ``|measured − cast| ≤ k_b · sqrt(σd² + σ_map² + λmax(P_xy) + cast² · (P_θθ + σθ²))``
+    (range and map noise, the position spread along the beam bounded by its largest eigenvalue, the
+    heading spread as a tangential shift). No-return beams (``inf``, beyond the range) carry no
+    evidence and are not counted; a return where the map has none is unexplained. Noise model:
+    under a correct pose each returned beam is explained independently with probability
+    ≥ ``explained_prob`` (the beams that hit mapped walls within the gate; clutter, people and map
+    gaps take the rest); the test fails when the explained count is below the binomial
+    ``α_explained`` quantile of ``Bin(n, p)``. Beams are not independent (a person hides a sector),
+    so the rate is a model figure: measure it on the data (the office simulation, the Intel log).
 (c) **Geometry.** The position information the matched lines add, ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` (H of Teslić
     eq. (6), `loc2d.estimation.line_matching.map_lines_in_sensor`), equals ``P⁺⁻¹ − P⁻⁻¹`` of the
     EKF update; marginalised over heading and summed over the window it must have its smallest
@@ -61,7 +63,6 @@ from loc2d.errors import InputError
 from loc2d.estimation import _line_integrity_kernel as kern
 from loc2d.estimation.line_ekf import LineEkfModel
 from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
-from loc2d.sensors.lrf import LaserScanner, cast_ranges
 
 __all__ = [
     "IntegrityConfig",
@@ -277,14 +278,25 @@ def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
     return p
 
 
-def _scan_arrays(ranges: ArrayLike, angles: ArrayLike, stride: int) -> tuple[FloatArray, FloatArray]:
-    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    a = np.asarray(angles, dtype=np.float64).reshape(-1)
-    if r.shape != a.shape:
+_NO_BEAMS = np.zeros(0)
+_NO_BEAMS.setflags(write=False)
+_NO_MEAN = np.full(3, np.nan)
+_NO_MEAN.setflags(write=False)
+
+
+def _scan_arrays(
+    ranges: ArrayLike, angles: ArrayLike, stride: int, used: bool
+) -> tuple[FloatArray, FloatArray]:
+    """The scan's ranges and angles (n,) at the beam stride (empty when the beam test is not ``used``)."""
+    r = np.asarray(ranges, dtype=np.float64)
+    a = np.asarray(angles, dtype=np.float64)
+    if r.ndim != 1 or r.shape != a.shape:
         raise InputError(f"integrity: ranges {r.shape} and angles {a.shape} must have the same length")
+    if not used:
+        return _NO_BEAMS, _NO_BEAMS
     if stride > 1:
         r, a = r[::stride], a[::stride]
-    return np.ascontiguousarray(r), np.ascontiguousarray(a)
+    return readonly(np.ascontiguousarray(r)), readonly(np.ascontiguousarray(a))
 
 
 def integrity_step(
@@ -292,17 +304,17 @@ def integrity_step(
     state: IntegrityState,
     correction: Correction,
     model: LineEkfModel,
-    scanner: LaserScanner,
     ranges: ArrayLike,
     angles: ArrayLike,
     stamp: float,
     *,
+    max_range: float = math.inf,
     params: FloatArray | None = None,
 ) -> tuple[IntegrityState, IntegrityReport]:
     """One scan of the monitor (a pure step): the new state and the scan's report.
 
-    ``scanner`` gives the ray cast its mounting pose and range (`IntegrityMonitor` builds it from
-    the model); ``ranges``, ``angles`` (n,) the scan (no-return beams ``inf``; angles evenly spaced);
+    ``ranges``, ``angles`` (n,) the scan in the sensor frame (no-return beams ``inf``; angles evenly
+    spaced), ``max_range`` [m] the scanner's (the map is cast from ``model``'s mounting pose);
     ``stamp`` [s]: hold times run on the largest stamp seen (a log's stamps may go back a little).
     ``params``: `_params` of (config, model), precomputed.
     """
@@ -311,28 +323,37 @@ def integrity_step(
     stamp = max(float(stamp), state.stamp)  # hold times on a monotone clock (logs have stamps out of order)
     post = correction.belief
     mean = np.ascontiguousarray(post.mean, dtype=np.float64)
-    if mean.shape != (3,) or post.cov.shape != (3, 3) or correction.prior.cov.shape != (3, 3):
+    post_cov = np.ascontiguousarray(post.cov, dtype=np.float64)
+    prior_cov = np.ascontiguousarray(correction.prior.cov, dtype=np.float64)
+    if mean.shape != (3,) or post_cov.shape != (3, 3) or prior_cov.shape != (3, 3):
         raise InputError("integrity: the correction's beliefs must be poses (3,) with covariances (3, 3)")
-    if not (np.isfinite(mean).all() and np.isfinite(post.cov).all()):
-        raise InputError("integrity: the correction's belief is not finite")
-    r, a = _scan_arrays(ranges, angles, config.beam_stride)
     beams_now = state.n_scans % config.beams_every == 0
-    if not beams_now:
-        r = r[:0]
-    cast = cast_ranges(scanner, model.segments, mean, angles=a) if r.size else r
-    prev = state.last_mean
-    step_m = 0.0 if prev is None else math.hypot(mean[0] - prev[0], mean[1] - prev[1])
-    w = config.window
-    slot = state.n_scans % w
+    r, a = _scan_arrays(ranges, angles, config.beam_stride, beams_now)
+    cast = r
+    if r.size and np.isfinite(mean).all():
+        cast = np.empty(r.shape[0])
+        c, s = math.cos(mean[2]), math.sin(mean[2])
+        mx, my, mth = model.mounting_pose
+        sensor = (mean[0] + c * mx - s * my, mean[1] + s * mx + c * my, mean[2] + mth)
+        p = _params(config, model) if params is None else params
+        ev = 0.5 * (post_cov[0, 0] + post_cov[1, 1]) + math.hypot(
+            0.5 * (post_cov[0, 0] - post_cov[1, 1]), post_cov[0, 1]
+        )
+        base = p[kern.P_VAR_D] + p[kern.P_VAR_MAP] + max(ev, 0.0)
+        var_turn = max(post_cov[2, 2], 0.0) + p[kern.P_VAR_THETA]
+        k2 = p[kern.P_GATE_SIGMA] ** 2
+        if not kern.cast_sorted(*sensor, a, model.segments, max_range, r, k2, base, var_turn, cast):
+            raise InputError("integrity: beam angles must be evenly spaced and increasing")
+    slot = state.n_scans % config.window
     nis_ring, dof_ring, info_ring = state.nis.copy(), state.dof.copy(), state.info.copy()
     out = np.empty(kern.N_OUT)
-    prior_cov = np.ascontiguousarray(correction.prior.cov, dtype=np.float64)
-    kern.integrity_kernel(
-        prior_cov, np.ascontiguousarray(post.cov, dtype=np.float64), step_m, float(correction.nis),
-        int(correction.n_matched), readonly(r), readonly(cast), nis_ring, dof_ring, info_ring, slot,
-        state.unobserved_m,
-        _params(config, model) if params is None else params, out,
+    ok = kern.integrity_kernel(
+        prior_cov, mean, post_cov, _NO_MEAN if state.last_mean is None else state.last_mean,
+        float(correction.nis), int(correction.n_matched), r, cast, nis_ring, dof_ring, info_ring, slot,
+        state.unobserved_m, _params(config, model) if params is None else params, out,
     )  # fmt: skip
+    if not ok:
+        raise InputError("integrity: the correction's belief is not finite")
     if not beams_now:
         out[kern.O_EXPLAINED], out[kern.O_COUNTED], out[kern.O_NO_RETURN] = state.beams
     return _decide(config, state, out, nis_ring, dof_ring, info_ring, mean, stamp, int(correction.n_matched))
@@ -397,7 +418,7 @@ def _decide(
     else:
         status = IntegrityStatus.TRACKING
     drift = float(out[kern.O_DRIFT])
-    protection = config.protection_k * float(out[kern.O_SIGMA_PROTECT]) + drift
+    protection = float(out[kern.O_PROTECTION])
     beams = (n_expl, n_beams, int(out[kern.O_NO_RETURN]))
     new_state = IntegrityState(nis_ring, dof_ring, info_ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
                                since, last_fail, status, beams)  # fmt: skip
@@ -429,8 +450,7 @@ class IntegrityMonitor:
         if not (max_range > 0):
             raise InputError(f"IntegrityMonitor: max_range must be > 0, got {max_range!r}")
         self.model = model
-        rng = float(max_range) if math.isfinite(max_range) else 1e9
-        self.scanner = LaserScanner(0.0, 2 * math.pi, math.pi, rng, model.mounting_pose)
+        self.max_range = float(max_range)
         self.params = _params(self.config, model)
         self.state = IntegrityState.initial(self.config)
 
@@ -438,8 +458,8 @@ class IntegrityMonitor:
         self, correction: Correction, ranges: ArrayLike, angles: ArrayLike, stamp: float
     ) -> IntegrityReport:
         """Monitor one scan; see `integrity_step`."""
-        self.state, report = integrity_step(self.config, self.state, correction, self.model, self.scanner,
-                                            ranges, angles, stamp, params=self.params)  # fmt: skip
+        self.state, report = integrity_step(self.config, self.state, correction, self.model, ranges, angles,
+                                            stamp, max_range=self.max_range, params=self.params)  # fmt: skip
         return report
 
 
