@@ -26,6 +26,7 @@ from loc2d.estimation.line_integrity import (
     IntegrityMonitor,
     IntegrityState,
     IntegrityStatus,
+    LineMonitor,
     integrity_step,
     line_information,
     protection_k,
@@ -285,6 +286,25 @@ def test_no_lines_and_no_returns_are_reported() -> None:
     assert "explained: no beam returned" in rep.reasons
     assert math.isnan(rep.explained)
     assert rep.n_no_return == ANGLES[:: IntegrityConfig().beam_stride].size
+
+
+def test_line_monitor_takes_the_model_per_scan_and_resets() -> None:
+    model = _model()
+    g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    ranges = cast_ranges(_scanner(model), model.segments, g.mean, angles=ANGLES)
+    mon = LineMonitor(IntegrityConfig(window=3))
+    direct = IntegrityMonitor(model, IntegrityConfig(window=3))
+    assert direct.max_range == 8.0  # the model's segmentation range
+    for i, v in enumerate([1.0, 2.0, 3.0]):
+        a = mon.update(model, _correction(None, g, v, 2), ranges, ANGLES, float(i))
+        b = direct.update(_correction(None, g, v, 2), ranges, ANGLES, float(i))
+        assert a.nis_window == b.nis_window
+        assert a.status == b.status
+    mon.reset()
+    assert mon.update(model, _correction(None, g, 5.0, 2), ranges, ANGLES, 3.0).nis_window == 5.0
+    assert (
+        mon.update(_model(), _correction(None, g, 7.0, 2), ranges, ANGLES, 4.0).nis_window == 7.0
+    )  # new model
 
 
 def test_bad_input() -> None:

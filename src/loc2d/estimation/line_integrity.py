@@ -70,6 +70,7 @@ __all__ = [
     "IntegrityReport",
     "IntegrityState",
     "IntegrityStatus",
+    "LineMonitor",
     "integrity_step",
     "line_information",
     "protection_k",
@@ -431,27 +432,38 @@ def _decide(
     return new_state, report
 
 
+def _model_range(model: LineEkfModel) -> float:
+    seg = model.extraction.segmentation
+    return float(seg.max_range) if seg is not None else math.inf
+
+
 class IntegrityMonitor:
     """The monitor of one line-EKF run: `integrity_step` over a held state.
 
-    ``max_range`` [m] of the scanner (beams beyond it are no-returns); ``update(correction, ranges,
-    angles, stamp)`` → `IntegrityReport`. The monitor only reads the correction; the filter's
-    trajectory does not depend on it.
+    ``max_range`` [m] of the scanner (beams beyond it are no-returns; default the model's
+    segmentation range); ``update(correction, ranges, angles, stamp)`` → `IntegrityReport`;
+    ``reset()`` starts over (a new start or lock). The monitor only reads the correction: the
+    filter's trajectory does not depend on it.
     """
 
     def __init__(
-        self, model: LineEkfModel, config: IntegrityConfig | None = None, *, max_range: float = math.inf
+        self, model: LineEkfModel, config: IntegrityConfig | None = None, *, max_range: float | None = None
     ):
         if not isinstance(model, LineEkfModel):
             raise InputError("IntegrityMonitor needs a LineEkfModel")
         self.config = config or IntegrityConfig()
         if not isinstance(self.config, IntegrityConfig):
             raise InputError("IntegrityMonitor: config must be an IntegrityConfig")
-        if not (max_range > 0):
+        rng = _model_range(model) if max_range is None else max_range
+        if not (isinstance(rng, int | float) and rng > 0):
             raise InputError(f"IntegrityMonitor: max_range must be > 0, got {max_range!r}")
         self.model = model
-        self.max_range = float(max_range)
+        self.max_range = float(rng)
         self.params = _params(self.config, model)
+        self.state = IntegrityState.initial(self.config)
+
+    def reset(self) -> None:
+        """Forget the window and the hold times."""
         self.state = IntegrityState.initial(self.config)
 
     def update(
@@ -461,6 +473,30 @@ class IntegrityMonitor:
         self.state, report = integrity_step(self.config, self.state, correction, self.model, ranges, angles,
                                             stamp, max_range=self.max_range, params=self.params)  # fmt: skip
         return report
+
+
+class LineMonitor:
+    """`IntegrityMonitor` with the model given per scan: ``update(model, correction, ranges, angles,
+    stamp)`` and ``reset()`` (the ``Monitor`` protocol of `loc2d.estimation.line_tracker`). A new
+    model (another map or scanner) resets the window."""
+
+    def __init__(self, config: IntegrityConfig | None = None, *, max_range: float | None = None):
+        self.config = config or IntegrityConfig()
+        if not isinstance(self.config, IntegrityConfig):
+            raise InputError("LineMonitor: config must be an IntegrityConfig")
+        self.max_range = max_range
+        self._monitor: IntegrityMonitor | None = None
+
+    def reset(self) -> None:
+        if self._monitor is not None:
+            self._monitor.reset()
+
+    def update(
+        self, model: LineEkfModel, correction: Correction, ranges: ArrayLike, angles: ArrayLike, stamp: float
+    ) -> IntegrityReport:
+        if self._monitor is None or self._monitor.model is not model:
+            self._monitor = IntegrityMonitor(model, self.config, max_range=self.max_range)
+        return self._monitor.update(correction, ranges, angles, stamp)
 
 
 def line_information(
