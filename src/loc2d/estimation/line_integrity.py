@@ -145,7 +145,7 @@ class IntegrityConfig:
     window: int = 10
     nis_false_alarm: float = 1e-3
     explained_gate_sigma: float = 3.0
-    explained_prob: float = 0.8
+    explained_prob: float = 0.6
     explained_false_alarm: float = 1e-3
     beam_stride: int = 2
     beams_every: int = 4
