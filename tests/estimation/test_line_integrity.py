@@ -268,7 +268,7 @@ def test_step_is_pure() -> None:
     corr = _correction(None, g, 3.0, 2)
     s1, r1 = integrity_step(cfg, state, corr, model, ranges, ANGLES, 0.0, max_range=8.0)
     assert state.n_scans == 0
-    assert not state.nis.any()
+    assert not state.ring.any()
     assert state.last_mean is None
     s2, r2 = integrity_step(cfg, state, corr, model, ranges, ANGLES, 0.0, max_range=8.0)
     assert r1 == r2 or (r1.protection_m == r2.protection_m and r1.status == r2.status)

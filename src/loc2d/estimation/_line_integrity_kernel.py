@@ -9,11 +9,25 @@ monitor adds little to the filter's own cost per scan (measured in `loc2d.bench.
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 
 import numpy as np
 
 from loc2d._kernels.core import jit
-from loc2d._typing import FloatArray, IntArray
+from loc2d._typing import FloatArray
+
+
+class StepStatus(IntEnum):
+    """What `integrity_kernel` returns."""
+
+    OK = 0
+    NON_FINITE = 1  # the correction's beliefs are not finite
+    UNEVEN_BEAMS = 2  # the beam angles are not evenly spaced and increasing
+
+
+STATUS_OK = int(StepStatus.OK)
+STATUS_NON_FINITE = int(StepStatus.NON_FINITE)
+STATUS_UNEVEN_BEAMS = int(StepStatus.UNEVEN_BEAMS)
 
 #: Layout of the packed parameters of `integrity_kernel`.
 (
@@ -26,6 +40,10 @@ from loc2d._typing import FloatArray, IntArray
     P_INFO_MIN,  # smallest eigenvalue of the window's position information for "observed" [1/m²]
 ) = range(7)
 N_PARAMS = 7
+
+#: Columns of the window's ring: NIS, dof, position information xx, xy, yy.
+R_NIS, R_DOF, R_XX, R_XY, R_YY = range(5)
+N_RING = 5
 
 #: Layout of the kernel's output vector.
 (
@@ -99,42 +117,44 @@ def integrity_kernel(
     last_mean: FloatArray,
     nis: float,
     n_matched: int,
-    measured: FloatArray,
-    cast: FloatArray,
-    nis_ring: FloatArray,
-    dof_ring: IntArray,
-    info_ring: FloatArray,
+    ranges: FloatArray,
+    angles: FloatArray,
+    stride: int,
+    beams: bool,
+    segments: FloatArray,
+    mount: FloatArray,
+    max_range: float,
+    ring: FloatArray,
     slot: int,
     unobserved_m: float,
     params: FloatArray,
     out: FloatArray,
-) -> bool:  # pragma: no cover - compiled
-    """One scan of the monitor; writes the scan into ring slot ``slot`` and the figures into ``out``;
-    False (and nothing written) when the posterior is not finite.
+) -> int:  # pragma: no cover - compiled
+    """One scan of the monitor; writes the scan into ring slot ``slot`` and the figures into ``out``
+    and returns a `StepStatus` (nothing written unless OK).
 
-    Rings (length W): ``nis_ring``, ``dof_ring`` and ``info_ring`` (W, 3) = the position information
-    (xx, xy, yy) of each scan's matched lines, ``P_post⁻¹ − P_prior⁻¹`` (the EKF update adds
+    ``ring`` (W, 5): per scan of the window its NIS, dof and the position information (xx, xy, yy)
+    of its matched lines (columns `R_NIS` … `R_YY`), ``P_post⁻¹ − P_prior⁻¹`` (the EKF update adds
     ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` to the information) marginalised over heading (Schur complement).
     ``last_mean`` (3,) is the previous posterior mean (NaN before the first scan), ``unobserved_m``
-    the distance moved so far with an unobserved direction. ``measured``, ``cast`` (n,) are the
-    scan's and the map's ranges (inf: no return). One function: numba cannot share the intermediate
-    3×3 matrices with helpers cheaply.
+    the distance moved so far with an unobserved direction. ``ranges``, ``angles`` (n,) are the scan
+    (inf: no return); with ``beams`` every ``stride``-th beam is tested against the map (``segments``
+    (M, 2, 2), the sensor at ``mount`` (3,) on the robot, range ``max_range``), else the beam figures
+    are −1. One function: numba cannot share the intermediate 3×3 matrices with helpers cheaply.
     """
     for i in range(3):
         if not math.isfinite(post_mean[i]):
-            return False
+            return STATUS_NON_FINITE
         for j in range(3):
             if not (math.isfinite(post_cov[i, j]) and math.isfinite(prior_cov[i, j])):
-                return False
+                return STATUS_NON_FINITE
     step_m = math.hypot(post_mean[0] - last_mean[0], post_mean[1] - last_mean[1])
     if not math.isfinite(step_m):
         step_m = 0.0
     out[O_STEP_M] = step_m
     # --- windowed NIS
-    nis_ring[slot] = nis
-    dof_ring[slot] = 2 * n_matched
-    out[O_NIS_SUM] = nis_ring.sum()
-    out[O_DOF_SUM] = float(dof_ring.sum())
+    ring[slot, R_NIS] = nis
+    ring[slot, R_DOF] = 2.0 * n_matched
     # --- position information of the matched lines (marginal over heading)
     jxx = jxy = jyy = 0.0
     if n_matched > 0:
@@ -147,11 +167,13 @@ def integrity_kernel(
             jyy = jm[1, 1] - jm[1, 2] * jm[1, 2] / jm[2, 2]
         else:
             jxx, jxy, jyy = jm[0, 0], jm[0, 1], jm[1, 1]
-    info_ring[slot, 0] = jxx
-    info_ring[slot, 1] = jxy
-    info_ring[slot, 2] = jyy
-    s = info_ring.sum(axis=0)
-    lo, hi, dx, dy = eig2(s[0], s[1], s[2])
+    ring[slot, R_XX] = jxx
+    ring[slot, R_XY] = jxy
+    ring[slot, R_YY] = jyy
+    s = ring.sum(axis=0)
+    out[O_NIS_SUM] = s[R_NIS]
+    out[O_DOF_SUM] = s[R_DOF]
+    lo, hi, dx, dy = eig2(s[R_XX], s[R_XY], s[R_YY])
     out[O_INFO_MIN] = lo
     out[O_INFO_MAX] = hi
     out[O_DIR_X] = dx
@@ -173,9 +195,22 @@ def integrity_kernel(
     out[O_DRIFT] = params[P_DRIFT_PER_M] * unobserved_m
     out[O_PROTECTION] = params[P_K_PROTECT] * out[O_SIGMA_PROTECT] + out[O_DRIFT]
     # --- beams the map explains (cast from the posterior)
+    out[O_EXPLAINED] = out[O_COUNTED] = out[O_NO_RETURN] = -1.0
+    if not beams:
+        return STATUS_OK
     k2 = params[P_GATE_SIGMA] ** 2
     base = params[P_VAR_D] + params[P_VAR_MAP] + pmax
     var_turn = max(post_cov[2, 2], 0.0) + params[P_VAR_THETA]
+    measured = np.ascontiguousarray(ranges[::stride])
+    a = np.ascontiguousarray(angles[::stride])
+    cast = np.empty(measured.shape[0])
+    c0 = math.cos(post_mean[2])
+    s0 = math.sin(post_mean[2])
+    sx = post_mean[0] + c0 * mount[0] - s0 * mount[1]
+    sy = post_mean[1] + s0 * mount[0] + c0 * mount[1]
+    sth = post_mean[2] + mount[2]
+    if not cast_sorted(sx, sy, sth, a, segments, max_range, measured, k2, base, var_turn, cast):
+        return STATUS_UNEVEN_BEAMS
     explained = 0
     counted = 0
     no_return = 0
@@ -193,7 +228,7 @@ def integrity_kernel(
     out[O_EXPLAINED] = float(explained)
     out[O_COUNTED] = float(counted)
     out[O_NO_RETURN] = float(no_return)
-    return True
+    return STATUS_OK
 
 
 @jit

@@ -57,8 +57,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats
 
-from loc2d._kernels.core import readonly
-from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation import _line_integrity_kernel as kern
 from loc2d.estimation.line_ekf import LineEkfModel
@@ -148,7 +147,7 @@ class IntegrityConfig:
     explained_prob: float = 0.6
     explained_false_alarm: float = 1e-3
     beam_stride: int = 2
-    beams_every: int = 4
+    beams_every: int = 6
     geometry_sigma_m: float = 0.1
     integrity_risk: float = 1e-3
     drift_per_m: float = 0.05
@@ -237,16 +236,14 @@ class IntegrityReport(NamedTuple):
 class IntegrityState(NamedTuple):
     """What the monitor carries from scan to scan (immutable; `integrity_step` returns a new one).
 
-    Rings of the last W scans: ``nis`` (W,), ``dof`` (W,), ``info`` (W, 3) (xx, xy, yy of the
-    position information); ``n_scans`` seen; ``last_mean`` (3,) the previous posterior mean (None
+    ``ring`` (W, 5): the last W scans' NIS, dof and position information (xx, xy, yy);
+    ``n_scans`` seen; ``last_mean`` (3,) the previous posterior mean (None
     before the first scan); ``unobserved_m``; ``stamp`` of the last scan; ``hard_fail_since`` and
     ``last_fail`` stamps (NaN: none); ``status`` of the last scan; ``beams`` (explained, counted,
     no-return) of the last beam test.
     """
 
-    nis: FloatArray
-    dof: IntArray
-    info: FloatArray
+    ring: FloatArray
     n_scans: int
     last_mean: FloatArray | None
     unobserved_m: float
@@ -260,7 +257,7 @@ class IntegrityState(NamedTuple):
     def initial(cls, config: IntegrityConfig) -> IntegrityState:
         w = config.window
         nan = math.nan
-        return cls(np.zeros(w), np.zeros(w, dtype=np.int64), np.zeros((w, 3)), 0, None, 0.0, -math.inf,
+        return cls(np.zeros((w, kern.N_RING)), 0, None, 0.0, -math.inf,
                    nan, nan, IntegrityStatus.TRACKING, (0, 0, 0))  # fmt: skip
 
 
@@ -279,25 +276,8 @@ def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
     return p
 
 
-_NO_BEAMS = np.zeros(0)
-_NO_BEAMS.setflags(write=False)
 _NO_MEAN = np.full(3, np.nan)
 _NO_MEAN.setflags(write=False)
-
-
-def _scan_arrays(
-    ranges: ArrayLike, angles: ArrayLike, stride: int, used: bool
-) -> tuple[FloatArray, FloatArray]:
-    """The scan's ranges and angles (n,) at the beam stride (empty when the beam test is not ``used``)."""
-    r = np.asarray(ranges, dtype=np.float64)
-    a = np.asarray(angles, dtype=np.float64)
-    if r.ndim != 1 or r.shape != a.shape:
-        raise InputError(f"integrity: ranges {r.shape} and angles {a.shape} must have the same length")
-    if not used:
-        return _NO_BEAMS, _NO_BEAMS
-    if stride > 1:
-        r, a = r[::stride], a[::stride]
-    return readonly(np.ascontiguousarray(r)), readonly(np.ascontiguousarray(a))
 
 
 def integrity_step(
@@ -328,59 +308,49 @@ def integrity_step(
     prior_cov = np.ascontiguousarray(correction.prior.cov, dtype=np.float64)
     if mean.shape != (3,) or post_cov.shape != (3, 3) or prior_cov.shape != (3, 3):
         raise InputError("integrity: the correction's beliefs must be poses (3,) with covariances (3, 3)")
+    r = np.asarray(ranges, dtype=np.float64)
+    a = np.asarray(angles, dtype=np.float64)
+    if r.ndim != 1 or r.shape != a.shape:
+        raise InputError(f"integrity: ranges {r.shape} and angles {a.shape} must have the same length")
     beams_now = state.n_scans % config.beams_every == 0
-    r, a = _scan_arrays(ranges, angles, config.beam_stride, beams_now)
-    cast = r
-    if r.size and np.isfinite(mean).all():
-        cast = np.empty(r.shape[0])
-        c, s = math.cos(mean[2]), math.sin(mean[2])
-        mx, my, mth = model.mounting_pose
-        sensor = (mean[0] + c * mx - s * my, mean[1] + s * mx + c * my, mean[2] + mth)
-        p = _params(config, model) if params is None else params
-        ev = 0.5 * (post_cov[0, 0] + post_cov[1, 1]) + math.hypot(
-            0.5 * (post_cov[0, 0] - post_cov[1, 1]), post_cov[0, 1]
-        )
-        base = p[kern.P_VAR_D] + p[kern.P_VAR_MAP] + max(ev, 0.0)
-        var_turn = max(post_cov[2, 2], 0.0) + p[kern.P_VAR_THETA]
-        k2 = p[kern.P_GATE_SIGMA] ** 2
-        if not kern.cast_sorted(*sensor, a, model.segments, max_range, r, k2, base, var_turn, cast):
-            raise InputError("integrity: beam angles must be evenly spaced and increasing")
     slot = state.n_scans % config.window
-    nis_ring, dof_ring, info_ring = state.nis.copy(), state.dof.copy(), state.info.copy()
+    ring = state.ring.copy()
     out = np.empty(kern.N_OUT)
-    ok = kern.integrity_kernel(
+    code = kern.integrity_kernel(
         prior_cov, mean, post_cov, _NO_MEAN if state.last_mean is None else state.last_mean,
-        float(correction.nis), int(correction.n_matched), r, cast, nis_ring, dof_ring, info_ring, slot,
+        float(correction.nis), int(correction.n_matched), r, a, config.beam_stride, beams_now,
+        model.segments, model.mounting_pose, float(max_range), ring, slot,
         state.unobserved_m, _params(config, model) if params is None else params, out,
     )  # fmt: skip
-    if not ok:
+    if code == kern.STATUS_NON_FINITE:
         raise InputError("integrity: the correction's belief is not finite")
+    if code == kern.STATUS_UNEVEN_BEAMS:
+        raise InputError("integrity: beam angles must be evenly spaced and increasing")
     if not beams_now:
         out[kern.O_EXPLAINED], out[kern.O_COUNTED], out[kern.O_NO_RETURN] = state.beams
-    return _decide(config, state, out, nis_ring, dof_ring, info_ring, mean, stamp, int(correction.n_matched))
+    return _decide(config, state, out, ring, mean, stamp, int(correction.n_matched))
 
 
 def _decide(
     config: IntegrityConfig,
     state: IntegrityState,
     out: FloatArray,
-    nis_ring: FloatArray,
-    dof_ring: IntArray,
-    info_ring: FloatArray,
+    ring: FloatArray,
     mean: FloatArray,
     stamp: float,
     n_matched: int,
 ) -> tuple[IntegrityState, IntegrityReport]:
     """The tests' verdicts, the status with its hold times, the radius, the new state."""
-    dof = int(out[kern.O_DOF_SUM])
-    nis_w = float(out[kern.O_NIS_SUM])
+    o = out.tolist()  # Python floats: cheaper to read one by one than the array
+    dof = int(o[kern.O_DOF_SUM])
+    nis_w = o[kern.O_NIS_SUM]
     bound = _chi2_bound(dof, config.nis_false_alarm)
-    n_beams = int(out[kern.O_COUNTED])
-    n_expl = int(out[kern.O_EXPLAINED])
+    n_beams = int(o[kern.O_COUNTED])
+    n_expl = int(o[kern.O_EXPLAINED])
     k_min = _explained_min(n_beams, config.explained_prob, config.explained_false_alarm)
-    info_lo, info_hi = float(out[kern.O_INFO_MIN]), float(out[kern.O_INFO_MAX])
+    info_lo, info_hi = o[kern.O_INFO_MIN], o[kern.O_INFO_MAX]
     info_min = 1.0 / config.geometry_sigma_m**2
-    sigma_xy = float(out[kern.O_SIGMA_XY])
+    sigma_xy = o[kern.O_SIGMA_XY]
     hard: list[str] = []
     soft: list[str] = []
     if nis_w > bound:
@@ -393,11 +363,11 @@ def _decide(
     elif n_expl < k_min:
         hard.append(f"explained: {n_expl}/{n_beams} beams < {k_min} (p={config.explained_prob:g})")
     unobserved = None
-    unobs_m = float(out[kern.O_UNOBSERVED_M])
+    unobs_m = o[kern.O_UNOBSERVED_M]
     if info_hi < info_min:
         hard.append("geometry: no matched lines" if dof == 0 else "geometry: too few matched lines")
     elif info_lo < info_min:
-        unobserved = np.array([out[kern.O_DIR_X], out[kern.O_DIR_Y]])
+        unobserved = np.array([o[kern.O_DIR_X], o[kern.O_DIR_Y]])
         if unobs_m >= config.corridor_after_m:
             soft.append(
                 f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; {unobs_m:.1f} m)"
@@ -418,15 +388,15 @@ def _decide(
         soft.append(f"recovering: tests passed for {stamp - last_fail:.2f} s < {config.recover_after_s:g} s")
     else:
         status = IntegrityStatus.TRACKING
-    drift = float(out[kern.O_DRIFT])
-    protection = float(out[kern.O_PROTECTION])
-    beams = (n_expl, n_beams, int(out[kern.O_NO_RETURN]))
-    new_state = IntegrityState(nis_ring, dof_ring, info_ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
+    drift = o[kern.O_DRIFT]
+    protection = o[kern.O_PROTECTION]
+    beams = (n_expl, n_beams, int(o[kern.O_NO_RETURN]))
+    new_state = IntegrityState(ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
                                since, last_fail, status, beams)  # fmt: skip
     report = IntegrityReport(
-        status, tuple(hard + soft), protection, sigma_xy, float(out[kern.O_SIGMA_HEADING]), nis_w, dof, bound,
-        n_expl / n_beams if n_beams else math.nan, n_beams, int(out[kern.O_NO_RETURN]),
-        k_min / n_beams if n_beams else math.nan, info_lo, info_hi, unobserved, float(out[kern.O_INFLATION]),
+        status, tuple(hard + soft), protection, sigma_xy, o[kern.O_SIGMA_HEADING], nis_w, dof, bound,
+        n_expl / n_beams if n_beams else math.nan, n_beams, int(o[kern.O_NO_RETURN]),
+        k_min / n_beams if n_beams else math.nan, info_lo, info_hi, unobserved, o[kern.O_INFLATION],
         drift, unobs_m, n_matched,
     )  # fmt: skip
     return new_state, report
