@@ -37,6 +37,7 @@ class IntegrityLogRun:
     filter_seconds: float
     monitor_seconds: float
     reasons: dict[str, int]
+    ranges: list[np.ndarray]
 
 
 def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any = None) -> dict[str, Any]:
@@ -66,7 +67,15 @@ def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any =
     st = run.status[idx[found]]
     prot = run.protection[idx[found]]
     tracking = st == "tracking"
+    same = _same_scan(ref.scans, ref_t, run)
+    ok = same >= 0
+    err_s = np.hypot(*(run.poses[same[ok], :2] - ref.scan_poses[ok, :2]).T)
+    out_s = (err_s > run.protection[same[ok]]) & (run.status[same[ok]] == "tracking")
     out: dict[str, Any] = {
+        "n_reference_same_scan": int(ok.sum()),
+        "stamp_matched_other_scan": int(np.sum(found & (same != idx))),
+        "exceed_while_tracking_same_scan": float(np.mean(out_s)) if out_s.size else math.nan,
+        "error_median_same_scan_m": float(np.median(err_s)) if err_s.size else math.nan,
         "n_scans": int(run.stamps.shape[0]),
         "n_reference": int(found.sum()),
         "fractions": {s: float(np.mean(run.status == s)) for s in ("tracking", "degraded", "lost")},
@@ -85,6 +94,28 @@ def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any =
     return out
 
 
+def _same_scan(ref_scans: Any, ref_t: np.ndarray, run: IntegrityLogRun, window_s: float = 3.0) -> np.ndarray:
+    """For each reference scan the index of the localized scan with the same ranges (median absolute
+    difference ≤ 1 mm) among those stamped within ``window_s``, −1 where none: the bag's stamps come in
+    bursts 1 ms apart after a gap, so matching by stamp alone pairs some reference poses with a scan
+    taken up to 2 s earlier or later."""
+    order = np.argsort(run.stamps, kind="stable")
+    ts = run.stamps[order]
+    out = np.full(len(ref_t), -1, dtype=np.intp)
+    for j, t in enumerate(ref_t):
+        want = np.asarray(getattr(ref_scans[j], "ranges", ref_scans[j]), dtype=np.float32)
+        lo, hi = np.searchsorted(ts, [t - window_s, t + window_s])
+        best, best_d = -1, 1e-3
+        for k in order[lo:hi]:
+            got = run.ranges[k]
+            n = min(got.size, want.size)
+            d = float(np.median(np.abs(got[:n] - want[:n]))) if n else math.inf
+            if d <= best_d:
+                best, best_d = int(k), d
+        out[j] = best
+    return out
+
+
 def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> IntegrityLogRun:
     """`loc2d.experiments.logs.localize`'s loop with the monitor after each correction (timed apart)."""
     from loc2d.estimation.ekf import Gaussian
@@ -95,6 +126,7 @@ def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> Integ
     p0 = np.diag([cfg.sigma_xy0**2, cfg.sigma_xy0**2, cfg.sigma_heading0**2])
     rows: list[tuple[Any, ...]] = []
     reasons: dict[str, int] = {}
+    kept: list[np.ndarray] = []
     model = monitor = None
     belief = Gaussian(np.zeros(3), p0)
     prev = np.zeros(3)
@@ -125,6 +157,7 @@ def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> Integ
         for why in rep.reasons:
             key = why.split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
+        kept.append(np.asarray(rec.ranges, dtype=np.float32))
         rows.append(
             (rec.stamp, belief.mean, rep.status.value, rep.protection_m, rep.sigma_xy_m, rep.explained)
         )
@@ -132,7 +165,7 @@ def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> Integ
         raise ValueError("no scans")
     cols = list(zip(*rows, strict=True))
     return IntegrityLogRun(np.array(cols[0]), np.array(cols[1]), np.array(cols[2]), np.array(cols[3]),
-                           np.array(cols[4]), np.array(cols[5]), t_filter, t_mon, reasons)  # fmt: skip
+                           np.array(cols[4]), np.array(cols[5]), t_filter, t_mon, reasons, kept)  # fmt: skip
 
 
 def _office_cost(quick: bool) -> tuple[float, float]:
@@ -185,15 +218,20 @@ def run(quick: bool) -> list[BenchRow]:
     full = s["n_scans"] == 13631
     ratio = s["monitor_ms_per_scan"] / s["filter_ms_per_scan"]
     fr = s["fractions"]
+    same_scan = s["exceed_while_tracking_same_scan"]
     return [
         BenchRow(GROUP, "monitor cost / filter cost per scan (intel bag)", ratio, "ratio", "<= 0.2",
                  ratio <= 0.2,
                  f"filter {s['filter_ms_per_scan']:.3f} ms, monitor {s['monitor_ms_per_scan']:.3f} ms"),
         BenchRow(GROUP, f"intel scans tracking ({s['n_scans']} scans)", fr["tracking"], "fraction",
                  note=f"degraded {fr['degraded']:.3f}, lost {fr['lost']:.3f}"),
-        BenchRow(GROUP, "intel error > protection while tracking", s["exceed_while_tracking"], "fraction",
-                 "<= 0.005", s["exceed_while_tracking"] <= 0.005 if full else None,
-                 f"{s['n_reference']} corrected poses; any status {s['exceed_any_status']:.4f}"),
+        BenchRow(GROUP, "intel error > protection while tracking (stamp-matched)", s["exceed_while_tracking"],
+                 "fraction", "<= 0.005", s["exceed_while_tracking"] <= 0.005 if full else None,
+                 f"{s['n_reference']} corrected poses; any status {s['exceed_any_status']:.4f}; "
+                 f"{s['stamp_matched_other_scan']} matched to another scan"),
+        BenchRow(GROUP, "intel error > protection while tracking (same scan)", same_scan, "fraction",
+                 "<= 0.005", same_scan <= 0.005 if full else None,
+                 f"{s['n_reference_same_scan']} corrected poses paired by identical ranges"),
         BenchRow(GROUP, "intel protection radius median (tracking)", s["protection_tracking_median_m"], "m",
                  note=f"sigma median {s['sigma_median_m']:.3f} m, error median {s['error_median_m']:.3f} m"),
     ]  # fmt: skip
