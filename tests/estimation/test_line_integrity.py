@@ -324,3 +324,25 @@ def test_bad_input() -> None:
         IntegrityMonitor(model, max_range=0.0)
     with pytest.raises(InputError, match="out of range"):
         line_information(model, g.mean, [7], np.eye(2)[None])
+
+
+def test_line_monitor_drives_the_line_tracker() -> None:
+    """`LineMonitor` is the line tracker's integrity monitor: its status and radius come through."""
+    from loc2d.estimation.line_ekf import extract
+    from loc2d.estimation.line_tracker import LineTracker
+    from loc2d.sensors.lrf import simulate
+
+    model = _model()
+    scanner = LaserScanner(-math.pi / 2, math.pi, math.radians(1.0), 8.0, model.mounting_pose, sigma_d=0.01)
+    pose = np.array([2.0, 1.5, 0.3])
+    prior = Gaussian(pose, np.diag([0.02, 0.02, 0.01]) ** 2)
+    mon = LineMonitor()
+    tracker = LineTracker(model, lambda *_: [], mon, prior=prior)
+    rng = np.random.default_rng(0)
+    for i in range(20):
+        scan = simulate(scanner, model.segments, pose, rng)
+        out = tracker.step(0.1 * i, None, extract(model, scan.ranges, scan.angles), scan.ranges, scan.angles)
+    assert out.status == "tracking"
+    assert math.isfinite(out.protection_m)
+    assert out.protection_m > 0
+    assert 0.9 <= out.explained <= 1.0
