@@ -346,3 +346,11 @@ def test_line_monitor_drives_the_line_tracker() -> None:
     assert math.isfinite(out.protection_m)
     assert out.protection_m > 0
     assert 0.9 <= out.explained <= 1.0
+
+
+def test_step_figures_follow_the_kernel_layout() -> None:
+    from loc2d.estimation import _line_integrity_kernel as k
+
+    for i, name in enumerate(k.StepFigures._fields):
+        assert getattr(k, f"O_{name.upper()}") == i
+    assert len(k.StepFigures._fields) == k.N_OUT

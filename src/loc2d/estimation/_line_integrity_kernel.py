@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +67,45 @@ N_RING = 5
     O_STEP_M,
 ) = range(17)
 N_OUT = 17
+
+
+class StepFigures(NamedTuple):
+    """The kernel's output vector by name (fields in the `O_NIS_SUM` … `O_STEP_M` order)."""
+
+    nis_sum: float
+    dof_sum: float
+    explained: float
+    counted: float
+    no_return: float
+    info_min: float
+    info_max: float
+    dir_x: float
+    dir_y: float
+    sigma_xy: float
+    sigma_heading: float
+    inflation: float
+    sigma_protect: float
+    drift: float
+    unobserved_m: float
+    protection: float
+    step_m: float
+
+
+def figures(out: FloatArray) -> StepFigures:
+    """`StepFigures` of an output vector (N_OUT,)."""
+    return StepFigures(*out.tolist())
+
+
+def pack_params(
+    *, gate_sigma: float, var_d: float, var_theta: float, k_protect: float, var_map: float,
+    drift_per_m: float, info_min: float,
+) -> FloatArray:  # fmt: skip
+    """The kernel's packed parameters (read-only) from their named values."""
+    p = np.zeros(N_PARAMS)
+    p[P_GATE_SIGMA], p[P_VAR_D], p[P_VAR_THETA] = gate_sigma, var_d, var_theta
+    p[P_K_PROTECT], p[P_VAR_MAP], p[P_DRIFT_PER_M], p[P_INFO_MIN] = k_protect, var_map, drift_per_m, info_min
+    p.setflags(write=False)
+    return p
 
 
 @jit

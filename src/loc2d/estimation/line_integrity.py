@@ -59,7 +59,16 @@ from scipy import stats
 
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
-from loc2d.estimation import _line_integrity_kernel as kern
+from loc2d.estimation._line_integrity_kernel import (
+    N_OUT,
+    N_RING,
+    STATUS_NON_FINITE,
+    STATUS_UNEVEN_BEAMS,
+    StepFigures,
+    figures,
+    integrity_kernel,
+    pack_params,
+)
 from loc2d.estimation.line_ekf import LineEkfModel
 from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
 
@@ -257,23 +266,17 @@ class IntegrityState(NamedTuple):
     def initial(cls, config: IntegrityConfig) -> IntegrityState:
         w = config.window
         nan = math.nan
-        return cls(np.zeros((w, kern.N_RING)), 0, None, 0.0, -math.inf,
+        return cls(np.zeros((w, N_RING)), 0, None, 0.0, -math.inf,
                    nan, nan, IntegrityStatus.TRACKING, (0, 0, 0))  # fmt: skip
 
 
 def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
-    p = np.zeros(kern.N_PARAMS)
     ext = model.extraction
     sig_map = model.config.sigma_map_r if config.sigma_map_m is None else config.sigma_map_m
-    p[kern.P_GATE_SIGMA] = config.explained_gate_sigma
-    p[kern.P_VAR_D] = (ext.sigma_d or 0.0) ** 2
-    p[kern.P_VAR_THETA] = (ext.sigma_theta or 0.0) ** 2
-    p[kern.P_K_PROTECT] = config.protection_k
-    p[kern.P_VAR_MAP] = sig_map**2
-    p[kern.P_DRIFT_PER_M] = config.drift_per_m
-    p[kern.P_INFO_MIN] = 1.0 / config.geometry_sigma_m**2
-    p.setflags(write=False)
-    return p
+    return pack_params(gate_sigma=config.explained_gate_sigma, var_d=(ext.sigma_d or 0.0) ** 2,
+                       var_theta=(ext.sigma_theta or 0.0) ** 2, k_protect=config.protection_k,
+                       var_map=sig_map**2, drift_per_m=config.drift_per_m,
+                       info_min=1.0 / config.geometry_sigma_m**2)  # fmt: skip
 
 
 _NO_MEAN = np.full(3, np.nan)
@@ -315,42 +318,42 @@ def integrity_step(
     beams_now = state.n_scans % config.beams_every == 0
     slot = state.n_scans % config.window
     ring = state.ring.copy()
-    out = np.empty(kern.N_OUT)
-    code = kern.integrity_kernel(
+    out = np.empty(N_OUT)
+    code = integrity_kernel(
         prior_cov, mean, post_cov, _NO_MEAN if state.last_mean is None else state.last_mean,
         float(correction.nis), int(correction.n_matched), r, a, config.beam_stride, beams_now,
         model.segments, model.mounting_pose, float(max_range), ring, slot,
         state.unobserved_m, _params(config, model) if params is None else params, out,
     )  # fmt: skip
-    if code == kern.STATUS_NON_FINITE:
+    if code == STATUS_NON_FINITE:
         raise InputError("integrity: the correction's belief is not finite")
-    if code == kern.STATUS_UNEVEN_BEAMS:
+    if code == STATUS_UNEVEN_BEAMS:
         raise InputError("integrity: beam angles must be evenly spaced and increasing")
+    f = figures(out)
     if not beams_now:
-        out[kern.O_EXPLAINED], out[kern.O_COUNTED], out[kern.O_NO_RETURN] = state.beams
-    return _decide(config, state, out, ring, mean, stamp, int(correction.n_matched))
+        f = f._replace(explained=state.beams[0], counted=state.beams[1], no_return=state.beams[2])
+    return _decide(config, state, f, ring, mean, stamp, int(correction.n_matched))
 
 
 def _decide(
     config: IntegrityConfig,
     state: IntegrityState,
-    out: FloatArray,
+    o: StepFigures,
     ring: FloatArray,
     mean: FloatArray,
     stamp: float,
     n_matched: int,
 ) -> tuple[IntegrityState, IntegrityReport]:
     """The tests' verdicts, the status with its hold times, the radius, the new state."""
-    o = out.tolist()  # Python floats: cheaper to read one by one than the array
-    dof = int(o[kern.O_DOF_SUM])
-    nis_w = o[kern.O_NIS_SUM]
+    dof = int(o.dof_sum)
+    nis_w = o.nis_sum
     bound = _chi2_bound(dof, config.nis_false_alarm)
-    n_beams = int(o[kern.O_COUNTED])
-    n_expl = int(o[kern.O_EXPLAINED])
+    n_beams = int(o.counted)
+    n_expl = int(o.explained)
     k_min = _explained_min(n_beams, config.explained_prob, config.explained_false_alarm)
-    info_lo, info_hi = o[kern.O_INFO_MIN], o[kern.O_INFO_MAX]
+    info_lo, info_hi = o.info_min, o.info_max
     info_min = 1.0 / config.geometry_sigma_m**2
-    sigma_xy = o[kern.O_SIGMA_XY]
+    sigma_xy = o.sigma_xy
     hard: list[str] = []
     soft: list[str] = []
     if nis_w > bound:
@@ -363,11 +366,11 @@ def _decide(
     elif n_expl < k_min:
         hard.append(f"explained: {n_expl}/{n_beams} beams < {k_min} (p={config.explained_prob:g})")
     unobserved = None
-    unobs_m = o[kern.O_UNOBSERVED_M]
+    unobs_m = o.unobserved_m
     if info_hi < info_min:
         hard.append("geometry: no matched lines" if dof == 0 else "geometry: too few matched lines")
     elif info_lo < info_min:
-        unobserved = np.array([o[kern.O_DIR_X], o[kern.O_DIR_Y]])
+        unobserved = np.array([o.dir_x, o.dir_y])
         if unobs_m >= config.corridor_after_m:
             soft.append(
                 f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; {unobs_m:.1f} m)"
@@ -388,15 +391,15 @@ def _decide(
         soft.append(f"recovering: tests passed for {stamp - last_fail:.2f} s < {config.recover_after_s:g} s")
     else:
         status = IntegrityStatus.TRACKING
-    drift = o[kern.O_DRIFT]
-    protection = o[kern.O_PROTECTION]
-    beams = (n_expl, n_beams, int(o[kern.O_NO_RETURN]))
+    drift = o.drift
+    protection = o.protection
+    beams = (n_expl, n_beams, int(o.no_return))
     new_state = IntegrityState(ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
                                since, last_fail, status, beams)  # fmt: skip
     report = IntegrityReport(
-        status, tuple(hard + soft), protection, sigma_xy, o[kern.O_SIGMA_HEADING], nis_w, dof, bound,
-        n_expl / n_beams if n_beams else math.nan, n_beams, int(o[kern.O_NO_RETURN]),
-        k_min / n_beams if n_beams else math.nan, info_lo, info_hi, unobserved, o[kern.O_INFLATION],
+        status, tuple(hard + soft), protection, sigma_xy, o.sigma_heading, nis_w, dof, bound,
+        n_expl / n_beams if n_beams else math.nan, n_beams, int(o.no_return),
+        k_min / n_beams if n_beams else math.nan, info_lo, info_hi, unobserved, o.inflation,
         drift, unobs_m, n_matched,
     )  # fmt: skip
     return new_state, report
