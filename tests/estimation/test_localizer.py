@@ -14,12 +14,14 @@ from hypothesis import strategies as st
 
 from loc2d.errors import InputError
 from loc2d.estimation.localizer import Estimate, Localizer
-from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy
+from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy, StartMode
 from loc2d.geometry.poses import compose_poses, relative_pose
 from loc2d.maps.linemap import LineMap
 
 MOUNT = (0.0, 0.0, -math.pi / 2)  # the simulated LMS200's 0…180° scan, robot heading along 90°
 CFG = LocalizeConfig(mounting_pose=MOUNT)
+#: The map frame is the odometry frame (the pinned Intel head run starts at the odometry pose).
+ODOMETRY_START = LocalizeConfig(start=StartMode.ODOMETRY)
 
 
 def _office(n: int, seed: int) -> tuple[LineMap, list[tuple[np.ndarray, np.ndarray]], np.ndarray, np.ndarray]:
@@ -71,7 +73,7 @@ def _intel_records(datasets_dir: Path, max_scans: int | None) -> list:
 
 def _call_by_call(records: list, line_map: LineMap) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """The way a live loop uses the API: each record's odometry, then its scan."""
-    loc = Localizer(line_map)
+    loc = Localizer(line_map, ODOMETRY_START)
     poses, covs, matches = [], [], []
     for rec in records:
         loc.add_odometry(rec.stamp, rec.pose_odometry)
@@ -90,7 +92,7 @@ def _check_against_batch(records: list, line_map: LineMap, map_path: Path, datas
     src = LogSource(
         str(datasets_dir / "intel_lab" / "intel.orig.bag"), beam_angles="carmen", max_scans=len(records)
     )
-    batch = run(LogLocalizeConfig(src, str(map_path))).run
+    batch = run(LogLocalizeConfig(src, str(map_path), ODOMETRY_START)).run
     assert len(batch) == len(records)
     np.testing.assert_allclose(poses, batch.poses, rtol=0, atol=1e-9)
     np.testing.assert_allclose(covs, batch.covs, rtol=0, atol=1e-9)
@@ -254,13 +256,14 @@ def test_prediction_bit_equal_where_squaring_rounds_differently() -> None:
 def test_reset(office_run: tuple) -> None:
     office, scans, truth, odo = office_run
     cov = np.diag([0.05**2, 0.05**2, 0.02**2])
-    loc = Localizer(office, CFG, initial_pose=truth[0])
+    odometry_start = LocalizeConfig(mounting_pose=MOUNT, start=StartMode.ODOMETRY)
+    loc = Localizer(office, odometry_start, initial_pose=truth[0])
     _feed(loc, scans[:10], odo[:10])
     loc.add_odometry(10.0, odo[10])  # pending odometry is dropped by the reset
     loc.reset(truth[15], cov)
     loc.add_odometry(11.0, odo[15])  # the increment from odo[10] to odo[15] is the motion after the reset
     after = loc.add_scan(11.0, *scans[15], max_range=80.0)
-    fresh = Localizer(office, CFG, initial_pose=truth[15], initial_cov=cov)
+    fresh = Localizer(office, odometry_start, initial_pose=truth[15], initial_cov=cov)
     fresh.add_odometry(0.0, odo[10])
     fresh.add_odometry(1.0, odo[15])
     ref = fresh.add_scan(1.0, *scans[15], max_range=80.0)
@@ -309,7 +312,10 @@ def test_stamps_going_backwards_counted_or_rejected(office_run: tuple) -> None:
     assert est.stamp == 4.5
     assert loc.n_scans == 2
     assert loc.n_odometry == 2
-    strict = Localizer(office, LocalizeConfig(mounting_pose=MOUNT, backward_stamps=StampPolicy.ERROR))
+    strict_cfg = LocalizeConfig(
+        mounting_pose=MOUNT, backward_stamps=StampPolicy.ERROR, start=StartMode.ODOMETRY
+    )
+    strict = Localizer(office, strict_cfg)
     strict.add_odometry(5.0, odo[0])
     with pytest.raises(InputError, match=r"add_odometry: stamp 4\.0 is before the previous one \(5\.0\)"):
         strict.add_odometry(4.0, odo[1])

@@ -16,7 +16,6 @@ from loc2d.experiments.logs import (
     LocalizeConfig,
     LogLocalizeConfig,
     MapFromLogConfig,
-    StartNotInMapError,
     build_map,
     localize,
     run,
@@ -140,18 +139,22 @@ def test_localize_streams_a_generator_and_checks_the_start() -> None:
     log, truth = _office_log(60, rng)
     office = builtin_line_map("office")
     cfg = LocalizeConfig(mounting_pose=(0.0, 0.0, -math.pi / 2))
-    listed = localize(log, office, config=cfg, initial_pose=truth[0], check_start=10)
+    listed = localize(log, office, config=cfg, initial_pose=truth[0])
     streamed = localize((r for r in log), office, config=cfg, initial_pose=truth[0])
     np.testing.assert_array_equal(listed.poses, streamed.poses)
     assert len(streamed) == 60
     assert streamed.seconds > 0
-    # a start pose far outside the map: nothing matches, and the run stops with a message naming the flag
+    # a start pose far outside the map: nothing matches, the status says so, and the background
+    # relocalization finds the robot (never tracking while off)
     far = truth[0] + np.array([40.0, 40.0, 0.0])
-    with pytest.raises(StartNotInMapError, match="--initial-pose"):
-        localize(log, office, config=cfg, initial_pose=far, check_start=10)
-    # without the check the run goes on (and is lost, unmatched, with no error)
-    lost = localize(log, office, config=cfg, initial_pose=far)
-    assert int(lost.n_matched.sum()) == 0
+    wrong = localize(log, office, config=cfg, initial_pose=far)
+    assert wrong.statuses[0] != "tracking"
+    off = np.hypot(*(wrong.poses[:, :2] - truth[: len(wrong), :2]).T)
+    assert not np.any((wrong.statuses == "tracking") & (off > 1.0))
+    # the office corridor's niches repeat every few metres: seen by a 180° scanner the candidates stay
+    # equally good, and the run says so instead of picking one
+    assert wrong.statuses[-1] in ("tracking", "ambiguous")
+    assert int(wrong.n_matched[-20:].min()) > 0
 
 
 def test_run_localizes_the_fixture_log(test_data_dir: Path, tmp_path: Path) -> None:

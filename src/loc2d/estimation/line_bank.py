@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,11 +216,12 @@ def _merge(beliefs: list[Gaussian], log_w: FloatArray, d2_max: float) -> tuple[l
 def bank_step(
     model: LineEkfModel,
     state: BankState,
-    increment: PoseIncrement | None,
+    motion: PoseIncrement | Callable[[Gaussian], Gaussian] | None,
     lines: LinesLike,
     config: BankConfig | None = None,
 ) -> BankStep:
-    """Predict every hypothesis with ``increment`` (None: no motion), correct it with ``lines``,
+    """Predict every hypothesis with ``motion`` (an odometry increment, or a function predicting a
+    belief through the odometry since the last scan; None: no motion), correct it with ``lines``,
     reweigh, prune, merge, and classify the bank (`BankStatus`)."""
     cfg = config or BankConfig()
     gate = model.config.gate_d2
@@ -232,7 +233,12 @@ def bank_step(
     n_ok = float(np.count_nonzero(ok))
     matched = state.matched.copy()
     for i, b in enumerate(state.beliefs):
-        pred = b if increment is None else predict_odometry(b, increment)
+        if motion is None:
+            pred = b
+        elif isinstance(motion, PoseIncrement):
+            pred = predict_odometry(b, motion)
+        else:
+            pred = motion(b)
         corr = correct(model, pred, lines)
         beliefs.append(corr.belief)
         corrections.append(corr)

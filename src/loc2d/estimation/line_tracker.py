@@ -129,7 +129,7 @@ class TrackerStep(NamedTuple):
     """One scan's result: the belief (the best hypothesis while weighing; None before any), the status,
     the protection radius [m] (inf unless ``tracking``), matched and extracted lines, the share of the
     scan explained (NaN when not computed), the mode, the candidate poses (H, 3), the global attempt's
-    CPU time [s] on this scan (0 if none)."""
+    CPU time [s] on this scan (0 if none), and the correction of the tracked (or best) filter."""
 
     belief: Gaussian | None
     status: str
@@ -140,6 +140,7 @@ class TrackerStep(NamedTuple):
     mode: Mode
     candidates: FloatArray
     global_cpu: float
+    correction: Correction | None = None
 
 
 def _far_from(candidates: Sequence[Gaussian], others: Sequence[Gaussian], d2_max: float) -> list[Gaussian]:
@@ -216,17 +217,21 @@ class LineTracker:
     # ------------------------------------------------------------------------------------- one scan
     def step(
         self, stamp: float, increment: PoseIncrement | None, lines: ExtractedLines, ranges: FloatArray,
-        angles: FloatArray,
+        angles: FloatArray, *, predict: Callable[[Gaussian], Gaussian] | None = None,
     ) -> TrackerStep:  # fmt: skip
         """Process one scan: the odometry ``increment`` since the previous scan (None for the first
-        scan or no motion), the scan's ``lines`` and its ``ranges``/``angles`` (n,)."""
+        scan or no motion), the scan's ``lines`` and its ``ranges``/``angles`` (n,). ``predict``, when
+        given, moves a belief through the odometry since the previous scan instead of ``increment``
+        (a caller with several odometry poses between scans; ``increment`` then only joins the window
+        of scans for the global search)."""
+        move = predict if predict is not None else self._mover(increment)
         self.scans += 1
         self.window.append(WindowScan(lines, increment))
         n_lines = int(np.count_nonzero(np.asarray(lines.fits.ok)))
         if self.mode is Mode.TRACK:
-            return self._track(stamp, increment, lines, ranges, angles, n_lines)
-        if self.belief is not None and increment is not None and self.bank is None:
-            self.belief = predict_odometry(self.belief, increment)
+            return self._track(stamp, move, lines, ranges, angles, n_lines)
+        if self.belief is not None and self.bank is None:
+            self.belief = move(self.belief)
         cpu = 0.0
         self.since_attempt += 1
         if self.since_attempt >= self.config.search_every:
@@ -237,7 +242,7 @@ class LineTracker:
             status = "lost" if self.recovering else "initializing"
             return TrackerStep(self.belief, status, math.inf, 0, n_lines, math.nan, self.mode,
                                np.zeros((0, 3)), cpu)  # fmt: skip
-        out = bank_step(self.model, self.bank, increment, lines, self.config.bank)
+        out = bank_step(self.model, self.bank, move, lines, self.config.bank)
         self.bank = out.state
         self.belief = out.best
         cands = out.state.means
@@ -250,7 +255,7 @@ class LineTracker:
             self.since_attempt = self.config.search_every - 1
             status = "lost" if self.recovering else "initializing"
         elif self.recovering:
-            status = "lost"
+            status = "ambiguous" if out.status is BankStatus.AMBIGUOUS else "lost"
         else:
             status = str(out.status)
         prot = math.inf
@@ -258,15 +263,22 @@ class LineTracker:
             rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
             prot = float(rep.protection_m)
         self.last_status = status
-        return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu)
+        return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu,
+                           out.correction)  # fmt: skip
+
+    @staticmethod
+    def _mover(increment: PoseIncrement | None) -> Callable[[Gaussian], Gaussian]:
+        if increment is None:
+            return lambda g: g
+        return lambda g: predict_odometry(g, increment)
 
     def _track(
-        self, stamp: float, increment: PoseIncrement | None, lines: ExtractedLines, ranges: FloatArray,
+        self, stamp: float, move: Callable[[Gaussian], Gaussian], lines: ExtractedLines, ranges: FloatArray,
         angles: FloatArray, n_lines: int,
     ) -> TrackerStep:  # fmt: skip
         if self.belief is None:
             raise InputError("a tracker in track mode needs a belief (reset it with a prior)")
-        pred = self.belief if increment is None else predict_odometry(self.belief, increment)
+        pred = move(self.belief)
         corr = correct(self.model, pred, lines)
         self.belief = corr.belief
         rep = self.monitor.update(self.model, corr, ranges, angles, stamp)
@@ -292,4 +304,4 @@ class LineTracker:
         prot = float(rep.protection_m) if status == "tracking" else math.inf
         self.last_status = status
         return TrackerStep(self.belief, status, prot, corr.n_matched, n_lines, float(rep.explained),
-                           self.mode, cands, cpu)  # fmt: skip
+                           self.mode, cands, cpu, corr)  # fmt: skip

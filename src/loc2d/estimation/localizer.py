@@ -9,13 +9,21 @@ was added before it. The batch log pipeline (`loc2d.experiments.logs.localize`) 
 log's records, so a log gives the same poses whether it is run in batch or call by call.
 
 Frames: the odometry poses are the robot in the odometry frame (only their increments are used); the
-estimate is the robot in the map frame. Without an initial pose the map frame is taken to be the
-odometry frame: the belief starts at the odometry pose at the first scan.
+estimate is the robot in the map frame.
+
+Start and integrity (`loc2d.estimation.line_tracker.LineTracker`): with an initial pose the filter
+tracks from it; without one it searches the map for the pose (`LocalizeConfig.start` = ``global``:
+`loc2d.estimation.global_lines`, a hypothesis bank, status ``initializing`` or ``ambiguous`` until
+one wins), or takes the map frame to be the odometry frame (``odometry``). Every tracked scan's
+status and protection radius come from the integrity monitor (`loc2d.estimation.line_integrity`);
+a failure held for a while starts a global search in the background, which also recovers a
+kidnapped robot.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -23,12 +31,15 @@ import numpy as np
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_ekf import LineEkfModel, correct, extract
+from loc2d.estimation.global_lines_window import hypothesizer
+from loc2d.estimation.line_ekf import LineEkfModel, extract
+from loc2d.estimation.line_integrity import LineMonitor
 from loc2d.estimation.line_matching import Correction
-from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy
+from loc2d.estimation.line_tracker import LineTracker, TrackerStep
+from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy, StartMode
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.linemap import LineMap
-from loc2d.sensors.odometry import IncrementNoise
+from loc2d.sensors.odometry import IncrementNoise, PoseIncrement
 
 __all__ = ["Estimate", "Localizer", "LocalizerStatus"]
 
@@ -56,6 +67,12 @@ class Estimate(NamedTuple):
         (`loc2d.estimation.line_ekf.Correction.matches`).
     nis : float
         Normalised innovation squared of the update (``2 · n_matched`` dof; 0 when nothing matched).
+    protection_m : float
+        Bound on the position error at the monitor's integrity risk while ``tracking`` (inf otherwise).
+    explained : float
+        Share of the scan's returned beams that the map explains at the pose (NaN when not computed).
+    has_pose : bool
+        False before the first hypothesis of a global start (pose and cov then mean nothing).
     """
 
     stamp: float
@@ -66,6 +83,9 @@ class Estimate(NamedTuple):
     n_matched: int
     matches: IntArray
     nis: float
+    protection_m: float = math.inf
+    explained: float = math.nan
+    has_pose: bool = True
 
     @property
     def sigma_position(self) -> float:
@@ -215,6 +235,8 @@ class Localizer:
         self.n_odometry = 0
         self.backward_stamps = 0
         self.last_correction: Correction | None = None
+        self.last_step: TrackerStep | None = None
+        self._tracker: LineTracker | None = None
         self.reset(initial_pose, initial_cov)
 
     # ------------------------------------------------------------------------------------ state
@@ -227,12 +249,17 @@ class Localizer:
         """Restart the filter at ``pose`` (3,) with ``cov`` (3, 3) (default: the config's initial σ).
 
         ``pose`` is the robot in the map now, at the latest odometry pose received; odometry not yet
-        used by a scan is dropped. None: start again at the odometry pose at the next scan (the map
-        frame is the odometry frame), with ``cov``.
+        used by a scan is dropped. None: start again without a pose (`LocalizeConfig.start`: a global
+        search, or the odometry pose at the next scan with ``cov``).
         """
         c = self._cov0 if cov is None else _cov(cov, "Localizer.reset: cov")
         self._start_cov = c
         self._belief = None if pose is None else Gaussian(_pose(pose, "Localizer.reset: pose"), c)
+        if self._tracker is not None:
+            self._tracker.reset(self._belief)
+            self._started = self._belief is not None or self.config.start is StartMode.GLOBAL
+        else:
+            self._started = False
         if self._pending:
             self._anchor = self._pending[-1]
             self._pending = []
@@ -278,23 +305,6 @@ class Localizer:
             self._models[max_range] = model
         return model
 
-    def _predicted(self) -> Gaussian:
-        """The belief predicted through the pending odometry (the start belief at the first scan)."""
-        anchor = self._anchor
-        if self._belief is None:
-            g = self._start_belief(self._pending[-1] if self._pending else anchor)
-        else:
-            g = self._belief
-            noise = self.config.odometry
-            for p in self._pending:  # pending poses come after the anchor (never None here)
-                if anchor is not None:
-                    g = _predict_increment(g, anchor, p, noise)
-                anchor = p
-        if self._pending:
-            self._anchor = self._pending[-1]
-            self._pending = []
-        return g
-
     def _start_belief(self, odometry: FloatArray | None) -> Gaussian:
         """The belief at the first scan without a pose: the odometry pose ``odometry`` (3,) (the origin
         without odometry) with the start covariance, the map frame taken as the odometry frame.
@@ -326,21 +336,71 @@ class Localizer:
         backwards = self._backwards(t, self._last_scan_stamp, "add_scan")
         model = self._model(mr)
         lines = extract(model, r, a)  # before the prediction: a scan it rejects leaves the state as it was
-        corr = correct(model, self._predicted(), lines)
+        tracker = self._tracker_for(model)
+        predict, increment = self._motion()
+        if not self._started:  # the first scan without a global start: the odometry frame is the map's
+            tracker.reset(self._start_belief(self._anchor))
+            self._started = True
+            predict, increment = (lambda g: g), None
+        st = tracker.step(t, increment, lines, r, a, predict=predict)
         self.backward_stamps += backwards
         self._last_scan_stamp = t
-        self._belief = belief = corr.belief
-        self.last_correction = corr
         self.n_scans += 1
-        status = self._status(belief)
+        self.last_step = st
+        self.last_correction = st.correction
+        self._belief = belief = st.belief
+        corr = st.correction
+        if belief is None:
+            return Estimate(t, _readonly(np.zeros(3)), _readonly(np.diag([1e12, 1e12, 1e12])), st.status,
+                            st.n_lines, 0, _readonly(np.full(len(lines), -1, dtype=np.intp)), 0.0,
+                            math.inf, math.nan, False)  # fmt: skip
+        matches = corr.matches if corr is not None else np.full(len(lines), -1, dtype=np.intp)
         return Estimate(
-            t, _readonly(belief.mean), _readonly(belief.cov), status,
-            len(corr.matches), corr.n_matched, _readonly(corr.matches), corr.nis,
+            t, _readonly(belief.mean), _readonly(belief.cov), self._status(belief, st.status),
+            len(matches), st.n_matched, _readonly(matches), corr.nis if corr is not None else 0.0,
+            st.protection_m, st.explained, True,
         )  # fmt: skip
 
-    def _status(self, belief: Gaussian) -> str:
-        """The scan's status word (the σ rule: ``lost`` above `LocalizeConfig.lost_sigma`; an integrity
-        monitor of the innovations and the explained beams refines this)."""
+    def _tracker_for(self, model: LineEkfModel) -> LineTracker:
+        """The tracker (built at the first scan; a scanner of another range swaps in its model)."""
+        tr = self._tracker
+        cfg = self.config
+        if tr is None:
+            tr = LineTracker(model, hypothesizer(model, cfg.global_search), LineMonitor(cfg.integrity),
+                             cfg.tracker)  # fmt: skip
+            tr.reset(self._belief)
+            self._tracker = tr
+            self._started = self._belief is not None or cfg.start is StartMode.GLOBAL
+        elif tr.model is not model:
+            tr.model, tr.hypothesize = model, hypothesizer(model, cfg.global_search)
+        return tr
+
+    def _motion(self) -> tuple[Callable[[Gaussian], Gaussian], PoseIncrement | None]:
+        """Consume the pending odometry: a function predicting any belief through it (bit-equal to
+        the line EKF's `predict_odometry`, `_predict_increment`), and the whole increment (for the
+        global search's window of scans; None without motion)."""
+        anchor, pending = self._anchor, self._pending
+        noise = self.config.odometry
+        if pending:
+            self._anchor = pending[-1]
+            self._pending = []
+
+        def predict(g: Gaussian) -> Gaussian:
+            a = anchor
+            for p in pending:
+                if a is not None:
+                    g = _predict_increment(g, a, p, noise)
+                a = p
+            return g
+
+        inc = None
+        if anchor is not None and pending:
+            inc = PoseIncrement.from_odometry_poses(anchor, pending[-1], noise)
+        return predict, inc
+
+    def _status(self, belief: Gaussian, status: str) -> str:
+        """The scan's status word: the tracker's (integrity monitor, bank), and ``lost`` whenever the
+        position σ exceeds `LocalizeConfig.lost_sigma`."""
         if _sigma_position(belief.cov) > self.config.lost_sigma:
             return LocalizerStatus.LOST
-        return LocalizerStatus.TRACKING
+        return status

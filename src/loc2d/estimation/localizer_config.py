@@ -12,7 +12,10 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from loc2d.errors import InputError
+from loc2d.estimation.global_lines_config import GlobalConfig
 from loc2d.estimation.line_ekf import LineEkfConfig
+from loc2d.estimation.line_integrity import IntegrityConfig
+from loc2d.estimation.line_tracker import TrackerConfig
 from loc2d.features.config import ExtractionConfig
 from loc2d.sensors.odometry import IncrementNoise
 
@@ -21,6 +24,7 @@ __all__ = [
     "LocalizeConfig",
     "LocalizerStatus",
     "StampPolicy",
+    "StartMode",
     "log_filter_config",
     "log_odometry_noise",
 ]
@@ -44,6 +48,18 @@ class LocalizerStatus(StrEnum):
     DEGRADED = "degraded"
     LOST = "lost"
     AMBIGUOUS = "ambiguous"
+
+
+class StartMode(StrEnum):
+    """How the localizer starts without an initial pose.
+
+    ``global``: it searches the map for the pose from the scans' lines (`loc2d.estimation.global_lines`,
+    `loc2d.estimation.line_tracker`), reporting ``initializing`` until a hypothesis wins.
+    ``odometry``: the map frame is the odometry frame (the belief starts at the odometry pose).
+    """
+
+    GLOBAL = "global"
+    ODOMETRY = "odometry"
 
 
 class StampPolicy(StrEnum):
@@ -94,6 +110,10 @@ class LocalizeConfig:
     sigma_xy0, sigma_heading0 : initial standard deviations [m], [rad]
     lost_sigma : position σ [m] above which a scan's status is ``lost`` (diverged)
     backward_stamps : what a stamp going backwards does (`StampPolicy`)
+    start : how to start without an initial pose (`StartMode`)
+    tracker : the self-starting tracker's search, bank and relocalization rules (`TrackerConfig`)
+    global_search : the global search on the line map (`GlobalConfig`)
+    integrity : the integrity monitor's tests and protection radius (`IntegrityConfig`)
     """
 
     extraction: ExtractionConfig = LOG_EXTRACTION
@@ -104,6 +124,10 @@ class LocalizeConfig:
     sigma_heading0: float = math.radians(3.0)
     lost_sigma: float = 1.0
     backward_stamps: StampPolicy = StampPolicy.COUNT
+    start: StartMode = StartMode.GLOBAL
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    global_search: GlobalConfig = field(default_factory=GlobalConfig)
+    integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.extraction, ExtractionConfig):
@@ -119,6 +143,10 @@ class LocalizeConfig:
             v = getattr(self, key)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InputError(f"localize.{key} must be positive, got {v!r}")
+        try:
+            object.__setattr__(self, "start", StartMode(self.start))
+        except ValueError:
+            raise InputError(f"localize.start must be global or odometry, got {self.start!r}") from None
         try:
             object.__setattr__(self, "backward_stamps", StampPolicy(self.backward_stamps))
         except ValueError:

@@ -18,6 +18,7 @@ surfaces as a plain `KeyboardInterrupt` (`loc2d.io.streaming.interruptible`).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -54,16 +55,11 @@ __all__ = [
     "LogLocalizeConfig",
     "MapBuildResult",
     "MapFromLogConfig",
-    "StartNotInMapError",
     "build_map",
     "localize",
     "localizer_for",
     "run",
 ]
-
-#: Without an initial pose, localization stops when none of the first this many scans matched a map
-#: line at the odometry start (the log's odometry frame is then not the map's).
-START_CHECK_SCANS = 50
 
 
 # ------------------------------------------------------------------------------------------ mapping
@@ -202,6 +198,9 @@ class LocalizationRun:
         ``match_ids[match_offsets[k]:match_offsets[k + 1]]``, one per extracted line, the map segment it
         matched or −1 (`loc2d.estimation.line_ekf.Correction.matches`); total = ``n_lines.sum()``
     match_offsets : (N + 1,) int, starts at 0 and ends at ``len(match_ids)``
+    protection, explained, has_pose : (N,) the protection radius [m] (inf unless ``tracking``), the
+        share of returned beams the map explains (NaN: not computed), whether the scan has a pose (False
+        before a global start's first hypothesis); None: inf, NaN, True
     status : (N,) str, each scan's `LocalizerStatus` word as the localizer reported it (None: from the
         σ rule, ``lost`` where the position σ exceeds ``lost_sigma``)
     """
@@ -218,9 +217,18 @@ class LocalizationRun:
     match_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     match_offsets: IntArray | None = None
     status: np.ndarray | None = None
+    protection: FloatArray | None = None
+    explained: FloatArray | None = None
+    has_pose: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = int(self.stamps.shape[0])
+        for name, fill in (("protection", math.inf), ("explained", math.nan), ("has_pose", True)):
+            v = getattr(self, name)
+            if v is None:
+                object.__setattr__(self, name, np.full(n, fill))
+            elif np.shape(v) != (n,):
+                raise InputError(f"LocalizationRun: {name} must be ({n},), got {np.shape(v)}")
         if self.status is None:
             words = np.where(self._sigma_lost(), LocalizerStatus.LOST.value, LocalizerStatus.TRACKING.value)
             object.__setattr__(self, "status", words.astype(_STATUS_DTYPE))
@@ -278,7 +286,7 @@ class LocalizationRun:
         """(N,) bool: the scan's status is ``lost`` (the position σ exceeded ``lost_sigma``)."""
         return np.asarray(self.statuses == LocalizerStatus.LOST.value)
 
-    def summary(self) -> dict[str, float | int]:
+    def summary(self) -> dict[str, Any]:
         sp = self.sigma_position
         return {
             "n_scans": len(self),
@@ -288,7 +296,13 @@ class LocalizationRun:
             "scans_without_match": int(np.count_nonzero(self.n_matched == 0)),
             "sigma_position_max_m": float(sp.max()) if len(self) else 0.0,
             "lost": bool(np.any(self.lost)),
+            "status_share": self.status_share(),
         }
+
+    def status_share(self) -> dict[str, float]:
+        """The share of scans in each status word (the integrity vocabulary)."""
+        st = self.statuses
+        return {w: float(np.mean(st == w)) if len(self) else 0.0 for w in _STATUS_WORDS}
 
 
 #: The status words in `LocalizationRun.status`, and their array dtype.
@@ -320,11 +334,15 @@ class _Rows:
         self.offsets = np.zeros(self.cap + 1, dtype=np.intp)
         self.match_ids = np.zeros(4 * self.cap, dtype=np.intp)
         self.status = np.zeros(self.cap, dtype=np.int8)
+        self.protection = np.zeros(self.cap)
+        self.explained = np.zeros(self.cap)
+        self.has_pose = np.zeros(self.cap, dtype=bool)
 
     def add(self, est: Estimate, odometry: FloatArray) -> None:
         if self.n == self.cap:
             self.cap *= 2
-            for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis", "status"):
+            for name in ("stamps", "poses", "covs", "odometry", "n_lines", "n_matched", "nis", "status",
+                         "protection", "explained", "has_pose"):  # fmt: skip
                 setattr(self, name, _grown(getattr(self, name), self.cap))
             self.offsets = _grown(self.offsets, self.cap + 1)
         k = self.n
@@ -342,6 +360,9 @@ class _Rows:
         self.n_matched[k] = est.n_matched
         self.nis[k] = est.nis
         self.status[k] = _STATUS_CODE[est.status]
+        self.protection[k] = est.protection_m
+        self.explained[k] = est.explained
+        self.has_pose[k] = est.has_pose
         self.n += 1
 
     def run(self, seconds: float, lost_sigma: float) -> LocalizationRun:
@@ -351,19 +372,20 @@ class _Rows:
             self.stamps[:n].copy(), self.poses[:n].copy(), self.covs[:n].copy(), self.odometry[:n].copy(),
             self.n_lines[:n].copy(), self.n_matched[:n].copy(), self.nis[:n].copy(), seconds, lost_sigma,
             self.match_ids[: self.offsets[n]].copy(), self.offsets[: n + 1].copy(), words,
+            self.protection[:n].copy(), self.explained[:n].copy(), self.has_pose[:n].copy(),
         )  # fmt: skip
 
 
-class StartNotInMapError(InputError):
-    """No scan matched the map at the start pose: the odometry frame is not the map's frame."""
-
-
 def localizer_for(
-    method: str, line_map: LineMap, config: LocalizeConfig, initial_pose: ArrayLike | None
+    method: str,
+    line_map: LineMap,
+    config: LocalizeConfig,
+    initial_pose: ArrayLike | None,
+    initial_cov: ArrayLike | None = None,
 ) -> Localizer:
     """The streaming localizer of ``method`` (``lines``: the line EKF, `loc2d.estimation.localizer`)."""
     if method == "lines":
-        return Localizer(line_map, config, initial_pose=initial_pose)
+        return Localizer(line_map, config, initial_pose=initial_pose, initial_cov=initial_cov)
     raise InputError(f"unknown localization method {method!r} (--method): lines")
 
 
@@ -373,8 +395,8 @@ def localize(
     *,
     config: LocalizeConfig | None = None,
     initial_pose: ArrayLike | None = None,
-    check_start: int | None = None,
     method: str = "lines",
+    initial_cov: ArrayLike | None = None,
 ) -> LocalizationRun:
     """Run the streaming localizer over ``scans`` (records with ``pose_odometry``) against ``line_map``.
 
@@ -383,14 +405,12 @@ def localize(
     noise floor between scans), then its scan (``add_scan``). For the line EKF the prediction is the
     raw odometry increment between consecutive scans (`PoseIncrement`, proportional noise) and the
     correction the scan's lines matched to the map (`line_ekf.correct`). ``initial_pose`` (robot in
-    the map frame, default: the first odometry pose, i.e. the map frame is the odometry frame at the
-    start). With ``check_start`` = n, raise `StartNotInMapError` when none of the first n scans (all
-    of them, in a shorter log) matched a map line.
+    the map frame, with ``initial_cov``) is a prior; without it the localizer starts as
+    ``config.start`` says (a global search by default).
     """
     cfg = config or LocalizeConfig()
-    loc = localizer_for(method, line_map, cfg, initial_pose)
+    loc = localizer_for(method, line_map, cfg, initial_pose, initial_cov)
     rows = _Rows()
-    matched_any = False
     seconds = 0.0
     for rec in interruptible(scans):
         odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
@@ -399,28 +419,18 @@ def localize(
         est = loc.add_scan(rec.stamp, rec.ranges, rec.angles, max_range=rec.max_range)
         seconds += time.perf_counter() - t0
         rows.add(est, odo)
-        matched_any = matched_any or est.n_matched > 0
-        if check_start is not None and rows.n == check_start and not matched_any:
-            _start_not_in_map(rows.n)
-    if check_start is not None and 0 < rows.n < check_start and not matched_any:
-        _start_not_in_map(rows.n)
     return rows.run(seconds, cfg.lost_sigma)
-
-
-def _start_not_in_map(n: int) -> None:
-    raise StartNotInMapError(
-        f"none of the first {n} scans matched a map line at the start pose: the log's odometry frame "
-        "is not the map's; give the robot's pose at the first scan (--initial-pose X,Y,DEG)"
-    )
 
 
 @dataclass(frozen=True)
 class LogLocalizeConfig:
     """Localize the scans of ``source`` against the map file ``map_path`` (`loc2d.maps.linemap.LineMap`).
 
-    ``initial_pose`` (x [m], y [m], heading [rad]) is the robot's pose in the map at the first scan;
-    None starts at the odometry pose, and the run stops (`StartNotInMapError`) when the first
-    `START_CHECK_SCANS` scans match nothing there. ``method`` picks the localizer (`localizer_for`).
+    ``initial_pose`` (x [m], y [m], heading [rad]) is the robot's pose in the map at the first scan,
+    a prior with standard deviations ``initial_sigma`` (x [m], y [m], heading [rad]; default the
+    config's); None starts as `LocalizeConfig.start` says: a global search, or the odometry pose.
+    Either way a start that matches nothing is found out by the integrity monitor and recovered by
+    the background relocalization. ``method`` picks the localizer (`localizer_for`).
     """
 
     source: LogSource
@@ -428,6 +438,7 @@ class LogLocalizeConfig:
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     initial_pose: tuple[float, float, float] | None = None
     method: str = "lines"
+    initial_sigma: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -467,7 +478,8 @@ def run(config: LogLocalizeConfig, *, rng: Any = None, progress: Progress | None
     line_map = load_line_map(config.map_path)
     if len(line_map) == 0:
         raise InputError(f"{config.map_path}: the map has no segments")
-    check = START_CHECK_SCANS if config.initial_pose is None else None
+    sig = config.initial_sigma
+    cov0 = None if sig is None else np.diag(np.square(np.asarray(sig, dtype=np.float64)))
     with config.source.open(progress) as stream:
         scans = track_records(stream, progress, total=stream.n_scans, desc="localize")
         result = localize(
@@ -475,8 +487,8 @@ def run(config: LogLocalizeConfig, *, rng: Any = None, progress: Progress | None
             line_map,
             config=config.localize,
             initial_pose=config.initial_pose,
-            check_start=check,
             method=config.method,
+            initial_cov=cov0,
         )
     if not len(result):
         raise LogFormatError(config.source.path, None, None, "the log has no laser scans")
