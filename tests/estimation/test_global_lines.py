@@ -178,7 +178,8 @@ def test_two_line_pose_exact_and_order_invariant(pose, mount, li, lj) -> None:
     assert abs(float(wrap_angle(got[2] - pose[2]))) < 1e-9
     swapped = two_line_pose(obs[::-1], var[::-1], mp[::-1], sides[::-1], mount)
     assert swapped is not None
-    np.testing.assert_allclose(swapped, got, atol=1e-9)
+    np.testing.assert_allclose(swapped[:2], got[:2], atol=1e-9)
+    assert abs(float(wrap_angle(swapped[2] - got[2]))) < 1e-9  # heading ±π is one heading
 
 
 def test_two_line_pose_parallel_is_none() -> None:

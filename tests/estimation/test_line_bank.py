@@ -147,6 +147,23 @@ def test_gated_likelihood_truncates_at_the_gate() -> None:
     assert scan_log_likelihood(d2, ok, 13.8) == pytest.approx(-0.5 * (1.0 + 13.8 + 13.8))
 
 
+def test_standing_still_adds_no_evidence_and_wins_nothing() -> None:
+    lm = builtin_line_map("office")
+    truth = np.array([6.0, 6.5, 0.0])
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    state = bank_init([Gaussian(truth, COV0), Gaussian(np.array([10.0, 3.0, 1.0]), COV0)])
+    rng = np.random.default_rng(7)
+    first = None
+    for _ in range(20):
+        scan = simulate(SCANNER, lm, truth, rng)
+        out = bank_step(model, state, None, extract(model, scan.ranges, scan.angles), moved=(0.0, 0.0))
+        state = out.state
+        first = first if first is not None else state.weights.copy()
+        assert out.status is not BankStatus.TRACKING  # no travel: no winner, however sure one view is
+    assert state.n_weighed == 1
+    np.testing.assert_array_equal(state.weights, first)
+
+
 @pytest.mark.parametrize(
     "kwargs", [{"dominance": 0.4}, {"prune_ratio": 0.0}, {"merge_prob": 1.0}, {"min_scans": 0}]
 )

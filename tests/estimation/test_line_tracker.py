@@ -83,7 +83,7 @@ def test_starts_itself_on_an_asymmetric_map() -> None:
     lm = builtin_line_map("office")
     model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
     oracle = _Oracle()
-    truth = _straight(np.array([6.0, 6.5, 0.0]), 12)
+    truth = _straight(np.array([6.0, 6.5, 0.0]), 12, step=0.1)
     oracle.poses = [np.array([10.0, 3.0, math.pi / 2]), truth[0], np.array([20.0, 6.5, math.pi])]
     tr = LineTracker(model, oracle, _Monitor(), TrackerConfig(search_every=1))
     steps = _drive(tr, lm, truth)
@@ -114,8 +114,8 @@ def test_symmetric_map_is_reported_ambiguous() -> None:
 def test_kidnap_is_detected_and_recovered() -> None:
     lm = builtin_line_map("office")
     model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
-    before = _straight(np.array([6.0, 6.5, 0.0]), 20)
-    after = _straight(np.array([20.0, 4.0, math.pi / 2]), 40)
+    before = _straight(np.array([6.0, 6.5, 0.0]), 20, step=0.05)
+    after = _straight(np.array([20.0, 4.0, math.pi / 2]), 40, step=0.05)
     oracle = _Oracle()
     oracle.poses = [after[0]]
     cfg = TrackerConfig(relocalize_after_s=0.3, relocalize_every_s=0.2)
@@ -126,7 +126,7 @@ def test_kidnap_is_detected_and_recovered() -> None:
     for k in range(60):
         pose = before[k] if k < 20 else after[k - 20]
         inc = None if k in (0, 20) else PoseIncrement(
-            np.array([0.02, 0.0, 0.0]), np.diag([1e-6, 1e-6, 1e-6]))  # fmt: skip
+            np.array([0.05, 0.0, 0.0]), np.diag([1e-6, 1e-6, 1e-6]))  # fmt: skip
         scan = simulate(SCANNER, lm, pose, rng)
         st = tr.step(0.1 * k, inc, extract(model, scan.ranges, scan.angles), scan.ranges, scan.angles)
         status.append(st.status)

@@ -63,8 +63,21 @@ def register(sub: Any) -> None:
         "--initial-pose",
         metavar="X,Y,DEG",
         default=None,
-        help="robot pose in the map at the first scan (default: the odometry pose, when the log's "
-        "odometry frame is the map's)",
+        help="prior: the robot's pose in the map at the first scan (default: none, the pose is found "
+        "by a global search on the map; see --start-mode)",
+    )
+    p.add_argument(
+        "--initial-sigma",
+        metavar="X,Y,DEG",
+        default=None,
+        help="standard deviations of --initial-pose [m, m, deg] (default 0.1,0.1,3)",
+    )
+    p.add_argument(
+        "--start-mode",
+        choices=("global", "odometry"),
+        default="global",
+        help="without --initial-pose: search the map (global, default) or take the log's odometry "
+        "frame as the map's (odometry)",
     )
     p.add_argument(
         "--start", type=nonnegative_float, default=0.0, metavar="SECONDS", help="skip the first seconds"
@@ -94,12 +107,26 @@ def _initial_pose(text: str | None) -> tuple[float, float, float] | None:
     return (x, y, math.radians(deg))
 
 
+def _initial_sigma(
+    text: str | None, pose: tuple[float, float, float] | None
+) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    if pose is None:
+        raise InputError("--initial-sigma needs --initial-pose")
+    sx, sy, deg = parse_numbers(text, 3, "--initial-sigma", "X,Y,DEG")
+    if not (sx > 0 and sy > 0 and deg > 0):
+        raise InputError(f"--initial-sigma: standard deviations must be positive, got {text!r}")
+    return (sx, sy, math.radians(deg))
+
+
 def write_status(path: Path, result: Any, order: Any) -> Path:
     """``status.csv``: one row per scan in ``order`` (the TUM files' order).
 
-    ``protection_m`` is for now a 3-sigma position radius (3 × the largest position standard deviation),
-    not yet a protection level with a stated integrity risk; ``explained`` is the share of the scan's
-    extracted lines that matched the map (empty where the scan had no line).
+    ``status``: the integrity vocabulary; ``protection_m``: the monitor's protection radius (a bound on
+    the position error at its stated integrity risk, ``inf`` unless ``tracking``); ``explained``: the
+    share of the scan's returned beams that the map explains at the pose (empty where not computed);
+    x, y, heading and the sigmas are empty before a global start has any hypothesis.
     """
     import numpy as np
 
@@ -113,24 +140,51 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
         fh.write(",".join(STATUS_COLUMNS) + "\n")
         for k in order:
             x, y, th = run_.poses[k]
-            n_lines, n_match = int(run_.n_lines[k]), int(run_.n_matched[k])
-            explained = f"{n_match / n_lines:.4f}" if n_lines else ""
+            ex = float(run_.explained[k])
+            explained = f"{ex:.4f}" if math.isfinite(ex) else ""
+            pose = f"{x:.9f},{y:.9f},{th:.9f},{sp[k]:.6f},{sh[k]:.6f}" if run_.has_pose[k] else ",,,,"
             fh.write(
-                f"{run_.stamps[k]:.9f},{status[k]},{x:.9f},{y:.9f},{th:.9f},"
-                f"{sp[k]:.6f},{sh[k]:.6f},{3.0 * sp[k]:.6f},{n_match},{explained}\n"
+                f"{run_.stamps[k]:.9f},{status[k]},{pose},{float(run_.protection[k]):.6f},"
+                f"{int(run_.n_matched[k])},{explained}\n"
             )
     return path
 
 
+def time_shares(stamps: Any, status: Any) -> dict[str, float]:
+    """The share of log time in each status: each scan holds its status until the next scan (the
+    last scan for the median interval); stamps (N,) sorted, status (N,) words."""
+    import numpy as np
+
+    t = np.asarray(stamps, dtype=np.float64)
+    st = np.asarray(status).astype(str)
+    words = ("initializing", "tracking", "degraded", "lost", "ambiguous")
+    if t.size == 0:
+        return dict.fromkeys(words, 0.0)
+    dt = np.diff(t)
+    last = float(np.median(dt)) if dt.size else 1.0
+    w = np.append(dt, last)
+    total = float(w.sum()) or 1.0
+    return {k: float(w[st == k].sum() / total) for k in words}
+
+
 def _log_config(args: argparse.Namespace, source: Any, x0: tuple[float, float, float] | None) -> Any:
+    """The batch run's configuration for ``--method`` (one branch per method)."""
+    return _method_config(args, source, x0, _initial_sigma(args.initial_sigma, x0))
+
+
+def _method_config(
+    args: argparse.Namespace, source: Any, x0: tuple[float, float, float] | None, sigma0: Any
+) -> Any:
     """The batch run's configuration for ``--method`` (one branch per method)."""
     from dataclasses import replace
 
     from loc2d.experiments.logs import LOG_EXTRACTION, LocalizeConfig, LogLocalizeConfig
 
     if args.method == "lines":
-        cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.fit, sigma_d=args.sigma_d))
-        return LogLocalizeConfig(source, args.map, cfg, x0, method="lines")
+        cfg = LocalizeConfig(
+            extraction=replace(LOG_EXTRACTION, method=args.fit, sigma_d=args.sigma_d), start=args.start_mode
+        )
+        return LogLocalizeConfig(source, args.map, cfg, x0, method="lines", initial_sigma=sigma0)
     raise InputError(f"--method: unknown method {args.method!r}")  # pragma: no cover - argparse choices
 
 
@@ -166,27 +220,35 @@ def run(args: argparse.Namespace) -> int:
     out_dir = ensure_dir(args.out)
     order = np.argsort(run_.stamps, kind="stable")
     stamps = run_.stamps[order]
-    wrote(write_tum(out_dir / "trajectory.tum", stamps, run_.poses[order], header="loc2d localize: line EKF"))
+    posed = order[np.asarray(run_.has_pose, dtype=bool)[order]]
+    header = f"loc2d localize: {_label(args)}"
+    wrote(write_tum(out_dir / "trajectory.tum", run_.stamps[posed], run_.poses[posed], header=header))
     wrote(
         write_tum(out_dir / "odometry.tum", stamps, run_.odometry[order], header="raw odometry at the scans")
     )
     wrote(write_status(out_dir / "status.csv", res, order))
     try:
-        from loc2d.plot.logs import plot_trajectories
+        from loc2d.plot.logs import plot_status, plot_trajectories
 
         png = plot_trajectories(
             out_dir / "trajectory.png",
-            run_.poses,
+            run_.poses[posed],
             odometry=run_.odometry,
             line_map=res.line_map,
             title=f"{Path(path).name}: {_label(args)}",
         )
         wrote(png)
+        wrote(plot_status(out_dir / "status.png", run_.stamps[posed], run_.poses[posed],
+                          run_.statuses[posed], np.asarray(run_.protection)[posed], line_map=res.line_map,
+                          title=f"{Path(path).name}: integrity status"))  # fmt: skip
     except ImportError:  # pragma: no cover
         pass
+    shares = time_shares(stamps, run_.statuses[order])
+    print("time per status: " + ", ".join(f"{k} {v:.1%}" for k, v in shares.items() if v))
     if args.json:
         data = res.summary()
         traj = str(out_dir / "trajectory.tum")
-        data.update({"map": args.map, "method": args.method, "fit": args.fit, "trajectory": traj})
+        data.update({"map": args.map, "method": args.method, "fit": args.fit, "trajectory": traj,
+                     "status_time_share": shares})  # fmt: skip
         write_json(args.json, data)
     return 0

@@ -12,7 +12,14 @@ distance (a χ²₃ quantile of the Mahalanobis distance between them) are merge
 weight goes to the heavier one).
 
 Status of the bank (`BankStatus`, the integrity vocabulary of DESIGN.md):
-- ``initializing`` while no hypothesis holds ``dominance`` of the total weight after ``min_scans``;
+Repeated scans from one place are not independent evidence (a robot standing still sees the same
+scan errors again and again), so the weights are updated only after the robot has moved
+``weigh_step_m`` or turned ``weigh_step_rad`` since the last update — AMCL's update thresholds,
+for the same reason — and a winner needs the bank to have seen ``min_travel_m`` of travel or
+``min_turn_rad`` of turning (a view from one place cannot tell a map's look-alike places apart).
+
+- ``initializing`` while no hypothesis holds ``dominance`` of the total weight after ``min_scans``
+  weight updates and the required travel;
 - ``tracking`` once one does and has itself matched at least ``min_match_share`` of the usable lines
   it was shown (weights are relative: a bank left with one wrong hypothesis must not win by default);
   the caller then keeps that single EKF;
@@ -71,6 +78,8 @@ class BankConfig:
     lost_scans : scans without any matched line, in any hypothesis, after which it is ``lost`` (20)
     max_hypotheses : the heaviest this many are kept (64)
     min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.5)
+    weigh_step_m, weigh_step_rad : motion between two weight updates (0.25 m, 0.2 rad)
+    min_travel_m, min_turn_rad : travel or turning the bank must have seen before a winner (0.5 m, π/4)
     """
 
     dominance: float = 0.99
@@ -81,6 +90,10 @@ class BankConfig:
     lost_scans: int = 20
     max_hypotheses: int = 64
     min_match_share: float = 0.5
+    weigh_step_m: float = 0.25
+    weigh_step_rad: float = 0.2
+    min_travel_m: float = 0.5
+    min_turn_rad: float = math.pi / 4
 
     def __post_init__(self) -> None:
         if not 0.5 < self.dominance < 1.0:
@@ -91,6 +104,10 @@ class BankConfig:
             raise InputError(f"bank merge_prob must be in (0, 1), got {self.merge_prob}")
         if not 0.0 <= self.min_match_share <= 1.0:
             raise InputError(f"bank min_match_share must be in [0, 1], got {self.min_match_share}")
+        for key in ("weigh_step_m", "weigh_step_rad", "min_travel_m", "min_turn_rad"):
+            v = float(getattr(self, key))
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"bank {key} must be finite and ≥ 0, got {v}")
         for key in ("min_scans", "ambiguous_scans", "lost_scans", "max_hypotheses"):
             if int(getattr(self, key)) < 1:
                 raise InputError(f"bank {key} must be ≥ 1, got {getattr(self, key)}")
@@ -111,6 +128,9 @@ class BankState:
     shown: FloatArray
     n_scans: int = 0
     scans_unmatched: int = 0
+    n_weighed: int = 0
+    travel: tuple[float, float] = (0.0, 0.0)
+    since_weighed: tuple[float, float] = (0.0, 0.0)
 
     def __len__(self) -> int:
         return len(self.beliefs)
@@ -174,6 +194,7 @@ def bank_add(state: BankState, hypotheses: Sequence[Gaussian], log_weight: float
     return BankState(
         state.beliefs + fresh.beliefs, _normalise(lw), np.concatenate([state.matched, fresh.matched]),
         np.concatenate([state.shown, fresh.shown]), state.n_scans, state.scans_unmatched,
+        state.n_weighed, state.travel, state.since_weighed,
     )  # fmt: skip
 
 
@@ -219,11 +240,18 @@ def bank_step(
     motion: PoseIncrement | Callable[[Gaussian], Gaussian] | None,
     lines: LinesLike,
     config: BankConfig | None = None,
+    *,
+    moved: tuple[float, float] = (math.inf, math.inf),
 ) -> BankStep:
     """Predict every hypothesis with ``motion`` (an odometry increment, or a function predicting a
     belief through the odometry since the last scan; None: no motion), correct it with ``lines``,
-    reweigh, prune, merge, and classify the bank (`BankStatus`)."""
+    reweigh (when the robot has moved enough since the last weight update: ``moved`` is this scan's
+    odometry distance [m] and turn [rad], default: always), prune, merge, and classify the bank."""
     cfg = config or BankConfig()
+    dist, turn = abs(float(moved[0])), abs(float(moved[1]))
+    since = (state.since_weighed[0] + dist, state.since_weighed[1] + turn)
+    weigh = state.n_weighed == 0 or since[0] >= cfg.weigh_step_m or since[1] >= cfg.weigh_step_rad
+    travel = (state.travel[0] + dist, state.travel[1] + turn)
     gate = model.config.gate_d2
     ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
     beliefs: list[Gaussian] = []
@@ -246,7 +274,7 @@ def bank_step(
         any_match = max(any_match, corr.n_matched)
         matched[i] += corr.n_matched
     shown = state.shown + n_ok
-    log_w = _normalise(state.log_weights + ll)
+    log_w = _normalise(state.log_weights + ll) if weigh else state.log_weights
     idx = np.flatnonzero(log_w >= log_w.max() + math.log(cfg.prune_ratio))
     kept, log_m = _merge([beliefs[i] for i in idx], log_w[idx], cfg.merge_d2)
     sel = idx[np.asarray(kept, dtype=np.intp)][: cfg.max_hypotheses]
@@ -254,14 +282,20 @@ def bank_step(
     n = state.n_scans + 1
     unmatched = 0 if any_match else state.scans_unmatched + 1
     new = BankState(
-        tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched
-    )
+        tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched,
+        state.n_weighed + int(weigh), travel, (0.0, 0.0) if weigh else since,
+    )  # fmt: skip
     w = new.weights
     ib = new.best
     share = float(new.matched[ib] / new.shown[ib]) if new.shown[ib] > 0 else 0.0
     if unmatched >= cfg.lost_scans:
         status = BankStatus.LOST
-    elif n >= cfg.min_scans and float(w[ib]) >= cfg.dominance and share >= cfg.min_match_share:
+    elif (
+        new.n_weighed >= cfg.min_scans
+        and (travel[0] >= cfg.min_travel_m or travel[1] >= cfg.min_turn_rad)
+        and float(w[ib]) >= cfg.dominance
+        and share >= cfg.min_match_share
+    ):
         status = BankStatus.TRACKING
     elif n >= cfg.ambiguous_scans and len(new) >= 2:
         status = BankStatus.AMBIGUOUS

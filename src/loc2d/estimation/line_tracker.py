@@ -107,6 +107,9 @@ class TrackerConfig:
     relocalize_after_s : a status other than ``tracking`` held this long starts background relocalization
     relocalize_every_s : log time between background global attempts
     newcomer_log_weight : log weight (relative to the bank's total) of a pose added to a running bank
+    min_search_lines : a global attempt runs only on a scan with at least this many usable lines (4):
+        with two or three lines nearly every corner of a building fits, the candidates a search keeps
+        need not include the true pose, and a bank of the wrong ones would pick one of them
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -115,10 +118,11 @@ class TrackerConfig:
     relocalize_after_s: float = 1.0
     relocalize_every_s: float = 1.0
     newcomer_log_weight: float = math.log(1e-2)
+    min_search_lines: int = 4
 
     def __post_init__(self) -> None:
-        if self.search_every < 1 or self.window < 1:
-            raise InputError("search_every and window must be ≥ 1 scan")
+        if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
+            raise InputError("search_every and window must be ≥ 1 scan, min_search_lines ≥ 0")
         for key in ("relocalize_after_s", "relocalize_every_s"):
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
@@ -234,7 +238,7 @@ class LineTracker:
             self.belief = move(self.belief)
         cpu = 0.0
         self.since_attempt += 1
-        if self.since_attempt >= self.config.search_every:
+        if self.since_attempt >= self.config.search_every and n_lines >= self.config.min_search_lines:
             self.since_attempt = 0
             found, cpu = self._attempt(ranges, angles)
             self._seed(found, () if self.bank is None else self.bank.beliefs)
@@ -242,7 +246,9 @@ class LineTracker:
             status = "lost" if self.recovering else "initializing"
             return TrackerStep(self.belief, status, math.inf, 0, n_lines, math.nan, self.mode,
                                np.zeros((0, 3)), cpu)  # fmt: skip
-        out = bank_step(self.model, self.bank, move, lines, self.config.bank)
+        moved = (0.0, 0.0) if increment is None else (
+            math.hypot(float(increment.delta[0]), float(increment.delta[1])), abs(float(increment.delta[2])))
+        out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved)  # fmt: skip
         self.bank = out.state
         self.belief = out.best
         cands = out.state.means
@@ -292,6 +298,7 @@ class LineTracker:
                 self.bad_since = stamp
             held = stamp - self.bad_since >= self.config.relocalize_after_s
             due = stamp - self.last_attempt >= self.config.relocalize_every_s
+            due = due and n_lines >= self.config.min_search_lines
             if held and due:
                 self.last_attempt = stamp
                 found, cpu = self._attempt(ranges, angles)
