@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -53,6 +54,42 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     except BaseException:
         _remove(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | Path) -> Iterator[Path]:
+    """Yield a path (not yet existing, named like ``path``, in a hidden temporary folder beside it) for
+    writers that create a whole folder (e.g. a ROS 2 bag); when the block succeeds it replaces ``path``
+    (an existing folder there is first moved aside, then removed), else it is removed. Two renames, so
+    a reader sees the old folder or the new one, never a half-written one (not atomic against a
+    concurrent writer)."""
+    target = Path(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        box = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    try:
+        yield box / target.name
+        old = box / ".old"
+        if target.exists():
+            os.replace(target, old)
+        os.replace(box / target.name, target)
+    except OSError as exc:
+        _restore(box / ".old", target)
+        raise InputError(f"{target}: cannot write: {exc.strerror}") from None
+    except BaseException:
+        _restore(box / ".old", target)
+        raise
+    shutil.rmtree(box, ignore_errors=True)
+
+
+def _restore(old: Path, target: Path) -> None:
+    """After a failed `atomic_dir`: put a moved-aside folder back, remove the temporary folder."""
+    with contextlib.suppress(OSError):
+        if old.exists() and not target.exists():
+            os.replace(old, target)
+    shutil.rmtree(old.parent, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -7,6 +7,7 @@ Writes ``trajectory.tum`` and ``odometry.tum`` (sorted by stamp, the format evo 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,10 @@ def register(sub: Any) -> None:
     p.add_argument("--sigma-d", type=positive_float, default=0.02, help="range noise σd [m] (0.02)")
     p.add_argument("--max-scans", type=positive_int, default=None, help="only the first N scans")
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
+    p.add_argument(
+        "--rosbag2", metavar="OUT_DIR", default=None, help="also write the run as a ROS 2 bag (Foxglove/RViz)"
+    )
+    p.add_argument("--rosbag2-storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     add_progress_arg(p)
     add_json_arg(p)
     add_out_arg(p, "loc2d_localize")
@@ -137,7 +142,12 @@ def run(args: argparse.Namespace) -> int:
         start=args.start,
     )
     cfg = LocalizeConfig(extraction=replace(LOG_EXTRACTION, method=args.method, sigma_d=args.sigma_d))
-    res = run_log(LogLocalizeConfig(source, args.map, cfg, x0), progress=progress_from_args(args))
+    bag = _rosbag2(args, cfg.mounting_pose)
+    with bag or contextlib.nullcontext():  # the bag's /scan is written as the run reads the scans
+        src = bag.observe(source) if bag else source
+        res = run_log(LogLocalizeConfig(src, args.map, cfg, x0), progress=progress_from_args(args))
+        if bag:
+            bag.write_run(res.run, res.line_map)
     print(res.report.summary())
     print(format_tables(res.tables()))
     run_ = res.run
@@ -162,8 +172,22 @@ def run(args: argparse.Namespace) -> int:
         wrote(png)
     except ImportError:  # pragma: no cover
         pass
+    if bag:
+        wrote(bag.summary.line())
     if args.json:
         data = res.summary()
         data.update({"map": args.map, "method": args.method, "trajectory": str(out_dir / "trajectory.tum")})
+        if bag:
+            data["rosbag2"] = bag.summary.summary()
         write_json(args.json, data)
     return 0
+
+
+def _rosbag2(args: argparse.Namespace, mounting_pose: tuple[float, float, float]) -> Any:
+    """The `LocalizationBag` that ``--rosbag2`` asks for, or None."""
+    if not args.rosbag2:
+        return None
+    from loc2d.io.rosbag2_out import LocalizationBag, Rosbag2Config
+
+    config = Rosbag2Config(storage=args.rosbag2_storage, mounting_pose=mounting_pose)
+    return LocalizationBag(args.rosbag2, config)

@@ -71,6 +71,10 @@ def register(sub: Any) -> None:
         help="the camera's position in the robot frame [m] (known extrinsic; all estimators)",
     )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
+    p.add_argument(
+        "--rosbag2", metavar="OUT_DIR", default=None, help="also write the run as a ROS 2 bag (Foxglove/RViz)"
+    )
+    p.add_argument("--rosbag2-storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     add_progress_arg(p)
     add_json_arg(p)
     add_out_arg(p, "loc2d_mrclam")
@@ -117,6 +121,11 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_tables(result.tables()))
     _write_trajectories(result, out_dir)
+    if args.rosbag2:
+        from loc2d.io.rosbag2_out import Rosbag2Config
+        from loc2d.io.rosbag2_out_mrclam import write_mrclam_bag
+
+        wrote(write_mrclam_bag(args.rosbag2, result, Rosbag2Config(storage=args.rosbag2_storage)).line())
     write_json(args.json, result.summary())
     return 0
 

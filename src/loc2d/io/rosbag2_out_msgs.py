@@ -1,0 +1,223 @@
+"""ROS 2 messages built from loc2d's arrays (the message classes of a ``rosbags`` typestore).
+
+The conventions a ROS 2 consumer (RViz, Foxglove, nav2) expects, in one place:
+
+- Stamps: loc2d's float seconds become ``builtin_interfaces/Time`` (``sec``, ``nanosec``; `ros_time`)
+  and the bag's integer nanoseconds (`stamp_ns`); a stamp before 1970 (negative) is an `InputError`.
+- A planar pose ``[x, y, heading]`` is a 3-D pose with z = 0 and the rotation about z by ``heading``
+  (`yaw_quaternion`, ``w ≥ 0``).
+- ``PoseWithCovariance.covariance`` is 6×6 row-major over (x, y, z, rot x, rot y, rot z): the 3×3 pose
+  covariance of (x, y, heading) fills rows/columns `POSE_SLOTS` = (0, 1, 5) and every other entry is
+  0 (z, roll and pitch are not estimated: the convention of nav2's ``amcl``, which fills the same
+  slots; `covariance_6x6`).
+- Markers have an identity pose (unit quaternion), lifetime 0 (until replaced by the next marker with
+  the same ``ns`` and ``id``) and RGBA colours in 0…1.
+- ``OccupancyGrid.data`` is row-major starting with the cell at the origin (row 0 = lowest y), the
+  layout `loc2d.maps.grid.OccupancyGrid` keeps, so the cells go out as they are.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from loc2d._typing import ArrayLike, FloatArray
+from loc2d.errors import InputError
+from loc2d.maps.grid import OccupancyGrid
+
+__all__ = [
+    "POSE_SLOTS",
+    "RosMessages",
+    "covariance_6x6",
+    "ros_time",
+    "stamp_ns",
+    "yaw_quaternion",
+]
+
+#: Rows/columns of (x, y, heading) in the 6×6 (x, y, z, rot x, rot y, rot z) pose covariance.
+POSE_SLOTS = (0, 1, 5)
+
+Rgba = tuple[float, float, float, float]
+
+
+def ros_time(stamp: float) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a stamp [s] ≥ 0, nanoseconds rounded (0 ≤ nanosec < 10⁹)."""
+    if not (math.isfinite(stamp) and stamp >= 0.0):
+        raise InputError(f"stamp {stamp!r}: a ROS time needs a finite stamp >= 0 s")
+    sec = math.floor(stamp)
+    nsec = round((stamp - sec) * 1e9)  # the difference is exact in float64
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    return int(sec), int(nsec)
+
+
+def stamp_ns(stamp: float) -> int:
+    """A stamp [s] as integer nanoseconds (a bag's message time), consistent with `ros_time`."""
+    sec, nsec = ros_time(stamp)
+    return sec * 1_000_000_000 + nsec
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of the rotation by ``yaw`` [rad] about z, with w ≥ 0."""
+    half = 0.5 * math.remainder(yaw, 2.0 * math.pi)
+    return (0.0, 0.0, math.sin(half), math.cos(half))
+
+
+def covariance_6x6(cov: ArrayLike) -> FloatArray:
+    """The (36,) row-major ROS pose covariance of a (3, 3) covariance of (x, y, heading).
+
+    Entry ``[POSE_SLOTS[i], POSE_SLOTS[j]]`` of the 6×6 is ``cov[i, j]``; all others are 0.
+    """
+    c = np.asarray(cov, dtype=np.float64)
+    if c.shape != (3, 3):
+        raise InputError(f"pose covariance must be 3x3, got shape {c.shape}")
+    out = np.zeros((6, 6))
+    out[np.ix_(POSE_SLOTS, POSE_SLOTS)] = c
+    return out.reshape(36)
+
+
+class RosMessages:
+    """Builds ROS 2 messages with the classes of a ``rosbags`` typestore (default ROS 2 Humble).
+
+    Each method returns a message object; `serialize` turns it into CDR bytes.
+    """
+
+    def __init__(self, store: str = "ros2_humble") -> None:
+        try:
+            from rosbags.typesys import Stores, get_typestore
+        except ImportError:  # pragma: no cover (rosbags is installed in the dev environment)
+            raise InputError(
+                "writing ROS 2 bags needs the 'rosbags' package: pip install 'loc2d[logs]'"
+            ) from None
+        try:
+            self.typestore: Any = get_typestore(Stores(store))
+        except ValueError:
+            raise InputError(f"unknown rosbags type store {store!r}") from None
+        t = self.typestore.types
+        self._time, self._header = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
+        self._point, self._quat = t["geometry_msgs/msg/Point"], t["geometry_msgs/msg/Quaternion"]
+        self._pose, self._vec = t["geometry_msgs/msg/Pose"], t["geometry_msgs/msg/Vector3"]
+        self._types = t
+        self._marker: Any = t["visualization_msgs/msg/Marker"]
+        self._color = t["std_msgs/msg/ColorRGBA"]
+
+    def msgtype(self, msg: Any) -> str:
+        """The message's ROS type name, e.g. ``geometry_msgs/msg/PoseStamped``."""
+        return str(msg.__msgtype__)
+
+    def serialize(self, msg: Any) -> memoryview:
+        """CDR bytes of ``msg`` (little endian)."""
+        data: memoryview = self.typestore.serialize_cdr(msg, msg.__msgtype__)
+        return data
+
+    # -- small pieces ------------------------------------------------------------------------------
+    def header(self, stamp: float, frame: str) -> Any:
+        return self._header(self._time(*ros_time(stamp)), frame)
+
+    def pose(self, pose: ArrayLike) -> Any:
+        """``geometry_msgs/Pose`` of a planar pose ``[x, y, heading]``."""
+        x, y, th = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
+        return self._pose(self._point(x, y, 0.0), self._quat(*yaw_quaternion(th)))
+
+    def _identity(self) -> Any:
+        return self._pose(self._point(0.0, 0.0, 0.0), self._quat(0.0, 0.0, 0.0, 1.0))
+
+    # -- messages ----------------------------------------------------------------------------------
+    def pose_with_covariance(self, stamp: float, frame: str, pose: ArrayLike, cov: ArrayLike) -> Any:
+        """``geometry_msgs/PoseWithCovarianceStamped``; ``cov`` (3, 3) over (x, y, heading)."""
+        t = self._types
+        pwc = t["geometry_msgs/msg/PoseWithCovariance"](self.pose(pose), covariance_6x6(cov))
+        return t["geometry_msgs/msg/PoseWithCovarianceStamped"](self.header(stamp, frame), pwc)
+
+    def transform(self, stamp: float, parent: str, child: str, pose: ArrayLike) -> Any:
+        """``geometry_msgs/TransformStamped``: ``child``'s pose ``[x, y, heading]`` in ``parent``."""
+        x, y, th = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
+        tf = self._types["geometry_msgs/msg/Transform"](self._vec(x, y, 0.0), self._quat(*yaw_quaternion(th)))
+        return self._types["geometry_msgs/msg/TransformStamped"](self.header(stamp, parent), child, tf)
+
+    def tf(self, transforms: Sequence[Any]) -> Any:
+        """``tf2_msgs/TFMessage`` of `transform` messages."""
+        return self._types["tf2_msgs/msg/TFMessage"](list(transforms))
+
+    def path(self, stamp: float, frame: str, stamps: ArrayLike, poses: ArrayLike) -> Any:
+        """``nav_msgs/Path`` of poses (N, 3) at ``stamps`` (N,), all in ``frame``."""
+        ps = self._types["geometry_msgs/msg/PoseStamped"]
+        st = np.asarray(stamps, dtype=np.float64).reshape(-1)
+        pp = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        items = [ps(self.header(float(s), frame), self.pose(p)) for s, p in zip(st, pp, strict=True)]
+        return self._types["nav_msgs/msg/Path"](self.header(stamp, frame), items)
+
+    def marker(
+        self,
+        stamp: float,
+        frame: str,
+        *,
+        ns: str,
+        id: int,
+        kind: str,
+        points: ArrayLike = (),
+        scale: tuple[float, float, float] = (0.05, 0.05, 0.05),
+        color: Rgba = (1.0, 1.0, 1.0, 1.0),
+        pose: ArrayLike | None = None,
+        delete: bool = False,
+    ) -> Any:
+        """``visualization_msgs/Marker`` of type ``kind`` (``"LINE_LIST"``, ``"LINE_STRIP"``,
+        ``"SPHERE_LIST"``, ...) with points (P, 2) at z = 0; ``delete`` removes marker ``(ns, id)``."""
+        t = self._types
+        m = self._marker
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        mesh = t["visualization_msgs/msg/MeshFile"]("", np.zeros(0, dtype=np.uint8))
+        image = t["sensor_msgs/msg/CompressedImage"](
+            self.header(stamp, frame), "", np.zeros(0, dtype=np.uint8)
+        )
+        return m(
+            self.header(stamp, frame), ns, int(id), int(getattr(m, kind)), m.DELETE if delete else m.ADD,
+            self._identity() if pose is None else self.pose(pose), self._vec(*scale), self._color(*color),
+            t["builtin_interfaces/msg/Duration"](0, 0), False,
+            [self._point(float(x), float(y), 0.0) for x, y in pts], [], "", image, [], "", "", mesh, False,
+        )  # fmt: skip
+
+    def marker_array(self, markers: Sequence[Any]) -> Any:
+        return self._types["visualization_msgs/msg/MarkerArray"](list(markers))
+
+    def occupancy_grid(self, stamp: float, frame: str, grid: OccupancyGrid) -> Any:
+        """``nav_msgs/OccupancyGrid``: width = columns, height = rows, data row-major from row 0 (the
+        row at the origin), values −1 / 0…100 as in `OccupancyGrid`."""
+        t = self._types
+        h, w = grid.shape
+        info = t["nav_msgs/msg/MapMetaData"](
+            self._time(*ros_time(stamp)), float(grid.resolution), int(w), int(h), self.pose(grid.origin)
+        )
+        data = np.ascontiguousarray(grid.cells, dtype=np.int8).reshape(-1)
+        return t["nav_msgs/msg/OccupancyGrid"](self.header(stamp, frame), info, data)
+
+    def laser_scan(
+        self, stamp: float, frame: str, ranges: ArrayLike, angles: ArrayLike, max_range: float
+    ) -> Any:
+        """``sensor_msgs/LaserScan`` of ranges (n,) at evenly spaced beam angles (n,) [rad]: the
+        increment is (last − first) / (n − 1); no-return beams (``inf`` or ≥ ``max_range``) are
+        ``+inf`` (REP 117); no intensities."""
+        r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+        a = np.asarray(angles, dtype=np.float64).reshape(-1)
+        if r.shape != a.shape or r.size == 0:
+            raise InputError(f"a scan needs as many ranges as angles (> 0), got {r.size} and {a.size}")
+        inc = float(a[-1] - a[0]) / (a.size - 1) if a.size > 1 else 0.0
+        out = np.where(r >= max_range, np.inf, r).astype(np.float32)
+        return self._types["sensor_msgs/msg/LaserScan"](
+            self.header(stamp, frame), float(a[0]), float(a[-1]), inc, 0.0, 0.0, 0.0, float(max_range),
+            out, np.zeros(0, dtype=np.float32),
+        )  # fmt: skip
+
+    def diagnostics(
+        self, stamp: float, name: str, level: int, message: str, values: Mapping[str, str]
+    ) -> Any:
+        """``diagnostic_msgs/DiagnosticArray`` with one status (``level`` 0 OK, 1 WARN, 2 ERROR)."""
+        t = self._types
+        kv = t["diagnostic_msgs/msg/KeyValue"]
+        status = t["diagnostic_msgs/msg/DiagnosticStatus"](
+            int(level), name, message, "", [kv(k, v) for k, v in values.items()]
+        )
+        return t["diagnostic_msgs/msg/DiagnosticArray"](self.header(stamp, ""), [status])
