@@ -48,8 +48,9 @@ from loc2d._progress import Progress
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.geometry.poses import compose_poses, inverse_pose
+from loc2d.io import rosbag2_out_cdr as cdr
 from loc2d.io.records import LaserRecord
-from loc2d.io.rosbag2_out_msgs import RosMessages, stamp_ns
+from loc2d.io.rosbag2_out_msgs import POSE_SLOTS, RosMessages, pose7_array, ros_time, ros_times, stamp_ns
 from loc2d.io.scanlog import LogSource, ScanStream
 from loc2d.maps.grid import render_line_map
 from loc2d.maps.linemap import LineMap
@@ -65,6 +66,12 @@ __all__ = [
     "Rosbag2Config",
     "status_level",
 ]
+
+
+_NS = 1_000_000_000
+#: The colour (RGBA) of the matched-line markers, and the name of the localizer's DiagnosticStatus.
+LINE_COLOR = (0.1, 0.8, 0.2, 1.0)
+STATUS_NAME = "loc2d: localizer"
 
 
 class BagStorage(StrEnum):
@@ -223,19 +230,27 @@ class BagWriter:
 
     def write(self, topic: str, stamp: float, msg: Any, *, latched: bool = False) -> None:
         """Serialize ``msg`` and write it on ``topic`` at the bag time ``stamp`` [s]."""
+        self.write_cdr(
+            topic, self.messages.msgtype(msg), stamp_ns(stamp), self.messages.serialize(msg), latched
+        )
+
+    def write_cdr(
+        self, topic: str, msgtype: str, time_ns: int, data: bytes | memoryview, latched: bool = False
+    ) -> None:
+        """Write an already serialized (CDR) message of type ``msgtype`` at ``time_ns`` [ns]."""
         if self._writer is None:
             raise InputError(f"{self.path}: the bag is not open (use BagWriter in a with block)")
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(
                 topic,
-                self.messages.msgtype(msg),
+                msgtype,
                 typestore=self.messages.typestore,
                 offered_qos_profiles=[_latched()] if latched else [],
             )
             self._connections[topic] = conn
             self.counts[topic] = 0
-        self._writer.write(conn, stamp_ns(stamp), self.messages.serialize(msg))
+        self._writer.write(conn, time_ns, data)
         self.counts[topic] += 1
 
 
@@ -305,9 +320,15 @@ class LocalizationBag(BagWriter):
     def scan(self, rec: LaserRecord) -> None:
         """Write one input scan on ``/scan`` (frame ``base_laser``, stamped as the run stamps it)."""
         t0 = time.perf_counter()
-        m = self.messages
-        msg = m.laser_scan(rec.stamp, self.config.frames.laser, rec.ranges, rec.angles, rec.max_range)
-        self.write("/scan", rec.stamp, msg)
+        a = rec.angles
+        if a.size < 1 or rec.ranges.shape != a.shape:
+            raise InputError(f"scan at {rec.stamp}: needs as many ranges as beam angles (> 0)")
+        inc = float(a[-1] - a[0]) / (a.size - 1) if a.size > 1 else 0.0
+        fields = np.array([a[0], a[-1], inc, 0.0, 0.0, 0.0, rec.max_range])
+        ranges = np.where(rec.ranges >= rec.max_range, np.inf, rec.ranges)
+        sec, nsec = ros_time(rec.stamp)
+        data = cdr.laser_scan(sec, nsec, self.config.frames.laser, fields, ranges)
+        self.write_cdr("/scan", "sensor_msgs/msg/LaserScan", sec * _NS + nsec, data)
         self.seconds += time.perf_counter() - t0
 
     def observe(self, source: LogSource) -> ObservedSource:
@@ -338,12 +359,11 @@ class LocalizationBag(BagWriter):
         states = ["lost" if x else "tracking" for x in track.lost] if status is None else list(status)
         if len(states) != n or prot.shape != (n,):
             raise InputError(f"status and protection need one entry per scan ({n})")
+        sec, nsec = ros_times(track.stamps)
         self._write_static(float(np.min(track.stamps)), line_map)
-        map_odom = compose_poses(track.poses, inverse_pose(track.odometry))
-        sh = np.degrees(np.sqrt(np.maximum(track.covs[:, 2, 2], 0.0)))
-        for k in range(n):
-            self._write_scan_topics(track, k, map_odom[k], line_map)
-            self._write_status(track, k, states[k], sp[k], sh[k], prot[k])
+        self._write_poses(track, sec, nsec)
+        self._write_lines(track, line_map, sec, nsec)
+        self._write_status(track, states, sp, prot, sec, nsec)
         order = np.argsort(track.stamps, kind="stable")
         last = float(track.stamps[order[-1]])
         path = self.messages.path(last, self.config.frames.map, track.stamps[order], track.poses[order])
@@ -357,34 +377,62 @@ class LocalizationBag(BagWriter):
         grid = render_line_map(line_map, cfg.grid_resolution, margin=cfg.grid_margin)
         self.write("/map", stamp, m.occupancy_grid(stamp, fr.map, grid), latched=True)
 
-    def _write_scan_topics(self, track: LocalizationTrack, k: int, map_odom: FloatArray, lm: LineMap) -> None:
-        m, fr = self.messages, self.config.frames
-        t = float(track.stamps[k])
-        self.write("/loc2d/pose", t, m.pose_with_covariance(t, fr.map, track.poses[k], track.covs[k]))
-        tf = m.tf(
-            [m.transform(t, fr.map, fr.odom, map_odom), m.transform(t, fr.odom, fr.base, track.odometry[k])]
-        )
-        self.write("/tf", t, tf)
-        ids = np.asarray(track.matched_segments(k), dtype=np.intp).reshape(-1)
-        ids = np.unique(ids[ids >= 0])
-        seg = lm.segments[ids].reshape(-1, 2)
-        marker = m.marker(
-            t, fr.map, ns="matched", id=0, kind="LINE_LIST", points=seg, delete=not len(ids),
-            scale=(self.config.line_width, 0.0, 0.0), color=(0.1, 0.8, 0.2, 1.0),
-        )  # fmt: skip
-        self.write("/loc2d/lines", t, m.marker_array([marker]))
+    def _write_poses(self, track: LocalizationTrack, sec: IntArray, nsec: IntArray) -> None:
+        """``/loc2d/pose`` and ``/tf`` (T_map_odom = T_map_base · T_odom_base⁻¹, and T_odom_base)."""
+        fr = self.config.frames
+        poses = np.asarray(track.poses, dtype=np.float64)
+        odom = np.asarray(track.odometry, dtype=np.float64)
+        pose7, odom7 = pose7_array(poses), pose7_array(odom)
+        map_odom7 = pose7_array(compose_poses(poses, inverse_pose(odom)))
+        cov = np.zeros((len(poses), 6, 6))
+        cov[:, np.array(POSE_SLOTS)[:, None], np.array(POSE_SLOTS)] = track.covs
+        cov36 = cov.reshape(-1, 36)
+        times = sec * _NS + nsec
+        for k in range(len(poses)):
+            s, ns = int(sec[k]), int(nsec[k])
+            data = cdr.pose_with_covariance_stamped(s, ns, fr.map, pose7[k], cov36[k])
+            self.write_cdr("/loc2d/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", int(times[k]), data)
+            tf = cdr.tf_message([(s, ns, fr.map, fr.odom, map_odom7[k]), (s, ns, fr.odom, fr.base, odom7[k])])
+            self.write_cdr("/tf", "tf2_msgs/msg/TFMessage", int(times[k]), tf)
+
+    def _write_lines(self, track: LocalizationTrack, lm: LineMap, sec: IntArray, nsec: IntArray) -> None:
+        """``/loc2d/lines``: the map segments scan k matched, one LINE_LIST marker (DELETE when none)."""
+        frame, width = self.config.frames.map, self.config.line_width
+        for k in range(len(sec)):
+            ids = np.asarray(track.matched_segments(k), dtype=np.intp).reshape(-1)
+            ids = np.unique(ids[ids >= 0])
+            data = cdr.line_list_marker_array(
+                int(sec[k]), int(nsec[k]), frame, "matched", 0, lm.segments[ids].reshape(-1, 2),
+                (width, 0.0, 0.0), LINE_COLOR, delete=not len(ids),
+            )  # fmt: skip
+            self.write_cdr(
+                "/loc2d/lines", "visualization_msgs/msg/MarkerArray", int(sec[k] * _NS + nsec[k]), data
+            )
 
     def _write_status(
-        self, track: LocalizationTrack, k: int, state: str, sigma: float, sigma_h: float, prot: float
+        self,
+        track: LocalizationTrack,
+        states: Sequence[str],
+        sigma: FloatArray,
+        prot: FloatArray,
+        sec: IntArray,
+        nsec: IntArray,
     ) -> None:
-        t = float(track.stamps[k])
-        n_lines, n_match = int(track.n_lines[k]), int(track.n_matched[k])
-        values = {
-            "sigma_xy_m": f"{sigma:.6f}",
-            "sigma_heading_deg": f"{sigma_h:.6f}",
-            "protection_m": f"{prot:.6f}",
-            "matched": str(n_match),
-            "explained": f"{n_match / n_lines:.4f}" if n_lines else "",
-        }
-        msg = self.messages.diagnostics(t, "loc2d: localizer", status_level(state), state, values)
-        self.write("/loc2d/status", t, msg)
+        """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus."""
+        sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0)))
+        n_lines, n_match = np.asarray(track.n_lines).tolist(), np.asarray(track.n_matched).tolist()
+        for k in range(len(sec)):
+            values = {
+                "sigma_xy_m": f"{sigma[k]:.6f}",
+                "sigma_heading_deg": f"{sh[k]:.6f}",
+                "protection_m": f"{prot[k]:.6f}",
+                "matched": str(n_match[k]),
+                "explained": f"{n_match[k] / n_lines[k]:.4f}" if n_lines[k] else "",
+            }
+            state = states[k]
+            data = cdr.diagnostic_array(
+                int(sec[k]), int(nsec[k]), STATUS_NAME, status_level(state), state, values
+            )
+            self.write_cdr(
+                "/loc2d/status", "diagnostic_msgs/msg/DiagnosticArray", int(sec[k] * _NS + nsec[k]), data
+            )

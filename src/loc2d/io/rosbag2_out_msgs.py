@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from loc2d._typing import ArrayLike, FloatArray
+from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.maps.grid import OccupancyGrid
 
@@ -32,7 +32,9 @@ __all__ = [
     "POSE_SLOTS",
     "RosMessages",
     "covariance_6x6",
+    "pose7_array",
     "ros_time",
+    "ros_times",
     "stamp_ns",
     "yaw_quaternion",
 ]
@@ -58,6 +60,26 @@ def stamp_ns(stamp: float) -> int:
     """A stamp [s] as integer nanoseconds (a bag's message time), consistent with `ros_time`."""
     sec, nsec = ros_time(stamp)
     return sec * 1_000_000_000 + nsec
+
+
+def ros_times(stamps: ArrayLike) -> tuple[IntArray, IntArray]:
+    """`ros_time` of stamps (N,) [s] ≥ 0: ``sec`` (N,) and ``nanosec`` (N,) int64."""
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(t) & (t >= 0.0)):
+        bad = t[~(np.isfinite(t) & (t >= 0.0))][0]
+        raise InputError(f"stamp {bad!r}: a ROS time needs a finite stamp >= 0 s")
+    sec = np.floor(t)
+    nsec = np.rint((t - sec) * 1e9).astype(np.int64)
+    sec_i = sec.astype(np.int64) + (nsec >= 1_000_000_000)
+    return sec_i, np.where(nsec >= 1_000_000_000, nsec - 1_000_000_000, nsec)
+
+
+def pose7_array(poses: ArrayLike) -> FloatArray:
+    """Planar poses (N, 3) as ROS poses (N, 7): position (x, y, 0) and the `yaw_quaternion`."""
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    half = 0.5 * np.remainder(p[:, 2] + np.pi, 2.0 * np.pi) - 0.5 * np.pi
+    z = np.zeros(len(p))
+    return np.stack([p[:, 0], p[:, 1], z, z, z, np.sin(half), np.cos(half)], axis=-1)
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:

@@ -1,0 +1,213 @@
+"""Direct CDR encoding of the messages a localization bag writes once per scan.
+
+A ROS 2 bag stores each message in CDR (OMG DDS-XTypes §7.4, "XCDR1", little endian, as ``rmw``
+serializes): a 4-byte encapsulation header ``00 01 00 00``, then the fields in declaration order, each
+primitive aligned to its size (at most 8) relative to the end of that header; a string is its length
+with the terminating NUL (uint32) and the bytes with the NUL; a sequence its length (uint32) and the
+elements. The per-scan messages (pose, TF, laser scan, matched-line marker, diagnostics) are encoded
+here straight from arrays, without building message objects first: it is several times faster than
+the generic serializer of ``rosbags``, whose output it equals byte for byte (checked in the tests for
+every message type here).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Mapping
+
+import numpy as np
+
+from loc2d._typing import FloatArray
+
+__all__ = [
+    "CdrBuffer",
+    "diagnostic_array",
+    "laser_scan",
+    "line_list_marker_array",
+    "pose_with_covariance_stamped",
+    "tf_message",
+]
+
+_HEADER = b"\x00\x01\x00\x00"
+#: Encoded strings (length, bytes, NUL) by value: frame ids, names and keys repeat in every message.
+_STRINGS: dict[str, bytes] = {}
+_MAX_CACHED = 4096
+
+
+class CdrBuffer:
+    """A CDR message being written: aligned little-endian primitives, strings, sequences."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(_HEADER)
+
+    def _align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += b"\x00" * pad
+
+    def u8(self, v: int) -> None:
+        self.buf.append(v & 0xFF)
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.buf += struct.pack("<I", v)
+
+    def i32(self, v: int) -> None:
+        self._align(4)
+        self.buf += struct.pack("<i", v)
+
+    def time(self, sec: int, nanosec: int) -> None:
+        """``builtin_interfaces/Time`` or ``Duration``: int32 sec, uint32 nanosec."""
+        self._align(4)
+        self.buf += struct.pack("<iI", sec, nanosec)
+
+    def string(self, s: str) -> None:
+        body = _STRINGS.get(s)
+        if body is None:
+            data = s.encode()
+            body = struct.pack("<I", len(data) + 1) + data + b"\x00"
+            if len(_STRINGS) < _MAX_CACHED:
+                _STRINGS[s] = body
+        self._align(4)
+        self.buf += body
+
+    def raw(self, data: bytes) -> None:
+        """Bytes encoded before (`encoded`), whose fields need at most 4-byte alignment, at a 4-byte
+        aligned position."""
+        self._align(4)
+        self.buf += data
+
+    def f64s(self, values: FloatArray) -> None:
+        """Consecutive float64 fields (or a fixed array), e.g. a Pose's 7 numbers."""
+        self._align(8)
+        self.buf += np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+    def f32s(self, values: FloatArray) -> None:
+        self._align(4)
+        self.buf += np.ascontiguousarray(values, dtype="<f4").tobytes()
+
+    def seq_len(self, n: int) -> None:
+        self.u32(n)
+
+    def header(self, sec: int, nanosec: int, frame: str) -> None:
+        """``std_msgs/Header``."""
+        self.time(sec, nanosec)
+        self.string(frame)
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+def pose_with_covariance_stamped(
+    sec: int, nanosec: int, frame: str, pose7: FloatArray, cov36: FloatArray
+) -> bytes:
+    """``geometry_msgs/PoseWithCovarianceStamped``: ``pose7`` (7,) = position (3,), quaternion (x, y,
+    z, w); ``cov36`` (36,) row-major."""
+    b = CdrBuffer()
+    b.header(sec, nanosec, frame)
+    b.f64s(np.concatenate([pose7, cov36]))
+    return b.bytes()
+
+
+def tf_message(transforms: list[tuple[int, int, str, str, FloatArray]]) -> bytes:
+    """``tf2_msgs/TFMessage`` of ``(sec, nanosec, parent, child, pose7)`` transforms (translation (3,),
+    rotation quaternion (4,))."""
+    b = CdrBuffer()
+    b.seq_len(len(transforms))
+    for sec, nsec, parent, child, pose7 in transforms:
+        b.header(sec, nsec, parent)
+        b.string(child)
+        b.f64s(pose7)
+    return b.bytes()
+
+
+def laser_scan(sec: int, nanosec: int, frame: str, fields7: FloatArray, ranges: FloatArray) -> bytes:
+    """``sensor_msgs/LaserScan``: ``fields7`` = angle_min, angle_max, angle_increment, time_increment,
+    scan_time, range_min, range_max; ``ranges`` (n,) as float32; no intensities."""
+    b = CdrBuffer()
+    b.header(sec, nanosec, frame)
+    b.f32s(fields7)
+    b.seq_len(int(ranges.shape[0]))
+    b.f32s(ranges)
+    b.seq_len(0)
+    return b.bytes()
+
+
+def line_list_marker_array(
+    sec: int,
+    nanosec: int,
+    frame: str,
+    ns: str,
+    marker_id: int,
+    points: FloatArray,
+    scale: tuple[float, float, float],
+    color: tuple[float, float, float, float],
+    *,
+    delete: bool = False,
+) -> bytes:
+    """``visualization_msgs/MarkerArray`` of one LINE_LIST marker (type 5; action ADD 0 or DELETE 2)
+    with identity pose, lifetime 0 and points (P, 2) at z = 0; the texture, UV, text and mesh fields
+    empty."""
+    b = CdrBuffer()
+    b.seq_len(1)
+    b.header(sec, nanosec, frame)
+    b.string(ns)
+    b.i32(marker_id)
+    b.i32(5)
+    b.i32(2 if delete else 0)
+    b.f64s(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *scale]))
+    b.f32s(np.asarray(color))
+    b.time(0, 0)  # lifetime
+    b.u8(0)  # frame_locked
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    b.seq_len(p.shape[0])
+    if p.shape[0]:
+        b.f64s(np.column_stack([p, np.zeros(p.shape[0])]))
+    b.raw(_MARKER_MIDDLE)  # colors, texture_resource
+    b.time(sec, nanosec)  # texture (CompressedImage): header, format, data
+    b.raw(_marker_tail(frame))  # ... uv_coordinates, text, mesh_resource, mesh_file, mesh_use_embedded
+    return b.bytes()
+
+
+def _encoded(*parts: tuple[str, object]) -> bytes:
+    """The bytes of fields that need at most 4-byte alignment, encoded from a 4-byte aligned start."""
+    b = CdrBuffer()
+    for kind, value in parts:
+        getattr(b, kind)(value)
+    return bytes(b.buf[len(_HEADER) :])
+
+
+_MARKER_MIDDLE = _encoded(("seq_len", 0), ("string", ""))
+_MARKER_TAILS: dict[str, bytes] = {}
+
+
+def _marker_tail(frame: str) -> bytes:
+    tail = _MARKER_TAILS.get(frame)
+    if tail is None:
+        tail = _encoded(
+            ("string", frame), ("string", ""), ("seq_len", 0), ("seq_len", 0), ("string", ""),
+            ("string", ""), ("string", ""), ("seq_len", 0), ("u8", 0),
+        )  # fmt: skip
+        if len(_MARKER_TAILS) < _MAX_CACHED:
+            _MARKER_TAILS[frame] = tail
+    return tail
+
+
+def diagnostic_array(
+    sec: int, nanosec: int, name: str, level: int, message: str, values: Mapping[str, str]
+) -> bytes:
+    """``diagnostic_msgs/DiagnosticArray`` with one status (header frame empty, no hardware id)."""
+    b = CdrBuffer()
+    b.header(sec, nanosec, "")
+    b.seq_len(1)
+    b.u8(level)
+    b.string(name)
+    b.string(message)
+    b.string("")
+    b.seq_len(len(values))
+    for k, v in values.items():
+        b.string(k)
+        b.string(v)
+    return b.bytes()
