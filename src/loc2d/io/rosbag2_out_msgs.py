@@ -83,9 +83,10 @@ def pose7_array(poses: ArrayLike) -> FloatArray:
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of the rotation by ``yaw`` [rad] about z, with w ≥ 0."""
-    half = 0.5 * math.remainder(yaw, 2.0 * math.pi)
-    return (0.0, 0.0, math.sin(half), math.cos(half))
+    """``(x, y, z, w)`` of the rotation by ``yaw`` [rad] about z, with w ≥ 0 (the numbers
+    `pose7_array` gives, to the last bit)."""
+    q = pose7_array([[0.0, 0.0, yaw]])[0, 3:].tolist()
+    return (q[0], q[1], q[2], q[3])
 
 
 def covariance_6x6(cov: ArrayLike) -> FloatArray:
@@ -141,8 +142,10 @@ class RosMessages:
 
     def pose(self, pose: ArrayLike) -> Any:
         """``geometry_msgs/Pose`` of a planar pose ``[x, y, heading]``."""
-        x, y, th = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
-        return self._pose(self._point(x, y, 0.0), self._quat(*yaw_quaternion(th)))
+        return self._pose7(pose7_array(pose)[0].tolist())
+
+    def _pose7(self, p: list[float]) -> Any:
+        return self._pose(self._point(p[0], p[1], p[2]), self._quat(p[3], p[4], p[5], p[6]))
 
     def _identity(self) -> Any:
         return self._pose(self._point(0.0, 0.0, 0.0), self._quat(0.0, 0.0, 0.0, 1.0))
@@ -156,8 +159,8 @@ class RosMessages:
 
     def transform(self, stamp: float, parent: str, child: str, pose: ArrayLike) -> Any:
         """``geometry_msgs/TransformStamped``: ``child``'s pose ``[x, y, heading]`` in ``parent``."""
-        x, y, th = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
-        tf = self._types["geometry_msgs/msg/Transform"](self._vec(x, y, 0.0), self._quat(*yaw_quaternion(th)))
+        p = pose7_array(pose)[0].tolist()
+        tf = self._types["geometry_msgs/msg/Transform"](self._vec(p[0], p[1], p[2]), self._quat(*p[3:]))
         return self._types["geometry_msgs/msg/TransformStamped"](self.header(stamp, parent), child, tf)
 
     def tf(self, transforms: Sequence[Any]) -> Any:
@@ -169,7 +172,8 @@ class RosMessages:
         ps = self._types["geometry_msgs/msg/PoseStamped"]
         st = np.asarray(stamps, dtype=np.float64).reshape(-1)
         pp = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        items = [ps(self.header(float(s), frame), self.pose(p)) for s, p in zip(st, pp, strict=True)]
+        rows = pose7_array(pp).tolist()
+        items = [ps(self.header(s, frame), self._pose7(p)) for s, p in zip(st.tolist(), rows, strict=True)]
         return self._types["nav_msgs/msg/Path"](self.header(stamp, frame), items)
 
     def marker(
