@@ -119,10 +119,23 @@ def test_cdr_equals_rosbags_serializer(t: float, frame: str, ns: str, n_seg: int
     p7 = pose7_array(pose)[0]
     ref = m.serialize(m.pose_with_covariance(t, frame, pose, cov))
     assert cdr.pose_with_covariance_stamped(sec, nsec, frame, p7, covariance_6x6(cov)) == bytes(ref)
+    rows = cdr.pose_with_covariance_rows(
+        np.array([sec, sec + 1]),
+        np.array([nsec, 0]),
+        frame,
+        np.stack([p7, p7]),
+        np.stack([covariance_6x6(cov)] * 2),
+    )
+    assert rows[0].tobytes() == bytes(ref)
+    assert rows[1].tobytes() == cdr.pose_with_covariance_stamped(sec + 1, 0, frame, p7, covariance_6x6(cov))
     other = rng.normal(size=3)
     ref = m.serialize(m.tf([m.transform(t, frame, ns, pose), m.transform(t, ns, "b", other)]))
     mine = cdr.tf_message([(sec, nsec, frame, ns, p7), (sec, nsec, ns, "b", pose7_array(other)[0])])
     assert mine == bytes(ref)
+    tf_rows = cdr.tf_message_rows(
+        np.array([sec]), np.array([nsec]), [(frame, ns, p7[None]), (ns, "b", pose7_array(other))]
+    )
+    assert tf_rows[0].tobytes() == bytes(ref)
     angles = np.linspace(-1.5, 1.5, 7 + n_seg)
     ranges = rng.uniform(0.1, 10.0, angles.size)
     ranges[0] = 10.0  # a no-return beam
@@ -386,6 +399,8 @@ def test_writer_api_lines_covariance_and_observer(
         )
     assert len(seen) == 3
     assert bag.summary.counts["/scan"] == 3
+    assert bag.summary.size_bytes == sum(f.stat().st_size for f in (tmp_path / "b").iterdir())
+    assert bag.summary.seconds > 0
     msgs, _ = read_bag(tmp_path / "b")
     scans = [m for _, m in msgs["/scan"]]
     np.testing.assert_allclose([stamp_of(s.header) for s in scans], [r.stamp for r in seen], atol=1e-6)
@@ -463,3 +478,21 @@ def test_mrclam_cli_bag(test_data_dir: Path, tmp_path: Path) -> None:
     (mk,) = lm.markers
     assert mk.type == 7
     assert len(mk.points) == 15
+
+
+def test_mcap_chunks_compressed_or_not(head_map: Path, tmp_path: Path) -> None:
+    mcap_reader = pytest.importorskip("mcap.reader")
+    lm = load_line_map(head_map)
+    run = _run(40, [[0, 1]] * 40)
+    contents = []
+    for compress in (True, False):
+        out = tmp_path / f"bag_{compress}"
+        with LocalizationBag(out, Rosbag2Config(compress=compress)) as bag:
+            bag.write_run(run, lm)
+        (file,) = out.glob("*.mcap")
+        with file.open("rb") as fh:
+            summary = mcap_reader.make_reader(fh).get_summary()
+        assert {c.compression for c in summary.chunk_indexes} == ({"zstd"} if compress else {""})
+        msgs, _ = read_bag(out)
+        contents.append({t: [(s, repr(m)) for s, m in v] for t, v in msgs.items()})
+    assert contents[0] == contents[1]

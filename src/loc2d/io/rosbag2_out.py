@@ -104,6 +104,8 @@ class Rosbag2Config:
     grid_resolution, grid_margin : cell size and margin [m] of the ``/map`` grid rendered from the line map
     line_width : width [m] of the matched-line markers
     mounting_pose : (3,) the laser in the robot frame (``base_link → base_laser`` on ``/tf_static``)
+    compress : zstd-compress the MCAP file's chunks (readers decompress them transparently; about 3×
+        smaller for laser scans); not for sqlite3
     """
 
     storage: BagStorage = BagStorage.MCAP
@@ -114,6 +116,7 @@ class Rosbag2Config:
     grid_margin: float = 1.0
     line_width: float = 0.05
     mounting_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    compress: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "storage", _storage(self.storage))
@@ -201,6 +204,10 @@ class BagWriter:
         tmp = self._stack.enter_context(atomic_dir(self.path))
         plugin = StoragePlugin.MCAP if self.config.storage is BagStorage.MCAP else StoragePlugin.SQLITE3
         self._writer = Writer(tmp, version=self.config.version, storage_plugin=plugin)  # type: ignore[arg-type]
+        if self.config.compress and self.config.storage is BagStorage.MCAP:
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self.seconds += time.perf_counter() - t0
         return self
@@ -387,13 +394,14 @@ class LocalizationBag(BagWriter):
         cov = np.zeros((len(poses), 6, 6))
         cov[:, np.array(POSE_SLOTS)[:, None], np.array(POSE_SLOTS)] = track.covs
         cov36 = cov.reshape(-1, 36)
-        times = sec * _NS + nsec
-        for k in range(len(poses)):
-            s, ns = int(sec[k]), int(nsec[k])
-            data = cdr.pose_with_covariance_stamped(s, ns, fr.map, pose7[k], cov36[k])
-            self.write_cdr("/loc2d/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", int(times[k]), data)
-            tf = cdr.tf_message([(s, ns, fr.map, fr.odom, map_odom7[k]), (s, ns, fr.odom, fr.base, odom7[k])])
-            self.write_cdr("/tf", "tf2_msgs/msg/TFMessage", int(times[k]), tf)
+        times = (sec * _NS + nsec).tolist()
+        pose_rows = cdr.pose_with_covariance_rows(sec, nsec, fr.map, pose7, cov36)
+        tf_rows = cdr.tf_message_rows(sec, nsec, [(fr.map, fr.odom, map_odom7), (fr.odom, fr.base, odom7)])
+        for k, t in enumerate(times):
+            self.write_cdr(
+                "/loc2d/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", t, pose_rows[k].tobytes()
+            )
+            self.write_cdr("/tf", "tf2_msgs/msg/TFMessage", t, tf_rows[k].tobytes())
 
     def _write_lines(self, track: LocalizationTrack, lm: LineMap, sec: IntArray, nsec: IntArray) -> None:
         """``/loc2d/lines``: the map segments scan k matched, one LINE_LIST marker (DELETE when none)."""

@@ -17,15 +17,17 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from loc2d._typing import FloatArray
+from loc2d._typing import FloatArray, IntArray
 
 __all__ = [
     "CdrBuffer",
     "diagnostic_array",
     "laser_scan",
     "line_list_marker_array",
+    "pose_with_covariance_rows",
     "pose_with_covariance_stamped",
     "tf_message",
+    "tf_message_rows",
 ]
 
 _HEADER = b"\x00\x01\x00\x00"
@@ -39,8 +41,10 @@ class CdrBuffer:
 
     __slots__ = ("buf",)
 
-    def __init__(self) -> None:
-        self.buf = bytearray(_HEADER)
+    def __init__(self, start: bytes = _HEADER) -> None:
+        """An empty message, or one continuing ``start`` (bytes of a message begun before, with its
+        encapsulation header)."""
+        self.buf = bytearray(start)
 
     def _align(self, n: int) -> None:
         pad = -(len(self.buf) - 4) % n
@@ -123,6 +127,57 @@ def tf_message(transforms: list[tuple[int, int, str, str, FloatArray]]) -> bytes
     return b.bytes()
 
 
+def _time_into(rows: np.ndarray, offset: int, sec: IntArray, nanosec: IntArray) -> None:
+    """Write ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) at byte ``offset`` of each row."""
+    n = rows.shape[0]
+    rows[:, offset : offset + 4] = np.asarray(sec, dtype="<i4").view(np.uint8).reshape(n, 4)
+    rows[:, offset + 4 : offset + 8] = np.asarray(nanosec, dtype="<u4").view(np.uint8).reshape(n, 4)
+
+
+def _f64_into(rows: np.ndarray, offset: int, values: FloatArray) -> None:
+    n = rows.shape[0]
+    v = np.ascontiguousarray(values, dtype="<f8").reshape(n, -1)
+    rows[:, offset : offset + 8 * v.shape[1]] = v.view(np.uint8)
+
+
+def pose_with_covariance_rows(
+    sec: IntArray, nanosec: IntArray, frame: str, pose7: FloatArray, cov36: FloatArray
+) -> np.ndarray:
+    """`pose_with_covariance_stamped` of N messages at once (one frame): (N, size) uint8, row k the
+    bytes of message k (all of one size: the layout is fixed)."""
+    b = CdrBuffer()
+    b.header(0, 0, frame)
+    b._align(8)
+    start = len(b.buf)
+    rows = np.tile(np.frombuffer(bytes(b.buf) + bytes(8 * 43), dtype=np.uint8), (len(sec), 1))
+    _time_into(rows, len(_HEADER), sec, nanosec)
+    _f64_into(rows, start, np.concatenate([pose7, cov36], axis=1))
+    return rows
+
+
+def tf_message_rows(
+    sec: IntArray, nanosec: IntArray, transforms: list[tuple[str, str, FloatArray]]
+) -> np.ndarray:
+    """`tf_message` of N messages at once, each with the same ``(parent, child, pose7 (N, 7))``
+    transforms, all stamped ``sec``, ``nanosec`` (N,): (N, size) uint8."""
+    b = CdrBuffer()
+    b.seq_len(len(transforms))
+    spots = []
+    for parent, child, _ in transforms:
+        b._align(4)
+        at = len(b.buf)
+        b.header(0, 0, parent)
+        b.string(child)
+        b._align(8)
+        spots.append((at, len(b.buf)))
+        b.f64s(np.zeros(7))
+    rows = np.tile(np.frombuffer(bytes(b.buf), dtype=np.uint8), (len(sec), 1))
+    for (at, start), (_, _, pose7) in zip(spots, transforms, strict=True):
+        _time_into(rows, at, sec, nanosec)
+        _f64_into(rows, start, pose7)
+    return rows
+
+
 def laser_scan(sec: int, nanosec: int, frame: str, fields7: FloatArray, ranges: FloatArray) -> bytes:
     """``sensor_msgs/LaserScan``: ``fields7`` = angle_min, angle_max, angle_increment, time_increment,
     scan_time, range_min, range_max; ``ranges`` (n,) as float32; no intensities."""
@@ -150,21 +205,31 @@ def line_list_marker_array(
     """``visualization_msgs/MarkerArray`` of one LINE_LIST marker (type 5; action ADD 0 or DELETE 2)
     with identity pose, lifetime 0 and points (P, 2) at z = 0; the texture, UV, text and mesh fields
     empty."""
-    b = CdrBuffer()
-    b.seq_len(1)
-    b.header(sec, nanosec, frame)
-    b.string(ns)
-    b.i32(marker_id)
-    b.i32(5)
-    b.i32(2 if delete else 0)
-    b.f64s(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *scale]))
-    b.f32s(np.asarray(color))
-    b.time(0, 0)  # lifetime
-    b.u8(0)  # frame_locked
+    key = (frame, ns, marker_id, delete, scale, color)
+    prefix = _MARKER_PREFIXES.get(key)
+    if prefix is None:
+        pb = CdrBuffer()
+        pb.seq_len(1)
+        pb.header(0, 0, frame)  # the stamp is written below, at byte 8
+        pb.string(ns)
+        pb.i32(marker_id)
+        pb.i32(5)
+        pb.i32(2 if delete else 0)
+        pb.f64s(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *scale]))
+        pb.f32s(np.asarray(color))
+        pb.time(0, 0)  # lifetime
+        pb.u8(0)  # frame_locked
+        prefix = bytes(pb.buf)
+        if len(_MARKER_PREFIXES) < _MAX_CACHED:
+            _MARKER_PREFIXES[key] = prefix
+    b = CdrBuffer(prefix)
+    b.buf[8:16] = struct.pack("<iI", sec, nanosec)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     b.seq_len(p.shape[0])
     if p.shape[0]:
-        b.f64s(np.column_stack([p, np.zeros(p.shape[0])]))
+        xyz = np.zeros((p.shape[0], 3))
+        xyz[:, :2] = p
+        b.f64s(xyz)
     b.raw(_MARKER_MIDDLE)  # colors, texture_resource
     b.time(sec, nanosec)  # texture (CompressedImage): header, format, data
     b.raw(_marker_tail(frame))  # ... uv_coordinates, text, mesh_resource, mesh_file, mesh_use_embedded
@@ -179,6 +244,8 @@ def _encoded(*parts: tuple[str, object]) -> bytes:
     return bytes(b.buf[len(_HEADER) :])
 
 
+_MARKER_PREFIXES: dict[tuple[object, ...], bytes] = {}
+_DIAGNOSTIC_PREFIXES: dict[tuple[object, ...], bytes] = {}
 _MARKER_MIDDLE = _encoded(("seq_len", 0), ("string", ""))
 _MARKER_TAILS: dict[str, bytes] = {}
 
@@ -199,14 +266,22 @@ def diagnostic_array(
     sec: int, nanosec: int, name: str, level: int, message: str, values: Mapping[str, str]
 ) -> bytes:
     """``diagnostic_msgs/DiagnosticArray`` with one status (header frame empty, no hardware id)."""
-    b = CdrBuffer()
-    b.header(sec, nanosec, "")
-    b.seq_len(1)
-    b.u8(level)
-    b.string(name)
-    b.string(message)
-    b.string("")
-    b.seq_len(len(values))
+    key = (name, level, message, len(values))
+    prefix = _DIAGNOSTIC_PREFIXES.get(key)
+    if prefix is None:
+        pb = CdrBuffer()
+        pb.header(0, 0, "")  # the stamp is written below, at byte 4
+        pb.seq_len(1)
+        pb.u8(level)
+        pb.string(name)
+        pb.string(message)
+        pb.string("")
+        pb.seq_len(len(values))
+        prefix = bytes(pb.buf)
+        if len(_DIAGNOSTIC_PREFIXES) < _MAX_CACHED:
+            _DIAGNOSTIC_PREFIXES[key] = prefix
+    b = CdrBuffer(prefix)
+    b.buf[4:12] = struct.pack("<iI", sec, nanosec)
     for k, v in values.items():
         b.string(k)
         b.string(v)
