@@ -31,7 +31,7 @@ def _timed(source: Any, map_path: str, bag_dir: Path | None) -> tuple[float, flo
     with bag or contextlib.nullcontext():
         res = run_log(LogLocalizeConfig(bag.observe(source) if bag else source, map_path))
         if bag:
-            bag.write_run(res.run, res.line_map)
+            bag.write_run(res.run, res.line_map, status=res.run.statuses)
     return time.process_time() - c0, time.perf_counter() - w0, (bag.summary if bag else None), len(res.run)
 
 
@@ -57,12 +57,14 @@ def run(quick: bool) -> list[BenchRow]:
             plain.append(_timed(source, str(map_path), None)[:2])
             cpu, wall, summary, n = _timed(source, str(map_path), Path(tmp) / f"bag{i}")
             with_bag.append((cpu, wall))
-    return _rows(plain, with_bag, summary, n)
+    return rows_from_timings(plain, with_bag, summary, n)
 
 
-def _rows(
+def rows_from_timings(
     plain: list[tuple[float, float]], with_bag: list[tuple[float, float]], summary: Any, n: int
 ) -> list[BenchRow]:
+    """The rows from (CPU s, wall s) of the runs without and with a bag (medians of each), the last
+    bag's `BagSummary` and the number of scans localized."""
     cpu0, cpu1 = (statistics.median(c for c, _ in x) for x in (plain, with_bag))
     wall0, wall1 = (statistics.median(w for _, w in x) for x in (plain, with_bag))
     added = cpu1 / cpu0 - 1.0

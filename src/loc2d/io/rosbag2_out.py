@@ -203,12 +203,17 @@ class BagWriter:
         _check_target(self.path)
         tmp = self._stack.enter_context(atomic_dir(self.path))
         plugin = StoragePlugin.MCAP if self.config.storage is BagStorage.MCAP else StoragePlugin.SQLITE3
-        self._writer = Writer(tmp, version=self.config.version, storage_plugin=plugin)  # type: ignore[arg-type]
-        if self.config.compress and self.config.storage is BagStorage.MCAP:
-            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+        try:
+            writer = Writer(tmp, version=self.config.version, storage_plugin=plugin)  # type: ignore[arg-type]
+            if self.config.compress and self.config.storage is BagStorage.MCAP:
+                from rosbags.rosbag2 import CompressionFormat, CompressionMode
 
-            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        self._writer.open()
+                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            writer.open()
+        except BaseException as exc:
+            self._stack.__exit__(type(exc), exc, exc.__traceback__)  # removes the temporary folder
+            raise
+        self._writer = writer
         self.seconds += time.perf_counter() - t0
         return self
 
@@ -348,7 +353,7 @@ class LocalizationBag(BagWriter):
         track: LocalizationTrack,
         line_map: LineMap,
         *,
-        status: Sequence[str] | None = None,
+        status: Sequence[str] | np.ndarray | None = None,
         protection: FloatArray | None = None,
     ) -> None:
         """Write every topic but ``/scan`` from a finished run of N scans.
