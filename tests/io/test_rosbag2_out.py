@@ -25,6 +25,7 @@ from loc2d.io.rosbag2_out_msgs import (
     POSE_SLOTS,
     RosMessages,
     covariance_6x6,
+    ellipse_points,
     pose7_array,
     ros_time,
     ros_times,
@@ -176,6 +177,27 @@ def test_config_validation(tmp_path: Path) -> None:
         Rosbag2Config(grid_resolution=0.0)
     with pytest.raises(InputError, match="version"):
         Rosbag2Config(version=5)
+
+
+@given(
+    c=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    a=st.floats(0.01, 3.0),
+    b=st.floats(0.0, 3.0),
+    rot=st.floats(-3.2, 3.2),
+)
+def test_ellipse_points_lie_on_the_ellipse(c: tuple[float, float], a: float, b: float, rot: float) -> None:
+    r = np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+    shape = r @ np.diag([a * a, b * b]) @ r.T
+    pts = ellipse_points(c, shape, n=24)
+    assert pts.shape == (25, 2)
+    np.testing.assert_array_equal(pts[0], pts[-1])
+    d = pts - np.asarray(c)
+    if b > 1e-3:
+        q = np.einsum("ki,ij,kj->k", d, np.linalg.inv(shape), d)
+        np.testing.assert_allclose(q, 1.0, rtol=1e-6)
+    else:  # a flat set: the points stay on its segment
+        assert np.all(np.abs(d @ r[:, 1]) <= b + 1e-7 * a)  # (round-off in the zero eigenvalue)
+    assert np.max(np.linalg.norm(d, axis=1)) <= max(a, b) * (1 + 1e-9)
 
 
 # ------------------------------------------------------------------------------ reading back
@@ -474,6 +496,25 @@ def test_mrclam_cli_bag(test_data_dir: Path, tmp_path: Path) -> None:
         np.testing.assert_allclose([planar(m.pose.pose.position, m.pose.pose.orientation) for _, m in got],
                                    poses, atol=1e-9)  # fmt: skip
         assert len(msgs[f"/robot1/{stem}/path"]) == 1
+        c6 = np.array([np.asarray(m.pose.covariance).reshape(6, 6) for _, m in got])
+        if stem == "ekf_bank":  # the bank's covariance in the x, y, heading slots
+            assert np.all(c6[:, 0, 0] > 0)
+            assert np.all(c6[:, 5, 5] > 0)
+            assert np.all(c6[:, 2, 2] == 0)
+        else:
+            assert np.all(c6 == 0)
+        sets = sorted(msgs.get(f"/robot1/{stem}/set", []), key=lambda tm: tm[0])
+        if stem == "set_membership":  # one bounding-set ellipse per pose, closed, around the estimate
+            assert len(sets) == len(got)
+            for (_, arr), (_, pm) in zip(sets, got, strict=True):
+                (mk,) = arr.markers
+                ring = np.array([[p.x, p.y] for p in mk.points])
+                assert mk.type == 4
+                np.testing.assert_allclose(ring[0], ring[-1], atol=1e-12)
+                centre = [pm.pose.pose.position.x, pm.pose.pose.position.y]
+                np.testing.assert_allclose(ring[:-1].mean(axis=0), centre, atol=1e-9)
+        else:
+            assert sets == []
     ((_, lm),) = msgs["/landmarks"]
     (mk,) = lm.markers
     assert mk.type == 7

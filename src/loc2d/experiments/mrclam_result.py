@@ -37,7 +37,9 @@ class EstimatorResult:
     the landmark index each bearing was fused with (−1: not used) and ``truth`` the barcode's landmark
     (−1: another robot); ``group`` maps landmark indices to the groups of landmarks closer than
     ``MrclamConfig.cluster_radius`` (scored as the coarser agreement); ``inside`` 1/0 whether the Vicon
-    pose lies inside the bounding set / the bank's ellipsoid (NaN: not defined).
+    pose lies inside the bounding set / the bank's ellipsoid (NaN: not defined). ``covs`` (the bank) and
+    ``set_shapes`` (the set-membership tracker, the set of the camera's pose) keep the uncertainty after
+    each event where the estimator has one (None otherwise).
     """
 
     name: str
@@ -52,13 +54,19 @@ class EstimatorResult:
     n_reinit: int
     seconds: float
     camera_offset: tuple[float, float] | None = None  # the smoother's camera position in the robot frame
+    covs: FloatArray | None = None  # (K, 3, 3) the EKF bank's covariance after each event
+    set_shapes: FloatArray | None = None  # (K, 3, 3) the set-membership bounding set's shape matrix
+
+    def frame_rows(self) -> IntArray:
+        """Indices (F,) of the events after which a camera frame ends (its last bearing)."""
+        if self.stamps.size == 0:
+            return np.zeros(0, dtype=np.intp)
+        return np.flatnonzero(np.r_[np.diff(self.stamps) > 0, True])
 
     def trajectory(self) -> tuple[FloatArray, FloatArray]:
         """Stamps (F,) strictly increasing and poses (F, 3): the estimate after the last bearing of each
         frame (the rows a trajectory file holds)."""
-        if self.stamps.size == 0:
-            return self.stamps, self.poses
-        last = np.r_[np.diff(self.stamps) > 0, True]
+        last = self.frame_rows()
         return self.stamps[last], self.poses[last]
 
     def file_stem(self) -> str:

@@ -271,7 +271,16 @@ class Scorer:
         self.ref_cam = to_sensor(self.ref, data.offset)  # the trackers' sets and ellipsoids: the camera's
 
     def __call__(
-        self, name: str, poses: FloatArray, inside: FloatArray, assoc: IntArray, n_re: int, sec: float
+        self,
+        name: str,
+        poses: FloatArray,
+        inside: FloatArray,
+        assoc: IntArray,
+        n_re: int,
+        sec: float,
+        *,
+        covs: FloatArray | None = None,
+        set_shapes: FloatArray | None = None,
     ) -> EstimatorResult:
         e = poses - self.ref
         truth = self.data.events.truth[self.sl]
@@ -287,6 +296,8 @@ class Scorer:
             inside,
             n_re,
             sec,
+            covs=covs,
+            set_shapes=set_shapes,
         )
 
     def mahalanobis2(self, centers: FloatArray, shapes: FloatArray) -> FloatArray:
@@ -361,7 +372,7 @@ def set_membership_result(
     sl = scorer.sl
     inside = (scorer.mahalanobis2(c_sm[sl], s_sm[sl]) <= 1.0).astype(float)
     poses = from_sensor(c_sm[sl], data.offset)
-    return scorer("set-membership", poses, inside, track.landmarks[sl], n_seed, sec)
+    return scorer("set-membership", poses, inside, track.landmarks[sl], n_seed, sec, set_shapes=s_sm[sl])
 
 
 def bank_result(
@@ -371,7 +382,8 @@ def bank_result(
     m2 = scorer.mahalanobis2(track.centers[sl], track.covs[sl] + 1e-12 * np.eye(3))
     inside = (m2 <= bank.inside_threshold).astype(float)
     poses = from_sensor(track.centers[sl], data.offset)
-    return scorer("EKF bank", poses, inside, track.landmarks[sl], int(track.seeded_at.size), sec)
+    n_seed = int(track.seeded_at.size)
+    return scorer("EKF bank", poses, inside, track.landmarks[sl], n_seed, sec, covs=track.covs[sl])
 
 
 def smoother_result(

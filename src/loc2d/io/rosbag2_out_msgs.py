@@ -32,6 +32,7 @@ __all__ = [
     "POSE_SLOTS",
     "RosMessages",
     "covariance_6x6",
+    "ellipse_points",
     "pose7_array",
     "ros_time",
     "ros_times",
@@ -87,6 +88,19 @@ def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     `pose7_array` gives, to the last bit)."""
     q = pose7_array([[0.0, 0.0, yaw]])[0, 3:].tolist()
     return (q[0], q[1], q[2], q[3])
+
+
+def ellipse_points(center: ArrayLike, shape: ArrayLike, n: int = 48) -> FloatArray:
+    """(n + 1, 2) points around the ellipse ``{p : (p − c)ᵀ S⁻¹ (p − c) = 1}`` (centre (2,), shape S
+    (2, 2) symmetric positive semi-definite), the first repeated last (a closed LINE_STRIP):
+    c + L·(cos t, sin t) with S = L Lᵀ (eigen-decomposition, so a flat set gives a segment)."""
+    c = np.asarray(center, dtype=np.float64).reshape(2)
+    s = np.asarray(shape, dtype=np.float64).reshape(2, 2)
+    w, v = np.linalg.eigh(0.5 * (s + s.T))
+    t = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    t[-1] = 0.0
+    unit = np.stack([np.cos(t), np.sin(t)], axis=-1)
+    return np.asarray(c + unit @ (v * np.sqrt(np.maximum(w, 0.0))).T)
 
 
 def covariance_6x6(cov: ArrayLike) -> FloatArray:
