@@ -335,9 +335,11 @@ class LocalizationBag(BagWriter):
         a = rec.angles
         if a.size < 1 or rec.ranges.shape != a.shape:
             raise InputError(f"scan at {rec.stamp}: needs as many ranges as beam angles (> 0)")
-        inc = float(a[-1] - a[0]) / (a.size - 1) if a.size > 1 else 0.0
-        fields = np.array([a[0], a[-1], inc, 0.0, 0.0, 0.0, rec.max_range])
-        ranges = np.where(rec.ranges >= rec.max_range, np.inf, rec.ranges)
+        first, last = float(a[0]), float(a[-1])
+        inc = (last - first) / (a.size - 1) if a.size > 1 else 0.0
+        fields = (first, last, inc, 0.0, 0.0, 0.0, rec.max_range)
+        ranges = rec.ranges.astype(np.float32)
+        ranges[rec.ranges >= rec.max_range] = np.inf
         sec, nsec = ros_time(rec.stamp)
         data = cdr.laser_scan(sec, nsec, self.config.frames.laser, fields, ranges)
         self.write_cdr("/scan", "sensor_msgs/msg/LaserScan", sec * _NS + nsec, data)
@@ -410,17 +412,16 @@ class LocalizationBag(BagWriter):
 
     def _write_lines(self, track: LocalizationTrack, lm: LineMap, sec: IntArray, nsec: IntArray) -> None:
         """``/loc2d/lines``: the map segments scan k matched, one LINE_LIST marker (DELETE when none)."""
-        frame, width = self.config.frames.map, self.config.line_width
-        for k in range(len(sec)):
-            ids = np.asarray(track.matched_segments(k), dtype=np.intp).reshape(-1)
-            ids = np.unique(ids[ids >= 0])
+        frame, scale = self.config.frames.map, (self.config.line_width, 0.0, 0.0)
+        ends = np.zeros((len(lm), 2, 3))  # the segments' end points at z = 0
+        ends[:, :, :2] = lm.segments
+        times = (sec * _NS + nsec).tolist()
+        for k, (s, ns) in enumerate(zip(sec.tolist(), nsec.tolist(), strict=True)):
+            ids = sorted({i for i in np.asarray(track.matched_segments(k)).tolist() if i >= 0})
             data = cdr.line_list_marker_array(
-                int(sec[k]), int(nsec[k]), frame, "matched", 0, lm.segments[ids].reshape(-1, 2),
-                (width, 0.0, 0.0), LINE_COLOR, delete=not len(ids),
-            )  # fmt: skip
-            self.write_cdr(
-                "/loc2d/lines", "visualization_msgs/msg/MarkerArray", int(sec[k] * _NS + nsec[k]), data
+                s, ns, frame, "matched", 0, ends[ids].reshape(-1, 3), scale, LINE_COLOR, delete=not ids
             )
+            self.write_cdr("/loc2d/lines", "visualization_msgs/msg/MarkerArray", times[k], data)
 
     def _write_status(
         self,
@@ -432,20 +433,17 @@ class LocalizationBag(BagWriter):
         nsec: IntArray,
     ) -> None:
         """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus."""
-        sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0)))
+        sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0))).tolist()
         n_lines, n_match = np.asarray(track.n_lines).tolist(), np.asarray(track.n_matched).tolist()
-        for k in range(len(sec)):
+        sig, pr, times = sigma.tolist(), prot.tolist(), (sec * _NS + nsec).tolist()
+        for k, (s, ns) in enumerate(zip(sec.tolist(), nsec.tolist(), strict=True)):
             values = {
-                "sigma_xy_m": f"{sigma[k]:.6f}",
+                "sigma_xy_m": f"{sig[k]:.6f}",
                 "sigma_heading_deg": f"{sh[k]:.6f}",
-                "protection_m": f"{prot[k]:.6f}",
+                "protection_m": f"{pr[k]:.6f}",
                 "matched": str(n_match[k]),
                 "explained": f"{n_match[k] / n_lines[k]:.4f}" if n_lines[k] else "",
             }
-            state = states[k]
-            data = cdr.diagnostic_array(
-                int(sec[k]), int(nsec[k]), STATUS_NAME, status_level(state), state, values
-            )
-            self.write_cdr(
-                "/loc2d/status", "diagnostic_msgs/msg/DiagnosticArray", int(sec[k] * _NS + nsec[k]), data
-            )
+            state = str(states[k])
+            data = cdr.diagnostic_array(s, ns, STATUS_NAME, status_level(state), state, values)
+            self.write_cdr("/loc2d/status", "diagnostic_msgs/msg/DiagnosticArray", times[k], data)

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from loc2d._typing import FloatArray, IntArray
+from loc2d._typing import ArrayLike, FloatArray, IntArray
 
 __all__ = [
     "CdrBuffer",
@@ -34,6 +34,11 @@ _HEADER = b"\x00\x01\x00\x00"
 #: Encoded strings (length, bytes, NUL) by value: frame ids, names and keys repeat in every message.
 _STRINGS: dict[str, bytes] = {}
 _MAX_CACHED = 4096
+_PADDED: dict[str, bytes] = {}
+_TIME = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_ONE = _U32.pack(1)
+_EMPTY_SEQ = _U32.pack(0)
 
 
 class CdrBuffer:
@@ -178,16 +183,17 @@ def tf_message_rows(
     return rows
 
 
-def laser_scan(sec: int, nanosec: int, frame: str, fields7: FloatArray, ranges: FloatArray) -> bytes:
+def laser_scan(sec: int, nanosec: int, frame: str, fields7: ArrayLike, ranges: ArrayLike) -> bytes:
     """``sensor_msgs/LaserScan``: ``fields7`` = angle_min, angle_max, angle_increment, time_increment,
-    scan_time, range_min, range_max; ``ranges`` (n,) as float32; no intensities."""
-    b = CdrBuffer()
-    b.header(sec, nanosec, frame)
-    b.f32s(fields7)
-    b.seq_len(int(ranges.shape[0]))
-    b.f32s(ranges)
-    b.seq_len(0)
-    return b.bytes()
+    scan_time, range_min, range_max; ``ranges`` (n,) as float32; no intensities.
+
+    Every field after the stamp needs 4-byte alignment at most, so the message is its parts joined.
+    """
+    r = np.ascontiguousarray(ranges, dtype="<f4")
+    return b"".join(
+        (_HEADER, _TIME.pack(sec, nanosec), _string_padded(frame), np.asarray(fields7, dtype="<f4").tobytes(),
+         _U32.pack(r.shape[0]), r.tobytes(), _EMPTY_SEQ)
+    )  # fmt: skip
 
 
 def line_list_marker_array(
@@ -206,11 +212,11 @@ def line_list_marker_array(
     with identity pose, lifetime 0 and points (P, 2) at z = 0; the texture, UV, text and mesh fields
     empty."""
     key = (frame, ns, marker_id, delete, scale, color)
-    prefix = _MARKER_PREFIXES.get(key)
-    if prefix is None:
+    cached = _MARKER_PREFIXES.get(key)
+    if cached is None:
         pb = CdrBuffer()
         pb.seq_len(1)
-        pb.header(0, 0, frame)  # the stamp is written below, at byte 8
+        pb.header(0, 0, frame)  # the stamp goes to bytes 8:16
         pb.string(ns)
         pb.i32(marker_id)
         pb.i32(5)
@@ -219,21 +225,21 @@ def line_list_marker_array(
         pb.f32s(np.asarray(color))
         pb.time(0, 0)  # lifetime
         pb.u8(0)  # frame_locked
-        prefix = bytes(pb.buf)
+        pb._align(4)  # the points' count
+        n_pad = -len(pb.buf) % 8  # (the count is 4 bytes, then the points align to 8 from byte 4)
+        cached = (bytes(pb.buf[16:]), b"\x00" * n_pad)
         if len(_MARKER_PREFIXES) < _MAX_CACHED:
-            _MARKER_PREFIXES[key] = prefix
-    b = CdrBuffer(prefix)
-    b.buf[8:16] = struct.pack("<iI", sec, nanosec)
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    b.seq_len(p.shape[0])
-    if p.shape[0]:
-        xyz = np.zeros((p.shape[0], 3))
-        xyz[:, :2] = p
-        b.f64s(xyz)
-    b.raw(_MARKER_MIDDLE)  # colors, texture_resource
-    b.time(sec, nanosec)  # texture (CompressedImage): header, format, data
-    b.raw(_marker_tail(frame))  # ... uv_coordinates, text, mesh_resource, mesh_file, mesh_use_embedded
-    return b.bytes()
+            _MARKER_PREFIXES[key] = cached
+    rest, pad = cached
+    p = np.asarray(points, dtype=np.float64)
+    p = p.reshape(-1, p.shape[-1] if p.ndim > 1 else 2)
+    if p.shape[1] == 2:
+        p = np.column_stack([p, np.zeros(p.shape[0])])
+    stamp = _TIME.pack(sec, nanosec)
+    pts = (pad, np.ascontiguousarray(p, dtype="<f8").tobytes()) if p.shape[0] else ()
+    return b"".join(
+        (_HEADER, _ONE, stamp, rest, _U32.pack(p.shape[0]), *pts, _MARKER_MIDDLE, stamp, _marker_tail(frame))
+    )
 
 
 def _encoded(*parts: tuple[str, object]) -> bytes:
@@ -244,9 +250,9 @@ def _encoded(*parts: tuple[str, object]) -> bytes:
     return bytes(b.buf[len(_HEADER) :])
 
 
-_MARKER_PREFIXES: dict[tuple[object, ...], bytes] = {}
+_MARKER_PREFIXES: dict[tuple[object, ...], tuple[bytes, bytes]] = {}
 _DIAGNOSTIC_PREFIXES: dict[tuple[object, ...], bytes] = {}
-_MARKER_MIDDLE = _encoded(("seq_len", 0), ("string", ""))
+_MARKER_MIDDLE = _encoded(("seq_len", 0), ("string", "")) + b"\x00" * 3  # colors, texture_resource, pad
 _MARKER_TAILS: dict[str, bytes] = {}
 
 
@@ -270,19 +276,39 @@ def diagnostic_array(
     prefix = _DIAGNOSTIC_PREFIXES.get(key)
     if prefix is None:
         pb = CdrBuffer()
-        pb.header(0, 0, "")  # the stamp is written below, at byte 4
+        pb.header(0, 0, "")  # the stamp goes to bytes 4:12
         pb.seq_len(1)
         pb.u8(level)
         pb.string(name)
         pb.string(message)
         pb.string("")
         pb.seq_len(len(values))
-        prefix = bytes(pb.buf)
+        prefix = bytes(pb.buf[12:])
         if len(_DIAGNOSTIC_PREFIXES) < _MAX_CACHED:
             _DIAGNOSTIC_PREFIXES[key] = prefix
-    b = CdrBuffer(prefix)
-    b.buf[4:12] = struct.pack("<iI", sec, nanosec)
+    parts = [_HEADER, _TIME.pack(sec, nanosec), prefix]
+    offset = 8 + len(prefix)  # from the end of the encapsulation header; a multiple of 4
     for k, v in values.items():
-        b.string(k)
-        b.string(v)
-    return b.bytes()
+        for text in (k, v):
+            pad = -offset % 4
+            body = _STRINGS.get(text) or _string_body(text)
+            parts.append(b"\x00" * pad + body if pad else body)
+            offset += pad + len(body)
+    return b"".join(parts)
+
+
+def _string_body(s: str) -> bytes:
+    """A string's CDR bytes: length with the NUL (uint32), the bytes, the NUL."""
+    data = s.encode()
+    return _U32.pack(len(data) + 1) + data + b"\x00"
+
+
+def _string_padded(s: str) -> bytes:
+    """A string's CDR bytes (length, bytes, NUL) padded to a multiple of 4, to follow a 4-aligned field."""
+    body = _PADDED.get(s)
+    if body is None:
+        data = s.encode()
+        body = _U32.pack(len(data) + 1) + data + b"\x00" * (1 + (-(len(data) + 1) % 4))
+        if len(_PADDED) < _MAX_CACHED:
+            _PADDED[s] = body
+    return body
