@@ -1,8 +1,10 @@
 """ROS 2 bags out: a localization run (or an MRCLAM run) as a bag that Foxglove and RViz open.
 
-Written through ``rosbags`` (the ``logs`` extra) in MCAP storage (``sqlite3`` on request), one message
-at a time (nothing is buffered), into a hidden folder beside the target that replaces it only when
-the bag is complete (`loc2d._files.atomic_dir`). Message conventions: `loc2d.io.rosbag2_out_msgs`.
+Written through ``rosbags`` (the ``logs`` extra) in MCAP storage with zstd-compressed chunks
+(``sqlite3`` on request), one message at a time (beside the run's own arrays only the encoded pose and
+TF rows of the run are held, about 0.5 kB a scan), into a hidden folder beside the target that replaces
+it only when the bag is complete (`loc2d._files.atomic_dir`). Message conventions:
+`loc2d.io.rosbag2_out_msgs`; the per-scan messages are encoded by `loc2d.io.rosbag2_out_cdr`.
 
 A localization bag (`LocalizationBag`) holds, stamped with the scan stamps (those of
 ``trajectory.tum``), frames `BagFrames` (``map``, ``odom``, ``base_link``, ``base_laser``):
