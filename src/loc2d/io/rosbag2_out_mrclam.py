@@ -5,7 +5,7 @@ Topics, in the ``map`` frame (the dataset's Vicon frame), stamped with the datas
 - ``/robotN/<estimator>/pose`` (``geometry_msgs/msg/PoseWithCovarianceStamped``): the estimate after
   the last bearing of each camera frame (the rows of ``robotN_<estimator>.tum``); the covariance is the
   EKF bank's (x, y, heading slots as in `loc2d.io.rosbag2_out_msgs`), zero for the other estimators;
-- ``/robotN/set-membership/set`` (``visualization_msgs/msg/MarkerArray``): the bounding set after each
+- ``/robotN/set_membership/set`` (``visualization_msgs/msg/MarkerArray``): the bounding set after each
   frame as a LINE_STRIP ellipse, its projection on (x, y) (shape ``P[:2, :2]``), centred at the estimate
   (the set bounds the camera's pose: with ``--camera-offset`` the ring is the camera's set drawn at the
   robot's position);
