@@ -17,7 +17,16 @@ from types import ModuleType
 
 import numpy as np
 
-BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs", "localizer", "rosbag2")
+BENCH_MODULES = (
+    "features",
+    "ekf",
+    "bearings",
+    "set_membership",
+    "logs",
+    "localizer",
+    "global_lines",
+    "rosbag2",
+)
 
 
 @dataclass(frozen=True)
