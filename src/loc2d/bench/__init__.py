@@ -23,8 +23,9 @@ BENCH_MODULES = (
     "bearings",
     "set_membership",
     "logs",
-    "localizer",
     "global_lines",
+    "localizer",
+    "integrity",
     "rosbag2",
 )
 
