@@ -26,6 +26,7 @@ BENCH_MODULES = (
     "global_lines",
     "localizer",
     "integrity",
+    "rosbag2",
 )
 
 

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,10 @@ def register(sub: Any) -> None:
     p.add_argument("--sigma-d", type=positive_float, default=0.02, help="range noise σd [m] (0.02)")
     p.add_argument("--max-scans", type=positive_int, default=None, help="only the first N scans")
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
+    p.add_argument(
+        "--rosbag2", metavar="OUT_DIR", default=None, help="also write the run as a ROS 2 bag (Foxglove/RViz)"
+    )
+    p.add_argument("--rosbag2-storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     add_progress_arg(p)
     add_json_arg(p)
     add_out_arg(p, "loc2d_localize")
@@ -194,6 +199,8 @@ def _label(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     import numpy as np
 
     from loc2d.experiments.logs import run as run_log
@@ -213,7 +220,15 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.max_scans,
         start=args.start,
     )
-    res = run_log(_log_config(args, source, x0), progress=progress_from_args(args))
+    config = _log_config(args, source, x0)
+    bag = _rosbag2(args, config.localize.mounting_pose)
+    with bag or contextlib.nullcontext():  # the bag's /scan is written as the run reads the scans
+        if bag:
+            config = replace(config, source=bag.observe(source))
+        res = run_log(config, progress=progress_from_args(args))
+        if bag:
+            prot = np.asarray(res.run.protection)
+            bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot)
     print(res.report.summary())
     print(format_tables(res.tables()))
     run_ = res.run
@@ -245,10 +260,24 @@ def run(args: argparse.Namespace) -> int:
         pass
     shares = time_shares(stamps, run_.statuses[order])
     print("time per status: " + ", ".join(f"{k} {v:.1%}" for k, v in shares.items() if v))
+    if bag:
+        wrote(bag.summary.line())
     if args.json:
         data = res.summary()
         traj = str(out_dir / "trajectory.tum")
         data.update({"map": args.map, "method": args.method, "fit": args.fit, "trajectory": traj,
                      "status_time_share": shares})  # fmt: skip
+        if bag:
+            data["rosbag2"] = bag.summary.summary()
         write_json(args.json, data)
     return 0
+
+
+def _rosbag2(args: argparse.Namespace, mounting_pose: tuple[float, float, float]) -> Any:
+    """The `LocalizationBag` that ``--rosbag2`` asks for, or None."""
+    if not args.rosbag2:
+        return None
+    from loc2d.io.rosbag2_out import LocalizationBag, Rosbag2Config
+
+    config = Rosbag2Config(storage=args.rosbag2_storage, mounting_pose=mounting_pose)
+    return LocalizationBag(args.rosbag2, config)
