@@ -4,6 +4,7 @@ Ctrl-C."""
 from __future__ import annotations
 
 import gzip
+import json
 import os
 import signal
 import subprocess
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from loc2d.cli import main
+from loc2d.io.linemaps import load_line_map
 from loc2d.io.tum import read_tum
 
 HEAD = "intel/intel-corrected-head.log.gz"
@@ -36,7 +38,11 @@ def _lines(test_data_dir: Path) -> list[str]:
 
 
 def _localize(log: Path, mp: Path, out: Path, *extra: str) -> int:
-    return main(["localize", "--log", str(log), "--map", str(mp), "--out", str(out), "--no-progress", *extra])
+    """Localize with the map frame taken as the log's odometry frame (the fixture is the corrected log
+    its map was built from), unless ``extra`` says otherwise."""
+    start = () if "--start-mode" in extra else ("--start-mode", "odometry")
+    return main(["localize", "--log", str(log), "--map", str(mp), "--out", str(out), "--no-progress",
+                 *start, *extra])  # fmt: skip
 
 
 def test_outputs_sorted_with_status(
@@ -66,10 +72,35 @@ def test_outputs_sorted_with_status(
     assert {c[1] for c in cells} == {"tracking"}
     for c in cells:
         sigma, protection = float(c[5]), float(c[7])
-        assert protection == pytest.approx(3 * sigma, abs=2e-6)
+        assert 3 * sigma < protection < 2.0  # the monitor's radius: beyond 3σ, inflated by the map
         matched = int(c[8])
         assert c[9] == "" or 0.0 <= float(c[9]) <= 1.0
         assert matched >= 0
+
+
+def test_global_start_rows_before_a_pose(head_map: Path, test_data_dir: Path, tmp_path: Path) -> None:
+    """Without a pose the run starts globally: rows before the first hypothesis have no pose and
+    ``initializing``; the TUM file holds only the scans with a pose; never tracking far off."""
+    out = tmp_path / "g"
+    assert _localize(test_data_dir / HEAD, head_map, out, "--start-mode", "global", "--json",
+                     str(tmp_path / "g.json")) == 0  # fmt: skip
+    rows = [r.split(",") for r in (out / "status.csv").read_text().splitlines()[1:]]
+    t, _ = read_tum(out / "trajectory.tum")
+    with_pose = [r for r in rows if r[2] != ""]
+    assert len(t) == len(with_pose)
+    for r in rows:
+        if r[2] == "":
+            assert r[1] == "initializing"
+            assert r[7] == "inf"
+    data = json.loads((tmp_path / "g.json").read_text())
+    assert sum(data["status_time_share"].values()) == pytest.approx(1.0)
+    assert set(data["status_time_share"]) == {"initializing", "tracking", "degraded", "lost", "ambiguous"}
+
+
+def test_initial_sigma_needs_a_pose(head_map: Path, test_data_dir: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    assert _localize(test_data_dir / HEAD, head_map, tmp_path / "s", "--initial-sigma", "0.1,0.1,3") == 1
+    assert "--initial-sigma needs --initial-pose" in capsys.readouterr().err
 
 
 def test_max_scans_and_start(head_map: Path, test_data_dir: Path, tmp_path: Path) -> None:
@@ -91,7 +122,7 @@ def test_bad_pose_and_wrong_frame(
 ) -> None:
     assert _localize(test_data_dir / HEAD, head_map, tmp_path / "o", "--initial-pose", "") == 1
     assert "--initial-pose" in capsys.readouterr().err
-    # odometry 50 m away from the map frame, no --initial-pose: a clear stop instead of "lost" and exit 0
+    # odometry 50 m away from the map frame (the map frame taken as the odometry frame)
     lines = _lines(test_data_dir)
     for i, text in enumerate(lines):
         if text.startswith("FLASER"):
@@ -104,10 +135,17 @@ def test_bad_pose_and_wrong_frame(
             lines[i] = " ".join(tok)
     log = tmp_path / "moved.log"
     log.write_text("\n".join(lines) + "\n")
-    assert _localize(log, head_map, tmp_path / "m") == 1
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err
-    assert "--initial-pose X,Y,DEG" in err
+    # the start matches nothing: the monitor says so and the background search relocalizes the robot
+    assert _localize(log, head_map, tmp_path / "m") == 0
+    rows = [r.split(",") for r in (tmp_path / "m" / "status.csv").read_text().splitlines()[1:]]
+    assert rows[0][1] != "tracking"
+    ends = load_line_map(head_map).segments.reshape(-1, 2)
+    lo, hi = ends.min(0), ends.max(0)
+    for r in rows:
+        if r[1] == "tracking":
+            xy = np.array([float(r[2]), float(r[3])])
+            assert np.all(xy > lo - 1.0)
+            assert np.all(xy < hi + 1.0)
 
 
 def test_bad_inputs_name_the_problem(
