@@ -11,7 +11,12 @@ from loc2d.cli._common import (
     add_progress_arg,
     finite_float,
     format_table,
+    format_tables,
     nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    progress_from_args,
     write_json,
 )
 from loc2d.errors import InputError
@@ -24,10 +29,9 @@ def register(sub: Any) -> None:
         "evaluate",
         help="errors of a trajectory against a reference (TUM, CARMEN log poses) or Kümmerle relations",
     )
-    p.add_argument("--estimate", required=True, metavar="TRAJ", help="estimated trajectory (TUM)")
+    p.add_argument("--estimate", metavar="TRAJ", help="estimated trajectory (TUM)")
     p.add_argument(
         "--reference",
-        required=True,
         metavar="TRAJ|RELATIONS",
         help="reference: TUM trajectory, .relations file, or a CARMEN log (its laser poses)",
     )
@@ -46,6 +50,55 @@ def register(sub: Any) -> None:
     add_progress_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
+    kinds = p.add_subparsers(dest="evaluate_kind", metavar="{global}")
+    _register_global(kinds)
+
+
+def _register_global(kinds: Any) -> None:
+    g: argparse.ArgumentParser = kinds.add_parser(
+        "global", help="global localization and kidnap recovery of each method on one log"
+    )
+    src = g.add_mutually_exclusive_group(required=True)
+    src.add_argument("--log", metavar="FILE", help="CARMEN log with laser + odometry")
+    src.add_argument("--bag", metavar="FILE", help="ROS 1 bag or ROS 2 bag folder")
+    g.add_argument("--map", metavar="MAP", required=True, help="line map (loc2d map build) or map.yaml")
+    g.add_argument("--reference", required=True, metavar="TUM|CARMEN",
+                   help="reference poses: TUM, or a CARMEN log of corrected laser poses")  # fmt: skip
+    g.add_argument("--time-offset", type=finite_float, default=0.0, metavar="S",
+                   help="added to the reference stamps (Intel bag: 976052857.337)")  # fmt: skip
+    g.add_argument("--max-dt", type=nonnegative_float, default=0.02, metavar="S", help="stamp match (0.02 s)")
+    g.add_argument("--method", choices=("lines", "mcl", "both"), default="lines", help="methods (lines)")
+    g.add_argument("--starts", type=nonnegative_int, default=200, help="global starts (200)")
+    g.add_argument("--kidnaps", type=nonnegative_int, default=0, help="kidnap splices (0)")
+    g.add_argument("--window", type=positive_float, default=60.0, metavar="S", help="log time per start (60)")
+    g.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the windows (0)")
+    g.add_argument("--beam-angles", choices=("message", "carmen"), default="message", help="bag beam angles")
+    g.add_argument("--max-scans", type=positive_int, default=None, help="only the first N scans of the log")
+    add_progress_arg(g)
+    add_json_arg(g)
+    g.set_defaults(func=run_global)
+
+
+def run_global(args: argparse.Namespace) -> int:
+    from loc2d.experiments.global_eval import EvalWindows
+    from loc2d.experiments.global_runs import GlobalRunConfig
+    from loc2d.experiments.global_runs import run as run_eval
+    from loc2d.io.scanlog import LogKind, LogSource
+
+    source = LogSource(
+        args.log or args.bag, kind=LogKind.CARMEN if args.log else LogKind.BAG,
+        beam_angles=args.beam_angles, max_scans=args.max_scans,
+    )  # fmt: skip
+    methods = ("lines", "mcl") if args.method == "both" else (args.method,)
+    cfg = GlobalRunConfig(
+        source, args.map, args.reference, methods,
+        EvalWindows(starts=args.starts, kidnaps=args.kidnaps, window_s=args.window),
+        time_offset=args.time_offset, max_dt=args.max_dt,
+    )  # fmt: skip
+    res = run_eval(cfg, rng=args.seed, progress=progress_from_args(args))
+    print(format_tables(res.tables()))
+    write_json(args.json, res.summary())
+    return 0
 
 
 def reference_format(path: str) -> str:
@@ -60,6 +113,8 @@ def reference_format(path: str) -> str:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    if args.estimate is None or args.reference is None:
+        raise InputError("loc2d evaluate needs --estimate TRAJ and --reference REF (or: evaluate global)")
     from loc2d.estimation.metrics import pose_errors, relation_error
     from loc2d.io.carmen import read_carmen
     from loc2d.io.relations import read_relations
