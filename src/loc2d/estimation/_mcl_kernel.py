@@ -36,6 +36,7 @@ __all__ = [
     "low_variance_indices",
     "sample_motion_odometry",
     "sum_beam_terms",
+    "weighted_pose_stats",
 ]
 
 
@@ -290,3 +291,49 @@ def cluster_bins(
             nc += 1
         out[b] = labels[r]
     return out
+
+
+@jit(error_model="numpy")
+def weighted_pose_stats(
+    poses: FloatArray, weights: FloatArray, labels: IntArray, label: int
+) -> tuple[FloatArray, FloatArray, float]:  # pragma: no cover - compiled
+    """Weighted mean (3,) (heading: the circular mean atan2(Σ w sin θ, Σ w cos θ)), covariance
+    (3, 3) (heading differences wrapped) and total weight of the particles whose ``labels`` (P,)
+    equal ``label`` (all particles for ``label`` = -1)."""
+    n = poses.shape[0]
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    ss = 0.0
+    sc = 0.0
+    for i in range(n):
+        if label >= 0 and labels[i] != label:
+            continue
+        w = weights[i]
+        sw += w
+        sx += w * poses[i, 0]
+        sy += w * poses[i, 1]
+        ss += w * math.sin(poses[i, 2])
+        sc += w * math.cos(poses[i, 2])
+    mean = np.zeros(3)
+    cov = np.zeros((3, 3))
+    if sw <= 0.0:
+        return mean, cov, 0.0
+    mean[0] = sx / sw
+    mean[1] = sy / sw
+    mean[2] = math.atan2(ss, sc)
+    d = np.empty(3)
+    for i in range(n):
+        if label >= 0 and labels[i] != label:
+            continue
+        w = weights[i] / sw
+        d[0] = poses[i, 0] - mean[0]
+        d[1] = poses[i, 1] - mean[1]
+        d[2] = wrap(poses[i, 2] - mean[2])
+        for a in range(3):
+            for b in range(a, 3):
+                cov[a, b] += w * d[a] * d[b]
+    for a in range(3):
+        for b in range(a):
+            cov[a, b] = cov[b, a]
+    return mean, cov, sw

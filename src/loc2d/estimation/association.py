@@ -68,7 +68,6 @@ __all__ = [
 ]
 
 
-
 @dataclass(frozen=True, eq=False)
 class Initialization:
     """A successful initialisation (truthy).

@@ -325,4 +325,3 @@ def step(
     lines = extract(model, ranges, angles)
     corr = correct(model, predicted, lines)
     return StepResult(corr.belief, predicted, corr, lines)
-

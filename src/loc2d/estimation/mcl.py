@@ -38,6 +38,7 @@ from loc2d.estimation._mcl_kernel import (
     low_variance_indices,
     sample_motion_odometry,
     sum_beam_terms,
+    weighted_pose_stats,
 )
 from loc2d.estimation.mcl_config import (
     BeamCombination,
@@ -432,17 +433,6 @@ class MclPose:
     spread: FloatArray
 
 
-def _weighted_stats(poses: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-    w = w / w.sum()
-    mean = np.empty(3)
-    mean[:2] = w @ poses[:, :2]
-    mean[2] = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
-    d = poses - mean
-    d[:, 2] = wrap_angle(d[:, 2])
-    cov = (d * w[:, None]).T @ d
-    return mean, 0.5 * (cov + cov.T)
-
-
 def mcl_estimate(particles: ParticleSet, kld: KldConfig) -> MclPose:
     """The pose: weighted mean (circular in heading) and covariance of the dominant cluster, the
     connected components of the occupied KLD bins (26-neighbourhood, heading cyclic)."""
@@ -452,7 +442,7 @@ def mcl_estimate(particles: ParticleSet, kld: KldConfig) -> MclPose:
     n_clusters = int(labels.max()) + 1
     mass = np.bincount(labels, weights=particles.weights, minlength=n_clusters)
     best = int(np.argmax(mass))
-    sel = labels == best
-    mean, cov = _weighted_stats(poses[sel], particles.weights[sel])
-    _, spread = _weighted_stats(poses, particles.weights)
+    w = readonly(particles.weights)
+    mean, cov, _ = weighted_pose_stats(readonly(poses), w, labels, best)
+    _, spread, _ = weighted_pose_stats(readonly(poses), w, labels, -1)
     return MclPose(mean, cov, float(mass[best]), n_clusters, spread)

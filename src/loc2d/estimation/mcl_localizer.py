@@ -154,6 +154,11 @@ class MonteCarloLocalizer:
     def recovery(self) -> RecoveryState:
         return self._recovery
 
+    @property
+    def status(self) -> MclStatus:
+        """The status after the last filter update (``initializing`` before the first)."""
+        return self._status
+
     def add_odometry(self, stamp: float, pose: ArrayLike) -> None:
         """The odometry pose (3,) (its own frame) at ``stamp``; the next scan uses the latest one."""
         self._odo = _pose3(pose, "odometry pose")
