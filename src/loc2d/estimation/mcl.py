@@ -198,7 +198,7 @@ class BeamModel:
 
         def term(d: FloatArray | float) -> FloatArray:
             p = hit * np.exp(-0.5 * (np.asarray(d) / laser.sigma_hit) ** 2) + rand
-            return np.asarray(np.log(p) if product else p**3)
+            return np.asarray(np.log(np.maximum(p, 1e-300)) if product else p**3)
 
         table = term(field.distances).astype(np.float32)
         table.setflags(write=False)

@@ -186,6 +186,9 @@ class MonteCarloLocalizer:
     ) -> MclEstimate:
         """Process one scan (``ranges``, ``angles`` (n,), the sensor frame; ``inf`` = no return)."""
         r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+        a = np.asarray(angles, dtype=np.float64).reshape(-1)
+        if r.size == 0 or r.shape != a.shape or not np.all(np.isfinite(a)):
+            raise InputError(f"scan at {stamp}: no beams, or {r.size} ranges for {a.size} angles (finite)")
         model = self._model(max_range, r)
         odo = self._odo if self._odo is not None else np.zeros(3)
         if self._particles is None:
@@ -200,11 +203,11 @@ class MonteCarloLocalizer:
             updated = True
         else:
             updated = False
-        if updated:
-            self._filter_update(model, r, angles)
-        assert self._last is not None  # set by the first update (every first scan updates)
+        last = self._filter_update(self._particles, model, r, a) if updated else self._last
+        if last is None:  # pragma: no cover - the first scan always updates
+            raise RuntimeError("MonteCarloLocalizer: no filter update yet")
         pose = compose_poses(self._pose_at_update, relative_pose(self._odo_at_update, odo))
-        cov = self._last.cov
+        cov = last.cov
         sigma = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2])[-1]), 0.0))
         return MclEstimate(
             float(stamp),
@@ -223,10 +226,11 @@ class MonteCarloLocalizer:
             return mcl_init_global(self.field, self.config.n_global, self.rng)
         return mcl_init_gaussian(self._prior[0], self._prior[1], self.config.kld.n_max, self.rng)
 
-    def _filter_update(self, model: BeamModel, ranges: FloatArray, angles: ArrayLike) -> None:
-        assert self._particles is not None
+    def _filter_update(
+        self, particles: ParticleSet, model: BeamModel, ranges: FloatArray, angles: ArrayLike
+    ) -> MclPose:
         cfg = self.config
-        upd = mcl_update(self._particles, model, ranges, angles)
+        upd = mcl_update(particles, model, ranges, angles)
         self._n_beams = upd.n_beams
         self._recovery = recovery_step(self._recovery, upd.log_w_avg, cfg.recovery)
         self._n_updates += 1
@@ -242,6 +246,7 @@ class MonteCarloLocalizer:
                 parts, cfg.kld, self.rng, n_cap=cap, inject_probability=inject, field=self.field
             )
         self._particles = parts
+        return est
 
     def _status_of(self, est: MclPose, n_beams: int) -> MclStatus:
         st = self.config.status
