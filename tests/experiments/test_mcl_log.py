@@ -75,6 +75,10 @@ def test_localize_mcl_tracks_the_office_drive_from_a_prior():
     assert r.update_seconds.shape == (s["n_updates"],)
     assert r.seconds > 0
     np.testing.assert_allclose(r.protection, 3 * r.sigma_position)
+    # a simulated scan of the map itself: nearly every used beam ends on a wall at the estimate
+    assert np.all(r.n_beams > 30)
+    assert np.median(r.n_explained / r.n_beams) > 0.9
+    np.testing.assert_array_equal(r.n_matched, r.n_explained)
 
 
 def test_localize_mcl_is_reproducible_from_its_seed():

@@ -205,6 +205,24 @@ class BeamModel:
         mount.setflags(write=False)
         return cls(field, laser, float(max_range), mount, table, float(term(field.max_dist)))
 
+    def explained(
+        self, pose: ArrayLike, ranges: ArrayLike, angles: ArrayLike, within: float
+    ) -> tuple[int, int]:
+        """(beams used, beams whose end point lies within ``within`` [m] of an occupied cell) of a
+        scan seen from the robot ``pose`` (3,)."""
+        ends = self.end_points(ranges, angles)
+        if ends.shape[0] == 0:
+            return 0, 0
+        p = np.asarray(pose, dtype=np.float64).reshape(3)
+        m = self.mounting_pose
+        c, s = math.cos(p[2]), math.sin(p[2])
+        sx, sy = p[0] + c * m[0] - s * m[1], p[1] + s * m[0] + c * m[1]
+        cs, ss = math.cos(p[2] + m[2]), math.sin(p[2] + m[2])
+        world = np.stack(
+            [sx + cs * ends[:, 0] - ss * ends[:, 1], sy + ss * ends[:, 0] + cs * ends[:, 1]], axis=-1
+        )
+        return int(ends.shape[0]), int(np.count_nonzero(self.field.distance_at(world) <= within))
+
     def log_likelihoods(self, sums: FloatArray, n_beams: int) -> tuple[FloatArray, FloatArray]:
         """From the kernel's per-particle sums of table terms (P,): (log q (P,), the log per-beam
         score (P,) of the recovery: the geometric-mean beam likelihood for ``product``, the mean

@@ -68,6 +68,8 @@ class MclEstimate:
         The recovery's injection probability max(0, 1 − w_fast / w_slow) after the last update.
     n_beams : int
         Beams used by the last update.
+    n_explained : int
+        Of those, the beams whose end point lies within 2 σ_hit of a wall at the estimate.
     """
 
     stamp: float
@@ -79,6 +81,7 @@ class MclEstimate:
     updated: bool
     injection: float
     n_beams: int
+    n_explained: int
 
     @property
     def sigma_xy(self) -> float:
@@ -144,6 +147,7 @@ class MonteCarloLocalizer:
         self._status = MclStatus.INITIALIZING
         self._n_updates = 0
         self._n_beams = 0
+        self._n_explained = 0
 
     @property
     def particles(self) -> ParticleSet | None:
@@ -219,6 +223,7 @@ class MonteCarloLocalizer:
             updated,
             self._recovery.injection_probability,
             self._n_beams,
+            self._n_explained,
         )
 
     def _initial_particles(self) -> ParticleSet:
@@ -235,6 +240,7 @@ class MonteCarloLocalizer:
         self._recovery = recovery_step(self._recovery, upd.log_w_avg, cfg.recovery)
         self._n_updates += 1
         est = mcl_estimate(upd.particles, cfg.kld)
+        _, self._n_explained = model.explained(est.mean, ranges, angles, 2.0 * cfg.laser.sigma_hit)
         self._last = est
         self._pose_at_update = est.mean
         self._status = self._status_of(est, upd.n_beams)

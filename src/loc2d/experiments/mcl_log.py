@@ -75,6 +75,7 @@ class MclRun:
     updated : (N,) bool, a filter update ran on the scan
     injection : (N,) the recovery's injection probability
     n_beams : (N,) beams the last filter update used
+    n_explained : (N,) of those, beams ending within 2 σ_hit of a wall at the estimate
     seconds : time in the localizer (compilation and reading excluded)
     update_seconds : (U,) time of each filter update
     update_tracking : (U,) bool, the filter was ``tracking`` when that update began (else it was a
@@ -91,6 +92,7 @@ class MclRun:
     updated: np.ndarray
     injection: FloatArray
     n_beams: IntArray
+    n_explained: IntArray
     seconds: float
     update_seconds: FloatArray
     update_tracking: np.ndarray
@@ -109,6 +111,20 @@ class MclRun:
         """(N,) bool: status ``lost``."""
         return np.asarray(self.status == MclStatus.LOST.value)
 
+    # the names ``status.csv`` is written from (`loc2d.cli.localize`): for MCL, "lines" are the beams
+    # used and "matched" the beams the map explains at the estimate
+    @property
+    def statuses(self) -> np.ndarray:
+        return self.status
+
+    @property
+    def n_lines(self) -> IntArray:
+        return self.n_beams
+
+    @property
+    def n_matched(self) -> IntArray:
+        return self.n_explained
+
     def summary(self) -> dict[str, Any]:
         n = len(self)
         upd = self.update_seconds
@@ -123,6 +139,7 @@ class MclRun:
             "ms_per_update_global_median": 1e3 * float(np.median(upd[~trk])) if (~trk).any() else math.nan,
             "particles_median": float(np.median(self.n_particles)) if n else 0.0,
             "particles_max": int(self.n_particles.max()) if n else 0,
+            "explained_mean": float(np.mean(self.n_explained / np.maximum(self.n_beams, 1))) if n else 0.0,
             "status_share": share,
             "sigma_position_max_m": float(self.sigma_position.max()) if n else 0.0,
             "lost": bool(np.any(self.lost)),
@@ -136,7 +153,7 @@ class _Rows:
         self.cols: dict[str, list[Any]] = {
             k: []
             for k in ("stamps", "poses", "covs", "odometry", "n_particles", "status", "protection",
-                      "updated", "injection", "n_beams")
+                      "updated", "injection", "n_beams", "n_explained")
         }  # fmt: skip
         self.update_seconds: list[float] = []
         self.update_tracking: list[bool] = []
@@ -154,6 +171,7 @@ class _Rows:
         c["updated"].append(est.updated)
         c["injection"].append(est.injection)
         c["n_beams"].append(est.n_beams)
+        c["n_explained"].append(est.n_explained)
 
     def run(self) -> MclRun:
         c = self.cols
@@ -169,6 +187,7 @@ class _Rows:
             np.array(c["updated"], dtype=bool),
             np.array(c["injection"], dtype=np.float64),
             np.array(c["n_beams"], dtype=np.intp),
+            np.array(c["n_explained"], dtype=np.intp),
             self.seconds,
             np.array(self.update_seconds, dtype=np.float64),
             np.array(self.update_tracking, dtype=bool),
