@@ -37,14 +37,16 @@ def _loop(step: float = 0.1) -> np.ndarray:
     return np.column_stack([p, np.arctan2(nxt[:, 1] - p[:, 1], nxt[:, 0] - p[:, 0])])
 
 
-def _drive(loc: MonteCarloLocalizer, truth_index: list[int], seed: int) -> tuple[np.ndarray, list]:
+def _drive(loc: MonteCarloLocalizer, truth_index: list[int], seed: int) -> tuple[np.ndarray, list, list[int]]:
     """Feed odometry (the true increments with 2 % noise; a jump in ``truth_index`` is a kidnap: the
-    odometry keeps moving on as if nothing happened) and scans (1 cm noise) from the true poses."""
+    odometry keeps moving on as if nothing happened) and scans (1 cm noise) from the true poses.
+    Returns the errors (N, 2) [m, rad], the estimates, the injected particles after each scan."""
     truth = _loop()
     rng = np.random.default_rng(seed)
     lm = builtin_line_map("office")
     odo = np.zeros(3)
     errs, ests = [], []
+    injected: list[int] = []
     truth_index = [i % len(truth) for i in truth_index]
     for k, i in enumerate(truth_index):
         if k:
@@ -57,12 +59,14 @@ def _drive(loc: MonteCarloLocalizer, truth_index: list[int], seed: int) -> tuple
         d = est.pose - truth[i]
         errs.append((math.hypot(d[0], d[1]), abs(math.remainder(d[2], 2 * math.pi))))
         ests.append(est)
-    return np.array(errs), ests
+        parts = loc.particles
+        injected.append(int(parts.injected.sum()) if parts is not None else 0)
+    return np.array(errs), ests, injected
 
 
 def test_global_start_converges_to_the_true_pose():
     loc = MonteCarloLocalizer(_field(), MclConfig(), rng=2, max_range=30.0)
-    errs, ests = _drive(loc, list(range(400)), seed=1)
+    errs, ests, _ = _drive(loc, list(range(400)), seed=1)
     assert ests[0].status is MclStatus.INITIALIZING
     assert ests[0].n_particles == 5000
     assert errs[0, 0] > 1.0  # one scan does not tell where in the office the robot is
@@ -87,7 +91,7 @@ def test_kidnap_injects_random_particles_and_recovers():
     )
     jump = 150
     index = list(range(jump)) + list(range(jump + 420, jump + 420 + 400))
-    errs, ests = _drive(loc, index, seed=6)
+    errs, ests, counts = _drive(loc, index, seed=6)
     status = [e.status for e in ests]
     # before: tracking (the loop's 90° corners widen the cloud past the heading bound for a moment)
     assert np.mean([s is MclStatus.TRACKING for s in status[20:jump]]) > 0.8
@@ -97,6 +101,8 @@ def test_kidnap_injects_random_particles_and_recovers():
     assert MclStatus.LOST in status[jump : jump + 20]
     assert max(e.injection for e in ests[jump : jump + 20]) > MclConfig().status.lost_injection
     assert max(e.n_particles for e in ests[jump : jump + 40]) == MclConfig().n_global
+    assert max(counts[20:jump]) < 0.05 * 2000  # a few while tracking
+    assert max(counts[jump : jump + 40]) > 300  # many uniform particles after the kidnap
     # recovered: right again over the last 100 scans, and mostly tracking
     assert np.all(errs[-100:, 0] < 0.3)
     assert np.mean([s is MclStatus.TRACKING for s in status[-100:]]) > 0.6
