@@ -25,6 +25,8 @@ def cauchy_weight(r: FloatArray, c: float) -> FloatArray:
     return w
 
 
+
+
 def rho(r: FloatArray, c: float) -> float:
     """Σ ρ(r): Cauchy ``c²/2 · log(1 + (r/c)²)``, or ``r²/2`` for c = inf."""
     if math.isinf(c):

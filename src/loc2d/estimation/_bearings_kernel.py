@@ -236,51 +236,12 @@ def sincos(x: float) -> tuple[float, float]:
     k = math.floor(x * _TWO_OVER_PI + 0.5)
     r = (x - k * _PIO2_HI) - k * _PIO2_LO
     r2 = r * r
-    s = r + r * r2 * (
-        -1.0 / 6.0
-        + r2
-        * (
-            1.0 / 120.0
-            + r2
-            * (
-                -1.0 / 5040.0
-                + r2
-                * (
-                    1.0 / 362880.0
-                    + r2
-                    * (
-                        -1.0 / 39916800.0
-                        + r2
-                        * (
-                            1.0 / 6227020800.0
-                            + r2 * (-1.0 / 1307674368000.0 + r2 * (1.0 / 355687428096000.0))
-                        )
-                    )
-                )
-            )
-        )
-    )
-    c = 1.0 + r2 * (
-        -0.5
-        + r2
-        * (
-            1.0 / 24.0
-            + r2
-            * (
-                -1.0 / 720.0
-                + r2
-                * (
-                    1.0 / 40320.0
-                    + r2
-                    * (
-                        -1.0 / 3628800.0
-                        + r2
-                        * (1.0 / 479001600.0 + r2 * (-1.0 / 87178291200.0 + r2 * (1.0 / 20922789888000.0)))
-                    )
-                )
-            )
-        )
-    )
+    s = r + r * r2 * (-1.0 / 6.0 + r2 * (1.0 / 120.0 + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362880.0 + r2 * (
+        -1.0 / 39916800.0 + r2 * (1.0 / 6227020800.0 + r2 * (-1.0 / 1307674368000.0
+                                                            + r2 * (1.0 / 355687428096000.0))))))))
+    c = 1.0 + r2 * (-0.5 + r2 * (1.0 / 24.0 + r2 * (-1.0 / 720.0 + r2 * (1.0 / 40320.0 + r2 * (
+        -1.0 / 3628800.0 + r2 * (1.0 / 479001600.0 + r2 * (-1.0 / 87178291200.0
+                                                          + r2 * (1.0 / 20922789888000.0))))))))
     q = int(k) & 3
     odd = (q & 1) == 1
     sn = c if odd else s
@@ -327,15 +288,8 @@ def atan2(y: float, x: float) -> float:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def cf3_core(
-    lm: FloatArray,
-    al: FloatArray,
-    out: FloatArray,
-    cond: FloatArray,
-    b: int,
-    sA: float,
-    cA: float,
-    sB: float,
-    cB: float,
+    lm: FloatArray, al: FloatArray, out: FloatArray, cond: FloatArray, b: int,
+    sA: float, cA: float, sB: float, cB: float,
 ) -> tuple[float, float]:
     """Position and conditioning of N = 3 batch item ``b`` (`cf_one_scratch`'s maths, pivot rows).
 

@@ -175,12 +175,8 @@ class TrackerConfig:
     temporal_max_age: float = 0.075
 
     def __post_init__(self) -> None:
-        for name, cls in (
-            ("size", SizeMeasure),
-            ("criterion", Criterion),
-            ("weighting", Weighting),
-            ("temporal", TemporalTest),
-        ):
+        for name, cls in (("size", SizeMeasure), ("criterion", Criterion), ("weighting", Weighting),
+                          ("temporal", TemporalTest)):
             object.__setattr__(self, name, _as_enum(cls, getattr(self, name), f"tracker {name}"))
         if self.n_iterations < 1:
             raise InputError("tracker n_iterations must be ≥ 1")

@@ -101,9 +101,7 @@ def fuse(
 
 
 @jit
-def new_references(
-    n_landmarks: int,
-) -> tuple[
+def new_references(n_landmarks: int) -> tuple[
     BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
 ]:  # pragma: no cover - jitted
     """Per-landmark reference bearings of the temporal test: (has, α, t, centre, shape, cum, bounds)."""
@@ -244,19 +242,9 @@ def event(
         if has_ref[jj] and stamp - ref_t[jj] <= params[P_TEMPORAL_MAX_AGE]:
             r_lm = math.sqrt(max(lm_shape[jj, 0, 0] + lm_shape[jj, 1, 1], 0.0))
             pred, tol = bearing_change(
-                ref_c[jj],
-                ref_p[jj],
-                ref_alpha[jj],
-                ref_cum[jj],
-                cum,
-                cw[0] - ref_w[jj, 0],
-                cw[1] - ref_w[jj, 1],
-                cw[2] - ref_w[jj, 2],
-                lm_pos[jj, 0],
-                lm_pos[jj, 1],
-                r_lm,
-                params[P_BOUND_ALPHA],
-                params[P_TEMPORAL_MARGIN],
+                ref_c[jj], ref_p[jj], ref_alpha[jj], ref_cum[jj], cum, cw[0] - ref_w[jj, 0],
+                cw[1] - ref_w[jj, 1], cw[2] - ref_w[jj, 2], lm_pos[jj, 0], lm_pos[jj, 1], r_lm,
+                params[P_BOUND_ALPHA], params[P_TEMPORAL_MARGIN],
             )
             confirmed = abs(wrap(alpha - pred)) <= tol
         has_ref[jj] = True
@@ -337,21 +325,8 @@ def track_segment(
     for k in range(start, n_all):
         nxt = alphas[k + 1] if next_close[k] and k + 1 < n_all else math.nan
         c, p, status, j, cm, dup = event(
-            c,
-            p,
-            dz[k],
-            shape_dz[k],
-            alphas[k],
-            usable[k] and not skip_next,
-            nxt,
-            stamps[k],
-            lm_pos,
-            lm_shape,
-            walls,
-            params,
-            refs,
-            cum,
-            cw,
+            c, p, dz[k], shape_dz[k], alphas[k], usable[k] and not skip_next, nxt, stamps[k], lm_pos,
+            lm_shape, walls, params, refs, cum, cw,
         )
         if skip_next:
             status = ST_AMBIGUOUS

@@ -68,6 +68,7 @@ __all__ = [
 ]
 
 
+
 @dataclass(frozen=True, eq=False)
 class Initialization:
     """A successful initialisation (truthy).

@@ -197,21 +197,12 @@ def run_bearing_ekf(
     covs = np.zeros((k_all, 3, 3))
     assoc = np.full(k_all, -1, dtype=np.intp)
     walls = np.ascontiguousarray(landmark_map.walls if landmark_map.walls.size else np.zeros((0, 2, 2)))
-    params = np.array(
-        [float(sigma_bearing) ** 2, float(cfg.gate), float(cfg.visibility_period), float(stamps is not None)]
-    )
+    params = np.array([float(sigma_bearing) ** 2, float(cfg.gate), float(cfg.visibility_period),
+                       float(stamps is not None)])
     counts = _ekf_kernel(
-        mean0,
-        cov0,
-        np.ascontiguousarray(al),
-        np.ascontiguousarray(dz),
-        np.ascontiguousarray(cq),
-        np.ascontiguousarray(lm, dtype=np.float64),
-        np.ascontiguousarray(cl, dtype=np.float64),
-        walls,
-        np.ascontiguousarray(t),
-        params,
-        (means, covs, assoc),
+        mean0, cov0, np.ascontiguousarray(al), np.ascontiguousarray(dz), np.ascontiguousarray(cq),
+        np.ascontiguousarray(lm, dtype=np.float64), np.ascontiguousarray(cl, dtype=np.float64), walls,
+        np.ascontiguousarray(t), params, (means, covs, assoc),
     )
     return EkfTrack(means, covs, assoc, int(counts[0]), int(counts[1]), int(counts[2]))
 
@@ -303,8 +294,7 @@ def _ekf_kernel(
                 j = best
                 h = np.array([best_ha, best_hb, -1.0])
                 r = var_b + (
-                    best_ha * best_ha * cl[j, 0, 0]
-                    + 2.0 * best_ha * best_hb * cl[j, 0, 1]
+                    best_ha * best_ha * cl[j, 0, 0] + 2.0 * best_ha * best_hb * cl[j, 0, 1]
                     + best_hb * best_hb * cl[j, 1, 1]
                 )
                 ph = matvec(cov, h)

@@ -44,7 +44,6 @@ Rows = Literal["pivot", "follower"]
 
 #: Batches at least this large run on numba's thread pool (thread start-up costs a few µs).
 
-
 class BearingStatus(IntEnum):
     """Outcome of one solve in `BearingSolution.status`."""
 

@@ -247,7 +247,9 @@ def bank_step(
     log_m = log_m[: cfg.max_hypotheses]
     n = state.n_scans + 1
     unmatched = 0 if any_match else state.scans_unmatched + 1
-    new = BankState(tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched)
+    new = BankState(
+        tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched
+    )
     w = new.weights
     ib = new.best
     share = float(new.matched[ib] / new.shown[ib]) if new.shown[ib] > 0 else 0.0

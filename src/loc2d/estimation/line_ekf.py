@@ -325,3 +325,4 @@ def step(
     lines = extract(model, ranges, angles)
     corr = correct(model, predicted, lines)
     return StepResult(corr.belief, predicted, corr, lines)
+

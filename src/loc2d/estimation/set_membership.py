@@ -154,17 +154,8 @@ def bearing_strip(
         raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
     if not (math.isfinite(bearing) and bound_alpha >= 0 and np.all(np.isfinite(lm))):
         raise InputError("bearing must be finite, bound_alpha ≥ 0 and the landmark finite")
-    a, b, _ = strip_arrays(
-        c,
-        c,
-        p,
-        float(bearing),
-        float(lm[0]),
-        float(lm[1]),
-        clm,
-        float(bound_alpha),
-        bool(linearization_margin),
-    )
+    a, b, _ = strip_arrays(c, c, p, float(bearing), float(lm[0]), float(lm[1]), clm, float(bound_alpha),
+                             bool(linearization_margin))
     return Strip(a, b)
 
 
@@ -178,47 +169,21 @@ def fuse_bearing(
 ) -> StripFusion:
     """Fuse one associated bearing into the set (eqs. (18)–(30)); falsy when inconsistent."""
     cfg = config or TrackerConfig()
-    strip = bearing_strip(
-        state,
-        bearing,
-        landmark_xy,
-        shape_landmark,
-        bound_alpha,
-        linearization_margin=cfg.linearization_margin,
-    )
+    strip = bearing_strip(state, bearing, landmark_xy, shape_landmark, bound_alpha,
+                          linearization_margin=cfg.linearization_margin)
     out = intersect_strip(
-        state,
-        strip.normal,
-        strip.offset,
-        criterion=cfg.criterion,
-        axes=(0, 1),
-        weighting=cfg.weighting,
-        steepness=cfg.steepness,
-        midpoint=cfg.midpoint,
-        clip=cfg.clip,
+        state, strip.normal, strip.offset, criterion=cfg.criterion, axes=(0, 1), weighting=cfg.weighting,
+        steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
     )
     for _ in range(cfg.n_iterations - 1):
         if out.case in (FusionCase.INCONSISTENT, FusionCase.NO_REDUCTION):
             break
         lin = Ellipsoid(out.center, state.shape)
-        strip = bearing_strip(
-            lin,
-            bearing,
-            landmark_xy,
-            shape_landmark,
-            bound_alpha,
-            linearization_margin=cfg.linearization_margin,
-        )
+        strip = bearing_strip(lin, bearing, landmark_xy, shape_landmark, bound_alpha,
+                              linearization_margin=cfg.linearization_margin)
         out = intersect_strip(
-            state,
-            strip.normal,
-            strip.offset,
-            criterion=cfg.criterion,
-            axes=(0, 1),
-            weighting=cfg.weighting,
-            steepness=cfg.steepness,
-            midpoint=cfg.midpoint,
-            clip=cfg.clip,
+            state, strip.normal, strip.offset, criterion=cfg.criterion, axes=(0, 1),
+            weighting=cfg.weighting, steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
         )
     return out
 
@@ -372,31 +337,16 @@ def track(
     t_events, usable, next_close = _scan_masks(alphas, stamps, cfg)
     params = cfg.kernel_params(float(bound_alpha))
     out = (
-        np.zeros((k_all, 3)),
-        np.zeros((k_all, 3, 3)),
-        np.zeros(k_all, dtype=np.intp),
-        np.full(k_all, -1, dtype=np.intp),
-        np.zeros(k_all),
+        np.zeros((k_all, 3)), np.zeros((k_all, 3, 3)), np.zeros(k_all, dtype=np.intp),
+        np.full(k_all, -1, dtype=np.intp), np.zeros(k_all),
     )
     out_c, out_p, out_s, out_l, out_cm = out
     reinits: list[int] = []
     start = 0
     while start < k_all:
         stop = track_segment(
-            c,
-            p,
-            start,
-            alphas,
-            usable,
-            next_close,
-            dz,
-            cd,
-            t_events,
-            km.positions,
-            km.shape_bounds,
-            km.walls,
-            params,
-            out,
+            c, p, start, alphas, usable, next_close, dz, cd, t_events, km.positions, km.shape_bounds,
+            km.walls, params, out,
         )
         if stop >= k_all:
             break
