@@ -17,7 +17,17 @@ from types import ModuleType
 
 import numpy as np
 
-BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs", "global_lines", "mcl")
+BENCH_MODULES = (
+    "features",
+    "ekf",
+    "bearings",
+    "set_membership",
+    "logs",
+    "global_lines",
+    "localizer",
+    "integrity",
+    "mcl",
+)
 
 
 @dataclass(frozen=True)
