@@ -1,9 +1,10 @@
 """``loc2d localize``: localization over a CARMEN log or ROS bag against a line map.
 
 ``--method`` picks the estimator (`METHODS`; ``lines``: the line EKF, run through the streaming
-`loc2d.estimation.localizer.Localizer`), ``--fit`` its line fit. Writes ``trajectory.tum`` and
-``odometry.tum`` (sorted by stamp, the format evo reads), ``status.csv``
-(one row per scan) and a figure into ``--out``.
+`loc2d.estimation.localizer.Localizer`; ``mcl``: Monte-Carlo localization with AMCL's design and
+defaults, `loc2d.experiments.mcl_log`, seeded 0, a global start without ``--initial-pose``),
+``--fit`` its line fit. Writes ``trajectory.tum`` and ``odometry.tum`` (sorted by stamp, the format
+evo reads), ``status.csv`` (one row per scan) and a figure into ``--out``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from loc2d.cli._common import (
 from loc2d.errors import InputError
 
 #: The localization methods (``--method``); `loc2d.experiments.logs.localizer_for` builds each.
-METHODS = ("lines",)
+METHODS = ("lines", "mcl")
 
 #: The header of ``status.csv``.
 STATUS_COLUMNS = (
@@ -57,7 +58,10 @@ def register(sub: Any) -> None:
     src.add_argument("--bag", metavar="FILE", help="ROS 1 bag or ROS 2 bag folder (needs loc2d[logs])")
     p.add_argument("--map", metavar="MAP.json", required=True, help="line map (loc2d map build)")
     p.add_argument(
-        "--method", choices=METHODS, default="lines", help="estimator: lines = the line-map EKF (lines)"
+        "--method",
+        choices=METHODS,
+        default="lines",
+        help="estimator: lines = the line-map EKF, mcl = Monte-Carlo localization, AMCL's design (lines)",
     )
     p.add_argument("--fit", choices=("clsq", "olsq"), default="clsq", help="line fit, --method lines (clsq)")
     p.add_argument(
@@ -190,12 +194,16 @@ def _method_config(
             extraction=replace(LOG_EXTRACTION, method=args.fit, sigma_d=args.sigma_d), start=args.start_mode
         )
         return LogLocalizeConfig(source, args.map, cfg, x0, method="lines", initial_sigma=sigma0)
+    if args.method == "mcl":
+        from loc2d.experiments.mcl_log import MclLogConfig
+
+        return MclLogConfig(source, args.map, initial_pose=x0)
     raise InputError(f"--method: unknown method {args.method!r}")  # pragma: no cover - argparse choices
 
 
 def _label(args: argparse.Namespace) -> str:
     """The figure's name for the method."""
-    return f"line EKF ({args.fit})" if args.method == "lines" else str(args.method)
+    return f"line EKF ({args.fit})" if args.method == "lines" else "MCL (AMCL's design)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -221,11 +229,14 @@ def run(args: argparse.Namespace) -> int:
         start=args.start,
     )
     config = _log_config(args, source, x0)
-    bag = _rosbag2(args, config.localize.mounting_pose)
+    mount = config.localize.mounting_pose if args.method == "lines" else (0.0, 0.0, 0.0)
+    bag = _rosbag2(args, mount)
+    if args.method == "mcl":
+        from loc2d.experiments.mcl_log import run as run_log  # type: ignore[assignment]
     with bag or contextlib.nullcontext():  # the bag's /scan is written as the run reads the scans
         if bag:
             config = replace(config, source=bag.observe(source))
-        res = run_log(config, progress=progress_from_args(args))
+        res = run_log(config, progress=progress_from_args(args), rng=0)
         if bag:
             prot = np.asarray(res.run.protection)
             bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot)
