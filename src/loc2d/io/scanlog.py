@@ -90,7 +90,8 @@ class ScanStream:
     report : skip-and-count report, filled while iterating
     n_scans : how many scans the stream will yield at most, where known before reading (bags), else None
     stamps, odometry : (bags) the stamps (M,) and odometry poses (M, 3) of the indexed scans in the
-        order they will come (before ``start`` and corrupt scans are dropped), known before reading;
+        order they will come (before ``start``, ``stride`` and corrupt scans are dropped), known before
+        reading;
         None for CARMEN logs
     """
 
@@ -119,6 +120,7 @@ def open_scan_log(
     max_range: float | None = None,
     max_scans: int | None = None,
     start: float = 0.0,
+    stride: int = 1,
     progress: Progress | None = None,
 ) -> Iterator[ScanStream]:
     """Open a CARMEN log or a ROS bag and stream its scans in time order (see the module docstring).
@@ -134,8 +136,10 @@ def open_scan_log(
     beam_angles : bags: ``"message"`` (``angle_min + i·angle_increment``) or ``"carmen"`` (CARMEN's rule,
         for bags converted from CARMEN logs).
     max_range : CARMEN FLASER readings at or above are "no return" (default: the log's PARAM).
-    max_scans : stop after this many scans (None: all).
+    max_scans : stop after this many scans (None: all), counted after ``start`` and ``stride``.
     start : skip the scans of the first ``start`` seconds (from the first scan's stamp).
+    stride : keep every ``stride``-th scan from the first after ``start`` (1: every scan); a corrupt
+        scan that was skipped does not count.
     progress : reports the bags' index pass (the scans themselves are reported by the consumer).
 
     Raises `LogFormatError` for a missing file, a folder given as a CARMEN log, a file that is not a log
@@ -150,36 +154,44 @@ def open_scan_log(
         k = detect_log_kind(p)
     if max_scans is not None and max_scans < 1:
         raise InputError(f"max_scans must be >= 1, got {max_scans}")
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise InputError(f"stride must be an integer >= 1, got {stride!r}")
     if not (math.isfinite(start) and start >= 0):
         raise InputError(f"start must be a finite number of seconds >= 0, got {start}")
     policy = as_on_error(on_error)
     rep = ReadReport(str(p))
     if k is LogKind.CARMEN:
         records = _carmen_scans(p, policy, rep, max_range)
-        yield ScanStream(str(p), k, rep, max_scans, _limit(records, max_scans, start))
+        yield ScanStream(str(p), k, rep, max_scans, _limit(records, max_scans, start, stride))
         return
     from loc2d.io.rosbag import open_bag
 
     reader = open_bag(p)
     try:
         bag = _BagScans(reader, p, policy, rep, scan_topic, odom_topic, order, beam_angles)
-        bag.index(None if max_scans is None else max_scans + ORDER_MARGIN, progress, start)
-        n = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
-        m = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans)
+        bag.index(None if max_scans is None else max_scans * stride + ORDER_MARGIN, progress, start)
+        m = bag.n_scans if max_scans is None else min(bag.n_scans, max_scans * stride)
+        n = -(-bag.n_scans // stride) if max_scans is None else min(-(-bag.n_scans // stride), max_scans)
         yield ScanStream(
-            str(p), k, rep, n, _limit(bag.scans(), max_scans, start), bag.stamps[:m], bag.odometry[:m]
+            str(p), k, rep, n, _limit(bag.scans(), max_scans, start, stride), bag.stamps[:m], bag.odometry[:m]
         )
     finally:
         reader.close()
 
 
-def _limit(records: Iterator[LaserRecord], max_scans: int | None, start: float) -> Iterator[LaserRecord]:
+def _limit(
+    records: Iterator[LaserRecord], max_scans: int | None, start: float, stride: int = 1
+) -> Iterator[LaserRecord]:
     first: float | None = None
     n = 0
+    seen = 0
     for rec in records:
         if first is None:
             first = rec.stamp
         if start > 0 and rec.stamp - first < start:
+            continue
+        seen += 1
+        if (seen - 1) % stride:
             continue
         yield rec
         n += 1
@@ -384,7 +396,8 @@ class _BagScans:
 class LogSource:
     """Where a pipeline's scans come from and how to read them (the arguments of `open_scan_log`).
 
-    ``path`` is a CARMEN log or a ROS bag; the other fields are as in `open_scan_log`.
+    ``path`` is a CARMEN log or a ROS bag; the other fields are as in `open_scan_log` (``stride`` = k
+    keeps every k-th scan).
     """
 
     path: str
@@ -397,6 +410,7 @@ class LogSource:
     max_range: float | None = None
     max_scans: int | None = None
     start: float = 0.0
+    stride: int = 1
 
     def open(self, progress: Progress | None = None) -> contextlib.AbstractContextManager[ScanStream]:
         """`open_scan_log` with these settings."""
@@ -411,5 +425,6 @@ class LogSource:
             max_range=self.max_range,
             max_scans=self.max_scans,
             start=self.start,
+            stride=self.stride,
             progress=progress,
         )
