@@ -24,7 +24,9 @@ from loc2d.cli._common import join_value_options
 from loc2d.errors import Loc2dError
 
 #: Subcommand modules, in the order they appear in ``--help``.
-COMMAND_MODULES = ("demo", "reproduce", "simulate", "localize", "mrclam", "mapping", "evaluate", "bench")
+COMMAND_MODULES = (
+    "demo", "reproduce", "simulate", "localize", "mrclam", "mapping", "evaluate", "campaign", "bench"
+)  # fmt: skip
 #: Modules that add to the ``reproduce`` and ``simulate`` groups.
 REPRODUCE_MODULES = ("teslic", "hanebeck")
 SIMULATE_MODULES = ("simulate_ekf",)
