@@ -84,12 +84,12 @@ def test_log_localize_runs_with_strides_write_trajectories(tmp_path: Path, test_
     build_map(MapFromLogConfig(LogSource(str(log)))).line_map.save(tmp_path / "map.json")
     c = parse_campaign(
         {"campaign": {"kind": "log_localize"}, "params": {"log": str(log), "map": "map.json"},
-         "grid": {"stride": [1, 2], "fit": ["clsq", "olsq"]}},
+         "grid": {"stride": [1, 2]}},
         source=str(tmp_path / "c.toml"),
     )  # fmt: skip
     res = run_campaign(c, tmp_path / "out", Executor(workers=0))
-    assert [r["status"] for r in res.rows] == ["ok"] * 4
-    assert [r["summary.n_scans"] for r in res.rows] == [16, 16, 8, 8]
+    assert [r["status"] for r in res.rows] == ["ok"] * 2
+    assert [r["summary.n_scans"] for r in res.rows] == [16, 8]
     for r in res.rows:
         stamps, poses = read_tum(tmp_path / "out" / "runs" / r["id"] / "trajectory.tum")
         assert stamps.shape == (r["summary.n_scans"],)

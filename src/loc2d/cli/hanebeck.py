@@ -44,6 +44,8 @@ def register_reproduce(sub: Any) -> None:
     p.add_argument("--variants", action="store_true",
                    help="also run tracker variants (no consistency weighting, κ/λ choices) on the same data")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="run on this Dask scheduler (tcp://HOST:PORT; the same figures as here)")
     add_json_arg(p)
     add_out_arg(p, "loc2d_hanebeck")
     add_progress_arg(p)
@@ -53,7 +55,13 @@ def register_reproduce(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from loc2d.experiments.hanebeck import run as run_hanebeck
 
-    res = run_hanebeck(config_from_args(args), progress=progress_from_args(args))
+    if args.scheduler is None:
+        res = run_hanebeck(config_from_args(args), progress=progress_from_args(args))
+    else:
+        from loc2d.experiments.campaign import Executor
+        from loc2d.experiments.campaign_mc import run_hanebeck as run_on_cluster
+
+        res = run_on_cluster(config_from_args(args), Executor(workers=0, scheduler=args.scheduler))
     print(format_tables(res.tables()))
     data = res.summary()
     if not args.no_figures:

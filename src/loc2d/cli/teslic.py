@@ -12,6 +12,7 @@ from loc2d.cli._common import (
     ensure_dir,
     format_tables,
     nonnegative_int,
+    positive_int,
     progress_from_args,
     write_json,
     wrote,
@@ -26,6 +27,11 @@ def register_reproduce(sub: Any) -> None:
     )
     p.add_argument("--trials", type=int, default=10_000, help="Monte Carlo trials N_tr (default 10000)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    p.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="run the Monte Carlo in chunks on this Dask scheduler (tcp://HOST:PORT)")
+    p.add_argument("--chunks", type=positive_int, default=None, metavar="N",
+                   help="split the trials into N chunks with derived seeds (default 8 with --scheduler; "
+                   "without it the chunks run here: the same figures as on a cluster)")
     add_json_arg(p)
     add_out_arg(p, "loc2d_teslic2010")
     add_progress_arg(p)
@@ -42,10 +48,17 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 2:
         raise InputError(f"--trials must be >= 2, got {args.trials}")
     out_dir = ensure_dir(args.out)
+    config = Teslic2010Config(trials=args.trials, seed=args.seed)
     with Stopwatch() as sw:  # run time without a first run's kernel compilation
-        res = run_teslic(
-            Teslic2010Config(trials=args.trials, seed=args.seed), progress=progress_from_args(args)
-        )
+        if args.scheduler is None and args.chunks is None:
+            res = run_teslic(config, progress=progress_from_args(args))
+        else:  # chunks with derived seeds (loc2d.experiments.campaign_mc), here or on the cluster
+            from loc2d.experiments.campaign import Executor
+            from loc2d.experiments.campaign_mc import run_teslic_chunked
+
+            executor = Executor(workers=0, scheduler=args.scheduler)
+            chunks = args.chunks or min(8, args.trials)
+            res = run_teslic_chunked(config, chunks, executor, progress=progress_from_args(args))
     elapsed = sw.seconds
     print(format_tables(res.tables()))
     print(
