@@ -118,7 +118,8 @@ def _client(executor: Executor) -> Iterator[Any]:
         try:
             client = distributed.Client(executor.scheduler, timeout="20s")
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"--scheduler {executor.scheduler}: cannot connect: {exc}") from None
+            why = " ".join(str(exc).split())
+            raise InputError(f"--scheduler {executor.scheduler}: cannot connect: {why}") from None
         try:
             yield client
         finally:

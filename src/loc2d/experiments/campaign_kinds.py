@@ -168,7 +168,7 @@ def execute_log_localize(params: dict[str, Any], seed: int) -> RunOutput:
     )
     x0 = p["initial_pose"]
     pose = None if x0 is None else (float(x0[0]), float(x0[1]), math.radians(float(x0[2])))
-    res = run_log(LogLocalizeConfig(source, p["map"], LocalizeConfig(extraction=extraction), pose))
+    res = run_log(LogLocalizeConfig(source, p["map"], LocalizeConfig(extraction=extraction), pose), rng=seed)
     summary = res.summary()
     files: dict[str, str | Trajectory] = {}
     if p["trajectory"]:
