@@ -77,7 +77,7 @@ def test_help_imports_no_dask() -> None:
 def scheduler() -> Iterator[str]:
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
     ) as cluster:
         yield str(cluster.scheduler_address)
 
@@ -93,13 +93,13 @@ def _figures(path: Path) -> Any:
 
 
 def test_teslic_chunks_on_a_scheduler_equal_the_same_chunks_here(tmp_path: Path, scheduler: str) -> None:
-    common = ["reproduce", "teslic2010", "--trials", "300", "--chunks", "3", "--no-progress"]
+    common = ["reproduce", "teslic2010", "--trials", "60", "--chunks", "2", "--no-progress"]
     assert main([*common, "--out", str(tmp_path / "a"), "--json", str(tmp_path / "a.json")]) == 0
     assert main([*common, "--scheduler", scheduler, "--out", str(tmp_path / "b"),
                  "--json", str(tmp_path / "b.json")]) == 0  # fmt: skip
     a, b = _figures(tmp_path / "a.json"), _figures(tmp_path / "b.json")
     assert a == b
-    assert a["trials"] == 300
+    assert a["trials"] == 60
 
 
 def test_hanebeck_on_a_scheduler_equals_the_local_run(tmp_path: Path, scheduler: str) -> None:

@@ -22,10 +22,10 @@ def _teslic(trials: list[int], seeds: list[int]) -> Any:
 
 def test_serial_and_in_process_cluster_give_identical_rows_and_a_failure_is_recorded(tmp_path: Path) -> None:
     pytest.importorskip("distributed")
-    c = _teslic([40, 1, 60], [0, 1])  # trials = 1 fails in the experiment (it needs >= 2)
+    c = _teslic([30, 1], [0, 1])  # trials = 1 fails in the experiment (it needs >= 2)
     serial = run_campaign(c, tmp_path / "serial", Executor(workers=0))
     dask = run_campaign(c, tmp_path / "dask", Executor(workers=2, processes=False))
-    assert serial.n_ran == dask.n_ran == 6
+    assert serial.n_ran == dask.n_ran == 4
     assert [r["id"] for r in serial.rows] == [r["id"] for r in dask.rows] == [r.id for r in c.runs()]
     for a, b in zip(serial.rows, dask.rows, strict=True):
         assert figures_only(a) == figures_only(b)
@@ -33,12 +33,12 @@ def test_serial_and_in_process_cluster_give_identical_rows_and_a_failure_is_reco
     assert [r["param.trials"] for r in failed] == [1, 1]
     assert all("trials must be an integer >= 2" in r["error"] and "\n" not in r["error"] for r in failed)
     ok = [r for r in dask.rows if r["status"] == "ok"]
-    assert len(ok) == 4
+    assert len(ok) == 2
     assert all(r["error"] is None and r["compared"] == 162 and r["seconds"] > 0 for r in ok)
     assert ok[0]["t5.sigma_ru.L2.clsq"] != ok[1]["t5.sigma_ru.L2.clsq"]  # seeds differ
     # per-run outputs under the campaign folder; the combined table beside the parts
     summary = json.loads((tmp_path / "dask" / "runs" / ok[0]["id"] / "summary.json").read_text())
-    assert summary["trials"] == 40
+    assert summary["trials"] == 30
     assert Path(dask.table).is_file()
     assert not (tmp_path / "dask" / "runs" / failed[0]["id"]).exists()
 

@@ -129,7 +129,7 @@ def _client(executor: Executor) -> Iterator[Any]:
         n_workers=executor.workers,
         threads_per_worker=1,
         processes=executor.processes,
-        dashboard_address=None,
+        dashboard_address=":0",
         silence_logs=40,
     )
     try:
