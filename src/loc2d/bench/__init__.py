@@ -17,7 +17,16 @@ from types import ModuleType
 
 import numpy as np
 
-BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs")
+BENCH_MODULES = (
+    "features",
+    "ekf",
+    "bearings",
+    "set_membership",
+    "logs",
+    "global_lines",
+    "localizer",
+    "integrity",
+)
 
 
 @dataclass(frozen=True)
