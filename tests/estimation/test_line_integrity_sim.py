@@ -205,3 +205,15 @@ def test_office_beam_test_rarely_fires(office_runs: list[Run]) -> None:
     explained = [r for r in reasons if r.startswith("explained")]
     n = sum(len(run.reports[0]) for run in office_runs)
     assert len(explained) / n <= 0.01
+
+
+def test_the_monitor_only_observes(corridor_run: Run) -> None:
+    """The same run without a monitor gives the bit-equal trajectory."""
+    n = len(corridor_run.truth)
+    noise = IncrementNoise(sigma_trans_per_m=0.10, sigma_rot_per_rad=0.05, sigma_rot_per_m=0.01,
+                           sigma_trans_floor=1e-4, sigma_rot_floor=1e-4)  # fmt: skip
+    scanner = LaserScanner.lms200(180.0, 1.0, "mm", sigma_d=0.02)
+    bare = simulate_run(corridor_map(), corridor_run.truth, np.arange(n) / RATE_HZ, [], seed=0,
+                        scale_error=0.05, noise=noise, scanner=scanner, min_points=8)  # fmt: skip
+    np.testing.assert_array_equal(bare.means, corridor_run.means)
+    np.testing.assert_array_equal(bare.covs, corridor_run.covs)
