@@ -37,6 +37,7 @@ def test_tracking_far_off_is_a_wrong_lock_and_no_success() -> None:
     tr, ref = _trace(["tracking"] * 10, [2.0] * 10, prot=3.0)
     s = score_window(tr, ref, np.ones(10, dtype=bool))
     assert s.wrong_lock
+    assert s.wrong_lock_position
     assert not s.locked
     assert math.isinf(s.lock_time)
     assert s.exceed_share == 0.0  # inside its (large) protection radius
@@ -64,7 +65,15 @@ def test_kidnap_origin_times_leaving_tracking() -> None:
     s = score_window(tr, ref, np.ones(23, dtype=bool), LockCriteria(hold_s=3.0), origin=10)
     assert s.left_tracking_s == 1.0
     assert s.lock_time == 3.0
-    assert s.wrong_lock  # scan 10 is tracking 3 m off
+    assert not s.wrong_lock  # scan 10 is tracking 3 m off, but that is the detection delay
+    late = list(status)
+    late[15] = "tracking"
+    err2 = list(err)
+    err2[15] = 2.0
+    tr2, ref2 = _trace(late, err2, prot=0.2)
+    s2 = score_window(tr2, ref2, np.ones(23, dtype=bool), LockCriteria(hold_s=3.0), origin=10)
+    assert s2.wrong_lock
+    assert s2.wrong_lock_position
 
 
 def test_scans_without_reference_are_not_judged() -> None:

@@ -145,18 +145,29 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
     sp = run_.sigma_position
     sh = np.degrees(np.sqrt(np.maximum(run_.covs[:, 2, 2], 0.0)))
     status = run_.statuses
+    has_pose = per_scan(run_, "has_pose", True)
+    protection = per_scan(run_, "protection", math.inf)
+    explained_all = per_scan(run_, "explained", math.nan)
     with atomic_write(path) as fh:
         fh.write(",".join(STATUS_COLUMNS) + "\n")
         for k in order:
             x, y, th = run_.poses[k]
-            ex = float(run_.explained[k])
+            ex = float(explained_all[k])
             explained = f"{ex:.4f}" if math.isfinite(ex) else ""
-            pose = f"{x:.9f},{y:.9f},{th:.9f},{sp[k]:.6f},{sh[k]:.6f}" if run_.has_pose[k] else ",,,,"
+            pose = f"{x:.9f},{y:.9f},{th:.9f},{sp[k]:.6f},{sh[k]:.6f}" if has_pose[k] else ",,,,"
             fh.write(
-                f"{run_.stamps[k]:.9f},{status[k]},{pose},{float(run_.protection[k]):.6f},"
+                f"{run_.stamps[k]:.9f},{status[k]},{pose},{float(protection[k]):.6f},"
                 f"{int(run_.n_matched[k])},{explained}\n"
             )
     return path
+
+
+def per_scan(run_: Any, name: str, fill: float) -> Any:
+    """A run's per-scan column ``name`` (N,), or ``fill`` everywhere for an estimator that has none."""
+    import numpy as np
+
+    value = getattr(run_, name, None)
+    return np.full(len(run_.stamps), fill) if value is None else np.asarray(value)
 
 
 def time_shares(stamps: Any, status: Any) -> dict[str, float]:
@@ -238,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
             config = replace(config, source=bag.observe(source))
         res = run_log(config, progress=progress_from_args(args), rng=0)
         if bag:
-            prot = np.asarray(res.run.protection)
+            prot = per_scan(res.run, "protection", math.inf)
             bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot)
     print(res.report.summary())
     print(format_tables(res.tables()))
@@ -246,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = ensure_dir(args.out)
     order = np.argsort(run_.stamps, kind="stable")
     stamps = run_.stamps[order]
-    posed = order[np.asarray(run_.has_pose, dtype=bool)[order]]
+    posed = order[per_scan(run_, "has_pose", True).astype(bool)[order]]
     header = f"loc2d localize: {_label(args)}"
     wrote(write_tum(out_dir / "trajectory.tum", run_.stamps[posed], run_.poses[posed], header=header))
     wrote(
@@ -264,8 +275,9 @@ def run(args: argparse.Namespace) -> int:
             title=f"{Path(path).name}: {_label(args)}",
         )
         wrote(png)
+        radius = per_scan(run_, "protection", math.inf)[posed]
         wrote(plot_status(out_dir / "status.png", run_.stamps[posed], run_.poses[posed],
-                          run_.statuses[posed], np.asarray(run_.protection)[posed], line_map=res.line_map,
+                          run_.statuses[posed], radius, line_map=res.line_map,
                           title=f"{Path(path).name}: integrity status"))  # fmt: skip
     except ImportError:  # pragma: no cover
         pass

@@ -102,6 +102,7 @@ class MethodScores:
                 "starts": len(self.starts),
                 "success_rate": float(np.mean([w.locked for w in self.starts])),
                 "wrong_lock_rate": float(np.mean([w.wrong_lock for w in self.starts])),
+                "wrong_lock_position_rate": float(np.mean([w.wrong_lock_position for w in self.starts])),
                 "time_to_lock_median_s": _pct(lock, 50),
                 "time_to_lock_p90_s": _pct(lock, 90),
                 "global_attempt_cpu_median_ms": 1e3 * _pct(self.global_cpu, 50),
@@ -121,6 +122,9 @@ class MethodScores:
                 "kidnap_left_tracking_rate": float(np.mean(leave <= self.criteria.leave_s)),
                 "kidnap_recovered_rate": float(np.mean([w.locked for w in self.kidnaps])),
                 "kidnap_wrong_lock_rate": float(np.mean([w.wrong_lock for w in self.kidnaps])),
+                "kidnap_wrong_lock_position_rate": float(
+                    np.mean([w.wrong_lock_position for w in self.kidnaps])
+                ),
             })  # fmt: skip
         return s
 
@@ -146,7 +150,8 @@ class GlobalEvalResult:
         sums = [m.summary() for m in self.methods]
         keys = [
             ("success_rate", "correct lock within 30 s"),
-            ("wrong_lock_rate", "wrong lock"),
+            ("wrong_lock_rate", "wrong lock (> 1 m or > 10°)"),
+            ("wrong_lock_position_rate", "wrong lock (> 1 m)"),
             ("time_to_lock_median_s", "time to lock median [s]"),
             ("time_to_lock_p90_s", "time to lock p90 [s]"),
             ("global_attempt_cpu_median_ms", "CPU per global attempt median [ms]"),
@@ -156,7 +161,8 @@ class GlobalEvalResult:
             ("exceed_protection_share", "error > protection while tracking"),
             ("kidnap_left_tracking_rate", "kidnap: left tracking within 2 s"),
             ("kidnap_recovered_rate", "kidnap: correct again within 30 s"),
-            ("kidnap_wrong_lock_rate", "kidnap: wrong lock"),
+            ("kidnap_wrong_lock_rate", "kidnap: wrong lock after detection"),
+            ("kidnap_wrong_lock_position_rate", "kidnap: wrong lock (> 1 m) after detection"),
             ("cpu_per_scan_ms", "CPU per scan [ms]"),
         ]
         rows = [(label, *[s.get(k, "") for s in sums]) for k, label in keys]

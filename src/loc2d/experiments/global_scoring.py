@@ -8,7 +8,9 @@ integrity vocabulary of DESIGN.md) and protection radius, plus the CPU seconds o
   reference and from which, for ``hold_s`` seconds, every ``tracking`` scan with a reference stays
   within those bounds and at least ``hold_share`` of the scans are ``tracking``. The time to lock is
   counted in log time from the window's first scan (or from the kidnap, for a kidnap window).
-- **wrong lock**: any scan ``tracking`` while more than ``wrong_m`` or ``wrong_deg`` off.
+- **wrong lock**: any scan ``tracking`` while more than ``wrong_m`` or ``wrong_deg`` off (``wrong_lock``),
+  and the same for the position alone (``wrong_lock_position``); in a kidnap window the scans from the
+  jump to the first that is not ``tracking`` are the detection delay (``left_tracking_s``), not a lock.
 - the errors of the ``tracking`` scans after the lock; the share of scans per status; the share of
   ``tracking`` scans whose position error exceeds their protection radius.
 """
@@ -76,6 +78,7 @@ class WindowScore:
     locked: bool
     lock_time: float
     wrong_lock: bool
+    wrong_lock_position: bool
     left_tracking_s: float
     errors_m: FloatArray
     errors_deg: FloatArray
@@ -118,7 +121,8 @@ def score_window(
     d, h = pose_error(trace.poses, ref_poses)
     h_deg = np.degrees(h)
     good = (d <= crit.correct_m) & (h_deg <= crit.correct_deg)
-    bad = has & ((d > crit.wrong_m) | (h_deg > crit.wrong_deg))
+    far = has & (d > crit.wrong_m)
+    bad = far | (has & (h_deg > crit.wrong_deg))
     lock = -1
     for i in np.flatnonzero(trk & has & good):
         if i >= origin and _hold_ok(int(i), t, trk, good, has, crit):
@@ -128,6 +132,9 @@ def score_window(
     lock_time = float(t[lock]) - t0 if lock >= 0 else math.inf
     after = np.flatnonzero(~trk[origin:])
     left = float(t[origin + after[0]]) - t0 if after.size else math.inf
+    judged = np.ones(n, dtype=bool)
+    if origin > 0:  # the detection delay after a kidnap is not a lock
+        judged[origin : origin + (int(after[0]) if after.size else n)] = False
     post = np.zeros(n, dtype=bool)
     if lock >= 0:
         post[lock:] = True
@@ -139,7 +146,8 @@ def score_window(
     return WindowScore(
         locked=lock >= 0 and lock_time <= crit.within_s,
         lock_time=lock_time,
-        wrong_lock=bool(np.any(trk & bad)),
+        wrong_lock=bool(np.any(trk & bad & judged)),
+        wrong_lock_position=bool(np.any(trk & far & judged)),
         left_tracking_s=left,
         errors_m=np.asarray(d[sel]),
         errors_deg=np.asarray(h_deg[sel]),

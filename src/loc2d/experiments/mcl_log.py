@@ -125,6 +125,11 @@ class MclRun:
     def n_matched(self) -> IntArray:
         return self.n_explained
 
+    @property
+    def explained(self) -> FloatArray:
+        """(N,) share of the used beams that end near a wall at the estimate (as ``status.csv`` has it)."""
+        return np.asarray(self.n_explained / np.maximum(self.n_beams, 1), dtype=np.float64)
+
     def summary(self) -> dict[str, Any]:
         n = len(self)
         upd = self.update_seconds
