@@ -12,13 +12,14 @@ landmark pair, the subtended angles reachable from it (the tree's pairwise const
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from loc2d._kernels.core import TWO_PI
 from loc2d._typing import BoolArray, FloatArray
 from loc2d.errors import InputError
+from loc2d.estimation._association_index import IndexConfig, InitMethod
 from loc2d.estimation._interpretation_tree import Ordering
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap, line_of_sight
@@ -52,6 +53,13 @@ class InitConfig:
         A leaf is consistent when every bearing residual is within ``residual_slack`` × its bound.
     angle_bin : float
         Bin width of the pairwise subtended-angle table, rad.
+    method : {"auto", "tree", "index"}
+        "tree": this module's grid and the interpretation tree (the paper; memory ∝ grid × M²,
+        small maps). "index": the per-map pair index and the compiled arc search
+        (`loc2d.estimation._association_index`). "auto": "tree" up to
+        ``index.auto_max_landmarks`` landmarks, else "index".
+    index : IndexConfig
+        Settings of the indexed search.
     """
 
     grid_spacing: float = 0.25
@@ -63,8 +71,18 @@ class InitConfig:
     bound_heading_extra: float = 0.0
     residual_slack: float = 2.0
     angle_bin: float = float(np.deg2rad(0.5))
+    method: InitMethod = InitMethod.AUTO
+    index: IndexConfig = field(default_factory=IndexConfig)
 
     def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "method", InitMethod(str(self.method)))
+        except ValueError:
+            raise InputError(
+                f"init method must be 'auto', 'tree' or 'index', got {self.method!r}"
+            ) from None
+        if not isinstance(self.index, IndexConfig):
+            raise InputError("init index must be an IndexConfig")
         if not (self.grid_spacing > 0 and np.isfinite(self.grid_spacing)):
             raise InputError("init grid_spacing must be positive")
         if self.max_grid_points < 1:

@@ -23,11 +23,18 @@ linearised bearing strips) and the number of tree nodes visited.
 
 Step 1 lives in `loc2d.estimation._association_grid`, step 2 in `._interpretation_tree` and its
 compiled inner loop (one hypothesis) in `._association_kernel`; this module is the typed front end.
+
+The tree's step 1 costs memory ∝ grid points × M² and its search runs in Python, so it serves small
+maps. ``method="index"`` (`InitConfig.method`; "auto" picks by map size) replaces both steps with a
+per-map pair index and a compiled search over inscribed-angle arcs
+(`loc2d.estimation._association_index`, `._landmark_index`, `._landmark_index_kernel`): memory
+O(M²) at most, a node budget, and a pose only when no distinct posture explains as many bearings
+(else a failure "ambiguous").
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -41,6 +48,7 @@ from loc2d.estimation._association_grid import (
     prepare_grid,
     visibility_matrix,
 )
+from loc2d.estimation._association_index import IndexConfig, InitMethod, search_index
 from loc2d.estimation._association_kernel import (
     H_BOUND_ALPHA,
     H_EXTRA_HEADING,
@@ -57,8 +65,10 @@ from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
 
 __all__ = [
+    "IndexConfig",
     "InitConfig",
     "InitFailure",
+    "InitMethod",
     "Initialization",
     "Ordering",
     "VisibilityGrid",
@@ -90,7 +100,11 @@ class Initialization:
     ambiguous : bool
         Another interpretation with as many pairings and as few unseen landmarks was consistent.
     visibility : ndarray of bool, shape (N, M)
-        Step 1's visibility matrix (input order of bearings).
+        Step 1's visibility matrix (input order of bearings); shape (N, 0) from the indexed search.
+    reason : str
+        "ok", or how far uniqueness was checked (indexed search).
+    method : str
+        The search that produced it, "tree" or "index".
     """
 
     association: IntArray
@@ -102,6 +116,7 @@ class Initialization:
     ambiguous: bool
     visibility: BoolArray
     reason: str = "ok"
+    method: str = "tree"
 
     @property
     def n_paired(self) -> int:
@@ -137,6 +152,7 @@ def initialize_pose(
     max_range: float = np.inf,
     config: InitConfig | None = None,
     grid: VisibilityGrid | None = None,
+    method: InitMethod | str | None = None,
 ) -> Initialization | InitFailure:
     """Initialise the posture from one scan's bearings (Hanebeck & Schmidt §3).
 
@@ -155,12 +171,16 @@ def initialize_pose(
         Detection range of the goniometer, m.
     config : InitConfig, optional
     grid : VisibilityGrid, optional
-        A grid from `prepare_grid` for this map, prior and config (saves step 1's geometry).
+        A grid from `prepare_grid` for this map, prior and config (saves step 1's geometry; implies
+        the tree unless ``method`` says otherwise).
+    method : {"auto", "tree", "index"}, optional
+        Overrides ``config.method``.
 
     Returns
     -------
     Initialization or InitFailure
-        Falsy failure (with a reason) when fewer than ``min_pairings`` bearings can be explained.
+        Falsy failure (with a reason) when fewer than ``min_pairings`` bearings can be explained,
+        when the indexed search finds two distinct postures ("ambiguous") or spends its budget.
     """
     al_in = np.asarray(bearings, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(al_in)):
@@ -168,13 +188,26 @@ def initialize_pose(
     if not isinstance(landmark_map, LandmarkMap) or len(landmark_map) == 0:
         raise InputError("initialize_pose needs a non-empty LandmarkMap")
     check_prior(prior)
+    if not (np.isfinite(bound_alpha) and bound_alpha >= 0):
+        raise InputError("bound_alpha must be finite and ≥ 0")
+    if not max_range > 0:
+        raise InputError("max_range must be positive")
+    cfg = grid.config if grid is not None else (config or InitConfig())
+    try:
+        how = InitMethod(str(method)) if method is not None else cfg.method
+    except ValueError:
+        raise InputError(f"method must be 'auto', 'tree' or 'index', got {method!r}") from None
+    if how == InitMethod.AUTO:
+        small = len(landmark_map) <= cfg.index.auto_max_landmarks
+        how = InitMethod.TREE if (small or grid is not None) else InitMethod.INDEX
     if (n_in := al_in.shape[0]) < 3:
         return InitFailure(f"need at least 3 bearings to initialise, got {n_in}")
+    if how == InitMethod.INDEX:
+        return _initialize_index(al_in, landmark_map, prior, float(bound_alpha), float(max_range), cfg)
     if grid is None:
-        grid = prepare_grid(landmark_map, prior, bound_alpha, max_range=max_range, config=config)
+        grid = prepare_grid(landmark_map, prior, bound_alpha, max_range=max_range, config=cfg)
     elif grid.visible.shape[1] != len(landmark_map):
         raise InputError("grid was prepared for a different landmark map")
-    cfg = grid.config
     # step 1: which bearings a landmark visible from the prior can explain
     al_w = wrap_angle(al_in)
     order = np.argsort(al_w, kind="stable")
@@ -206,7 +239,39 @@ def initialize_pose(
     assign_k, pose = complete(s, np.array(top_assign, dtype=np.intp), top_pose)
     association = np.full(n_in, -1, dtype=np.intp)
     association[order[keep]] = assign_k  # back to the input order of the bearings
-    return _bounded_result(s, association, al_w, pose, bool(ambiguous), v_in)
+    return _bounded_result(
+        cfg, landmark_map, s.bound_alpha, (s.nodes, s.leaves), association, al_w, pose, bool(ambiguous), v_in
+    )
+
+
+def _initialize_index(
+    al_in: FloatArray,
+    landmark_map: LandmarkMap,
+    prior: Ellipsoid,
+    bound_alpha: float,
+    max_range: float,
+    cfg: InitConfig,
+) -> Initialization | InitFailure:
+    """``method="index"``: the indexed search (`loc2d.estimation._association_index`)."""
+    n_in = al_in.shape[0]
+    no_vis = np.zeros((n_in, 0), dtype=bool)
+    if n_in < cfg.min_pairings:
+        return InitFailure(
+            f"need at least {cfg.min_pairings} bearings for a unique posture, got {n_in}", visibility=no_vis
+        )
+    al_w = wrap_angle(al_in)
+    order = np.argsort(al_w, kind="stable")
+    s = search_index(np.ascontiguousarray(al_w[order]), landmark_map, prior, bound_alpha, max_range, cfg)
+    if s.best is None:
+        return InitFailure(s.reason, nodes_visited=s.nodes, leaves_checked=s.candidates, visibility=no_vis)
+    association = np.full(n_in, -1, dtype=np.intp)
+    association[order] = s.best.assoc
+    res = _bounded_result(
+        cfg, landmark_map, bound_alpha, (s.nodes, s.candidates), association, al_w, s.best.pose, False, no_vis
+    )
+    if isinstance(res, Initialization):
+        res = replace(res, reason=s.reason, method=InitMethod.INDEX.value)
+    return res
 
 
 def _search(
@@ -277,7 +342,10 @@ def _search(
 
 
 def _bounded_result(
-    s: Search,
+    cfg: InitConfig,
+    landmark_map: LandmarkMap,
+    bound_alpha: float,
+    work: tuple[int, int],
     association: IntArray,
     al_w: FloatArray,
     pose: FloatArray,
@@ -285,7 +353,6 @@ def _bounded_result(
     v_in: BoolArray,
 ) -> Initialization | InitFailure:
     """The refined posture of the association, its bounding set and its first-order covariance."""
-    cfg, landmark_map, bound_alpha = s.cfg, s.landmark_map, s.bound_alpha
     sel = np.flatnonzero(association >= 0)
     js = association[sel]
     lm_sel = landmark_map.positions[js]
@@ -300,8 +367,8 @@ def _bounded_result(
     except (np.linalg.LinAlgError, InputError):
         return InitFailure(
             "degenerate geometry of the associated landmarks: no bounded posture set",
-            nodes_visited=s.nodes,
-            leaves_checked=s.leaves,
+            nodes_visited=work[0],
+            leaves_checked=work[1],
             visibility=v_in,
         )
     sig = np.sqrt((bound_alpha + cfg.bound_heading_extra) ** 2 / 3.0)
@@ -314,8 +381,8 @@ def _bounded_result(
         pose=centre if sol else pose,
         pose_set=pose_set,
         cov=stoch.cov if stoch else np.zeros((3, 3)),
-        nodes_visited=s.nodes,
-        leaves_checked=s.leaves,
+        nodes_visited=work[0],
+        leaves_checked=work[1],
         ambiguous=ambiguous,
         visibility=v_in,
     )

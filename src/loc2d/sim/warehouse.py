@@ -1,0 +1,213 @@
+"""A warehouse-scale landmark world: identical reflectors along rack aisles, racks as walls.
+
+Layout (all from `WarehouseConfig`): ``n_aisles`` aisles run along x, each ``aisle_width`` wide,
+separated by rack blocks ``rack_depth`` deep; every rack row is cut into blocks of ``block_length``
+by cross aisles ``cross_aisle`` wide (and a cross aisle at both ends). Reflectors sit on both faces
+of every aisle, ``inset`` into the aisle, on a grid of pitch ``pitch`` along x, each moved by a
+uniform jitter of ±``jitter`` in x and y. The four sides of every rack block are occluding walls,
+so a goniometer in an aisle sees the reflectors of its own aisle (and, at a cross aisle, some of
+the next). The robot drives a serpentine through all aisles at ``speed`` (the paper's 2 m/s); the
+goniometer is the office run's (20 Hz, δα = 0.02°) with 10 % missed and 5 % false bearings.
+Everything random comes from the ``rng`` argument.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from loc2d._rng import RngLike, as_generator
+from loc2d._typing import FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.maps.landmarks import LandmarkMap
+from loc2d.sensors.goniometer import BearingScan, Goniometer, simulate_scan
+from loc2d.sim.omni import OmniCourse
+
+__all__ = [
+    "WarehouseConfig",
+    "WarehouseScans",
+    "simulate_warehouse",
+    "warehouse_course",
+    "warehouse_gonio",
+    "warehouse_map",
+]
+
+
+@dataclass(frozen=True)
+class WarehouseConfig:
+    """Geometry and sensor of the warehouse (lengths in m).
+
+    ``n_landmarks`` fixes the number of reflectors: the aisle length follows from it (two faces
+    per aisle, one reflector per ``pitch``). The default geometry gives 2 / (pitch · (aisle_width +
+    rack_depth)) ≈ 0.28 reflectors per m².
+    """
+
+    n_landmarks: int = 1000
+    n_aisles: int = 10
+    aisle_width: float = 3.0
+    rack_depth: float = 2.4
+    pitch: float = 1.32
+    jitter: float = 0.3
+    inset: float = 0.05
+    block_length: float = 12.0
+    cross_aisle: float = 3.0
+    bound_radius: float = 0.01
+    speed: float = 2.0
+    max_range: float = 4.0
+    p_miss: float = 0.1
+    false_rate: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.n_landmarks < 2 * self.n_aisles or self.n_aisles < 1:
+            raise InputError("warehouse: need n_aisles ≥ 1 and n_landmarks ≥ 2 · n_aisles")
+        for name in ("aisle_width", "rack_depth", "pitch", "block_length", "cross_aisle", "bound_radius",
+                     "speed", "max_range"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"warehouse {name} must be positive, got {v}")
+        if not 0 <= self.jitter < 0.5 * self.pitch:
+            raise InputError("warehouse jitter must lie in [0, pitch / 2)")
+        if not 0 < self.inset + self.jitter < 0.5 * self.aisle_width:
+            raise InputError("warehouse inset + jitter must lie in (0, aisle_width / 2)")
+
+    @property
+    def period_y(self) -> float:
+        """Aisle + rack, m."""
+        return self.aisle_width + self.rack_depth
+
+    @property
+    def per_face(self) -> int:
+        """Reflectors per aisle face."""
+        return max(1, round(self.n_landmarks / (2 * self.n_aisles)))
+
+    @property
+    def length(self) -> float:
+        """Length of the aisles (and rack rows), m."""
+        return self.per_face * self.pitch
+
+
+def _aisle_y(cfg: WarehouseConfig, k: int) -> float:
+    """Centreline of aisle k."""
+    return k * cfg.period_y + 0.5 * cfg.aisle_width
+
+
+def _rack_walls(cfg: WarehouseConfig) -> FloatArray:
+    """Four sides of every rack block, shape (W, 2, 2)."""
+    x0, x1 = cfg.cross_aisle, cfg.cross_aisle + cfg.length
+    starts = np.arange(x0, x1, cfg.block_length + cfg.cross_aisle)
+    walls = []
+    for r in range(cfg.n_aisles - 1):
+        ylo = r * cfg.period_y + cfg.aisle_width
+        yhi = ylo + cfg.rack_depth
+        for xs in starts:
+            xe = min(xs + cfg.block_length, x1)
+            c = [(xs, ylo), (xe, ylo), (xe, yhi), (xs, yhi)]
+            walls += [(c[q], c[(q + 1) % 4]) for q in range(4)]
+    return np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def warehouse_map(cfg: WarehouseConfig, rng: RngLike = None) -> LandmarkMap:
+    """The nominal map: jittered reflector grid on the aisle faces, rack blocks as walls.
+
+    The outermost faces (below aisle 0, above the last aisle) are outer walls with reflectors too.
+    """
+    g = as_generator(rng)
+    xs = cfg.cross_aisle + (np.arange(cfg.per_face) + 0.5) * cfg.pitch
+    pts = []
+    for k in range(cfg.n_aisles):
+        yc = _aisle_y(cfg, k)
+        for side in (-1.0, 1.0):
+            y = yc + side * (0.5 * cfg.aisle_width - cfg.inset)
+            pts.append(np.stack([xs, np.full_like(xs, y)], axis=1))
+    pos = np.concatenate(pts)
+    jit = g.uniform(-1.0, 1.0, pos.shape) * cfg.jitter
+    jit[:, 1] = np.clip(jit[:, 1], -cfg.jitter, cfg.jitter)
+    pos = pos + jit
+    # keep every reflector inside its aisle (off the rack face it is mounted on)
+    for k in range(cfg.n_aisles):
+        yc = _aisle_y(cfg, k)
+        band = np.abs(pos[:, 1] - yc) < 0.5 * cfg.aisle_width + cfg.jitter + 1e-9
+        lim = 0.5 * cfg.aisle_width - 1e-3
+        pos[band, 1] = np.clip(pos[band, 1], yc - lim, yc + lim)
+    pos = pos[: cfg.n_landmarks] if pos.shape[0] > cfg.n_landmarks else pos
+    return LandmarkMap.from_arrays(
+        pos, bound_radius=cfg.bound_radius, walls=_rack_walls(cfg), name=f"warehouse_{pos.shape[0]}"
+    )
+
+
+def warehouse_course(cfg: WarehouseConfig) -> OmniCourse:
+    """A closed serpentine through every aisle's centreline (back through the end cross aisles)."""
+    x_lo = 0.5 * cfg.cross_aisle
+    x_hi = cfg.cross_aisle + cfg.length + 0.5 * cfg.cross_aisle
+    way = []
+    for k in range(cfg.n_aisles):
+        y = _aisle_y(cfg, k)
+        way += [(x_lo, y), (x_hi, y)] if k % 2 == 0 else [(x_hi, y), (x_lo, y)]
+    if cfg.n_aisles % 2 == 1:  # end on the far side: come back along the last aisle
+        way.append((x_lo, _aisle_y(cfg, cfg.n_aisles - 1) + 0.25 * cfg.aisle_width))
+    way.append((x_lo - 0.25 * cfg.cross_aisle, _aisle_y(cfg, cfg.n_aisles - 1)))
+    way.append((x_lo - 0.25 * cfg.cross_aisle, _aisle_y(cfg, 0)))
+    return OmniCourse.from_waypoints(np.asarray(way), speed=cfg.speed, corner_radius=0.5)
+
+
+def warehouse_gonio(cfg: WarehouseConfig) -> Goniometer:
+    """The office run's goniometer (20 Hz, δα = 0.02°) with the warehouse range and error rates."""
+    return Goniometer(max_range=cfg.max_range, p_miss=cfg.p_miss, false_rate=cfg.false_rate)
+
+
+@dataclass(frozen=True, eq=False)
+class WarehouseScans:
+    """Scans of a warehouse drive.
+
+    Attributes
+    ----------
+    nominal_map, true_map : LandmarkMap
+        The map the robot knows and the one that made the bearings (each reflector moved within its
+        bound).
+    course : OmniCourse
+    scans : list of BearingScan
+    true_poses : ndarray, shape (K, 3)
+        Pose at the end of each scan.
+    scan_index : ndarray of int, shape (B,)
+        Scan of every bearing of the flattened stream (``bearings``, ``landmark_ids``, ``stamps``).
+    """
+
+    nominal_map: LandmarkMap
+    true_map: LandmarkMap
+    course: OmniCourse
+    scans: list[BearingScan]
+    true_poses: FloatArray
+    scan_index: IntArray
+    bearings: FloatArray
+    landmark_ids: IntArray
+    stamps: FloatArray
+
+
+def simulate_warehouse(
+    cfg: WarehouseConfig, duration: float, rng: RngLike = None, *, t0: float = 0.0
+) -> WarehouseScans:
+    """Drive the serpentine for ``duration`` s from ``t0`` and record every goniometer scan."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError("warehouse duration must be positive")
+    g = as_generator(rng)
+    nominal = warehouse_map(cfg, g)
+    truth = nominal.perturbed(g)
+    course = warehouse_course(cfg)
+    gonio = warehouse_gonio(cfg)
+    n_scans = max(1, int(duration * gonio.rate_hz))
+    scans = [simulate_scan(gonio, truth, course.pose_at, t0 + q * gonio.period, g) for q in range(n_scans)]
+    ends = t0 + (np.arange(n_scans) + 1) * gonio.period
+    idx = np.concatenate([np.full(len(s), q, dtype=np.int64) for q, s in enumerate(scans)])
+    return WarehouseScans(
+        nominal,
+        truth,
+        course,
+        scans,
+        course.pose_at(ends),
+        idx,
+        np.concatenate([s.bearings for s in scans]),
+        np.concatenate([s.landmark_ids for s in scans]).astype(np.int64),
+        np.concatenate([s.stamps for s in scans]),
+    )
