@@ -69,7 +69,7 @@ if TYPE_CHECKING:
     from loc2d.estimation._association_grid import InitConfig
 
 #: Exhaustive coverage check up to this many subsets of unexplained bearings.
-MAX_COVER_SUBSETS = 3000
+MAX_COVER_SUBSETS = 20000
 #: Anchor and voter bearings must subtend at least this angle with the anchor bearing a, rad.
 MIN_SUBTENDED = math.radians(4.0)
 
@@ -115,7 +115,7 @@ class IndexConfig:
 
     voters: int = 6
     min_votes: int = 3
-    heading_tol: float = 0.01
+    heading_tol: float = 0.02
     max_nodes: int = 50_000_000
     max_anchor_sets: int = 8
     max_hypotheses: int = 64
@@ -124,7 +124,7 @@ class IndexConfig:
     distinct_position: float = 0.05
     distinct_heading: float = math.radians(1.0)
     auto_max_landmarks: int = 30
-    evidence: float = 1e-3
+    evidence: float = 1e-2
 
     def __post_init__(self) -> None:
         if not 1 <= self.voters <= 30:
@@ -390,6 +390,14 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float) -> No
             break
         dp = float(np.linalg.norm(o.pose[:2] - best.pose[:2]))
         dh = abs(float(np.angle(np.exp(1j * (o.pose[2] - best.pose[2])))))
+        common = (best.assoc == o.assoc) & (best.assoc >= 0)
+        shared = int(np.count_nonzero(common))
+        if shared >= k_req - icfg.ambiguity_margin - 1 and dp < 10 * icfg.distinct_position:
+            # the same place with one or two bearings paired differently: keep the pairings both
+            # agree on (the result's posture and bounds are solved from them)
+            best = Hypothesis(best.pose, np.where(common, best.assoc, -1), best.k, best.unseen, best.visible,
+                              best.mean_bound)
+            continue
         if dp > icfg.distinct_position or dh > icfg.distinct_heading:
             out.rival = o
             out.reason = (

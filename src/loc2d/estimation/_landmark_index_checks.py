@@ -126,12 +126,12 @@ def associate(
     lm: FloatArray, radii: FloatArray, cell_ptr: IntArray, cell_idx: IntArray, grid: FloatArray,
     al: FloatArray, params: FloatArray, pose: FloatArray, gain: FloatArray, e: FloatArray, k: int,
     assoc: IntArray, owner: IntArray, owner_dev: FloatArray, best_dev: FloatArray, touched: IntArray,
-    hits: FloatArray,
+    hits: FloatArray, alt: FloatArray,
 ) -> int:  # pragma: no cover - jitted
     """Pair every bearing with the landmark whose predicted bearing from ``pose`` lies within its
     gate (slack × (bound + the linearised spread of the ``k`` fused pairings)); a bearing with two
-    landmarks within the unslacked gate stays unpaired (it cannot tell them apart); a landmark
-    claimed by two bearings goes
+    landmarks within the unslacked gate stays unpaired (it cannot tell them apart) unless the
+    other one is paired with another bearing; a landmark claimed by two bearings goes
     to the nearer. Writes ``assoc`` (n,), returns the number of pairings."""
     n = al.shape[0]
     slack = params[P_SLACK]
@@ -140,6 +140,7 @@ def associate(
         assoc[i] = -1
         best_dev[i] = np.inf
         hits[i] = 0.0
+        alt[i] = -1.0
     ix0, ix1, iy0, iy1 = near_cells(pose[0], pose[1], reach, grid)
     nx = int(grid[3])
     nt = 0
@@ -166,11 +167,16 @@ def associate(
                 for i in range(n):
                     dev = abs(wrap(al[i] - pred))
                     if dev <= width:
-                        if dev * slack <= width:  # inside the bound itself (no slack)
+                        inner = dev * slack <= width  # inside the bound itself (no slack)
+                        if inner:
                             hits[i] += 1.0
                         if dev / width < best_dev[i]:
+                            if inner and assoc[i] >= 0:
+                                alt[i] = assoc[i]
                             best_dev[i] = dev / width
                             assoc[i] = j
+                        elif inner:
+                            alt[i] = j
                 touched[nt] = j
                 nt += 1
     for t in range(nt):
@@ -178,9 +184,6 @@ def associate(
     for i in range(n):
         j = assoc[i]
         if j < 0:
-            continue
-        if hits[i] > 1.0:
-            assoc[i] = -1
             continue
         o = owner[j]
         if o < 0:
@@ -194,6 +197,10 @@ def associate(
             assoc[i] = -1
     cnt = 0
     for i in range(n):
+        if assoc[i] >= 0 and hits[i] > 1.0:
+            other = int(alt[i])
+            if other < 0 or owner[other] < 0 or owner[other] == i:
+                assoc[i] = -1  # the alternative is free: this bearing cannot tell the two apart
         if assoc[i] >= 0:
             cnt += 1
     return cnt
@@ -261,13 +268,14 @@ def verify(
     ``pose``): associate all bearings, re-solve within the bounds (`refine`), associate and solve
     again. Returns the number of pairings (0: fewer than ``min_pairings``).
 
-    ``work`` (9, n) and ``iwork`` (n + M,) are work space."""
+    ``work`` (10, n) and ``iwork`` (n + M,) are work space."""
     n = al.shape[0]
     gain = work[0:3]
     e = work[3]
     best_dev = work[4]
     scratch = work[5:8]
     hits = work[8]
+    alt = work[9]
     idx_all = iwork[:n]
     touched = iwork[n:]
     k_req = int(params[P_MIN_PAIRINGS])
@@ -277,7 +285,7 @@ def verify(
     for _ in range(2):
         k = associate(
             lm, radii, cell_ptr, cell_idx, grid, al, params, pose, gain, e, k, assoc, owner, owner_dev,
-            best_dev, touched, hits,
+            best_dev, touched, hits, alt,
         )
         if k < k_req:
             return 0

@@ -70,6 +70,28 @@ def pseudo_diff(p: float, q: float) -> float:  # pragma: no cover - jitted
 
 
 @jit
+def arc_centre(
+    ax: float, ay: float, bx: float, by: float, cot_g: float
+) -> tuple[float, float]:  # pragma: no cover - jitted
+    """Centre of the circle on which chord a→b subtends the directed angle γ (cot γ given)."""
+    return 0.5 * (ax + bx) - 0.5 * cot_g * (by - ay), 0.5 * (ay + by) + 0.5 * cot_g * (bx - ax)
+
+
+@jit
+def reflect(
+    jx: float, jy: float, o1x: float, o1y: float, o2x: float, o2y: float
+) -> tuple[float, float, bool]:  # pragma: no cover - jitted
+    """Second intersection of two circles through j (centres o1, o2): j mirrored across o1o2."""
+    ux = o2x - o1x
+    uy = o2y - o1y
+    uu = ux * ux + uy * uy
+    if uu < 1e-18:
+        return 0.0, 0.0, False
+    t = ((jx - o1x) * ux + (jy - o1y) * uy) / uu
+    return 2.0 * (o1x + t * ux) - jx, 2.0 * (o1y + t * uy) - jy, True
+
+
+@jit
 def search_anchor(
     lm: FloatArray, radii: FloatArray, nb_ptr: IntArray, nb_idx: IntArray, nb_dist: FloatArray,
     cell_ptr: IntArray, cell_idx: IntArray, grid: FloatArray, al: FloatArray, a: int, b: int,
@@ -125,7 +147,7 @@ def search_anchor(
     assoc = np.empty(n, dtype=np.int64)
     owner = np.full(m_lm, -1, dtype=np.int64)
     owner_dev = np.zeros(m_lm)
-    work = np.empty((9, n))
+    work = np.empty((10, n))
     iwork = np.empty(n + m_lm, dtype=np.int64)
     pose = np.empty(3)
     best_psi = np.empty(h)
@@ -146,8 +168,7 @@ def search_anchor(
         for v in range(h):  # the voters' arc centres through j, independent of l
             for q in range(deg):
                 m = nb_idx[p0 + q]
-                cx[v, q] = 0.5 * (jx + lm[m, 0]) - 0.5 * cot_v[v] * (lm[m, 1] - jy)
-                cy[v, q] = 0.5 * (jy + lm[m, 1]) + 0.5 * cot_v[v] * (lm[m, 0] - jx)
+                cx[v, q], cy[v, q] = arc_centre(jx, jy, lm[m, 0], lm[m, 1], cot_v[v])
         for ql in range(deg):
             if nb_dist[p0 + ql] > d_ab:
                 break
@@ -159,8 +180,7 @@ def search_anchor(
             l_ = nb_idx[p0 + ql]
             lx = lm[l_, 0]
             ly = lm[l_, 1]
-            ox = 0.5 * (jx + lx) - 0.5 * cot_ab * (ly - jy)
-            oy = 0.5 * (jy + ly) + 0.5 * cot_ab * (lx - jx)
+            ox, oy = arc_centre(jx, jy, lx, ly, cot_ab)
             pair_id += 1
             n_items = 0
             n_touch = 0
@@ -173,14 +193,9 @@ def search_anchor(
                     if m == l_:
                         continue
                     nodes += 1
-                    ux = cx[v, q] - ox
-                    uy = cy[v, q] - oy
-                    uu = ux * ux + uy * uy
-                    if uu < 1e-18:
+                    px, py, ok = reflect(jx, jy, ox, oy, cx[v, q], cy[v, q])
+                    if not ok:
                         continue
-                    t = ((jx - ox) * ux + (jy - oy) * uy) / uu
-                    px = 2.0 * (ox + t * ux) - jx
-                    py = 2.0 * (oy + t * uy) - jy
                     djx = jx - px
                     djy = jy - py
                     if djx * djx + djy * djy > reach * reach or djx * djx + djy * djy < 1e-12:

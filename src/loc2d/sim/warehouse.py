@@ -145,10 +145,9 @@ def warehouse_course(cfg: WarehouseConfig) -> OmniCourse:
     for k in range(cfg.n_aisles):
         y = _aisle_y(cfg, k)
         way += [(x_lo, y), (x_hi, y)] if k % 2 == 0 else [(x_hi, y), (x_lo, y)]
-    if cfg.n_aisles % 2 == 1:  # end on the far side: come back along the last aisle
+    if cfg.n_aisles % 2 == 1:  # end on the far side: come back along the last aisle, off-centre
         way.append((x_lo, _aisle_y(cfg, cfg.n_aisles - 1) + 0.25 * cfg.aisle_width))
-    way.append((x_lo - 0.25 * cfg.cross_aisle, _aisle_y(cfg, cfg.n_aisles - 1)))
-    way.append((x_lo - 0.25 * cfg.cross_aisle, _aisle_y(cfg, 0)))
+    way.append((x_lo - 0.25 * cfg.cross_aisle, _aisle_y(cfg, 0) + 0.25 * cfg.aisle_width))
     return OmniCourse.from_waypoints(np.asarray(way), speed=cfg.speed, corner_radius=0.5)
 
 
