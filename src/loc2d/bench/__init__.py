@@ -17,7 +17,7 @@ from types import ModuleType
 
 import numpy as np
 
-BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs")
+BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs", "initialisation")
 
 
 @dataclass(frozen=True)

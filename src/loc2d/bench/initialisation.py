@@ -173,13 +173,15 @@ def run(quick: bool) -> list[BenchRow]:
                 )
             )
     room = Goniometer(p_miss=0.1, false_rate=0.05)
+    room_trials = 5 if quick else 10  # seconds per trial at N ≥ 50: fewer trials (stated in the note)
     for n in (22, 50, 100):
         rng = np.random.default_rng(1000 + n)
         m = random_map(n, rng, size=(12.0, 6.5))
         run_trials(m, room, 1, rng)
-        tally = run_trials(m, room, trials, rng)
+        tally = run_trials(m, room, room_trials, rng)
         room_goal = 100.0 if n == 100 else None
-        rows += _rows(f"room 12 × 6.5 m, N = {n}", tally, room_goal, f"{trials} random poses, all visible")
+        note = f"{room_trials} random poses, all visible"
+        rows += _rows(f"room 12 × 6.5 m, N = {n}", tally, room_goal, note)
     office = builtin_landmark_map()
     off_gonio = Goniometer(p_miss=0.1, false_rate=0.05)
     rng = np.random.default_rng(7)
