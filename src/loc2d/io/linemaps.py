@@ -1,6 +1,8 @@
 """Line-map files (JSON, format ``loc2d.linemap/1``) read and written with messages naming the file and
 the JSON field: `load_line_map` checks every segment's shape before `loc2d.maps.linemap.LineMap`
-builds the map; `save_line_map` writes atomically."""
+builds the map; `save_line_map` writes atomically. A ROS map_server occupancy grid (``.yaml``/``.yml``)
+is accepted wherever a line map is: `load_line_map` extracts its wall lines on load
+(`loc2d.features.grid_lines.extract_grid_lines`)."""
 
 from __future__ import annotations
 
@@ -35,8 +37,13 @@ def _check_segments(segments: Any, source: str) -> None:
 
 
 def load_line_map(path: str | Path) -> LineMap:
-    """Read a line map; `MapFormatError` naming the file and the field for anything malformed."""
+    """Read a line map; `MapFormatError` naming the file and the field for anything malformed.
+
+    A ``.yaml``/``.yml`` file is read as a map_server occupancy grid and its wall lines extracted
+    (needs the ``grid`` extra)."""
     p = Path(path)
+    if p.suffix.lower() in (".yaml", ".yml"):
+        return _grid_line_map(p)
     if p.is_dir():
         raise MapFormatError(f"{p}: is a folder, not a map file")
     try:
@@ -54,6 +61,14 @@ def load_line_map(path: str | Path) -> LineMap:
     if isinstance(data, dict) and "segments" in data:
         _check_segments(data["segments"], str(p))
     return LineMap.from_dict(data, source=str(p))
+
+
+def _grid_line_map(p: Path) -> LineMap:
+    from loc2d.features.grid_lines import extract_grid_lines
+    from loc2d.io.occupancy import read_occupancy_grid
+
+    grid = read_occupancy_grid(p)
+    return extract_grid_lines(grid, name=p.stem, meta={"source": str(p)}).line_map
 
 
 def save_line_map(line_map: LineMap, path: str | Path) -> Path:

@@ -14,10 +14,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
-from loc2d.errors import MapFormatError
+from loc2d.errors import InputError, MapFormatError
+from loc2d.maps._grid_kernel import cast_rays_kernel
 from loc2d.maps.linemap import LineMap
 
-__all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyGrid", "render_line_map"]
+__all__ = [
+    "FREE",
+    "OCCUPIED",
+    "UNKNOWN",
+    "OccupancyGrid",
+    "cast_rays_into",
+    "grid_from_counts",
+    "render_line_map",
+]
 
 UNKNOWN = -1
 FREE = 0
@@ -125,3 +134,59 @@ def render_line_map(line_map: LineMap, resolution: float, *, margin: float = 1.0
     out = np.zeros((h, w), dtype=np.int8)
     out[rows[keep], cols[keep]] = OCCUPIED
     return OccupancyGrid.create(out, resolution, grid.origin)
+
+
+def cast_rays_into(
+    hits: np.ndarray,
+    visits: np.ndarray,
+    corner: ArrayLike,
+    resolution: float,
+    start: ArrayLike,
+    ends: ArrayLike,
+    hit: ArrayLike,
+) -> None:
+    """Add the rays ``start`` (2,) → ``ends`` (B, 2) [m] to the counts ``hits``, ``visits`` (H, W)
+    int32 of the axis-aligned grid whose cell (0, 0) has its lower-left corner at ``corner`` (2,).
+
+    Every cell a ray passes through is visited; the end cell of a ray with ``hit`` (B,) True is
+    also hit (a beam that returned nothing is passed with ``hit`` False, cut where it should stop).
+    Ray parts outside the grid are dropped."""
+    for name, arr in (("hits", hits), ("visits", visits)):
+        if not (isinstance(arr, np.ndarray) and arr.dtype == np.int32 and arr.ndim == 2):
+            raise InputError(f"cast_rays_into: {name} must be a 2-D int32 array")
+    if hits.shape != visits.shape:
+        raise InputError(f"cast_rays_into: hits {hits.shape} and visits {visits.shape} differ")
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise InputError(f"cast_rays_into: resolution must be positive, got {resolution}")
+    e = np.ascontiguousarray(ends, dtype=np.float64).reshape(-1, 2)
+    hb = np.ascontiguousarray(hit, dtype=np.bool_).reshape(-1)
+    st = np.ascontiguousarray(start, dtype=np.float64).reshape(2)
+    if hb.shape[0] != e.shape[0]:
+        raise InputError(f"cast_rays_into: {e.shape[0]} ends but {hb.shape[0]} hit flags")
+    c = np.asarray(corner, dtype=np.float64).reshape(2)
+    good = np.all(np.isfinite(e), axis=1)
+    if not np.all(np.isfinite(st)) or not np.all(np.isfinite(c)):
+        raise InputError("cast_rays_into: start and corner must be finite")
+    geometry = np.array([c[0], c[1], float(resolution)])
+    e, hb = np.ascontiguousarray(e[good]), np.ascontiguousarray(hb[good])
+    cast_rays_kernel(hits, visits, geometry, st, e, hb)
+
+
+def grid_from_counts(
+    hits: np.ndarray, visits: np.ndarray, resolution: float, corner: ArrayLike, occupied_ratio: float = 0.25
+) -> OccupancyGrid:
+    """A trinary grid from hit / visit counts, as a SLAM package publishes one: a visited cell is
+    occupied (100) when ``hits / visits ≥ occupied_ratio`` (gmapping's ``occ_thresh`` 0.25), else
+    free (0); a cell no ray reached is unknown (−1)."""
+    if not (0.0 < occupied_ratio <= 1.0):
+        raise InputError(f"occupied_ratio must be in (0, 1], got {occupied_ratio}")
+    h = np.asarray(hits)
+    v = np.asarray(visits)
+    cells = np.full(v.shape, UNKNOWN, dtype=np.int8)
+    seen = v > 0
+    cells[seen] = FREE
+    ratio = np.zeros(v.shape)
+    ratio[seen] = h[seen] / v[seen]
+    cells[seen & (ratio >= occupied_ratio)] = OCCUPIED
+    c = np.asarray(corner, dtype=np.float64).reshape(2)
+    return OccupancyGrid.create(cells, resolution, (c[0], c[1], 0.0))
