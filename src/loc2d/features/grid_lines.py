@@ -91,13 +91,13 @@ class GridLinesConfig:
 
     occupied_threshold: int = 65
     free_threshold: int = 19
-    n_min: int = 5
+    n_min: int = 4
     split_cells: float = 2.0
     merge_chi2: float = 30.0
-    max_angle: float = math.radians(5.0)
-    merge_cells: float = 1.25
+    max_angle: float = math.radians(2.0)
+    merge_cells: float = 0.85
     gap_cells: float = 3.0
-    min_length: float = 0.3
+    min_length: float = 0.15
     extend_cells: float = 0.0
 
     def __post_init__(self) -> None:
