@@ -171,3 +171,21 @@ def test_config_validation_and_empty_grid() -> None:
     empty = extract_grid_lines(OccupancyGrid.create(np.zeros((10, 10)), 0.1))
     assert len(empty.line_map) == 0
     assert empty.cov.shape == (0, 2, 2)
+
+
+def test_a_branch_goes_on_through_a_two_cell_wall_up_to_through_cells() -> None:
+    mask = np.zeros((15, 20), dtype=bool)
+    mask[5, :] = True  # a wall two cells thick (both rows boundary), traced first from its thin end
+    mask[6, 3:] = True
+    mask[7:13, 10] = True  # a door frame ending on it
+    for through, extra in ((0, 0), (1, 1), (3, 2)):
+        rows, cols, starts = trace_chains(mask, through)
+        assert rows.shape[0] == int(mask.sum()) + extra
+        stub = [k for k in range(len(starts) - 1) if 12 in rows[starts[k] : starts[k + 1]].tolist()]
+        assert len(stub) == 1
+        sr = rows[starts[stub[0]] : starts[stub[0] + 1]]
+        sc = cols[starts[stub[0]] : starts[stub[0] + 1]]
+        assert np.all(sc == 10)
+        assert sorted(sr.tolist()) == list(range(7 - extra, 13))
+    with pytest.raises(InputError, match="through"):
+        trace_chains(mask, -1)

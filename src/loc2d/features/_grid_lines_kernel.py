@@ -90,14 +90,16 @@ def junction_cell(
 
 
 @jit
-def trace_chains_kernel(mask: np.ndarray) -> tuple[IntArray, IntArray]:  # pragma: no cover - jitted
+def trace_chains_kernel(mask: np.ndarray, through: int) -> tuple[IntArray, IntArray]:  # pragma: no cover
     """Order the cells of ``mask`` (H, W) into chains of 8-connected neighbours.
 
     Chains start at cells with at most one neighbour (chain ends) in raster order, then at any cell
     left (closed loops). From its start a chain is walked both ways (`walk`), so a start inside a
     curve still gives one chain. Every cell is owned by exactly one chain; a chain that ends beside
-    a cell of an earlier chain, straight ahead, also gets that cell as its end point (a wall ending
-    on another at a junction reaches it), so a cell may appear in more than one chain.
+    a cell of an earlier chain, ahead of its last step, also gets that cell and up to ``through − 1``
+    more straight on through the earlier chains' cells as its end points (a wall ending on another
+    reaches it; a door frame crossing a two-cell-thick wall goes through it), so a cell may appear
+    in more than one chain.
 
     Returns ``cells`` (2, N): rows and columns in chain order, and ``starts`` (C + 1,): chain k is
     ``cells[:, starts[k]:starts[k + 1]]``. One function on purpose (~70 lines): the walk buffers
@@ -110,12 +112,12 @@ def trace_chains_kernel(mask: np.ndarray) -> tuple[IntArray, IntArray]:  # pragm
                 n_cells += 1
     visited = np.zeros((h, w), dtype=np.bool_)
     owner = np.full((h, w), -1, dtype=np.intp)
-    cells = np.empty((2, 3 * n_cells), dtype=np.intp)
+    cells = np.empty((2, (2 * through + 1) * n_cells), dtype=np.intp)
     starts = np.empty(n_cells + 1, dtype=np.intp)
-    fwd_r = np.empty(n_cells + 1, dtype=np.intp)
-    fwd_c = np.empty(n_cells + 1, dtype=np.intp)
-    bwd_r = np.empty(n_cells + 1, dtype=np.intp)
-    bwd_c = np.empty(n_cells + 1, dtype=np.intp)
+    fwd_r = np.empty(n_cells + through, dtype=np.intp)
+    fwd_c = np.empty(n_cells + through, dtype=np.intp)
+    bwd_r = np.empty(n_cells + through, dtype=np.intp)
+    bwd_c = np.empty(n_cells + through, dtype=np.intp)
     n = 0
     n_chains = 0
     for phase in range(2):
@@ -163,13 +165,23 @@ def trace_chains_kernel(mask: np.ndarray) -> tuple[IntArray, IntArray]:  # pragm
                         sr = r - (bwd_r[0] if side == 0 else fwd_r[0])
                         sc = c - (bwd_c[0] if side == 0 else fwd_c[0])
                     k = junction_cell(mask, owner, chain, end_r, end_c, sr, sc)
-                    if k >= 0:
-                        er[m] = end_r + STEP_R[k]
-                        ec[m] = end_c + STEP_C[k]
-                        if side == 0:
-                            nf += 1
-                        else:
-                            nb += 1
+                    for _ in range(through):  # on, straight, through the other chains' cells
+                        if k < 0:
+                            break
+                        end_r += STEP_R[k]
+                        end_c += STEP_C[k]
+                        er[m] = end_r
+                        ec[m] = end_c
+                        m += 1
+                        rr = end_r + STEP_R[k]
+                        cc = end_c + STEP_C[k]
+                        if not (0 <= rr < h and 0 <= cc < w and mask[rr, cc] and owner[rr, cc] >= 0
+                                and owner[rr, cc] != chain):
+                            k = -1
+                    if side == 0:
+                        nf = m
+                    else:
+                        nb = m
                 starts[n_chains] = n
                 n_chains += 1
                 for i in range(nb - 1, -1, -1):

@@ -8,7 +8,9 @@ Pipeline (`extract_grid_lines`)
 2. Chains: the boundary cells ordered into chains of 8-connected neighbours, each step to an edge
    neighbour before a corner one and, among those, straight ahead
    (`loc2d.features._grid_lines_kernel.trace_chains_kernel`); the chain points are the cells'
-   centres. Every boundary cell lies on exactly one chain.
+   centres. Every boundary cell belongs to exactly one chain; a chain that ends beside another
+   also takes up to ``through_cells`` of the other's cells straight ahead as its end points (a wall
+   reaches the wall it ends on, a door frame crosses a wall two cells thick).
 3. Split-and-merge of each chain by the scans' own iterative end-point fit and ΔRSS merge
    (`loc2d.features.segmentation`, Teslić 2010 §2.2) with ``split_distance = split_cells ·
    resolution`` and the merge's σ floor the cell's quantisation noise; parts of fewer than
@@ -83,6 +85,9 @@ class GridLinesConfig:
         Largest gap along the line between merged pieces, in cells.
     min_length : float
         Segments shorter than this [m] are dropped.
+    through_cells : int
+        A chain ending beside another takes up to this many of its cells straight ahead (a wall
+        reaches the wall it ends on; a door frame crosses a wall two cells thick).
     extend_cells : float
         Each segment is lengthened by this at both ends, in cells (negative: shortened). Default 0:
         the end points are the centres of the end cells (on the Intel map lengthening by half a
@@ -98,6 +103,7 @@ class GridLinesConfig:
     merge_cells: float = 0.85
     gap_cells: float = 3.0
     min_length: float = 0.15
+    through_cells: int = 1
     extend_cells: float = 0.0
 
     def __post_init__(self) -> None:
@@ -121,6 +127,9 @@ class GridLinesConfig:
             raise InputError(
                 f"GridLinesConfig.extend_cells must be a finite number > -n_min/2, got {self.extend_cells!r}"
             )
+        tc = self.through_cells
+        if isinstance(tc, bool) or not isinstance(tc, int) or not 0 <= tc <= 8:
+            raise InputError(f"GridLinesConfig.through_cells must be an integer in 0..8, got {tc!r}")
         if not (self.split_cells > 0 and self.merge_chi2 > 0):
             raise InputError("GridLinesConfig.split_cells and merge_chi2 must be > 0")
         if not self.max_angle < math.pi / 2:
@@ -176,17 +185,20 @@ def boundary_cells(grid: OccupancyGrid, config: GridLinesConfig | None = None) -
     return np.asarray(occ & near)
 
 
-def trace_chains(mask: np.ndarray) -> tuple[IntArray, IntArray, IntArray]:
-    """Order the True cells of ``mask`` (H, W) into 8-connected chains (step 2).
+def trace_chains(mask: np.ndarray, through: int = 1) -> tuple[IntArray, IntArray, IntArray]:
+    """Order the True cells of ``mask`` (H, W) into 8-connected chains (step 2); a chain ending
+    beside an earlier chain takes up to ``through`` of its cells straight ahead as end points.
 
     Returns ``rows``, ``cols`` (N,) in chain order and ``starts`` (C + 1,): chain k is
     ``starts[k]:starts[k + 1]``."""
+    if isinstance(through, bool) or not isinstance(through, int) or not 0 <= through <= 8:
+        raise InputError(f"through must be an integer in 0..8, got {through!r}")
     m = np.ascontiguousarray(mask, dtype=np.bool_)
     if m.ndim != 2:
         raise InputError(f"mask must be 2-D, got shape {m.shape}")
     m = m.view()
     m.setflags(write=False)  # one kernel specialisation (read-only input, as `readonly` gives)
-    cells, starts = trace_chains_kernel(m)
+    cells, starts = trace_chains_kernel(m, through)
     return cells[0], cells[1], starts
 
 
@@ -259,7 +271,7 @@ def extract_grid_lines(
     cfg = config or GridLinesConfig()
     res = grid.resolution
     sigma = res / math.sqrt(12.0)
-    rows, cols, starts = trace_chains(boundary_cells(grid, cfg))
+    rows, cols, starts = trace_chains(boundary_cells(grid, cfg), cfg.through_cells)
     x, y = _cell_points(grid, rows, cols)
     x, y = readonly(np.ascontiguousarray(x)), readonly(np.ascontiguousarray(y))
     params = readonly(np.array([cfg.n_min, cfg.split_cells * res, cfg.merge_chi2, sigma], dtype=np.float64))
