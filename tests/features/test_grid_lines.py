@@ -166,6 +166,10 @@ def test_config_validation_and_empty_grid() -> None:
         GridLinesConfig(n_min=2)
     with pytest.raises(InputError, match="split_cells"):
         GridLinesConfig(split_cells=-1.0)
+    with pytest.raises(InputError, match="trim_points"):
+        GridLinesConfig(trim_points=-1)
+    with pytest.raises(InputError, match="through_cells"):
+        GridLinesConfig(through_cells=9)
     with pytest.raises(InputError, match="OccupancyGrid"):
         extract_grid_lines(np.zeros((3, 3)))  # type: ignore[arg-type]
     empty = extract_grid_lines(OccupancyGrid.create(np.zeros((10, 10)), 0.1))

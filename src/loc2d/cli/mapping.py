@@ -108,7 +108,7 @@ def _register_grids(msub: Any) -> None:
     f.add_argument("--out", required=True, metavar="MAP.json", help="the line map to write")
     f.add_argument("--png", default=None, metavar="PATH", help="figure of the lines over the occupied cells")
     f.add_argument(
-        "--min-length", type=nonnegative_float, default=None, help="drop segments shorter than this [m] (0.15)"
+        "--min-length", type=nonnegative_float, default=None, help="drop shorter segments [m] (0.15)"
     )
     add_json_arg(f)
     f.set_defaults(func=run_from_grid)

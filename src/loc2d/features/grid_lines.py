@@ -16,7 +16,8 @@ Pipeline (`extract_grid_lines`)
    resolution`` and the merge's σ floor the cell's quantisation noise; parts of fewer than
    ``n_min`` points are dropped.
 4. Line fits: the orthogonal LSQ of Teslić eqs. (13)–(14) (`loc2d.features.linefit`, the same
-   kernel as the scans'), end points the extreme points projected on the line.
+   kernel as the scans') without ``trim_points`` at each end, end points the extreme points
+   projected on the line.
 5. The pieces (both halves of a chain that ran out and back along a two-cell-thick wall, a wall cut
    by a junction) are merged by `loc2d.maps.build.merge_segments` (pooled total LSQ, points as
    weights); segments shorter than ``min_length`` go.
@@ -85,6 +86,9 @@ class GridLinesConfig:
         Largest gap along the line between merged pieces, in cells.
     min_length : float
         Segments shorter than this [m] are dropped.
+    trim_points : int
+        Points left out of each part's line fit at each end, as the scans' ``trim_points``: the end
+        cell of a short door frame is often the wall's it meets, or a corner's, and tilts it.
     through_cells : int
         A chain ending beside another takes up to this many of its cells straight ahead (a wall
         reaches the wall it ends on; a door frame crosses a wall two cells thick).
@@ -103,6 +107,7 @@ class GridLinesConfig:
     merge_cells: float = 0.85
     gap_cells: float = 3.0
     min_length: float = 0.15
+    trim_points: int = 1
     through_cells: int = 1
     extend_cells: float = 0.0
 
@@ -127,6 +132,9 @@ class GridLinesConfig:
             raise InputError(
                 f"GridLinesConfig.extend_cells must be a finite number > -n_min/2, got {self.extend_cells!r}"
             )
+        tp = self.trim_points
+        if isinstance(tp, bool) or not isinstance(tp, int) or tp < 0:
+            raise InputError(f"GridLinesConfig.trim_points must be an integer >= 0, got {tp!r}")
         tc = self.through_cells
         if isinstance(tc, bool) or not isinstance(tc, int) or not 0 <= tc <= 8:
             raise InputError(f"GridLinesConfig.through_cells must be an integer in 0..8, got {tc!r}")
@@ -209,8 +217,12 @@ def _cell_points(grid: OccupancyGrid, rows: IntArray, cols: IntArray) -> tuple[F
     return grid.origin[0] + c * u - s * v, grid.origin[1] + s * u + c * v
 
 
-def _fit_parts(x: FloatArray, y: FloatArray, ss: IntArray) -> tuple[FloatArray, FloatArray]:
-    """Total-LSQ segments (K, 2, 2) of parts ``ss`` (2, K) and their point counts (K,)."""
+def _fit_parts(
+    x: FloatArray, y: FloatArray, ss: IntArray, trim: int
+) -> tuple[FloatArray, FloatArray]:
+    """Total-LSQ segments (K, 2, 2) of parts ``ss`` (2, K) and their point counts (K,): each line
+    fitted without ``trim`` points at each end (kept where fewer than 3 would be left), its extent
+    that of all its points."""
     k = ss.shape[1]
     r, psi = np.empty(k), np.empty(k)
     cov = np.empty((k, 2, 2))
@@ -218,7 +230,9 @@ def _fit_parts(x: FloatArray, y: FloatArray, ss: IntArray) -> tuple[FloatArray, 
     zeros = np.zeros(k)
     s0 = np.ascontiguousarray(ss[0], dtype=np.int64)
     s1 = np.ascontiguousarray(ss[1], dtype=np.int64)
-    fit_ranges_kernel(x, y, s0, s1, method_code("olsq"), MODE_LINE_ONLY, zeros, zeros, r, psi, cov, status)
+    t = np.where(s1 - s0 - 2 * trim >= 3, trim, 0).astype(np.int64)
+    f0, f1 = np.ascontiguousarray(s0 + t), np.ascontiguousarray(s1 - t)
+    fit_ranges_kernel(x, y, f0, f1, method_code("olsq"), MODE_LINE_ONLY, zeros, zeros, r, psi, cov, status)
     ok = status == OK
     s0, s1, r, psi = s0[ok], s1[ok], r[ok], psi[ok]
     n = s1 - s0
@@ -276,7 +290,7 @@ def extract_grid_lines(
     x, y = readonly(np.ascontiguousarray(x)), readonly(np.ascontiguousarray(y))
     params = readonly(np.array([cfg.n_min, cfg.split_cells * res, cfg.merge_chi2, sigma], dtype=np.float64))
     ss = split_chains_kernel(x, y, starts, params)
-    parts, n_pts = _fit_parts(x, y, ss)
+    parts, n_pts = _fit_parts(x, y, ss, cfg.trim_points)
     build = MapBuildConfig(
         max_angle=cfg.max_angle,
         max_distance=cfg.merge_cells * res,
