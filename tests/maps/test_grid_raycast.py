@@ -30,8 +30,15 @@ def test_a_ray_visits_exactly_the_cells_it_crosses(x0: float, y0: float, x1: flo
     cast_rays_into(hits, visits, (0.0, 0.0), res, p, q[None], [True])
     got = set(map(tuple, np.argwhere(visits > 0).tolist()))
     ref = _cells_on_segment(p, q, res)
-    # a 4-connected walk through every cell the segment passes through: |Δi| + |Δj| + 1 cells
-    assert ref == got
+    # a 4-connected walk through every cell the segment passes through: |Δi| + |Δj| + 1 cells (a
+    # cell the segment only clips near a corner may fall between the reference's samples)
+    assert ref <= got
+    t = np.linspace(0.0, 1.0, 20001)
+    pts = p + t[:, None] * (q - p)
+    for i, j in got - ref:
+        lo = np.array([j, i]) * res
+        gap = np.hypot(*(np.clip(pts, lo, lo + res) - pts).T).min()
+        assert gap <= 1e-3
     end = tuple(np.floor(q[::-1] / res).astype(int).tolist())
     first = tuple(np.floor(p[::-1] / res).astype(int).tolist())
     assert len(got) == abs(end[0] - first[0]) + abs(end[1] - first[1]) + 1
