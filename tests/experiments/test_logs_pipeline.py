@@ -16,7 +16,6 @@ from loc2d.experiments.logs import (
     LocalizeConfig,
     LogLocalizeConfig,
     MapFromLogConfig,
-    StartNotInMapError,
     build_map,
     localize,
     run,
@@ -121,6 +120,16 @@ def test_localize_simulated_office_beats_odometry() -> None:
     assert np.degrees(np.median(np.abs(run.poses[:, 2] - truth[:, 2]))) < 1.0
     assert err[-1] < 0.5 * err_dead[-1]
     assert not run.summary()["lost"]
+    # the matched map segments per scan, ragged: one entry per extracted line, −1 where unmatched
+    np.testing.assert_array_equal(np.diff(run.offsets), run.n_lines)
+    assert run.offsets[-1] == run.match_ids.shape[0] == int(run.n_lines.sum())
+    for k in range(len(run)):
+        seg = run.matched_segments(k)
+        assert seg.shape == (run.n_matched[k],)
+        assert np.all((seg >= 0) & (seg < len(office)))
+        np.testing.assert_array_equal(run.line_matches(k)[run.line_matches(k) >= 0], seg)
+    with pytest.raises(IndexError):
+        run.matched_segments(len(run))
 
 
 def test_localize_streams_a_generator_and_checks_the_start() -> None:
@@ -130,18 +139,22 @@ def test_localize_streams_a_generator_and_checks_the_start() -> None:
     log, truth = _office_log(60, rng)
     office = builtin_line_map("office")
     cfg = LocalizeConfig(mounting_pose=(0.0, 0.0, -math.pi / 2))
-    listed = localize(log, office, config=cfg, initial_pose=truth[0], check_start=10)
+    listed = localize(log, office, config=cfg, initial_pose=truth[0])
     streamed = localize((r for r in log), office, config=cfg, initial_pose=truth[0])
     np.testing.assert_array_equal(listed.poses, streamed.poses)
     assert len(streamed) == 60
     assert streamed.seconds > 0
-    # a start pose far outside the map: nothing matches, and the run stops with a message naming the flag
+    # a start pose far outside the map: nothing matches, the status says so, and the background
+    # relocalization finds the robot (never tracking while off)
     far = truth[0] + np.array([40.0, 40.0, 0.0])
-    with pytest.raises(StartNotInMapError, match="--initial-pose"):
-        localize(log, office, config=cfg, initial_pose=far, check_start=10)
-    # without the check the run goes on (and is lost, unmatched, with no error)
-    lost = localize(log, office, config=cfg, initial_pose=far)
-    assert int(lost.n_matched.sum()) == 0
+    wrong = localize(log, office, config=cfg, initial_pose=far)
+    assert wrong.statuses[0] != "tracking"
+    off = np.hypot(*(wrong.poses[:, :2] - truth[: len(wrong), :2]).T)
+    assert not np.any((wrong.statuses == "tracking") & (off > 1.0))
+    # the office corridor's niches repeat every few metres: seen by a 180° scanner the candidates stay
+    # equally good, and the run says so instead of picking one
+    assert wrong.statuses[-1] in ("tracking", "ambiguous")
+    assert int(wrong.n_matched[-20:].min()) > 0
 
 
 def test_run_localizes_the_fixture_log(test_data_dir: Path, tmp_path: Path) -> None:
@@ -157,3 +170,29 @@ def test_run_localizes_the_fixture_log(test_data_dir: Path, tmp_path: Path) -> N
     empty = save_line_map(LineMap.from_segments(np.zeros((0, 2, 2))), tmp_path / "e.json")
     with pytest.raises(InputError, match="no segments"):
         run(LogLocalizeConfig(LogSource(str(test_data_dir / HEAD)), str(empty)))
+
+
+def test_localization_run_ragged_matches_and_status_checked() -> None:
+    from loc2d.experiments.logs import LocalizationRun
+
+    n = 3
+    covs = np.tile(np.eye(3) * 0.01, (n, 1, 1))
+    covs[1, :2, :2] = np.diag([4.0, 0.01])  # σ = 2 m > lost_sigma
+    args = (np.arange(n, dtype=float), np.zeros((n, 3)), covs, np.zeros((n, 3)),
+            np.array([2, 0, 1]), np.array([1, 0, 1]), np.zeros(n), 0.1)  # fmt: skip
+    run_ = LocalizationRun(*args, 1.0, np.array([4, -1, 7]), np.array([0, 2, 2, 3]))
+    np.testing.assert_array_equal(run_.matched_segments(0), [4])
+    np.testing.assert_array_equal(run_.line_matches(0), [4, -1])
+    assert run_.matched_segments(1).shape == (0,)
+    np.testing.assert_array_equal(run_.matched_segments(2), [7])
+    # without statuses the σ rule gives them; given ones are kept
+    assert run_.statuses.tolist() == ["tracking", "lost", "tracking"]
+    np.testing.assert_array_equal(run_.lost, [False, True, False])
+    given_ = LocalizationRun(*args, 1.0, status=np.array(["tracking", "tracking", "lost"]))
+    np.testing.assert_array_equal(given_.lost, [False, False, True])
+    assert given_.offsets.tolist() == [0, 0, 0, 0]  # no matches recorded
+    for ids, off in (([4, -1, 7], [0, 2, 3]), ([4, -1, 7], [0, 2, 1, 3]), ([4], [0, 0, 0, 2])):
+        with pytest.raises(InputError, match="match_offsets"):
+            LocalizationRun(*args, 1.0, np.array(ids), np.array(off))
+    with pytest.raises(InputError, match="status"):
+        LocalizationRun(*args, status=np.array(["lost"]))

@@ -17,7 +17,17 @@ from types import ModuleType
 
 import numpy as np
 
-BENCH_MODULES = ("features", "ekf", "bearings", "set_membership", "logs", "global_lines")
+BENCH_MODULES = (
+    "features",
+    "ekf",
+    "bearings",
+    "set_membership",
+    "logs",
+    "global_lines",
+    "localizer",
+    "integrity",
+    "rosbag2",
+)
 
 
 @dataclass(frozen=True)
