@@ -59,7 +59,14 @@ from loc2d.maps.build import MapBuildConfig, merge_segments
 from loc2d.maps.grid import OccupancyGrid
 from loc2d.maps.linemap import LineMap
 
-__all__ = ["GridLines", "GridLinesConfig", "boundary_cells", "extract_grid_lines", "trace_chains"]
+__all__ = [
+    "GridLines",
+    "GridLinesConfig",
+    "boundary_cells",
+    "extract_grid_lines",
+    "quantisation_covariance",
+    "trace_chains",
+]
 
 
 @dataclass(frozen=True)
