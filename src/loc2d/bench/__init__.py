@@ -27,6 +27,7 @@ BENCH_MODULES = (
     "localizer",
     "integrity",
     "rosbag2",
+    "mcl",
 )
 
 

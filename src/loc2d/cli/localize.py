@@ -1,9 +1,10 @@
 """``loc2d localize``: localization over a CARMEN log or ROS bag against a line map.
 
 ``--method`` picks the estimator (`METHODS`; ``lines``: the line EKF, run through the streaming
-`loc2d.estimation.localizer.Localizer`), ``--fit`` its line fit. Writes ``trajectory.tum`` and
-``odometry.tum`` (sorted by stamp, the format evo reads), ``status.csv``
-(one row per scan) and a figure into ``--out``.
+`loc2d.estimation.localizer.Localizer`; ``mcl``: Monte-Carlo localization with AMCL's design and
+defaults, `loc2d.experiments.mcl_log`, seeded 0, a global start without ``--initial-pose``),
+``--fit`` its line fit. Writes ``trajectory.tum`` and ``odometry.tum`` (sorted by stamp, the format
+evo reads), ``status.csv`` (one row per scan) and a figure into ``--out``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from loc2d.cli._common import (
 from loc2d.errors import InputError
 
 #: The localization methods (``--method``); `loc2d.experiments.logs.localizer_for` builds each.
-METHODS = ("lines",)
+METHODS = ("lines", "mcl")
 
 #: The header of ``status.csv``.
 STATUS_COLUMNS = (
@@ -57,7 +58,10 @@ def register(sub: Any) -> None:
     src.add_argument("--bag", metavar="FILE", help="ROS 1 bag or ROS 2 bag folder (needs loc2d[logs])")
     p.add_argument("--map", metavar="MAP.json", required=True, help="line map (loc2d map build)")
     p.add_argument(
-        "--method", choices=METHODS, default="lines", help="estimator: lines = the line-map EKF (lines)"
+        "--method",
+        choices=METHODS,
+        default="lines",
+        help="estimator: lines = the line-map EKF, mcl = Monte-Carlo localization, AMCL's design (lines)",
     )
     p.add_argument("--fit", choices=("clsq", "olsq"), default="clsq", help="line fit, --method lines (clsq)")
     p.add_argument(
@@ -141,18 +145,29 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
     sp = run_.sigma_position
     sh = np.degrees(np.sqrt(np.maximum(run_.covs[:, 2, 2], 0.0)))
     status = run_.statuses
+    has_pose = per_scan(run_, "has_pose", True)
+    protection = per_scan(run_, "protection", math.inf)
+    explained_all = per_scan(run_, "explained", math.nan)
     with atomic_write(path) as fh:
         fh.write(",".join(STATUS_COLUMNS) + "\n")
         for k in order:
             x, y, th = run_.poses[k]
-            ex = float(run_.explained[k])
+            ex = float(explained_all[k])
             explained = f"{ex:.4f}" if math.isfinite(ex) else ""
-            pose = f"{x:.9f},{y:.9f},{th:.9f},{sp[k]:.6f},{sh[k]:.6f}" if run_.has_pose[k] else ",,,,"
+            pose = f"{x:.9f},{y:.9f},{th:.9f},{sp[k]:.6f},{sh[k]:.6f}" if has_pose[k] else ",,,,"
             fh.write(
-                f"{run_.stamps[k]:.9f},{status[k]},{pose},{float(run_.protection[k]):.6f},"
+                f"{run_.stamps[k]:.9f},{status[k]},{pose},{float(protection[k]):.6f},"
                 f"{int(run_.n_matched[k])},{explained}\n"
             )
     return path
+
+
+def per_scan(run_: Any, name: str, fill: float) -> Any:
+    """A run's per-scan column ``name`` (N,), or ``fill`` everywhere for an estimator that has none."""
+    import numpy as np
+
+    value = getattr(run_, name, None)
+    return np.full(len(run_.stamps), fill) if value is None else np.asarray(value)
 
 
 def time_shares(stamps: Any, status: Any) -> dict[str, float]:
@@ -190,12 +205,16 @@ def _method_config(
             extraction=replace(LOG_EXTRACTION, method=args.fit, sigma_d=args.sigma_d), start=args.start_mode
         )
         return LogLocalizeConfig(source, args.map, cfg, x0, method="lines", initial_sigma=sigma0)
+    if args.method == "mcl":
+        from loc2d.experiments.mcl_log import MclLogConfig
+
+        return MclLogConfig(source, args.map, initial_pose=x0)
     raise InputError(f"--method: unknown method {args.method!r}")  # pragma: no cover - argparse choices
 
 
 def _label(args: argparse.Namespace) -> str:
     """The figure's name for the method."""
-    return f"line EKF ({args.fit})" if args.method == "lines" else str(args.method)
+    return f"line EKF ({args.fit})" if args.method == "lines" else "MCL (AMCL's design)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -221,13 +240,16 @@ def run(args: argparse.Namespace) -> int:
         start=args.start,
     )
     config = _log_config(args, source, x0)
-    bag = _rosbag2(args, config.localize.mounting_pose)
+    mount = config.localize.mounting_pose if args.method == "lines" else (0.0, 0.0, 0.0)
+    bag = _rosbag2(args, mount)
+    if args.method == "mcl":
+        from loc2d.experiments.mcl_log import run as run_log  # type: ignore[assignment]
     with bag or contextlib.nullcontext():  # the bag's /scan is written as the run reads the scans
         if bag:
             config = replace(config, source=bag.observe(source))
-        res = run_log(config, progress=progress_from_args(args))
+        res = run_log(config, progress=progress_from_args(args), rng=0)
         if bag:
-            prot = np.asarray(res.run.protection)
+            prot = per_scan(res.run, "protection", math.inf)
             bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot)
     print(res.report.summary())
     print(format_tables(res.tables()))
@@ -235,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = ensure_dir(args.out)
     order = np.argsort(run_.stamps, kind="stable")
     stamps = run_.stamps[order]
-    posed = order[np.asarray(run_.has_pose, dtype=bool)[order]]
+    posed = order[per_scan(run_, "has_pose", True).astype(bool)[order]]
     header = f"loc2d localize: {_label(args)}"
     wrote(write_tum(out_dir / "trajectory.tum", run_.stamps[posed], run_.poses[posed], header=header))
     wrote(
@@ -253,8 +275,9 @@ def run(args: argparse.Namespace) -> int:
             title=f"{Path(path).name}: {_label(args)}",
         )
         wrote(png)
+        radius = per_scan(run_, "protection", math.inf)[posed]
         wrote(plot_status(out_dir / "status.png", run_.stamps[posed], run_.poses[posed],
-                          run_.statuses[posed], np.asarray(run_.protection)[posed], line_map=res.line_map,
+                          run_.statuses[posed], radius, line_map=res.line_map,
                           title=f"{Path(path).name}: integrity status"))  # fmt: skip
     except ImportError:  # pragma: no cover
         pass
