@@ -99,7 +99,7 @@ def test_localize_log_and_evaluate(
     out = tmp_path / "loc"
     js = tmp_path / "loc.json"
     rc = main(["localize", "--log", str(test_data_dir / HEAD), "--map", str(built_map), "--out", str(out),
-               "--json", str(js), "--no-progress"])  # fmt: skip
+               "--json", str(js), "--no-progress", "--start-mode", "odometry"])  # fmt: skip
     assert rc == 0
     t, p = read_tum(out / "trajectory.tum")
     assert t.shape == (16,)

@@ -238,7 +238,7 @@ def head_map(test_data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 def localized(head_map: Path, test_data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("loc")
     rc = main(["localize", "--log", str(test_data_dir / HEAD), "--map", str(head_map), "--out", str(out),
-               "--rosbag2", str(out / "bag"), "--no-progress"])  # fmt: skip
+               "--rosbag2", str(out / "bag"), "--no-progress", "--start-mode", "odometry"])  # fmt: skip
     assert rc == 0
     return out
 
@@ -383,7 +383,7 @@ def test_cli_bag_opens_with_mcap_reader(localized: Path) -> None:
 def test_cli_sqlite3_storage(head_map: Path, test_data_dir: Path, tmp_path: Path) -> None:
     rc = main(["localize", "--log", str(test_data_dir / HEAD), "--map", str(head_map), "--out", str(tmp_path),
                "--rosbag2", str(tmp_path / "bag"), "--rosbag2-storage", "sqlite3", "--max-scans", "5",
-               "--no-progress"])  # fmt: skip
+               "--no-progress", "--start-mode", "odometry"])  # fmt: skip
     assert rc == 0
     assert [p.suffix for p in sorted((tmp_path / "bag").iterdir())] == [".db3", ".yaml"]
     msgs, _ = read_bag(tmp_path / "bag")

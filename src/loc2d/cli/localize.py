@@ -250,7 +250,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_log(config, progress=progress_from_args(args), rng=0)
         if bag:
             prot = per_scan(res.run, "protection", math.inf)
-            bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot)
+            bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot,
+                          explained=per_scan(res.run, "explained", math.nan))  # fmt: skip
     print(res.report.summary())
     print(format_tables(res.tables()))
     run_ = res.run

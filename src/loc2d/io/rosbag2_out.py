@@ -293,6 +293,13 @@ class LocalizationTrack(Protocol):
     def matched_segments(self, k: int) -> IntArray: ...
 
 
+def _share(k: int, n_match: list[int], n_lines: list[int], explained: FloatArray | None) -> str:
+    if explained is not None:
+        v = float(explained[k])
+        return f"{v:.4f}" if math.isfinite(v) else ""
+    return f"{n_match[k] / n_lines[k]:.4f}" if n_lines[k] else ""
+
+
 def status_level(status: str) -> int:
     """The ``DiagnosticStatus`` level of an integrity status: 0 OK (``tracking``), 2 ERROR (``lost``),
     1 WARN otherwise (``initializing``, ``degraded``, ``ambiguous``)."""
@@ -359,12 +366,14 @@ class LocalizationBag(BagWriter):
         *,
         status: Sequence[str] | np.ndarray | None = None,
         protection: FloatArray | None = None,
+        explained: FloatArray | None = None,
     ) -> None:
         """Write every topic but ``/scan`` from a finished run of N scans.
 
         ``status`` (N,) integrity status per scan (default: ``lost`` where `track.lost`, else
         ``tracking``) and ``protection`` (N,) [m] (default 3 × `track.sigma_position`), as in
-        ``status.csv``.
+        ``status.csv``; ``explained`` (N,) the share of the scan the map explains (default: matched
+        over extracted lines; NaN: left empty).
         """
         t0 = time.perf_counter()
         n = len(track.stamps)
@@ -379,7 +388,7 @@ class LocalizationBag(BagWriter):
         self._write_static(float(np.min(track.stamps)), line_map)
         self._write_poses(track, sec, nsec)
         self._write_lines(track, line_map, sec, nsec)
-        self._write_status(track, states, sp, prot, sec, nsec)
+        self._write_status(track, states, sp, prot, sec, nsec, explained)
         order = np.argsort(track.stamps, kind="stable")
         last = float(track.stamps[order[-1]])
         path = self.messages.path(last, self.config.frames.map, track.stamps[order], track.poses[order])
@@ -433,6 +442,7 @@ class LocalizationBag(BagWriter):
         prot: FloatArray,
         sec: IntArray,
         nsec: IntArray,
+        explained: FloatArray | None = None,
     ) -> None:
         """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus."""
         sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0))).tolist()
@@ -444,7 +454,7 @@ class LocalizationBag(BagWriter):
                 "sigma_heading_deg": f"{sh[k]:.6f}",
                 "protection_m": f"{pr[k]:.6f}",
                 "matched": str(n_match[k]),
-                "explained": f"{n_match[k] / n_lines[k]:.4f}" if n_lines[k] else "",
+                "explained": _share(k, n_match, n_lines, explained),
             }
             state = str(states[k])
             data = cdr.diagnostic_array(s, ns, STATUS_NAME, status_level(state), state, values)
