@@ -67,7 +67,8 @@ def test_intel_first_scans(datasets_dir: Path) -> None:
     assert s["position_median_m"] < 0.08
     assert s["position_p90_m"] < 0.3
     assert s["heading_median_deg"] < 1.5
-    assert not run_.summary()["lost"]
+    # the integrity monitor's status: mostly tracking (it reports the stretches without lines)
+    assert run_.status_share()["tracking"] > 0.8
     # the whole path stays in the map's bounding box (no divergence)
     lo, hi = mres.line_map.bounds
     assert np.all(run_.poses[:, :2] > lo - 1.0)
