@@ -84,3 +84,17 @@ def test_pose_error_wraps_heading() -> None:
     d, h = pose_error(np.array([1.0, 1.0, math.pi - 0.01]), np.array([1.0, 2.0, -math.pi + 0.01]))
     assert d == pytest.approx(1.0)
     assert h == pytest.approx(0.02)
+
+
+def test_same_scans_pairs_by_content_not_by_stamp() -> None:
+    from loc2d.experiments.global_reference import same_scans
+
+    rng = np.random.default_rng(4)
+    t = np.arange(50) * 0.2
+    ranges = [rng.uniform(0.5, 8.0, 30) for _ in t]
+    pick = np.array([3, 10, 11, 40])
+    # reference stamps off by up to 1 s (a burst in the log's stamps), one reference scan not in the log
+    ref_t = np.concatenate([t[pick] + np.array([0.9, -0.6, 0.4, 0.0]), [5.0]])
+    ref_r = [ranges[i] for i in pick] + [rng.uniform(0.5, 8.0, 30)]
+    got = same_scans(t, ranges, ref_t, ref_r)
+    np.testing.assert_array_equal(got, [*pick.tolist(), -1])

@@ -26,7 +26,13 @@ from loc2d._rng import as_generator
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.experiments.global_reference import DenseReference, dense_reference, splice, start_times
+from loc2d.experiments.global_reference import (
+    DenseReference,
+    dense_reference,
+    same_scans,
+    splice,
+    start_times,
+)
 from loc2d.experiments.global_scoring import STATUSES, LockCriteria, Trace, WindowScore, score_window
 from loc2d.io.records import LaserRecord
 
@@ -257,10 +263,16 @@ def evaluate_methods(
 
 
 def reference_for(records: Sequence[LaserRecord], ref_stamps: FloatArray, ref_poses: FloatArray,
-                  *, max_dt: float = 0.02, max_gap: float = 2.0) -> DenseReference:  # fmt: skip
-    """The dense reference at ``records``' stamps (records need odometry poses)."""
+                  *, max_dt: float = 0.02, max_gap: float = 2.0,
+                  ref_ranges: Sequence[FloatArray] | None = None) -> DenseReference:  # fmt: skip
+    """The dense reference at ``records``' stamps (records need odometry poses); with the reference's
+    own scans ``ref_ranges`` each corrected pose is tied to the record with the same ranges
+    (`same_scans`) instead of the nearest stamp."""
     if any(r.pose_odometry is None for r in records):
         raise InputError("the global evaluation needs odometry poses with the scans")
     t = np.array([r.stamp for r in records])
     odo = np.array([r.pose_odometry for r in records])
-    return dense_reference(t, odo, ref_stamps, ref_poses, max_dt=max_dt, max_gap=max_gap)
+    anchors = None
+    if ref_ranges is not None:
+        anchors = same_scans(t, [r.ranges for r in records], ref_stamps, ref_ranges)
+    return dense_reference(t, odo, ref_stamps, ref_poses, max_dt=max_dt, max_gap=max_gap, anchors=anchors)

@@ -28,7 +28,15 @@ from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose
 from loc2d.io.records import LaserRecord
 
-__all__ = ["DenseReference", "Splice", "dense_reference", "pose_error", "splice", "start_times"]
+__all__ = [
+    "DenseReference",
+    "Splice",
+    "dense_reference",
+    "pose_error",
+    "same_scans",
+    "splice",
+    "start_times",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,14 +64,20 @@ def dense_reference(
     *,
     max_dt: float = 0.02,
     max_gap: float = 2.0,
+    anchors: IntArray | None = None,
 ) -> DenseReference:
     """The reference at every scan (see the module docstring). ``scan_*`` (N,), (N, 3); ``ref_*`` (R,),
-    (R, 3); a corrected pose belongs to the scan within ``max_dt`` of its stamp."""
+    (R, 3); a corrected pose belongs to the scan within ``max_dt`` of its stamp, or, given ``anchors``
+    (R,), to scan ``anchors[j]`` (−1: none; see `same_scans`)."""
     t = np.asarray(scan_stamps, dtype=np.float64).reshape(-1)
     odo = np.asarray(scan_odometry, dtype=np.float64).reshape(-1, 3)
     if odo.shape[0] != t.shape[0]:
         raise InputError("scan stamps and odometry must have the same length")
-    idx, found = match_stamps(ref_stamps, t, max_dt)
+    if anchors is None:
+        idx, found = match_stamps(ref_stamps, t, max_dt)
+    else:
+        a = np.asarray(anchors, dtype=np.intp).reshape(-1)
+        idx, found = np.maximum(a, 0), a >= 0
     anchors = np.flatnonzero(found)
     n = t.shape[0]
     if anchors.size == 0:
@@ -81,6 +95,31 @@ def dense_reference(
     poses[:, 2] = wrap_angle(poses[:, 2])
     valid = gap <= max_gap
     return DenseReference(t, poses, valid, np.where(valid, gap, np.inf))
+
+
+def same_scans(
+    scan_stamps: FloatArray, scan_ranges: Sequence[FloatArray], ref_stamps: FloatArray,
+    ref_ranges: Sequence[FloatArray], *, window_s: float = 3.0, tol: float = 1e-3,
+) -> IntArray:  # fmt: skip
+    """For each reference scan (R,) the index of the log's scan with the same ranges (median absolute
+    difference ≤ ``tol``) among those stamped within ``window_s``, −1 where none. A log whose stamps come
+    in bursts (the Intel bag: scans 1 ms apart after a gap) pairs some reference poses with the wrong
+    scan when matched by stamp alone."""
+    t = np.asarray(scan_stamps, dtype=np.float64)
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    out = np.full(len(ref_stamps), -1, dtype=np.intp)
+    for j, tj in enumerate(np.asarray(ref_stamps, dtype=np.float64)):
+        want = np.asarray(ref_ranges[j], dtype=np.float64)
+        lo, hi = np.searchsorted(ts, [tj - window_s, tj + window_s])
+        best_d = tol
+        for k in order[lo:hi]:
+            got = np.asarray(scan_ranges[int(k)], dtype=np.float64)
+            n = min(got.size, want.size)
+            d = float(np.median(np.abs(got[:n] - want[:n]))) if n else np.inf
+            if d <= best_d:
+                out[j], best_d = int(k), d
+    return out
 
 
 def pose_error(estimate: FloatArray, reference: FloatArray) -> tuple[FloatArray, FloatArray]:

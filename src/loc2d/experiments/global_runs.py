@@ -98,13 +98,15 @@ class GlobalRunConfig:
             raise InputError(f"--method: unknown {bad or 'none'}; choose from lines, mcl, both")
 
 
-def _reference(path: str, offset: float) -> tuple[np.ndarray, np.ndarray]:
+def _reference(path: str, offset: float) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
+    """Reference stamps, poses and, for a CARMEN log, its scans' ranges (to pair scans by content)."""
     name = path.lower()
     if name.endswith((".log", ".clf", ".log.gz", ".clf.gz")):
         log = read_carmen(path, odometry=False)
-        return np.asarray(log.scan_stamps) + offset, np.asarray(log.scan_poses)
+        ranges = [np.asarray(s.ranges) for s in log.scans]
+        return np.asarray(log.scan_stamps) + offset, np.asarray(log.scan_poses), ranges
     t, p = read_tum(path)
-    return np.asarray(t) + offset, np.asarray(p)
+    return np.asarray(t) + offset, np.asarray(p), None
 
 
 def _runners(config: GlobalRunConfig, line_map: LineMap, seed: int) -> dict[str, Runner]:
@@ -133,8 +135,8 @@ def run(config: GlobalRunConfig, *, rng: Any = None, progress: Progress | None =
         records = list(track_records(stream, progress, total=stream.n_scans, desc="read log"))
     if not records:
         raise InputError(f"{config.source.path}: the log has no laser scans")
-    ref_t, ref_p = _reference(config.reference, config.time_offset)
-    ref = reference_for(records, ref_t, ref_p, max_dt=config.max_dt)
+    ref_t, ref_p, ref_r = _reference(config.reference, config.time_offset)
+    ref = reference_for(records, ref_t, ref_p, max_dt=config.max_dt, ref_ranges=ref_r)
     if not ref.valid.any():
         raise InputError(
             f"{config.reference}: no reference pose matched a scan stamp (check --time-offset, --max-dt)"
