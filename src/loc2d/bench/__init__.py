@@ -26,6 +26,8 @@ BENCH_MODULES = (
     "global_lines",
     "localizer",
     "integrity",
+    "rosbag2",
+    "mcl",
 )
 
 
