@@ -246,16 +246,21 @@ def localized(head_map: Path, test_data_dir: Path, tmp_path_factory: pytest.Temp
 def test_cli_bag_topics_counts_and_stamps(localized: Path) -> None:
     msgs, conns = read_bag(localized / "bag")
     assert {t: c.msgtype for t, c in conns.items()} == TOPICS
-    stamps, poses = read_tum(localized / "trajectory.tum")
+    stamps, poses = read_tum(localized / "trajectory.tum")  # the scans with a pose
     n = len(stamps)
-    assert n == 16
-    for topic in ("/scan", "/loc2d/pose", "/tf", "/loc2d/lines", "/loc2d/status"):
+    rows = (localized / "status.csv").read_text().splitlines()[1:]  # every scan
+    scan_stamps = np.array([float(r.split(",")[0]) for r in rows])
+    assert len(rows) == 16
+    assert 0 < n <= 16
+    for topic in ("/loc2d/pose", "/tf"):
         assert len(msgs[topic]) == n, topic
+    for topic in ("/scan", "/loc2d/lines", "/loc2d/status"):
+        assert len(msgs[topic]) == len(rows), topic
     for topic in ("/map", "/loc2d/path", "/tf_static"):
         assert len(msgs[topic]) == 1, topic
-    for topic in ("/scan", "/loc2d/pose", "/loc2d/status"):
+    for topic, want in (("/loc2d/pose", stamps), ("/scan", scan_stamps), ("/loc2d/status", scan_stamps)):
         got = sorted(stamp_of(m.header) for _, m in msgs[topic])
-        np.testing.assert_allclose(got, stamps, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got, np.sort(want), rtol=0, atol=1e-6)
         assert all(t == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for t, m in msgs[topic])
     assert {m.header.frame_id for _, m in msgs["/loc2d/pose"]} == {"map"}
     assert {m.header.frame_id for _, m in msgs["/scan"]} == {"base_laser"}
@@ -376,7 +381,8 @@ def test_cli_bag_opens_with_mcap_reader(localized: Path) -> None:
             counts[channel.topic] += 1
             assert message.log_time >= last
             last = message.log_time
-    assert counts["/loc2d/pose"] == counts["/scan"] == 16
+    assert counts["/scan"] == counts["/loc2d/status"] == 16
+    assert counts["/loc2d/pose"] == len(read_tum(localized / "trajectory.tum")[0])
     assert summary.statistics.message_count == sum(counts.values())
 
 
@@ -387,7 +393,8 @@ def test_cli_sqlite3_storage(head_map: Path, test_data_dir: Path, tmp_path: Path
     assert rc == 0
     assert [p.suffix for p in sorted((tmp_path / "bag").iterdir())] == [".db3", ".yaml"]
     msgs, _ = read_bag(tmp_path / "bag")
-    assert len(msgs["/loc2d/pose"]) == len(msgs["/scan"]) == 5
+    assert len(msgs["/scan"]) == len(msgs["/loc2d/status"]) == 5
+    assert len(msgs["/loc2d/pose"]) == len(read_tum(tmp_path / "trajectory.tum")[0])
 
 
 # ----------------------------------------------------------------------- writer API, atomicity

@@ -271,7 +271,8 @@ class BagWriter:
 class LocalizationTrack(Protocol):
     """What a localization bag is written from (`loc2d.experiments.logs.LocalizationRun` is one):
     per scan k of N, the stamp, pose (3,) and covariance (3, 3) in the map, the odometry pose (3,),
-    extracted and matched line counts, and the map segments matched (`matched_segments`)."""
+    extracted and matched line counts, the status word, protection radius [m], explained share,
+    whether it has a pose, and the map segments matched (`matched_segments`)."""
 
     @property
     def stamps(self) -> FloatArray: ...
@@ -288,7 +289,13 @@ class LocalizationTrack(Protocol):
     @property
     def sigma_position(self) -> FloatArray: ...
     @property
-    def lost(self) -> np.ndarray: ...
+    def statuses(self) -> np.ndarray: ...
+    @property
+    def protection(self) -> FloatArray | None: ...
+    @property
+    def explained(self) -> FloatArray | None: ...
+    @property
+    def has_pose(self) -> np.ndarray | None: ...
 
     def matched_segments(self, k: int) -> IntArray: ...
 
@@ -360,30 +367,32 @@ class LocalizationBag(BagWriter):
         status: Sequence[str] | np.ndarray | None = None,
         protection: FloatArray | None = None,
     ) -> None:
-        """Write every topic but ``/scan`` from a finished run of N scans.
+        """Write every topic but ``/scan`` from a finished run of N scans, as ``status.csv`` and
+        ``trajectory.tum`` hold it: ``/loc2d/pose``, ``/tf`` and ``/loc2d/path`` for the scans with a
+        pose (`track.has_pose`), ``/loc2d/lines`` and ``/loc2d/status`` for every scan.
 
-        ``status`` (N,) integrity status per scan (default: ``lost`` where `track.lost`, else
-        ``tracking``) and ``protection`` (N,) [m] (default 3 × `track.sigma_position`), as in
-        ``status.csv``.
+        ``status`` (N,) and ``protection`` (N,) [m] override the run's (`track.statuses`,
+        `track.protection`).
         """
         t0 = time.perf_counter()
         n = len(track.stamps)
         if n == 0:
             raise InputError(f"{self.path}: the run has no scans to write")
-        sp = np.asarray(track.sigma_position, dtype=np.float64)
-        prot = 3.0 * sp if protection is None else np.asarray(protection, dtype=np.float64)
-        states = ["lost" if x else "tracking" for x in track.lost] if status is None else list(status)
+        prot = np.asarray(track.protection if protection is None else protection, dtype=np.float64)
+        states = [str(x) for x in (track.statuses if status is None else status)]
         if len(states) != n or prot.shape != (n,):
             raise InputError(f"status and protection need one entry per scan ({n})")
+        posed = np.flatnonzero(np.asarray(track.has_pose, dtype=bool))
         sec, nsec = ros_times(track.stamps)
         self._write_static(float(np.min(track.stamps)), line_map)
-        self._write_poses(track, sec, nsec)
+        self._write_poses(track, posed, sec[posed], nsec[posed])
         self._write_lines(track, line_map, sec, nsec)
-        self._write_status(track, states, sp, prot, sec, nsec)
-        order = np.argsort(track.stamps, kind="stable")
-        last = float(track.stamps[order[-1]])
-        path = self.messages.path(last, self.config.frames.map, track.stamps[order], track.poses[order])
-        self.write("/loc2d/path", last, path)
+        self._write_status(track, states, prot, sec, nsec)
+        if posed.size:
+            order = posed[np.argsort(track.stamps[posed], kind="stable")]
+            last = float(track.stamps[order[-1]])
+            path = self.messages.path(last, self.config.frames.map, track.stamps[order], track.poses[order])
+            self.write("/loc2d/path", last, path)
         self.seconds += time.perf_counter() - t0
 
     def _write_static(self, stamp: float, line_map: LineMap) -> None:
@@ -393,15 +402,15 @@ class LocalizationBag(BagWriter):
         grid = render_line_map(line_map, cfg.grid_resolution, margin=cfg.grid_margin)
         self.write("/map", stamp, m.occupancy_grid(stamp, fr.map, grid), latched=True)
 
-    def _write_poses(self, track: LocalizationTrack, sec: IntArray, nsec: IntArray) -> None:
+    def _write_poses(self, track: LocalizationTrack, rows: IntArray, sec: IntArray, nsec: IntArray) -> None:
         """``/loc2d/pose`` and ``/tf`` (T_map_odom = T_map_base · T_odom_base⁻¹, and T_odom_base)."""
         fr = self.config.frames
-        poses = np.asarray(track.poses, dtype=np.float64)
-        odom = np.asarray(track.odometry, dtype=np.float64)
+        poses = np.asarray(track.poses, dtype=np.float64)[rows]
+        odom = np.asarray(track.odometry, dtype=np.float64)[rows]
         pose7, odom7 = pose7_array(poses), pose7_array(odom)
         map_odom7 = pose7_array(compose_poses(poses, inverse_pose(odom)))
         cov = np.zeros((len(poses), 6, 6))
-        cov[:, np.array(POSE_SLOTS)[:, None], np.array(POSE_SLOTS)] = track.covs
+        cov[:, np.array(POSE_SLOTS)[:, None], np.array(POSE_SLOTS)] = np.asarray(track.covs)[rows]
         cov36 = cov.reshape(-1, 36)
         times = (sec * _NS + nsec).tolist()
         pose_rows = cdr.pose_with_covariance_rows(sec, nsec, fr.map, pose7, cov36)
@@ -426,26 +435,25 @@ class LocalizationBag(BagWriter):
             self.write_cdr("/loc2d/lines", "visualization_msgs/msg/MarkerArray", times[k], data)
 
     def _write_status(
-        self,
-        track: LocalizationTrack,
-        states: Sequence[str],
-        sigma: FloatArray,
-        prot: FloatArray,
-        sec: IntArray,
-        nsec: IntArray,
+        self, track: LocalizationTrack, states: Sequence[str], prot: FloatArray, sec: IntArray, nsec: IntArray
     ) -> None:
-        """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus."""
+        """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus (the sigmas empty
+        without a pose, ``explained`` empty where not computed)."""
+        sig = np.asarray(track.sigma_position, dtype=np.float64).tolist()
         sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0))).tolist()
-        n_lines, n_match = np.asarray(track.n_lines).tolist(), np.asarray(track.n_matched).tolist()
-        sig, pr, times = sigma.tolist(), prot.tolist(), (sec * _NS + nsec).tolist()
+        n_match = np.asarray(track.n_matched).tolist()
+        explained = np.asarray(track.explained, dtype=np.float64).tolist()
+        has_pose = np.asarray(track.has_pose, dtype=bool).tolist()
+        pr, times = prot.tolist(), (sec * _NS + nsec).tolist()
         for k, (s, ns) in enumerate(zip(sec.tolist(), nsec.tolist(), strict=True)):
+            ex = explained[k]
             values = {
-                "sigma_xy_m": f"{sig[k]:.6f}",
-                "sigma_heading_deg": f"{sh[k]:.6f}",
+                "sigma_xy_m": f"{sig[k]:.6f}" if has_pose[k] else "",
+                "sigma_heading_deg": f"{sh[k]:.6f}" if has_pose[k] else "",
                 "protection_m": f"{pr[k]:.6f}",
                 "matched": str(n_match[k]),
-                "explained": f"{n_match[k] / n_lines[k]:.4f}" if n_lines[k] else "",
+                "explained": f"{ex:.4f}" if math.isfinite(ex) else "",
             }
-            state = str(states[k])
+            state = states[k]
             data = cdr.diagnostic_array(s, ns, STATUS_NAME, status_level(state), state, values)
             self.write_cdr("/loc2d/status", "diagnostic_msgs/msg/DiagnosticArray", times[k], data)
