@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from loc2d.bench import BenchRow, find_datasets
 
 GROUP = "rosbag2"
@@ -32,7 +34,7 @@ def _timed(source: Any, map_path: str, bag_dir: Path | None) -> tuple[float, flo
         res = run_log(LogLocalizeConfig(bag.observe(source) if bag else source, map_path))
         if bag:
             bag.write_run(res.run, res.line_map, status=res.run.statuses)
-    n_posed = int(sum(bool(x) for x in res.run.has_pose))
+    n_posed = int(np.count_nonzero(np.asarray(res.run.has_pose, dtype=bool)))
     return time.process_time() - c0, time.perf_counter() - w0, (bag.summary if bag else None), n_posed
 
 
