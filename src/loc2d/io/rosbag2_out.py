@@ -366,28 +366,36 @@ class LocalizationBag(BagWriter):
         *,
         status: Sequence[str] | np.ndarray | None = None,
         protection: FloatArray | None = None,
+        explained: FloatArray | None = None,
     ) -> None:
         """Write every topic but ``/scan`` from a finished run of N scans, as ``status.csv`` and
         ``trajectory.tum`` hold it: ``/loc2d/pose``, ``/tf`` and ``/loc2d/path`` for the scans with a
         pose (`track.has_pose`), ``/loc2d/lines`` and ``/loc2d/status`` for every scan.
 
-        ``status`` (N,) and ``protection`` (N,) [m] override the run's (`track.statuses`,
-        `track.protection`).
+        ``status`` (N,), ``protection`` (N,) [m] and ``explained`` (N,) override the run's
+        (`track.statuses`, `track.protection`, `track.explained`; NaN explained: left empty).
         """
         t0 = time.perf_counter()
         n = len(track.stamps)
         if n == 0:
             raise InputError(f"{self.path}: the run has no scans to write")
-        prot = np.asarray(track.protection if protection is None else protection, dtype=np.float64)
+        if protection is None:
+            protection = getattr(track, "protection", None)
+        prot = np.full(n, np.inf) if protection is None else np.asarray(protection, dtype=np.float64)
         states = [str(x) for x in (track.statuses if status is None else status)]
         if len(states) != n or prot.shape != (n,):
             raise InputError(f"status and protection need one entry per scan ({n})")
-        posed = np.flatnonzero(np.asarray(track.has_pose, dtype=bool))
+        has_pose = getattr(track, "has_pose", None)  # (a run without the field has a pose at every scan)
+        self._has_pose = np.ones(n, dtype=bool) if has_pose is None else np.asarray(has_pose, dtype=bool)
+        posed = np.flatnonzero(self._has_pose)
         sec, nsec = ros_times(track.stamps)
         self._write_static(float(np.min(track.stamps)), line_map)
         self._write_poses(track, posed, sec[posed], nsec[posed])
         self._write_lines(track, line_map, sec, nsec)
-        self._write_status(track, states, prot, sec, nsec)
+        if explained is None:
+            explained = getattr(track, "explained", None)
+        ex = np.full(n, np.nan) if explained is None else np.asarray(explained, dtype=np.float64)
+        self._write_status(track, states, prot, ex, sec, nsec)
         if posed.size:
             order = posed[np.argsort(track.stamps[posed], kind="stable")]
             last = float(track.stamps[order[-1]])
@@ -435,15 +443,21 @@ class LocalizationBag(BagWriter):
             self.write_cdr("/loc2d/lines", "visualization_msgs/msg/MarkerArray", times[k], data)
 
     def _write_status(
-        self, track: LocalizationTrack, states: Sequence[str], prot: FloatArray, sec: IntArray, nsec: IntArray
+        self,
+        track: LocalizationTrack,
+        states: Sequence[str],
+        prot: FloatArray,
+        ex: FloatArray,
+        sec: IntArray,
+        nsec: IntArray,
     ) -> None:
         """``/loc2d/status``: the ``status.csv`` row of each scan as a DiagnosticStatus (the sigmas empty
         without a pose, ``explained`` empty where not computed)."""
         sig = np.asarray(track.sigma_position, dtype=np.float64).tolist()
         sh = np.degrees(np.sqrt(np.maximum(np.asarray(track.covs)[:, 2, 2], 0.0))).tolist()
         n_match = np.asarray(track.n_matched).tolist()
-        explained = np.asarray(track.explained, dtype=np.float64).tolist()
-        has_pose = np.asarray(track.has_pose, dtype=bool).tolist()
+        explained = ex.tolist()
+        has_pose = self._has_pose.tolist()
         pr, times = prot.tolist(), (sec * _NS + nsec).tolist()
         for k, (s, ns) in enumerate(zip(sec.tolist(), nsec.tolist(), strict=True)):
             ex = explained[k]
