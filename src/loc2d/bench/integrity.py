@@ -95,25 +95,14 @@ def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any =
 
 
 def _same_scan(ref_scans: Any, ref_t: np.ndarray, run: IntegrityLogRun, window_s: float = 3.0) -> np.ndarray:
-    """For each reference scan the index of the localized scan with the same ranges (median absolute
-    difference ≤ 1 mm) among those stamped within ``window_s``, −1 where none: the bag's stamps come in
-    bursts 1 ms apart after a gap, so matching by stamp alone pairs some reference poses with a scan
-    taken up to 2 s earlier or later."""
-    order = np.argsort(run.stamps, kind="stable")
-    ts = run.stamps[order]
-    out = np.full(len(ref_t), -1, dtype=np.intp)
-    for j, t in enumerate(ref_t):
-        want = np.asarray(getattr(ref_scans[j], "ranges", ref_scans[j]), dtype=np.float32)
-        lo, hi = np.searchsorted(ts, [t - window_s, t + window_s])
-        best, best_d = -1, 1e-3
-        for k in order[lo:hi]:
-            got = run.ranges[k]
-            n = min(got.size, want.size)
-            d = float(np.median(np.abs(got[:n] - want[:n]))) if n else math.inf
-            if d <= best_d:
-                best, best_d = int(k), d
-        out[j] = best
-    return out
+    """For each reference scan the index of the localized scan with the same ranges, −1 where none
+    (`loc2d.experiments.global_reference.same_scans`: the bag's stamps come in bursts 1 ms apart after a
+    gap, so matching by stamp alone pairs some reference poses with a scan taken up to 2 s away)."""
+    from loc2d.experiments.global_reference import same_scans
+
+    want = [np.asarray(getattr(s, "ranges", s), dtype=np.float32) for s in ref_scans]
+    got = [np.asarray(r, dtype=np.float32) for r in run.ranges]
+    return same_scans(run.stamps, got, ref_t, want, window_s=window_s)
 
 
 def _monitored(scans: Any, line_map: Any, cfg: Any, x0: Any, icfg: Any) -> IntegrityLogRun:

@@ -264,7 +264,7 @@ def evaluate_methods(
 
 def reference_for(records: Sequence[LaserRecord], ref_stamps: FloatArray, ref_poses: FloatArray,
                   *, max_dt: float = 0.02, max_gap: float = 2.0,
-                  ref_ranges: Sequence[FloatArray] | None = None) -> DenseReference:  # fmt: skip
+                  ref_ranges: Sequence[np.ndarray] | None = None) -> DenseReference:  # fmt: skip
     """The dense reference at ``records``' stamps (records need odometry poses); with the reference's
     own scans ``ref_ranges`` each corrected pose is tied to the record with the same ranges
     (`same_scans`) instead of the nearest stamp."""

@@ -98,8 +98,8 @@ def dense_reference(
 
 
 def same_scans(
-    scan_stamps: FloatArray, scan_ranges: Sequence[FloatArray], ref_stamps: FloatArray,
-    ref_ranges: Sequence[FloatArray], *, window_s: float = 3.0, tol: float = 1e-3,
+    scan_stamps: FloatArray, scan_ranges: Sequence[np.ndarray], ref_stamps: FloatArray,
+    ref_ranges: Sequence[np.ndarray], *, window_s: float = 3.0, tol: float = 1e-3,
 ) -> IntArray:  # fmt: skip
     """For each reference scan (R,) the index of the log's scan with the same ranges (median absolute
     difference ≤ ``tol``) among those stamped within ``window_s``, −1 where none. A log whose stamps come
