@@ -288,13 +288,14 @@ class LocalizationRun:
 
     def summary(self) -> dict[str, Any]:
         sp = self.sigma_position
+        posed = np.asarray(self.has_pose, dtype=bool)  # scans before a global start's first pose have none
         return {
             "n_scans": len(self),
             "seconds": self.seconds,
             "ms_per_scan": 1e3 * self.seconds / max(len(self), 1),
             "matched_lines_mean": float(np.mean(self.n_matched)) if len(self) else 0.0,
             "scans_without_match": int(np.count_nonzero(self.n_matched == 0)),
-            "sigma_position_max_m": float(sp.max()) if len(self) else 0.0,
+            "sigma_position_max_m": float(sp[posed].max()) if posed.any() else 0.0,
             "lost": bool(np.any(self.lost)),
             "status_share": self.status_share(),
         }
