@@ -145,9 +145,9 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
     sp = run_.sigma_position
     sh = np.degrees(np.sqrt(np.maximum(run_.covs[:, 2, 2], 0.0)))
     status = run_.statuses
-    has_pose = per_scan(run_, "has_pose", True)
-    protection = per_scan(run_, "protection", math.inf)
-    explained_all = per_scan(run_, "explained", math.nan)
+    has_pose = np.asarray(run_.has_pose, dtype=bool)
+    protection = np.asarray(run_.protection, dtype=np.float64)
+    explained_all = np.asarray(run_.explained, dtype=np.float64)
     with atomic_write(path) as fh:
         fh.write(",".join(STATUS_COLUMNS) + "\n")
         for k in order:
@@ -160,14 +160,6 @@ def write_status(path: Path, result: Any, order: Any) -> Path:
                 f"{int(run_.n_matched[k])},{explained}\n"
             )
     return path
-
-
-def per_scan(run_: Any, name: str, fill: float) -> Any:
-    """A run's per-scan column ``name`` (N,), or ``fill`` everywhere for an estimator that has none."""
-    import numpy as np
-
-    value = getattr(run_, name, None)
-    return np.full(len(run_.stamps), fill) if value is None else np.asarray(value)
 
 
 def time_shares(stamps: Any, status: Any) -> dict[str, float]:
@@ -249,16 +241,16 @@ def run(args: argparse.Namespace) -> int:
             config = replace(config, source=bag.observe(source))
         res = run_log(config, progress=progress_from_args(args), rng=0)
         if bag:
-            prot = per_scan(res.run, "protection", math.inf)
+            prot = np.asarray(res.run.protection, dtype=np.float64)
             bag.write_run(res.run, res.line_map, status=res.run.statuses, protection=prot,
-                          explained=per_scan(res.run, "explained", math.nan))  # fmt: skip
+                          explained=np.asarray(res.run.explained, dtype=np.float64))  # fmt: skip
     print(res.report.summary())
     print(format_tables(res.tables()))
     run_ = res.run
     out_dir = ensure_dir(args.out)
     order = np.argsort(run_.stamps, kind="stable")
     stamps = run_.stamps[order]
-    posed = order[per_scan(run_, "has_pose", True).astype(bool)[order]]
+    posed = order[np.asarray(run_.has_pose, dtype=bool)[order]]
     header = f"loc2d localize: {_label(args)}"
     wrote(write_tum(out_dir / "trajectory.tum", run_.stamps[posed], run_.poses[posed], header=header))
     wrote(
@@ -276,7 +268,7 @@ def run(args: argparse.Namespace) -> int:
             title=f"{Path(path).name}: {_label(args)}",
         )
         wrote(png)
-        radius = per_scan(run_, "protection", math.inf)[posed]
+        radius = np.asarray(run_.protection, dtype=np.float64)[posed]
         wrote(plot_status(out_dir / "status.png", run_.stamps[posed], run_.poses[posed],
                           run_.statuses[posed], radius, line_map=res.line_map,
                           title=f"{Path(path).name}: integrity status"))  # fmt: skip

@@ -126,6 +126,11 @@ class MclRun:
         return self.n_explained
 
     @property
+    def has_pose(self) -> np.ndarray:
+        """(N,) True: the particle cloud gives a pose at every scan."""
+        return np.ones(len(self), dtype=bool)
+
+    @property
     def explained(self) -> FloatArray:
         """(N,) share of the used beams that end near a wall at the estimate (as ``status.csv`` has it)."""
         return np.asarray(self.n_explained / np.maximum(self.n_beams, 1), dtype=np.float64)

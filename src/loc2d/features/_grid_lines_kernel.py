@@ -12,7 +12,7 @@ import numpy as np
 
 from loc2d._kernels.core import jit
 from loc2d._typing import FloatArray, IntArray
-from loc2d.features._segmentation_kernel import split_merge
+from loc2d.features._segmentation_kernel import prefix_sums, split_merge
 
 #: neighbour offsets: the four edge neighbours first, then the four corner neighbours
 STEP_R = np.array([0, 1, 0, -1, 1, 1, -1, -1], dtype=np.intp)
@@ -213,13 +213,7 @@ def split_chains_kernel(
     merge_chi2 = params[2]
     var_floor = params[3] * params[3]
     n = x.shape[0]
-    ps = np.zeros((5, n + 1))  # prefix sums for O(1) residuals of any range (as the scans')
-    for i in range(n):
-        ps[0, i + 1] = ps[0, i] + x[i]
-        ps[1, i + 1] = ps[1, i] + y[i]
-        ps[2, i + 1] = ps[2, i] + x[i] * x[i]
-        ps[3, i + 1] = ps[3, i] + y[i] * y[i]
-        ps[4, i + 1] = ps[4, i] + x[i] * y[i]
+    ps = prefix_sums(x, y)  # O(1) residuals of any range, as the scans'
     out_s = np.empty(n, dtype=np.intp)
     out_e = np.empty(n, dtype=np.intp)
     stack = np.empty(2 * n + 4, dtype=np.intp)

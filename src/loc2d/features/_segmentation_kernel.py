@@ -16,6 +16,21 @@ from loc2d._typing import FloatArray, IntArray
 
 
 @jit
+def prefix_sums(x: FloatArray, y: FloatArray) -> FloatArray:  # pragma: no cover - jitted
+    """Prefix sums (5, N + 1) of x, y, x², y², xy over points (N,): the residual of any range of
+    points in O(1) (`rss`)."""
+    n = x.shape[0]
+    ps = np.zeros((5, n + 1))
+    for i in range(n):
+        ps[0, i + 1] = ps[0, i] + x[i]
+        ps[1, i + 1] = ps[1, i] + y[i]
+        ps[2, i + 1] = ps[2, i] + x[i] * x[i]
+        ps[3, i + 1] = ps[3, i] + y[i] * y[i]
+        ps[4, i + 1] = ps[4, i] + x[i] * y[i]
+    return ps
+
+
+@jit
 def rss(ps: FloatArray, i: int, j: int) -> float:  # pragma: no cover - jitted
     """Total least-squares residual sum of squares of points [i, j) from prefix sums (6, N+1)."""
     n = j - i
@@ -358,14 +373,7 @@ def segment_kernel(
     if ring:
         for i in range(1, n):
             is_start[i] = False
-    # prefix sums for O(1) residuals of any range
-    ps = np.zeros((5, n + 1))
-    for i in range(n):
-        ps[0, i + 1] = ps[0, i] + x[i]
-        ps[1, i + 1] = ps[1, i] + y[i]
-        ps[2, i + 1] = ps[2, i] + x[i] * x[i]
-        ps[3, i + 1] = ps[3, i] + y[i] * y[i]
-        ps[4, i + 1] = ps[4, i] + x[i] * y[i]
+    ps = prefix_sums(x, y)
     # 3.-5. clusters with ≥ n_min points, split-and-merge each
     out_s = np.empty(n, dtype=np.intp)
     out_e = np.empty(n, dtype=np.intp)
