@@ -60,6 +60,11 @@ def register(sub: Any) -> None:
         "identities to measure the ceiling a bearing tracker reaches when association is solved",
     )
     p.add_argument(
+        "--ranges",
+        action="store_true",
+        help="also use the camera's ranges (range-bearing; labelled [ranges], not the bearing-only result)",
+    )
+    p.add_argument(
         "--estimate-camera-offset",
         action="store_true",
         help="the smoother also estimates the camera's position in the robot frame (self-calibrates)",
@@ -102,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = experiment.MrclamConfig(
         estimators=tuple(Estimator(e) for e in NAMED_ESTIMATORS.get(args.estimator, (args.estimator,))),
         association=Association(args.association),
+        use_ranges=args.ranges,
         camera_offset=(x, y),
         init=InitConfig(start=Start(args.mrclam_init)),
         reseed=ReseedConfig(enabled=not args.no_reinit),

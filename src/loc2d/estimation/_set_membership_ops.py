@@ -293,3 +293,72 @@ def bearing_change(
         return pred, math.inf
     tol = 2.0 * bound_alpha + dw_psi + e_t / d_lo + t * (r_p + r_lm) / (d_lo * d_lo) + t * w_psi / d_lo
     return pred, tol + margin
+
+
+@jit
+def range_strip(
+    lin: FloatArray,
+    center: FloatArray,
+    shape: FloatArray,
+    rho: float,
+    lx: float,
+    ly: float,
+    shape_lm: FloatArray,
+    bound_range: float,
+    margin: bool,
+) -> tuple[float, float, float, float, float]:
+    """A range ρ̃ = |L − p| + e, |e| ≤ δρ, as the strip ``|Dᵀz − r| ≤ e_max`` linearised at ``lin``.
+
+    With u₀ = L̂ − p̂ (p̂ = lin's position), a = |u₀|, û = u₀/a and δ = (p − p̂) − δL, the range is
+    exactly ``|u₀ − δ| = a − ûᵀδ + R`` with the one-sided remainder 0 ≤ R ≤ R_max (the norm lies above
+    its tangent plane; |u₀ − δ| − (a − ûᵀδ) = s²/(|u₀ − δ| + a − ûᵀδ) ≤ |δ|²/(2(a − |δ|)) for the part
+    s of δ across û, and ≤ 2|δ| always). Hence ``D = (−û, 0)``, ``r = ρ̃ − a − ûᵀp̂ − R_max/2``,
+    ``e_max = δρ + √(ûᵀCû) + R_max/2`` (C the landmark bound), with |δ| bounded over the set (its largest
+    position half-width, the offset of ``lin`` from the set's centre, the landmark's largest half-axis);
+    without ``margin``, R_max = 0. The heading does not enter (D_ψ = 0).
+    """
+    dx = lx - lin[0]
+    dy = ly - lin[1]
+    a = math.hypot(dx, dy)
+    if not a > 0.0:
+        return 0.0, 0.0, 0.0, 0.0, math.inf
+    ux = dx / a
+    uy = dy / a
+    q = ux * ux * shape_lm[0, 0] + 2.0 * ux * uy * shape_lm[0, 1] + uy * uy * shape_lm[1, 1]
+    e_max = bound_range + math.sqrt(max(q, 0.0))
+    r_max = 0.0
+    if margin:
+        tr = shape_lm[0, 0] + shape_lm[1, 1]
+        det = shape_lm[0, 0] * shape_lm[1, 1] - shape_lm[0, 1] ** 2
+        r_lm = math.sqrt(max(0.5 * tr + math.sqrt(max(0.25 * tr * tr - det, 0.0)), 0.0))
+        tp = shape[0, 0] + shape[1, 1]
+        dp = shape[0, 0] * shape[1, 1] - shape[0, 1] ** 2
+        q_max = math.sqrt(max(0.5 * tp + math.sqrt(max(0.25 * tp * tp - dp, 0.0)), 0.0))
+        b_off = math.hypot(lin[0] - center[0], lin[1] - center[1])
+        dlt = q_max + b_off + r_lm
+        r_max = 2.0 * dlt
+        if a > dlt:
+            r_max = min(r_max, dlt * dlt / (2.0 * (a - dlt)))
+    r = rho - a - (ux * lin[0] + uy * lin[1]) - 0.5 * r_max
+    return -ux, -uy, 0.0, r, e_max + 0.5 * r_max
+
+
+@jit
+def range_strip_arrays(
+    lin: FloatArray,
+    center: FloatArray,
+    shape: FloatArray,
+    rho: float,
+    lx: float,
+    ly: float,
+    shape_lm: FloatArray,
+    bound_range: float,
+    margin: bool,
+) -> tuple[FloatArray, float, float]:
+    """`range_strip` as (A (3,), b, e_max) of the strip |Aᵀz − b| ≤ 1 (eq. (23)'s form)."""
+    d0, d1, d2, r, e_max = range_strip(lin, center, shape, rho, lx, ly, shape_lm, bound_range, margin)
+    a = np.empty(3)
+    a[0] = d0 / e_max
+    a[1] = d1 / e_max
+    a[2] = d2 / e_max
+    return a, r / e_max, e_max

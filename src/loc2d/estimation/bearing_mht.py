@@ -52,11 +52,13 @@ from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, branch, branch_objects, prune
+from loc2d.estimation._bearing_mht_ranges import branch_range, log_clutter_range, missed_detections
 from loc2d.estimation.bearing_mht_model import (
     Hypothesis,
     MhtConfig,
     bearing_jacobians,
     check_known,
+    check_ranges,
     predict_hypothesis,
     predict_jacobian,
 )
@@ -145,6 +147,7 @@ def track_mht(
     seed: SeedFn | None = None,
     objects: ObjectFn | None = None,
     known: ArrayLike | None = None,
+    ranges: ArrayLike | None = None,
     progress: Progress | None = None,
     desc: str = "EKF bank",
 ) -> MhtTrack:
@@ -170,6 +173,9 @@ def track_mht(
     known : (K,) optional identities: bearing k may only be associated with landmark ``known[k]``
         (−1: it is not from a map landmark), still subject to the gate and the clutter child. For
         identified landmarks (barcodes, tags), and to measure what association costs a bearing tracker.
+    ranges : (K,) optional ranges [m] of the bearings (range–bearing sensors; NaN: none for that
+        bearing): each landmark child is then the joint (β, ρ) update with σ_ρ from ``config``
+        (`loc2d.estimation._bearing_mht_ranges`), and the clutter density includes the range.
     progress, desc : progress report (`loc2d._progress.Progress`), one step per frame, labelled ``desc``.
     """
     cfg = config or MhtConfig()
@@ -187,6 +193,8 @@ def track_mht(
         raise InputError("landmarks must be finite and at most 62")
     k_all = t.shape[0]
     ids = check_known(known, k_all, lm.shape[0])
+    rr = check_ranges(ranges, k_all)
+    log_clutter_r = log_clutter_range(cfg)
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
     never = np.full(lm.shape[0], -np.inf)
@@ -202,12 +210,20 @@ def track_mht(
         for k in range(k0, int(edges[f + 1])):
             kids: list[Node] = []
             only = None if ids is None else int(ids[k])
+            rk = math.nan if rr is None else float(rr[k])
             for n in nodes:
-                kids.extend(branch(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
+                if math.isfinite(rk):
+                    kids.extend(branch_range(n, float(b[k]), rk, float(t[k]), lm, cfg, log_clutter_r,
+                                             log_detect, only))
+                else:
+                    kids.extend(branch(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
                 if obj is not None:
                     kids.extend(branch_objects(n, float(b[k]), obj, cfg, log_detect))
             nodes = prune(kids, cfg)
             out.record(k, nodes)
+        if cfg.p_detect > 0.0:  # negative information of the frame (`missed_detections`)
+            nodes = prune(missed_detections(nodes, lm, cfg), cfg)
+            out.record(int(edges[f + 1]) - 1, nodes)
     return out.track()
 
 

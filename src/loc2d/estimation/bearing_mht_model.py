@@ -9,7 +9,9 @@ the previous event, covariance ``Q`` of the increment's error)::
     k' = k
 
 Measurement: ``β = atan2(l_y − y, l_x − x) − ψ + n``, ``n ~ N(0, σ_β²)`` (the bearing model of
-`loc2d.estimation.bearing_ekf`, extended by zero columns for g and k).
+`loc2d.estimation.bearing_ekf`, extended by zero columns for g and k). With a range (range–bearing
+sensors: reflector scanners, MRCLAM's camera) also ``ρ = |l − p| + m``, ``m ~ N(0, σ_ρ²)`` with
+``σ_ρ = sigma_range + sigma_range_relative · ρ̂`` (ρ̂ the predicted range), independent of n.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ __all__ = [
     "MhtConfig",
     "bearing_jacobians",
     "check_known",
+    "check_ranges",
+    "range_bearing_jacobians",
     "predict_hypothesis",
     "predict_jacobian",
 ]
@@ -58,6 +62,12 @@ class MhtConfig:
     estimate_gain : estimate g (else it keeps its initial value).
     scale_walk : random walk of the translation scale k [1/√s].
     estimate_scale : estimate k (else it keeps its initial value).
+    sigma_range, sigma_range_relative : range noise σ_ρ = sigma_range + sigma_range_relative · ρ̂ [m, -]
+        (used only when ranges are given).
+    p_detect : > 0: probability that a landmark in the field of view and range is detected in a frame;
+        each hypothesis loses log(1 − p_detect) per such landmark it did not use in the frame (negative
+        information). 0 disables it.
+    range_gate : χ²(2) gate on the squared normalised (bearing, range) innovation (13.8: p = 0.999).
     confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
         landmark's gate within this many seconds before (temporal confirmation: a landmark is static
         and seen again, a false bearing that happens to fall inside a gate usually is not; the first
@@ -79,8 +89,16 @@ class MhtConfig:
     scale_walk: float = 0.002
     estimate_scale: bool = False
     confirm_window: float = 0.0
+    sigma_range: float = 0.1
+    sigma_range_relative: float = 0.05
+    range_gate: float = 13.8
+    p_detect: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.p_detect < 1.0:
+            raise InputError(f"p_detect must be in [0, 1), got {self.p_detect}")
+        if not (self.sigma_range > 0 and self.sigma_range_relative >= 0 and self.range_gate > 0):
+            raise InputError("sigma_range and range_gate must be > 0 and sigma_range_relative ≥ 0")
         if not (self.sigma_bearing > 0 and self.gate > 0 and 0 < self.fov <= math.pi and self.max_range > 0):
             raise InputError("sigma_bearing, gate, fov (≤ π) and max_range must be > 0")
         if not (0.0 < self.p_clutter < 1.0):
@@ -188,8 +206,66 @@ def bearing_jacobians(mean: ArrayLike, landmarks: ArrayLike) -> tuple[FloatArray
     return h, jac, np.sqrt(q)
 
 
+def range_bearing_jacobians(
+    mean: ArrayLike, landmarks: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted (bearing, range) pairs (M, 2) and their Jacobians (M, 2, 5) w.r.t. (x, y, ψ, g, k), and
+    the ranges (M,) (the second column of the first output).
+
+    ∂ρ/∂(x, y) = −(l − p)ᵀ/ρ; the range does not depend on ψ, g or k."""
+    h, jb, rng = bearing_jacobians(mean, landmarks)
+    s = np.asarray(mean, dtype=np.float64)
+    lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
+    jac = np.zeros((lm.shape[0], 2, 5))
+    jac[:, 0] = jb
+    jac[:, 1, 0] = -(lm[:, 0] - s[0]) / rng
+    jac[:, 1, 1] = -(lm[:, 1] - s[1]) / rng
+    return np.stack([h, rng], axis=-1), jac, rng
+
+
+def check_ranges(ranges: ArrayLike | None, k_all: int) -> FloatArray | None:
+    """Ranges (K,) of K bearings [m], validated (NaN: that bearing has no range)."""
+    if ranges is None:
+        return None
+    r = np.asarray(ranges, dtype=np.float64)
+    if r.shape != (k_all,):
+        raise InputError(f"ranges must be K = {k_all} values, got shape {r.shape}")
+    if np.any(np.isinf(r)) or np.any(r[np.isfinite(r)] < 0):
+        raise InputError("ranges must be ≥ 0 (NaN: no range)")
+    return r
+
+
 @overload
 def check_known(known: None, k_all: int, m: int) -> None: ...
+def range_bearing_jacobians(
+    mean: ArrayLike, landmarks: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted (bearing, range) pairs (M, 2) and their Jacobians (M, 2, 5) w.r.t. (x, y, ψ, g, k), and
+    the ranges (M,) (the second column of the first output).
+
+    ∂ρ/∂(x, y) = −(l − p)ᵀ/ρ; the range does not depend on ψ, g or k."""
+    h, jb, rng = bearing_jacobians(mean, landmarks)
+    s = np.asarray(mean, dtype=np.float64)
+    lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
+    jac = np.zeros((lm.shape[0], 2, 5))
+    jac[:, 0] = jb
+    jac[:, 1, 0] = -(lm[:, 0] - s[0]) / rng
+    jac[:, 1, 1] = -(lm[:, 1] - s[1]) / rng
+    return np.stack([h, rng], axis=-1), jac, rng
+
+
+def check_ranges(ranges: ArrayLike | None, k_all: int) -> FloatArray | None:
+    """Ranges (K,) of K bearings [m], validated (NaN: that bearing has no range)."""
+    if ranges is None:
+        return None
+    r = np.asarray(ranges, dtype=np.float64)
+    if r.shape != (k_all,):
+        raise InputError(f"ranges must be K = {k_all} values, got shape {r.shape}")
+    if np.any(np.isinf(r)) or np.any(r[np.isfinite(r)] < 0):
+        raise InputError("ranges must be ≥ 0 (NaN: no range)")
+    return r
+
+
 @overload
 def check_known(known: ArrayLike, k_all: int, m: int) -> IntArray: ...
 def check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:

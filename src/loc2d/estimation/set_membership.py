@@ -48,7 +48,7 @@ from loc2d._typing import ArrayLike, BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation._set_membership_config import EventStatus, TemporalTest, TrackerConfig
 from loc2d.estimation._set_membership_kernel import step, track_segment
-from loc2d.estimation._set_membership_ops import is_unbounded, strip_arrays
+from loc2d.estimation._set_membership_ops import is_unbounded, range_strip_arrays, strip_arrays
 from loc2d.estimation._set_membership_ops import propagate as kernel_propagate
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
@@ -67,8 +67,10 @@ __all__ = [
     "bearing_strip",
     "close_bearing_mask",
     "fuse_bearing",
+    "fuse_range",
     "propagate",
     "propagation_jacobians",
+    "range_strip",
     "track",
     "tracker_step",
 ]
@@ -185,6 +187,69 @@ def fuse_bearing(
             state, strip.normal, strip.offset, criterion=cfg.criterion, axes=(0, 1),
             weighting=cfg.weighting, steepness=cfg.steepness, midpoint=cfg.midpoint, clip=cfg.clip,
         )
+    return out
+
+
+def range_strip(
+    state: Ellipsoid,
+    rho: float,
+    landmark_xy: ArrayLike,
+    shape_landmark: ArrayLike,
+    bound_range: float,
+    *,
+    linearization_margin: bool = True,
+) -> Strip:
+    """The strip of one range ``rho`` [m] to a landmark (range–bearing sensors), ``|ρ − |L − p|| ≤ δρ``.
+
+    Linearised at the set's centre beside the bearing's strip; with ``linearization_margin`` the exact
+    remainder of the norm over the set is added (one-sided, see
+    `loc2d.estimation._set_membership_ops.range_strip`), so every posture of the set consistent with
+    the range lies in the strip. ``bound_range`` is δρ [m], ``shape_landmark`` the landmark's bound (m²).
+    """
+    c, p = _state_arrays(state)
+    lm = np.asarray(landmark_xy, dtype=np.float64).reshape(-1)
+    clm = np.ascontiguousarray(shape_landmark, dtype=np.float64)
+    if lm.shape != (2,) or clm.shape != (2, 2):
+        raise InputError("landmark_xy must be (2,) and shape_landmark (2, 2)")
+    if not (math.isfinite(rho) and rho >= 0 and bound_range >= 0 and np.all(np.isfinite(lm))):
+        raise InputError("range must be finite and ≥ 0, bound_range ≥ 0 and the landmark finite")
+    a, b, e_max = range_strip_arrays(c, c, p, float(rho), float(lm[0]), float(lm[1]), clm, float(bound_range),
+                                     bool(linearization_margin))  # fmt: skip
+    if not math.isfinite(e_max):
+        raise InputError("the set's centre is at the landmark: the range strip is undefined")
+    return Strip(a, b)
+
+
+def fuse_range(
+    state: Ellipsoid,
+    rho: float,
+    landmark_xy: ArrayLike,
+    shape_landmark: ArrayLike,
+    bound_range: float,
+    config: TrackerConfig | None = None,
+) -> StripFusion:
+    """Fuse one associated range into the set (its `range_strip`, then eqs. (24)–(30) as for a bearing,
+    relinearised ``n_iterations`` times); falsy when inconsistent. Fuse a range–bearing measurement as
+    `fuse_bearing` followed by `fuse_range` on its result."""
+    cfg = config or TrackerConfig()
+    strip = range_strip(state, rho, landmark_xy, shape_landmark, bound_range,
+                        linearization_margin=cfg.linearization_margin)
+
+    def cut(normal: FloatArray, offset: float) -> StripFusion:
+        return intersect_strip(state, normal, offset, criterion=cfg.criterion, axes=(0, 1),
+                               weighting=cfg.weighting, steepness=cfg.steepness, midpoint=cfg.midpoint,
+                               clip=cfg.clip)  # fmt: skip
+
+    out = cut(strip.normal, strip.offset)
+    c, p = _state_arrays(state)
+    lm = np.asarray(landmark_xy, dtype=np.float64).reshape(-1)
+    clm = np.ascontiguousarray(shape_landmark, dtype=np.float64)
+    for _ in range(cfg.n_iterations - 1):
+        if out.case in (FusionCase.INCONSISTENT, FusionCase.NO_REDUCTION):
+            break
+        a, b, _ = range_strip_arrays(np.array(out.center), c, p, float(rho), float(lm[0]), float(lm[1]), clm,
+                                     float(bound_range), bool(cfg.linearization_margin))  # fmt: skip
+        out = cut(a, b)
     return out
 
 

@@ -141,6 +141,7 @@ def _run_bank(
             cfg.bank.mht,
             seed=lambda k, best, a: reseed(k + start, best, a),
             known=None if known is None else known[start:],
+            ranges=None if ev.ranges is None else ev.ranges[start:],
             progress=progress,
             desc=f"robot {data.robot}",
         )

@@ -162,6 +162,8 @@ class SetMembershipConfig:
     """The set-membership tracker (Hanebeck & Schmidt §4) fed with the bank's associations.
 
     bound_alpha : bearing error bound δα [rad]; landmark_radius : the landmark disc [m].
+    bound_range, bound_range_relative : with ranges, the range error bound δρ = bound_range +
+        bound_range_relative · ρ [m, -] (a range outside it is not fused).
     seed_scale : the set starts (and restarts) from the bank's covariance times this.
     reseed_distance : restart when the bank's estimate lies farther out of the set (squared set distance).
     max_inconsistent : restart after this many contradicting bearings in a row.
@@ -171,6 +173,8 @@ class SetMembershipConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     bound_alpha: float = 0.08
     landmark_radius: float = 0.03
+    bound_range: float = 0.15
+    bound_range_relative: float = 0.1
     seed_scale: float = 11.34
     reseed_distance: float = 4.0
     max_trace: float = 100.0
@@ -181,12 +185,15 @@ class SetMembershipConfig:
             {
                 "bound_alpha": self.bound_alpha,
                 "landmark_radius": self.landmark_radius,
+                "bound_range": self.bound_range,
                 "seed_scale": self.seed_scale,
                 "reseed_distance": self.reseed_distance,
                 "max_trace": self.max_trace,
             },
             "set-membership",
         )
+        if not (math.isfinite(self.bound_range_relative) and self.bound_range_relative >= 0):
+            raise InputError(f"set-membership bound_range_relative must be >= 0, got {self.bound_range_relative}")
         if self.max_inconsistent < 1:
             raise InputError(f"set-membership max_inconsistent must be >= 1, got {self.max_inconsistent}")
 
@@ -206,6 +213,9 @@ class MrclamConfig:
     estimators : `Estimator` values, reported in `Estimator` order ("snapshot" needs the barcodes).
     association : `Association`.
     use_robot_bearings : feed the bearings to the other robots too (false bearings for a landmark map).
+    use_ranges : also feed the camera's ranges (range–bearing measurements; the EKF bank fuses them
+        with ``bank.mht.sigma_range``, the set-membership tracker with ``set_membership.bound_range``).
+        Off by default: the bearing-only run is the result.
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
@@ -214,6 +224,7 @@ class MrclamConfig:
     estimators: tuple[Estimator, ...] = (Estimator.SET_MEMBERSHIP, Estimator.EKF_BANK, Estimator.SMOOTHER)
     association: Association = Association.BEARINGS
     use_robot_bearings: bool = True
+    use_ranges: bool = False
     camera_offset: tuple[float, float] = (0.0, 0.0)
     cluster_radius: float = 0.3
     odometry: VelocityNoise = field(default_factory=VelocityNoise)
@@ -240,5 +251,7 @@ class MrclamConfig:
 
     @property
     def labels(self) -> str:
-        """Suffix of the estimator names: " [barcodes]" for the association ceiling, else empty."""
-        return " [barcodes]" if self.association == Association.BARCODES else ""
+        """Suffix of the estimator names: " [barcodes]" for the association ceiling, " [ranges]" with
+        ranges, else empty."""
+        rng = " [ranges]" if self.use_ranges else ""
+        return (" [barcodes]" if self.association == Association.BARCODES else "") + rng

@@ -49,11 +49,12 @@ BOX_TO_ELLIPSOID = 3.0
 @dataclass(frozen=True, eq=False)
 class Events:
     """The bearing events of one robot: stamps (K,), bearings (K,) and the barcode's landmark (K,)
-    (−1: another robot)."""
+    (−1: another robot); their ranges (K,) [m] when the run uses them, else None."""
 
     stamps: FloatArray
     bearings: FloatArray
     truth: IntArray
+    ranges: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,7 +88,7 @@ def prepare_robot(
     keep = np.ones(len(m), dtype=bool) if cfg.use_robot_bearings else np.isin(m.subjects, subjects)
     index = {int(s): i for i, s in enumerate(subjects)}
     truth = np.array([index.get(int(s), -1) for s in m.subjects[keep]], dtype=np.intp)
-    ev = Events(m.stamps[keep], m.bearings[keep], truth)
+    ev = Events(m.stamps[keep], m.bearings[keep], truth, m.ranges[keep] if cfg.use_ranges else None)
     odo = velocity_increments(rob.odometry_stamps, rob.odometry, ev.stamps, cfg.odometry, cfg.bounds)
     inc, cov, box = odo.increments, odo.covariances, odo.bounds
     off = np.asarray(cfg.camera_offset, dtype=np.float64)
@@ -314,7 +315,7 @@ def _track_set(
     """Set-membership tracker over events s0.., fusing the bearings the bank associated, seeded (and
     re-seeded when it contradicts the bank) from the bank's covariance. Returns centres (K, 3), shapes
     (K, 3, 3) and the number of re-seeds."""
-    from loc2d.estimation.set_membership import fuse_bearing, propagate
+    from loc2d.estimation.set_membership import fuse_bearing, fuse_range, propagate
     from loc2d.sets.ellipsoid import Ellipsoid
 
     smc = cfg.set_membership
@@ -349,6 +350,11 @@ def _track_set(
             if out:
                 state = Ellipsoid(out.center, out.shape)
                 bad = 0
+                rho = math.nan if ev.ranges is None else float(ev.ranges[k])
+                if math.isfinite(rho):  # range–bearing: the range's strip too (skipped if inconsistent)
+                    bound = smc.bound_range + smc.bound_range_relative * rho
+                    fr = fuse_range(state, rho, lm[j], shape_lm, bound, tcfg)
+                    state = Ellipsoid(fr.center, fr.shape) if fr else state
             else:
                 bad += 1
         # the bank's estimate outside the set (or repeated contradictions): the set lost the robot

@@ -1,0 +1,96 @@
+"""Branching a hypothesis of the multi-hypothesis EKF (`loc2d.estimation.bearing_mht`) on a
+range–bearing measurement: the counterpart of `loc2d.estimation._bearing_mht_nodes.branch` for a
+bearing that comes with a range.
+
+Each landmark child is the joint EKF update on ``z = (β, ρ)`` (the model of
+`loc2d.estimation.bearing_mht_model.range_bearing_jacobians`), gated by χ²(2) ``range_gate`` and
+weighted ``+ log(1 − p_clutter) + log N(ν; 0, S)`` with the 2 × 2 innovation covariance S; the
+clutter child is uniform over the field of view and ``[0, max_range]``:
+``+ log(p_clutter / (2·fov·max_range))``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loc2d._kernels.core import wrap
+from loc2d._typing import FloatArray
+from loc2d.estimation._bearing_mht_nodes import Node
+from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
+from loc2d.geometry.angles import wrap_angle
+
+__all__ = ["branch_range", "log_clutter_range", "range_sigma"]
+
+
+def log_clutter_range(cfg: MhtConfig) -> float:
+    """Log-density of a false range–bearing measurement: uniform over the field of view × range."""
+    return math.log(cfg.p_clutter / (2.0 * cfg.fov * cfg.max_range))
+
+
+def range_sigma(predicted: FloatArray | float, cfg: MhtConfig) -> FloatArray:
+    """σ_ρ of a range predicted ``predicted`` [m] away: ``sigma_range + sigma_range_relative · ρ̂``."""
+    return np.asarray(cfg.sigma_range + cfg.sigma_range_relative * np.asarray(predicted), dtype=np.float64)
+
+
+def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks: FloatArray,
+                 cfg: MhtConfig, log_clutter: float, log_detect: float,
+                 only: int | None = None) -> list[Node]:  # fmt: skip
+    """Clutter child plus one jointly updated child per gated landmark (``only``: that landmark alone).
+
+    ``log_clutter`` is `log_clutter_range` of ``cfg``; shapes as in `branch` (landmarks (M, 2))."""
+    hyp = node.hyp
+    h, jac, pred = range_bearing_jacobians(hyp.mean, landmarks)
+    nu = np.stack([wrap_angle(bearing - h[:, 0]), rng - h[:, 1]], axis=-1)  # (M, 2)
+    ph = np.einsum("mai,ij->maj", jac, hyp.cov)  # (M, 2, 5)
+    s = np.einsum("mai,mbi->mab", ph, jac)
+    s[:, 0, 0] += cfg.sigma_bearing**2
+    s[:, 1, 1] += range_sigma(pred, cfg) ** 2
+    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+    inv = np.stack([np.stack([s[:, 1, 1], -s[:, 0, 1]], -1), np.stack([-s[:, 1, 0], s[:, 0, 0]], -1)], -2)
+    inv /= det[:, None, None]
+    d2 = np.einsum("ma,mab,mb->m", nu, inv, nu)
+    gated = (d2 < cfg.range_gate) & (np.abs(h[:, 0]) <= cfg.fov) & (pred <= cfg.max_range)
+    if only is not None:
+        gated &= np.arange(landmarks.shape[0]) == only
+    cand = np.flatnonzero(gated)
+    near = node.near
+    if cfg.confirm_window > 0 and near is not None:
+        confirmed = stamp - near <= cfg.confirm_window
+        if cand.size:
+            near = near.copy()
+            near[cand] = stamp
+    else:
+        confirmed = np.ones(landmarks.shape[0], dtype=bool)
+    out = [Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
+    for j in cand:
+        bit = 1 << int(j)
+        if node.used & bit or not confirmed[j]:
+            continue
+        gain = ph[j].T @ inv[j]  # (5, 2)
+        mean = hyp.mean + gain @ nu[j]
+        mean[2] = wrap(float(mean[2]))
+        cov = hyp.cov - gain @ ph[j]
+        lw = hyp.log_weight + log_detect - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j])
+        out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
+    return out
+
+
+def missed_detections(nodes: list[Node], landmarks: FloatArray, cfg: MhtConfig) -> list[Node]:
+    """Negative information at the end of a frame: each hypothesis loses ``log(1 − p_detect)`` per map
+    landmark it predicts inside the field of view (``|β| ≤ fov``) and ``max_range`` but did not use in
+    the frame (a pose that explains a false bearing as a landmark usually also predicts landmarks that
+    were not seen). Off (the nodes returned as they are) when ``p_detect`` is 0."""
+    if cfg.p_detect <= 0.0:
+        return nodes
+    log_miss = math.log1p(-cfg.p_detect)
+    bits = 1 << np.arange(landmarks.shape[0], dtype=np.int64)
+    out = []
+    for n in nodes:
+        h, _, rng = range_bearing_jacobians(n.hyp.mean, landmarks)
+        unused = (np.int64(n.used & ((1 << 62) - 1)) & bits) == 0
+        missed = int(np.count_nonzero((np.abs(h[:, 0]) <= cfg.fov) & (rng <= cfg.max_range) & unused))
+        out.append(Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight + missed * log_miss), n.used,
+                        n.landmark, n.near, n.root))  # fmt: skip
+    return out
