@@ -61,7 +61,8 @@ def _stream(seed: int, duration: float = 20.0, landmarks: FloatArray = LANDMARKS
             if j == 0 and i > 0:
                 c, s = math.cos(poses[i - 1, 2]), math.sin(poses[i - 1, 2])
                 dd = p[:2] - poses[i - 1, :2]
-                true = np.array([c * dd[0] + s * dd[1], -s * dd[0] + c * dd[1], wrap_angle(p[2] - poses[i - 1, 2])])
+                dpsi = wrap_angle(p[2] - poses[i - 1, 2])
+                true = np.array([c * dd[0] + s * dd[1], -s * dd[0] + c * dd[1], dpsi])
                 out["inc"].append(true + rng.normal(0.0, np.sqrt(var)))
                 out["cov"].append(np.diag(var))
             else:
@@ -124,7 +125,8 @@ def test_ranges_overturn_a_wrong_start_that_bearings_keep() -> None:
     wrong = s.poses[0] + np.array([0.0, 1.0, 0.0])
     hyps = [Hypothesis.from_pose(wrong, cov, sigma_gain=0.0, log_weight=5.0),
             Hypothesis.from_pose(s.poses[0], cov, sigma_gain=0.0)]  # fmt: skip
-    with_r = track_mht(hyps, s.stamps, s.bearings, s.increments, s.covs, LANDMARKS, _config(), ranges=s.ranges)
+    with_r = track_mht(hyps, s.stamps, s.bearings, s.increments, s.covs, LANDMARKS, _config(),
+                       ranges=s.ranges)  # fmt: skip
     err = np.hypot(*(with_r.centers[:, :2] - s.poses[:, :2]).T)
     assert err[0] > 0.5
     assert np.all(err[s.stamps >= 2.0] < 0.2)

@@ -73,9 +73,11 @@ def test_fuse_range_keeps_the_truth_and_shrinks() -> None:
         alpha = math.atan2(d[1], d[0]) - truth[2] + rng.uniform(-0.01, 0.01)
         rho = float(np.hypot(*d)) + rng.uniform(-0.05, 0.05)
         b = fuse_bearing(prior, alpha, lm, c_lm, 0.01, cfg)
-        assert b and b.contains(truth)
+        assert b
+        assert b.contains(truth)
         r = fuse_range(Ellipsoid(b.center, b.shape), rho, lm, c_lm, 0.05, cfg)
-        assert r and r.contains(truth)
+        assert r
+        assert r.contains(truth)
         u = d / np.hypot(*d)
         assert u @ r.shape[:2, :2] @ u < 0.5 * (u @ b.shape[:2, :2] @ u)
 

@@ -33,9 +33,9 @@ __all__ = [
     "bearing_jacobians",
     "check_known",
     "check_ranges",
-    "range_bearing_jacobians",
     "predict_hypothesis",
     "predict_jacobian",
+    "range_bearing_jacobians",
 ]
 
 
@@ -237,35 +237,6 @@ def check_ranges(ranges: ArrayLike | None, k_all: int) -> FloatArray | None:
 
 @overload
 def check_known(known: None, k_all: int, m: int) -> None: ...
-def range_bearing_jacobians(
-    mean: ArrayLike, landmarks: ArrayLike
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Predicted (bearing, range) pairs (M, 2) and their Jacobians (M, 2, 5) w.r.t. (x, y, ψ, g, k), and
-    the ranges (M,) (the second column of the first output).
-
-    ∂ρ/∂(x, y) = −(l − p)ᵀ/ρ; the range does not depend on ψ, g or k."""
-    h, jb, rng = bearing_jacobians(mean, landmarks)
-    s = np.asarray(mean, dtype=np.float64)
-    lm = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
-    jac = np.zeros((lm.shape[0], 2, 5))
-    jac[:, 0] = jb
-    jac[:, 1, 0] = -(lm[:, 0] - s[0]) / rng
-    jac[:, 1, 1] = -(lm[:, 1] - s[1]) / rng
-    return np.stack([h, rng], axis=-1), jac, rng
-
-
-def check_ranges(ranges: ArrayLike | None, k_all: int) -> FloatArray | None:
-    """Ranges (K,) of K bearings [m], validated (NaN: that bearing has no range)."""
-    if ranges is None:
-        return None
-    r = np.asarray(ranges, dtype=np.float64)
-    if r.shape != (k_all,):
-        raise InputError(f"ranges must be K = {k_all} values, got shape {r.shape}")
-    if np.any(np.isinf(r)) or np.any(r[np.isfinite(r)] < 0):
-        raise InputError("ranges must be ≥ 0 (NaN: no range)")
-    return r
-
-
 @overload
 def check_known(known: ArrayLike, k_all: int, m: int) -> IntArray: ...
 def check_known(known: ArrayLike | None, k_all: int, m: int) -> IntArray | None:

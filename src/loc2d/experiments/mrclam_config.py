@@ -193,7 +193,9 @@ class SetMembershipConfig:
             "set-membership",
         )
         if not (math.isfinite(self.bound_range_relative) and self.bound_range_relative >= 0):
-            raise InputError(f"set-membership bound_range_relative must be >= 0, got {self.bound_range_relative}")
+            raise InputError(
+                f"set-membership bound_range_relative must be >= 0, got {self.bound_range_relative}"
+            )
         if self.max_inconsistent < 1:
             raise InputError(f"set-membership max_inconsistent must be >= 1, got {self.max_inconsistent}")
 
