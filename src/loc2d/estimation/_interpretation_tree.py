@@ -3,8 +3,9 @@
 Bearings sorted counter-clockwise are paired depth-first with landmarks (or "false"); candidates
 respect the visibility matrix, the cyclic map order and the pairwise subtended-angle table; from
 three pairings on the tentative posture (`loc2d.estimation._association_kernel.hypothesis`) gates
-the rest. Leaves are scored by the "least bad data" rule (Grimson & Lozano-Pérez). Also here: the
-bounding set of the posture from the linearised bearing strips (eqs. (24), (26)). Front end:
+the rest. With ranges (range–bearing scans) a pairing must also keep the measured distances between
+ranged bearings (`ranges_agree`) and the leaf's posture their ranges (`ranges_fit`). Leaves are
+scored by the "least bad data" rule (Grimson & Lozano-Pérez). Also here: the bounding set of the posture from the linearised bearing strips (eqs. (24), (26)). Front end:
 `loc2d.estimation.association.initialize_pose`.
 """
 
@@ -133,6 +134,40 @@ class Search:
     best_k: int = 0
     best: list[tuple[tuple[int, int, float], list[int], FloatArray]] = field(default_factory=list)
     aborted: bool = False
+    # range–bearing scans: each bearing's point ρ (cos α, sin α) in the robot frame (NaN without a
+    # range) and its tolerance (range bound + ρ·δα), for the range-consistency pruning
+    q: FloatArray | None = None
+    q_tol: FloatArray | None = None
+
+
+def ranges_agree(s: Search, i: int, j: int, assign: list[int]) -> bool:
+    """Range-consistency pruning: pairing bearing i with landmark j keeps, for every earlier ranged
+    pairing (ii, jj), the measured distance |q_i − q_ii| within the tolerances of the landmarks'
+    distance |L_j − L_jj| (a rigid motion keeps distances, whatever the posture)."""
+    if s.q is None or s.q_tol is None or not math.isfinite(s.q[i, 0]):
+        return True
+    for ii in range(i):
+        jj = assign[ii]
+        if jj < 0 or not math.isfinite(s.q[ii, 0]):
+            continue
+        dq = math.hypot(s.q[i, 0] - s.q[ii, 0], s.q[i, 1] - s.q[ii, 1])
+        dl = math.hypot(s.lm[j, 0] - s.lm[jj, 0], s.lm[j, 1] - s.lm[jj, 1])
+        if abs(dq - dl) > s.q_tol[i] + s.q_tol[ii] + s.radii[j] + s.radii[jj]:
+            return False
+    return True
+
+
+def ranges_fit(s: Search, idx: list[int], js: IntArray, pose: FloatArray, margin: float) -> bool:
+    """Every ranged pairing's range matches the landmark's distance from ``pose`` within its tolerance
+    plus ``margin`` (the posture's spread and the landmark bound)."""
+    if s.q is None or s.q_tol is None:
+        return True
+    for i, j in zip(idx, js, strict=True):
+        if math.isfinite(s.q[i, 0]):
+            rho = math.hypot(s.q[i, 0], s.q[i, 1])
+            if abs(rho - math.hypot(s.lm[j, 0] - pose[0], s.lm[j, 1] - pose[1])) > s.q_tol[i] + margin:
+                return False
+    return True
 
 
 def position_spread(gain: FloatArray, e: FloatArray) -> float:
@@ -157,6 +192,8 @@ def leaf(s: Search, assign: list[int]) -> None:
     if np.any(d > s.max_range + margin):
         return
     if not np.all(line_of_sight(pose[:2], lm_sel, s.walls, margin=margin)):
+        return
+    if not ranges_fit(s, idx, js, pose, margin):
         return
     r = np.abs(wrap_angle(al_sel - predict_bearings(pose, lm_sel)))
     vis_all = s.landmark_map.visible(pose[:2], max_range=s.max_range)
@@ -212,6 +249,8 @@ def dfs(
             dev = abs(s.alpha[i] - pred[j])
             if min(dev, TWO_PI - dev) > width[j]:
                 continue
+        if s.q is not None and not ranges_agree(s, i, j, assign):
+            continue
         assign[i] = j
         used[j] = True
         new_gate = gate

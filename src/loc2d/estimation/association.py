@@ -153,6 +153,8 @@ def initialize_pose(
     config: InitConfig | None = None,
     grid: VisibilityGrid | None = None,
     method: InitMethod | str | None = None,
+    ranges: ArrayLike | None = None,
+    bound_range: float = 0.0,
 ) -> Initialization | InitFailure:
     """Initialise the posture from one scan's bearings (Hanebeck & Schmidt §3).
 
@@ -175,6 +177,13 @@ def initialize_pose(
         the tree unless ``method`` says otherwise).
     method : {"auto", "tree", "index"}, optional
         Overrides ``config.method``.
+    ranges : array_like, shape (N,), optional
+        Range–bearing scans: the range of each bearing [m] (NaN: none). The tree prunes pairings whose
+        measured point distances disagree with the landmarks' distances and leaves whose ranges do not
+        fit the posture (tolerance ``bound_range`` + ρ·δα + the landmark bounds). The indexed search
+        uses the bearings only. At least 3 bearings are still needed.
+    bound_range : float
+        δρ, the range error bound [m].
 
     Returns
     -------
@@ -192,6 +201,11 @@ def initialize_pose(
         raise InputError("bound_alpha must be finite and ≥ 0")
     if not max_range > 0:
         raise InputError("max_range must be positive")
+    rng_in = None if ranges is None else np.asarray(ranges, dtype=np.float64).reshape(-1)
+    if rng_in is not None and (rng_in.shape != al_in.shape or np.any(np.isinf(rng_in)) or np.any(rng_in < 0)):
+        raise InputError(f"ranges must be {al_in.shape[0]} values ≥ 0 (NaN: none), got shape {rng_in.shape}")
+    if not (np.isfinite(bound_range) and bound_range >= 0):
+        raise InputError("bound_range must be finite and ≥ 0")
     cfg = grid.config if grid is not None else (config or InitConfig())
     try:
         how = InitMethod(str(method)) if method is not None else cfg.method
@@ -223,7 +237,8 @@ def initialize_pose(
             visibility=v_in,
         )
     # step 2: the interpretation tree over the explainable bearings
-    s = _search(grid, al[keep], v_sorted[keep], landmark_map, prior, float(bound_alpha))
+    s = _search(grid, al[keep], v_sorted[keep], landmark_map, prior, float(bound_alpha),
+                None if rng_in is None else rng_in[order][keep], float(bound_range))  # fmt: skip
     if not s.best:
         why = "search aborted at max_nodes" if s.aborted else "no consistent interpretation"
         return InitFailure(
@@ -281,8 +296,11 @@ def _search(
     landmark_map: LandmarkMap,
     prior: Ellipsoid,
     bound_alpha: float,
+    ranges_k: FloatArray | None = None,
+    bound_range: float = 0.0,
 ) -> Search:
-    """Run the tree on the sorted, explainable bearings ``al_k`` with their visibility rows ``vk``.
+    """Run the tree on the sorted, explainable bearings ``al_k`` with their visibility rows ``vk``
+    (and their ranges ``ranges_k``, NaN where none, for the range-consistency pruning).
 
     The pairwise constraint per bearing pair (i < k in CCW order) is a lookup of the grid's
     subtended-angle table at the measured angle; the search widens the number of "false" pairings
@@ -334,6 +352,9 @@ def _search(
         params=params,
         no_gate=np.empty(m_lm),
     )
+    if ranges_k is not None:
+        s.q = ranges_k[:, None] * np.stack([np.cos(al_k), np.sin(al_k)], axis=-1)
+        s.q_tol = bound_range + np.where(np.isfinite(ranges_k), ranges_k, 0.0) * bound_alpha
     for max_nulls in range(nk - cfg.min_pairings + 1):
         dfs(s, 0, 0, [-1] * nk, [False] * s.m, -1, -1, False, None, max_nulls)
         if s.best or s.aborted:

@@ -19,6 +19,7 @@ from scipy.stats import chi2
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import MhtConfig
 from loc2d.estimation.bearing_smoother import SmootherConfig
+from loc2d.estimation.range_window_init import RangeVoteConfig
 from loc2d.estimation.set_membership import TrackerConfig
 from loc2d.estimation.window_init import WindowVoteConfig
 from loc2d.sensors.velocity_odometry import IncrementBounds, VelocityNoise
@@ -79,6 +80,7 @@ class InitConfig:
     sigma_xy, sigma_heading : the covariance of each mode's hypothesis.
     area_margin : the voted area is the landmarks' bounding box grown by this [m].
     vote : the grid vote.
+    range_vote : with ranges, the pairwise range-consistency vote that replaces the grid vote.
     """
 
     start: Start = Start.BEARINGS
@@ -89,6 +91,7 @@ class InitConfig:
     sigma_heading: float = 0.06
     area_margin: float = 1.5
     vote: WindowVoteConfig = field(default_factory=WindowVoteConfig)
+    range_vote: RangeVoteConfig = field(default_factory=RangeVoteConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", _enum(Start, self.start, "init"))

@@ -15,6 +15,7 @@ from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import Hypothesis, MhtTrack
 from loc2d.estimation.bearing_smoother import smooth_bearings
+from loc2d.estimation.range_window_init import range_window_modes
 from loc2d.estimation.window_init import distinct_pose, window_modes
 from loc2d.experiments.mrclam_config import Association, BankConfig, MrclamConfig
 from loc2d.experiments.mrclam_result import EstimatorResult
@@ -146,9 +147,14 @@ def window_modes_over_gains(
     cands: list[tuple[int, FloatArray, float, FloatArray]] = []
     for g in gains:
         rel = accumulate(data.increments[i + 1 : j + 1], g)
-        poses, votes = window_modes(
-            ev.bearings[i : j + 1], ev.stamps[i : j + 1], rel, data.landmarks, data.area, n, cfg.init.vote
-        )
+        if ev.ranges is not None:  # range–bearing: pairwise range consistency instead of the bearing vote
+            poses, votes = range_window_modes(
+                ev.bearings[i : j + 1], ev.ranges[i : j + 1], rel, data.landmarks, n, cfg.init.range_vote
+            )
+        else:
+            poses, votes = window_modes(
+                ev.bearings[i : j + 1], ev.stamps[i : j + 1], rel, data.landmarks, data.area, n, cfg.init.vote
+            )
         cands.extend((int(v), p, g, rel) for p, v in zip(poses, votes, strict=True))
     cands.sort(key=lambda c: -c[0])
     out: list[tuple[int, FloatArray, float, FloatArray]] = []
