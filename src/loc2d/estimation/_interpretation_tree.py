@@ -5,7 +5,8 @@ respect the visibility matrix, the cyclic map order and the pairwise subtended-a
 three pairings on the tentative posture (`loc2d.estimation._association_kernel.hypothesis`) gates
 the rest. With ranges (range–bearing scans) a pairing must also keep the measured distances between
 ranged bearings (`ranges_agree`) and the leaf's posture their ranges (`ranges_fit`). Leaves are
-scored by the "least bad data" rule (Grimson & Lozano-Pérez). Also here: the bounding set of the posture from the linearised bearing strips (eqs. (24), (26)). Front end:
+scored by the "least bad data" rule (Grimson & Lozano-Pérez). Also here: the bounding set of the
+posture from the linearised bearing strips (eqs. (24), (26)). Front end:
 `loc2d.estimation.association.initialize_pose`.
 """
 
