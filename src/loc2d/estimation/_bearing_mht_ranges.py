@@ -17,11 +17,11 @@ import numpy as np
 
 from loc2d._kernels.core import wrap
 from loc2d._typing import FloatArray
-from loc2d.estimation._bearing_mht_nodes import Node
+from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
-__all__ = ["branch_range", "log_clutter_range", "range_sigma"]
+__all__ = ["branch_objects_range", "branch_range", "log_clutter_range", "missed_detections", "range_sigma"]
 
 
 def log_clutter_range(cfg: MhtConfig) -> float:
@@ -93,4 +93,32 @@ def missed_detections(nodes: list[Node], landmarks: FloatArray, cfg: MhtConfig) 
         missed = int(np.count_nonzero((np.abs(h[:, 0]) <= cfg.fov) & (rng <= cfg.max_range) & unused))
         out.append(Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight + missed * log_miss), n.used,
                         n.landmark, n.near, n.root))  # fmt: skip
+    return out
+
+
+def branch_objects_range(node: Node, bearing: float, rng: float, objects: tuple[FloatArray, FloatArray],
+                         cfg: MhtConfig, log_detect: float) -> list[Node]:  # fmt: skip
+    """`branch_objects` for a range–bearing measurement: one child per moving object j whose (β, ρ)
+    innovation passes ``range_gate``, without a state update, log-weight ``+ log(1 − p_clutter) +
+    log N(ν_j; 0, S_j)`` with ``S_j = H P Hᵀ + H_o C_j H_oᵀ + diag(σ_β², σ_ρ²)`` (H_o = −H's position
+    columns: the object's position enters with the opposite sign)."""
+    hyp = node.hyp
+    pos, cov_o = objects
+    h, jac, pred = range_bearing_jacobians(hyp.mean, pos)
+    nu = np.stack([wrap_angle(bearing - h[:, 0]), rng - h[:, 1]], axis=-1)
+    jo = -jac[:, :, :2]
+    s = np.einsum("mai,ij,mbj->mab", jac, hyp.cov, jac) + np.einsum("mai,mij,mbj->mab", jo, cov_o, jo)
+    s[:, 0, 0] += cfg.sigma_bearing**2
+    s[:, 1, 1] += range_sigma(pred, cfg) ** 2
+    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+    d2 = (s[:, 1, 1] * nu[:, 0] ** 2 - (s[:, 0, 1] + s[:, 1, 0]) * nu[:, 0] * nu[:, 1]
+          + s[:, 0, 0] * nu[:, 1] ** 2) / det  # fmt: skip
+    out: list[Node] = []
+    for j in np.flatnonzero((d2 < cfg.range_gate) & (np.abs(h[:, 0]) <= cfg.fov) & (pred <= cfg.max_range)):
+        bit = 1 << (64 + int(j))
+        if node.used & bit:
+            continue
+        lw = hyp.log_weight + log_detect - 0.5 * float(d2[j]) - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j])
+        out.append(Node(Hypothesis(hyp.mean, hyp.cov, lw), node.used | bit, OBJECT_BASE - int(j), node.near,
+                        node.root))  # fmt: skip
     return out

@@ -108,6 +108,34 @@ def bearing_update(
     return Update(belief_new, out.innovation, out.cov_innovation, out.gain, out.mahalanobis2)
 
 
+def range_bearing_update(
+    belief: Gaussian,
+    bearing: float,
+    rho: float,
+    landmark_xy: ArrayLike,
+    cov_landmark: ArrayLike,
+    sigma_bearing: float,
+    sigma_range: float,
+) -> Update:
+    """EKF update with one range–bearing measurement (bearing [rad], range ``rho`` [m], independent
+    noises σ_α, σ_ρ) associated to ``landmark_xy`` (2,): the bearing model above plus
+    ``ρ = |L − p|`` with ``∂ρ/∂z = (−(L − p)ᵀ/ρ, 0)``, ``∂ρ/∂L = (L − p)ᵀ/ρ``; the landmark's covariance
+    enters the 2 × 2 ``R = diag(σ_α², σ_ρ²) + J_L cov_L J_Lᵀ`` (correlated through the landmark)."""
+    h, jz, jl = bearing_model(belief.mean, landmark_xy)
+    lm = np.asarray(landmark_xy, dtype=np.float64).reshape(2)
+    d = lm - belief.mean[:2]
+    dist = float(np.hypot(d[0], d[1]))
+    jz2 = np.vstack([jz.reshape(1, 3), np.r_[-d / dist, 0.0]])
+    jl2 = np.vstack([jl.reshape(1, 2), d / dist])
+    r = np.diag([sigma_bearing**2, sigma_range**2]) + jl2 @ np.asarray(cov_landmark, dtype=np.float64) @ jl2.T
+    nu = np.array([float(wrap_angle(bearing - h)), rho - dist])
+    out = update(belief.mean, belief.cov, nu, jz2, r)
+    mean = out.belief.mean.copy()
+    mean[2] = float(wrap_angle(mean[2]))
+    belief_new = Gaussian(mean, out.belief.cov)
+    return Update(belief_new, out.innovation, out.cov_innovation, out.gain, out.mahalanobis2)
+
+
 @dataclass(frozen=True)
 class BearingEkfConfig:
     """Gate (χ², 1 dof) of the bearing association and the σ conversions of the bounds."""

@@ -52,7 +52,12 @@ from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, branch, branch_objects, prune
-from loc2d.estimation._bearing_mht_ranges import branch_range, log_clutter_range, missed_detections
+from loc2d.estimation._bearing_mht_ranges import (
+    branch_objects_range,
+    branch_range,
+    log_clutter_range,
+    missed_detections,
+)
 from loc2d.estimation.bearing_mht_model import (
     Hypothesis,
     MhtConfig,
@@ -217,7 +222,9 @@ def track_mht(
                                              log_detect, only))
                 else:
                     kids.extend(branch(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
-                if obj is not None:
+                if obj is not None and math.isfinite(rk):
+                    kids.extend(branch_objects_range(n, float(b[k]), rk, obj, cfg, log_detect))
+                elif obj is not None:
                     kids.extend(branch_objects(n, float(b[k]), obj, cfg, log_detect))
             nodes = prune(kids, cfg)
             out.record(k, nodes)
