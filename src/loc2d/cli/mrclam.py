@@ -65,6 +65,12 @@ def register(sub: Any) -> None:
         help="also use the camera's ranges (range-bearing; labelled [ranges], not the bearing-only result)",
     )
     p.add_argument(
+        "--team",
+        action="store_true",
+        help="run every robot twice; the second pass gives each bank the others' first-pass poses as "
+        "moving objects (a team sharing its poses; labelled [team])",
+    )
+    p.add_argument(
         "--estimate-camera-offset",
         action="store_true",
         help="the smoother also estimates the camera's position in the robot frame (self-calibrates)",
@@ -108,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         estimators=tuple(Estimator(e) for e in NAMED_ESTIMATORS.get(args.estimator, (args.estimator,))),
         association=Association(args.association),
         use_ranges=args.ranges,
+        team=args.team,
         camera_offset=(x, y),
         init=InitConfig(start=Start(args.mrclam_init)),
         reseed=ReseedConfig(enabled=not args.no_reinit),

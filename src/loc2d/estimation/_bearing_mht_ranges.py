@@ -34,6 +34,17 @@ def range_sigma(predicted: FloatArray | float, cfg: MhtConfig) -> FloatArray:
     return np.asarray(cfg.sigma_range + cfg.sigma_range_relative * np.asarray(predicted), dtype=np.float64)
 
 
+def capped(log_lik: float, log_clutter: float, cfg: MhtConfig) -> float:
+    """A child's log-likelihood, at most ``range_score_cap`` nats above the clutter child's (0: no cap).
+
+    Every explanation that fits well then counts the same: a pose that explains a teammate (or other
+    unmapped object) in view as a landmark, frame after frame, gains no more than the true pose that
+    explains it as the object (whose position is known less well) or as clutter plus the cap."""
+    if cfg.range_score_cap <= 0.0:
+        return log_lik
+    return min(log_lik, log_clutter + cfg.range_score_cap)
+
+
 def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks: FloatArray,
                  cfg: MhtConfig, log_clutter: float, log_detect: float,
                  only: int | None = None) -> list[Node]:  # fmt: skip
@@ -72,7 +83,8 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
         mean = hyp.mean + gain @ nu[j]
         mean[2] = wrap(float(mean[2]))
         cov = hyp.cov - gain @ ph[j]
-        lw = hyp.log_weight + log_detect - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j])
+        lw = hyp.log_weight + capped(log_detect - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j]),
+                                     log_clutter, cfg)
         out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
     return out
 
@@ -97,7 +109,7 @@ def missed_detections(nodes: list[Node], landmarks: FloatArray, cfg: MhtConfig) 
 
 
 def branch_objects_range(node: Node, bearing: float, rng: float, objects: tuple[FloatArray, FloatArray],
-                         cfg: MhtConfig, log_detect: float) -> list[Node]:  # fmt: skip
+                         cfg: MhtConfig, log_clutter: float, log_detect: float) -> list[Node]:  # fmt: skip
     """`branch_objects` for a range–bearing measurement: one child per moving object j whose (β, ρ)
     innovation passes ``range_gate``, without a state update, log-weight ``+ log(1 − p_clutter) +
     log N(ν_j; 0, S_j)`` with ``S_j = H P Hᵀ + H_o C_j H_oᵀ + diag(σ_β², σ_ρ²)`` (H_o = −H's position
@@ -118,7 +130,9 @@ def branch_objects_range(node: Node, bearing: float, rng: float, objects: tuple[
         bit = 1 << (64 + int(j))
         if node.used & bit:
             continue
-        lw = hyp.log_weight + log_detect - 0.5 * float(d2[j]) - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j])
+        lw = hyp.log_weight + capped(
+            log_detect - 0.5 * float(d2[j]) - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j]), log_clutter, cfg
+        )
         out.append(Node(Hypothesis(hyp.mean, hyp.cov, lw), node.used | bit, OBJECT_BASE - int(j), node.near,
                         node.root))  # fmt: skip
     return out

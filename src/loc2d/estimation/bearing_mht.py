@@ -223,7 +223,7 @@ def track_mht(
                 else:
                     kids.extend(branch(n, float(b[k]), float(t[k]), lm, cfg, log_clutter, log_detect, only))
                 if obj is not None and math.isfinite(rk):
-                    kids.extend(branch_objects_range(n, float(b[k]), rk, obj, cfg, log_detect))
+                    kids.extend(branch_objects_range(n, float(b[k]), rk, obj, cfg, log_clutter_r, log_detect))
                 elif obj is not None:
                     kids.extend(branch_objects(n, float(b[k]), obj, cfg, log_detect))
             nodes = prune(kids, cfg)

@@ -67,6 +67,8 @@ class MhtConfig:
     p_detect : > 0: probability that a landmark in the field of view and range is detected in a frame;
         each hypothesis loses log(1 − p_detect) per such landmark it did not use in the frame (negative
         information). 0 disables it.
+    range_score_cap : > 0: with ranges, a child's log-likelihood counts at most this many nats above the
+        clutter child's (`loc2d.estimation._bearing_mht_ranges.capped`); 0 disables it.
     range_gate : χ²(2) gate on the squared normalised (bearing, range) innovation (13.8: p = 0.999).
     confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
         landmark's gate within this many seconds before (temporal confirmation: a landmark is static
@@ -93,6 +95,7 @@ class MhtConfig:
     sigma_range_relative: float = 0.05
     range_gate: float = 13.8
     p_detect: float = 0.0
+    range_score_cap: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.p_detect < 1.0:

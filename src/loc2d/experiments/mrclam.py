@@ -60,6 +60,7 @@ from loc2d.experiments.mrclam_config import (
     Start,
 )
 from loc2d.experiments.mrclam_result import EstimatorResult, MrclamResult, RobotResult
+from loc2d.experiments.mrclam_team import TeamFn, team_objects
 from loc2d.experiments.mrclam_trackers import (
     Events,
     Reseeder,
@@ -114,7 +115,7 @@ def _padded(tr: MhtTrack, pad: int) -> MhtTrack:
 
 
 def _run_bank(
-    data: RobotData, cfg: MrclamConfig, progress: Progress | None
+    data: RobotData, cfg: MrclamConfig, progress: Progress | None, team: TeamFn | None = None
 ) -> tuple[int, int, MhtTrack, float]:
     """Start the bank (vote modes or Vicon) and run it: (first event fed, first event scored, the track
     in full event indexing, seconds)."""
@@ -142,6 +143,7 @@ def _run_bank(
             seed=lambda k, best, a: reseed(k + start, best, a),
             known=None if known is None else known[start:],
             ranges=None if ev.ranges is None else ev.ranges[start:],
+            objects=None if team is None else (lambda k: team(float(ev.stamps[k + start]))),
             progress=progress,
             desc=f"robot {data.robot}",
         )
@@ -155,10 +157,12 @@ def run_robot(
     *,
     progress: Progress | None = None,
     on_error: OnError | str = OnError.SKIP,
+    team: TeamFn | None = None,
 ) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring.
 
-    ``progress`` reports the EKF bank's frames; ``on_error`` is the corrupt-row policy of the reader.
+    ``progress`` reports the EKF bank's frames; ``on_error`` is the corrupt-row policy of the reader;
+    ``team`` gives the teammates as moving objects to the bank (`loc2d.experiments.mrclam_team`).
     """
     cfg = config or MrclamConfig()
     ds = load_dataset(folder, on_error=on_error)
@@ -167,7 +171,7 @@ def run_robot(
     k_all = data.events.stamps.shape[0]
     if k_all < cfg.init.vote.min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
-    start, s0, track, sec_ekf = _run_bank(data, cfg, progress)
+    start, s0, track, sec_ekf = _run_bank(data, cfg, progress, team)
     scorer = Scorer(data, s0, cfg.labels)
     results: list[EstimatorResult] = []
     for est in Estimator:
@@ -203,5 +207,12 @@ def run(
     del rng
     cfg = config or MrclamConfig()
     out = tuple(run_robot(dataset, int(r), cfg, progress=progress, on_error=on_error) for r in robots)
+    if cfg.team:  # second pass: each bank sees its teammates where their first-pass banks put them
+        first = out
+        teams = [team_objects(first, int(r)) for r in robots]
+        out = tuple(
+            run_robot(dataset, int(r), cfg, progress=progress, on_error=on_error, team=tm)
+            for r, tm in zip(robots, teams, strict=True)
+        )
     lm = load_dataset(dataset, on_error=on_error).landmarks.positions
     return MrclamResult(str(dataset), out, lm, cfg.smoother.estimate_camera_offset)

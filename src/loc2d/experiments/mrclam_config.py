@@ -224,6 +224,9 @@ class MrclamConfig:
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
+    team : run every robot twice; in the second pass each robot's EKF bank is given the other robots'
+        EKF-bank poses of the first pass (their own estimates, as a team sharing its poses) as moving
+        objects (`loc2d.experiments.mrclam_team`); needs the "ekf" estimator. Labelled " [team]".
     """
 
     estimators: tuple[Estimator, ...] = (Estimator.SET_MEMBERSHIP, Estimator.EKF_BANK, Estimator.SMOOTHER)
@@ -232,6 +235,7 @@ class MrclamConfig:
     use_ranges: bool = False
     camera_offset: tuple[float, float] = (0.0, 0.0)
     cluster_radius: float = 0.3
+    team: bool = False
     odometry: VelocityNoise = field(default_factory=VelocityNoise)
     bounds: IncrementBounds = field(default_factory=IncrementBounds)
     init: InitConfig = field(default_factory=InitConfig)
@@ -251,6 +255,8 @@ class MrclamConfig:
             raise InputError(f"camera_offset must be two finite numbers (x, y) [m], got {off}")
         if tuple(self.smoother.camera_offset) != (0.0, 0.0):
             raise InputError("give the camera offset once, as camera_offset (it applies to every estimator)")
+        if self.team and Estimator.EKF_BANK not in est:
+            raise InputError("team needs the EKF bank estimator (its poses are shared with the teammates)")
         if not (math.isfinite(self.cluster_radius) and self.cluster_radius >= 0):
             raise InputError(f"cluster_radius must be a finite number >= 0, got {self.cluster_radius}")
 
@@ -259,4 +265,5 @@ class MrclamConfig:
         """Suffix of the estimator names: " [barcodes]" for the association ceiling, " [ranges]" with
         ranges, else empty."""
         rng = " [ranges]" if self.use_ranges else ""
-        return (" [barcodes]" if self.association == Association.BARCODES else "") + rng
+        team = " [team]" if self.team else ""
+        return (" [barcodes]" if self.association == Association.BARCODES else "") + rng + team
