@@ -25,8 +25,12 @@ def _robot(robot: int, stamps: np.ndarray, xy: np.ndarray, name: str = "EKF bank
 
 def test_team_objects_are_the_other_robots_nearest_estimates() -> None:
     t = np.array([0.0, 1.0, 2.0])
-    first = [_robot(1, t, np.zeros((3, 2))), _robot(2, t, np.array([[1.0, 0], [2, 0], [3, 0]])),
-             _robot(3, t + 10.0, np.ones((3, 2))), _robot(4, t, np.ones((3, 2)), name="set-membership")]  # fmt: skip
+    first = [
+        _robot(1, t, np.zeros((3, 2))),
+        _robot(2, t, np.array([[1.0, 0], [2, 0], [3, 0]])),
+        _robot(3, t + 10.0, np.ones((3, 2))),
+        _robot(4, t, np.ones((3, 2)), name="set-membership"),
+    ]
     team = team_objects(first, 1, sigma=0.1, speed=0.5, max_gap=1.0)
     out = team(1.2)
     assert out is not None
