@@ -158,3 +158,28 @@ def test_bad_ranges_raise(bad: str) -> None:
 def test_bad_range_config_raises(kw: dict[str, float]) -> None:
     with pytest.raises(InputError, match="sigma_range"):
         MhtConfig(**kw)  # type: ignore[arg-type]
+
+
+def test_score_cap_and_negative_information() -> None:
+    """A perfect range–bearing fit scores at most ``range_score_cap`` nats above clutter; with
+    ``p_detect`` a hypothesis loses log(1 − p_detect) per landmark in view it did not use."""
+    from loc2d.estimation._bearing_mht_nodes import Node
+    from loc2d.estimation._bearing_mht_ranges import branch_range, log_clutter_range, missed_detections
+
+    pose = np.array([0.0, 0.0, 0.0])
+    lm = np.array([[3.0, 0.2], [3.0, -0.5], [-3.0, 0.0]])
+    hyp = Hypothesis.from_pose(pose, np.eye(3) * 1e-6, sigma_gain=0.0)
+    never = np.full(3, -np.inf)
+    beta, rho = math.atan2(0.2, 3.0), math.hypot(3.0, 0.2)
+    for cap in (0.0, 2.0):
+        cfg = _config(range_score_cap=cap, p_detect=0.4)
+        lc = log_clutter_range(cfg)
+        kids = branch_range(Node(hyp, 0, -1, never, 0), beta, rho, 0.0, lm, cfg, lc, math.log(0.8))
+        assert [k.landmark for k in kids] == [-1, 0]
+        gain = kids[1].hyp.log_weight - kids[0].hyp.log_weight
+        assert gain > 2.0 if cap == 0.0 else gain == pytest.approx(2.0)
+        # landmark 1 is in view and unused by both children, landmark 2 is behind
+        out = missed_detections(kids, lm, cfg)
+        for a, b in zip(kids, out, strict=True):
+            extra = 2 if a.landmark == -1 else 1
+            assert b.hyp.log_weight - a.hyp.log_weight == pytest.approx(extra * math.log(0.6))

@@ -95,7 +95,7 @@ class MhtConfig:
     sigma_range_relative: float = 0.05
     range_gate: float = 13.8
     p_detect: float = 0.0
-    range_score_cap: float = 0.0
+    range_score_cap: float = 5.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.p_detect < 1.0:
