@@ -47,6 +47,13 @@ def register(sub: Any) -> None:
         "--max-dt", type=nonnegative_float, default=0.02, metavar="S", help="stamp match tolerance (0.02 s)"
     )
     p.add_argument("--interpolate", action="store_true", help="interpolate the estimate at reference stamps")
+    p.add_argument(
+        "--scans",
+        metavar="LOG|BAG",
+        default=None,
+        help="with a CARMEN reference: the log the estimate was run on; each reference pose is tied to "
+        "its scan with the same ranges, not the nearest stamp (a bag whose stamps come in bursts)",
+    )
     add_progress_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
@@ -110,6 +117,17 @@ def reference_format(path: str) -> str:
     return "tum"
 
 
+def _paired(args: argparse.Namespace, log: Any, t_ref: Any, p_ref: Any) -> tuple[Any, Any, int]:
+    """The reference re-stamped onto the ``--scans`` log's scans with the same ranges."""
+    from loc2d.experiments.scan_pairing import ScanKeys, paired_reference
+    from loc2d.io.scanlog import LogSource
+
+    with LogSource(args.scans).open(progress_from_args(args)) as stream:
+        keys = ScanKeys.of(stream)
+    paired = paired_reference(keys, t_ref, p_ref, [s.ranges for s in log.scans])
+    return paired.stamps, paired.poses, paired.n_unpaired
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -144,13 +162,19 @@ def run(args: argparse.Namespace) -> int:
         out["relations"] = s
         used = int(s["n_used"])
     else:
+        max_dt = args.max_dt
         if fmt == "carmen":
             log = read_carmen(args.reference, odometry=False)
-            t_ref, p_ref = log.scan_stamps, log.scan_poses
+            t_ref, p_ref = log.scan_stamps + args.time_offset, log.scan_poses
+            if args.scans is not None:
+                t_ref, p_ref, out["reference_unpaired"] = _paired(args, log, t_ref, p_ref)
+                max_dt = 1e-6
         else:
+            if args.scans is not None:
+                raise InputError("--scans needs a CARMEN log as --reference (its scans' ranges)")
             t_ref, p_ref = read_tum(args.reference)
-        t_ref = np.asarray(t_ref) + args.time_offset
-        perr = pose_errors(t_est, p_est, t_ref, p_ref, max_dt=args.max_dt, interpolate=args.interpolate)
+            t_ref = np.asarray(t_ref) + args.time_offset
+        perr = pose_errors(t_est, p_est, t_ref, p_ref, max_dt=max_dt, interpolate=args.interpolate)
         s = perr.summary()
         rows = [(k, v) for k, v in s.items()]
         out["pose_errors"] = s

@@ -28,6 +28,7 @@ from loc2d.experiments.logs import (
     build_map,
     localize,
 )
+from loc2d.experiments.scan_pairing import ScanKeys, paired_reference
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses, inverse_pose
 from loc2d.io.carmen import read_carmen
@@ -46,7 +47,9 @@ class IntelConfig:
 
     ``datasets``: the datasets folder (or its ``intel_lab`` folder).
     ``time_offset``: the corrected log's stamps are seconds since the log's start; the bag's stamps are
-    Unix seconds: bag = corrected + 976052857.337 (dataset README, ±0.01 s), matched within ``max_dt``.
+    Unix seconds: bag = corrected + 976052857.337 (dataset README, ±0.01 s); the start pose comes from
+    the first corrected pose within ``max_dt`` of a scan, the errors from each corrected pose tied to the
+    bag's scan with the same ranges (the bag's stamps come in bursts).
     The bag's ``angle_increment`` is the converter's π/179; CARMEN's rule (1°) is used instead.
     """
 
@@ -94,6 +97,7 @@ class IntelResult:
     relation_error: RelationError
     read_seconds: float
     log_report: ReadReport
+    reference_unpaired: int = 0
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -105,6 +109,7 @@ class IntelResult:
             "read_seconds": self.read_seconds,
             "localization": self.run.summary(),
             "pose_errors": self.pose_errors.summary(),
+            "reference_unpaired": self.reference_unpaired,
             "relations": self.relation_error.summary(),
             "read_report": self.log_report.to_dict(),
         }
@@ -130,11 +135,14 @@ class IntelResult:
 
 
 class _Timed:
-    """Wraps an iterator and adds up the time spent in ``next`` (the reading, in a streamed run)."""
+    """Wraps an iterator and adds up the time spent in ``next`` (the reading, in a streamed run); keeps
+    each scan's stamp and ranges (to pair the reference by identical scans)."""
 
     def __init__(self, items: Iterator[LaserRecord]) -> None:
         self.items = items
         self.seconds = 0.0
+        self.stamps: list[float] = []
+        self.ranges: list[np.ndarray] = []
 
     def __iter__(self) -> Iterator[LaserRecord]:
         while True:
@@ -145,12 +153,15 @@ class _Timed:
                 self.seconds += time.perf_counter() - t0
                 return
             self.seconds += time.perf_counter() - t0
+            self.stamps.append(float(item.stamp))
+            self.ranges.append(np.asarray(item.ranges, dtype=np.float32))
             yield item
 
 
 def run(config: IntelConfig, *, rng: Any = None, progress: Progress | None = None) -> IntelResult:
     """Build the map from the corrected log, localize the bag's scans (streamed) with the raw odometry,
-    evaluate against the corrected poses and the relations. ``rng`` is unused (deterministic)."""
+    evaluate against the corrected poses (each tied to the bag's scan with the same ranges,
+    `loc2d.experiments.scan_pairing`) and the relations. ``rng`` is unused (deterministic)."""
     d = config.folder
     if not (d / config.bag).exists():
         raise InputError(
@@ -176,7 +187,11 @@ def run(config: IntelConfig, *, rng: Any = None, progress: Progress | None = Non
         x0 = initial_pose_from_reference(stream.stamps, stream.odometry, ref_t, ref_p, config.max_dt)
         scans = track_records(timed, progress, total=stream.n_scans, desc="localize")
         result = localize(scans, mres.line_map, config=config.localize, initial_pose=x0)
-    perr = pose_errors(result.stamps, result.poses, ref_t, ref_p, max_dt=config.max_dt)
+    keys = ScanKeys(np.asarray(timed.stamps), tuple(timed.ranges))
+    paired = paired_reference(keys, ref_t, ref_p, [s.ranges for s in ref.scans])
+    perr = pose_errors(result.stamps, result.poses, paired.stamps, paired.poses, max_dt=1e-6)
     rel = read_relations(d / config.relations)
     rerr = relation_error(result.stamps, result.poses, rel, max_dt=1e-3)
-    return IntelResult(mres, result, perr, rerr, index_seconds + timed.seconds, stream.report)
+    return IntelResult(
+        mres, result, perr, rerr, index_seconds + timed.seconds, stream.report, paired.n_unpaired
+    )
