@@ -38,6 +38,12 @@ def test_map_build(
     assert png.stat().st_size > 10_000
     assert json.loads(js.read_text())["n_scans"] == 16
     assert "no corrupt records" in capsys.readouterr().out
+    # the fit flag reaches the map's recorded extraction; --method is kept as the old name
+    for flag in ("--fit", "--method"):
+        out = tmp_path / f"olsq{flag}.json"
+        args = ["map", "build", "--log", str(test_data_dir / HEAD), "--out", str(out), flag, "olsq"]
+        assert main(args) == 0
+        assert json.loads(out.read_text())["extraction"]["method"] == "olsq"
 
 
 def _corrupt(test_data_dir: Path, tmp_path: Path) -> Path:

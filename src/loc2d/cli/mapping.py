@@ -37,7 +37,14 @@ def register(sub: Any) -> None:
     )
     b.add_argument("--out", required=True, metavar="MAP.json", help="the map to write")
     b.add_argument("--png", default=None, metavar="PATH", help="figure of the map over the scan points")
-    b.add_argument("--method", choices=("clsq", "olsq"), default="clsq")
+    b.add_argument(
+        "--fit",
+        "--method",
+        dest="fit",
+        choices=("clsq", "olsq"),
+        default="clsq",
+        help="line fit of the scans: classic (clsq, default) or orthogonal (olsq) LSQ (--method: old name)",
+    )
     b.add_argument("--min-support", type=positive_int, default=3, help="drop segments seen fewer times (3)")
     b.add_argument(
         "--min-length", type=nonnegative_float, default=0.3, help="drop segments shorter than this [m] (0.3)"
@@ -85,7 +92,7 @@ def run_build(args: argparse.Namespace) -> int:
         max_range=args.max_range,
     )
     config = MapFromLogConfig(
-        source, build=cfg, extraction=replace(LOG_EXTRACTION, method=args.method), name=Path(args.out).stem
+        source, build=cfg, extraction=replace(LOG_EXTRACTION, method=args.fit), name=Path(args.out).stem
     )
     res = build_map(config, progress=progress_from_args(args))
     print(res.report.summary())
