@@ -31,7 +31,7 @@ from loc2d.io.rosbag2_out_msgs import (
     ros_times,
     yaw_quaternion,
 )
-from loc2d.io.scanlog import LogSource
+from loc2d.io.scanlog import LogSource, open_scan_log
 from loc2d.io.tum import read_tum
 from loc2d.maps.grid import render_line_map
 
@@ -395,6 +395,31 @@ def test_cli_sqlite3_storage(head_map: Path, test_data_dir: Path, tmp_path: Path
     msgs, _ = read_bag(tmp_path / "bag")
     assert len(msgs["/scan"]) == len(msgs["/loc2d/status"]) == 5
     assert len(msgs["/loc2d/pose"]) == len(read_tum(tmp_path / "trajectory.tum")[0])
+
+
+def test_cli_mcl_bag_equals_its_outputs(head_map: Path, test_data_dir: Path, tmp_path: Path) -> None:
+    """``--method mcl`` writes the same bag as the line method: a pose per posed scan, status per scan."""
+    with open_scan_log(test_data_dir / HEAD) as stream:
+        x0 = next(iter(stream)).pose_sensor
+    assert x0 is not None
+    pose = f"{x0[0]},{x0[1]},{math.degrees(x0[2])}"
+    rc = main(["localize", "--log", str(test_data_dir / HEAD), "--map", str(head_map), "--out", str(tmp_path),
+               "--method", "mcl", "--initial-pose", pose, "--rosbag2", str(tmp_path / "bag"),
+               "--no-progress"])  # fmt: skip
+    assert rc == 0
+    msgs, conns = read_bag(tmp_path / "bag")
+    assert {t: c.msgtype for t, c in conns.items()} == TOPICS
+    stamps, poses = read_tum(tmp_path / "trajectory.tum")
+    rows = (tmp_path / "status.csv").read_text().splitlines()[1:]
+    assert len(msgs["/scan"]) == len(msgs["/loc2d/status"]) == len(rows) == 16
+    got = sorted(
+        (stamp_of(m.header), planar(m.pose.pose.position, m.pose.pose.orientation))
+        for _, m in msgs["/loc2d/pose"]
+    )
+    np.testing.assert_allclose([t for t, _ in got], stamps, atol=1e-6)
+    np.testing.assert_allclose(np.array([p for _, p in got]), poses, atol=1e-9)
+    levels = [m.status[0].message for _, m in msgs["/loc2d/status"]]
+    assert sorted(levels) == sorted(r.split(",")[1] for r in rows)
 
 
 # ----------------------------------------------------------------------- writer API, atomicity

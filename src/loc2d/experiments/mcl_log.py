@@ -130,6 +130,10 @@ class MclRun:
         """(N,) True: the particle cloud gives a pose at every scan."""
         return np.ones(len(self), dtype=bool)
 
+    def matched_segments(self, k: int) -> IntArray:
+        """None: MCL weighs beams, it matches no map segments (a ROS 2 bag's line marker is empty)."""
+        return np.zeros(0, dtype=np.intp)
+
     @property
     def explained(self) -> FloatArray:
         """(N,) share of the used beams that end near a wall at the estimate (as ``status.csv`` has it)."""
