@@ -92,3 +92,42 @@ def test_inconsistent_range_is_falsy_and_bad_input_raises() -> None:
         range_strip(s, 1.0, lm[:1], np.eye(2) * 1e-4, 0.05)
     with pytest.raises(InputError, match="centre"):
         range_strip(Ellipsoid([3.0, 0.0, 0.0], np.eye(3) * 0.01), 1.0, lm, np.eye(2) * 1e-4, 0.05)
+
+
+def test_track_with_ranges_contains_the_truth_and_is_tighter() -> None:
+    """The office run (3 s, 5 % false and 10 % missed bearings) with a range (uniform error ≤ 1 cm) on
+    every true bearing: the true pose stays inside every set, and the sets' mean position area is
+    below the bearing-only track's."""
+    from loc2d.estimation.set_membership import track
+    from loc2d.geometry import angle_diff
+    from loc2d.maps.landmarks import builtin_landmark_map
+    from loc2d.sensors.goniometer import Goniometer, simulate_scan
+    from loc2d.sim.omni import office_course, simulate_dead_reckoning
+
+    rng = np.random.default_rng(3)
+    nominal = builtin_landmark_map()
+    true_map = nominal.perturbed(rng)
+    course = office_course(2.0)
+    gonio = Goniometer(false_rate=0.05, p_miss=0.1)
+    scans = [simulate_scan(gonio, true_map, course.pose_at, k * gonio.period, rng) for k in range(60)]
+    stamps = np.concatenate([s.stamps for s in scans])
+    bearings = np.concatenate([s.bearings for s in scans])
+    ids = np.concatenate([s.landmark_ids for s in scans])
+    dr = simulate_dead_reckoning(course.pose_at, np.concatenate([[0.0], stamps]), rng=rng)
+    truth = course.pose_at(stamps)
+    d = true_map.positions[np.maximum(ids, 0)] - truth[:, :2]
+    rho = np.where(ids >= 0, np.hypot(d[:, 0], d[:, 1]) + rng.uniform(-0.01, 0.01, ids.size), np.nan)
+    init = Ellipsoid(truth[0] + np.array([0.02, -0.01, 0.003]), np.diag([0.05**2, 0.05**2, 0.02**2]))
+    args = (init, bearings, dr.increments, dr.shape_bounds, nominal, gonio.bound_alpha)
+    plain = track(*args, stamps=stamps)
+    ranged = track(*args, stamps=stamps, ranges=rho, bound_range=0.01)
+    for res in (plain, ranged):
+        err = res.centers - truth
+        err[:, 2] = angle_diff(res.centers[:, 2], truth[:, 2])
+        m2 = np.einsum("ki,ki->k", err, np.linalg.solve(res.shapes, err[..., None])[..., 0])
+        assert np.all(m2 <= 1.0 + 1e-9)
+        assert res.counts()["lost"] == 0
+    area = [float(np.mean(np.sqrt(np.linalg.det(r.shapes[:, :2, :2])))) for r in (plain, ranged)]
+    assert area[1] < area[0]
+    with pytest.raises(InputError, match="ranges"):
+        track(*args, stamps=stamps, ranges=rho[:-1])

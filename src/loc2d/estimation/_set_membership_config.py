@@ -16,6 +16,8 @@ from loc2d.errors import InputError
 from loc2d.estimation._set_membership_kernel import (
     N_PARAMS,
     P_BOUND_ALPHA,
+    P_BOUND_RANGE,
+    P_BOUND_RANGE_REL,
     P_CLIP,
     P_CRITERION,
     P_ITERATIONS,
@@ -196,9 +198,15 @@ class TrackerConfig:
         """The paper's choices: κ by M (eq. (15)), λ for the xy projection (27)–(28), logistic (30)."""
         return cls(size=SizeMeasure.M)
 
-    def kernel_params(self, bound_alpha: float, *, temporal: bool = True) -> FloatArray:
-        """The packed settings array of `loc2d.estimation._set_membership_kernel` (``P_*`` layout)."""
+    def kernel_params(
+        self, bound_alpha: float, *, temporal: bool = True, bound_range: float = 0.0,
+        bound_range_relative: float = 0.0,
+    ) -> FloatArray:  # fmt: skip
+        """The packed settings array of `loc2d.estimation._set_membership_kernel` (``P_*`` layout); the
+        range bound δρ = bound_range + bound_range_relative · ρ is used by range–bearing tracks only."""
         p = np.zeros(N_PARAMS)
+        p[P_BOUND_RANGE] = bound_range
+        p[P_BOUND_RANGE_REL] = bound_range_relative
         p[P_BOUND_ALPHA] = bound_alpha
         p[P_SIZE] = self.size.code
         p[P_CRITERION] = CRIT_VOLUME if self.criterion == Criterion.VOLUME else CRIT_PROJECTION

@@ -22,6 +22,7 @@ from loc2d.estimation._set_membership_ops import (
     bearing_change,
     is_unbounded,
     propagate,
+    range_strip_arrays,
     strip_arrays,
 )
 from loc2d.sets._kernels import CASE_INCONSISTENT, CASE_NO_REDUCTION, strip_fusion
@@ -59,7 +60,9 @@ P_LOST_BETA = 12
 P_TEMPORAL = 13
 P_TEMPORAL_MARGIN = 14
 P_TEMPORAL_MAX_AGE = 15
-N_PARAMS = 16
+P_BOUND_RANGE = 16  # δρ = P_BOUND_RANGE + P_BOUND_RANGE_REL · ρ (range–bearing tracks)
+P_BOUND_RANGE_REL = 17
+N_PARAMS = 18
 
 _XY = np.array([0, 1], dtype=np.intp)
 
@@ -134,6 +137,7 @@ def classify(
     lm_shape: FloatArray,
     walls: FloatArray,
     params: FloatArray,
+    rho: float = math.nan,
 ) -> tuple[int, int, bool]:  # pragma: no cover - jitted
     """Association of a bearing with the predicted set: (status or `PENDING`, landmark, duplicate).
 
@@ -149,7 +153,8 @@ def classify(
     bound_alpha = params[P_BOUND_ALPHA]
     margin = params[P_MARGIN] > 0.0
     max_range = params[P_MAX_RANGE]
-    jj, n_cand = associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range)
+    b_rho = params[P_BOUND_RANGE] + params[P_BOUND_RANGE_REL] * rho if math.isfinite(rho) else 0.0
+    jj, n_cand = associate(pc, pp, alpha, lm_pos, lm_shape, walls, bound_alpha, margin, max_range, rho, b_rho)
     if n_cand == 0:
         return ST_INCONSISTENT, -1, False
     if jj < 0:
@@ -170,11 +175,24 @@ def conclude(
     lm_pos: FloatArray,
     lm_shape: FloatArray,
     params: FloatArray,
+    rho: float = math.nan,
 ) -> tuple[FloatArray, FloatArray, int, int, float]:  # pragma: no cover - jitted
-    """Fuse the bearing associated to landmark ``jj``: (ẑ^E, C^E, status, landmark or −1, CM)."""
+    """Fuse the bearing associated to landmark ``jj``: (ẑ^E, C^E, status, landmark or −1, CM); a finite
+    range ``rho`` is fused after it (its strip, the same fusion; skipped if it contradicts the set)."""
     nc, npp, case, cm, _ = fuse(pc, pp, alpha, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], params)
     if case == CASE_INCONSISTENT:
         return pc, pp, ST_INCONSISTENT, -1, 0.0
+    if math.isfinite(rho):
+        b_rho = params[P_BOUND_RANGE] + params[P_BOUND_RANGE_REL] * rho
+        a, b, e_max = range_strip_arrays(nc, nc, npp, rho, lm_pos[jj, 0], lm_pos[jj, 1], lm_shape[jj], b_rho,
+                                         params[P_MARGIN] > 0.0)  # fmt: skip
+        if math.isfinite(e_max):
+            rc, rp, _, _, rcase, _ = strip_fusion(
+                nc, npp, a, b, int(params[P_CRITERION]), _XY, int(params[P_WEIGHTING]), params[P_STEEPNESS],
+                params[P_MIDPOINT], params[P_CLIP] > 0.0, -1.0,
+            )
+            if rcase != CASE_INCONSISTENT:
+                nc, npp = rc, rp
     nc[2] = wrap(nc[2])  # keep ψ wrapped
     return nc, npp, ST_NO_REDUCTION if case == CASE_NO_REDUCTION else ST_FUSED, jj, cm
 
@@ -216,6 +234,7 @@ def event(
     refs: tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     cum: FloatArray,
     cw: FloatArray,
+    rho: float = math.nan,
 ) -> tuple[FloatArray, FloatArray, int, int, float, bool]:  # pragma: no cover - jitted
     """One event of a track: `step` plus the temporal test. Returns (ẑ, C, status, landmark, CM, dup).
 
@@ -233,7 +252,7 @@ def event(
         cw[0] += math.sqrt(max(shape_dz[2, 2], 0.0))
         cw[1] += math.sqrt(max(shape_dz[0, 0] + shape_dz[1, 1], 0.0))
         cw[2] += math.hypot(dz[0], dz[1])
-    status, jj, dup = classify(pc, pp, alpha, usable, next_alpha, lm_pos, lm_shape, walls, params)
+    status, jj, dup = classify(pc, pp, alpha, usable, next_alpha, lm_pos, lm_shape, walls, params, rho)
     if status != PENDING:
         return pc, pp, status, -1, 0.0, dup
     if temporal != TEMPORAL_OFF:
@@ -256,7 +275,7 @@ def event(
         ref_w[jj] = cw
         if not confirmed:
             return pc, pp, ST_UNCONFIRMED, -1, 0.0, False
-    c, p, status, j, cm = conclude(pc, pp, alpha, jj, lm_pos, lm_shape, params)
+    c, p, status, j, cm = conclude(pc, pp, alpha, jj, lm_pos, lm_shape, params, rho)
     return c, p, status, j, cm, False
 
 
@@ -297,8 +316,10 @@ def track_segment(
     walls: FloatArray,
     params: FloatArray,
     out: tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray],
+    ranges: FloatArray,
 ) -> int:  # pragma: no cover - jitted
-    """Run `event` from ``start`` into ``out`` = (centres, shapes, status, landmark, CM).
+    """Run `event` from ``start`` into ``out`` = (centres, shapes, status, landmark, CM); ``ranges``
+    (K,) the range of each bearing (NaN: none; a range–bearing track).
 
     Returns the index where the tracker got lost (status `ST_LOST`), or len(alphas): lost when a
     bearing meets a saturated (unbounded) set, after
@@ -326,7 +347,7 @@ def track_segment(
         nxt = alphas[k + 1] if next_close[k] and k + 1 < n_all else math.nan
         c, p, status, j, cm, dup = event(
             c, p, dz[k], shape_dz[k], alphas[k], usable[k] and not skip_next, nxt, stamps[k], lm_pos,
-            lm_shape, walls, params, refs, cum, cw,
+            lm_shape, walls, params, refs, cum, cw, ranges[k],
         )
         if skip_next:
             status = ST_AMBIGUOUS

@@ -188,12 +188,15 @@ def associate(
     bound_alpha: float,
     margin: bool,
     max_range: float,
+    rho: float = math.nan,
+    bound_range: float = 0.0,
 ) -> tuple[int, int]:
     """(landmark index or −1, number of consistent candidates).
 
     A cheap, conservative angular pre-test (the set's heading half-width plus the angle subtended by
     its position extent and the landmark bound) skips landmarks that cannot be consistent before the
-    strip test; a candidate must face the bearing and be visible from the set's centre.
+    strip test; a candidate must face the bearing and be visible from the set's centre. With a finite
+    range ``rho`` it must also be consistent with its `range_strip` (bound ``bound_range``).
     """
     best = -1
     n_cand = 0
@@ -230,6 +233,9 @@ def associate(
         ) / (e_max * e_max)
         eps = (r - (d0 * center[0] + d1 * center[1] + d2 * center[2])) / e_max
         if abs(eps) > 1.0 + math.sqrt(max(g, 0.0)):
+            continue
+        if math.isfinite(rho) and not range_consistent(center, shape, rho, lx, ly, lm_shape[j], bound_range,
+                                                       margin):  # fmt: skip
             continue
         if blocked(center[0], center[1], lx, ly, walls, 0.0):
             continue
@@ -362,3 +368,21 @@ def range_strip_arrays(
     a[1] = d1 / e_max
     a[2] = d2 / e_max
     return a, r / e_max, e_max
+
+
+@jit
+def range_consistent(
+    center: FloatArray, shape: FloatArray, rho: float, lx: float, ly: float, shape_lm: FloatArray,
+    bound_range: float, margin: bool,
+) -> bool:  # pragma: no cover - jitted
+    """Whether the set meets the `range_strip` of range ``rho`` to the landmark at (lx, ly)."""
+    d0, d1, d2, r, e_max = range_strip(center, center, shape, rho, lx, ly, shape_lm, bound_range, margin)
+    if not math.isfinite(e_max):
+        return True
+    g = 0.0
+    dv = (d0, d1, d2)
+    for a in range(3):
+        for b in range(3):
+            g += dv[a] * shape[a, b] * dv[b]
+    eps = (r - (d0 * center[0] + d1 * center[1] + d2 * center[2])) / e_max
+    return bool(abs(eps) <= 1.0 + math.sqrt(max(g, 0.0)) / e_max)

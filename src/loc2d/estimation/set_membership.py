@@ -370,8 +370,11 @@ def track(
     stamps: ArrayLike | None = None,
     config: TrackerConfig | None = None,
     reinitialize: Reinitializer | None = None,
+    ranges: ArrayLike | None = None,
+    bound_range: float = 0.0,
+    bound_range_relative: float = 0.0,
 ) -> TrackResult:
-    """Track the posture set over K bearing events.
+    """Track the posture set over K bearing events (range–bearing events with ``ranges``).
 
     Parameters
     ----------
@@ -390,6 +393,10 @@ def track(
         Event times, used to find bearings of the same scan (``min_separation``).
     reinitialize : callable, optional
         Called with the event index where the tracker got lost (see `Reinitializer`).
+    ranges : array_like, shape (K,), optional
+        The range of each bearing [m] (NaN: none): a candidate landmark must also meet the range's
+        strip (`range_strip`), which is fused after the bearing's (skipped if it contradicts the set),
+        with the bound δρ = ``bound_range`` + ``bound_range_relative`` · ρ [m, -].
     """
     cfg = config or TrackerConfig()
     km = KernelMap.from_map(landmark_map)
@@ -400,7 +407,15 @@ def track(
     if not (math.isfinite(bound_alpha) and bound_alpha >= 0):
         raise InputError(f"bound_alpha must be finite and ≥ 0, got {bound_alpha}")
     t_events, usable, next_close = _scan_masks(alphas, stamps, cfg)
-    params = cfg.kernel_params(float(bound_alpha))
+    rho = np.full(k_all, np.nan)
+    if ranges is not None:
+        rho = np.ascontiguousarray(ranges, dtype=np.float64).reshape(-1)
+    if rho.shape != (k_all,) or np.any(np.isinf(rho)) or np.any(rho < 0):
+        raise InputError(f"ranges must be {k_all} values ≥ 0 (NaN: none), got shape {rho.shape}")
+    if not (bound_range >= 0 and bound_range_relative >= 0):
+        raise InputError("bound_range and bound_range_relative must be ≥ 0")
+    params = cfg.kernel_params(float(bound_alpha), bound_range=float(bound_range),
+                               bound_range_relative=float(bound_range_relative))  # fmt: skip
     out = (
         np.zeros((k_all, 3)), np.zeros((k_all, 3, 3)), np.zeros(k_all, dtype=np.intp),
         np.full(k_all, -1, dtype=np.intp), np.zeros(k_all),
@@ -411,7 +426,7 @@ def track(
     while start < k_all:
         stop = track_segment(
             c, p, start, alphas, usable, next_close, dz, cd, t_events, km.positions, km.shape_bounds,
-            km.walls, params, out,
+            km.walls, params, out, rho,
         )
         if stop >= k_all:
             break
