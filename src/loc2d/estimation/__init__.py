@@ -1,5 +1,5 @@
-"""Estimation: EKF steps, the line-map EKF localizer, the closed-form bearing solution, the
-interpretation-tree initialisation, global localization on a line map, the set-membership tracker
+"""Estimation: EKF steps, the line-map EKF localizer, the closed-form bearing (and range–bearing)
+solution, the interpretation-tree initialisation, global localization on a line map, the set-membership tracker
 and its EKF baseline, metrics."""
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ if TYPE_CHECKING:
     from loc2d.estimation.metrics import (
         absolute_trajectory_error as absolute_trajectory_error,
     )
+    from loc2d.estimation.range_bearings import RangeBearingSolution as RangeBearingSolution
+    from loc2d.estimation.range_bearings import solve_range_bearings as solve_range_bearings
 
 #: public name -> defining module (imported on first access)
 _EXPORTS = {
@@ -37,6 +39,7 @@ _EXPORTS = {
     "GlobalResult": "global_lines",
     "InitFailure": "association",
     "Initialization": "association",
+    "RangeBearingSolution": "range_bearings",
     "Update": "ekf",
     "absolute_trajectory_error": "metrics",
     "global_localize": "global_lines",
@@ -45,6 +48,7 @@ _EXPORTS = {
     "position_from_bearings": "bearings",
     "predict": "ekf",
     "solve_bearings": "bearings",
+    "solve_range_bearings": "range_bearings",
     "update": "ekf",
 }
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
@@ -56,6 +60,7 @@ __all__ = [
     "GlobalResult",
     "InitFailure",
     "Initialization",
+    "RangeBearingSolution",
     "Update",
     "absolute_trajectory_error",
     "global_localize",
@@ -64,5 +69,6 @@ __all__ = [
     "position_from_bearings",
     "predict",
     "solve_bearings",
+    "solve_range_bearings",
     "update",
 ]
