@@ -1,6 +1,6 @@
 """Estimation: EKF steps, the line-map EKF localizer, the closed-form bearing (and range–bearing)
-solution, the interpretation-tree initialisation, global localization on a line map, the set-membership tracker
-and its EKF baseline, metrics."""
+solution, the interpretation-tree initialisation, global localization on a line map, the
+set-membership tracker and its EKF baseline, metrics."""
 
 from __future__ import annotations
 
