@@ -165,8 +165,11 @@ class SetMembershipConfig:
     """The set-membership tracker (Hanebeck & Schmidt §4) fed with the bank's associations.
 
     bound_alpha : bearing error bound δα [rad]; landmark_radius : the landmark disc [m].
-    bound_range, bound_range_relative : with ranges, the range error bound δρ = bound_range +
-        bound_range_relative · ρ [m, -] (a range outside it is not fused).
+    fuse_ranges : with ranges, also fuse each range's strip (`loc2d.estimation.set_membership.fuse_range`)
+        with the bound δρ = bound_range + bound_range_relative · ρ [m, -]. Off by default: MRCLAM's camera
+        ranges are heavy-tailed (p90 |error| 0.18–0.40 m, outliers beyond any useful bound), and fused
+        as bounded strips they cost the tracker (robot 1, barcodes, Vicon start: median 0.128 → 0.187 m,
+        p90 0.32 → 0.94 m); the tracker still gains from the bank's range-aided associations.
     seed_scale : the set starts (and restarts) from the bank's covariance times this.
     reseed_distance : restart when the bank's estimate lies farther out of the set (squared set distance).
     max_inconsistent : restart after this many contradicting bearings in a row.
@@ -176,6 +179,7 @@ class SetMembershipConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     bound_alpha: float = 0.08
     landmark_radius: float = 0.03
+    fuse_ranges: bool = False
     bound_range: float = 0.15
     bound_range_relative: float = 0.1
     seed_scale: float = 11.34

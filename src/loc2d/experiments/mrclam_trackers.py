@@ -356,7 +356,7 @@ def _track_set(
             if out:
                 state = Ellipsoid(out.center, out.shape)
                 bad = 0
-                rho = math.nan if ev.ranges is None else float(ev.ranges[k])
+                rho = math.nan if ev.ranges is None or not smc.fuse_ranges else float(ev.ranges[k])
                 if math.isfinite(rho):  # range–bearing: the range's strip too (skipped if inconsistent)
                     bound = smc.bound_range + smc.bound_range_relative * rho
                     fr = fuse_range(state, rho, lm[j], shape_lm, bound, tcfg)
