@@ -20,9 +20,9 @@ for the same reason — and a winner needs the bank to have seen ``min_travel_m`
 
 - ``initializing`` while no hypothesis holds ``dominance`` of the total weight after ``min_scans``
   weight updates and the required travel;
-- ``tracking`` once one does and has itself matched at least ``min_match_share`` of the usable lines
-  it was shown (weights are relative: a bank left with one wrong hypothesis must not win by default);
-  the caller then keeps that single EKF;
+- ``tracking`` once one does, has been the best through ``min_lead`` weight updates, and has itself
+  matched at least ``min_match_share`` of the usable lines it was shown (weights are relative: a
+  bank left with one wrong hypothesis must not win by default); the caller then keeps that EKF;
 - ``ambiguous`` when two or more hypotheses still hold weight after ``ambiguous_scans`` scans (a
   symmetric map never resolves: the bank says so and reports the candidates instead of picking one);
 - ``lost`` when no hypothesis has matched a line for ``lost_scans`` scans.
@@ -33,12 +33,12 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
 
-from loc2d._typing import FloatArray
+from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
 from loc2d.estimation.line_ekf import Correction, LineEkfModel, LinesLike, correct, predict_odometry
@@ -80,6 +80,8 @@ class BankConfig:
     min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.5)
     weigh_step_m, weigh_step_rad : motion between two weight updates (0.25 m, 0.2 rad)
     min_travel_m, min_turn_rad : travel or turning the bank must have seen before a winner (0.5 m, π/4)
+    min_lead : weight updates a winner must have been the best hypothesis through (3): a newcomer
+        that takes the lead on one scan has not yet been tested by the scans after it
     """
 
     dominance: float = 0.99
@@ -94,6 +96,7 @@ class BankConfig:
     weigh_step_rad: float = 0.2
     min_travel_m: float = 0.5
     min_turn_rad: float = math.pi / 4
+    min_lead: int = 3
 
     def __post_init__(self) -> None:
         if not 0.5 < self.dominance < 1.0:
@@ -108,7 +111,7 @@ class BankConfig:
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"bank {key} must be finite and ≥ 0, got {v}")
-        for key in ("min_scans", "ambiguous_scans", "lost_scans", "max_hypotheses"):
+        for key in ("min_scans", "ambiguous_scans", "lost_scans", "max_hypotheses", "min_lead"):
             if int(getattr(self, key)) < 1:
                 raise InputError(f"bank {key} must be ≥ 1, got {getattr(self, key)}")
 
@@ -120,7 +123,9 @@ class BankConfig:
 @dataclass(frozen=True, eq=False)
 class BankState:
     """The hypotheses: beliefs (H,) with log weights (H,) normalised to log-sum-exp 0, the lines each
-    matched and was shown (H,), the scans processed and the scans since any hypothesis last matched."""
+    matched and was shown (H,), the scans processed and the scans since any hypothesis last matched;
+    ``ids`` (H,) name the hypotheses across scans, ``lead`` is (id of the best, weight updates it has
+    been the best through)."""
 
     beliefs: tuple[Gaussian, ...]
     log_weights: FloatArray
@@ -131,6 +136,8 @@ class BankState:
     n_weighed: int = 0
     travel: tuple[float, float] = (0.0, 0.0)
     since_weighed: tuple[float, float] = (0.0, 0.0)
+    ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    lead: tuple[int, int] = (-1, 0)
 
     def __len__(self) -> int:
         return len(self.beliefs)
@@ -181,7 +188,7 @@ def bank_init(hypotheses: Sequence[Gaussian], log_weights: Sequence[float] | Non
     if lw.shape != (len(hypotheses),) or not np.all(np.isfinite(lw)):
         raise InputError("log_weights must be finite, one per hypothesis")
     z = np.zeros(len(hypotheses))
-    return BankState(tuple(hypotheses), _normalise(lw), z, z.copy())
+    return BankState(tuple(hypotheses), _normalise(lw), z, z.copy(), ids=np.arange(len(hypotheses)))
 
 
 def bank_add(state: BankState, hypotheses: Sequence[Gaussian], log_weight: float) -> BankState:
@@ -191,10 +198,12 @@ def bank_add(state: BankState, hypotheses: Sequence[Gaussian], log_weight: float
         return state
     fresh = bank_init(hypotheses)
     lw = np.concatenate([state.log_weights, np.full(len(fresh), float(log_weight))])
+    first = int(state.ids.max()) + 1 if state.ids.size else 0
     return BankState(
         state.beliefs + fresh.beliefs, _normalise(lw), np.concatenate([state.matched, fresh.matched]),
         np.concatenate([state.shown, fresh.shown]), state.n_scans, state.scans_unmatched,
         state.n_weighed, state.travel, state.since_weighed,
+        np.concatenate([state.ids, first + np.arange(len(fresh))]), state.lead,
     )  # fmt: skip
 
 
@@ -281,17 +290,22 @@ def bank_step(
     log_m = log_m[: cfg.max_hypotheses]
     n = state.n_scans + 1
     unmatched = 0 if any_match else state.scans_unmatched + 1
+    ids = state.ids[sel] if state.ids.size == len(state) else np.asarray(sel, dtype=np.intp)
+    log_n = _normalise(log_m)
+    ib = int(np.argmax(log_n))
+    lead_id = int(ids[ib])
+    lead = (lead_id, state.lead[1] + int(weigh) if lead_id == state.lead[0] else int(weigh))
     new = BankState(
-        tuple(beliefs[i] for i in sel), _normalise(log_m), matched[sel], shown[sel], n, unmatched,
-        state.n_weighed + int(weigh), travel, (0.0, 0.0) if weigh else since,
+        tuple(beliefs[i] for i in sel), log_n, matched[sel], shown[sel], n, unmatched,
+        state.n_weighed + int(weigh), travel, (0.0, 0.0) if weigh else since, ids, lead,
     )  # fmt: skip
     w = new.weights
-    ib = new.best
     share = float(new.matched[ib] / new.shown[ib]) if new.shown[ib] > 0 else 0.0
     if unmatched >= cfg.lost_scans:
         status = BankStatus.LOST
     elif (
         new.n_weighed >= cfg.min_scans
+        and lead[1] >= cfg.min_lead
         and (travel[0] >= cfg.min_travel_m or travel[1] >= cfg.min_turn_rad)
         and float(w[ib]) >= cfg.dominance
         and share >= cfg.min_match_share

@@ -8,15 +8,20 @@ The three modes (`Mode`) and what moves between them:
             ``initializing``.
 ``bank``    several hypotheses weighed scan by scan (`loc2d.estimation.line_bank`); status
             ``initializing`` (or ``ambiguous`` when the bank cannot decide, e.g. a symmetric map);
-            when one wins, its EKF is kept and the mode is ``track``; a bank that matches nothing for
-            a while goes back to ``search``. While searching or weighing, a new global attempt every
-            ``search_every`` scans adds the poses not already in the bank.
+            when one wins and the integrity monitor, reset, passes it on that scan (a look-alike
+            place 90° or 180° round can fit the bank's line likelihood for a few scans while the
+            beams or the NIS already say no), its EKF is kept and the mode is ``track``; else the
+            bank weighs on; a bank that matches nothing for a while goes back to ``search``.
+            While searching or weighing, a new global attempt every ``search_every`` scans adds
+            the poses not already in the bank.
 ``track``   one line EKF (`loc2d.estimation.line_ekf`); each scan's status and protection radius come
             from the injected integrity `Monitor`. When the status is not ``tracking`` for
             ``relocalize_after_s`` of log time (a kidnapping, a wrong lock), a global attempt every
             ``relocalize_every_s`` runs in the background of tracking; poses it finds away from the
             current one start a bank together with the current belief, and the bank decides. The
-            status stays the monitor's until then.
+            status stays the monitor's until then. A scan whose lines mostly fail to match the
+            prediction is corrected again from turned predictions (the heading rescue,
+            `LineTracker._rescue`): a wrong odometry heading increment is not a reason to drift.
 
 With an initial pose (a prior) the tracker starts in ``track`` with it.
 """
@@ -35,7 +40,15 @@ import numpy as np
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_bank import BankConfig, BankState, BankStatus, bank_add, bank_init, bank_step
+from loc2d.estimation.line_bank import (
+    BankConfig,
+    BankState,
+    BankStatus,
+    bank_add,
+    bank_init,
+    bank_step,
+    scan_log_likelihood,
+)
 from loc2d.estimation.line_ekf import LineEkfModel, correct, predict_odometry
 from loc2d.estimation.line_matching import Correction
 from loc2d.features.extract import ExtractedLines
@@ -110,6 +123,10 @@ class TrackerConfig:
     min_search_lines : a global attempt runs only on a scan with at least this many usable lines (4):
         with two or three lines nearly every corner of a building fits, the candidates a search keeps
         need not include the true pose, and a bank of the wrong ones would pick one of them
+    rescue_turn_deg, rescue_step_deg, rescue_share, rescue_min_lines : heading rescue while tracking
+        (see `LineTracker`): when fewer than ``rescue_share`` of a scan's usable lines (at least
+        ``rescue_min_lines``) match, the correction is retried from the prediction turned by
+        ±``rescue_step_deg``, ±2·step, … up to ±``rescue_turn_deg`` (25°; 0 turns it off)
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -119,10 +136,18 @@ class TrackerConfig:
     relocalize_every_s: float = 1.0
     newcomer_log_weight: float = math.log(1e-2)
     min_search_lines: int = 4
+    rescue_turn_deg: float = 25.0
+    rescue_step_deg: float = 2.5
+    rescue_share: float = 0.5
+    rescue_min_lines: int = 3
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
             raise InputError("search_every and window must be ≥ 1 scan, min_search_lines ≥ 0")
+        if not (0.0 <= self.rescue_turn_deg < 90.0 and self.rescue_step_deg > 0.0):
+            raise InputError("tracker rescue_turn_deg must be in [0, 90) and rescue_step_deg > 0")
+        if not 0.0 <= self.rescue_share <= 1.0 or self.rescue_min_lines < 1:
+            raise InputError("tracker rescue_share must be in [0, 1] and rescue_min_lines ≥ 1")
         for key in ("relocalize_after_s", "relocalize_every_s"):
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
@@ -246,15 +271,27 @@ class LineTracker:
             status = "lost" if self.recovering else "initializing"
             return TrackerStep(self.belief, status, math.inf, 0, n_lines, math.nan, self.mode,
                                np.zeros((0, 3)), cpu)  # fmt: skip
-        moved = (0.0, 0.0) if increment is None else (
-            math.hypot(float(increment.delta[0]), float(increment.delta[1])), abs(float(increment.delta[2])))
+        moved = (
+            (0.0, 0.0)
+            if increment is None
+            else (
+                math.hypot(float(increment.delta[0]), float(increment.delta[1])),
+                abs(float(increment.delta[2])),
+            )
+        )
         out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved)  # fmt: skip
         self.bank = out.state
         self.belief = out.best
         cands = out.state.means
-        if out.status is BankStatus.TRACKING:
-            self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
+        rep: IntegrityLike | None = None
+        if out.status is BankStatus.TRACKING:  # the winner must pass the monitor on its own first
             self.monitor.reset()
+            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
+            if str(rep.status) != "tracking":
+                rep = None
+                self.monitor.reset()
+        if rep is not None:
+            self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
             status = "tracking"
         elif out.status is BankStatus.LOST:
             self.mode, self.bank = Mode.SEARCH, None
@@ -262,15 +299,44 @@ class LineTracker:
             status = "lost" if self.recovering else "initializing"
         elif self.recovering:
             status = "ambiguous" if out.status is BankStatus.AMBIGUOUS else "lost"
+        elif out.status is BankStatus.TRACKING:  # a winner the monitor refused: keep weighing
+            status = "initializing"
         else:
             status = str(out.status)
-        prot = math.inf
-        if status == "tracking":
-            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
-            prot = float(rep.protection_m)
+        prot = math.inf if rep is None else float(rep.protection_m)
         self.last_status = status
         return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu,
                            out.correction)  # fmt: skip
+
+    def _rescue(self, pred: Gaussian, lines: ExtractedLines, corr: Correction, n_lines: int) -> Correction:
+        """Heading rescue: a scan whose lines mostly fail to match after the prediction (an odometry
+        heading increment that is wrong: on the Intel bag, odometry interpolated at mistimed stamps
+        in turns is off by up to 20° for a scan) is corrected again from the prediction turned by
+        each of ±step … ±``rescue_turn_deg`` (the heading variance raised by step²); the turn whose
+        correction matches the most lines (then the highest gated likelihood) is kept when it
+        matches at least two lines more than the prediction and ``rescue_share`` of them."""
+        cfg = self.config
+        few = n_lines >= cfg.rescue_min_lines and corr.n_matched < cfg.rescue_share * n_lines
+        if cfg.rescue_turn_deg <= 0 or not few:
+            return corr
+        step = math.radians(cfg.rescue_step_deg)
+        k = math.floor(cfg.rescue_turn_deg / cfg.rescue_step_deg + 1e-9)
+        ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
+        gate = self.model.config.gate_d2
+        cov = pred.cov.copy()
+        cov[2, 2] += step * step
+        best, key = corr, (corr.n_matched, scan_log_likelihood(corr.nis_lines, ok, gate))
+        for i in range(1, k + 1):
+            for sgn in (1.0, -1.0):
+                mean = pred.mean.copy()
+                mean[2] = wrap_angle(mean[2] + sgn * i * step)
+                c = correct(self.model, Gaussian(mean, cov), lines)
+                kc = (c.n_matched, scan_log_likelihood(c.nis_lines, ok, gate))
+                if kc > key:
+                    best, key = c, kc
+        if best.n_matched >= max(corr.n_matched + 2, cfg.rescue_share * n_lines):
+            return best
+        return corr
 
     @staticmethod
     def _mover(increment: PoseIncrement | None) -> Callable[[Gaussian], Gaussian]:
@@ -285,7 +351,7 @@ class LineTracker:
         if self.belief is None:
             raise InputError("a tracker in track mode needs a belief (reset it with a prior)")
         pred = move(self.belief)
-        corr = correct(self.model, pred, lines)
+        corr = self._rescue(pred, lines, correct(self.model, pred, lines), n_lines)
         self.belief = corr.belief
         rep = self.monitor.update(self.model, corr, ranges, angles, stamp)
         status = str(rep.status)

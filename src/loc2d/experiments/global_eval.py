@@ -33,8 +33,10 @@ from loc2d.experiments.global_reference import (
     splice,
     start_times,
 )
+from loc2d.experiments.global_reference_fit import RegistrationConfig, register_reference
 from loc2d.experiments.global_scoring import STATUSES, LockCriteria, Trace, WindowScore, score_window
 from loc2d.io.records import LaserRecord
+from loc2d.maps.linemap import LineMap
 
 __all__ = [
     "EvalWindows",
@@ -254,8 +256,12 @@ def evaluate_methods(
             acc[3][1] += len(trace)
     methods = tuple(
         MethodScores(
-            name, tuple(a[0]), tuple(a[1]), np.concatenate(a[2]) if a[2] else np.zeros(0),
-            a[3][0] / max(a[3][1], 1.0), crit,
+            name,
+            tuple(a[0]),
+            tuple(a[1]),
+            np.concatenate(a[2]) if a[2] else np.zeros(0),
+            a[3][0] / max(a[3][1], 1.0),
+            crit,
         )
         for name, a in scores.items()
     )
@@ -264,10 +270,13 @@ def evaluate_methods(
 
 def reference_for(records: Sequence[LaserRecord], ref_stamps: FloatArray, ref_poses: FloatArray,
                   *, max_dt: float = 0.02, max_gap: float = 2.0,
-                  ref_ranges: Sequence[np.ndarray] | None = None) -> DenseReference:  # fmt: skip
+                  ref_ranges: Sequence[np.ndarray] | None = None, line_map: LineMap | None = None,
+                  registration: RegistrationConfig | None = None) -> DenseReference:  # fmt: skip
     """The dense reference at ``records``' stamps (records need odometry poses); with the reference's
     own scans ``ref_ranges`` each corrected pose is tied to the record with the same ranges
-    (`same_scans`) instead of the nearest stamp."""
+    (`same_scans`) instead of the nearest stamp; with ``line_map`` every scan is then registered to
+    the map (`register_reference`: the odometry between a scan and its corrected pose can be degrees
+    off in turns), and scans that do not register have no reference."""
     if any(r.pose_odometry is None for r in records):
         raise InputError("the global evaluation needs odometry poses with the scans")
     t = np.array([r.stamp for r in records])
@@ -275,4 +284,7 @@ def reference_for(records: Sequence[LaserRecord], ref_stamps: FloatArray, ref_po
     anchors = None
     if ref_ranges is not None:
         anchors = same_scans(t, [r.ranges for r in records], ref_stamps, ref_ranges)
-    return dense_reference(t, odo, ref_stamps, ref_poses, max_dt=max_dt, max_gap=max_gap, anchors=anchors)
+    ref = dense_reference(t, odo, ref_stamps, ref_poses, max_dt=max_dt, max_gap=max_gap, anchors=anchors)
+    if line_map is None:
+        return ref
+    return register_reference(ref, records, line_map, registration).reference

@@ -30,6 +30,7 @@ from loc2d.experiments.global_eval import (
     evaluate_methods,
     reference_for,
 )
+from loc2d.experiments.global_reference_fit import RegistrationConfig
 from loc2d.experiments.global_scoring import LockCriteria, Trace
 from loc2d.io.carmen import read_carmen
 from loc2d.io.linemaps import load_line_map
@@ -79,7 +80,9 @@ class GlobalRunConfig:
     """The evaluation of `loc2d evaluate global`.
 
     ``reference``: a TUM trajectory or a CARMEN log with corrected laser poses (its stamps plus
-    ``time_offset`` are the log's), matched to scans within ``max_dt``; ``methods``: of `METHODS`.
+    ``time_offset`` are the log's), matched to scans within ``max_dt``; ``methods``: of `METHODS`;
+    ``registration``: how each scan's reference is registered to the map (None: the corrected poses
+    moved by odometry alone, see `loc2d.experiments.global_reference_fit`).
     """
 
     source: LogSource
@@ -91,6 +94,7 @@ class GlobalRunConfig:
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     time_offset: float = 0.0
     max_dt: float = 0.02
+    registration: RegistrationConfig | None = field(default_factory=RegistrationConfig)
 
     def __post_init__(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -136,7 +140,10 @@ def run(config: GlobalRunConfig, *, rng: Any = None, progress: Progress | None =
     if not records:
         raise InputError(f"{config.source.path}: the log has no laser scans")
     ref_t, ref_p, ref_r = _reference(config.reference, config.time_offset)
-    ref = reference_for(records, ref_t, ref_p, max_dt=config.max_dt, ref_ranges=ref_r)
+    ref = reference_for(
+        records, ref_t, ref_p, max_dt=config.max_dt, ref_ranges=ref_r,
+        line_map=None if config.registration is None else line_map, registration=config.registration,
+    )  # fmt: skip
     if not ref.valid.any():
         raise InputError(
             f"{config.reference}: no reference pose matched a scan stamp (check --time-offset, --max-dt)"
