@@ -35,6 +35,7 @@ search itself is one compiled kernel (`loc2d.estimation._global_lines_kernel`).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 import weakref
@@ -116,6 +117,8 @@ _INDEX: weakref.WeakKeyDictionary[LineEkfModel, dict[tuple[float, float], _MapIn
     weakref.WeakKeyDictionary()
 )
 _MODELS: weakref.WeakKeyDictionary[LineMap, LineEkfModel] = weakref.WeakKeyDictionary()
+#: Map indices by (digest of the segments and their ψ, cell, margin), the 8 latest maps.
+_BY_MAP: dict[tuple[bytes, float, float], _MapIndex] = {}
 
 
 def _build_index(model: LineEkfModel, cell: float, margin: float) -> _MapIndex:
@@ -157,10 +160,20 @@ def _build_index(model: LineEkfModel, cell: float, margin: float) -> _MapIndex:
 
 
 def _index(model: LineEkfModel, cfg: GlobalConfig) -> _MapIndex:
+    """The map index of ``model`` (built once per map and grid: models of the same segments, e.g. a
+    fresh localizer per run on one map, share it)."""
     per_model = _INDEX.setdefault(model, {})
     key = (cfg.grid_cell, cfg.grid_margin)
     if key not in per_model:
-        per_model[key] = _build_index(model, cfg.grid_cell, cfg.grid_margin)
+        h = hashlib.blake2b(np.ascontiguousarray(model.segments).tobytes(), digest_size=16)
+        h.update(np.ascontiguousarray(model.psi).tobytes())
+        digest = h.digest()
+        shared = (digest, *key)
+        if shared not in _BY_MAP:
+            if len(_BY_MAP) >= 8:
+                _BY_MAP.pop(next(iter(_BY_MAP)))
+            _BY_MAP[shared] = _build_index(model, cfg.grid_cell, cfg.grid_margin)
+        per_model[key] = _BY_MAP[shared]
     return per_model[key]
 
 

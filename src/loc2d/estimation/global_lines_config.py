@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,7 @@ from loc2d._result import Table
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 
-__all__ = ["FailureReason", "GlobalConfig", "GlobalFailure", "GlobalResult", "Hypothesis"]
+__all__ = ["FailureReason", "GlobalConfig", "GlobalFailure", "GlobalResult", "Hypothesis", "chi2_quantile"]
 
 
 def _check(ok: bool, key: str, what: str, value: object) -> None:
@@ -101,7 +102,13 @@ class GlobalConfig:
 
     def gate(self, dof: int) -> float:
         """The χ² gate with ``dof`` degrees of freedom at ``gate_prob``."""
-        return float(stats.chi2.ppf(self.gate_prob, dof))
+        return chi2_quantile(self.gate_prob, dof)
+
+
+@lru_cache(maxsize=64)
+def chi2_quantile(prob: float, dof: int) -> float:
+    """``χ²_dof(prob)`` (cached: scipy's ppf costs ~0.2 ms, and the tracker asks on every scan)."""
+    return float(stats.chi2.ppf(prob, dof))
 
 
 class FailureReason(StrEnum):

@@ -36,11 +36,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
+from loc2d.estimation.global_lines_config import GlobalConfig, chi2_quantile
+from loc2d.estimation.global_lines_verify import verify_poses
 from loc2d.estimation.line_ekf import Correction, LineEkfModel, LinesLike, correct, predict_odometry
 from loc2d.geometry.angles import wrap_angle
 from loc2d.sensors.odometry import PoseIncrement
@@ -77,11 +78,16 @@ class BankConfig:
     ambiguous_scans : scans after which ≥ 2 surviving hypotheses make the bank ``ambiguous`` (30)
     lost_scans : scans without any matched line, in any hypothesis, after which it is ``lost`` (20)
     max_hypotheses : the heaviest this many are kept (64)
-    min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.5)
+    min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.75:
+        on the Intel log right winners matched a median 93 %, 5 % of them under 74 %; wrong ones 59–77 %)
     weigh_step_m, weigh_step_rad : motion between two weight updates (0.25 m, 0.2 rad)
     min_travel_m, min_turn_rad : travel or turning the bank must have seen before a winner (0.5 m, π/4)
     min_lead : weight updates a winner must have been the best hypothesis through (3): a newcomer
         that takes the lead on one scan has not yet been tested by the scans after it
+    beam_weight : with the scan's beams given, each weight update also adds
+        ``beam_weight · (explained − through)`` (the global search's verification score,
+        `loc2d.estimation.global_lines_verify`, at each hypothesis; 30 as the search's
+        ``weight_explained``/``weight_through``; 0: lines only)
     """
 
     dominance: float = 0.99
@@ -91,12 +97,13 @@ class BankConfig:
     ambiguous_scans: int = 30
     lost_scans: int = 20
     max_hypotheses: int = 64
-    min_match_share: float = 0.5
+    min_match_share: float = 0.75
     weigh_step_m: float = 0.25
     weigh_step_rad: float = 0.2
     min_travel_m: float = 0.5
     min_turn_rad: float = math.pi / 4
     min_lead: int = 3
+    beam_weight: float = 30.0
 
     def __post_init__(self) -> None:
         if not 0.5 < self.dominance < 1.0:
@@ -107,7 +114,7 @@ class BankConfig:
             raise InputError(f"bank merge_prob must be in (0, 1), got {self.merge_prob}")
         if not 0.0 <= self.min_match_share <= 1.0:
             raise InputError(f"bank min_match_share must be in [0, 1], got {self.min_match_share}")
-        for key in ("weigh_step_m", "weigh_step_rad", "min_travel_m", "min_turn_rad"):
+        for key in ("weigh_step_m", "weigh_step_rad", "min_travel_m", "min_turn_rad", "beam_weight"):
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"bank {key} must be finite and ≥ 0, got {v}")
@@ -117,7 +124,7 @@ class BankConfig:
 
     @property
     def merge_d2(self) -> float:
-        return float(stats.chi2.ppf(self.merge_prob, 3))
+        return chi2_quantile(self.merge_prob, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,6 +175,10 @@ class BankStep:
     log_likelihoods: FloatArray
     n_matched: int
     correction: Correction
+
+
+#: The beam tolerances of the bank's scan evidence: the global search's verification defaults.
+_VERIFY = GlobalConfig()
 
 
 def _normalise(log_w: FloatArray) -> FloatArray:
@@ -251,11 +262,13 @@ def bank_step(
     config: BankConfig | None = None,
     *,
     moved: tuple[float, float] = (math.inf, math.inf),
+    scan: tuple[FloatArray, FloatArray] | None = None,
 ) -> BankStep:
     """Predict every hypothesis with ``motion`` (an odometry increment, or a function predicting a
     belief through the odometry since the last scan; None: no motion), correct it with ``lines``,
     reweigh (when the robot has moved enough since the last weight update: ``moved`` is this scan's
-    odometry distance [m] and turn [rad], default: always), prune, merge, and classify the bank."""
+    odometry distance [m] and turn [rad], default: always), prune, merge, and classify the bank.
+    ``scan`` (ranges, angles (n,)) adds the beams' evidence to each weight update (``beam_weight``)."""
     cfg = config or BankConfig()
     dist, turn = abs(float(moved[0])), abs(float(moved[1]))
     since = (state.since_weighed[0] + dist, state.since_weighed[1] + turn)
@@ -283,6 +296,10 @@ def bank_step(
         any_match = max(any_match, corr.n_matched)
         matched[i] += corr.n_matched
     shown = state.shown + n_ok
+    if weigh and scan is not None and cfg.beam_weight > 0 and beliefs:
+        poses = np.array([b.mean for b in beliefs])
+        explained, through = verify_poses(scan, model, poses, _VERIFY)
+        ll = ll + cfg.beam_weight * (explained - through)
     log_w = _normalise(state.log_weights + ll) if weigh else state.log_weights
     idx = np.flatnonzero(log_w >= log_w.max() + math.log(cfg.prune_ratio))
     kept, log_m = _merge([beliefs[i] for i in idx], log_w[idx], cfg.merge_d2)

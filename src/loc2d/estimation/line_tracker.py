@@ -279,7 +279,8 @@ class LineTracker:
                 abs(float(increment.delta[2])),
             )
         )
-        out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved)  # fmt: skip
+        scan = (ranges, angles)
+        out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved, scan=scan)
         self.bank = out.state
         self.belief = out.best
         cands = out.state.means
