@@ -44,18 +44,24 @@ class _Monitor:
 
 
 class _Oracle:
-    """Stand-in global search: proposes the given poses (the truth among decoys)."""
+    """Stand-in global search: proposes the given poses (the truth among decoys); with ``follow``
+    set, ``poses[follow]`` is the robot's pose at the current scan (`_drive` sets ``now``)."""
 
     def __init__(self) -> None:
         self.poses: list[np.ndarray] = []
         self.calls = 0
+        self.follow: int | None = None
+        self.now: np.ndarray | None = None
 
     def __call__(
         self, window: Sequence[WindowScan], ranges: np.ndarray, angles: np.ndarray
     ) -> list[Gaussian]:
         self.calls += 1
         assert window  # the tracker always passes the current scan
-        return [Gaussian(p.astype(float), COV0) for p in self.poses]
+        poses = list(self.poses)
+        if self.follow is not None and self.now is not None:
+            poses[self.follow] = self.now
+        return [Gaussian(p.astype(float), COV0) for p in poses]
 
 
 def _drive(tracker: LineTracker, lm: LineMap, poses: np.ndarray, seed: int = 0) -> list[TrackerStep]:
@@ -69,6 +75,8 @@ def _drive(tracker: LineTracker, lm: LineMap, poses: np.ndarray, seed: int = 0) 
             local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
             inc = PoseIncrement(local, np.diag([1e-6, 1e-6, 1e-6]))
         scan = simulate(SCANNER, lm, pose, rng)
+        if isinstance(tracker.hypothesize, _Oracle):
+            tracker.hypothesize.now = np.array(pose, dtype=float)
         lines = extract(tracker.model, scan.ranges, scan.angles)
         out.append(tracker.step(0.1 * k, inc, lines, scan.ranges, scan.angles))
     return out
@@ -85,6 +93,7 @@ def test_starts_itself_on_an_asymmetric_map() -> None:
     oracle = _Oracle()
     truth = _straight(np.array([6.0, 6.5, 0.0]), 12, step=0.1)
     oracle.poses = [np.array([10.0, 3.0, math.pi / 2]), truth[0], np.array([20.0, 6.5, math.pi])]
+    oracle.follow = 1
     tr = LineTracker(model, oracle, _Monitor(), TrackerConfig(search_every=1))
     steps = _drive(tr, lm, truth)
     assert steps[0].status == "initializing"
@@ -118,6 +127,7 @@ def test_kidnap_is_detected_and_recovered() -> None:
     after = _straight(np.array([20.0, 4.0, math.pi / 2]), 40, step=0.05)
     oracle = _Oracle()
     oracle.poses = [after[0]]
+    oracle.follow = 0
     cfg = TrackerConfig(relocalize_after_s=0.3, relocalize_every_s=0.2)
     tr = LineTracker(model, oracle, _Monitor(), cfg, prior=Gaussian(before[0], COV0))
     # the robot is carried: its odometry says it did not move across the jump
@@ -128,6 +138,7 @@ def test_kidnap_is_detected_and_recovered() -> None:
         inc = None if k in (0, 20) else PoseIncrement(
             np.array([0.05, 0.0, 0.0]), np.diag([1e-6, 1e-6, 1e-6]))  # fmt: skip
         scan = simulate(SCANNER, lm, pose, rng)
+        oracle.now = pose
         st = tr.step(0.1 * k, inc, extract(model, scan.ranges, scan.angles), scan.ranges, scan.angles)
         status.append(st.status)
     assert all(s == "tracking" for s in status[:20])
@@ -144,3 +155,60 @@ def test_bad_config() -> None:
         TrackerConfig(search_every=0)
     with pytest.raises(InputError):
         TrackerConfig(relocalize_after_s=math.nan)
+
+
+class _Fading(_Oracle):
+    """Proposes the truth (``poses[follow]``) on the first call only, then the decoys alone."""
+
+    def __call__(
+        self, window: Sequence[WindowScan], ranges: np.ndarray, angles: np.ndarray
+    ) -> list[Gaussian]:
+        found = super().__call__(window, ranges, angles)
+        return found if self.calls == 1 else [g for i, g in enumerate(found) if i != self.follow]
+
+
+@pytest.mark.parametrize("confirm_m", [0.5, 0.0])
+def test_winner_needs_a_later_global_attempt_to_agree(confirm_m: float) -> None:
+    """A bank's winner that a fresh global attempt on the scan it wins on does not propose is not
+    handed over (the decoys join the bank instead); with the check off the same run tracks."""
+    lm = builtin_line_map("office")
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    oracle = _Fading()
+    truth = _straight(np.array([6.0, 6.5, 0.0]), 14, step=0.1)
+    oracle.poses = [truth[0], np.array([20.0, 6.5, math.pi])]
+    oracle.follow = 0
+    tr = LineTracker(model, oracle, _Monitor(), TrackerConfig(search_every=1, confirm_m=confirm_m))
+    steps = _drive(tr, lm, truth)
+    if confirm_m > 0:
+        assert all(s.status != "tracking" for s in steps)
+        assert tr.mode is Mode.BANK
+    else:
+        assert steps[-1].status == "tracking"
+
+
+def test_heading_rescue_recovers_from_a_wrong_odometry_turn() -> None:
+    """Tracking along the office corridor, one odometry increment says the robot turned 15° more
+    than it did (odometry interpolated at a mistimed stamp): with the rescue the belief's heading
+    stays within 1° and every scan matches; without it the lines fail to match on that scan."""
+    lm = builtin_line_map("office")
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    truth = _straight(np.array([6.0, 6.5, 0.0]), 12, step=0.05)
+    for turn in (25.0, 0.0):
+        tr = LineTracker(model, _Oracle(), _Monitor(), TrackerConfig(rescue_turn_deg=turn),
+                         prior=Gaussian(truth[0], COV0))  # fmt: skip
+        rng = np.random.default_rng(3)
+        worst = 0.0
+        matched = []
+        for k, pose in enumerate(truth):
+            dth = math.radians(15.0) if k == 6 else 0.0
+            inc = None if k == 0 else PoseIncrement(np.array([0.05, 0.0, dth]), np.diag([1e-6, 1e-6, 1e-6]))
+            scan = simulate(SCANNER, lm, pose, rng)
+            st = tr.step(0.1 * k, inc, extract(model, scan.ranges, scan.angles), scan.ranges, scan.angles)
+            assert st.belief is not None
+            worst = max(worst, abs(math.degrees(float(st.belief.mean[2] - pose[2]))))
+            matched.append(st.n_matched)
+        if turn > 0:
+            assert worst < 1.0
+            assert min(matched) >= 3
+        else:
+            assert matched[6] < 3

@@ -127,6 +127,11 @@ class TrackerConfig:
         (see `LineTracker`): when fewer than ``rescue_share`` of a scan's usable lines (at least
         ``rescue_min_lines``) match, the correction is retried from the prediction turned by
         ±``rescue_step_deg``, ±2·step, … up to ±``rescue_turn_deg`` (25°; 0 turns it off)
+    confirm_m, confirm_deg : a bank's winner must have been proposed again, within ``confirm_m``
+        and ``confirm_deg``, by a global attempt after the one that added it (the attempts while
+        weighing, or a fresh one on the scan it wins on; the attempts' other poses join the bank and
+        it weighs on; on a scan with fewer than ``min_search_lines`` lines the winner waits): an
+        independent look at a later scan; ``confirm_m`` 0 turns the check off
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -140,6 +145,8 @@ class TrackerConfig:
     rescue_step_deg: float = 2.5
     rescue_share: float = 0.5
     rescue_min_lines: int = 3
+    confirm_m: float = 0.5
+    confirm_deg: float = 10.0
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
@@ -148,7 +155,7 @@ class TrackerConfig:
             raise InputError("tracker rescue_turn_deg must be in [0, 90) and rescue_step_deg > 0")
         if not 0.0 <= self.rescue_share <= 1.0 or self.rescue_min_lines < 1:
             raise InputError("tracker rescue_share must be in [0, 1] and rescue_min_lines ≥ 1")
-        for key in ("relocalize_after_s", "relocalize_every_s"):
+        for key in ("relocalize_after_s", "relocalize_every_s", "confirm_m", "confirm_deg"):
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{key} must be a finite non-negative time, got {v}")
@@ -218,6 +225,7 @@ class LineTracker:
         self.mode = Mode.TRACK if prior is not None else Mode.SEARCH
         self.belief: Gaussian | None = prior
         self.bank: BankState | None = None
+        self.confirmed: set[int] = set()
         self.recovering = False
         self.scans = 0
         self.bad_since: float | None = None
@@ -233,12 +241,23 @@ class LineTracker:
         found = list(self.hypothesize(tuple(self.window), ranges, angles))
         return found, self.clock() - t0
 
+    def _near(self, a: Gaussian, b: Gaussian) -> bool:
+        d = a.mean - b.mean
+        turn = abs(float(wrap_angle(d[2])))
+        cfg = self.config
+        return math.hypot(d[0], d[1]) <= cfg.confirm_m and turn <= math.radians(cfg.confirm_deg)
+
     def _seed(self, found: list[Gaussian], keep: Sequence[Gaussian] = ()) -> None:
+        if self.bank is not None:  # bank poses a later attempt proposes again are confirmed
+            for hid, b in zip(self.bank.ids.tolist(), self.bank.beliefs, strict=True):
+                if any(self._near(g, b) for g in found):
+                    self.confirmed.add(int(hid))
         new = _far_from(found, keep, self.config.bank.merge_d2)
         if self.bank is None:
             if not keep and not new:
                 return
             self.bank = bank_init([*keep, *new])
+            self.confirmed = set()
         elif new:
             self.bank = bank_add(self.bank, new, self.config.newcomer_log_weight)
         self.mode = Mode.BANK
@@ -285,7 +304,11 @@ class LineTracker:
         self.belief = out.best
         cands = out.state.means
         rep: IntegrityLike | None = None
-        if out.status is BankStatus.TRACKING:  # the winner must pass the monitor on its own first
+        confirmed = out.status is BankStatus.TRACKING
+        if confirmed and self.config.confirm_m > 0:
+            confirmed, c = self._confirm(ranges, angles, n_lines)
+            cpu += c
+        if confirmed:  # the winner must pass the monitor on its own too
             self.monitor.reset()
             rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
             if str(rep.status) != "tracking":
@@ -308,6 +331,21 @@ class LineTracker:
         self.last_status = status
         return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu,
                            out.correction)  # fmt: skip
+
+    def _confirm(self, ranges: FloatArray, angles: FloatArray, n_lines: int) -> tuple[bool, float]:
+        """Whether the bank's best hypothesis has been proposed again by a global attempt after the
+        one that added it (earlier, or a fresh one on this scan), and the CPU time of that attempt;
+        the attempt's other poses join the bank."""
+        if self.bank is None:
+            return False, 0.0
+        winner = int(self.bank.ids[self.bank.best])
+        if winner in self.confirmed:
+            return True, 0.0
+        if n_lines < self.config.min_search_lines:
+            return False, 0.0
+        found, cpu = self._attempt(ranges, angles)
+        self._seed(found, self.bank.beliefs)
+        return winner in self.confirmed, cpu
 
     def _rescue(self, pred: Gaussian, lines: ExtractedLines, corr: Correction, n_lines: int) -> Correction:
         """Heading rescue: a scan whose lines mostly fail to match after the prediction (an odometry
@@ -372,6 +410,7 @@ class LineTracker:
                 far = _far_from(found, [self.belief], self.config.bank.merge_d2)
                 if far:
                     self.bank = bank_init([self.belief, *far])
+                    self.confirmed = set()
                     self.mode, self.recovering = Mode.BANK, True
                     self.since_attempt = 0
                     cands = self.bank.means
