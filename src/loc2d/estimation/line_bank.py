@@ -97,7 +97,7 @@ class BankConfig:
     ambiguous_scans: int = 30
     lost_scans: int = 20
     max_hypotheses: int = 64
-    min_match_share: float = 0.75
+    min_match_share: float = 0.6
     weigh_step_m: float = 0.25
     weigh_step_rad: float = 0.2
     min_travel_m: float = 0.5

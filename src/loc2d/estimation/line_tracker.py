@@ -132,6 +132,9 @@ class TrackerConfig:
         weighing, or a fresh one on the scan it wins on; the attempts' other poses join the bank and
         it weighs on; on a scan with fewer than ``min_search_lines`` lines the winner waits): an
         independent look at a later scan; ``confirm_m`` 0 turns the check off
+    probation_scans : the monitor watches a confirmed winner (its window kept while the bank weighs
+        on, even when another hypothesis leads for a while); it is handed over when the monitor
+        passes it, or, once the monitor has failed it, after this many consecutive passes (25)
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -147,12 +150,15 @@ class TrackerConfig:
     rescue_min_lines: int = 3
     confirm_m: float = 0.5
     confirm_deg: float = 10.0
+    probation_scans: int = 25
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
             raise InputError("search_every and window must be ≥ 1 scan, min_search_lines ≥ 0")
         if not (0.0 <= self.rescue_turn_deg < 90.0 and self.rescue_step_deg > 0.0):
             raise InputError("tracker rescue_turn_deg must be in [0, 90) and rescue_step_deg > 0")
+        if self.probation_scans < 1:
+            raise InputError(f"tracker probation_scans must be ≥ 1, got {self.probation_scans}")
         if not 0.0 <= self.rescue_share <= 1.0 or self.rescue_min_lines < 1:
             raise InputError("tracker rescue_share must be in [0, 1] and rescue_min_lines ≥ 1")
         for key in ("relocalize_after_s", "relocalize_every_s", "confirm_m", "confirm_deg"):
@@ -226,6 +232,9 @@ class LineTracker:
         self.belief: Gaussian | None = prior
         self.bank: BankState | None = None
         self.confirmed: set[int] = set()
+        self.trial = -1  # the bank hypothesis (id) the monitor is watching before a hand-over
+        self.trial_passes = 0
+        self.trial_failed = False
         self.recovering = False
         self.scans = 0
         self.bad_since: float | None = None
@@ -257,7 +266,7 @@ class LineTracker:
             if not keep and not new:
                 return
             self.bank = bank_init([*keep, *new])
-            self.confirmed = set()
+            self.confirmed, self.trial = set(), -1
         elif new:
             self.bank = bank_add(self.bank, new, self.config.newcomer_log_weight)
         self.mode = Mode.BANK
@@ -308,14 +317,21 @@ class LineTracker:
         if confirmed and self.config.confirm_m > 0:
             confirmed, c = self._confirm(ranges, angles, n_lines)
             cpu += c
-        if confirmed:  # the winner must pass the monitor on its own too
+        leader = int(out.state.lead[0])
+        if confirmed and leader != self.trial:  # a new candidate: the monitor starts afresh on it
             self.monitor.reset()
+            self.trial, self.trial_passes, self.trial_failed = leader, 0, False
+        if leader == self.trial:  # the candidate must pass the monitor, its window kept across scans
             rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
-            if str(rep.status) != "tracking":
+            passed = str(rep.status) == "tracking"
+            self.trial_passes = self.trial_passes + 1 if passed else 0
+            self.trial_failed |= not passed
+            need = self.config.probation_scans if self.trial_failed else 1
+            if not confirmed or self.trial_passes < need:
                 rep = None
-                self.monitor.reset()
         if rep is not None:
             self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
+            self.trial = -1
             status = "tracking"
         elif out.status is BankStatus.LOST:
             self.mode, self.bank = Mode.SEARCH, None
@@ -410,7 +426,7 @@ class LineTracker:
                 far = _far_from(found, [self.belief], self.config.bank.merge_d2)
                 if far:
                     self.bank = bank_init([self.belief, *far])
-                    self.confirmed = set()
+                    self.confirmed, self.trial = set(), -1
                     self.mode, self.recovering = Mode.BANK, True
                     self.since_attempt = 0
                     cands = self.bank.means
