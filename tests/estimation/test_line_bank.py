@@ -177,3 +177,55 @@ def test_bad_hypotheses_are_rejected() -> None:
         bank_init([])
     with pytest.raises(InputError):
         bank_init([Gaussian(np.array([np.nan, 0.0, 0.0]), COV0)])
+
+
+def _overtake(cfg: BankConfig) -> list[BankStep]:
+    lm = builtin_line_map("office")
+    truth = np.array([6.0, 6.5, 0.0])
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    state = bank_init([Gaussian(np.array([10.0, 3.0, 1.0]), COV0)])
+    state = bank_add(state, [Gaussian(truth, COV0)], math.log(1e-3))
+    rng = np.random.default_rng(5)
+    steps = []
+    for _ in range(8):
+        scan = simulate(SCANNER, lm, truth, rng)
+        out = bank_step(model, state, None, extract(model, scan.ranges, scan.angles), cfg)
+        state = out.state
+        steps.append(out)
+    return steps
+
+
+def test_a_new_leader_wins_only_after_holding_the_lead() -> None:
+    """The newcomer takes the lead on the first weight update; it wins once it has led through
+    ``min_lead`` updates, so a larger ``min_lead`` delays the win by the difference."""
+    first = {}
+    for lead in (1, 3, 5):
+        steps = _overtake(BankConfig(min_lead=lead))
+        wins = [k for k, s in enumerate(steps) if s.status is BankStatus.TRACKING]
+        assert wins, f"min_lead={lead}: no winner"
+        assert all(steps[k].state.lead[1] >= lead for k in wins)
+        assert int(steps[wins[0]].state.ids[steps[wins[0]].state.best]) == 1  # the newcomer's id
+        first[lead] = wins[0]
+    assert first[1] <= first[3] < first[5]
+    assert first[5] - first[3] == 2
+
+
+def test_beam_evidence_adds_the_verification_score() -> None:
+    """With the scan given, each hypothesis's scan log-likelihood gains beam_weight × (explained −
+    through) of its corrected pose (`verify_poses`); without it, the lines alone."""
+    from loc2d.estimation.global_lines_config import GlobalConfig
+    from loc2d.estimation.global_lines_verify import verify_poses
+
+    lm = builtin_line_map("office")
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    truth = np.array([6.0, 6.5, 0.0])
+    hyps = [Gaussian(truth, COV0), Gaussian(np.array([6.0, 6.5, math.pi]), COV0)]
+    scan = simulate(SCANNER, lm, truth, np.random.default_rng(9))
+    lines = extract(model, scan.ranges, scan.angles)
+    cfg = BankConfig(beam_weight=30.0)
+    plain = bank_step(model, bank_init(hyps), None, lines, cfg)
+    beams = bank_step(model, bank_init(hyps), None, lines, cfg, scan=(scan.ranges, scan.angles))
+    poses = np.array([bank_step(model, bank_init([h]), None, lines, cfg).best.mean for h in hyps])
+    ex, th = verify_poses((scan.ranges, scan.angles), model, poses, GlobalConfig())
+    np.testing.assert_allclose(beams.log_likelihoods - plain.log_likelihoods, 30.0 * (ex - th), atol=1e-9)
+    assert ex[0] > ex[1]
