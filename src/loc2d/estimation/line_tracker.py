@@ -135,6 +135,11 @@ class TrackerConfig:
     probation_scans : the monitor watches a confirmed winner (its window kept while the bank weighs
         on, even when another hypothesis leads for a while); it is handed over when the monitor
         passes it, or, once the monitor has failed it, after this many consecutive passes (25)
+    bank_search_every_s : while a bank weighs, global attempts (every ``search_every`` scans) run
+        at most once per this much log time (0: no limit). They were most of the line method's CPU
+        on the Intel log, but they also re-propose (confirm) and replace the bank's poses: at 1 s
+        the CPU per scan fell from 1.45 to 0.89 ms on 45 start windows, and 2 of them locked wrong
+        (0 without the limit)
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -151,6 +156,7 @@ class TrackerConfig:
     confirm_m: float = 0.5
     confirm_deg: float = 10.0
     probation_scans: int = 25
+    bank_search_every_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
@@ -161,7 +167,8 @@ class TrackerConfig:
             raise InputError(f"tracker probation_scans must be ≥ 1, got {self.probation_scans}")
         if not 0.0 <= self.rescue_share <= 1.0 or self.rescue_min_lines < 1:
             raise InputError("tracker rescue_share must be in [0, 1] and rescue_min_lines ≥ 1")
-        for key in ("relocalize_after_s", "relocalize_every_s", "confirm_m", "confirm_deg"):
+        keys = ("relocalize_after_s", "relocalize_every_s", "confirm_m", "confirm_deg", "bank_search_every_s")
+        for key in keys:
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{key} must be a finite non-negative time, got {v}")
@@ -239,6 +246,7 @@ class LineTracker:
         self.scans = 0
         self.bad_since: float | None = None
         self.last_attempt = -math.inf
+        self.bank_attempt = -math.inf
         self.since_attempt = self.config.search_every - 1
         self.last_status = "tracking" if prior is not None else "initializing"
         self.window.clear()
@@ -291,8 +299,12 @@ class LineTracker:
             self.belief = move(self.belief)
         cpu = 0.0
         self.since_attempt += 1
-        if self.since_attempt >= self.config.search_every and n_lines >= self.config.min_search_lines:
+        due = self.since_attempt >= self.config.search_every and n_lines >= self.config.min_search_lines
+        if due and self.bank is not None:  # while weighing, new poses are wanted less often
+            due = stamp - self.bank_attempt >= self.config.bank_search_every_s
+        if due:
             self.since_attempt = 0
+            self.bank_attempt = stamp
             found, cpu = self._attempt(ranges, angles)
             self._seed(found, () if self.bank is None else self.bank.beliefs)
         if self.bank is None:
