@@ -29,7 +29,8 @@ def register(sub: Any) -> None:
         help="bearing-only localization of MRCLAM robots (set-membership, EKF bank, offline smoother)",
         description="Localize the robots of a UTIAS MRCLAM dataset folder from their commanded velocities "
         "and camera bearings (ranges unused, barcodes only to score); writes one TUM trajectory per robot "
-        "and estimator.",
+        "and estimator, and beside each tracker's a status.csv (status initializing|tracking|degraded|"
+        "lost|ambiguous and protection radius per pose; time shares in --json).",
     )
     p.add_argument(
         "dataset", metavar="DIR", help="MRCLAM dataset folder (Barcodes.dat, RobotN_*.dat[.gz], ...)"
@@ -130,9 +131,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _status_csv(rows: list[tuple[Any, ...]]) -> str:
+    """The ``status.csv`` text: `STATUS_HEADER`, then one line per trajectory row."""
+    from loc2d.experiments.mrclam_result import STATUS_HEADER
+
+    lines = [",".join(STATUS_HEADER)]
+    for t, st, x, y, h, sxy, sh, prot, m, ex in rows:
+        lines.append(f"{t:.9f},{st},{x:.6f},{y:.6f},{h:.6f},{sxy:.6g},{sh:.6g},{prot:.6g},{m},{ex:.4f}")
+    return "\n".join(lines) + "\n"
+
+
 def _write_trajectories(result: Any, out_dir: Path) -> None:
-    """One TUM file per robot and estimator (sorted by stamp), and a figure per robot."""
-    from loc2d._files import atomic_path
+    """One TUM file per robot and estimator (sorted by stamp) with, for the trackers, its
+    ``<name>.status.csv`` beside it (status and protection radius per TUM row), and a figure per robot."""
+    from loc2d._files import atomic_path, write_text
     from loc2d.io.tum import write_tum
 
     for r in result.robots:
@@ -142,6 +154,8 @@ def _write_trajectories(result: Any, out_dir: Path) -> None:
             with atomic_path(path) as tmp:
                 write_tum(tmp, stamps, poses, header=f"loc2d mrclam: robot {r.robot}, {e.name}")
             wrote(path)
+            if e.integrity is not None:
+                wrote(write_text(path.with_suffix(".status.csv"), _status_csv(e.status_rows())))
         if not r.estimators:
             continue
         try:

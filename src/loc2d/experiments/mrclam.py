@@ -175,7 +175,7 @@ def run_robot(
         if est == Estimator.SET_MEMBERSHIP:
             results.append(set_membership_result(data, s0, track, scorer, cfg))
         elif est == Estimator.EKF_BANK:
-            results.append(bank_result(data, track, scorer, cfg.bank, sec_ekf))
+            results.append(bank_result(data, track, scorer, cfg, sec_ekf))
         elif est == Estimator.SMOOTHER:
             results.append(smoother_result(data, start, track, scorer, cfg))
         else:

@@ -17,6 +17,7 @@ from typing import Any
 from scipy.stats import chi2
 
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_integrity import BearingIntegrityConfig
 from loc2d.estimation.bearing_mht import MhtConfig
 from loc2d.estimation.bearing_smoother import SmootherConfig
 from loc2d.estimation.set_membership import TrackerConfig
@@ -209,6 +210,8 @@ class MrclamConfig:
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
+    integrity : the trackers' integrity monitors (`loc2d.estimation.bearing_integrity`); their window
+        and lost tests are taken from ``reseed`` and ``set_membership`` (one setting each).
     """
 
     estimators: tuple[Estimator, ...] = (Estimator.SET_MEMBERSHIP, Estimator.EKF_BANK, Estimator.SMOOTHER)
@@ -223,6 +226,7 @@ class MrclamConfig:
     bank: BankConfig = field(default_factory=BankConfig)
     set_membership: SetMembershipConfig = field(default_factory=SetMembershipConfig)
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
+    integrity: BearingIntegrityConfig = field(default_factory=BearingIntegrityConfig)
 
     def __post_init__(self) -> None:
         est = tuple(_enum(Estimator, e, "estimator") for e in self.estimators)

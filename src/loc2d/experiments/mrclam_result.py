@@ -10,8 +10,16 @@ import numpy as np
 
 from loc2d._result import Table
 from loc2d._typing import FloatArray, IntArray
+from loc2d.estimation.bearing_integrity import IntegrityTrace, status_names
+from loc2d.experiments.mrclam_integrity import integrity_scores
 
-__all__ = ["TABLE_HEADERS", "EstimatorResult", "MrclamResult", "RobotResult"]
+__all__ = ["STATUS_HEADER", "TABLE_HEADERS", "EstimatorResult", "MrclamResult", "RobotResult"]
+
+#: The columns of a tracker's ``status.csv`` (one row per trajectory row).
+STATUS_HEADER = (
+    "stamp", "status", "x", "y", "heading", "sigma_xy_m", "sigma_heading_deg", "protection_m", "matched",
+    "explained",
+)  # fmt: skip
 
 TABLE_HEADERS = (
     "robot",
@@ -56,6 +64,7 @@ class EstimatorResult:
     camera_offset: tuple[float, float] | None = None  # the smoother's camera position in the robot frame
     covs: FloatArray | None = None  # (K, 3, 3) the EKF bank's covariance after each event
     set_shapes: FloatArray | None = None  # (K, 3, 3) the set-membership bounding set's shape matrix
+    integrity: IntegrityTrace | None = None  # the trackers' status and protection radius per event
 
     def frame_rows(self) -> IntArray:
         """Indices (F,) of the events after which a camera frame ends (its last bearing)."""
@@ -69,11 +78,32 @@ class EstimatorResult:
         last = self.frame_rows()
         return self.stamps[last], self.poses[last]
 
+    def status_rows(self) -> list[tuple[float, str, float, float, float, float, float, float, int, float]]:
+        """One row per trajectory row (`trajectory`): stamp, status, x, y, heading [rad], position σ
+        [m] (the set: its largest position semi-axis), heading σ [deg], protection radius [m], the
+        frame's bearings fused / associated and their share of the frame's bearings (`STATUS_HEADER`);
+        empty without an integrity trace."""
+        tr = self.integrity
+        if tr is None:
+            return []
+        last = self.frame_rows()
+        first = np.r_[0, last[:-1] + 1] if last.size else last
+        used = np.r_[0, np.cumsum(tr.used)]
+        names = status_names(tr.status[last])
+        out = []
+        for i, (a, b) in enumerate(zip(first, last, strict=True)):
+            n_used = int(used[b + 1] - used[a])
+            p = self.poses[b]
+            out.append((float(self.stamps[b]), names[i], float(p[0]), float(p[1]), float(p[2]),
+                        float(tr.sigma_xy[b]), float(np.degrees(tr.sigma_heading[b])),
+                        float(tr.protection[b]), n_used, n_used / int(b - a + 1)))  # fmt: skip
+        return out
+
     def file_stem(self) -> str:
         """The estimator's name as a file name part: "EKF bank [barcodes]" → "ekf_bank_barcodes"."""
         return re.sub(r"[^a-z0-9]+", "_", self.name.lower()).strip("_")
 
-    def summary(self) -> dict[str, float | int | str | list[float]]:
+    def summary(self) -> dict[str, Any]:
         used = self.association >= 0
         a, tr = self.association[used], self.truth[used]
         agree = float(np.mean(a == tr)) if a.size else float("nan")
@@ -98,7 +128,14 @@ class EstimatorResult:
             "n_reinit": self.n_reinit,
             "seconds": self.seconds,
             **({} if self.camera_offset is None else {"camera_offset_m": list(self.camera_offset)}),
+            **({} if self.integrity is None else {"integrity": self.integrity_scores()}),
         }
+
+    def integrity_scores(self) -> dict[str, Any]:
+        """`loc2d.experiments.mrclam_integrity.integrity_scores` over the trajectory rows."""
+        if self.integrity is None:
+            return {}
+        return integrity_scores(self.stamps, self.position_error, self.integrity, self.frame_rows())
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,7 +5,6 @@ the scoring against Vicon."""
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass
 
@@ -13,10 +12,18 @@ import numpy as np
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_integrity import BankMonitor, IntegrityTrace
 from loc2d.estimation.bearing_mht import Hypothesis, MhtTrack
 from loc2d.estimation.bearing_smoother import smooth_bearings
 from loc2d.estimation.window_init import distinct_pose, window_modes
-from loc2d.experiments.mrclam_config import Association, BankConfig, MrclamConfig
+from loc2d.experiments.mrclam_config import Association, MrclamConfig
+from loc2d.experiments.mrclam_integrity import (
+    BOX_TO_ELLIPSOID,
+    bank_integrity,
+    bank_monitor_config,
+    candidates,
+    track_set,
+)
 from loc2d.experiments.mrclam_result import EstimatorResult
 from loc2d.geometry.angles import wrap_angle
 from loc2d.geometry.poses import compose_poses
@@ -41,9 +48,6 @@ __all__ = [
     "snapshot_result",
     "solve_frame",
 ]
-
-#: A box of half-widths b in 3-D lies inside the ellipsoid of shape ``3·diag(b²)`` (its corners on it).
-BOX_TO_ELLIPSOID = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,27 +203,29 @@ class Reseeder:
 
     def __init__(self, data: RobotData, cfg: MrclamConfig, start: int, last_seed: float) -> None:
         self.data, self.cfg, self.start, self.last_seed = data, cfg, start, last_seed
+        self.monitor = BankMonitor(bank_monitor_config(cfg), data.offset)
+        self.candidate = candidates(data)
+        self.fed = start  # events before this one are in the monitor's window
 
     def __call__(self, k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
+        if self.start:  # the bank was fed events start..: its associations back in full event indexing
+            assoc = np.concatenate([np.full(self.start, -1, dtype=np.intp), assoc])
+        for i in range(self.fed, k):  # the bearings since the last frame enter the monitor's window
+            self.monitor.observe(bool(self.candidate[i]), bool(assoc[i] >= 0))
+        self.fed = max(self.fed, k)
         rs = self.cfg.reseed
         if not rs.enabled or self.data.events.stamps[k] - self.last_seed < rs.interval:
             return []
-        if self.start:  # the bank was fed events start..: its associations back in full event indexing
-            assoc = np.concatenate([np.full(self.start, -1, dtype=np.intp), assoc])
-        if self.data.known is not None:
-            return self._identified(k, best, assoc)
-        return self._voted(k, best, assoc)
-
-    def _identified(self, k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
-        # lost when the bank rejected most of the last identified bearings (e.g. the heading slipped
-        # while the robot turned on the spot); then the solve of the frame at k competes with the bank
-        ev, rs = self.data.events, self.cfg.reseed
-        lo = max(self.start, k - 4 * rs.count)
-        ident = np.flatnonzero(ev.truth[lo:k] >= 0)[-rs.count :] + lo
-        spread = math.sqrt(max(float(best.cov[0, 0] + best.cov[1, 1]), 0.0))
-        rejected = ident.size >= rs.count // 2 and np.mean(assoc[ident] >= 0) < rs.explained
-        if not (rejected or spread >= rs.spread):
+        if not self.monitor.lost(best.cov[:3, :3]):  # the status `lost` re-initialises, nothing else
             return []
+        if self.data.known is not None:
+            return self._identified(k, best)
+        return self._voted(k, best)
+
+    def _identified(self, k: int, best: Hypothesis) -> list[Hypothesis]:
+        # lost (e.g. the heading slipped while the robot turned on the spot): the N-bearing solve of
+        # the frame at k competes with the bank
+        ev, rs = self.data.events, self.cfg.reseed
         j = int(np.searchsorted(ev.stamps, ev.stamps[k], side="right"))
         out = solve_frame(ev, k, j, self.data.landmarks, self.cfg.bank.mht.sigma_bearing)
         if out is None:
@@ -238,15 +244,10 @@ class Reseeder:
             )
         ]
 
-    def _voted(self, k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
-        # lost: most recent bearings unexplained, or the pose spread large; then new modes from the
-        # bearings of the last window, carried to event k by the odometry, compete with the bank
+    def _voted(self, k: int, best: Hypothesis) -> list[Hypothesis]:
+        # lost: new modes from the bearings of the last window, carried to event k by the odometry,
+        # compete with the bank
         ev, cfg, rs = self.data.events, self.cfg, self.cfg.reseed
-        recent = assoc[max(self.start, k - rs.count) : k]
-        spread = math.sqrt(max(float(best.cov[0, 0] + best.cov[1, 1]), 0.0))
-        explained = recent.size >= rs.count and np.mean(recent >= 0) >= rs.explained
-        if explained and spread < rs.spread:
-            return []
         i = int(np.searchsorted(ev.stamps, ev.stamps[k] - cfg.init.window, side="left"))
         if k - i < cfg.init.vote.min_bearings:
             return []
@@ -281,6 +282,7 @@ class Scorer:
         *,
         covs: FloatArray | None = None,
         set_shapes: FloatArray | None = None,
+        integrity: IntegrityTrace | None = None,
     ) -> EstimatorResult:
         e = poses - self.ref
         truth = self.data.events.truth[self.sl]
@@ -298,6 +300,7 @@ class Scorer:
             sec,
             covs=covs,
             set_shapes=set_shapes,
+            integrity=integrity,
         )
 
     def mahalanobis2(self, centers: FloatArray, shapes: FloatArray) -> FloatArray:
@@ -308,82 +311,36 @@ class Scorer:
         return out
 
 
-def _track_set(
-    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig
-) -> tuple[FloatArray, FloatArray, int]:
-    """Set-membership tracker over events s0.., fusing the bearings the bank associated, seeded (and
-    re-seeded when it contradicts the bank) from the bank's covariance. Returns centres (K, 3), shapes
-    (K, 3, 3) and the number of re-seeds."""
-    from loc2d.estimation.set_membership import fuse_bearing, propagate
-    from loc2d.sets.ellipsoid import Ellipsoid
-
-    smc = cfg.set_membership
-    tcfg = smc.tracker
-    ev, lm, inc, bounds = data.events, data.landmarks, data.increments, data.bounds
-    k_all = ev.stamps.shape[0]
-    shape_lm = np.eye(2) * smc.landmark_radius**2
-    centers = np.zeros((k_all, 3))
-    shapes = np.zeros((k_all, 3, 3))
-
-    def seed(k: int) -> Ellipsoid:
-        return Ellipsoid(track.centers[k].copy(), smc.seed_scale * track.covs[k] + 1e-9 * np.eye(3))
-
-    state = seed(s0)
-    n_seed = 0
-    bad = 0
-    for k in range(s0, k_all):
-        if k > s0 and np.any(bounds[k] > 0):
-            state = propagate(
-                state,
-                inc[k],
-                BOX_TO_ELLIPSOID * np.diag(bounds[k] ** 2),
-                size=tcfg.size,
-                linearization_margin=tcfg.linearization_margin,
-            )
-        j = int(track.landmarks[k])
-        if not (np.all(np.isfinite(state.shape)) and np.trace(state.shape) < smc.max_trace):
-            state = seed(k)  # grown beyond use (a long gap without bearings): restart from the bank
-            n_seed += 1
-        elif j >= 0:
-            out = fuse_bearing(state, float(ev.bearings[k]), lm[j], shape_lm, smc.bound_alpha, tcfg)
-            if out:
-                state = Ellipsoid(out.center, out.shape)
-                bad = 0
-            else:
-                bad += 1
-        # the bank's estimate outside the set (or repeated contradictions): the set lost the robot
-        d = track.centers[k] - state.center
-        d[2] = float(wrap_angle(d[2]))
-        if bad >= smc.max_inconsistent or float(d @ np.linalg.solve(state.shape, d)) > smc.reseed_distance:
-            state = seed(k)
-            n_seed += 1
-            bad = 0
-        centers[k] = state.center
-        shapes[k] = state.shape
-    return centers, shapes, n_seed
-
-
 def set_membership_result(
     data: RobotData, s0: int, track: MhtTrack, scorer: Scorer, cfg: MrclamConfig
 ) -> EstimatorResult:
+    """The set-membership tracker with its integrity (`loc2d.experiments.mrclam_integrity.track_set`);
+    "inside": the Vicon pose (of the camera) in the set."""
     t1 = time.perf_counter()
-    c_sm, s_sm, n_seed = _track_set(data, s0, track, cfg)
+    bank = bank_integrity(data, track, cfg)
+    ambiguous = np.array(["ambiguous" in r.split() for r in bank.reasons], dtype=bool)
+    c_sm, s_sm, n_seed, trace = track_set(data, s0, track, cfg, ambiguous)
     sec = time.perf_counter() - t1
     sl = scorer.sl
     inside = (scorer.mahalanobis2(c_sm[sl], s_sm[sl]) <= 1.0).astype(float)
     poses = from_sensor(c_sm[sl], data.offset)
-    return scorer("set-membership", poses, inside, track.landmarks[sl], n_seed, sec, set_shapes=s_sm[sl])
+    return scorer("set-membership", poses, inside, track.landmarks[sl], n_seed, sec, set_shapes=s_sm[sl],
+                  integrity=trace)  # fmt: skip
 
 
 def bank_result(
-    data: RobotData, track: MhtTrack, scorer: Scorer, bank: BankConfig, sec: float
+    data: RobotData, track: MhtTrack, scorer: Scorer, cfg: MrclamConfig, sec: float
 ) -> EstimatorResult:
+    """The EKF bank's best hypothesis with its integrity (`loc2d.experiments.mrclam_integrity`);
+    "inside": the Vicon pose (of the camera) in its ``inside_probability`` ellipsoid."""
     sl = scorer.sl
     m2 = scorer.mahalanobis2(track.centers[sl], track.covs[sl] + 1e-12 * np.eye(3))
-    inside = (m2 <= bank.inside_threshold).astype(float)
+    inside = (m2 <= cfg.bank.inside_threshold).astype(float)
     poses = from_sensor(track.centers[sl], data.offset)
     n_seed = int(track.seeded_at.size)
-    return scorer("EKF bank", poses, inside, track.landmarks[sl], n_seed, sec, covs=track.covs[sl])
+    trace = bank_integrity(data, track, cfg).rows(sl)
+    return scorer("EKF bank", poses, inside, track.landmarks[sl], n_seed, sec, covs=track.covs[sl],
+                  integrity=trace)  # fmt: skip
 
 
 def smoother_result(

@@ -1,0 +1,228 @@
+"""Integrity on the MRCLAM trackers (`loc2d.estimation.bearing_integrity`): the set-membership
+tracker run with its monitor (a ``lost`` set re-seeds from the bank), the EKF bank's status over its
+track, and the scores of a status trace against Vicon.
+
+The bank's monitor runs over the bank's track after the run (the NIS from each event's posterior,
+`posterior_nis`; the runner-up's log-weight recorded by the bank); the re-seeding inside the run
+(`loc2d.experiments.mrclam_trackers.Reseeder`) asks the same monitor's `BankMonitor.lost` at every
+frame. The monitors' window, lost share and spread are the re-seeding's (``ReseedConfig.count``,
+``explained``, ``spread``), the set's run of inconsistent bearings is ``max_inconsistent`` of
+`SetMembershipConfig`: one setting each, whether it re-seeds or reports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Protocol
+
+import numpy as np
+
+from loc2d._typing import BoolArray, FloatArray, IntArray
+from loc2d.estimation.bearing_integrity import (
+    STATUS_CODES,
+    BankMonitor,
+    BearingIntegrityConfig,
+    IntegrityStep,
+    IntegrityTrace,
+    SetMonitor,
+    posterior_nis,
+)
+from loc2d.estimation.bearing_mht import MhtTrack
+from loc2d.estimation.localizer_config import LocalizerStatus
+from loc2d.experiments.mrclam_config import MrclamConfig
+from loc2d.geometry.angles import wrap_angle
+
+
+class _Bearings(Protocol):
+    @property
+    def stamps(self) -> FloatArray: ...
+    @property
+    def bearings(self) -> FloatArray: ...
+
+
+class RobotData(Protocol):
+    """What the monitors read of `loc2d.experiments.mrclam_trackers.RobotData`."""
+
+    @property
+    def events(self) -> _Bearings: ...
+    @property
+    def landmarks(self) -> FloatArray: ...
+    @property
+    def increments(self) -> FloatArray: ...
+    @property
+    def bounds(self) -> FloatArray: ...
+    @property
+    def offset(self) -> FloatArray: ...
+    @property
+    def known(self) -> IntArray | None: ...
+
+
+__all__ = [
+    "BOX_TO_ELLIPSOID",
+    "bank_integrity",
+    "bank_monitor_config",
+    "candidates",
+    "integrity_scores",
+    "set_monitor_config",
+    "track_set",
+]
+
+#: A box of half-widths b in 3-D lies inside the ellipsoid of shape ``3·diag(b²)`` (its corners on it).
+BOX_TO_ELLIPSOID = 3.0
+
+_LOST = STATUS_CODES.index(LocalizerStatus.LOST)
+_AMBIGUOUS = STATUS_CODES.index(LocalizerStatus.AMBIGUOUS)
+_TRACKING = STATUS_CODES.index(LocalizerStatus.TRACKING)
+
+
+def bank_monitor_config(cfg: MrclamConfig) -> BearingIntegrityConfig:
+    """The bank monitor's thresholds: ``cfg.integrity`` with the re-seeding's window and lost tests."""
+    rs = cfg.reseed
+    return replace(cfg.integrity, window=rs.count, lost_explained=rs.explained, lost_sigma=rs.spread)
+
+
+def set_monitor_config(cfg: MrclamConfig) -> BearingIntegrityConfig:
+    """The set monitor's thresholds: the bank's, with the set's run of inconsistent bearings."""
+    return replace(bank_monitor_config(cfg), lost_inconsistent=cfg.set_membership.max_inconsistent)
+
+
+def candidates(data: RobotData) -> BoolArray:
+    """Bearings (K,) that count in the monitors' windows: all of them, or with identities given, the
+    identified ones (a bearing to another robot can never be fused then)."""
+    k_all = data.events.stamps.shape[0]
+    return np.ones(k_all, dtype=bool) if data.known is None else data.known >= 0
+
+
+def _first_fed(track: MhtTrack) -> int:
+    """The first event the bank was fed (the rows before it are padding: no hypotheses)."""
+    fed = np.flatnonzero(track.n_hypotheses > 0)
+    return int(fed[0]) if fed.size else track.n_hypotheses.shape[0]
+
+
+def bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> IntegrityTrace:
+    """The bank's status after every event (K,) (rows before the first fed event: ``initializing``)."""
+    ev = data.events
+    mon = BankMonitor(bank_monitor_config(cfg), data.offset)
+    cand = candidates(data)
+    sigma = cfg.bank.mht.sigma_bearing
+    k_all = ev.stamps.shape[0]
+    first = _first_fed(track)
+    idle = IntegrityStep(LocalizerStatus.INITIALIZING, np.inf, np.inf, np.inf, 0.0)
+    steps = [idle] * min(first, k_all)
+    used = np.zeros(k_all, dtype=bool)
+    for k in range(first, k_all):
+        j = int(track.landmarks[k])
+        assoc = j >= 0
+        nis = (
+            posterior_nis(track.centers[k], track.covs[k], float(ev.bearings[k]), data.landmarks[j], sigma)
+            if assoc
+            else 0.0
+        )
+        used[k] = assoc
+        steps.append(mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
+                                runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k])))  # fmt: skip
+    return IntegrityTrace.collect(steps, used)
+
+
+def track_set(
+    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig, ambiguous: np.ndarray
+) -> tuple[FloatArray, FloatArray, int, IntegrityTrace]:
+    """Set-membership tracker over events s0.., fusing the bearings the bank associated, seeded from
+    the bank's covariance and re-seeded from it whenever its monitor says ``lost`` (a run of
+    inconsistent intersections, too few bearings fused, the bank's estimate outside the set, or a set
+    grown beyond ``max_trace``). ``ambiguous`` (K,) marks the events where the bank (the association
+    source) is ambiguous. Returns centres (K, 3), shapes (K, 3, 3), the number of re-seeds and the
+    integrity of events s0.. ."""
+    from loc2d.estimation.set_membership import fuse_bearing, propagate
+    from loc2d.sets.ellipsoid import Ellipsoid
+
+    smc = cfg.set_membership
+    tcfg = smc.tracker
+    ev, lm, inc, bounds = data.events, data.landmarks, data.increments, data.bounds
+    k_all = ev.stamps.shape[0]
+    shape_lm = np.eye(2) * smc.landmark_radius**2
+    centers = np.zeros((k_all, 3))
+    shapes = np.zeros((k_all, 3, 3))
+    mon = SetMonitor(set_monitor_config(cfg), data.offset)
+    cand = candidates(data)
+    used = np.zeros(k_all - s0, dtype=bool)
+    steps: list[IntegrityStep] = []
+
+    def seed(k: int) -> Ellipsoid:
+        return Ellipsoid(track.centers[k].copy(), smc.seed_scale * track.covs[k] + 1e-9 * np.eye(3))
+
+    state = seed(s0)
+    n_seed = 0
+    for k in range(s0, k_all):
+        if k > s0 and np.any(bounds[k] > 0):
+            state = propagate(
+                state, inc[k], BOX_TO_ELLIPSOID * np.diag(bounds[k] ** 2),
+                size=tcfg.size, linearization_margin=tcfg.linearization_margin,
+            )  # fmt: skip
+        j = int(track.landmarks[k])
+        fused = inconsistent = overgrown = False
+        cm = 0.0
+        if not (np.all(np.isfinite(state.shape)) and np.trace(state.shape) < smc.max_trace):
+            overgrown = True  # a long gap without bearings
+        elif j >= 0:
+            out = fuse_bearing(state, float(ev.bearings[k]), lm[j], shape_lm, smc.bound_alpha, tcfg)
+            if out:
+                state = Ellipsoid(out.center, out.shape)
+                fused, cm = True, float(out.cm)
+            else:
+                inconsistent = True
+        d = track.centers[k] - state.center
+        d[2] = float(wrap_angle(d[2]))
+        outside = overgrown or float(d @ np.linalg.solve(state.shape, d)) > smc.reseed_distance
+        step = mon.update(state.shape, candidate=bool(cand[k]), fused=fused, inconsistent=inconsistent,
+                          cm=cm, contradicted=outside, ambiguous=bool(ambiguous[k]))  # fmt: skip
+        if step.status == LocalizerStatus.LOST:  # the monitor's verdict re-seeds the set from the bank
+            state = seed(k)
+            n_seed += 1
+            mon.restart()
+        used[k - s0] = fused
+        steps.append(step)
+        centers[k] = state.center
+        shapes[k] = state.shape
+    return centers, shapes, n_seed, IntegrityTrace.collect(steps, used)
+
+
+def _runs_longest(mask: np.ndarray, dt: FloatArray) -> float:
+    """The longest total duration of a run of consecutive True rows."""
+    best = cur = 0.0
+    for m, d in zip(mask, dt, strict=True):
+        cur = cur + float(d) if m else 0.0
+        best = max(best, cur)
+    return best
+
+
+def integrity_scores(
+    stamps: FloatArray, error: FloatArray, trace: IntegrityTrace, rows: IntArray, far: float = 1.0
+) -> dict[str, float | dict[str, float]]:
+    """Time-weighted integrity figures over the trajectory ``rows`` (one per frame; each row holds
+    until the next frame): the share of time in each status; while the position ``error`` exceeds
+    ``far`` [m], the share not ``tracking``; while ``tracking``, the share with the error inside the
+    protection radius; the longest ``tracking`` stretch more than ``far`` off [s] (a wrong lock)."""
+    nan = float("nan")
+    t = stamps[rows]
+    dt = np.r_[np.diff(t), 0.0] if t.size else np.zeros(0)
+    total = float(dt.sum())
+    st = trace.status[rows]
+    err = error[rows]
+    tracking = st == _TRACKING
+    over = err > far
+    shares = {
+        str(s): float(dt[st == i].sum() / total) if total > 0 else nan for i, s in enumerate(STATUS_CODES)
+    }
+    t_over = float(dt[over].sum())
+    t_trk = float(dt[tracking].sum())
+    inside = err <= trace.protection[rows]
+    return {
+        "status_share": shares,
+        "time_far_s": t_over,
+        "not_tracking_while_over": float(dt[over & ~tracking].sum() / t_over) if t_over > 0 else nan,
+        "inside_protection_while_tracking": float(dt[tracking & inside].sum() / t_trk) if t_trk > 0 else nan,
+        "longest_wrong_lock_s": _runs_longest(tracking & over, dt),
+        "n_lost_rows": int(np.count_nonzero(st == _LOST)),
+        "n_ambiguous_rows": int(np.count_nonzero(st == _AMBIGUOUS)),
+    }
