@@ -111,15 +111,19 @@ def test_bank_status_words() -> None:
     # a runner-up as heavy as the best: no hypothesis dominates
     amb = mon.update(SMALL, candidate=True, associated=True, nis=1.0, runner_up=0.0, stamp=10.0)
     assert amb.status == LocalizerStatus.AMBIGUOUS
-    # a clear winner stays ambiguous for ambiguous_hold seconds, then tracks
-    held = mon.update(
-        SMALL, candidate=True, associated=True, nis=1.0, runner_up=-5.0, stamp=10.0 + cfg.ambiguous_hold
-    )
+    assert mon.update(SMALL, candidate=True, associated=True, nis=1.0, runner_up=-5.0).status == "tracking"
+    # a switch to a distinct hypothesis (a jump beyond the odometry) holds ambiguous for ambiguous_hold
+    switched = mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=10.0, jump=2.0)
+    assert switched.status == LocalizerStatus.AMBIGUOUS
+    held = mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=10.0 + cfg.ambiguous_hold)
     assert held.status == LocalizerStatus.AMBIGUOUS
-    after = mon.update(
-        SMALL, candidate=True, associated=True, nis=1.0, runner_up=-5.0, stamp=10.1 + cfg.ambiguous_hold
-    )
+    after = mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=10.1 + cfg.ambiguous_hold)
     assert after.status == LocalizerStatus.TRACKING
+    # an EKF step (a jump within k σ) is no switch
+    assert (
+        mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=20.0, jump=0.02).status
+        == "tracking"
+    )
     # a spread beyond lost_sigma, or a window of unexplained bearings: lost
     assert mon.update(np.eye(3), candidate=True, associated=True, nis=1.0).status == LocalizerStatus.LOST
     for _ in range(cfg.window):

@@ -32,8 +32,10 @@ and ``margin``.
   posterior alone gives the innovation test;
 - *the hypotheses' weights*: the reported hypothesis' share of the weight, bounded above by
   ``1 / (1 + e^{Δ})`` (Δ ≤ 0 the runner-up's log-weight relative to the best); below ``dominance``
-  ``ambiguous`` (no hypothesis dominates), and for ``ambiguous_hold`` seconds after (on MRCLAM a
-  wrong hypothesis often wins a close contest and is then as consistent as the right one would be);
+  ``ambiguous`` (no hypothesis dominates); and for ``ambiguous_hold`` seconds after the reported
+  hypothesis switched to a distinct one (its position moved beyond its odometry prediction by more
+  than ``switch_distance`` and k σ of the previous event): on MRCLAM a wrong hypothesis often wins a
+  close contest and is then as consistent with the bearings as the right one would be;
 - *share associated* over the window (``lost_explained``, ``degraded_explained`` as above) and the
   position spread ``√tr P_xy`` above ``lost_sigma``: ``lost``.
 
@@ -88,8 +90,10 @@ class BearingIntegrityConfig:
     cm_min : the window's mean consistency measure (eq. (29)) below which the set is ``degraded``.
     nis_risk : false-alarm probability of the windowed NIS test per event.
     dominance : the reported hypothesis' weight share below which the bank is ``ambiguous``.
-    ambiguous_hold : the bank stays ``ambiguous`` this long [s] after the weight test last failed (a
-        hypothesis that just won a close contest has not yet shown that it is the right one).
+    ambiguous_hold : the bank stays ``ambiguous`` this long [s] after its reported hypothesis switched
+        to a distinct one (a hypothesis that just took over has not yet shown that it is the right one).
+    switch_distance : the reported pose moving farther than this [m] (and farther than k σ) beyond its
+        odometry prediction in one event is a switch of hypothesis.
     protection_probability : probability of the EKF protection disc (k = √χ²₂(p)).
     margin : added to both protection radii [m].
     alert_limit : protection radius [m] above which the status is ``degraded``.
@@ -105,6 +109,7 @@ class BearingIntegrityConfig:
     nis_risk: float = 0.001
     dominance: float = 0.9
     ambiguous_hold: float = 5.0
+    switch_distance: float = 0.3
     protection_probability: float = 0.99
     margin: float = 0.0
     alert_limit: float = 1.0
@@ -132,7 +137,11 @@ class BearingIntegrityConfig:
             raise InputError(
                 f"integrity ambiguous_hold must be a finite number >= 0, got {self.ambiguous_hold}"
             )
-        pos = {"lost_sigma": self.lost_sigma, "alert_limit": self.alert_limit}
+        pos = {
+            "lost_sigma": self.lost_sigma,
+            "alert_limit": self.alert_limit,
+            "switch_distance": self.switch_distance,
+        }
         for name, v in pos.items():
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"integrity {name} must be a finite number > 0, got {v}")
@@ -347,7 +356,8 @@ class BankMonitor:
         self.lever = 0.0 if offset is None else float(np.hypot(offset[0], offset[1]))
         self.win = _Window(config.window)
         self.associated_since = 0
-        self.last_ambiguous = -math.inf
+        self.last_switch = -math.inf
+        self.prev_sigma = math.inf
         self._limits: dict[int, float] = {}
 
     def nis_limit(self, n: int) -> float:
@@ -377,11 +387,13 @@ class BankMonitor:
         nis: float = 0.0,
         runner_up: float = -math.inf,
         stamp: float = 0.0,
+        jump: float = 0.0,
     ) -> IntegrityStep:
         """The status after one event: the reported hypothesis' pose covariance (3, 3); whether the
         bearing counts (``candidate``) and was associated, with its NIS (`posterior_nis`); the
-        runner-up's log-weight relative to the best (−inf: none); the event's ``stamp`` [s] (for
-        ``ambiguous_hold``)."""
+        runner-up's log-weight relative to the best (−inf: none); the event's ``stamp`` [s] and how far
+        [m] the reported position moved beyond its odometry prediction from the previous event
+        (``jump``: a switch of hypothesis starts ``ambiguous_hold``)."""
         cfg = self.cfg
         self.observe(candidate, associated, nis)
         n = self.win.n_used()
@@ -391,15 +403,16 @@ class BankMonitor:
         k = cfg.k_sigma
         radius = k * math.sqrt(q) * (sig + self.lever * sig_psi) + cfg.margin
         share_best = 1.0 / (1.0 + math.exp(runner_up)) if math.isfinite(runner_up) else 1.0
-        if share_best < cfg.dominance:
-            self.last_ambiguous = stamp
+        if jump > max(cfg.switch_distance, k * self.prev_sigma):
+            self.last_switch = stamp
+        self.prev_sigma = sig
         spread = math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0))
         by_share = _explained_status(cfg, self.win)
         fails = (
             ("spread", spread >= cfg.lost_sigma),
             ("explained_lost", by_share == LocalizerStatus.LOST),
             ("settling", self.associated_since < cfg.settle),
-            ("ambiguous", stamp - self.last_ambiguous <= cfg.ambiguous_hold),
+            ("ambiguous", share_best < cfg.dominance or stamp - self.last_switch <= cfg.ambiguous_hold),
             ("explained", by_share is not None),
             ("nis", n > 0 and nis_sum > self.nis_limit(n)),
             ("protection", radius > cfg.alert_limit),

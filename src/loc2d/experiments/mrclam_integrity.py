@@ -31,6 +31,7 @@ from loc2d.estimation.bearing_mht import MhtTrack
 from loc2d.estimation.localizer_config import LocalizerStatus
 from loc2d.experiments.mrclam_config import MrclamConfig
 from loc2d.geometry.angles import wrap_angle
+from loc2d.geometry.poses import compose_poses
 
 
 class _Bearings(Protocol):
@@ -113,14 +114,20 @@ def bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Integ
     for k in range(first, k_all):
         j = int(track.landmarks[k])
         assoc = j >= 0
-        nis = (
-            posterior_nis(track.centers[k], track.covs[k], float(ev.bearings[k]), data.landmarks[j], sigma)
-            if assoc
-            else 0.0
-        )
+        nis = 0.0
+        if assoc:
+            nis = posterior_nis(
+                track.centers[k], track.covs[k], float(ev.bearings[k]), data.landmarks[j], sigma
+            )
+        jump = 0.0
+        if k > first:  # the reported position against the previous one carried by the odometry
+            pred = compose_poses(track.centers[k - 1], data.increments[k])
+            jump = float(np.hypot(*(track.centers[k, :2] - pred[:2])))
         used[k] = assoc
-        steps.append(mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
-                                runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k])))  # fmt: skip
+        step = mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
+                          runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k]),
+                          jump=jump)  # fmt: skip
+        steps.append(step)
     return IntegrityTrace.collect(steps, used)
 
 
