@@ -92,6 +92,7 @@ def test_format_tables_prints_title_table_and_notes():
 def test_atomic_write_keeps_the_old_file_when_interrupted(tmp_path):
     target = tmp_path / "sub" / "f.txt"
     write_text(target, "old")
+
     def interrupted_write():
         with atomic_write(target) as fh:
             fh.write("half of the new")
@@ -113,6 +114,7 @@ def test_atomic_path_renames_on_success_only(tmp_path):
         assert tmp.parent == tmp_path
         tmp.write_bytes(b"png")
     assert target.read_bytes() == b"png"
+
     def failed_write():
         with atomic_path(target) as tmp:
             tmp.write_bytes(b"broken")

@@ -79,9 +79,7 @@ def test_to_grid_then_from_grid_recovers_the_walls(tmp_path: Path) -> None:
     assert abs(found.lengths.sum() - LineMap.from_segments(segs).lengths.sum()) < 0.3
     for s in segs:
         mid = s.mean(axis=0)
-        d = min(
-            float(np.min(np.hypot(*(np.linspace(f[0], f[1], 400) - mid).T))) for f in found.segments
-        )
+        d = min(float(np.min(np.hypot(*(np.linspace(f[0], f[1], 400) - mid).T))) for f in found.segments)
         assert d < 0.05
 
 

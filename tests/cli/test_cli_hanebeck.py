@@ -15,8 +15,21 @@ def test_reproduce_hanebeck_writes_table_json_and_figures(
 ) -> None:
     out = tmp_path / "figs"
     js = tmp_path / "h.json"
-    rc = main(["reproduce", "hanebeck", "--cycles", "1", "--seed", "1", "--json", str(js), "--out", str(out),
-               "--no-progress"])
+    rc = main(
+        [
+            "reproduce",
+            "hanebeck",
+            "--cycles",
+            "1",
+            "--seed",
+            "1",
+            "--json",
+            str(js),
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     for word in ("dead reckoning", "set-membership", "EKF", "pos RMS [cm]", "inside [%]", "init nodes"):
@@ -44,8 +57,15 @@ def test_bad_arguments_give_one_line_error(argv: list[str], capsys: pytest.Captu
 @pytest.mark.parametrize(
     "argv",
     [
-        ["--cycles", "0"], ["--cycles", "nan"], ["--speed", "-2"], ["--speed", "nan"], ["--false-rate", "2"],
-        ["--false-rate", "-3"], ["--p-miss", "-0.1"], ["--kidnap-at", "-1"], ["--seed", "-1"],
+        ["--cycles", "0"],
+        ["--cycles", "nan"],
+        ["--speed", "-2"],
+        ["--speed", "nan"],
+        ["--false-rate", "2"],
+        ["--false-rate", "-3"],
+        ["--p-miss", "-0.1"],
+        ["--kidnap-at", "-1"],
+        ["--seed", "-1"],
     ],
 )
 def test_out_of_range_flags_are_rejected_by_the_parser(

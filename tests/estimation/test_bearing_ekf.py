@@ -88,8 +88,10 @@ def _run(seconds: float) -> tuple[LandmarkMap, np.ndarray, np.ndarray, DeadRecko
     true_map = nominal.perturbed(rng)
     course = office_course(2.0)
     gonio = Goniometer(false_rate=0.05)
-    scans = [simulate_scan(gonio, true_map, course.pose_at, k * gonio.period, rng)
-             for k in range(int(seconds / gonio.period))]
+    scans = [
+        simulate_scan(gonio, true_map, course.pose_at, k * gonio.period, rng)
+        for k in range(int(seconds / gonio.period))
+    ]
     stamps = np.concatenate([s.stamps for s in scans])
     bearings = np.concatenate([s.bearings for s in scans])
     dr = simulate_dead_reckoning(course.pose_at, np.concatenate([[0.0], stamps]), rng=rng)
@@ -121,5 +123,4 @@ def test_bad_input() -> None:
     with pytest.raises(InputError):
         run_bearing_ekf(init, [0.1], np.zeros((1, 3)), np.zeros((1, 3, 3)), nominal, 0.0)
     with pytest.raises(InputError):
-        run_bearing_ekf(init, [0.1], np.zeros((1, 3)), np.zeros((1, 3, 3)), nominal, 1e-3,
-                        backend="gpu")  # type: ignore[arg-type]
+        run_bearing_ekf(init, [0.1], np.zeros((1, 3)), np.zeros((1, 3, 3)), nominal, 1e-3, backend="gpu")  # type: ignore[arg-type]

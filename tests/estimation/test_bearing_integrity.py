@@ -167,11 +167,14 @@ def test_set_monitor_status_and_protection_radius() -> None:
     )
     big = np.diag([4.0, 1.0, 0.01])
     for _ in range(4):
-        step = mon.update(big, candidate=True, fused=True, inconsistent=False, cm=0.9, ambiguous=False)
+        step = mon.update(big, candidate=True, fused=True, inconsistent=False, cm=0.9, stamp=5.0)
+    assert step.status == LocalizerStatus.INITIALIZING  # re-acquiring for relock_hold after lost
+    assert "relocking" in step.reasons
+    step = mon.update(big, candidate=True, fused=True, inconsistent=False, cm=0.9, stamp=10.1)
     assert step.status == LocalizerStatus.DEGRADED  # radius 2 m > the 1 m alert limit
-    assert mon.update(
-        shape, candidate=True, fused=True, inconsistent=False, cm=0.9, ambiguous=True
-    ).status == (LocalizerStatus.AMBIGUOUS)
+    kw = {"candidate": True, "fused": True, "inconsistent": False, "cm": 0.9, "stamp": 11.0}
+    assert mon.update(big, source_settling=True, **kw).status == LocalizerStatus.INITIALIZING
+    assert mon.update(shape, ambiguous=True, **kw).status == LocalizerStatus.AMBIGUOUS
 
 
 def test_trace_collects_steps() -> None:

@@ -308,8 +308,15 @@ def test_smoother_converges_on_clean_log(clean_result: tuple[Log, SmootherResult
     assert rms < 0.25 * _pos_rms(log.initial, log.poses)
     # ...and reaches the minimum it reaches from the truth (convergence, not just a small error)
     ref = smooth_bearings(
-        log.stamps, log.bearings, log.increments, log.cov_increments, log.landmarks, log.poses, CONFIG,
-        initial_gain=TRUE_GAIN, initial_scale=TRUE_SCALE,
+        log.stamps,
+        log.bearings,
+        log.increments,
+        log.cov_increments,
+        log.landmarks,
+        log.poses,
+        CONFIG,
+        initial_gain=TRUE_GAIN,
+        initial_scale=TRUE_SCALE,
     )
     assert float(np.max(np.hypot(*(res.poses[:, :2] - ref.poses[:, :2]).T))) < 0.015
     assert abs(res.cost - ref.cost) < 0.01 * ref.cost

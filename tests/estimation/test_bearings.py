@@ -245,8 +245,11 @@ def test_threaded_n3_batch_equals_serial_and_stays_exact() -> None:
 
 
 @settings(max_examples=300, deadline=None)
-@given(x=st.floats(-50.0, 50.0, allow_nan=False), y=st.floats(-1e6, 1e6, allow_nan=False),
-       z=st.floats(-1e6, 1e6, allow_nan=False))
+@given(
+    x=st.floats(-50.0, 50.0, allow_nan=False),
+    y=st.floats(-1e6, 1e6, allow_nan=False),
+    z=st.floats(-1e6, 1e6, allow_nan=False),
+)
 def test_polynomial_sincos_and_atan2_match_libm(x: float, y: float, z: float) -> None:
     """The kernel's libm-free sin/cos and atan2 agree with libm to a few ulp."""
     from loc2d.estimation._bearings_kernel import atan2 as _atan2

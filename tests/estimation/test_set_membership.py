@@ -51,8 +51,11 @@ def test_propagation_jacobians_eq_12_and_10() -> None:
 
 
 @settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), size=st.sampled_from(["trace", "M", "volume"]),
-       w_psi=st.sampled_from([1e-3, 0.05, 0.3]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    size=st.sampled_from(["trace", "M", "volume"]),
+    w_psi=st.sampled_from([1e-3, 0.05, 0.3]),
+)
 def test_propagated_set_contains_exact_compositions(seed: int, size: str, w_psi: float) -> None:
     """Ω^P ⊇ {z ⊕ Δ : z ∈ Ω^E, Δ ∈ Ω^Δ} (eq. (9)), the exact nonlinear set, by sampling."""
     rng = np.random.default_rng(seed)
@@ -77,8 +80,9 @@ def test_bearing_strip_linearisation_eq_19() -> None:
     z = np.array([2.0, 1.0, 0.4])
     lm = np.array([5.0, 3.0])
     alpha = float(np.arctan2(lm[1] - z[1], lm[0] - z[0]) - z[2])
-    strip = bearing_strip(Ellipsoid(z, np.eye(3) * 1e-12), alpha, lm, np.eye(2) * 1e-4, 1e-4,
-                          linearization_margin=False)
+    strip = bearing_strip(
+        Ellipsoid(z, np.eye(3) * 1e-12), alpha, lm, np.eye(2) * 1e-4, 1e-4, linearization_margin=False
+    )
 
     def f(x: np.ndarray) -> float:  # eq. (18): sin(α+ψ)(x_L − x) − cos(α+ψ)(y_L − y)
         return float(math.sin(alpha + x[2]) * (lm[0] - x[0]) - math.cos(alpha + x[2]) * (lm[1] - x[1]))
@@ -130,8 +134,14 @@ def test_fuse_bearing_contains_truth_and_shrinks() -> None:
     assert out
     assert out.contains(truth)
     assert np.linalg.det(out.shape[:2, :2]) < np.linalg.det(prior.shape[:2, :2])
-    relin = fuse_bearing(prior, alpha, nominal.positions[j], nominal.shape_bounds[j], math.radians(0.02),
-                         TrackerConfig(n_iterations=3))
+    relin = fuse_bearing(
+        prior,
+        alpha,
+        nominal.positions[j],
+        nominal.shape_bounds[j],
+        math.radians(0.02),
+        TrackerConfig(n_iterations=3),
+    )
     assert relin.contains(truth)
 
 
@@ -161,8 +171,10 @@ def _short_run(seconds: float, *, false_rate: float = 0.0, p_miss: float = 0.0, 
     true_map = nominal.perturbed(rng)
     course = office_course(2.0)
     gonio = Goniometer(false_rate=false_rate, p_miss=p_miss)
-    scans = [simulate_scan(gonio, true_map, course.pose_at, k * gonio.period, rng)
-             for k in range(int(seconds / gonio.period))]
+    scans = [
+        simulate_scan(gonio, true_map, course.pose_at, k * gonio.period, rng)
+        for k in range(int(seconds / gonio.period))
+    ]
     stamps = np.concatenate([s.stamps for s in scans])
     bearings = np.concatenate([s.bearings for s in scans])
     ids = np.concatenate([s.landmark_ids for s in scans])
@@ -216,8 +228,16 @@ def test_track_detects_kidnapping_and_resumes_after_reinit() -> None:
         kk = min(k + 5, len(stamps) - 1)
         return Ellipsoid(truth[kk] + shift, np.diag([0.05**2, 0.05**2, 0.01**2])), kk
 
-    res = track(init, bearings, dr.increments, dr.shape_bounds, nominal, gonio.bound_alpha, stamps=stamps,
-                reinitialize=reinit)
+    res = track(
+        init,
+        bearings,
+        dr.increments,
+        dr.shape_bounds,
+        nominal,
+        gonio.bound_alpha,
+        stamps=stamps,
+        reinitialize=reinit,
+    )
     assert calls
     assert stamps[calls[0]] >= 1.0
     assert stamps[calls[0]] < 1.5
@@ -377,8 +397,16 @@ def test_track_sparse_landmarks_one_degree_stays_bounded() -> None:
     x0 = compose_poses(truth[0], np.array([0.05, -0.05, 0.03]))
     start = Ellipsoid(x0, np.diag([0.15**2, 0.15**2, 0.08**2]))
     shapes = np.tile(3.0 * np.eye(3) * b_inc**2, (n, 1, 1))
-    res = track(start, alphas, inc, shapes, lmap, bound_alpha, stamps=np.arange(n) * 0.25,
-                config=TrackerConfig(scan_period=0.25, temporal="off"))
+    res = track(
+        start,
+        alphas,
+        inc,
+        shapes,
+        lmap,
+        bound_alpha,
+        stamps=np.arange(n) * 0.25,
+        config=TrackerConfig(scan_period=0.25, temporal="off"),
+    )
     assert res.counts()["fused"] == n
     assert np.all(res.landmarks == ids)
     d = truth - res.centers
@@ -397,10 +425,18 @@ def test_tracker_step_is_the_first_event_of_track() -> None:
     start = course.pose_at(np.array([0.0]))[0]
     init = Ellipsoid(start, np.diag([0.02**2, 0.02**2, math.radians(0.5) ** 2]))
     for k in range(5):
-        one = tracker_step(init, dr.increments[k], dr.shape_bounds[k], float(bearings[k]), nominal,
-                           gonio.bound_alpha, cfg)
-        tr = track(init, bearings[k : k + 1], dr.increments[k : k + 1], dr.shape_bounds[k : k + 1], nominal,
-                   gonio.bound_alpha, config=cfg)
+        one = tracker_step(
+            init, dr.increments[k], dr.shape_bounds[k], float(bearings[k]), nominal, gonio.bound_alpha, cfg
+        )
+        tr = track(
+            init,
+            bearings[k : k + 1],
+            dr.increments[k : k + 1],
+            dr.shape_bounds[k : k + 1],
+            nominal,
+            gonio.bound_alpha,
+            config=cfg,
+        )
         assert one.status == EventStatus(int(tr.status[0]))
         assert one.landmark == int(tr.landmarks[0])
         np.testing.assert_array_equal(one.state.center, tr.centers[0])

@@ -131,9 +131,7 @@ def test_extract_reproduces_teslic_table4_spread(line: int, sigma_r_mm: float, s
 
 def test_extract_wrapped_segment_is_fitted_in_scan_order() -> None:
     sc = LaserScanner.create(fov_deg=360, resolution_deg=0.5, max_range=8.0, start_angle_deg=-180)
-    walls = np.array(
-        [[[-2.0, -3.0], [-2.0, 3.0]], [[-2.0, 3.0], [5.0, 3.0]], [[5.0, -3.0], [-2.0, -3.0]]]
-    )
+    walls = np.array([[[-2.0, -3.0], [-2.0, 3.0]], [[-2.0, 3.0], [5.0, 3.0]], [[5.0, -3.0], [-2.0, -3.0]]])
     ranges = cast_ranges(sc, walls, np.zeros(3))
     lines = extract_lines(ranges, sc.angles)
     x, y = _points(ranges, sc.angles)

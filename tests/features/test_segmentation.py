@@ -183,8 +183,12 @@ def test_segmentation_wrap_joins_first_and_last_cluster() -> None:
 def test_segmentation_closed_room_ring_is_opened_at_a_corner() -> None:
     sc = _full_scanner()
     box = np.array(
-        [[[-2.0, -3.0], [4.0, -3.0]], [[4.0, -3.0], [4.0, 2.0]], [[4.0, 2.0], [-2.0, 2.0]],
-         [[-2.0, 2.0], [-2.0, -3.0]]]
+        [
+            [[-2.0, -3.0], [4.0, -3.0]],
+            [[4.0, -3.0], [4.0, 2.0]],
+            [[4.0, 2.0], [-2.0, 2.0]],
+            [[-2.0, 2.0], [-2.0, -3.0]],
+        ]
     )
     for pose in (np.zeros(3), np.array([0.5, -0.7, 2.0])):
         ranges = cast_ranges(sc, box, pose)

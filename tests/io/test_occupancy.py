@@ -130,8 +130,14 @@ def test_image_path_relative_to_the_yaml_folder_or_absolute(tmp_path: Path) -> N
     assert np.all(read_occupancy_grid(tmp_path / "abs.yaml").cells == 100)
 
 
-GOOD = {"image": "m.pgm", "resolution": 0.1, "origin": [0, 0, 0], "negate": 0, "occupied_thresh": 0.65,
-        "free_thresh": 0.2}
+GOOD = {
+    "image": "m.pgm",
+    "resolution": 0.1,
+    "origin": [0, 0, 0],
+    "negate": 0,
+    "occupied_thresh": 0.65,
+    "free_thresh": 0.2,
+}
 DROP = object()
 
 

@@ -58,7 +58,9 @@ def test_kappa_is_minimal_against_numeric_search(seed: int, size: str) -> None:
     shape, kappa = minkowski_shape(xi, ga, size)  # type: ignore[arg-type]
     assert 0.0 < kappa < 1.0
     res = minimize_scalar(
-        lambda k: np.log(_measure_at(xi, ga, k, size)), bounds=(1e-9, 1 - 1e-9), method="bounded",
+        lambda k: np.log(_measure_at(xi, ga, k, size)),
+        bounds=(1e-9, 1 - 1e-9),
+        method="bounded",
         options={"xatol": 1e-12},
     )
     best = float(np.exp(res.fun))

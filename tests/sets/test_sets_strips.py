@@ -68,7 +68,13 @@ def test_bound_contains_sampled_intersection(
     a = rng.normal(size=n) * rng.uniform(0.5, 4.0)
     b = float(a @ e.center + rng.uniform(-1.5, 1.5) * math.sqrt(a @ e.shape @ a))
     out = intersect_strip(
-        e, a, b, criterion=criterion, axes=(0, 1), weighting=weighting, clip=clip  # type: ignore[arg-type]
+        e,
+        a,
+        b,
+        criterion=criterion,
+        axes=(0, 1),
+        weighting=weighting,
+        clip=clip,  # type: ignore[arg-type]
     )
     pts = _interior_samples(rng, e, 4000)
     inside = pts[np.abs(pts @ a - b) <= 1.0]

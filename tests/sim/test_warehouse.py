@@ -79,8 +79,13 @@ def test_initialisation_in_the_warehouse_never_returns_a_wrong_pose() -> None:
         scan = run.scans[q]
         pose = run.course.pose_at(np.array([scan.t_end]))[0]
         res = initialize_pose(
-            scan.bearings, run.nominal_map, prior, gonio.bound_alpha, max_range=gonio.max_range,
-            method="index", config=None,
+            scan.bearings,
+            run.nominal_map,
+            prior,
+            gonio.bound_alpha,
+            max_range=gonio.max_range,
+            method="index",
+            config=None,
         )
         if isinstance(res, Initialization):
             # the robot moves 10 cm during a scan: compare with the scan's end within that

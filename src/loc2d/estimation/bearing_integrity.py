@@ -43,7 +43,9 @@ Protection radius: ``k · √(q · λmax(P_xy)) + |o| · k · √(q · P_ψψ) +
 the window's NIS ratio (the residuals say the covariance is optimistic by q) and k the radius of the
 ``protection_probability`` disc of a 2-D Gaussian, ``k = √χ²₂(p)`` (3.03 at 0.99).
 
-Both: ``initializing`` until ``settle`` bearings were fused / associated after a (re)start, and
+Both: ``initializing`` until ``settle`` bearings were fused / associated after a (re)start and for
+``relock_hold`` seconds after the last ``lost`` (re-acquiring; the set also while its association
+source, the bank, is lost or initialising), and
 ``degraded`` whenever the protection radius exceeds ``alert_limit`` (the radius says the pose is not
 good enough to be called tracking). The order is lost > initializing > ambiguous > degraded > tracking.
 """
@@ -92,6 +94,8 @@ class BearingIntegrityConfig:
     dominance : the reported hypothesis' weight share below which the bank is ``ambiguous``.
     ambiguous_hold : the bank stays ``ambiguous`` this long [s] after its reported hypothesis switched
         to a distinct one (a hypothesis that just took over has not yet shown that it is the right one).
+    relock_hold : after ``lost``, the status is ``initializing`` this long [s] (re-acquiring: a tracker
+        that found bearings to explain again after losing the robot may have found the wrong pose).
     switch_distance : the reported pose moving farther than this [m] (and farther than k σ) beyond its
         odometry prediction in one event is a switch of hypothesis.
     protection_probability : probability of the EKF protection disc (k = √χ²₂(p)).
@@ -109,6 +113,7 @@ class BearingIntegrityConfig:
     nis_risk: float = 0.001
     dominance: float = 0.9
     ambiguous_hold: float = 5.0
+    relock_hold: float = 10.0
     switch_distance: float = 0.3
     protection_probability: float = 0.99
     margin: float = 0.0
@@ -133,10 +138,9 @@ class BearingIntegrityConfig:
         for name, v in opens.items():
             if not 0.0 < v < 1.0:
                 raise InputError(f"integrity {name} must be in (0, 1), got {v}")
-        if not (math.isfinite(self.ambiguous_hold) and self.ambiguous_hold >= 0):
-            raise InputError(
-                f"integrity ambiguous_hold must be a finite number >= 0, got {self.ambiguous_hold}"
-            )
+        for name, v in {"ambiguous_hold": self.ambiguous_hold, "relock_hold": self.relock_hold}.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"integrity {name} must be a finite number >= 0, got {v}")
         pos = {
             "lost_sigma": self.lost_sigma,
             "alert_limit": self.alert_limit,
@@ -159,9 +163,10 @@ class IntegrityStep:
     """One event's verdict: the status, the protection radius [m], the largest position σ (for the
     set: the largest position semi-axis) [m], the heading σ (semi-axis) [rad], the share of the
     window's candidate bearings fused / associated, and the names of the failed tests (set:
-    ``contradicted``, ``inconsistent``, ``explained_lost``, ``settling``, ``ambiguous``, ``explained``,
-    ``consistency``, ``protection``; bank: ``spread``, ``explained_lost``, ``settling``, ``ambiguous``,
-    ``explained``, ``nis``, ``protection``)."""
+    ``contradicted``, ``inconsistent``, ``explained_lost``, ``settling``, ``relocking``,
+    ``source_settling``, ``ambiguous``, ``explained``, ``consistency``, ``protection``; bank: ``spread``,
+    ``explained_lost``, ``settling``, ``relocking``, ``ambiguous``, ``explained``, ``nis``,
+    ``protection``)."""
 
     status: LocalizerStatus
     protection: float
@@ -265,16 +270,18 @@ class _Window:
         self.values.clear()
 
 
-#: The tests whose failure makes the status ``lost``; ``settling`` is ``initializing``, ``ambiguous``
-#: ``ambiguous``, any other failure ``degraded``.
+#: The tests whose failure makes the status ``lost``; `SETTLING_REASONS` give ``initializing``,
+#: ``ambiguous`` ``ambiguous``, any other failure ``degraded``.
 LOST_REASONS = frozenset({"contradicted", "inconsistent", "explained_lost", "spread"})
+#: The tests whose failure makes the status ``initializing``.
+SETTLING_REASONS = frozenset({"settling", "relocking", "source_settling"})
 
 
 def _verdict(reasons: tuple[str, ...]) -> LocalizerStatus:
     """The status from the failed tests, in the order lost > initializing > ambiguous > degraded."""
     if LOST_REASONS.intersection(reasons):
         return LocalizerStatus.LOST
-    if "settling" in reasons:
+    if SETTLING_REASONS.intersection(reasons):
         return LocalizerStatus.INITIALIZING
     if "ambiguous" in reasons:
         return LocalizerStatus.AMBIGUOUS
@@ -299,6 +306,7 @@ class SetMonitor:
         self.cfg = config
         self.lever = 0.0 if offset is None else float(np.hypot(offset[0], offset[1]))
         self.win = _Window(config.window)
+        self.last_lost = -math.inf
         self.restart()
 
     def restart(self) -> None:
@@ -317,11 +325,14 @@ class SetMonitor:
         cm: float = 0.0,
         contradicted: bool = False,
         ambiguous: bool = False,
+        source_settling: bool = False,
+        stamp: float = 0.0,
     ) -> IntegrityStep:
-        """The status after one event: the set's shape C^E (3, 3); whether the bearing counts
-        (``candidate``), was fused with consistency measure ``cm`` (eq. (29)), or its strip missed the
-        set (``inconsistent``); ``contradicted``: an outside check says the set lost the robot;
-        ``ambiguous``: the association source has no dominant hypothesis."""
+        """The status after one event at ``stamp`` [s]: the set's shape C^E (3, 3); whether the bearing
+        counts (``candidate``), was fused with consistency measure ``cm`` (eq. (29)), or its strip
+        missed the set (``inconsistent``); ``contradicted``: an outside check says the set lost the
+        robot; ``ambiguous``: the association source has no dominant hypothesis; ``source_settling``:
+        the association source is itself lost or (re-)initialising."""
         cfg = self.cfg
         if candidate:
             self.win.push(fused, cm)
@@ -338,13 +349,18 @@ class SetMonitor:
             ("inconsistent", self.inconsistent_run >= cfg.lost_inconsistent),
             ("explained_lost", by_share == LocalizerStatus.LOST),
             ("settling", self.fused_since < cfg.settle),
+            ("relocking", stamp - self.last_lost <= cfg.relock_hold),
+            ("source_settling", source_settling),
             ("ambiguous", ambiguous),
             ("explained", by_share is not None),
             ("consistency", n >= cfg.settle and n > 0 and self.win.sum_values() / n < cfg.cm_min),
             ("protection", radius > cfg.alert_limit),
         )
         reasons = tuple(name for name, failed in fails if failed)
-        return IntegrityStep(_verdict(reasons), radius, semi, semi_psi, self.win.share(), reasons)
+        verdict = _verdict(reasons)
+        if verdict == LocalizerStatus.LOST:
+            self.last_lost = stamp
+        return IntegrityStep(verdict, radius, semi, semi_psi, self.win.share(), reasons)
 
 
 class BankMonitor:
@@ -357,6 +373,7 @@ class BankMonitor:
         self.win = _Window(config.window)
         self.associated_since = 0
         self.last_switch = -math.inf
+        self.last_lost = -math.inf
         self.prev_sigma = math.inf
         self._limits: dict[int, float] = {}
 
@@ -412,10 +429,14 @@ class BankMonitor:
             ("spread", spread >= cfg.lost_sigma),
             ("explained_lost", by_share == LocalizerStatus.LOST),
             ("settling", self.associated_since < cfg.settle),
+            ("relocking", stamp - self.last_lost <= cfg.relock_hold),
             ("ambiguous", share_best < cfg.dominance or stamp - self.last_switch <= cfg.ambiguous_hold),
             ("explained", by_share is not None),
             ("nis", n > 0 and nis_sum > self.nis_limit(n)),
             ("protection", radius > cfg.alert_limit),
         )
         reasons = tuple(name for name, failed in fails if failed)
-        return IntegrityStep(_verdict(reasons), radius, sig, sig_psi, self.win.share(), reasons)
+        verdict = _verdict(reasons)
+        if verdict == LocalizerStatus.LOST:
+            self.last_lost = stamp
+        return IntegrityStep(verdict, radius, sig, sig_psi, self.win.share(), reasons)

@@ -74,6 +74,7 @@ BOX_TO_ELLIPSOID = 3.0
 _LOST = STATUS_CODES.index(LocalizerStatus.LOST)
 _AMBIGUOUS = STATUS_CODES.index(LocalizerStatus.AMBIGUOUS)
 _TRACKING = STATUS_CODES.index(LocalizerStatus.TRACKING)
+_INITIALIZING = STATUS_CODES.index(LocalizerStatus.INITIALIZING)
 
 
 def bank_monitor_config(cfg: MrclamConfig) -> BearingIntegrityConfig:
@@ -132,13 +133,14 @@ def bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Integ
 
 
 def track_set(
-    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig, ambiguous: np.ndarray
+    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig, bank: IntegrityTrace
 ) -> tuple[FloatArray, FloatArray, int, IntegrityTrace]:
     """Set-membership tracker over events s0.., fusing the bearings the bank associated, seeded from
     the bank's covariance and re-seeded from it whenever its monitor says ``lost`` (a run of
     inconsistent intersections, too few bearings fused, the bank's estimate outside the set, or a set
-    grown beyond ``max_trace``). ``ambiguous`` (K,) marks the events where the bank (the association
-    source) is ambiguous. Returns centres (K, 3), shapes (K, 3, 3), the number of re-seeds and the
+    grown beyond ``max_trace``). ``bank`` is the bank's integrity (K,) (the association source: while
+    it is ambiguous the set is too, while it is lost or initialising the set is initialising). Returns
+    centres (K, 3), shapes (K, 3, 3), the number of re-seeds and the
     integrity of events s0.. ."""
     from loc2d.estimation.set_membership import fuse_bearing, propagate
     from loc2d.sets.ellipsoid import Ellipsoid
@@ -154,6 +156,8 @@ def track_set(
     cand = candidates(data)
     used = np.zeros(k_all - s0, dtype=bool)
     steps: list[IntegrityStep] = []
+    ambiguous = np.array(["ambiguous" in r.split() for r in bank.reasons], dtype=bool)
+    settling = np.isin(bank.status, [_LOST, _INITIALIZING])
 
     def seed(k: int) -> Ellipsoid:
         return Ellipsoid(track.centers[k].copy(), smc.seed_scale * track.covs[k] + 1e-9 * np.eye(3))
@@ -182,7 +186,8 @@ def track_set(
         d[2] = float(wrap_angle(d[2]))
         outside = overgrown or float(d @ np.linalg.solve(state.shape, d)) > smc.reseed_distance
         step = mon.update(state.shape, candidate=bool(cand[k]), fused=fused, inconsistent=inconsistent,
-                          cm=cm, contradicted=outside, ambiguous=bool(ambiguous[k]))  # fmt: skip
+                          cm=cm, contradicted=outside, ambiguous=bool(ambiguous[k]),
+                          source_settling=bool(settling[k]), stamp=float(ev.stamps[k]))  # fmt: skip
         if step.status == LocalizerStatus.LOST:  # the monitor's verdict re-seeds the set from the bank
             state = seed(k)
             n_seed += 1

@@ -318,8 +318,7 @@ def set_membership_result(
     "inside": the Vicon pose (of the camera) in the set."""
     t1 = time.perf_counter()
     bank = bank_integrity(data, track, cfg)
-    ambiguous = np.array(["ambiguous" in r.split() for r in bank.reasons], dtype=bool)
-    c_sm, s_sm, n_seed, trace = track_set(data, s0, track, cfg, ambiguous)
+    c_sm, s_sm, n_seed, trace = track_set(data, s0, track, cfg, bank)
     sec = time.perf_counter() - t1
     sl = scorer.sl
     inside = (scorer.mahalanobis2(c_sm[sl], s_sm[sl]) <= 1.0).astype(float)

@@ -1,0 +1,112 @@
+"""Integrity of the MRCLAM trackers (`loc2d.experiments.mrclam_integrity`) on simulated runs of the
+office course (`tests/experiments/mrclam_sim.py`: `loc2d.sim.omni` dead reckoning, a ±0.6 rad camera
+with 10 % false bearings)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from loc2d.estimation.bearing_mht import Hypothesis
+from loc2d.experiments.mrclam_integrity import integrity_scores
+from loc2d.experiments.mrclam_result import EstimatorResult
+from loc2d.experiments.mrclam_trackers import Reseeder, Scorer, bank_result, set_membership_result
+from loc2d.io.records import interpolate_poses
+
+sys.path.insert(0, str(Path(__file__).parent))
+from mrclam_sim import config, run_bank, simulate
+
+#: Failed tests that say "the estimate is inconsistent with the data" (not the weights' ambiguity).
+CONSISTENCY = {"nis", "explained", "explained_lost", "consistency", "inconsistent", "contradicted", "spread"}
+
+
+def _run(
+    seed: int, *, start: np.ndarray | None = None, **kw: float
+) -> tuple[EstimatorResult, EstimatorResult]:
+    data = simulate(np.random.default_rng(seed), **kw)
+    cfg = config(reseed=False)
+    track = run_bank(data, cfg, start)
+    scorer = Scorer(data, 0, "")
+    return bank_result(data, track, scorer, cfg, 0.0), set_membership_result(data, 0, track, scorer, cfg)
+
+
+def _rows(e: EstimatorResult, after: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    assert e.integrity is not None
+    rows = e.frame_rows()
+    rows = rows[e.stamps[rows] >= after]
+    return rows, np.array(e.integrity.names())[rows], e.position_error[rows]
+
+
+def test_false_alarm_rates_by_monte_carlo() -> None:
+    """Correct runs (true start, the trackers never more than 0.1 m off): the consistency tests (NIS,
+    share associated / fused, CM, empty intersections) raise `degraded` / `lost` on ≤ 5 % of the
+    frames; the weight test calls ≤ 30 % `ambiguous` (measured 8–22 %: a false bearing next to a
+    landmark's sight line gives two close hypotheses); the set's radius always holds the error while
+    tracking, the bank's k σ radius on ≥ 60 % (measured 63–100 %: the dead reckoning's correlated bias
+    makes the bank's covariance optimistic by a few cm)."""
+    fa_consistency = {"EKF bank": [], "set-membership": []}
+    fa_weights = {"EKF bank": [], "set-membership": []}
+    for seed in range(4):
+        for e in _run(seed):
+            assert e.integrity is not None
+            rows, names, err = _rows(e, after=5.0)
+            assert float(err.max()) < 0.15
+            reasons = [set(e.integrity.reasons[i].split()) for i in rows]
+            fa_consistency[e.name].append(np.mean([bool(r & CONSISTENCY) for r in reasons]))
+            fa_weights[e.name].append(np.mean(names == "ambiguous"))
+            trk = names == "tracking"
+            inside = err[trk] <= e.integrity.protection[rows][trk]
+            assert np.mean(inside) >= (0.999 if e.name == "set-membership" else 0.6)
+    for name in fa_consistency:
+        assert np.mean(fa_consistency[name]) <= 0.05, (name, fa_consistency[name])
+        assert np.mean(fa_weights[name]) <= 0.3, (name, fa_weights[name])
+
+
+@pytest.mark.parametrize("case", ["kidnap", "wrong start"])
+def test_a_lost_run_is_not_reported_tracking_while_wrong(case: str) -> None:
+    """Kidnapped (carried 0.3 of the course, unseen by the odometry) or started 1.5 m off, without
+    re-seeding: ≥ 90 % of the time more than 1 m off is not `tracking`, no `tracking` stretch more
+    than 1 m off lasts over 3 s, and `lost` is reported; the set re-seeds on every `lost`."""
+    if case == "kidnap":
+        results = _run(1, kidnap_at=20.0)
+    else:
+        data = simulate(np.random.default_rng(2))
+        p0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, data.events.stamps[:1])[0]
+        start = p0 + np.array([1.5, 0.0, 0.0])
+        results = _run(2, start=start)
+    for e in results:
+        assert e.integrity is not None
+        names = _rows(e)[1]
+        scores = integrity_scores(e.stamps, e.position_error, e.integrity, e.frame_rows())
+        assert scores["time_far_s"] > 5.0
+        assert scores["not_tracking_while_over"] >= 0.9, (e.name, scores)
+        assert scores["longest_wrong_lock_s"] <= 3.0, (e.name, scores)
+        assert "lost" in set(names)
+    sm = results[1]
+    assert sm.integrity is not None
+    codes = sm.integrity.names()
+    lost = [i for i, s in enumerate(codes[:-1]) if s == "lost"]
+    assert lost
+    assert sm.n_reinit >= len(lost)
+    assert all(codes[i + 1] in ("initializing", "lost") for i in lost)  # a fresh set after each
+
+
+def test_the_bank_reseeds_when_its_monitor_says_lost() -> None:
+    """The bank's re-seeding asks the monitor's lost test: a bank whose position spread exceeds the
+    lost σ gets new hypotheses from the window vote; one that explains its bearings gets none."""
+    data = simulate(np.random.default_rng(4), duration=15.0)
+    cfg = config(reseed=True)
+    ev = data.events
+    k = int(np.searchsorted(ev.stamps, 12.0))
+    truth = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[k : k + 1])[0]
+    assoc = np.where(ev.truth[:k] >= 0, ev.truth[:k], -1)
+    fine = Hypothesis.from_pose(truth, np.diag([0.01, 0.01, 0.001]))
+    assert Reseeder(data, cfg, 0, 0.0)(k, fine, assoc) == []
+    spread = Hypothesis.from_pose(truth, np.diag([1.0, 1.0, 0.1]))
+    new = Reseeder(data, cfg, 0, 0.0)(k, spread, assoc)
+    assert new
+    best = min(new, key=lambda h: float(np.hypot(*(h.mean[:2] - truth[:2]))))
+    assert float(np.hypot(*(best.mean[:2] - truth[:2]))) < 0.5
