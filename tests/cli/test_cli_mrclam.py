@@ -221,3 +221,38 @@ def test_mrclam_snapshot_without_barcodes_names_the_flags(
     err = capsys.readouterr().err
     assert "--estimator snapshot" in err
     assert "--association barcodes" in err
+
+
+def test_mrclam_writes_a_status_csv_beside_each_tracker_tum(test_data_dir: Path, tmp_path: Path) -> None:
+    """status.csv: the exact header, one row per TUM row with the same stamps, statuses from the
+    vocabulary, protection radii > 0; the --json time shares of the statuses sum to 1."""
+    import csv
+
+    from loc2d.io.tum import read_tum
+
+    out = tmp_path / "figs"
+    js = tmp_path / "r.json"
+    argv = ["mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--init", "groundtruth",
+            "--estimator", "both", "--out", str(out), "--json", str(js), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    words = {"initializing", "tracking", "degraded", "lost", "ambiguous"}
+    for stem in ("set_membership", "ekf_bank"):
+        path = out / f"robot1_{stem}.status.csv"
+        lines = path.read_text().splitlines()
+        assert lines[0] == (
+            "stamp,status,x,y,heading,sigma_xy_m,sigma_heading_deg,protection_m,matched,explained"
+        )
+        rows = list(csv.DictReader(lines))
+        stamps, poses = read_tum(out / f"robot1_{stem}.tum")
+        assert len(rows) == stamps.size
+        np.testing.assert_allclose([float(r["stamp"]) for r in rows], stamps, atol=1e-6)
+        np.testing.assert_allclose([float(r["x"]) for r in rows], poses[:, 0], atol=1e-5)
+        assert {r["status"] for r in rows} <= words
+        assert all(float(r["protection_m"]) > 0 for r in rows)
+        assert all(0.0 <= float(r["explained"]) <= 1.0 and int(r["matched"]) >= 0 for r in rows)
+    res = json.loads(js.read_text())["results"][0]
+    for e in res["estimators"]:
+        shares = e["integrity"]["status_share"]
+        assert set(shares) == words
+        assert sum(shares.values()) == pytest.approx(1.0)
+        assert e["integrity"]["longest_wrong_lock_s"] >= 0.0
