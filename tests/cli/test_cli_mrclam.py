@@ -233,8 +233,10 @@ def test_mrclam_writes_a_status_csv_beside_each_tracker_tum(test_data_dir: Path,
     out = tmp_path / "figs"
     js = tmp_path / "r.json"
     argv = ["mrclam", str(test_data_dir / "mrclam"), "--robot", "1", "--init", "groundtruth",
-            "--estimator", "both", "--out", str(out), "--json", str(js), "--no-progress"]  # fmt: skip
+            "--estimator", "both", "--out", str(out), "--json", str(js), "--no-progress",
+            "--rosbag2", str(tmp_path / "bag")]  # fmt: skip
     assert main(argv) == 0
+    bag_status = _bag_statuses(tmp_path / "bag")
     words = {"initializing", "tracking", "degraded", "lost", "ambiguous"}
     for stem in ("set_membership", "ekf_bank"):
         path = out / f"robot1_{stem}.status.csv"
@@ -250,9 +252,29 @@ def test_mrclam_writes_a_status_csv_beside_each_tracker_tum(test_data_dir: Path,
         assert {r["status"] for r in rows} <= words
         assert all(float(r["protection_m"]) > 0 for r in rows)
         assert all(0.0 <= float(r["explained"]) <= 1.0 and int(r["matched"]) >= 0 for r in rows)
+        # the bag's /robot1/<estimator>/status carries the same rows
+        got = bag_status[f"/robot1/{stem}/status"]
+        assert [m for _, m in got] == [r["status"] for r in rows]
+        np.testing.assert_allclose([p for p, _ in got], [float(r["protection_m"]) for r in rows], rtol=1e-5)
     res = json.loads(js.read_text())["results"][0]
     for e in res["estimators"]:
         shares = e["integrity"]["status_share"]
         assert set(shares) == words
         assert sum(shares.values()) == pytest.approx(1.0)
         assert e["integrity"]["longest_wrong_lock_s"] >= 0.0
+
+
+def _bag_statuses(path: Path) -> dict[str, list[tuple[float, str]]]:
+    """(protection radius, status) of each diagnostics message of a bag, by topic, in bag order."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    out: dict[str, list[tuple[float, str]]] = {}
+    with Reader(path) as reader:
+        for conn, _t, raw in reader.messages():
+            if conn.msgtype == "diagnostic_msgs/msg/DiagnosticArray":
+                (st,) = ts.deserialize_cdr(raw, conn.msgtype).status
+                prot = float({kv.key: kv.value for kv in st.values}["protection_m"])
+                out.setdefault(conn.topic, []).append((prot, st.message))
+    return out

@@ -34,6 +34,7 @@ TABLE_HEADERS = (
     "group agree",
     "inside",
     "reseeds",
+    "tracking",
 )
 
 
@@ -193,6 +194,7 @@ class MrclamResult:
                         s["group_agreement"],
                         s["inside_fraction"],
                         s["n_reinit"],
+                        s["integrity"]["status_share"]["tracking"] if "integrity" in s else float("nan"),
                     )
                 )
                 if self.estimated_camera_offset and e.camera_offset is not None:

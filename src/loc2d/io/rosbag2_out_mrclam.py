@@ -9,6 +9,9 @@ Topics, in the ``map`` frame (the dataset's Vicon frame), stamped with the datas
   frame as a LINE_STRIP ellipse, its projection on (x, y) (shape ``P[:2, :2]``), centred at the estimate
   (the set bounds the camera's pose: with ``--camera-offset`` the ring is the camera's set drawn at the
   robot's position);
+- ``/robotN/<estimator>/status`` (``diagnostic_msgs/msg/DiagnosticArray``): the trackers' integrity
+  after each frame, the row of ``robotN_<estimator>.status.csv`` (level 0 ``tracking``, 2 ``lost``, 1
+  otherwise; the protection radius and σ as key-values);
 - ``/robotN/<estimator>/path`` (``nav_msgs/msg/Path``): the whole trajectory, at its last stamp;
 - ``/landmarks`` (``visualization_msgs/msg/MarkerArray``): the landmarks as one SPHERE_LIST marker, once,
   latched (transient local), at the first stamp.
@@ -26,7 +29,7 @@ import numpy as np
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.io.rosbag2_out import BagSummary, BagWriter, Rosbag2Config
+from loc2d.io.rosbag2_out import BagSummary, BagWriter, Rosbag2Config, status_level
 from loc2d.io.rosbag2_out_msgs import ellipse_points
 
 __all__ = ["MrclamRun", "write_mrclam_bag"]
@@ -45,6 +48,9 @@ class _Estimator(Protocol):
     def set_shapes(self) -> FloatArray | None: ...
     def file_stem(self) -> str: ...
     def frame_rows(self) -> IntArray: ...
+    def status_rows(
+        self,
+    ) -> Sequence[tuple[float, str, float, float, float, float, float, float, int, float]]: ...
 
 
 class _Robot(Protocol):
@@ -97,5 +103,9 @@ def _write_estimator(bag: BagWriter, topic: str, est: _Estimator) -> None:
             mk = m.marker(t, frame, ns="set", id=0, kind="LINE_STRIP", points=ring, scale=(0.02, 0.0, 0.0),
                           color=(0.2, 0.4, 1.0, 1.0))  # fmt: skip
             bag.write(f"{topic}/set", t, m.marker_array([mk]))
+    for t, st, _x, _y, _h, sxy, sh, prot, n, ex in est.status_rows():
+        values = {"sigma_xy_m": f"{sxy:.6f}", "sigma_heading_deg": f"{sh:.6f}", "protection_m": f"{prot:.6f}",
+                  "matched": str(n), "explained": f"{ex:.4f}"}  # fmt: skip
+        bag.write(f"{topic}/status", t, m.diagnostics(t, est.name, status_level(st), st, values))
     last = float(stamps[-1])
     bag.write(f"{topic}/path", last, m.path(last, frame, stamps, poses))
