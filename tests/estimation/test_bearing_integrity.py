@@ -121,7 +121,7 @@ def test_bank_status_words() -> None:
     assert after.status == LocalizerStatus.TRACKING
     # an EKF step (a jump within k σ) is no switch
     assert (
-        mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=20.0, jump=0.02).status
+        mon.update(SMALL, candidate=True, associated=True, nis=1.0, stamp=40.0, jump=0.02).status
         == "tracking"
     )
     # a spread beyond lost_sigma, or a window of unexplained bearings: lost
@@ -170,9 +170,11 @@ def test_set_monitor_status_and_protection_radius() -> None:
         step = mon.update(big, candidate=True, fused=True, inconsistent=False, cm=0.9, stamp=5.0)
     assert step.status == LocalizerStatus.INITIALIZING  # re-acquiring for relock_hold after lost
     assert "relocking" in step.reasons
-    step = mon.update(big, candidate=True, fused=True, inconsistent=False, cm=0.9, stamp=10.1)
+    step = mon.update(
+        big, candidate=True, fused=True, inconsistent=False, cm=0.9, stamp=cfg.relock_hold + 0.1
+    )
     assert step.status == LocalizerStatus.DEGRADED  # radius 2 m > the 1 m alert limit
-    kw = {"candidate": True, "fused": True, "inconsistent": False, "cm": 0.9, "stamp": 11.0}
+    kw = {"candidate": True, "fused": True, "inconsistent": False, "cm": 0.9, "stamp": cfg.relock_hold + 1.0}
     assert mon.update(big, source_settling=True, **kw).status == LocalizerStatus.INITIALIZING
     assert mon.update(shape, ambiguous=True, **kw).status == LocalizerStatus.AMBIGUOUS
 

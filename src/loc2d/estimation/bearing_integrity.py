@@ -41,7 +41,7 @@ and ``margin``.
 
 Protection radius: ``k · √(q · λmax(P_xy)) + |o| · k · √(q · P_ψψ) + margin`` with ``q = max(1, NIS_W / n)``
 the window's NIS ratio (the residuals say the covariance is optimistic by q) and k the radius of the
-``protection_probability`` disc of a 2-D Gaussian, ``k = √χ²₂(p)`` (3.03 at 0.99).
+``protection_probability`` disc of a 2-D Gaussian, ``k = √χ²₂(p)`` (3.72 at 0.999).
 
 Both: ``initializing`` until ``settle`` bearings were fused / associated after a (re)start and for
 ``relock_hold`` seconds after the last ``lost`` (re-acquiring; the set also while its association
@@ -112,10 +112,10 @@ class BearingIntegrityConfig:
     cm_min: float = 0.2
     nis_risk: float = 0.001
     dominance: float = 0.9
-    ambiguous_hold: float = 5.0
-    relock_hold: float = 10.0
+    ambiguous_hold: float = 20.0
+    relock_hold: float = 30.0
     switch_distance: float = 0.3
-    protection_probability: float = 0.99
+    protection_probability: float = 0.999
     margin: float = 0.0
     alert_limit: float = 1.0
 

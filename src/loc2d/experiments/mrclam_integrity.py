@@ -84,8 +84,12 @@ def bank_monitor_config(cfg: MrclamConfig) -> BearingIntegrityConfig:
 
 
 def set_monitor_config(cfg: MrclamConfig) -> BearingIntegrityConfig:
-    """The set monitor's thresholds: the bank's, with the set's run of inconsistent bearings."""
-    return replace(bank_monitor_config(cfg), lost_inconsistent=cfg.set_membership.max_inconsistent)
+    """The set monitor's thresholds: the bank's, with the set's run of inconsistent bearings and no
+    relock hold of its own (a lost set restarts from the bank, and the bank's own re-acquiring holds
+    the set at ``initializing``)."""
+    return replace(
+        bank_monitor_config(cfg), lost_inconsistent=cfg.set_membership.max_inconsistent, relock_hold=0.0
+    )
 
 
 def candidates(data: RobotData) -> BoolArray:

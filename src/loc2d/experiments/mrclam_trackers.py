@@ -1,6 +1,7 @@
 """The pieces of an MRCLAM robot run (`loc2d.experiments.mrclam`): the robot's events and odometry, the
-bank's start and re-seeding, the set-membership tracker, the smoother, the per-frame snapshot solve and
-the scoring against Vicon."""
+bank's start and re-seeding (on the integrity monitor's ``lost``), the set-membership tracker and the
+bank with their integrity (`loc2d.experiments.mrclam_integrity`), the smoother, the per-frame snapshot
+solve and the scoring against Vicon."""
 
 from __future__ import annotations
 
