@@ -41,12 +41,12 @@ def _rows(e: EstimatorResult, after: float = 0.0) -> tuple[np.ndarray, np.ndarra
 
 
 def test_false_alarm_rates_by_monte_carlo() -> None:
-    """Correct runs (true start, the trackers never more than 0.1 m off): the consistency tests (NIS,
-    share associated / fused, CM, empty intersections) raise `degraded` / `lost` on ≤ 5 % of the
-    frames; the weight test calls ≤ 30 % `ambiguous` (measured 8–22 %: a false bearing next to a
-    landmark's sight line gives two close hypotheses); the set's radius always holds the error while
-    tracking, the bank's k σ radius on ≥ 60 % (measured 63–100 %: the dead reckoning's correlated bias
-    makes the bank's covariance optimistic by a few cm)."""
+    """Correct runs (true start, the trackers never more than 0.15 m off), 4 runs of 40 s: the
+    consistency tests (NIS, share associated / fused, CM, empty intersections) raise `degraded` /
+    `lost` on ≤ 5 % of the frames (measured 0 %); the weight test calls ≤ 30 % `ambiguous` (measured
+    3–15 %: a false bearing next to a landmark's sight line gives two close hypotheses); the set's
+    radius always holds the error while tracking, the bank's k σ radius on ≥ 80 % (measured 87–100 %:
+    the dead reckoning's correlated bias makes the bank's covariance optimistic by a few cm)."""
     fa_consistency = {"EKF bank": [], "set-membership": []}
     fa_weights = {"EKF bank": [], "set-membership": []}
     for seed in range(4):
@@ -59,7 +59,7 @@ def test_false_alarm_rates_by_monte_carlo() -> None:
             fa_weights[e.name].append(np.mean(names == "ambiguous"))
             trk = names == "tracking"
             inside = err[trk] <= e.integrity.protection[rows][trk]
-            assert np.mean(inside) >= (0.999 if e.name == "set-membership" else 0.6)
+            assert np.mean(inside) >= (0.999 if e.name == "set-membership" else 0.8)
     for name in fa_consistency:
         assert np.mean(fa_consistency[name]) <= 0.05, (name, fa_consistency[name])
         assert np.mean(fa_weights[name]) <= 0.3, (name, fa_weights[name])

@@ -222,8 +222,10 @@ def status_names(codes: np.ndarray) -> list[str]:
 
 
 def _position_axes(shape: FloatArray) -> tuple[float, float]:
-    """√λmax of the x, y block and √ of the heading entry of a (3, 3) shape or covariance."""
-    lam = float(np.linalg.eigvalsh(shape[:2, :2])[-1])
+    """√λmax of the x, y block and √ of the heading entry of a (3, 3) shape or covariance (the larger
+    eigenvalue of a symmetric 2 × 2 block in closed form)."""
+    a, b, d = float(shape[0, 0]), 0.5 * float(shape[0, 1] + shape[1, 0]), float(shape[1, 1])
+    lam = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
     return math.sqrt(max(lam, 0.0)), math.sqrt(max(float(shape[2, 2]), 0.0))
 
 
@@ -235,9 +237,10 @@ def posterior_nis(
     the module docstring); H the bearing Jacobian ``(Δy/q, −Δx/q, −1)``, q the squared range."""
     dx, dy = float(landmark[0] - pose[0]), float(landmark[1] - pose[1])
     q = max(dx * dx + dy * dy, 1e-12)
-    h = np.array([dy / q, -dx / q, -1.0])
+    h = (dy / q, -dx / q, -1.0)
     r = math.remainder(bearing - (math.atan2(dy, dx) - float(pose[2])), 2.0 * math.pi)
-    s = sigma * sigma - float(h @ cov @ h)
+    c = cov.tolist()
+    s = sigma * sigma - float(sum(h[i] * c[i][j] * h[j] for i in range(3) for j in range(3)))
     return r * r / max(s, 1e-3 * sigma * sigma)
 
 

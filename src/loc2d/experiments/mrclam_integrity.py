@@ -12,6 +12,8 @@ frame. The monitors' window, lost share and spread are the re-seeding's (``Resee
 
 from __future__ import annotations
 
+import math
+import weakref
 from dataclasses import replace
 from typing import Protocol
 
@@ -31,7 +33,6 @@ from loc2d.estimation.bearing_mht import MhtTrack
 from loc2d.estimation.localizer_config import LocalizerStatus
 from loc2d.experiments.mrclam_config import MrclamConfig
 from loc2d.geometry.angles import wrap_angle
-from loc2d.geometry.poses import compose_poses
 
 
 class _Bearings(Protocol):
@@ -105,8 +106,23 @@ def _first_fed(track: MhtTrack) -> int:
     return int(fed[0]) if fed.size else track.n_hypotheses.shape[0]
 
 
+_BANK_TRACES: weakref.WeakKeyDictionary[MhtTrack, tuple[MrclamConfig, IntegrityTrace]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> IntegrityTrace:
-    """The bank's status after every event (K,) (rows before the first fed event: ``initializing``)."""
+    """The bank's status after every event (K,) (rows before the first fed event: ``initializing``);
+    computed once per track and configuration (the set-membership tracker reads it too)."""
+    hit = _BANK_TRACES.get(track)
+    if hit is not None and hit[0] is cfg:
+        return hit[1]
+    trace = _bank_integrity(data, track, cfg)
+    _BANK_TRACES[track] = (cfg, trace)
+    return trace
+
+
+def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> IntegrityTrace:
     ev = data.events
     mon = BankMonitor(bank_monitor_config(cfg), data.offset)
     cand = candidates(data)
@@ -126,8 +142,11 @@ def bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Integ
             )
         jump = 0.0
         if k > first:  # the reported position against the previous one carried by the odometry
-            pred = compose_poses(track.centers[k - 1], data.increments[k])
-            jump = float(np.hypot(*(track.centers[k, :2] - pred[:2])))
+            x0, y0, h0 = track.centers[k - 1].tolist()
+            u = data.increments[k].tolist()
+            c, s_ = math.cos(h0), math.sin(h0)
+            px, py = x0 + c * u[0] - s_ * u[1], y0 + s_ * u[0] + c * u[1]
+            jump = math.hypot(float(track.centers[k, 0]) - px, float(track.centers[k, 1]) - py)
         used[k] = assoc
         step = mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
                           runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k]),
