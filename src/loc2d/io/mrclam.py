@@ -113,9 +113,40 @@ def _is_float(tok: str) -> bool:
     return True
 
 
+def _fast_table(path: str | Path, n_cols: int, report: ReadReport | None) -> FloatArray | None:
+    """The whole table parsed at once when every line is clean (``n_cols`` finite numbers, a comment or
+    blank), else None (then `iter_rows` reads it again line by line, to name and handle what is wrong)."""
+    lines = [text for _, text in iter_lines(path)]
+    data: list[str] = []
+    ignored = 0
+    for text in lines:
+        s = text.strip()
+        if not s or s.startswith("#"):
+            ignored += 1
+        else:
+            data.append(s)
+    tokens = " ".join(data).split()
+    if len(tokens) != n_cols * len(data) or any(len(s.split()) != n_cols for s in data):
+        return None
+    try:
+        values = np.array(list(map(float, tokens)), dtype=np.float64).reshape(-1, n_cols)
+    except ValueError:
+        return None
+    if any(looks_binary(text) for text in lines) or not np.all(np.isfinite(values)):
+        return None
+    if report is not None:
+        report.path = str(path)
+        report.n_ignored += ignored
+        report.n_read["rows"] += len(data)
+    return values
+
+
 def _table(
     path: str | Path, columns: tuple[str, ...], on_error: OnError | str, report: ReadReport | None
 ) -> FloatArray:
+    fast = _fast_table(path, len(columns), report)
+    if fast is not None:
+        return fast
     rows = [v for _, v in iter_rows(path, columns, on_error=on_error, report=report)]
     return np.array(rows, dtype=np.float64).reshape(-1, len(columns))
 
