@@ -105,3 +105,28 @@ def test_config_is_validated() -> None:
         WindowVoteConfig(miss_weight=-1.0)
     with pytest.raises(InputError, match="min_fraction"):
         WindowVoteConfig(min_fraction=2.0)
+
+
+@pytest.mark.parametrize("miss_weight", [0.0, 0.5])
+def test_vote_wedges_equal_the_full_grid_kernel_bit_for_bit(miss_weight: float) -> None:
+    """The wedge-restricted vote visits fewer cells but gives the same votes and costs as the kernel
+    that tests every cell (random bearings, including clutter, headings on and off the grid axes)."""
+    from loc2d.estimation._window_init_kernel import vote_kernel, vote_params, vote_wedges
+
+    rng = np.random.default_rng(11)
+    bearings, stamps, rels = _window()
+    bearings = np.concatenate([bearings, rng.uniform(-0.6, 0.6, 10)])
+    stamps = np.concatenate([stamps, np.full(10, stamps[-1])])
+    rels = np.vstack([rels, np.repeat(rels[-1:], 10, axis=0)])
+    xs = np.arange(-1.0, 6.0 + 1e-9, 0.25)
+    ys = np.arange(-1.0, 7.5 + 1e-9, 0.25)
+    gx, gy = (np.ascontiguousarray(a.ravel()) for a in np.meshgrid(xs, ys, indexing="ij"))
+    heads = np.r_[np.arange(-math.pi, math.pi, math.radians(7.0)), 0.0, 0.5 * math.pi, -0.5 * math.pi]
+    frames = np.flatnonzero(np.r_[True, np.diff(stamps) > 1e-6, True]).astype(np.intp)
+    for tol, max_range in ((0.1, 10.0), (0.3, 4.0)):
+        params = vote_params(tol, max_range, 0.5, 4.0, miss_weight)
+        v1, c1 = vote_kernel(gx, gy, heads, bearings, rels, LANDMARKS, frames, params)
+        v2, c2 = vote_wedges(xs, ys, heads, bearings, rels, LANDMARKS, frames, params)
+        np.testing.assert_array_equal(v1, v2)
+        np.testing.assert_array_equal(c1, c2)
+        assert np.count_nonzero(v1 > 0) > 0

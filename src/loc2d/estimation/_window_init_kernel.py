@@ -10,7 +10,7 @@ import numpy as np
 from loc2d._kernels.core import jit, wrap
 from loc2d._typing import FloatArray, IntArray
 
-__all__ = ["SCREEN_MARGIN", "VoteParam", "count_misses", "vote_kernel", "vote_params"]
+__all__ = ["SCREEN_MARGIN", "VoteParam", "count_misses", "vote_kernel", "vote_params", "vote_wedges"]
 
 
 #: Angular margin [rad] of the screen that skips landmarks far off a bearing's direction: far larger
@@ -165,3 +165,121 @@ def count_misses(
             if not seen:
                 misses += 1
     return misses
+
+
+@jit
+def _column_span(
+    a: float, ux: float, uy: float, cos_w: float, sin_w: float, r2: float
+) -> tuple[float, float]:
+    """The offsets dy of the points (a, dy) inside the cone of half-angle w about the unit direction
+    (ux, uy) (apex at the origin, w < π/2) and within squared range r2: (lo, hi), lo > hi if none. A
+    side that the boundary rays do not close is open (clamped by the range), so rounding never makes
+    the span too small."""
+    if a * a > r2:
+        return 1.0, -1.0
+    reach = math.sqrt(r2 - a * a)
+    lo, hi = math.inf, -math.inf
+    n_end = 0
+    for sign in (1.0, -1.0):  # the boundary rays: u rotated by ±w
+        rx = ux * cos_w - sign * uy * sin_w
+        ry = sign * ux * sin_w + uy * cos_w
+        if rx != 0.0 and a / rx > 0.0:
+            y = a * ry / rx
+            lo, hi = min(lo, y), max(hi, y)
+            n_end += 1
+    if n_end == 0:
+        # the line misses both rays: inside only if it runs along the cone's axis region (a ≈ 0)
+        if a != 0.0:
+            return 1.0, -1.0
+        return (0.0 if uy > 0 else -reach), (reach if uy > 0 else 0.0)
+    if n_end == 1 or uy >= cos_w or -uy >= cos_w:  # open towards +dy or −dy
+        if uy > 0:
+            hi = reach
+        else:
+            lo = -reach
+    return max(lo, -reach), min(hi, reach)
+
+
+@jit
+def vote_wedges(
+    xs: FloatArray,
+    ys: FloatArray,
+    headings: FloatArray,
+    bearings: FloatArray,
+    rel: FloatArray,
+    landmarks: FloatArray,
+    frame_start: IntArray,
+    params: FloatArray,
+) -> tuple[IntArray, FloatArray]:  # pragma: no cover - jitted
+    """`vote_kernel` over the grid ``xs × ys`` (position g = ix·len(ys) + iy, evenly spaced axes),
+    visiting for each (heading, bearing, landmark) only the grid columns and rows of the wedge the
+    screen can pass (the cone of the screen's half-angle about the bearing's direction, back from the
+    landmark, within ``max_range``, one cell wider on each side), and computing every visited cell's
+    screen test, error, vote and cost exactly as `vote_kernel` does (same operations, same order of the
+    cost sums): the same votes and costs, bit for bit. Needs ``tolerance + SCREEN_MARGIN < π/2``.
+    One loop nest (over 80 lines) for the reason of `vote_kernel`.
+    """
+    tol = params[VoteParam.TOLERANCE]
+    max_r2 = params[VoteParam.MAX_RANGE] * params[VoteParam.MAX_RANGE]
+    fov = params[VoteParam.FOV]
+    seen_r2 = params[VoteParam.SEEN_RANGE] * params[VoteParam.SEEN_RANGE]
+    miss_weight = params[VoteParam.MISS_WEIGHT]
+    n_h, nx, ny, k, m = headings.shape[0], xs.shape[0], ys.shape[0], bearings.shape[0], landmarks.shape[0]
+    votes = np.zeros((n_h, nx * ny), dtype=np.intp)
+    cost = np.zeros((n_h, nx * ny))
+    best = np.empty(nx * ny)
+    sin_screen = math.sin(tol + SCREEN_MARGIN)
+    sin2 = sin_screen * sin_screen
+    wide = tol + SCREEN_MARGIN + 1e-7  # the span's cone: wider than the screen's
+    cos_w, sin_w = math.cos(wide), math.sin(wide)
+    r2_span = max_r2 * (1.0 + 1e-9) + 1e-9
+    y0 = ys[0]
+    step = ys[1] - ys[0] if ny > 1 else 1.0
+    n_frames = frame_start.shape[0] - 1 if miss_weight > 0 else 0
+    for h in range(n_h):
+        th0 = headings[h]
+        c = math.cos(th0)
+        s = math.sin(th0)
+        for i in range(k):
+            cu = math.cos(bearings[i] + th0 + rel[i, 2])
+            su = math.sin(bearings[i] + th0 + rel[i, 2])
+            th = th0 + rel[i, 2]
+            best[:] = tol
+            ox = c * rel[i, 0] - s * rel[i, 1]
+            oy = s * rel[i, 0] + c * rel[i, 1]
+            for j in range(m):
+                ax = landmarks[j, 0] - ox  # the landmark seen from the grid pose g is at a − g
+                ay = landmarks[j, 1] - oy
+                for ix in range(nx):
+                    lo, hi = _column_span(ax - xs[ix], cu, su, cos_w, sin_w, r2_span)
+                    if lo > hi:
+                        continue
+                    # y = ay − dy: rows of [ay − hi, ay − lo], one more on each side
+                    i0 = max(math.floor((ay - hi - y0) / step) - 1, 0) if ny > 1 else 0
+                    i1 = min(math.ceil((ay - lo - y0) / step) + 1, ny - 1) if ny > 1 else 0
+                    for iy in range(i0, i1 + 1):
+                        px = xs[ix] + c * rel[i, 0] - s * rel[i, 1]
+                        py = ys[iy] + s * rel[i, 0] + c * rel[i, 1]
+                        dx = landmarks[j, 0] - px
+                        dy = landmarks[j, 1] - py
+                        if dx * dx + dy * dy > max_r2:
+                            continue
+                        cross = cu * dy - su * dx
+                        if cu * dx + su * dy <= 0.0 or cross * cross > sin2 * (dx * dx + dy * dy):
+                            continue
+                        e = abs(wrap(bearings[i] - (math.atan2(dy, dx) - th)))
+                        g = ix * ny + iy
+                        if e < best[g]:
+                            best[g] = e
+            for g in range(nx * ny):
+                if best[g] < tol:
+                    votes[h, g] += 1
+                cost[h, g] += best[g]
+        if n_frames:
+            for ix in range(nx):
+                for iy in range(ny):
+                    misses = count_misses(
+                        xs[ix], ys[iy], c, s, th0, bearings, rel, landmarks, frame_start, tol, fov, seen_r2
+                    )
+                    votes[h, ix * ny + iy] -= round(miss_weight * misses)
+    return votes, cost

@@ -20,7 +20,7 @@ import numpy as np
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation._window_init_kernel import vote_kernel, vote_params
+from loc2d.estimation._window_init_kernel import SCREEN_MARGIN, vote_kernel, vote_params, vote_wedges
 from loc2d.geometry.angles import wrap_angle
 
 __all__ = [
@@ -134,8 +134,9 @@ def vote_grid(
     area: FloatArray,
     config: WindowVoteConfig,
 ) -> VoteGrid:
-    """The vote (`vote_kernel`) over the grid of ``area`` ((2, 2): min, max corner) for bearings (K,) at
-    ``stamps`` (K,) (equal stamps: one frame) and odometry offsets ``rel`` (K, 3) from the window start."""
+    """The vote over the grid of ``area`` ((2, 2): min, max corner) for bearings (K,) at ``stamps`` (K,)
+    (equal stamps: one frame) and odometry offsets ``rel`` (K, 3) from the window start: `vote_wedges`,
+    or `vote_kernel` for a tolerance the wedges cannot screen (the same votes)."""
     cfg = config
     xs = np.arange(area[0, 0], area[1, 0] + 1e-9, cfg.grid)
     ys = np.arange(area[0, 1], area[1, 1] + 1e-9, cfg.grid)
@@ -144,9 +145,7 @@ def vote_grid(
     heads = np.arange(-math.pi, math.pi, cfg.heading_step)
     frame_start = np.flatnonzero(np.r_[True, np.diff(stamps) > 1e-6, True]).astype(np.intp)
     params = vote_params(cfg.tolerance, cfg.max_range, cfg.fov, cfg.seen_range, cfg.miss_weight)
-    votes, cost = vote_kernel(
-        gx,
-        gy,
+    args = (
         heads,
         np.ascontiguousarray(bearings, dtype=np.float64),
         np.ascontiguousarray(rel, dtype=np.float64),
@@ -154,6 +153,10 @@ def vote_grid(
         frame_start,
         params,
     )
+    if cfg.tolerance + SCREEN_MARGIN < 0.5 * math.pi:  # the wedges: the same votes, fewer cells visited
+        votes, cost = vote_wedges(xs.astype(np.float64), ys.astype(np.float64), *args)
+    else:
+        votes, cost = vote_kernel(gx, gy, *args)
     return VoteGrid(gx, gy, heads, votes, cost)
 
 
