@@ -782,3 +782,51 @@ def test_bad_known_raises(case: str) -> None:
     }[case]
     with pytest.raises(InputError, match="known"):
         track_mht(hyps, t, b, inc, qinc, lm, known=known)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- 10. compiled bank = node path
+def _node_path(sc: Scenario, hyps: list[Hypothesis], cfg: MhtConfig, **kw: object) -> MhtTrack:
+    """The node path: an ``objects`` callback that never reports an object runs it."""
+    return run(sc, hyps, cfg, objects=lambda k: None, **kw)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"moment_merge": True},
+        {"confirm_window": 0.6, "per_root": 1},
+        {"estimate_gain": False, "estimate_scale": True, "max_hypotheses": 5},
+    ],
+)
+def test_compiled_bank_equals_the_node_path(kw: dict[str, object]) -> None:
+    """Several hypotheses (a true and three wrong starts), grouped landmarks, clutter and a seed callback:
+    the compiled bank and the node path make the same associations and keep the same hypotheses,
+    and their poses agree to rounding."""
+    sc = make_scenario(5, duration=20.0)
+    hyps = [start_hyp(p, sigma_xy=0.05, sigma_psi=0.05, log_weight=2.0) for p in sc.start + WRONG_OFFSETS]
+    hyps.append(start_hyp(sc.start, sigma_xy=0.05, sigma_psi=0.05))
+    firsts = _frame_starts(sc.stamps)
+    k_seed = firsts[len(firsts) // 2]
+
+    def seed_fn(k: int, best: Hypothesis, assoc: IntArray) -> list[Hypothesis]:
+        return [start_hyp(sc.poses[k] + [0.3, -0.2, 0.1], log_weight=-1.0)] if k == k_seed else []
+
+    cfg = base_config(**kw)
+    fast = run(sc, hyps, cfg, seed=seed_fn)
+    slow = _node_path(sc, hyps, cfg, seed=seed_fn)
+    np.testing.assert_array_equal(fast.landmarks, slow.landmarks)
+    np.testing.assert_array_equal(fast.n_hypotheses, slow.n_hypotheses)
+    np.testing.assert_array_equal(fast.seeded_at, [k_seed])
+    np.testing.assert_array_equal(slow.seeded_at, [k_seed])
+    np.testing.assert_allclose(fast.centers, slow.centers, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.covs, slow.covs, rtol=1e-7, atol=1e-14)
+    np.testing.assert_allclose(fast.gains, slow.gains, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.runner_up, slow.runner_up, rtol=0, atol=1e-7)
+    assert np.max(fast.n_hypotheses) > 1
+    # identities given: the same again
+    known = np.where(sc.labels >= 0, sc.labels, -1)
+    fast_k = run(sc, hyps, cfg, known=known)
+    slow_k = _node_path(sc, hyps, cfg, known=known)
+    np.testing.assert_array_equal(fast_k.landmarks, slow_k.landmarks)
+    np.testing.assert_allclose(fast_k.centers, slow_k.centers, rtol=0, atol=1e-9)

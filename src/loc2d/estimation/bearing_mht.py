@@ -51,6 +51,7 @@ import numpy as np
 from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation._bearing_mht_kernel import bank_params, branch_prune, predict_bank, prune_bank
 from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, branch, branch_objects, prune
 from loc2d.estimation.bearing_mht_model import (
     Hypothesis,
@@ -189,11 +190,14 @@ def track_mht(
     ids = check_known(known, k_all, lm.shape[0])
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
+    edges = np.r_[np.flatnonzero(np.r_[True, t[1:] > t[:-1]]), k_all] if k_all else np.zeros(1, dtype=np.intp)
+    if objects is None:  # the compiled bank: no Python object per hypothesis
+        frames = (t, b, inc, qinc, np.asarray(edges, dtype=np.intp))
+        return _track_compiled(hypotheses, frames, lm, cfg, seed, ids, progress, desc)
     never = np.full(lm.shape[0], -np.inf)
     nodes = prune([Node(h, 0, -1, never, i) for i, h in enumerate(hypotheses)], cfg)
     out = _Recorder.empty(k_all, len(hypotheses))
     obj: tuple[FloatArray, FloatArray] | None = None
-    edges = np.r_[np.flatnonzero(np.r_[True, t[1:] > t[:-1]]), k_all] if k_all else np.zeros(1, dtype=np.intp)
     for f in track(range(edges.size - 1), progress, total=edges.size - 1, desc=desc):
         k0 = int(edges[f])
         nodes = _start_frame(nodes, k0, t, inc, qinc, cfg, seed, out, never)
@@ -209,6 +213,64 @@ def track_mht(
             nodes = prune(kids, cfg)
             out.record(k, nodes)
     return out.track()
+
+
+Bank = tuple[FloatArray, FloatArray, FloatArray, IntArray, IntArray, FloatArray, IntArray]
+
+
+def _track_compiled(
+    hypotheses: list[Hypothesis], frames: tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray],
+    lm: FloatArray, cfg: MhtConfig,
+    seed: SeedFn | None, ids: IntArray | None, progress: Progress | None, desc: str,
+) -> MhtTrack:  # fmt: skip
+    """`track_mht` without moving objects on the compiled bank (`loc2d.estimation._bearing_mht_kernel`):
+    the same steps as the node path (predict at each frame's first event, seed, branch and prune on
+    every bearing)."""
+    t, b, inc, qinc, edges = frames
+    params = bank_params(
+        cfg.sigma_bearing, cfg.gate, cfg.fov, cfg.max_range, math.log(cfg.p_clutter / (2.0 * cfg.fov)),
+        math.log1p(-cfg.p_clutter), cfg.confirm_window, cfg.merge_threshold, cfg.moment_merge, cfg.per_root,
+        cfg.max_hypotheses, cfg.prune_log_ratio, cfg.gain_walk, cfg.estimate_gain, cfg.scale_walk,
+        cfg.estimate_scale,
+    )  # fmt: skip
+    never = np.full(lm.shape[0], -np.inf)
+    bank = prune_bank(*_bank_of(hypotheses, never, 0), params)
+    out = _Recorder.empty(t.shape[0], len(hypotheses))
+    for f in track(range(edges.size - 1), progress, total=edges.size - 1, desc=desc):
+        k = int(edges[f])
+        mean, cov, lw, _, _, near, root = bank
+        dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
+        if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
+            predict_bank(mean, cov, np.ascontiguousarray(inc[k]), np.ascontiguousarray(qinc[k]), dt, params)
+        n = lw.shape[0]
+        bank = (mean, cov, lw, np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64), near, root)
+        extra = [] if seed is None else seed(k, Hypothesis(mean[0].copy(), cov[0].copy(), float(lw[0])),
+                                             out.assoc[:k])  # fmt: skip
+        if extra:
+            out.seeded.append(k)
+            fresh = _bank_of(extra, never, out.n_roots)
+            out.n_roots += len(extra)
+            joined = tuple(np.concatenate([a, c]) for a, c in zip(bank, fresh, strict=True))
+            bank = prune_bank(*joined, params)  # type: ignore[call-arg]
+        for e in range(k, int(edges[f + 1])):
+            only = -2 if ids is None else int(ids[e])
+            bank = branch_prune(*bank, float(b[e]), float(t[e]), lm, only, params)
+            out.record_bank(e, bank)
+    return out.track()
+
+
+def _bank_of(hyps: list[Hypothesis], never: FloatArray, first_root: int) -> Bank:
+    """Hypotheses as a bank of arrays (nothing used in the frame, no association yet)."""
+    n = len(hyps)
+    return (
+        np.array([h.mean for h in hyps], dtype=np.float64).reshape(n, 5),
+        np.array([h.cov for h in hyps], dtype=np.float64).reshape(n, 5, 5),
+        np.array([h.log_weight for h in hyps], dtype=np.float64),
+        np.zeros(n, dtype=np.int64),
+        np.full(n, -1, dtype=np.int64),
+        np.tile(never, (n, 1)),
+        np.arange(first_root, first_root + n, dtype=np.int64),
+    )
 
 
 def _start_frame(
@@ -264,6 +326,17 @@ class _Recorder:
         self.scales[k] = best.mean[4]
         self.assoc[k] = rep.landmark
         self.n_h[k] = len(nodes)
+
+    def record_bank(self, k: int, bank: Bank) -> None:
+        mean, cov, lw, _, lmk, _, _ = bank
+        if lw.shape[0] > 1:
+            self.runner[k] = lw[1]
+        self.centers[k] = mean[0, :3]
+        self.covs[k] = cov[0, :3, :3]
+        self.gains[k] = mean[0, 3]
+        self.scales[k] = mean[0, 4]
+        self.assoc[k] = lmk[0]
+        self.n_h[k] = lw.shape[0]
 
     def track(self) -> MhtTrack:
         return MhtTrack(self.centers, self.covs, self.gains, self.scales, self.assoc, self.n_h, self.runner,
