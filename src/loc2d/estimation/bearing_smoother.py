@@ -350,7 +350,7 @@ def _gauss_newton(
         c0 = pb.total(r)
         while True:
             damped = h + sp.diags(lam * d_h + 1e-9)
-            dx = spla.spsolve(damped.tocsc(), -g)
+            dx = _solve_spd(damped.tocsc(), -g)
             if not np.all(np.isfinite(dx)):
                 raise InputError("smooth_bearings: the normal equations are singular")
             x_new = xv + dx
@@ -366,3 +366,15 @@ def _gauss_newton(
         if float(np.max(np.abs(dx[:n_pose]))) < 1e-6:
             return xv, lam, True
     return xv, lam, False
+
+
+def _solve_spd(a: sp.csc_matrix, b: FloatArray) -> FloatArray:
+    """Solve the damped normal equations a x = b (a symmetric positive definite): sparse LU with a
+    symmetric minimum-degree ordering and diagonal pivots (the chain of poses and the few dense gain,
+    scale and offset columns fill in little; several times faster than the default column ordering)."""
+    try:
+        lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # exactly singular: not finite, as the default solver reports it
+        return np.full(b.shape, np.nan)
+    x: FloatArray = lu.solve(b)
+    return x
