@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ from loc2d.cli._common import (
     ensure_dir,
     format_tables,
     parse_numbers,
+    positive_int,
     progress_from_args,
     write_json,
     wrote,
@@ -70,6 +72,13 @@ def register(sub: Any) -> None:
         default="0,0",
         help="the camera's position in the robot frame [m] (known extrinsic; all estimators)",
     )
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=None,
+        help="robots localized in parallel processes (default: one per CPU core, at most the robots; "
+        "the results do not depend on it)",
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument(
         "--rosbag2", metavar="OUT_DIR", default=None, help="also write the run as a ROS 2 bag (Foxglove/RViz)"
@@ -118,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         robots=robots,
         progress=progress_from_args(args),
         on_error="error" if args.strict else "skip",
+        jobs=args.jobs or min(len(robots), os.cpu_count() or 1),
     )
     print(format_tables(result.tables()))
     _write_trajectories(result, out_dir)

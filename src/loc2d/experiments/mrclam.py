@@ -142,7 +142,7 @@ def _run_bank(
             seed=lambda k, best, a: reseed(k + start, best, a),
             known=None if known is None else known[start:],
             progress=progress,
-            desc=f"robot {data.robot}",
+            desc=f"robot {data.robot}: EKF bank",
         )
     return start, s0, _padded(tr, start), sw.seconds
 
@@ -194,13 +194,24 @@ def run(
     rng: RngLike = None,
     progress: Progress | None = None,
     on_error: OnError | str = OnError.SKIP,
+    jobs: int = 1,
 ) -> MrclamResult:
-    """`run_robot` for each of ``robots`` of the MRCLAM ``dataset`` folder.
+    """`run_robot` for each of ``robots`` of the MRCLAM ``dataset`` folder, ``jobs`` robots at a time
+    in separate processes (`loc2d.experiments.mrclam_jobs`; each robot's run is independent and
+    deterministic, so the result is the same for any ``jobs``).
 
     The run is deterministic: ``rng`` is accepted for the common experiment signature and unused.
     """
     del rng
     cfg = config or MrclamConfig()
-    out = tuple(run_robot(dataset, int(r), cfg, progress=progress, on_error=on_error) for r in robots)
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise InputError(f"--jobs must be an integer >= 1, got {jobs!r}")
+    todo = tuple(int(r) for r in robots)
+    if min(jobs, len(todo)) > 1:
+        from loc2d.experiments.mrclam_jobs import run_robots
+
+        out = run_robots(run_robot, dataset, todo, cfg, progress, str(on_error), min(jobs, len(todo)))
+    else:
+        out = tuple(run_robot(dataset, r, cfg, progress=progress, on_error=on_error) for r in todo)
     lm = load_dataset(dataset, on_error=on_error).landmarks.positions
     return MrclamResult(str(dataset), out, lm, cfg.smoother.estimate_camera_offset)
