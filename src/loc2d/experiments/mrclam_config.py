@@ -14,8 +14,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from scipy.stats import chi2
-
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import MhtConfig
 from loc2d.estimation.bearing_smoother import SmootherConfig
@@ -154,6 +152,8 @@ class BankConfig:
         """χ²(3) quantile of ``inside_probability``, to the two decimals of a printed χ² table (11.34 at
         99 %; the published MRCLAM figures were scored with it: the unrounded 11.3449 moves the bank's
         "inside" of robots 1, 4 and 5 in the fourth digit)."""
+        from scipy.stats import chi2  # here, not at import: scipy.stats takes ~1 s to import
+
         return round(float(chi2.ppf(self.inside_probability, 3)), INSIDE_DECIMALS)
 
 
