@@ -13,6 +13,11 @@ from loc2d._typing import FloatArray, IntArray
 __all__ = ["SCREEN_MARGIN", "VoteParam", "count_misses", "vote_kernel", "vote_params", "vote_wedges"]
 
 
+#: Margin [m] added to each side of a grid column's span in `vote_wedges` (the span is computed for a
+#: cone 1e-7 rad wider than the screen's; this covers the rounding of the grid coordinates and of the
+#: cells next to the landmark, where that angular margin is no distance at all).
+SPAN_PAD = 1e-6
+
 #: Angular margin [rad] of the screen that skips landmarks far off a bearing's direction: far larger
 #: than the rounding of the screen's products, so a skipped landmark's error is ≥ the tolerance.
 SCREEN_MARGIN = 1e-6
@@ -214,7 +219,7 @@ def vote_wedges(
     """`vote_kernel` over the grid ``xs × ys`` (position g = ix·len(ys) + iy, evenly spaced axes),
     visiting for each (heading, bearing, landmark) only the grid columns and rows of the wedge the
     screen can pass (the cone of the screen's half-angle about the bearing's direction, back from the
-    landmark, within ``max_range``, one cell wider on each side), and computing every visited cell's
+    landmark, within ``max_range``, widened by `SPAN_PAD`), and computing every visited cell's
     screen test, error, vote and cost exactly as `vote_kernel` does (same operations, same order of the
     cost sums): the same votes and costs, bit for bit. Needs ``tolerance + SCREEN_MARGIN < π/2``.
     One loop nest (over 80 lines) for the reason of `vote_kernel`.
@@ -254,9 +259,9 @@ def vote_wedges(
                     lo, hi = _column_span(ax - xs[ix], cu, su, cos_w, sin_w, r2_span)
                     if lo > hi:
                         continue
-                    # y = ay − dy: rows of [ay − hi, ay − lo], one more on each side
-                    i0 = max(math.floor((ay - hi - y0) / step) - 1, 0) if ny > 1 else 0
-                    i1 = min(math.ceil((ay - lo - y0) / step) + 1, ny - 1) if ny > 1 else 0
+                    # y = ay − dy: the rows inside [ay − hi, ay − lo] widened by SPAN_PAD
+                    i0 = max(math.ceil((ay - hi - SPAN_PAD - y0) / step), 0) if ny > 1 else 0
+                    i1 = min(math.floor((ay - lo + SPAN_PAD - y0) / step), ny - 1) if ny > 1 else 0
                     for iy in range(i0, i1 + 1):
                         px = xs[ix] + c * rel[i, 0] - s * rel[i, 1]
                         py = ys[iy] + s * rel[i, 0] + c * rel[i, 1]
