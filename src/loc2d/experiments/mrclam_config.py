@@ -152,9 +152,11 @@ class BankConfig:
         """χ²(3) quantile of ``inside_probability``, to the two decimals of a printed χ² table (11.34 at
         99 %; the published MRCLAM figures were scored with it: the unrounded 11.3449 moves the bank's
         "inside" of robots 1, 4 and 5 in the fourth digit)."""
-        from scipy.stats import chi2  # here, not at import: scipy.stats takes ~1 s to import
+        # χ²(k) quantile 2·P⁻¹(k/2, p) (P the regularised lower incomplete gamma function), as
+        # scipy.stats.chi2.ppf computes it, without importing scipy.stats (~1 s)
+        from scipy.special import gammaincinv
 
-        return round(float(chi2.ppf(self.inside_probability, 3)), INSIDE_DECIMALS)
+        return round(2.0 * float(gammaincinv(1.5, self.inside_probability)), INSIDE_DECIMALS)
 
 
 @dataclass(frozen=True)
