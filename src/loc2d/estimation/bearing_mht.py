@@ -191,7 +191,9 @@ def track_mht(
     log_clutter = math.log(cfg.p_clutter / (2.0 * cfg.fov))
     log_detect = math.log1p(-cfg.p_clutter)
     edges = np.r_[np.flatnonzero(np.r_[True, t[1:] > t[:-1]]), k_all] if k_all else np.zeros(1, dtype=np.intp)
-    if objects is None:  # the compiled bank: no Python object per hypothesis
+    # the compiled bank (no Python object per hypothesis) covers the bearing-only model; anything it does
+    # not implement (moving objects) runs the node path below, which is its reference
+    if objects is None:
         frames = (t, b, inc, qinc, np.asarray(edges, dtype=np.intp))
         return _track_compiled(hypotheses, frames, lm, cfg, seed, ids, progress, desc)
     never = np.full(lm.shape[0], -np.inf)
