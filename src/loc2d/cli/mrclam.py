@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ from loc2d.cli._common import (
     ensure_dir,
     format_tables,
     parse_numbers,
+    positive_int,
     progress_from_args,
     write_json,
     wrote,
@@ -29,7 +31,8 @@ def register(sub: Any) -> None:
         help="bearing-only localization of MRCLAM robots (set-membership, EKF bank, offline smoother)",
         description="Localize the robots of a UTIAS MRCLAM dataset folder from their commanded velocities "
         "and camera bearings (ranges unused, barcodes only to score); writes one TUM trajectory per robot "
-        "and estimator.",
+        "and estimator, and beside each tracker's a status.csv (status initializing|tracking|degraded|"
+        "lost|ambiguous and protection radius per pose; time shares in --json).",
     )
     p.add_argument(
         "dataset", metavar="DIR", help="MRCLAM dataset folder (Barcodes.dat, RobotN_*.dat[.gz], ...)"
@@ -81,6 +84,13 @@ def register(sub: Any) -> None:
         default="0,0",
         help="the camera's position in the robot frame [m] (known extrinsic; all estimators)",
     )
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=None,
+        help="robots localized in parallel processes (default: one per CPU core, at most the robots; "
+        "the results do not depend on it)",
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     p.add_argument(
         "--rosbag2", metavar="OUT_DIR", default=None, help="also write the run as a ROS 2 bag (Foxglove/RViz)"
@@ -131,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         robots=robots,
         progress=progress_from_args(args),
         on_error="error" if args.strict else "skip",
+        jobs=args.jobs or min(len(robots), os.cpu_count() or 1),
     )
     print(format_tables(result.tables()))
     _write_trajectories(result, out_dir)
@@ -143,9 +154,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _status_csv(rows: list[tuple[Any, ...]]) -> str:
+    """The ``status.csv`` text: `STATUS_HEADER`, then one line per trajectory row."""
+    from loc2d.experiments.mrclam_result import STATUS_HEADER
+
+    lines = [",".join(STATUS_HEADER)]
+    for t, st, x, y, h, sxy, sh, prot, m, ex in rows:
+        lines.append(f"{t:.9f},{st},{x:.6f},{y:.6f},{h:.6f},{sxy:.6g},{sh:.6g},{prot:.6g},{m},{ex:.4f}")
+    return "\n".join(lines) + "\n"
+
+
 def _write_trajectories(result: Any, out_dir: Path) -> None:
-    """One TUM file per robot and estimator (sorted by stamp), and a figure per robot."""
-    from loc2d._files import atomic_path
+    """One TUM file per robot and estimator (sorted by stamp) with, for the trackers, its
+    ``<name>.status.csv`` beside it (status and protection radius per TUM row), and a figure per robot."""
+    from loc2d._files import atomic_path, write_text
     from loc2d.io.tum import write_tum
 
     for r in result.robots:
@@ -155,6 +177,8 @@ def _write_trajectories(result: Any, out_dir: Path) -> None:
             with atomic_path(path) as tmp:
                 write_tum(tmp, stamps, poses, header=f"loc2d mrclam: robot {r.robot}, {e.name}")
             wrote(path)
+            if e.integrity is not None:
+                wrote(write_text(path.with_suffix(".status.csv"), _status_csv(e.status_rows())))
         if not r.estimators:
             continue
         try:

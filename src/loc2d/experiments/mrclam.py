@@ -145,7 +145,7 @@ def _run_bank(
             ranges=None if ev.ranges is None else ev.ranges[start:],
             objects=None if team is None else (lambda k: team(float(ev.stamps[k + start]))),
             progress=progress,
-            desc=f"robot {data.robot}",
+            desc=f"robot {data.robot}: EKF bank",
         )
     return start, s0, _padded(tr, start), sw.seconds
 
@@ -180,7 +180,7 @@ def run_robot(
         if est == Estimator.SET_MEMBERSHIP:
             results.append(set_membership_result(data, s0, track, scorer, cfg))
         elif est == Estimator.EKF_BANK:
-            results.append(bank_result(data, track, scorer, cfg.bank, sec_ekf))
+            results.append(bank_result(data, track, scorer, cfg, sec_ekf))
         elif est == Estimator.SMOOTHER:
             results.append(smoother_result(data, start, track, scorer, cfg))
         else:
@@ -199,20 +199,31 @@ def run(
     rng: RngLike = None,
     progress: Progress | None = None,
     on_error: OnError | str = OnError.SKIP,
+    jobs: int = 1,
 ) -> MrclamResult:
-    """`run_robot` for each of ``robots`` of the MRCLAM ``dataset`` folder.
+    """`run_robot` for each of ``robots`` of the MRCLAM ``dataset`` folder, ``jobs`` robots at a time
+    in separate processes (`loc2d.experiments.mrclam_jobs`; each robot's run is independent and
+    deterministic, so the result is the same for any ``jobs``).
 
     The run is deterministic: ``rng`` is accepted for the common experiment signature and unused.
     """
     del rng
     cfg = config or MrclamConfig()
-    out = tuple(run_robot(dataset, int(r), cfg, progress=progress, on_error=on_error) for r in robots)
-    if cfg.team:  # second pass: each bank sees its teammates where their first-pass banks put them
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise InputError(f"--jobs must be an integer >= 1, got {jobs!r}")
+    todo = tuple(int(r) for r in robots)
+    if min(jobs, len(todo)) > 1:
+        from loc2d.experiments.mrclam_jobs import run_robots
+
+        out = run_robots(run_robot, dataset, todo, cfg, progress, str(on_error), min(jobs, len(todo)))
+    else:
+        out = tuple(run_robot(dataset, r, cfg, progress=progress, on_error=on_error) for r in todo)
+    if cfg.team:  # second pass (serial): each bank sees its teammates where their first-pass banks put them
         first = out
-        teams = [team_objects(first, int(r)) for r in robots]
+        teams = [team_objects(first, r) for r in todo]
         out = tuple(
-            run_robot(dataset, int(r), cfg, progress=progress, on_error=on_error, team=tm)
-            for r, tm in zip(robots, teams, strict=True)
+            run_robot(dataset, r, cfg, progress=progress, on_error=on_error, team=tm)
+            for r, tm in zip(todo, teams, strict=True)
         )
     lm = load_dataset(dataset, on_error=on_error).landmarks.positions
     return MrclamResult(str(dataset), out, lm, cfg.smoother.estimate_camera_offset)

@@ -14,9 +14,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from scipy.stats import chi2
-
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_integrity import BearingIntegrityConfig
 from loc2d.estimation.bearing_mht import MhtConfig
 from loc2d.estimation.bearing_smoother import SmootherConfig
 from loc2d.estimation.range_window_init import RangeVoteConfig
@@ -157,7 +156,11 @@ class BankConfig:
         """χ²(3) quantile of ``inside_probability``, to the two decimals of a printed χ² table (11.34 at
         99 %; the published MRCLAM figures were scored with it: the unrounded 11.3449 moves the bank's
         "inside" of robots 1, 4 and 5 in the fourth digit)."""
-        return round(float(chi2.ppf(self.inside_probability, 3)), INSIDE_DECIMALS)
+        # χ²(k) quantile 2·P⁻¹(k/2, p) (P the regularised lower incomplete gamma function), as
+        # scipy.stats.chi2.ppf computes it, without importing scipy.stats (~1 s)
+        from scipy.special import gammaincinv
+
+        return round(2.0 * float(gammaincinv(1.5, self.inside_probability)), INSIDE_DECIMALS)
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,8 @@ class MrclamConfig:
     team : run every robot twice; in the second pass each robot's EKF bank is given the other robots'
         EKF-bank poses of the first pass (their own estimates, as a team sharing its poses) as moving
         objects (`loc2d.experiments.mrclam_team`); needs the "ekf" estimator. Labelled " [team]".
+    integrity : the trackers' integrity monitors (`loc2d.estimation.bearing_integrity`); their window
+        and lost tests are taken from ``reseed`` and ``set_membership`` (one setting each).
     """
 
     estimators: tuple[Estimator, ...] = (Estimator.SET_MEMBERSHIP, Estimator.EKF_BANK, Estimator.SMOOTHER)
@@ -247,6 +252,7 @@ class MrclamConfig:
     bank: BankConfig = field(default_factory=BankConfig)
     set_membership: SetMembershipConfig = field(default_factory=SetMembershipConfig)
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
+    integrity: BearingIntegrityConfig = field(default_factory=BearingIntegrityConfig)
 
     def __post_init__(self) -> None:
         est = tuple(_enum(Estimator, e, "estimator") for e in self.estimators)
