@@ -134,13 +134,14 @@ def test_ranges_overturn_a_wrong_start_that_bearings_keep() -> None:
 
 
 def test_nan_ranges_fall_back_to_bearings() -> None:
-    """A stream whose ranges are all NaN gives the bearing-only track exactly."""
+    """A stream whose ranges are all NaN gives the bearing-only track (to rounding: the bearing-only
+    stream runs on the compiled bank, one with ranges on its node-path reference)."""
     s = _stream(1, duration=5.0)
     hyp = [Hypothesis.from_pose(s.poses[0], np.diag([0.05**2, 0.05**2, 0.03**2]), sigma_gain=0.0)]
     a = track_mht(hyp, s.stamps, s.bearings, s.increments, s.covs, LANDMARKS, _config())
     b = track_mht(hyp, s.stamps, s.bearings, s.increments, s.covs, LANDMARKS, _config(),
                   ranges=np.full(s.stamps.shape, np.nan))  # fmt: skip
-    np.testing.assert_array_equal(a.centers, b.centers)
+    np.testing.assert_allclose(a.centers, b.centers, rtol=1e-12, atol=1e-12)  # compiled vs node path
     c = track_mht(hyp, s.stamps, s.bearings, s.increments, s.covs, LANDMARKS, _config(), ranges=s.ranges)
     assert np.trace(c.covs[-1][:2, :2]) < np.trace(a.covs[-1][:2, :2])
 
