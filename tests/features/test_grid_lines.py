@@ -29,15 +29,15 @@ def _distance_to_segment(points: np.ndarray, seg: np.ndarray) -> np.ndarray:
     return np.asarray(np.hypot(*(p + t[:, None] * d - points).T))
 
 
-def _recovered(truth: np.ndarray, found: LineMap, tol: float) -> bool:
+def _recovered(truth: np.ndarray, found: LineMap, tol: float, max_angle_deg: float = 6.0) -> bool:
     """Every true segment's sample points lie within ``tol`` of some found segment, and the found
-    segment is nearly parallel."""
+    segment is parallel within ``max_angle_deg``."""
     pts = truth[0] + np.linspace(0.1, 0.9, 9)[:, None] * (truth[1] - truth[0])
     u = (truth[1] - truth[0]) / np.linalg.norm(truth[1] - truth[0])
     best = np.full(len(pts), np.inf)
     for s in found.segments:
         v = (s[1] - s[0]) / np.linalg.norm(s[1] - s[0])
-        if abs(u @ v) > math.cos(math.radians(6)):
+        if abs(u @ v) > math.cos(math.radians(max_angle_deg)):
             best = np.minimum(best, _distance_to_segment(pts, s))
     return bool(np.all(best <= tol))
 
@@ -116,7 +116,9 @@ def test_round_trip_recovers_a_segment_within_a_cell(
     g = render_line_map(LineMap.from_segments(seg[None]), res)
     lm = extract_grid_lines(g).line_map
     assert 1 <= len(lm) <= 2
-    assert _recovered(seg, lm, res)
+    # cells quantise the direction: a segment whose cells span two rows can come back as one straight
+    # row (the lone end cell is below the minimum length), a tilt of up to atan(2 res / length)
+    assert _recovered(seg, lm, res, max(6.0, math.degrees(math.atan(2 * res / length))))
     ends = lm.segments.reshape(-1, 2)
     assert min(np.hypot(*(ends - seg[0]).T)) <= 1.5 * res
     assert min(np.hypot(*(ends - seg[1]).T)) <= 1.5 * res
