@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -99,3 +100,26 @@ def test_bad_windows_and_logs() -> None:
     ref = reference_for(recs, t, truth)
     with pytest.raises(InputError):
         evaluate_methods([], ref, {}, EvalWindows())
+
+
+def test_windows_keep_the_logs_order_when_a_stamp_jumps_back() -> None:
+    """A bag's stamp glitches (the Intel bag has hundreds) must not reorder the scans a method sees."""
+    recs, t, truth = _log(600)
+    glitched = list(range(5, 600, 37))
+
+    for i in glitched:
+        recs[i] = replace(recs[i], stamp=recs[i].stamp - 0.5)  # stamped before two earlier scans
+    ref = reference_for(recs, t[::10], truth[::10])
+    seen: list[list[int]] = []
+
+    def record(win: Sequence[LaserRecord], prior: Gaussian | None) -> Trace:
+        seen.append([r.seq for r in win])
+        st = np.array([r.stamp for r in win])
+        n = len(win)
+        return Trace(st, np.zeros((n, 3)), np.array(["lost"] * n), np.full(n, 1.0), np.zeros(0), 0.0)
+
+    evaluate_methods(recs, ref, {"m": record}, EvalWindows(starts=5, window_s=20.0, kidnaps=0), seed=1)
+    assert len(seen) == 5
+    for seqs in seen:
+        assert seqs == sorted(seqs)  # the log's order
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # contiguous: no scan dropped

@@ -215,10 +215,10 @@ def evaluate_methods(
     crit = criteria or LockCriteria()
     if not records:
         raise InputError("the log has no laser scans")
-    t = np.array([r.stamp for r in records])
-    if np.any(np.diff(t) < 0):
-        order = np.argsort(t, kind="stable")
-        records, t = [records[int(i)] for i in order], t[order]
+    # the records stay in the log's order (a bag's header.seq); a stamp that jumps back is a glitch
+    # (the Intel bag has hundreds), so windows are cut on the running maximum, never by re-sorting
+    raw = np.array([r.stamp for r in records])
+    t = np.maximum.accumulate(raw)
     rng = as_generator(seed)
     starts = (
         start_times(float(t[0]), float(t[-1]) - windows.window_s, windows.starts, rng)
@@ -237,7 +237,7 @@ def evaluate_methods(
             stamps_ref = np.array([r.stamp for r in win])
             prior, origin = None, 0
         else:
-            sp = splice(records, t, job[0], job[1], windows.before_s, windows.after_s)
+            sp = splice(records, raw, job[0], job[1], windows.before_s, windows.after_s)
             win, stamps_ref, origin = list(sp.records), sp.original_stamps, sp.jump
             p0, ok0 = reference.at(stamps_ref[:1], max_dt=1e-3)
             if not ok0[0]:
