@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError, MapFormatError
-from loc2d.estimation._association_index import IndexConfig, expected_coincidences
+from loc2d.estimation._association_evidence import expected_coincidences
+from loc2d.estimation._association_index import IndexConfig
 from loc2d.estimation._landmark_index import build_index, landmark_index
-from loc2d.estimation._landmark_index_checks import quick_fit
+from loc2d.estimation._landmark_index_checks import N_PARAMS, quick_fit
 from loc2d.estimation._landmark_index_kernel import arc_centre, pseudo_angle, reflect
 from loc2d.estimation.association import InitConfig, Initialization, InitMethod, initialize_pose
 from loc2d.estimation.bearings import predict_bearings
@@ -74,7 +75,7 @@ def test_quick_fit_converges_to_the_true_pose() -> None:
     lm = rng.uniform(0, 8, (6, 2))
     pose = np.array([4.0, 4.0, 0.7])
     al = predict_bearings(pose, lm)
-    params = np.zeros(13)
+    params = np.zeros(N_PARAMS)
     params[3] = 2.0  # slack
     start = pose + np.array([0.05, -0.04, 0.01])
     out = start.copy()

@@ -18,7 +18,6 @@ pairings makes the scan ambiguous: a reported failure, never a pose. Front end:
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -28,6 +27,7 @@ import numpy as np
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
+from loc2d.estimation._association_evidence import coverage, global_chance
 from loc2d.estimation._association_kernel import (
     H_BOUND_ALPHA,
     H_EXTRA_HEADING,
@@ -41,15 +41,18 @@ from loc2d.estimation._association_kernel import N_PARAMS as H_N_PARAMS
 from loc2d.estimation._landmark_index import LandmarkIndex, landmark_index
 from loc2d.estimation._landmark_index_checks import (
     C_ABORTED,
+    C_ANCHORS_DONE,
     C_CANDIDATES,
     C_HYPOTHESES,
     C_ITEMS,
     C_NODES,
+    C_STOPPED,
     N_COUNTERS,
     N_PARAMS,
     P_BOUND_ALPHA,
     P_EXTRA_HEADING,
     P_EXTRA_POSITION,
+    P_LOOSE,
     P_MARGIN,
     P_MAX_NODES,
     P_MIN_PAIRINGS,
@@ -59,6 +62,8 @@ from loc2d.estimation._landmark_index_checks import (
     P_PRIOR_Y,
     P_RANGE,
     P_SLACK,
+    P_STOP_K,
+    P_STOP_UNSEEN,
     P_TOL,
 )
 from loc2d.estimation._landmark_index_kernel import search_anchor
@@ -68,8 +73,6 @@ from loc2d.sets.ellipsoid import Ellipsoid
 if TYPE_CHECKING:
     from loc2d.estimation._association_grid import InitConfig
 
-#: Exhaustive coverage check up to this many subsets of unexplained bearings.
-MAX_COVER_SUBSETS = 20000
 #: Anchor and voter bearings must subtend at least this angle with the anchor bearing a, rad.
 MIN_SUBTENDED = math.radians(4.0)
 
@@ -113,18 +116,25 @@ class IndexConfig:
         best (`expected_coincidences`); above it the scan is reported ambiguous.
     """
 
-    voters: int = 6
+    voters: int = 4
     min_votes: int = 3
     heading_tol: float = 0.02
     max_nodes: int = 50_000_000
     max_anchor_sets: int = 8
     max_hypotheses: int = 64
-    min_explained: float = 0.75
+    min_explained: float = 0.6
     ambiguity_margin: int = 0
     distinct_position: float = 0.05
     distinct_heading: float = math.radians(1.0)
     auto_max_landmarks: int = 30
     evidence: float = 1e-2
+    prefilter_gate: float = 2.0
+    unseen_margin: int = 2
+    stop_unexplained: float = 0.1
+    stop_unseen: int = 1
+    evidence_min_landmarks: int = 50
+    small_map_margin: int = 1
+    stop_min_bearings: int = 8
 
     def __post_init__(self) -> None:
         if not 1 <= self.voters <= 30:
@@ -172,6 +182,11 @@ class IndexSearch:
     reason: str = ""
     postures: int = 0  # three-bearing postures the search voted with
     expected_false: float = 0.0
+    set_postures: float = 0.0  # three-bearing postures of one full anchor-set search
+    triple_postures: float = 0.0  # postures per bearing triple of one full anchor-set search
+    margin: int = 0  # ambiguity margin used (pairings)
+    by_evidence: bool = False  # uniqueness from `global_coincidences`, not from coverage
+    stopped_early: bool = False
 
 
 def search_index(
@@ -197,6 +212,15 @@ def search_index(
     avoid: tuple[int, ...] = ()
     counters = np.zeros(N_COUNTERS, dtype=np.int64)
     h_max = icfg.max_hypotheses
+    # early exit: a hypothesis explaining all but a few bearings stops an anchor set's search; it
+    # is kept when the evidence test rules out chance rivals anywhere in the map
+    # (only in maps large enough to be irregular: a small map may be symmetric, its rival exact)
+    by_chance = len(landmark_map) >= icfg.evidence_min_landmarks
+    margin = icfg.ambiguity_margin + (0 if by_chance else icfg.small_map_margin)
+    out.margin = margin
+    stop_k = 0
+    if by_chance and n >= icfg.stop_min_bearings:
+        stop_k = max(k_req, n - round(icfg.stop_unexplained * n))
     while len(sets) < icfg.max_anchor_sets:
         chosen = _anchor_set(al, uses, avoid, icfg.voters, v_floor)
         if chosen is None:
@@ -211,6 +235,9 @@ def search_index(
         out_k = np.zeros(h_max, dtype=np.int64)
         out_assoc = np.empty((h_max, n), dtype=np.int64)
         counters[C_HYPOTHESES] = 0
+        items0 = int(counters[C_ITEMS])
+        params[P_STOP_K] = stop_k
+        params[P_STOP_UNSEEN] = icfg.stop_unseen
         search_anchor(
             landmark_map.positions, landmark_map.bound_radii, index.nb_ptr, index.nb_idx, index.nb_dist,
             index.cell_ptr, index.cell_idx, index.grid, al, a, b, np.array(voters, dtype=np.int64),
@@ -223,20 +250,41 @@ def search_index(
         if counters[C_ABORTED]:
             out.aborted = True
             break
+        # three-bearing postures a full search of this anchor set casts (scaled when stopped early)
+        done = max(int(counters[C_ANCHORS_DONE]), 1)
+        items = (int(counters[C_ITEMS]) - items0) * len(landmark_map) / done
+        out.set_postures = max(out.set_postures, items)
+        out.triple_postures = max(out.triple_postures, items / max(len(voters), 1))
+        stopped = bool(counters[C_STOPPED])
+        if stopped:
+            counters[C_STOPPED] = 0
+            spares[-1] = -1  # a partly searched set certifies nothing by coverage
+            stop_k = 0
+        best = max(out.hypotheses, key=lambda o: (o.k, -o.unseen), default=None)
+        # uniqueness by evidence: after a stop, a second anchor set, or with every bearing explained
+        settled = stopped or len(sets) >= 2 or (best is not None and best.k == n)
+        if (
+            by_chance and best is not None and settled and best.k >= k_req
+            and global_chance(out, best, n, cfg.residual_slack, index) <= icfg.evidence
+        ):
+            out.certified = out.by_evidence = True
+            break
         k_best = max((o.k for o in out.hypotheses), default=0)
-        t = n - (k_best - icfg.ambiguity_margin if k_best else k_req)
-        covered, avoid_next = _coverage(sets, spares, n, t)
+        t = n - (k_best - margin if k_best else k_req)
+        covered, avoid_next = coverage(sets, spares, n, t)
         if covered:
             out.certified = True
             break
         if avoid_next is None:
             break
         avoid = avoid_next
+    _add_swaps(out, al, landmark_map, prior, hparams, max_range)
     out.nodes = int(counters[C_NODES])
     out.candidates = int(counters[C_CANDIDATES])
     out.postures = int(counters[C_ITEMS])
+    out.stopped_early = out.by_evidence
     out.anchor_sets = len(sets)
-    _decide(out, icfg, k_req, cfg.residual_slack)
+    _decide(out, icfg, k_req, cfg.residual_slack, index)
     return out
 
 
@@ -256,6 +304,7 @@ def _params(
     p[P_PRIOR_X], p[P_PRIOR_Y] = prior.center[:2]
     p[P_PRIOR_R] = math.sqrt(float(np.max(np.linalg.eigvalsh(prior.shape[:2, :2]))))
     p[P_MAX_NODES] = cfg.index.max_nodes
+    p[P_LOOSE] = cfg.index.prefilter_gate
     return p
 
 
@@ -293,9 +342,10 @@ def _anchor_set(
         sep = np.abs(np.angle(np.exp(1j * (al[ok] - al[a]))))
         b = ok[int(np.argmin(np.abs(sep - math.radians(30.0)) + 10.0 * uses[ok]))]
         rest = [i for i in ok if i != b]
-        # least used first; then voters within ±90° of a (their landmarks lie nearer to a's)
-        far = np.abs(np.angle(np.exp(1j * (al - al[a])))) > 0.5 * math.pi
-        rest.sort(key=lambda i: (int(uses[i]), bool(far[i]), float(np.mod(al[i] - al[a], 2 * np.pi))))
+        # least used first; then voters within ±60°, ±90° of a (their landmarks lie nearer to a's)
+        sep_a = np.abs(np.angle(np.exp(1j * (al - al[a]))))
+        tier = (sep_a > math.pi / 3).astype(int) + (sep_a > 0.5 * math.pi)  # neighbour radius R, √2 R, 2R
+        rest.sort(key=lambda i: (int(uses[i]), int(tier[i]), float(np.mod(al[i] - al[a], 2 * np.pi))))
         pool = sorted(rest[:h], key=lambda i: float(np.mod(al[i] - al[a], 2 * np.pi)))
         pick = [pool[int(q)] for q in np.linspace(0, len(pool) - 1, h).round().astype(int)]
         if len(set(pick)) == h:
@@ -303,35 +353,27 @@ def _anchor_set(
     return None
 
 
-def _coverage(
-    sets: list[tuple[int, int, tuple[int, ...]]], spares: list[int], n: int, t: int
-) -> tuple[bool, tuple[int, ...] | None]:
-    """Whether every set F of ≤ t bearings leaves some anchor set intact; else an uncovered F.
-
-    Anchor set q = (a, b, V) survives F when a, b ∉ F and |F ∩ V| ≤ ``spares[q]`` (= h − v).
-    """
-    if t <= 0:
-        return True, None
-    if t > n - 2:
-        return False, None
-    if math.comb(n, t) > MAX_COVER_SUBSETS:
-        # sufficient condition: t + 1 pairwise disjoint anchor sets
-        seen: set[int] = set()
-        disjoint = 0
-        for a, b, v in sets:
-            members = {a, b, *v}
-            if not members & seen:
-                disjoint += 1
-                seen |= members
-        if disjoint > t:
-            return True, None
-        return False, tuple(sorted(seen))
-    survivors = [({a, b}, set(v), sp) for (a, b, v), sp in zip(sets, spares, strict=True)]
-    for f in itertools.combinations(range(n), t):
-        fs = set(f)
-        if not any(not (ab & fs) and len(v & fs) <= sp for ab, v, sp in survivors):
-            return False, f
-    return True, None
+def _add_swaps(
+    out: IndexSearch, al: FloatArray, landmark_map: LandmarkMap, prior: Ellipsoid, hparams: FloatArray,
+    max_range: float,
+) -> None:
+    """Add the consistent one-bearing swaps of the best hypothesis: each unpaired bearing takes the
+    landmark of the paired bearing predicted nearest to it. A consistent swap explains as many
+    bearings at nearly the same posture (a false bearing beside a near landmark's real one), and
+    `_decide` then keeps only the pairings both agree on."""
+    best = max(out.hypotheses, key=lambda o: (o.k, -o.unseen), default=None)
+    if best is None:
+        return
+    paired = np.flatnonzero(best.assoc >= 0)
+    d = landmark_map.positions[best.assoc[paired]] - best.pose[:2]
+    pred = np.arctan2(d[:, 1], d[:, 0]) - best.pose[2]
+    for i in np.flatnonzero(best.assoc < 0):
+        q = paired[int(np.argmin(np.abs(np.angle(np.exp(1j * (al[i] - pred))))))]
+        swapped = best.assoc.copy()
+        swapped[i], swapped[q] = best.assoc[q], -1
+        hyp = _check(best.pose, swapped, al, landmark_map, prior, hparams, max_range)
+        if hyp is not None:
+            out.hypotheses.append(hyp)
 
 
 def _check(
@@ -364,18 +406,7 @@ def _check(
     return Hypothesis(p.copy(), assoc.copy(), int(k), unseen, int(seen.size), float(np.mean(res[2])))
 
 
-def expected_coincidences(postures: int, k: int, visible: int, mean_bound: float, slack: float) -> float:
-    """Expected number of wrong postures that explain ``k`` bearings by chance.
-
-    Each of the ``postures`` three-bearing postures the search tried explains a further bearing
-    by chance with probability p ≈ V · 2 slack ē / 2π (V landmarks visible, gates of half-width
-    slack · ē), so E ≈ postures · p^(k − 3).
-    """
-    p = min(1.0, max(visible, 1) * 2.0 * slack * mean_bound / (2.0 * math.pi))
-    return float(max(postures, 1) * p ** max(k - 3, 0))
-
-
-def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float) -> None:
+def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float, index: LandmarkIndex) -> None:
     """Best hypothesis by (pairings, −unseen); a distinct rival within the margin, or too little
     evidence for the map's size (`expected_coincidences` > ``evidence``) → ambiguous."""
     hyps = [o for o in out.hypotheses if o.k >= k_req]
@@ -386,13 +417,15 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float) -> No
     hyps.sort(key=lambda o: (-o.k, o.unseen))
     best = hyps[0]
     for o in hyps[1:]:
-        if o.k < best.k - icfg.ambiguity_margin:
+        if o.k < best.k - out.margin:
             break
+        if o.unseen > best.unseen + icfg.unseen_margin:
+            continue  # explains as many bearings but leaves more landmarks unseen: dominated
         dp = float(np.linalg.norm(o.pose[:2] - best.pose[:2]))
         dh = abs(float(np.angle(np.exp(1j * (o.pose[2] - best.pose[2])))))
         common = (best.assoc == o.assoc) & (best.assoc >= 0)
         shared = int(np.count_nonzero(common))
-        if shared >= k_req - icfg.ambiguity_margin - 1 and dp < 10 * icfg.distinct_position:
+        if shared >= k_req - out.margin - 1 and dp < 10 * icfg.distinct_position:
             # the same place with one or two bearings paired differently: keep the pairings both
             # agree on (the result's posture and bounds are solved from them)
             best = Hypothesis(best.pose, np.where(common, best.assoc, -1), best.k, best.unseen, best.visible,
@@ -408,7 +441,7 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float) -> No
     if out.aborted:
         out.reason = "search budget spent before uniqueness was established"
         return
-    out.expected_false = expected_coincidences(out.postures, best.k, best.visible, best.mean_bound, slack)
+    out.expected_false = global_chance(out, best, len(best.assoc), slack, index)
     if out.expected_false > icfg.evidence:
         out.reason = (
             f"ambiguous: {best.k} explained bearings are too few for this map "
@@ -418,7 +451,7 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float) -> No
     if not out.certified:
         out.reason = (
             f"uniqueness not established: {out.anchor_sets} anchor sets cannot rule out a posture "
-            f"explaining {best.k - icfg.ambiguity_margin} of the bearings"
+            f"explaining {best.k - out.margin} of the bearings"
         )
         return
     out.best = best

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.maps.landmarks import LandmarkMap
+from loc2d.maps.landmarks import LandmarkMap, line_of_sight
 
 #: Cells of the lookup grid per axis at most (unlimited range: one cell).
 MAX_CELLS_PER_AXIS = 256
@@ -48,6 +48,9 @@ class LandmarkIndex:
         Landmarks per cell of the lookup grid (row-major, x fastest).
     grid : ndarray, shape (5,)
         ``(origin_x, origin_y, cell_size, nx, ny)``.
+    visible_counts : ndarray of int64, shape (S,)
+        Sorted numbers of landmarks within range and in line of sight from S sample positions near
+        the landmarks (`visible_share`: how rare a posture that sees few landmarks is in this map).
     """
 
     max_range: float
@@ -58,6 +61,12 @@ class LandmarkIndex:
     cell_ptr: IntArray
     cell_idx: IntArray
     grid: FloatArray
+    visible_counts: IntArray
+
+    def visible_share(self, v: int) -> float:
+        """Share of the sample positions that see at most ``v`` landmarks (≥ 1 / (S + 1))."""
+        cnt = int(np.searchsorted(self.visible_counts, v, side="right"))
+        return float((cnt + 1) / (self.visible_counts.shape[0] + 1))
 
     @property
     def n_pairs(self) -> int:
@@ -67,7 +76,8 @@ class LandmarkIndex:
     @property
     def nbytes(self) -> int:
         """Memory held by the index arrays, bytes."""
-        arrs = (self.nb_ptr, self.nb_idx, self.nb_dist, self.cell_ptr, self.cell_idx, self.grid)
+        arrs = (self.nb_ptr, self.nb_idx, self.nb_dist, self.cell_ptr, self.cell_idx, self.grid,
+                self.visible_counts)
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -94,6 +104,7 @@ def build_index(landmark_map: LandmarkMap, max_range: float) -> LandmarkIndex:
     nb_ptr = np.zeros(m + 1, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=m), out=nb_ptr[1:])
     grid, cell_ptr, cell_idx = _cells(pos, max_range + margin)
+    counts = _visible_counts(landmark_map, max_range)
     return LandmarkIndex(
         float(max_range),
         margin,
@@ -103,7 +114,33 @@ def build_index(landmark_map: LandmarkMap, max_range: float) -> LandmarkIndex:
         cell_ptr,
         cell_idx,
         grid,
+        counts,
     )
+
+
+#: Sample positions for `LandmarkIndex.visible_counts`.
+N_VISIBILITY_SAMPLES = 256
+
+
+def _visible_counts(landmark_map: LandmarkMap, max_range: float) -> IntArray:
+    """Landmarks visible (range, walls) from positions 0.5 R from sampled landmarks (fixed seed:
+    the index is a deterministic function of the map)."""
+    pos = landmark_map.positions
+    g = np.random.default_rng(0)
+    pick = g.choice(pos.shape[0], size=min(N_VISIBILITY_SAMPLES, pos.shape[0]), replace=False)
+    r = 0.5 * max_range if math.isfinite(max_range) else 0.5
+    ang = g.uniform(0.0, 2.0 * math.pi, pick.size)
+    origins = pos[pick] + r * np.c_[np.cos(ang), np.sin(ang)]
+    tree = cKDTree(pos)
+    out = np.empty(pick.size, dtype=np.int64)
+    walls = landmark_map.walls
+    for q, o in enumerate(origins):
+        ball = tree.query_ball_point(o, max_range) if math.isfinite(max_range) else np.arange(pos.shape[0])
+        near = np.asarray(ball, dtype=np.int64)
+        if near.size and walls.shape[0]:
+            near = near[line_of_sight(o, pos[near], walls)]
+        out[q] = near.size
+    return np.sort(out)
 
 
 def _cells(pos: FloatArray, reach: float) -> tuple[FloatArray, IntArray, IntArray]:

@@ -31,7 +31,10 @@ P_PRIOR_X = 9
 P_PRIOR_Y = 10
 P_PRIOR_R = 11  # radius of a disc around (P_PRIOR_X, P_PRIOR_Y) containing the prior's positions
 P_MAX_NODES = 12
-N_PARAMS = 13
+P_LOOSE = 13  # prefilter gate: residuals at a candidate's first posture within this × slack × bound
+P_STOP_K = 14  # stop the search at a verified hypothesis with at least this many pairings (0: never)
+P_STOP_UNSEEN = 15  # ... and at most this many landmarks in range left unpaired
+N_PARAMS = 16
 
 # layout of the counters array
 C_HYPOTHESES = 0
@@ -41,7 +44,10 @@ C_VERIFIED = 3  # candidates that passed the bounds and were associated (stage 3
 C_OVERFLOW = 4  # hypotheses dropped because the output buffer was full
 C_ABORTED = 5
 C_ITEMS = 6  # three-bearing postures that passed the range, sign and prior checks (votes cast)
-N_COUNTERS = 7
+C_STOPPED = 7  # the search stopped early at a hypothesis with ≥ P_STOP_K pairings
+C_PREFILTERED = 8  # voted candidates that passed `prefilter` (solved by `quick_fit`)
+C_ANCHORS_DONE = 9  # anchor landmarks j of the current call fully searched (all of them unless stopped)
+N_COUNTERS = 10
 
 
 
@@ -126,13 +132,15 @@ def associate(
     lm: FloatArray, radii: FloatArray, cell_ptr: IntArray, cell_idx: IntArray, grid: FloatArray,
     al: FloatArray, params: FloatArray, pose: FloatArray, gain: FloatArray, e: FloatArray, k: int,
     assoc: IntArray, owner: IntArray, owner_dev: FloatArray, best_dev: FloatArray, touched: IntArray,
-    hits: FloatArray, alt: FloatArray,
-) -> int:  # pragma: no cover - jitted
+    hits: FloatArray, alt: FloatArray, gate: FloatArray,
+) -> tuple[int, int]:  # pragma: no cover - jitted
     """Pair every bearing with the landmark whose predicted bearing from ``pose`` lies within its
     gate (slack × (bound + the linearised spread of the ``k`` fused pairings)); a bearing with two
     landmarks within the unslacked gate stays unpaired (it cannot tell them apart) unless the
-    other one is paired with another bearing; a landmark claimed by two bearings goes
-    to the nearer. Writes ``assoc`` (n,), returns the number of pairings."""
+    other one is paired with another bearing; a landmark claimed by two bearings goes to the
+    nearer, or to neither when both lie inside its unslacked gate (a false bearing beside the true
+    one). Writes ``assoc`` (n,) and the gates ``gate`` (n,); returns the number of pairings
+    and the number of landmarks within range of ``pose``."""
     n = al.shape[0]
     slack = params[P_SLACK]
     reach = params[P_RANGE] + params[P_MARGIN]
@@ -174,6 +182,7 @@ def associate(
                             if inner and assoc[i] >= 0:
                                 alt[i] = assoc[i]
                             best_dev[i] = dev / width
+                            gate[i] = width
                             assoc[i] = j
                         elif inner:
                             alt[i] = j
@@ -181,6 +190,7 @@ def associate(
                 nt += 1
     for t in range(nt):
         owner[touched[t]] = -1
+    contested = False
     for i in range(n):
         j = assoc[i]
         if j < 0:
@@ -189,12 +199,23 @@ def associate(
         if o < 0:
             owner[j] = i
             owner_dev[j] = best_dev[i]
+            continue
+        lone = alt[i] < 0.0 and alt[o] < 0.0  # neither bearing has another landmark in its gate
+        if lone and owner_dev[j] >= 0.0 and best_dev[i] * slack <= 1.0 and owner_dev[j] * slack <= 1.0:
+            contested = True  # two bearings inside the landmark's bound: which one it caused is unknown
+            owner_dev[j] = -1.0
+        if owner_dev[j] < 0.0:
+            assoc[i] = -1
         elif best_dev[i] < owner_dev[j]:
             assoc[o] = -1
             owner[j] = i
             owner_dev[j] = best_dev[i]
         else:
             assoc[i] = -1
+    if contested:
+        for i in range(n):
+            if assoc[i] >= 0 and owner_dev[assoc[i]] < 0.0:
+                assoc[i] = -1
     cnt = 0
     for i in range(n):
         if assoc[i] >= 0 and hits[i] > 1.0:
@@ -203,7 +224,7 @@ def associate(
                 assoc[i] = -1  # the alternative is free: this bearing cannot tell the two apart
         if assoc[i] >= 0:
             cnt += 1
-    return cnt
+    return cnt, nt
 
 
 @jit
@@ -263,12 +284,13 @@ def verify(
     lm: FloatArray, radii: FloatArray, cell_ptr: IntArray, cell_idx: IntArray, grid: FloatArray,
     al: FloatArray, params: FloatArray, assoc: IntArray, pose: FloatArray,
     owner: IntArray, owner_dev: FloatArray, work: FloatArray, iwork: IntArray,
-) -> int:  # pragma: no cover - jitted
+) -> tuple[int, int]:  # pragma: no cover - jitted
     """Stage 3 for one candidate that passed `quick_fit` (pairings in ``assoc``, posture in
     ``pose``): associate all bearings, re-solve within the bounds (`refine`), associate and solve
-    again. Returns the number of pairings (0: fewer than ``min_pairings``).
+    again (up to five rounds while the pairings grow). Returns the number of pairings (0: fewer
+    than ``min_pairings``) and the number of landmarks within range of the posture (walls ignored).
 
-    ``work`` (10, n) and ``iwork`` (n + M,) are work space."""
+    ``work`` (11, n) and ``iwork`` (n + M,) are work space."""
     n = al.shape[0]
     gain = work[0:3]
     e = work[3]
@@ -280,19 +302,49 @@ def verify(
     touched = iwork[n:]
     k_req = int(params[P_MIN_PAIRINGS])
     k = gain_at(lm, radii, assoc, params, pose, gain, e)
+    in_range = 0
     if k == 0:
-        return 0
-    for _ in range(2):
-        k = associate(
+        return 0, in_range
+    k_prev = 0
+    for it in range(5):  # at least twice; on while the pairings grow
+        if it >= 2 and k <= k_prev:
+            break
+        k_prev = k
+        k, in_range = associate(
             lm, radii, cell_ptr, cell_idx, grid, al, params, pose, gain, e, k, assoc, owner, owner_dev,
-            best_dev, touched, hits, alt,
+            best_dev, touched, hits, alt, work[10],
         )
         if k < k_req:
-            return 0
+            return 0, in_range
         k = refine(lm, radii, al, assoc, params, pose, gain, e, k_req, scratch, idx_all)
         if k < k_req:
-            return 0
-    return k
+            return 0, in_range
+    return k, in_range
+
+
+@jit
+def prefilter(
+    lm: FloatArray, radii: FloatArray, al: FloatArray, sel_b: IntArray, sel_j: IntArray, k: int,
+    params: FloatArray, pose: FloatArray,
+) -> int:  # pragma: no cover - jitted
+    """Pairings whose residual at ``pose`` (a three-bearing posture) lies within the loose gate
+    ``P_LOOSE`` × slack × bound: a cheap test before `quick_fit` (one atan2 per pairing)."""
+    gate = params[P_LOOSE] * params[P_SLACK]
+    cnt = 0
+    for q in range(k):
+        j = sel_j[q]
+        dx = lm[j, 0] - pose[0]
+        dy = lm[j, 1] - pose[1]
+        d2 = dx * dx + dy * dy
+        if d2 <= 1e-18:
+            continue
+        e = bound_one(
+            dx, dy, radii[j], params[P_BOUND_ALPHA], params[P_EXTRA_POSITION], params[P_EXTRA_HEADING]
+        )
+        r = wrap(al[sel_b[q]] - (math.atan2(dy, dx) - pose[2]))
+        if abs(r) <= gate * e:
+            cnt += 1
+    return cnt
 
 
 @jit

@@ -33,9 +33,12 @@ from loc2d._kernels.core import jit, wrap
 from loc2d._typing import FloatArray, IntArray
 from loc2d.estimation._landmark_index_checks import (
     C_ABORTED,
+    C_ANCHORS_DONE,
     C_CANDIDATES,
     C_ITEMS,
     C_NODES,
+    C_PREFILTERED,
+    C_STOPPED,
     C_VERIFIED,
     P_MARGIN,
     P_MAX_NODES,
@@ -44,7 +47,10 @@ from loc2d.estimation._landmark_index_checks import (
     P_PRIOR_X,
     P_PRIOR_Y,
     P_RANGE,
+    P_STOP_K,
+    P_STOP_UNSEEN,
     P_TOL,
+    prefilter,
     quick_fit,
     record,
     verify,
@@ -115,6 +121,8 @@ def search_anchor(
     tol = params[P_TOL]
     v_min = int(params[P_MIN_VOTES])
     max_nodes = params[P_MAX_NODES]
+    stop_k = int(params[P_STOP_K])
+    stop_unseen = int(params[P_STOP_UNSEEN])
     gam_ab = wrap(al[b] - al[a])
     s_ab = math.sin(gam_ab)
     cot_ab = math.cos(gam_ab) / s_ab
@@ -132,6 +140,9 @@ def search_anchor(
         max_deg = max(max_deg, nb_ptr[j + 1] - nb_ptr[j])
     cx = np.empty((h, max_deg))
     cy = np.empty((h, max_deg))
+    mx = np.empty(max_deg)
+    deg_v = np.empty(h, dtype=np.int64)
+    my = np.empty(max_deg)
     n_bins = math.ceil(4.0 / tol)
     stamp = np.full(n_bins, -1, dtype=np.int64)
     bcount = np.zeros(n_bins, dtype=np.int64)
@@ -147,7 +158,7 @@ def search_anchor(
     assoc = np.empty(n, dtype=np.int64)
     owner = np.full(m_lm, -1, dtype=np.int64)
     owner_dev = np.zeros(m_lm)
-    work = np.empty((10, n))
+    work = np.empty((11, n))
     iwork = np.empty(n + m_lm, dtype=np.int64)
     pose = np.empty(3)
     best_psi = np.empty(h)
@@ -159,16 +170,24 @@ def search_anchor(
     py0 = params[P_PRIOR_Y]
     pr2 = (params[P_PRIOR_R] + mg) ** 2
     for j in range(m_lm):
+        counters[C_ANCHORS_DONE] = j
         jx = lm[j, 0]
         jy = lm[j, 1]
         if math.hypot(jx - params[P_PRIOR_X], jy - params[P_PRIOR_Y]) > params[P_PRIOR_R] + reach:
             continue
         p0 = nb_ptr[j]
         deg = nb_ptr[j + 1] - p0
+        for q in range(deg):
+            m = nb_idx[p0 + q]
+            mx[q] = lm[m, 0]
+            my[q] = lm[m, 1]
         for v in range(h):  # the voters' arc centres through j, independent of l
-            for q in range(deg):
-                m = nb_idx[p0 + q]
-                cx[v, q], cy[v, q] = arc_centre(jx, jy, lm[m, 0], lm[m, 1], cot_v[v])
+            nv = 0
+            while nv < deg and nb_dist[p0 + nv] <= dmax_v[v]:
+                nv += 1
+            deg_v[v] = nv
+            for q in range(nv):
+                cx[v, q], cy[v, q] = arc_centre(jx, jy, mx[q], my[q], cot_v[v])
         for ql in range(deg):
             if nb_dist[p0 + ql] > d_ab:
                 break
@@ -186,11 +205,8 @@ def search_anchor(
             n_touch = 0
             for v in range(h):
                 gv = gam_v[v]
-                for q in range(deg):
-                    if nb_dist[p0 + q] > dmax_v[v]:
-                        break
-                    m = nb_idx[p0 + q]
-                    if m == l_:
+                for q in range(deg_v[v]):
+                    if q == ql:
                         continue
                     nodes += 1
                     px, py, ok = reflect(jx, jy, ox, oy, cx[v, q], cy[v, q])
@@ -204,8 +220,8 @@ def search_anchor(
                     dly = ly - py
                     if dlx * dlx + dly * dly > reach * reach or (djx * dly - djy * dlx) * s_ab <= 0.0:
                         continue
-                    dmx = lm[m, 0] - px
-                    dmy = lm[m, 1] - py
+                    dmx = mx[q] - px
+                    dmy = my[q] - py
                     if dmx * dmx + dmy * dmy > reach * reach or (djx * dmy - djy * dmx) * gv <= 0.0:
                         continue
                     if (px - px0) ** 2 + (py - py0) ** 2 > pr2:
@@ -222,7 +238,7 @@ def search_anchor(
                         bitem[bn, bcount[bn]] = n_items
                         bcount[bn] += 1
                         it_v[n_items] = v
-                        it_m[n_items] = m
+                        it_m[n_items] = nb_idx[p0 + q]
                         it_psi[n_items] = psi
                         it_px[n_items] = px
                         it_py[n_items] = py
@@ -284,6 +300,9 @@ def search_anchor(
                 pose[0] = it_px[start]
                 pose[1] = it_py[start]
                 pose[2] = wrap(math.atan2(jy - it_py[start], jx - it_px[start]) - al[a])
+                if prefilter(lm, radii, al, sel_b, sel_j, kk, params, pose) < v_min + 2:
+                    continue
+                counters[C_PREFILTERED] += 1
                 fit = quick_fit(lm, radii, al, sel_b, sel_j, kk, params, pose)
                 while fit >= 2 and kk - 3 >= v_min:  # drop a voter outside its bound, refit
                     sel_b[fit] = sel_b[kk - 1]
@@ -296,12 +315,18 @@ def search_anchor(
                     assoc[i] = -1
                 for q in range(kk):
                     assoc[sel_b[q]] = sel_j[q]
-                k = verify(
+                k, in_range = verify(
                     lm, radii, cell_ptr, cell_idx, grid, al, params, assoc, pose, owner, owner_dev, work,
                     iwork,
                 )
                 if k > 0:
                     counters[C_VERIFIED] += 1
                     record(pose, k, assoc, out_pose, out_k, out_assoc, counters)
+                    if stop_k > 0 and k >= stop_k and in_range - k <= stop_unseen:
+                        counters[C_NODES] = nodes
+                        counters[C_ITEMS] = n_cast
+                        counters[C_STOPPED] = 1
+                        return
     counters[C_NODES] = nodes
     counters[C_ITEMS] = n_cast
+    counters[C_ANCHORS_DONE] = m_lm
