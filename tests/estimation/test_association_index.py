@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError, MapFormatError
-from loc2d.estimation._association_evidence import expected_coincidences
-from loc2d.estimation._association_index import IndexConfig
+from loc2d.estimation._association_evidence import expected_coincidences, global_coincidences
+from loc2d.estimation._association_index import IndexConfig, search_index
 from loc2d.estimation._landmark_index import build_index, landmark_index
 from loc2d.estimation._landmark_index_checks import N_PARAMS, quick_fit
 from loc2d.estimation._landmark_index_kernel import arc_centre, pseudo_angle, reflect
 from loc2d.estimation.association import InitConfig, Initialization, InitMethod, initialize_pose
 from loc2d.estimation.bearings import predict_bearings
-from loc2d.maps.landmarks import LandmarkMap, builtin_landmark_map, hanebeck_course
+from loc2d.geometry.angles import wrap_angle
+from loc2d.maps.landmarks import LandmarkMap, builtin_landmark_map, hanebeck_course, line_of_sight
 from loc2d.sensors.goniometer import Goniometer, simulate_static_scan
 from loc2d.sets.ellipsoid import Ellipsoid
 
@@ -225,3 +226,67 @@ def test_auto_picks_by_map_size() -> None:
     res = initialize_pose(al, m, _prior(m), 1e-4)
     assert res
     assert res.method == "index"
+
+
+def test_global_coincidences_fall_with_pairings_and_with_the_views_share() -> None:
+    e = [global_coincidences(5_000, 12, k, 12, 0.004, 2.0) for k in range(4, 13)]
+    assert all(b < a for a, b in itertools.pairwise(e))
+    # explaining all of more bearings is rarer than all of fewer
+    assert global_coincidences(5_000, 12, 12, 12, 0.004, 2.0) < global_coincidences(5_000, 8, 8, 12, 0.004, 2.0)
+    assert math.isinf(global_coincidences(5_000, 5, 6, 12, 0.004, 2.0))
+    rng = np.random.default_rng(12)
+    m = LandmarkMap.from_arrays(rng.uniform(0, 30, (250, 2)))
+    idx = build_index(m, 4.0)
+    shares = [idx.visible_share(v) for v in range(0, 40, 3)]
+    assert all(b >= a for a, b in itertools.pairwise(shares))
+    assert 0.0 < shares[0] < 0.05
+    assert shares[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_large_map_stops_early_with_evidence_and_is_right() -> None:
+    """N = 250 at 0.28 /m²: a clean scan of ≥ 10 bearings stops its first anchor set early and is
+    certified by the map-wide evidence; the pose is right."""
+    rng = np.random.default_rng(250)
+    m = LandmarkMap.from_arrays(rng.uniform(0, math.sqrt(250 / 0.28), (250, 2)))
+    gonio = Goniometer(max_range=4.0)
+    lo, hi = m.bounds
+    prior = _prior(m)
+    checked = 0
+    while checked < 3:
+        pose = np.r_[rng.uniform(lo + 4, hi - 4), rng.uniform(-np.pi, np.pi)]
+        scan = simulate_static_scan(gonio, m.perturbed(rng), pose, rng=rng)
+        if len(scan) < 10:
+            continue
+        al = wrap_angle(scan.bearings)
+        s = search_index(np.sort(al), m, prior, gonio.bound_alpha, 4.0, InitConfig())
+        assert s.best is not None, s.reason
+        assert s.by_evidence
+        assert s.anchor_sets == 1
+        assert s.expected_false <= IndexConfig().evidence
+        res = initialize_pose(scan.bearings, m, prior, gonio.bound_alpha, max_range=4.0, method="index")
+        assert isinstance(res, Initialization)
+        assert _inside(res, pose)
+        checked += 1
+
+
+def test_a_false_bearing_beside_a_near_landmark_gives_no_wrong_pose() -> None:
+    """A false bearing 1–4° beside the bearing of a landmark 1 m away fits that landmark's wide
+    gate from a posture a few cm off; the result is the true pose or a reported failure."""
+    office = builtin_landmark_map()
+    rng = np.random.default_rng(85)
+    course = hanebeck_course()
+    wrong = 0
+    for _ in range(12):
+        k = int(rng.integers(len(course)))
+        xy = course[k] + (course[(k + 1) % len(course)] - course[k]) * rng.uniform()
+        pose = np.r_[xy, rng.uniform(-3, 3)]
+        lm = office.positions
+        d = np.linalg.norm(lm - xy, axis=1)
+        near = int(np.argmin(d))
+        al = predict_bearings(pose, lm)
+        seen = np.flatnonzero((d < 8.0) & line_of_sight(xy, lm, office.walls))
+        bearings = np.r_[al[seen], al[near] + math.radians(rng.uniform(1.0, 4.0)) * rng.choice([-1, 1])]
+        res = initialize_pose(bearings, office, OFFICE_PRIOR, GONIO.bound_alpha, method="index")
+        if isinstance(res, Initialization):
+            wrong += not _inside(res, pose)
+    assert wrong == 0

@@ -7,9 +7,11 @@ import pytest
 
 from loc2d.errors import InputError
 from loc2d.estimation.association import Initialization, initialize_pose
+from loc2d.sensors.goniometer import Goniometer, simulate_scan
 from loc2d.sets.ellipsoid import Ellipsoid
 from loc2d.sim.warehouse import (
     WarehouseConfig,
+    simulate_local_scans,
     simulate_warehouse,
     warehouse_course,
     warehouse_gonio,
@@ -98,3 +100,20 @@ def test_bad_config() -> None:
         WarehouseConfig(n_landmarks=3, n_aisles=4)
     with pytest.raises(InputError):
         simulate_warehouse(CFG, 0.0)
+
+
+def test_local_scans_see_what_the_whole_map_shows() -> None:
+    """Without misses, false bearings or noise, the local-map scans name the same landmarks at the
+    same bearings as `simulate_scan` on the whole map."""
+    m = warehouse_map(CFG, np.random.default_rng(3))
+    course = warehouse_course(CFG)
+    gonio = Goniometer(max_range=CFG.max_range, bound_alpha=1e-12)
+    starts = 17.0 + np.arange(30) * gonio.period
+    local = simulate_local_scans(gonio, m, course.pose_at, starts, np.random.default_rng(1), chunk=7)
+    assert len(local) == starts.size
+    for t, scan in zip(starts, local, strict=True):
+        whole = simulate_scan(gonio, m, course.pose_at, float(t), np.random.default_rng(2))
+        assert np.array_equal(np.sort(scan.landmark_ids), np.sort(whole.landmark_ids))
+        a = scan.bearings[np.argsort(scan.landmark_ids)]
+        b = whole.bearings[np.argsort(whole.landmark_ids)]
+        np.testing.assert_allclose(np.angle(np.exp(1j * (a - b))), 0.0, atol=1e-6)

@@ -29,6 +29,7 @@ BENCH_MODULES = (
     "rosbag2",
     "mcl",
     "initialisation",
+    "warehouse",
 )
 
 

@@ -4,7 +4,8 @@ Trials: a map of N landmarks, a random pose, one static goniometer scan (the off
 δα = 0.02°, 10 % missed, 5 % false bearings) from the *true* map (the nominal one perturbed within
 its 1 cm bounds), a global prior. A trial is *correct* when a pose is returned and its bounding
 set contains the true pose, *wrong* when a pose is returned outside it, a *failure* when the
-initialiser reports one. Times are medians over the trials of one wall-clock call each (numba
+initialiser reports one. Trials per N: 100 (20 with ``--quick``), or ``$LOC2D_BENCH_INIT_TRIALS``
+(`trial_count`; CI sets a few). Times are medians over the trials of one wall-clock call each (numba
 compiled beforehand); the machine is shared, so medians. Peak memory: the peak RSS of a fresh
 subprocess that builds the N = 1,000 map and runs the trials (``resource.getrusage`` of the child:
 includes the interpreter, numpy, numba and the compiled kernels), and the tracemalloc peak of
@@ -14,6 +15,7 @@ Python/numpy allocations during one call.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from loc2d.bench import BenchRow
+from loc2d.errors import InputError
 from loc2d.estimation.association import Initialization, initialize_pose
 from loc2d.maps.landmarks import LandmarkMap, builtin_landmark_map, hanebeck_course
 from loc2d.sensors.goniometer import Goniometer, simulate_static_scan
@@ -150,8 +153,22 @@ def _traced_peak(m: LandmarkMap, gonio: Goniometer, rng: np.random.Generator) ->
     return peak / 2**20
 
 
-def run(quick: bool) -> list[BenchRow]:
-    trials = 20 if quick else 100
+#: Environment variable that sets the trials per N (default 100, 20 with ``--quick``).
+TRIALS_ENV = "LOC2D_BENCH_INIT_TRIALS"
+
+
+def trial_count(quick: bool, trials: int | None = None) -> int:
+    """Trials per N: ``trials``, else ``$LOC2D_BENCH_INIT_TRIALS``, else 100 (20 when quick)."""
+    if trials is None:
+        env = os.environ.get(TRIALS_ENV, "").strip()
+        trials = int(env) if env.isdigit() else (20 if quick else 100)
+    if trials < 1:
+        raise InputError(f"{TRIALS_ENV}: the trial count must be ≥ 1, got {trials}")
+    return trials
+
+
+def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
+    trials = trial_count(quick, trials)
     rows: list[BenchRow] = []
     gonio = Goniometer(max_range=RANGE, p_miss=0.1, false_rate=0.05)
     for n, goal in ((22, 20.0), (100, 20.0), (1000, 100.0)):
@@ -164,7 +181,7 @@ def run(quick: bool) -> list[BenchRow]:
         if n == 1000:
             peak = _traced_peak(m, gonio, rng)
             rows.append(BenchRow(GROUP, "init N = 1000: tracemalloc peak of one call", peak, "MB"))
-            child = _child_rss(n, 5 if quick else 20)
+            child = _child_rss(n, min(trials, 20))
             rows.append(
                 BenchRow(
                     GROUP, "init N = 1000: peak RSS of a subprocess", child["rss_mb"], "MB", goal="<= 300 MB",
@@ -173,7 +190,7 @@ def run(quick: bool) -> list[BenchRow]:
                 )
             )
     room = Goniometer(p_miss=0.1, false_rate=0.05)
-    room_trials = 5 if quick else 10  # seconds per trial at N ≥ 50: fewer trials (stated in the note)
+    room_trials = trials
     for n in (22, 50, 100):
         rng = np.random.default_rng(1000 + n)
         m = random_map(n, rng, size=(12.0, 6.5))

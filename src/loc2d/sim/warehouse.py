@@ -14,7 +14,8 @@ Everything random comes from the ``rng`` argument.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from loc2d.sim.omni import OmniCourse
 __all__ = [
     "WarehouseConfig",
     "WarehouseScans",
+    "simulate_local_scans",
     "simulate_warehouse",
     "warehouse_course",
     "warehouse_gonio",
@@ -184,6 +186,67 @@ class WarehouseScans:
     stamps: FloatArray
 
 
+def simulate_local_scans(
+    gonio: Goniometer,
+    true_map: LandmarkMap,
+    pose_at: Callable[[FloatArray], FloatArray],
+    starts: FloatArray,
+    rng: RngLike = None,
+    *,
+    chunk: int = 20,
+) -> list[BearingScan]:
+    """Goniometer scans starting at ``starts`` (K,), each simulated against the landmarks near the
+    robot only: per ``chunk`` consecutive scans, the landmarks within range (plus 1 m) of any pose
+    sampled every 10 ms. The same scans as `simulate_scan` on the whole map (landmark ids refer to
+    ``true_map``), at a cost that does not grow with the map."""
+    g = as_generator(rng)
+    t0 = np.asarray(starts, dtype=np.float64).reshape(-1)
+    pos = true_map.positions
+    reach = gonio.max_range + 1.0 if math.isfinite(gonio.max_range) else math.inf
+    out: list[BearingScan] = []
+    for c0 in range(0, t0.size, chunk):
+        ts = t0[c0 : c0 + chunk]
+        if not math.isfinite(reach):
+            sub, local = np.arange(pos.shape[0]), true_map
+        else:
+            probe = np.asarray(pose_at(np.arange(ts[0], ts[-1] + gonio.period + 0.01, 0.01)))[:, :2]
+            lo = probe.min(axis=0) - reach
+            hi = probe.max(axis=0) + reach
+            box = np.flatnonzero(np.all((pos >= lo) & (pos <= hi), axis=1))
+            d = np.min(np.linalg.norm(pos[box, None, :] - probe[None, ::5, :], axis=2), axis=1)
+            sub = box[d <= reach + 0.05 * max(1.0, float(np.max(np.ptp(probe, axis=0))))]
+            if sub.size == 0:
+                sub = box[:1] if box.size else np.zeros(1, dtype=np.int64)
+            local = LandmarkMap.from_arrays(
+                pos[sub], shape_bounds=true_map.shape_bounds[sub], walls=true_map.walls, name=true_map.name
+            )
+        near_pose = _local_pose_at(pose_at, float(ts[0]), float(ts[-1]) + gonio.period)
+        for t in ts:
+            scan = simulate_scan(gonio, local, near_pose, float(t), g)
+            ids = np.where(scan.landmark_ids >= 0, sub[np.maximum(scan.landmark_ids, 0)], -1)
+            out.append(replace(scan, landmark_ids=ids.astype(scan.landmark_ids.dtype)))
+    return out
+
+
+def _local_pose_at(
+    pose_at: Callable[[FloatArray], FloatArray], t0: float, t1: float, step: float = 5e-4
+) -> Callable[[FloatArray], FloatArray]:
+    """``pose_at`` tabulated on [t0, t1] every ``step`` s and linearly interpolated (heading
+    unwrapped): one call to a long course's lookup per chunk instead of one per query. At 2 m/s
+    on a 0.5 m corner radius the chord error is v² step² / (8 r) ≈ 2.5e-7 m."""
+    tt = np.arange(t0 - step, t1 + 2 * step, step)
+    tab = np.asarray(pose_at(tt), dtype=np.float64).copy()
+    tab[:, 2] = np.unwrap(tab[:, 2])
+
+    def local(t: FloatArray) -> FloatArray:
+        q = np.asarray(t, dtype=np.float64)
+        out = np.stack([np.interp(q, tt, tab[:, c]) for c in range(3)], axis=-1)
+        out[..., 2] = np.mod(out[..., 2] + np.pi, 2 * np.pi) - np.pi
+        return np.asarray(out)
+
+    return local
+
+
 def simulate_warehouse(
     cfg: WarehouseConfig, duration: float, rng: RngLike = None, *, t0: float = 0.0
 ) -> WarehouseScans:
@@ -196,7 +259,8 @@ def simulate_warehouse(
     course = warehouse_course(cfg)
     gonio = warehouse_gonio(cfg)
     n_scans = max(1, int(duration * gonio.rate_hz))
-    scans = [simulate_scan(gonio, truth, course.pose_at, t0 + q * gonio.period, g) for q in range(n_scans)]
+    starts = np.asarray(t0 + np.arange(n_scans) * gonio.period, dtype=np.float64)
+    scans = simulate_local_scans(gonio, truth, course.pose_at, starts, g)
     ends = t0 + (np.arange(n_scans) + 1) * gonio.period
     idx = np.concatenate([np.full(len(s), q, dtype=np.int64) for q, s in enumerate(scans)])
     return WarehouseScans(

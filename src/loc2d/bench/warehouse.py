@@ -1,0 +1,58 @@
+"""Bench rows of the warehouse run (`loc2d.experiments.warehouse`): 1,000 reflectors, 2 m/s, a kidnapping.
+
+One run of ``$LOC2D_BENCH_WAREHOUSE_S`` seconds (default 600, 60 with ``--quick``; the kidnapping
+at half time): the set-membership tracker's maximum position and heading errors and containment
+over the scored events, the recovery time after the kidnapping and the tracker's time per bearing
+event (re-initialisations and numba compilation excluded; a short run compiles first).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from loc2d.bench import BenchRow
+from loc2d.errors import InputError
+from loc2d.experiments.warehouse import WarehouseRunConfig
+from loc2d.experiments.warehouse import run as run_warehouse
+
+GROUP = "warehouse"
+#: Environment variable that sets the run's duration, s.
+DURATION_ENV = "LOC2D_BENCH_WAREHOUSE_S"
+
+
+def duration(quick: bool) -> float:
+    """The run's duration: ``$LOC2D_BENCH_WAREHOUSE_S``, else 600 s (60 s when quick)."""
+    env = os.environ.get(DURATION_ENV, "").strip()
+    try:
+        d = float(env) if env else (60.0 if quick else 600.0)
+    except ValueError:
+        raise InputError(f"{DURATION_ENV}: not a number: {env!r}") from None
+    if not (math.isfinite(d) and d >= 2.0):
+        raise InputError(f"{DURATION_ENV}: the duration must be ≥ 2 s, got {d}")
+    return d
+
+
+def run(quick: bool) -> list[BenchRow]:
+    d = duration(quick)
+    run_warehouse(WarehouseRunConfig(duration=2.0, kidnap_time=None, seed=1))  # compile the kernels
+    res = run_warehouse(WarehouseRunConfig(duration=d, kidnap_time=0.5 * d))
+    m = res.metrics
+    note = (
+        f"{res.n_landmarks} reflectors, {d:.0f} s at 2 m/s, {res.n_events} bearing events, "
+        f"kidnapped at {0.5 * d:.0f} s"
+    )
+    rec = math.nan if res.recovery_s is None else res.recovery_s
+    return [
+        BenchRow(GROUP, "set-membership max position error", 100 * m["pos_max_m"], "cm", goal="<= 2 cm",
+                 met=m["pos_max_m"] <= 0.02, note=note),
+        BenchRow(GROUP, "set-membership max heading error", m["head_max_deg"], "deg", goal="<= 0.5 deg",
+                 met=m["head_max_deg"] <= 0.5),
+        BenchRow(GROUP, "containment of the true pose", 100 * m["inside"], "%", goal="100 %",
+                 met=m["inside"] >= 1.0),
+        BenchRow(GROUP, "recovery after the kidnapping", rec, "s", goal="<= 2 s", met=rec <= 2.0,
+                 note="not recovered" if res.recovery_s is None else
+                 f"{len(res.reinit_times_s)} re-initialisation attempts"),
+        BenchRow(GROUP, "tracker time per bearing event", res.step_us, "µs", goal="<= 20 µs",
+                 met=res.step_us <= 20.0, note="re-initialisations excluded"),
+    ]

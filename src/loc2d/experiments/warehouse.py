@@ -1,0 +1,330 @@
+"""The warehouse run: the set-membership tracker among 1,000 identical reflectors, with a kidnapping.
+
+The world of `loc2d.sim.warehouse` (a jittered reflector grid on the rack faces, racks as walls, the
+office run's goniometer with 5 % false and 10 % missed bearings), a robot driving the aisles'
+serpentine at 2 m/s after one scan standing still. The start is global: the indexed
+initialisation (`initialize_pose(method="index")`, global prior) on that first scan. The
+set-membership tracker of Hanebeck & Schmidt §4 (`loc2d.estimation.set_membership.track`) then
+fuses every bearing; at ``kidnap_time`` the robot is carried ``kidnap_shift`` seconds along the
+course, unseen by the dead reckoning. When the tracker declares itself lost it re-initialises
+with the indexed search on the next complete scan (its bearings rotated to the scan's last instant
+by the dead-reckoning heading, the scan's motion added to the bounds), like the office run.
+
+Figures (as in the office run, `loc2d.experiments.hanebeck`): maximum position / heading error and
+containment of the true pose in the set over the scored events (all but those from the kidnapping
+until recovery), the recovery time (from the kidnapping until the error stays within 2 cm / 0.5°),
+and the tracker's time per bearing event (numba compilation excluded).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from loc2d._kernels.compile_watch import Stopwatch
+from loc2d._progress import Progress
+from loc2d._progress import track as progress_track
+from loc2d._result import Table
+from loc2d._rng import RngLike, as_generator
+from loc2d._typing import FloatArray, IntArray
+from loc2d.errors import InputError
+from loc2d.estimation.association import InitConfig, InitFailure, Initialization, initialize_pose
+from loc2d.estimation.set_membership import TrackerConfig, TrackResult, track
+from loc2d.experiments._hanebeck_run import recovery_time, score
+from loc2d.geometry.angles import wrap_angle
+from loc2d.maps.landmarks import LandmarkMap
+from loc2d.sets.ellipsoid import Ellipsoid
+from loc2d.sim.omni import DeadReckoning, DeadReckoningModel, OmniCourse, simulate_dead_reckoning
+from loc2d.sim.warehouse import (
+    WarehouseConfig,
+    simulate_local_scans,
+    warehouse_course,
+    warehouse_gonio,
+    warehouse_map,
+)
+
+__all__ = ["WarehouseResult", "WarehouseRunConfig", "run"]
+
+#: Recovery bounds after the kidnapping (the office run's): 2 cm, 0.5°.
+RECOVERY_POS = 0.02
+RECOVERY_HEAD = math.radians(0.5)
+
+
+@dataclass(frozen=True)
+class WarehouseRunConfig:
+    """One warehouse run.
+
+    Attributes
+    ----------
+    warehouse : WarehouseConfig
+        World and sensor (1,000 reflectors, 4 m range, 2 m/s).
+    duration : float
+        Driving time after the first scan, s.
+    kidnap_time : float or None
+        Instant of the kidnapping, s (None: none).
+    kidnap_shift : float
+        How far along the course the robot is carried, s of driving.
+    seed : int
+    tracker : TrackerConfig
+        The set-membership tracker (its ``max_range`` defaults to the sensor's range here).
+    init : InitConfig
+        The initialisation (``method`` is forced to "index").
+    dead_reckoning : DeadReckoningModel
+    start_offset : float
+        Where on the course the robot stands for the first scan, s of driving (10 s: in the first
+        aisle, not in the end cross aisle where few reflectors are in view).
+    reinit_max_nodes : int
+        Node budget of one re-initialisation attempt (the tracker tries again after the next scan).
+    """
+
+    warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
+    duration: float = 600.0
+    kidnap_time: float | None = 300.0
+    kidnap_shift: float = 60.0
+    seed: int = 0
+    tracker: TrackerConfig | None = None
+    init: InitConfig = field(default_factory=InitConfig)
+    dead_reckoning: DeadReckoningModel = field(default_factory=DeadReckoningModel)
+    reinit_max_nodes: int = 3_000_000
+    start_offset: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise InputError(f"warehouse duration must be positive, got {self.duration}")
+        if self.kidnap_time is not None and not 0 < self.kidnap_time < self.duration:
+            raise InputError("warehouse kidnap_time must lie inside the run")
+        if not (math.isfinite(self.kidnap_shift) and self.kidnap_shift > 0):
+            raise InputError("warehouse kidnap_shift must be positive")
+
+    def tracker_config(self) -> TrackerConfig:
+        """The tracker's settings (default: `TrackerConfig` with the sensor's range)."""
+        return self.tracker or TrackerConfig(max_range=self.warehouse.max_range)
+
+
+@dataclass(frozen=True, eq=False)
+class WarehouseResult:
+    """Figures of one warehouse run (`summary`, `tables`) and the tracker's output."""
+
+    config: WarehouseRunConfig
+    n_landmarks: int
+    n_events: int
+    init_reason: str
+    init_time_s: float
+    metrics: dict[str, float]
+    recovery_s: float | None
+    reinit_times_s: tuple[float, ...]
+    reinit_events: tuple[int, ...]
+    step_us: float
+    counts: dict[str, int]
+    track: TrackResult = field(repr=False)
+    true_poses: FloatArray = field(repr=False)
+    stamps: FloatArray = field(repr=False)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "n_landmarks": self.n_landmarks,
+            "n_events": self.n_events,
+            "duration_s": self.config.duration,
+            "kidnap_time_s": self.config.kidnap_time,
+            "initialisation": {"reason": self.init_reason, "time_ms": 1e3 * self.init_time_s},
+            "set_membership": dict(self.metrics),
+            "recovery_s": self.recovery_s,
+            "reinitialisations": {
+                "events": list(self.reinit_events),
+                "times_ms": [1e3 * t for t in self.reinit_times_s],
+            },
+            "tracker_step_us": self.step_us,
+            "counts": dict(self.counts),
+        }
+
+    def tables(self) -> tuple[Table, ...]:
+        m = self.metrics
+        rec = "not recovered" if self.recovery_s is None else f"{self.recovery_s:.2f} s"
+        rows = [
+            ("max position error", f"{100 * m['pos_max_m']:.2f} cm", "<= 2 cm"),
+            ("max heading error", f"{m['head_max_deg']:.3f}°", "<= 0.5°"),
+            ("containment", f"{100 * m['inside']:.2f} %", "100 %"),
+            ("recovery after the kidnapping", rec if self.config.kidnap_time is not None else "-", "<= 2 s"),
+            ("tracker time per event", f"{self.step_us:.1f} µs", "<= 20 µs"),
+        ]
+        notes = (
+            f"{self.n_landmarks} reflectors, {self.n_events} bearing events over "
+            f"{self.config.duration:.0f} s",
+            f"global start: {self.init_reason} ({1e3 * self.init_time_s:.0f} ms)",
+            f"re-initialisations after events {list(self.reinit_events)} "
+            f"({', '.join(f'{1e3 * t:.0f} ms' for t in self.reinit_times_s) or 'none'})",
+        )
+        return (Table.of("warehouse run (set-membership tracker)", ("figure", "value", "goal"), rows, notes),)
+
+
+@dataclass(frozen=True, eq=False)
+class _Run:
+    nominal: LandmarkMap
+    course: OmniCourse
+    init_bearings: FloatArray
+    t_rest: float
+    stamps: FloatArray
+    bearings: FloatArray
+    landmark_ids: IntArray
+    scan_index: IntArray
+    true_poses: FloatArray
+    dr: DeadReckoning
+
+
+def _simulate(cfg: WarehouseRunConfig, g: np.random.Generator, progress: Progress | None) -> _Run:
+    w = cfg.warehouse
+    nominal = warehouse_map(w, g)
+    truth = nominal.perturbed(g)
+    course = warehouse_course(w)
+    gonio = warehouse_gonio(w)
+    t_rest = gonio.period
+    t_kid = cfg.kidnap_time
+
+    def pose_at(t: FloatArray) -> FloatArray:
+        tc = np.maximum(np.asarray(t, dtype=np.float64) - t_rest, 0.0) + cfg.start_offset
+        if t_kid is not None:
+            tc = tc + np.where(np.asarray(t) >= t_kid, cfg.kidnap_shift, 0.0)
+        return course.pose_at(tc)
+
+    n_scans = math.ceil((t_rest + cfg.duration) / gonio.period)
+    starts = np.arange(n_scans) * gonio.period
+    blocks = np.array_split(starts, max(1, n_scans // 200))
+    scans = []
+    for block in progress_track(blocks, progress, total=len(blocks), desc="simulate (10 s blocks)"):
+        scans += simulate_local_scans(gonio, truth, pose_at, block, g)
+    rest = scans[1:]
+    stamps = np.concatenate([s.stamps for s in rest])
+    ids = np.concatenate([s.landmark_ids for s in rest]).astype(np.intp)
+    scan_index = np.concatenate([np.full(len(s), k + 1, dtype=np.intp) for k, s in enumerate(rest)])
+    dr_stamps = np.concatenate([[t_rest], stamps])
+    dr = _dead_reckoning(course, pose_at, dr_stamps, t_rest, cfg.start_offset, t_kid, cfg.dead_reckoning, g)
+    return _Run(
+        nominal, course, np.asarray(scans[0].bearings), t_rest, stamps,
+        np.concatenate([s.bearings for s in rest]), ids, scan_index, pose_at(stamps), dr,
+    )  # fmt: skip
+
+
+def _dead_reckoning(
+    course: OmniCourse,
+    pose_at: Callable[[FloatArray], FloatArray],
+    stamps: FloatArray,
+    t_rest: float,
+    offset: float,
+    t_kid: float | None,
+    model: DeadReckoningModel,
+    g: np.random.Generator,
+) -> DeadReckoning:
+    """Dead reckoning over ``stamps``; across the kidnapping the wheels see the course without the jump."""
+    if t_kid is None:
+        return simulate_dead_reckoning(pose_at, stamps, model, g)
+    cut = min(max(int(np.searchsorted(stamps, t_kid)), 1), stamps.size - 1)
+
+    def wheels(t: FloatArray) -> FloatArray:
+        return course.pose_at(np.maximum(np.asarray(t) - t_rest, 0.0) + offset)
+
+    parts = [simulate_dead_reckoning(pose_at, stamps[:cut], model, g)] if cut >= 2 else []
+    parts.append(simulate_dead_reckoning(wheels, stamps[cut - 1 : cut + 1], model, g))
+    parts.append(simulate_dead_reckoning(pose_at, stamps[cut:], model, g))
+    return DeadReckoning(
+        stamps,
+        np.concatenate([p.increments for p in parts]),
+        np.concatenate([p.shape_bounds for p in parts]),
+        np.concatenate([p.errors for p in parts]),
+        np.concatenate([p.true_increments for p in parts]),
+    )
+
+
+def global_prior(landmark_map: LandmarkMap) -> Ellipsoid:
+    """An ellipsoid containing the map's bounding box (+ 0.5 m) and every heading: each of the three
+    half-axes √3 × the box's half-width, so every corner at every heading is inside."""
+    lo, hi = landmark_map.bounds
+    half = 0.5 * (hi - lo) + 0.5
+    shape = 3.0 * np.diag([half[0] ** 2, half[1] ** 2, (math.pi + 0.05) ** 2])
+    return Ellipsoid(np.r_[0.5 * (lo + hi), 0.0], shape)
+
+
+class IndexReinitializer:
+    """After the tracker is lost: the next complete scan through the indexed initialisation, its
+    bearings rotated to the scan's last instant by the dead-reckoning heading and the scan's motion
+    (speed × scan period) added to the position bound."""
+
+    def __init__(self, cfg: WarehouseRunConfig, run_: _Run) -> None:
+        w = cfg.warehouse
+        self.run = run_
+        self.prior = global_prior(run_.nominal)
+        self.max_range = w.max_range
+        self.bound_alpha = warehouse_gonio(w).bound_alpha
+        period = warehouse_gonio(w).period
+        self.config = replace(
+            cfg.init, bound_position_extra=1.05 * w.speed * period, bound_heading_extra=math.radians(0.05),
+            index=replace(cfg.init.index, max_nodes=cfg.reinit_max_nodes),
+        )
+        self.cum_psi = np.concatenate([[0.0], np.cumsum(run_.dr.increments[:, 2])])
+        self.times: list[float] = []
+        self.reasons: list[str] = []
+
+    def __call__(self, k_lost: int) -> tuple[Ellipsoid, int] | None:
+        r = self.run
+        ev = np.flatnonzero(r.scan_index == int(r.scan_index[k_lost]) + 1)
+        if ev.size < 3:
+            return None
+        last = int(ev[-1])
+        al = wrap_angle(r.bearings[ev] - (self.cum_psi[last + 1] - self.cum_psi[ev + 1]))
+        t0 = time.perf_counter()
+        res: Initialization | InitFailure = initialize_pose(
+            al, r.nominal, self.prior, self.bound_alpha, max_range=self.max_range, config=self.config,
+            method="index",
+        )
+        self.times.append(time.perf_counter() - t0)
+        self.reasons.append(res.reason)
+        return (res.pose_set, last) if isinstance(res, Initialization) else None
+
+
+def run(
+    config: WarehouseRunConfig | None = None, *, rng: RngLike = None, progress: Progress | None = None
+) -> WarehouseResult:
+    """Simulate the warehouse run and track it (see the module docstring)."""
+    cfg = config or WarehouseRunConfig()
+    g = as_generator(cfg.seed if rng is None else rng)
+    r = _simulate(cfg, g, progress)
+    gonio = warehouse_gonio(cfg.warehouse)
+    t0 = time.perf_counter()
+    init = initialize_pose(
+        r.init_bearings, r.nominal, global_prior(r.nominal), gonio.bound_alpha, max_range=gonio.max_range,
+        config=cfg.init, method="index",
+    )
+    init_time = time.perf_counter() - t0
+    start = init.pose_set if isinstance(init, Initialization) else global_prior(r.nominal)
+    reinit = IndexReinitializer(cfg, r)
+    tcfg = cfg.tracker_config()
+    with Stopwatch() as sw:
+        sm = track(
+            start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
+            stamps=r.stamps, config=tcfg, reinitialize=reinit,
+        )
+    # the tracker's own time per event (the re-initialisations it called are timed apart)
+    step_us = 1e6 * max(sw.seconds - sum(reinit.times), 0.0) / max(r.stamps.size, 1)
+    truth = r.true_poses
+    scored = np.ones(r.stamps.size, dtype=bool)
+    recovery: float | None = None
+    if cfg.kidnap_time is not None:
+        recovery = recovery_time(
+            r.stamps, sm.centers, truth, cfg.kidnap_time, bound_pos=RECOVERY_POS, bound_head=RECOVERY_HEAD
+        )
+        t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
+        scored &= ~((r.stamps >= cfg.kidnap_time) & (r.stamps < t_back))
+    metrics = score(sm.centers[scored], truth[scored], sm.shapes[scored])
+    counts = sm.counts()
+    wrong = (sm.landmarks >= 0) & (sm.landmarks != r.landmark_ids)
+    counts["wrong_associations"] = int(np.count_nonzero(wrong))
+    counts["scored_events"] = int(np.count_nonzero(scored))
+    return WarehouseResult(
+        cfg, len(r.nominal), int(r.stamps.size), init.reason, init_time, metrics, recovery,
+        tuple(reinit.times), sm.reinit_events, step_us, counts, sm,
+        truth, r.stamps,
+    )  # fmt: skip
