@@ -232,7 +232,8 @@ def test_global_coincidences_fall_with_pairings_and_with_the_views_share() -> No
     e = [global_coincidences(5_000, 12, k, 12, 0.004, 2.0) for k in range(4, 13)]
     assert all(b < a for a, b in itertools.pairwise(e))
     # explaining all of more bearings is rarer than all of fewer
-    assert global_coincidences(5_000, 12, 12, 12, 0.004, 2.0) < global_coincidences(5_000, 8, 8, 12, 0.004, 2.0)
+    all12 = global_coincidences(5_000, 12, 12, 12, 0.004, 2.0)
+    assert all12 < global_coincidences(5_000, 8, 8, 12, 0.004, 2.0)
     assert math.isinf(global_coincidences(5_000, 5, 6, 12, 0.004, 2.0))
     rng = np.random.default_rng(12)
     m = LandmarkMap.from_arrays(rng.uniform(0, 30, (250, 2)))
