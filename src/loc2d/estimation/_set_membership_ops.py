@@ -207,6 +207,8 @@ def associate(
         ly = lm_pos[j, 1]
         dx = lx - center[0]
         dy = ly - center[1]
+        if abs(dx) > max_range or abs(dy) > max_range:  # cheap box test before the distance
+            continue
         rng = math.hypot(dx, dy)
         if rng > max_range or rng == 0.0:
             continue
