@@ -8,15 +8,20 @@ The three modes (`Mode`) and what moves between them:
             ``initializing``.
 ``bank``    several hypotheses weighed scan by scan (`loc2d.estimation.line_bank`); status
             ``initializing`` (or ``ambiguous`` when the bank cannot decide, e.g. a symmetric map);
-            when one wins, its EKF is kept and the mode is ``track``; a bank that matches nothing for
-            a while goes back to ``search``. While searching or weighing, a new global attempt every
-            ``search_every`` scans adds the poses not already in the bank.
+            when one wins and the integrity monitor, reset, passes it on that scan (a look-alike
+            place 90° or 180° round can fit the bank's line likelihood for a few scans while the
+            beams or the NIS already say no), its EKF is kept and the mode is ``track``; else the
+            bank weighs on; a bank that matches nothing for a while goes back to ``search``.
+            While searching or weighing, a new global attempt every ``search_every`` scans adds
+            the poses not already in the bank.
 ``track``   one line EKF (`loc2d.estimation.line_ekf`); each scan's status and protection radius come
             from the injected integrity `Monitor`. When the status is not ``tracking`` for
             ``relocalize_after_s`` of log time (a kidnapping, a wrong lock), a global attempt every
             ``relocalize_every_s`` runs in the background of tracking; poses it finds away from the
             current one start a bank together with the current belief, and the bank decides. The
-            status stays the monitor's until then.
+            status stays the monitor's until then. A scan whose lines mostly fail to match the
+            prediction is corrected again from turned predictions (the heading rescue,
+            `LineTracker._rescue`): a wrong odometry heading increment is not a reason to drift.
 
 With an initial pose (a prior) the tracker starts in ``track`` with it.
 """
@@ -35,7 +40,15 @@ import numpy as np
 from loc2d._typing import FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation.ekf import Gaussian
-from loc2d.estimation.line_bank import BankConfig, BankState, BankStatus, bank_add, bank_init, bank_step
+from loc2d.estimation.line_bank import (
+    BankConfig,
+    BankState,
+    BankStatus,
+    bank_add,
+    bank_init,
+    bank_step,
+    scan_log_likelihood,
+)
 from loc2d.estimation.line_ekf import LineEkfModel, correct, predict_odometry
 from loc2d.estimation.line_matching import Correction
 from loc2d.features.extract import ExtractedLines
@@ -110,6 +123,23 @@ class TrackerConfig:
     min_search_lines : a global attempt runs only on a scan with at least this many usable lines (4):
         with two or three lines nearly every corner of a building fits, the candidates a search keeps
         need not include the true pose, and a bank of the wrong ones would pick one of them
+    rescue_turn_deg, rescue_step_deg, rescue_share, rescue_min_lines : heading rescue while tracking
+        (see `LineTracker`): when fewer than ``rescue_share`` of a scan's usable lines (at least
+        ``rescue_min_lines``) match, the correction is retried from the prediction turned by
+        ±``rescue_step_deg``, ±2·step, … up to ±``rescue_turn_deg`` (25°; 0 turns it off)
+    confirm_m, confirm_deg : a bank's winner must have been proposed again, within ``confirm_m``
+        and ``confirm_deg``, by a global attempt after the one that added it (the attempts while
+        weighing, or a fresh one on the scan it wins on; the attempts' other poses join the bank and
+        it weighs on; on a scan with fewer than ``min_search_lines`` lines the winner waits): an
+        independent look at a later scan; ``confirm_m`` 0 turns the check off
+    probation_scans : the monitor watches a confirmed winner (its window kept while the bank weighs
+        on, even when another hypothesis leads for a while); it is handed over when the monitor
+        passes it, or, once the monitor has failed it, after this many consecutive passes (25)
+    bank_search_every_s : while a bank weighs, global attempts (every ``search_every`` scans) run
+        at most once per this much log time (0: no limit). They were most of the line method's CPU
+        on the Intel log, but they also re-propose (confirm) and replace the bank's poses: at 1 s
+        the CPU per scan fell from 1.45 to 0.89 ms on 45 start windows, and 2 of them locked wrong
+        (0 without the limit)
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -119,11 +149,26 @@ class TrackerConfig:
     relocalize_every_s: float = 1.0
     newcomer_log_weight: float = math.log(1e-2)
     min_search_lines: int = 4
+    rescue_turn_deg: float = 25.0
+    rescue_step_deg: float = 2.5
+    rescue_share: float = 0.5
+    rescue_min_lines: int = 3
+    confirm_m: float = 0.5
+    confirm_deg: float = 10.0
+    probation_scans: int = 25
+    bank_search_every_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
             raise InputError("search_every and window must be ≥ 1 scan, min_search_lines ≥ 0")
-        for key in ("relocalize_after_s", "relocalize_every_s"):
+        if not (0.0 <= self.rescue_turn_deg < 90.0 and self.rescue_step_deg > 0.0):
+            raise InputError("tracker rescue_turn_deg must be in [0, 90) and rescue_step_deg > 0")
+        if self.probation_scans < 1:
+            raise InputError(f"tracker probation_scans must be ≥ 1, got {self.probation_scans}")
+        if not 0.0 <= self.rescue_share <= 1.0 or self.rescue_min_lines < 1:
+            raise InputError("tracker rescue_share must be in [0, 1] and rescue_min_lines ≥ 1")
+        keys = ("relocalize_after_s", "relocalize_every_s", "confirm_m", "confirm_deg", "bank_search_every_s")
+        for key in keys:
             v = float(getattr(self, key))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{key} must be a finite non-negative time, got {v}")
@@ -193,10 +238,15 @@ class LineTracker:
         self.mode = Mode.TRACK if prior is not None else Mode.SEARCH
         self.belief: Gaussian | None = prior
         self.bank: BankState | None = None
+        self.confirmed: set[int] = set()
+        self.trial = -1  # the bank hypothesis (id) the monitor is watching before a hand-over
+        self.trial_passes = 0
+        self.trial_failed = False
         self.recovering = False
         self.scans = 0
         self.bad_since: float | None = None
         self.last_attempt = -math.inf
+        self.bank_attempt = -math.inf
         self.since_attempt = self.config.search_every - 1
         self.last_status = "tracking" if prior is not None else "initializing"
         self.window.clear()
@@ -208,12 +258,23 @@ class LineTracker:
         found = list(self.hypothesize(tuple(self.window), ranges, angles))
         return found, self.clock() - t0
 
+    def _near(self, a: Gaussian, b: Gaussian) -> bool:
+        d = a.mean - b.mean
+        turn = abs(float(wrap_angle(d[2])))
+        cfg = self.config
+        return math.hypot(d[0], d[1]) <= cfg.confirm_m and turn <= math.radians(cfg.confirm_deg)
+
     def _seed(self, found: list[Gaussian], keep: Sequence[Gaussian] = ()) -> None:
+        if self.bank is not None:  # bank poses a later attempt proposes again are confirmed
+            for hid, b in zip(self.bank.ids.tolist(), self.bank.beliefs, strict=True):
+                if any(self._near(g, b) for g in found):
+                    self.confirmed.add(int(hid))
         new = _far_from(found, keep, self.config.bank.merge_d2)
         if self.bank is None:
             if not keep and not new:
                 return
             self.bank = bank_init([*keep, *new])
+            self.confirmed, self.trial = set(), -1
         elif new:
             self.bank = bank_add(self.bank, new, self.config.newcomer_log_weight)
         self.mode = Mode.BANK
@@ -238,23 +299,51 @@ class LineTracker:
             self.belief = move(self.belief)
         cpu = 0.0
         self.since_attempt += 1
-        if self.since_attempt >= self.config.search_every and n_lines >= self.config.min_search_lines:
+        due = self.since_attempt >= self.config.search_every and n_lines >= self.config.min_search_lines
+        if due and self.bank is not None:  # while weighing, new poses are wanted less often
+            due = stamp - self.bank_attempt >= self.config.bank_search_every_s
+        if due:
             self.since_attempt = 0
+            self.bank_attempt = stamp
             found, cpu = self._attempt(ranges, angles)
             self._seed(found, () if self.bank is None else self.bank.beliefs)
         if self.bank is None:
             status = "lost" if self.recovering else "initializing"
             return TrackerStep(self.belief, status, math.inf, 0, n_lines, math.nan, self.mode,
                                np.zeros((0, 3)), cpu)  # fmt: skip
-        moved = (0.0, 0.0) if increment is None else (
-            math.hypot(float(increment.delta[0]), float(increment.delta[1])), abs(float(increment.delta[2])))
-        out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved)  # fmt: skip
+        moved = (
+            (0.0, 0.0)
+            if increment is None
+            else (
+                math.hypot(float(increment.delta[0]), float(increment.delta[1])),
+                abs(float(increment.delta[2])),
+            )
+        )
+        scan = (ranges, angles)
+        out = bank_step(self.model, self.bank, move, lines, self.config.bank, moved=moved, scan=scan)
         self.bank = out.state
         self.belief = out.best
         cands = out.state.means
-        if out.status is BankStatus.TRACKING:
-            self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
+        rep: IntegrityLike | None = None
+        confirmed = out.status is BankStatus.TRACKING
+        if confirmed and self.config.confirm_m > 0:
+            confirmed, c = self._confirm(ranges, angles, n_lines)
+            cpu += c
+        leader = int(out.state.lead[0])
+        if confirmed and leader != self.trial:  # a new candidate: the monitor starts afresh on it
             self.monitor.reset()
+            self.trial, self.trial_passes, self.trial_failed = leader, 0, False
+        if leader == self.trial:  # the candidate must pass the monitor, its window kept across scans
+            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
+            passed = str(rep.status) == "tracking"
+            self.trial_passes = self.trial_passes + 1 if passed else 0
+            self.trial_failed |= not passed
+            need = self.config.probation_scans if self.trial_failed else 1
+            if not confirmed or self.trial_passes < need:
+                rep = None
+        if rep is not None:
+            self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
+            self.trial = -1
             status = "tracking"
         elif out.status is BankStatus.LOST:
             self.mode, self.bank = Mode.SEARCH, None
@@ -262,15 +351,59 @@ class LineTracker:
             status = "lost" if self.recovering else "initializing"
         elif self.recovering:
             status = "ambiguous" if out.status is BankStatus.AMBIGUOUS else "lost"
+        elif out.status is BankStatus.TRACKING:  # a winner the monitor refused: keep weighing
+            status = "initializing"
         else:
             status = str(out.status)
-        prot = math.inf
-        if status == "tracking":
-            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
-            prot = float(rep.protection_m)
+        prot = math.inf if rep is None else float(rep.protection_m)
         self.last_status = status
         return TrackerStep(self.belief, status, prot, out.n_matched, n_lines, math.nan, self.mode, cands, cpu,
                            out.correction)  # fmt: skip
+
+    def _confirm(self, ranges: FloatArray, angles: FloatArray, n_lines: int) -> tuple[bool, float]:
+        """Whether the bank's best hypothesis has been proposed again by a global attempt after the
+        one that added it (earlier, or a fresh one on this scan), and the CPU time of that attempt;
+        the attempt's other poses join the bank."""
+        if self.bank is None:
+            return False, 0.0
+        winner = int(self.bank.ids[self.bank.best])
+        if winner in self.confirmed:
+            return True, 0.0
+        if n_lines < self.config.min_search_lines:
+            return False, 0.0
+        found, cpu = self._attempt(ranges, angles)
+        self._seed(found, self.bank.beliefs)
+        return winner in self.confirmed, cpu
+
+    def _rescue(self, pred: Gaussian, lines: ExtractedLines, corr: Correction, n_lines: int) -> Correction:
+        """Heading rescue: a scan whose lines mostly fail to match after the prediction (an odometry
+        heading increment that is wrong: on the Intel bag, odometry interpolated at mistimed stamps
+        in turns is off by up to 20° for a scan) is corrected again from the prediction turned by
+        each of ±step … ±``rescue_turn_deg`` (the heading variance raised by step²); the turn whose
+        correction matches the most lines (then the highest gated likelihood) is kept when it
+        matches at least two lines more than the prediction and ``rescue_share`` of them."""
+        cfg = self.config
+        few = n_lines >= cfg.rescue_min_lines and corr.n_matched < cfg.rescue_share * n_lines
+        if cfg.rescue_turn_deg <= 0 or not few:
+            return corr
+        step = math.radians(cfg.rescue_step_deg)
+        k = math.floor(cfg.rescue_turn_deg / cfg.rescue_step_deg + 1e-9)
+        ok = np.asarray(lines.fits.ok, dtype=bool).reshape(-1)
+        gate = self.model.config.gate_d2
+        cov = pred.cov.copy()
+        cov[2, 2] += step * step
+        best, key = corr, (corr.n_matched, scan_log_likelihood(corr.nis_lines, ok, gate))
+        for i in range(1, k + 1):
+            for sgn in (1.0, -1.0):
+                mean = pred.mean.copy()
+                mean[2] = wrap_angle(mean[2] + sgn * i * step)
+                c = correct(self.model, Gaussian(mean, cov), lines)
+                kc = (c.n_matched, scan_log_likelihood(c.nis_lines, ok, gate))
+                if kc > key:
+                    best, key = c, kc
+        if best.n_matched >= max(corr.n_matched + 2, cfg.rescue_share * n_lines):
+            return best
+        return corr
 
     @staticmethod
     def _mover(increment: PoseIncrement | None) -> Callable[[Gaussian], Gaussian]:
@@ -285,7 +418,7 @@ class LineTracker:
         if self.belief is None:
             raise InputError("a tracker in track mode needs a belief (reset it with a prior)")
         pred = move(self.belief)
-        corr = correct(self.model, pred, lines)
+        corr = self._rescue(pred, lines, correct(self.model, pred, lines), n_lines)
         self.belief = corr.belief
         rep = self.monitor.update(self.model, corr, ranges, angles, stamp)
         status = str(rep.status)
@@ -305,6 +438,7 @@ class LineTracker:
                 far = _far_from(found, [self.belief], self.config.bank.merge_d2)
                 if far:
                     self.bank = bank_init([self.belief, *far])
+                    self.confirmed, self.trial = set(), -1
                     self.mode, self.recovering = Mode.BANK, True
                     self.since_attempt = 0
                     cands = self.bank.means

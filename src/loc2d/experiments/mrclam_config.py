@@ -14,9 +14,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from scipy.stats import chi2
-
 from loc2d.errors import InputError
+from loc2d.estimation.bearing_integrity import BearingIntegrityConfig
 from loc2d.estimation.bearing_mht import MhtConfig
 from loc2d.estimation.bearing_smoother import SmootherConfig
 from loc2d.estimation.set_membership import TrackerConfig
@@ -154,7 +153,11 @@ class BankConfig:
         """χ²(3) quantile of ``inside_probability``, to the two decimals of a printed χ² table (11.34 at
         99 %; the published MRCLAM figures were scored with it: the unrounded 11.3449 moves the bank's
         "inside" of robots 1, 4 and 5 in the fourth digit)."""
-        return round(float(chi2.ppf(self.inside_probability, 3)), INSIDE_DECIMALS)
+        # χ²(k) quantile 2·P⁻¹(k/2, p) (P the regularised lower incomplete gamma function), as
+        # scipy.stats.chi2.ppf computes it, without importing scipy.stats (~1 s)
+        from scipy.special import gammaincinv
+
+        return round(2.0 * float(gammaincinv(1.5, self.inside_probability)), INSIDE_DECIMALS)
 
 
 @dataclass(frozen=True)
@@ -209,6 +212,8 @@ class MrclamConfig:
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
+    integrity : the trackers' integrity monitors (`loc2d.estimation.bearing_integrity`); their window
+        and lost tests are taken from ``reseed`` and ``set_membership`` (one setting each).
     """
 
     estimators: tuple[Estimator, ...] = (Estimator.SET_MEMBERSHIP, Estimator.EKF_BANK, Estimator.SMOOTHER)
@@ -223,6 +228,7 @@ class MrclamConfig:
     bank: BankConfig = field(default_factory=BankConfig)
     set_membership: SetMembershipConfig = field(default_factory=SetMembershipConfig)
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
+    integrity: BearingIntegrityConfig = field(default_factory=BearingIntegrityConfig)
 
     def __post_init__(self) -> None:
         est = tuple(_enum(Estimator, e, "estimator") for e in self.estimators)
