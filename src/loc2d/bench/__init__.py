@@ -30,6 +30,7 @@ BENCH_MODULES = (
     "mcl",
     "initialisation",
     "mrclam",
+    "warehouse",
 )
 
 
