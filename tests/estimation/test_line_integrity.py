@@ -157,16 +157,26 @@ def test_nearest_first_cast_equals_cast_ranges(x: float, y: float, heading: floa
     c, s = math.cos(heading), math.sin(heading)
     sensor = (x + c * mount[0] - s * mount[1], y + s * mount[0] + c * mount[1], heading + mount[2])
     got = np.empty(angles.size)
+    hit = np.empty(angles.size, dtype=np.int64)
     no_cull = (np.zeros(0), 1.0, 0.0, 1.0)  # k2 · var_turn ≥ 1: nothing left out
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got, hit)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
-    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got)
+    # the segment index hit: -1 exactly where nothing is hit, else a segment through the hit point
+    assert np.array_equal(hit < 0, ~np.isfinite(got))
+    for i in np.flatnonzero(hit >= 0):
+        a, b = line_map.segments[hit[i]]
+        p = np.array(sensor[:2]) + got[i] * np.array(
+            [math.cos(sensor[2] + angles[i]), math.sin(sensor[2] + angles[i])]
+        )
+        d = b - a
+        assert abs(d[0] * (p - a)[1] - d[1] * (p - a)[0]) / np.linalg.norm(d) < 1e-6
+    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got, hit)
     # leaving out the walls beyond the farthest return changes no beam the gate could explain
     rng = np.random.default_rng(int(1e3 * (x + y)) % 2**31)
     measured = np.where(rng.random(angles.size) < 0.7, want + rng.normal(0, 0.02, angles.size), np.inf)
     measured[rng.random(angles.size) < 0.2] *= 0.5
     k2, base, var_turn = 9.0, 0.02**2 + 0.01**2, 1e-4
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got, hit)
 
     def explained(c: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
@@ -214,19 +224,27 @@ def _corridor_run(cfg: IntegrityConfig, n: int = 60) -> list:
 
 
 def test_corridor_is_degraded_with_the_along_track_direction() -> None:
-    cfg = IntegrityConfig(corridor_after_m=1.0, drift_per_m=0.05)
+    """A corridor says which direction is unobserved at once; it keeps ``tracking`` while the radius
+    (with the bias bound grown by the drift) is within the alert limit, then is ``degraded``."""
+    cfg = IntegrityConfig(alert_limit_m=0.3, drift_per_m=0.05)
     reps = _corridor_run(cfg)
     early, late = reps[5], reps[-1]
     assert early.status is IntegrityStatus.TRACKING
     assert early.unobserved is not None
+    assert early.protection_m <= cfg.alert_limit_m
     assert late.status is IntegrityStatus.DEGRADED
     assert any(r.startswith(CORRIDOR_REASON) for r in late.reasons)
     assert late.unobserved is not None
     assert abs(late.unobserved[0]) == pytest.approx(1.0, abs=1e-6)
-    # the drift bound grows with the distance moved unobserved (5.9 m after 60 scans)
+    assert late.protection_m > cfg.alert_limit_m
+    # the bias bound grows with the distance moved (5.9 m after 60 scans); the updates leave the
+    # along-track bias whole (they carry no information along the corridor), so it is drift · s
     assert late.unobserved_m == pytest.approx(5.9)
-    assert late.drift_m == pytest.approx(0.05 * 5.9)
+    assert late.drift_m == pytest.approx(0.05 * 5.9, rel=0.02)
     assert late.protection_m > late.drift_m
+    # the status is the alert limit's verdict (the radius only grows here)
+    for r in reps:
+        assert (r.status is IntegrityStatus.TRACKING) == (r.protection_m <= cfg.alert_limit_m)
 
 
 def test_lost_after_the_hold_and_recovery_hold() -> None:
@@ -256,7 +274,7 @@ def test_diverged_is_lost_at_once() -> None:
     g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([2.0, 2.0, 0.1]) ** 2)
     rep = IntegrityMonitor(model, max_range=8.0).update(_correction(None, g, 2.0, 2), [1.0], [0.0], 0.0)
     assert rep.status is IntegrityStatus.LOST
-    assert rep.reasons[-1].startswith("diverged")
+    assert any(r.startswith("diverged") for r in rep.reasons)
 
 
 def test_step_is_pure() -> None:

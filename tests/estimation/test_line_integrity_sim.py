@@ -25,6 +25,8 @@ from loc2d.sensors.odometry import IncrementNoise, PoseIncrement, increment_cova
 from loc2d.sim.trajectory import waypoint_trajectory
 
 RATE_HZ = 10.0
+#: A monitor whose alert limit the featureless stretch of the corridor passes.
+CORRIDOR_LIMIT = IntegrityConfig(alert_limit_m=0.5)
 
 
 def corridor_map(length: float = 40.0, width: float = 2.0, depth: float = 2.0) -> LineMap:
@@ -108,7 +110,8 @@ def corridor_run() -> Run:
     noise = IncrementNoise(sigma_trans_per_m=0.10, sigma_rot_per_rad=0.05, sigma_rot_per_m=0.01,
                            sigma_trans_floor=1e-4, sigma_rot_floor=1e-4)  # fmt: skip
     scanner = LaserScanner.lms200(180.0, 1.0, "mm", sigma_d=0.02)
-    return simulate_run(corridor_map(), truth, np.arange(n) / RATE_HZ, [IntegrityConfig()], seed=0,
+    configs = [IntegrityConfig(), CORRIDOR_LIMIT]
+    return simulate_run(corridor_map(), truth, np.arange(n) / RATE_HZ, configs, seed=0,
                         scale_error=0.05, noise=noise, scanner=scanner, min_points=8)  # fmt: skip
 
 
@@ -135,23 +138,32 @@ def test_corridor_monitor_never_tracks_outside_the_radius(corridor_run: Run) -> 
     assert outside.any()  # the radius does not simply cover everything ...
     frac = np.mean(outside & (status == "tracking"))
     assert frac == 0.0  # ... but never while tracking (stated: 0 of 760 scans)
+    assert np.mean(outside & (run.status(1) == "tracking")) == 0.0  # nor at a tighter alert limit
     assert np.mean(status[: int(4.0 / 0.5 * RATE_HZ)] == "tracking") > 0.8  # cross corridors in view
 
 
 def test_corridor_is_reported_as_degraded_geometry(corridor_run: Run) -> None:
+    """In the featureless stretch every report names the along-track direction as unobserved; the
+    radius grows with the distance driven (the drift bound), so the lag stays inside it; the status
+    is ``degraded`` for the corridor exactly when the radius passes the alert limit."""
     run = corridor_run
     x = run.truth[:, 0]
-    stretch = np.flatnonzero((x > 9.0) & (x < 13.0))  # the featureless part, > 1 m without cross lines
+    stretch = np.flatnonzero((x > 9.0) & (x < 15.0))  # the featureless part, > 1 m without cross lines
+    limit = CORRIDOR_LIMIT.alert_limit_m
+    crossed = 0
     for k in stretch:
-        rep = run.reports[0][k]
-        assert rep.status.value != "tracking"
-        assert any(r.startswith(CORRIDOR_REASON) for r in rep.reasons)
+        rep = run.reports[1][k]
         assert rep.unobserved is not None
         assert abs(rep.unobserved[0]) > 0.99  # along the corridor
-    # the radius grows with the distance driven unobserved (drift bound), so the lag stays inside it
+        if rep.protection_m > limit:
+            crossed += 1
+            assert rep.status.value != "tracking"
+            assert any(r.startswith(CORRIDOR_REASON) for r in rep.reasons)
+    assert 0 < crossed < stretch.size  # tracking at first, degraded once the radius is too large
     ex = np.abs(run.means[stretch, 0] - x[stretch])
-    assert np.all(ex <= run.protection()[stretch])
-    assert np.all(np.diff(run.protection()[stretch]) > -0.05)
+    assert np.all(ex <= run.protection(1)[stretch])
+    flat = np.flatnonzero((x > 9.0) & (x < 13.0))  # no cross feature in view: the radius only grows
+    assert np.all(np.diff(run.protection(1)[flat]) > -0.05)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from loc2d._kernels.core import jit
-from loc2d._typing import FloatArray
+from loc2d._typing import FloatArray, IntArray
 
 
 class StepStatus(IntEnum):
@@ -39,8 +39,10 @@ STATUS_UNEVEN_BEAMS = int(StepStatus.UNEVEN_BEAMS)
     P_VAR_MAP,  # σ_map² added to the position covariance [m²]
     P_DRIFT_PER_M,  # dead-reckoning drift bound along an unobserved direction [m/m]
     P_INFO_MIN,  # smallest eigenvalue of the window's position information for "observed" [1/m²]
-) = range(7)
-N_PARAMS = 7
+    P_VAR_MAP_PSI,  # σψ² of a map segment's orientation, turning it about its midpoint [rad²]
+    P_MIN_COS,  # floor of |cos| of the incidence angle in the per-beam gate
+) = range(9)
+N_PARAMS = 9
 
 #: Columns of the window's ring: NIS, dof, position information xx, xy, yy.
 R_NIS, R_DOF, R_XX, R_XY, R_YY = range(5)
@@ -65,8 +67,9 @@ N_RING = 5
     O_UNOBSERVED_M,
     O_PROTECTION,
     O_STEP_M,
-) = range(17)
-N_OUT = 17
+    O_SHRINK,
+) = range(18)
+N_OUT = 18
 
 
 class StepFigures(NamedTuple):
@@ -89,6 +92,7 @@ class StepFigures(NamedTuple):
     unobserved_m: float
     protection: float
     step_m: float
+    shrink: float
 
 
 def figures(out: FloatArray) -> StepFigures:
@@ -98,12 +102,13 @@ def figures(out: FloatArray) -> StepFigures:
 
 def pack_params(
     *, gate_sigma: float, var_d: float, var_theta: float, k_protect: float, var_map: float,
-    drift_per_m: float, info_min: float,
+    drift_per_m: float, info_min: float, var_map_psi: float = 0.0, min_cos: float = 0.1,
 ) -> FloatArray:  # fmt: skip
     """The kernel's packed parameters (read-only) from their named values."""
     p = np.zeros(N_PARAMS)
     p[P_GATE_SIGMA], p[P_VAR_D], p[P_VAR_THETA] = gate_sigma, var_d, var_theta
     p[P_K_PROTECT], p[P_VAR_MAP], p[P_DRIFT_PER_M], p[P_INFO_MIN] = k_protect, var_map, drift_per_m, info_min
+    p[P_VAR_MAP_PSI], p[P_MIN_COS] = var_map_psi, min_cos
     p.setflags(write=False)
     return p
 
@@ -167,6 +172,7 @@ def integrity_kernel(
     ring: FloatArray,
     slot: int,
     unobserved_m: float,
+    bias_m: float,
     params: FloatArray,
     out: FloatArray,
 ) -> int:  # pragma: no cover - compiled
@@ -177,7 +183,10 @@ def integrity_kernel(
     of its matched lines (columns `R_NIS` … `R_YY`), ``P_post⁻¹ − P_prior⁻¹`` (the EKF update adds
     ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` to the information) marginalised over heading (Schur complement).
     ``last_mean`` (3,) is the previous posterior mean (NaN before the first scan), ``unobserved_m``
-    the distance moved so far with an unobserved direction. ``ranges``, ``angles`` (n,) are the scan
+    the distance moved so far with an unobserved direction, ``bias_m`` the previous scan's bound on
+    the dead-reckoning bias. `O_DRIFT` is that bound grown by this scan's step, `O_SHRINK` the norm
+    of ``(I − K H)`` that the update applies to it (the caller decides whether the update is trusted),
+    `O_PROTECTION` the radius with the shrunk bias. ``ranges``, ``angles`` (n,) are the scan
     (inf: no return); with ``beams`` every ``stride``-th beam is tested against the map (``segments``
     (M, 2, 2), the sensor at ``mount`` (3,) on the robot, range ``max_range``), else the beam figures
     are −1. One function: numba cannot share the intermediate 3×3 matrices with helpers cheaply.
@@ -197,9 +206,9 @@ def integrity_kernel(
     ring[slot, R_DOF] = 2.0 * n_matched
     # --- position information of the matched lines (marginal over heading)
     jxx = jxy = jyy = 0.0
+    a = _inv3(post_cov)
+    b = _inv3(prior_cov)
     if n_matched > 0:
-        a = _inv3(post_cov)
-        b = _inv3(prior_cov)
         jm = 0.5 * ((a - b) + (a - b).T)
         if jm[2, 2] > 0.0:
             jxx = jm[0, 0] - jm[0, 2] * jm[0, 2] / jm[2, 2]
@@ -223,6 +232,17 @@ def integrity_kernel(
     else:
         unobserved_m = 0.0
     out[O_UNOBSERVED_M] = unobserved_m
+    # --- the dead-reckoning bias: grows by drift·step, the update passes (I − K H) = P⁺ P⁻⁻¹ of it
+    shrink = 1.0
+    if n_matched > 0 and b[0, 0] != 0.0:
+        m = post_cov @ b  # (3, 3); its position block maps a prior position bias to the posterior's
+        mxx = m[0, 0] * m[0, 0] + m[1, 0] * m[1, 0]
+        mxy = m[0, 0] * m[0, 1] + m[1, 0] * m[1, 1]
+        myy = m[0, 1] * m[0, 1] + m[1, 1] * m[1, 1]
+        _, shrink2, _, _ = eig2(mxx, mxy, myy)  # spectral norm² of the block
+        shrink = min(math.sqrt(max(shrink2, 0.0)), 1.0)
+    bias = max(bias_m, 0.0) + params[P_DRIFT_PER_M] * step_m  # before this scan's update
+    out[O_SHRINK] = shrink
     # --- the posterior's spread, the NIS inflation and the protection radius
     _, pmax, _, _ = eig2(post_cov[0, 0], post_cov[0, 1], post_cov[1, 1])
     pmax = max(pmax, 0.0)
@@ -232,24 +252,36 @@ def integrity_kernel(
     infl = max(infl, 1.0)
     out[O_INFLATION] = infl
     out[O_SIGMA_PROTECT] = math.sqrt(infl * pmax + params[P_VAR_MAP])
-    out[O_DRIFT] = params[P_DRIFT_PER_M] * unobserved_m
-    out[O_PROTECTION] = params[P_K_PROTECT] * out[O_SIGMA_PROTECT] + out[O_DRIFT]
+    out[O_DRIFT] = bias
+    out[O_PROTECTION] = params[P_K_PROTECT] * out[O_SIGMA_PROTECT] + bias * shrink
     # --- beams the map explains (cast from the posterior)
     out[O_EXPLAINED] = out[O_COUNTED] = out[O_NO_RETURN] = -1.0
     if not beams:
         return STATUS_OK
     k2 = params[P_GATE_SIGMA] ** 2
-    base = params[P_VAR_D] + params[P_VAR_MAP] + pmax
     var_turn = max(post_cov[2, 2], 0.0) + params[P_VAR_THETA]
+    min_cos = params[P_MIN_COS]
+    half_max = 0.0  # the longest half segment (a map line's orientation error turns it about its middle)
+    for j in range(segments.shape[0]):
+        half_max = max(
+            half_max,
+            0.5 * math.hypot(segments[j, 1, 0] - segments[j, 0, 0], segments[j, 1, 1] - segments[j, 0, 1]),
+        )
+    var_perp_max = params[P_VAR_MAP] + pmax + half_max * half_max * params[P_VAR_MAP_PSI]
+    inv_c2 = 1.0 / (min_cos * min_cos)
     measured = np.ascontiguousarray(ranges[::stride])
     a = np.ascontiguousarray(angles[::stride])
     cast = np.empty(measured.shape[0])
+    hit = np.empty(measured.shape[0], dtype=np.int64)
     c0 = math.cos(post_mean[2])
     s0 = math.sin(post_mean[2])
     sx = post_mean[0] + c0 * mount[0] - s0 * mount[1]
     sy = post_mean[1] + s0 * mount[0] + c0 * mount[1]
     sth = post_mean[2] + mount[2]
-    if not cast_sorted(sx, sy, sth, a, segments, max_range, measured, k2, base, var_turn, cast):
+    # the cull bound: the largest gate any beam can have (eq. of `beam_gate2` at the floor |cos| = min_cos)
+    base_cull = params[P_VAR_D] + var_perp_max * inv_c2
+    if not cast_sorted(sx, sy, sth, a, segments, max_range, measured, k2, base_cull,
+                       var_turn * (inv_c2 - 1.0), cast, hit):  # fmt: skip
         return STATUS_UNEVEN_BEAMS
     explained = 0
     counted = 0
@@ -261,14 +293,50 @@ def integrity_kernel(
             continue
         counted += 1
         c = cast[i]
-        if math.isfinite(c):
+        j = hit[i]
+        if math.isfinite(c) and j >= 0:
+            ux = math.cos(sth + a[i])
+            uy = math.sin(sth + a[i])
+            ex = segments[j, 1, 0] - segments[j, 0, 0]
+            ey = segments[j, 1, 1] - segments[j, 0, 1]
+            ll = math.hypot(ex, ey)
+            nx, ny = (-ey / ll, ex / ll) if ll > 0.0 else (-uy, ux)
+            hx = sx + c * ux - 0.5 * (segments[j, 0, 0] + segments[j, 1, 0])
+            hy = sy + c * uy - 0.5 * (segments[j, 0, 1] + segments[j, 1, 1])
+            var_perp = (
+                params[P_VAR_MAP]
+                + (hx * hx + hy * hy) * params[P_VAR_MAP_PSI]
+                + nx * nx * post_cov[0, 0]
+                + 2.0 * nx * ny * post_cov[0, 1]
+                + ny * ny * post_cov[1, 1]
+            )
             d = m - c
-            if d * d <= k2 * (base + c * c * var_turn):
+            if d * d <= k2 * beam_gate2(params[P_VAR_D], var_perp, var_turn, c, nx * ux + ny * uy, min_cos):
                 explained += 1
     out[O_EXPLAINED] = float(explained)
     out[O_COUNTED] = float(counted)
     out[O_NO_RETURN] = float(no_return)
     return STATUS_OK
+
+
+@jit
+def beam_gate2(
+    var_d: float, var_perp: float, var_turn: float, cast: float, cos_incidence: float, min_cos: float
+) -> float:  # pragma: no cover - compiled
+    """Variance [m²] of a beam's range residual ``measured − cast`` at a correct pose, to first order.
+
+    A beam (unit direction u) hits a wall of unit normal n at range t = (ρ − n·s)/(n·u) from the
+    sensor at s. A shift δ of the wall relative to the sensor along n (map error, position error
+    ``nᵀ P_xy n``: together ``var_perp``) moves the hit by ``δ / cos φ`` along the beam (φ the
+    incidence angle, ``cos φ = |n·u|``); a turn dθ of the beam (heading error and beam-angle noise,
+    ``var_turn``) moves it by ``t · tan φ · dθ``; the scanner adds ``var_d``. So
+    ``σ² = var_d + var_perp / cos² φ + t² tan² φ · var_turn`` with ``|cos φ|`` floored at
+    ``min_cos`` (a beam grazing the wall: the linearisation fails there). Position–heading
+    correlation is left out.
+    """
+    c = max(abs(cos_incidence), min_cos)
+    c2 = c * c
+    return var_d + var_perp / c2 + cast * cast * (1.0 - c2) / c2 * var_turn
 
 
 @jit
@@ -284,10 +352,12 @@ def cast_sorted(
     base: float,
     var_turn: float,
     out: FloatArray,
+    hit: IntArray,
 ) -> bool:  # pragma: no cover - compiled
     """Ranges along beams ``angles`` (n,) (sensor frame, evenly spaced, increasing) from the sensor at
     (sx, sy, heading sth) to the segments (M, 2, 2) into ``out`` (n,); ``inf`` without a hit within
-    ``max_range``: the result of `loc2d.sensors.lrf.cast_ranges` (tested equal) for every beam that
+    ``max_range``, and into ``hit`` (n,) the index of the segment hit (−1: none): the result of
+    `loc2d.sensors.lrf.cast_ranges` (tested equal) for every beam that
     the beam test could call explained. Segments are taken nearest first, and a beam already hit
     closer than a segment's nearest point skips its intersection test; a segment whose nearest point
     d is beyond the farthest ``measured`` return m by more than the gate,
@@ -299,6 +369,7 @@ def cast_sorted(
     m = seg.shape[0]
     for i in range(n):
         out[i] = math.inf
+        hit[i] = -1
     two_pi = 2.0 * math.pi
     a0 = angles[0] if n else 0.0
     step = (angles[n - 1] - a0) / (n - 1) if n > 1 else 1.0
@@ -375,7 +446,9 @@ def cast_sorted(
                 u = (ax * dy - ay * dx) / den
                 if 0.0 <= u <= 1.0:
                     out[i] = t
+                    hit[i] = j
     for i in range(n):
         if out[i] > max_range:
             out[i] = math.inf
+            hit[i] = -1
     return True

@@ -79,6 +79,7 @@ __all__ = [
     "IntegrityState",
     "IntegrityStatus",
     "LineMonitor",
+    "explained_min",
     "integrity_step",
     "line_information",
     "protection_k",
@@ -137,9 +138,14 @@ class IntegrityConfig:
         Probability that the error exceeds the protection radius while tracking.
     drift_per_m : float
         Dead-reckoning bias per metre travelled along an unobserved direction [m/m].
-    corridor_after_m : float
-        A direction unobserved over less than this distance travelled keeps ``tracking`` (the
-        radius holds its drift); from there on the corridor degrades the status.
+    explained_rho : float
+        ρ of the beam test's noise model: the correlation between two beams' being explained in one
+        scan (a person, glass, a gap in the map hide or open a sector, and how complete the map is
+        varies from place to place); 0: independent beams (binomial), > 0: beta-binomial.
+    alert_limit_m : float
+        The largest protection radius [m] that ``tracking`` allows (the error the application must
+        be warned of). A corridor (a direction unobserved) keeps ``tracking`` while its radius, with
+        the dead-reckoning bias, stays within it; beyond it the status is ``degraded``.
     sigma_map_m : float or None
         Position uncertainty of the map [m]; None: the filter's ``sigma_map_r``.
     lost_after_s : float
@@ -160,7 +166,8 @@ class IntegrityConfig:
     geometry_sigma_m: float = 0.1
     integrity_risk: float = 1e-3
     drift_per_m: float = 0.05
-    corridor_after_m: float = 1.0
+    explained_rho: float = 0.0
+    alert_limit_m: float = 1.0
     sigma_map_m: float | None = None
     lost_after_s: float = 5.0
     recover_after_s: float = 1.0
@@ -175,8 +182,12 @@ class IntegrityConfig:
             _prob(getattr(self, key), key)
         for key in ("explained_gate_sigma", "geometry_sigma_m", "lost_sigma_m"):
             _nonneg(getattr(self, key), key, positive=True)
-        for key in ("drift_per_m", "corridor_after_m", "lost_after_s", "recover_after_s"):
+        for key in ("drift_per_m", "lost_after_s", "recover_after_s"):
             _nonneg(getattr(self, key), key)
+        _nonneg(self.alert_limit_m, "alert_limit_m", positive=True)
+        rho = self.explained_rho
+        if not (isinstance(rho, int | float) and 0.0 <= rho < 1.0):
+            raise InputError(f"integrity.explained_rho must be in [0, 1), got {rho!r}")
         if self.sigma_map_m is not None:
             _nonneg(self.sigma_map_m, "sigma_map_m")
 
@@ -198,11 +209,17 @@ def _chi2_bound(dof: int, alpha: float) -> float:
 
 
 @lru_cache(maxsize=4096)
-def _explained_min(n: int, p: float, alpha: float) -> int:
-    """The smallest explained count that passes: k with ``P(Bin(n, p) < k) ≤ α`` (largest such k)."""
+def explained_min(n: int, p: float, alpha: float, rho: float = 0.0) -> int:
+    """The smallest explained count of ``n`` beams that passes the beam test at level ``alpha``: the
+    ``alpha`` quantile k of the null ``Bin(n, p)`` (``rho`` = 0) or of the beta-binomial with mean
+    ``p`` and intra-scan correlation ``rho`` (``π ~ Beta(p (1/ρ − 1), (1 − p)(1/ρ − 1))``, then
+    ``Bin(n, π)``; variance ``n p (1 − p) (1 + (n − 1) ρ)``), so that ``P(count < k) ≤ alpha``."""
     if n == 0:
         return 0
-    return int(stats.binom.ppf(alpha, n, p))
+    if rho <= 0.0:
+        return int(stats.binom.ppf(alpha, n, p))
+    c = 1.0 / rho - 1.0
+    return int(stats.betabinom.ppf(alpha, n, p * c, (1.0 - p) * c))
 
 
 class IntegrityReport(NamedTuple):
@@ -249,7 +266,7 @@ class IntegrityState(NamedTuple):
     ``n_scans`` seen; ``last_mean`` (3,) the previous posterior mean (None
     before the first scan); ``unobserved_m``; ``stamp`` of the last scan; ``hard_fail_since`` and
     ``last_fail`` stamps (NaN: none); ``status`` of the last scan; ``beams`` (explained, counted,
-    no-return) of the last beam test.
+    no-return) of the last beam test; ``drift_m`` the bound on the dead-reckoning bias.
     """
 
     ring: FloatArray
@@ -261,6 +278,7 @@ class IntegrityState(NamedTuple):
     last_fail: float
     status: IntegrityStatus
     beams: tuple[int, int, int]
+    drift_m: float = 0.0
 
     @classmethod
     def initial(cls, config: IntegrityConfig) -> IntegrityState:
@@ -270,13 +288,18 @@ class IntegrityState(NamedTuple):
                    nan, nan, IntegrityStatus.TRACKING, (0, 0, 0))  # fmt: skip
 
 
+#: Floor of |cos| of a beam's incidence angle on a wall in the per-beam gate (84°: grazing beams).
+MIN_INCIDENCE_COS = 0.1
+
+
 def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
     ext = model.extraction
     sig_map = model.config.sigma_map_r if config.sigma_map_m is None else config.sigma_map_m
     return pack_params(gate_sigma=config.explained_gate_sigma, var_d=(ext.sigma_d or 0.0) ** 2,
                        var_theta=(ext.sigma_theta or 0.0) ** 2, k_protect=config.protection_k,
                        var_map=sig_map**2, drift_per_m=config.drift_per_m,
-                       info_min=1.0 / config.geometry_sigma_m**2)  # fmt: skip
+                       info_min=1.0 / config.geometry_sigma_m**2,
+                       var_map_psi=model.config.sigma_map_psi**2, min_cos=MIN_INCIDENCE_COS)  # fmt: skip
 
 
 _NO_MEAN = np.full(3, np.nan)
@@ -323,7 +346,7 @@ def integrity_step(
         prior_cov, mean, post_cov, _NO_MEAN if state.last_mean is None else state.last_mean,
         float(correction.nis), int(correction.n_matched), r, a, config.beam_stride, beams_now,
         model.segments, model.mounting_pose, float(max_range), ring, slot,
-        state.unobserved_m, _params(config, model) if params is None else params, out,
+        state.unobserved_m, state.drift_m, _params(config, model) if params is None else params, out,
     )  # fmt: skip
     if code == STATUS_NON_FINITE:
         raise InputError("integrity: the correction's belief is not finite")
@@ -350,7 +373,7 @@ def _decide(
     bound = _chi2_bound(dof, config.nis_false_alarm)
     n_beams = int(o.counted)
     n_expl = int(o.explained)
-    k_min = _explained_min(n_beams, config.explained_prob, config.explained_false_alarm)
+    k_min = explained_min(n_beams, config.explained_prob, config.explained_false_alarm, config.explained_rho)
     info_lo, info_hi = o.info_min, o.info_max
     info_min = 1.0 / config.geometry_sigma_m**2
     sigma_xy = o.sigma_xy
@@ -364,17 +387,28 @@ def _decide(
     if n_beams == 0:
         hard.append("explained: no beam returned")
     elif n_expl < k_min:
-        hard.append(f"explained: {n_expl}/{n_beams} beams < {k_min} (p={config.explained_prob:g})")
+        hard.append(
+            f"explained: {n_expl}/{n_beams} beams < {k_min} "
+            f"(p={config.explained_prob:g}, rho={config.explained_rho:g})"
+        )
     unobserved = None
     unobs_m = o.unobserved_m
     if info_hi < info_min:
         hard.append("geometry: no matched lines" if dof == 0 else "geometry: too few matched lines")
     elif info_lo < info_min:
         unobserved = np.array([o.dir_x, o.dir_y])
-        if unobs_m >= config.corridor_after_m:
+    # the update's information reduces the dead-reckoning bias only when the scan passes the tests
+    # (a wrong association, e.g. a repeated feature one spacing off, must not clear it)
+    drift = o.drift * o.shrink if not hard else o.drift
+    protection = config.protection_k * o.sigma_protect + drift
+    if protection > config.alert_limit_m:
+        if unobserved is not None:
             soft.append(
-                f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; {unobs_m:.1f} m)"
+                f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; "
+                f"{unobs_m:.1f} m; protection {protection:.2f} m > {config.alert_limit_m:g} m)"
             )
+        else:
+            soft.append(f"protection: {protection:.2f} m > alert limit {config.alert_limit_m:g} m")
     since = state.hard_fail_since
     since = (stamp if math.isnan(since) else since) if hard else math.nan
     failed = bool(hard or soft)
@@ -391,11 +425,9 @@ def _decide(
         soft.append(f"recovering: tests passed for {stamp - last_fail:.2f} s < {config.recover_after_s:g} s")
     else:
         status = IntegrityStatus.TRACKING
-    drift = o.drift
-    protection = o.protection
     beams = (n_expl, n_beams, int(o.no_return))
     new_state = IntegrityState(ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
-                               since, last_fail, status, beams)  # fmt: skip
+                               since, last_fail, status, beams, drift)  # fmt: skip
     report = IntegrityReport(
         status, tuple(hard + soft), protection, sigma_xy, o.sigma_heading, nis_w, dof, bound,
         n_expl / n_beams if n_beams else math.nan, n_beams, int(o.no_return),

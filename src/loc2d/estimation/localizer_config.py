@@ -26,6 +26,7 @@ __all__ = [
     "StampPolicy",
     "StartMode",
     "log_filter_config",
+    "log_integrity_config",
     "log_odometry_noise",
 ]
 
@@ -84,6 +85,18 @@ def log_filter_config() -> LineEkfConfig:
     )
 
 
+def log_integrity_config() -> IntegrityConfig:
+    """The integrity monitor for a map built from a log: the explained-beam test's null is a
+    beta-binomial with mean 0.8 and intra-scan correlation ρ = 0.12 (at a correct pose the share of
+    beams a built line map explains varies from place to place: unmapped clutter, people, glass,
+    open doors and short walls that the line fit left out hide or open whole sectors). The two
+    figures are the moments of the explained share over the Intel Research Lab scans at their
+    reference poses (mean 0.83, ρ 0.12, with the incidence-aware gate of
+    `loc2d.estimation.line_integrity`); a binomial at p = 0.6 (the exact-map default) fails 5 % of
+    those scans instead of its stated 0.1 %."""
+    return IntegrityConfig(explained_prob=0.8, explained_rho=0.12)
+
+
 def log_odometry_noise() -> IncrementNoise:
     """15 % of the distance and 30 % of the turn (σ), plus 0.3 rad per metre of heading drift (the
     Intel robot's raw odometry turns ≈ 0.1 rad/m too far, at times 0.13 rad/m), floors 5 mm / 2 mrad."""
@@ -127,7 +140,7 @@ class LocalizeConfig:
     start: StartMode = StartMode.GLOBAL
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     global_search: GlobalConfig = field(default_factory=GlobalConfig)
-    integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
+    integrity: IntegrityConfig = field(default_factory=log_integrity_config)
 
     def __post_init__(self) -> None:
         if not isinstance(self.extraction, ExtractionConfig):
