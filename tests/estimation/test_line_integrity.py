@@ -27,6 +27,7 @@ from loc2d.estimation.line_integrity import (
     IntegrityState,
     IntegrityStatus,
     LineMonitor,
+    explained_min,
     integrity_step,
     line_information,
     protection_k,
@@ -372,3 +373,70 @@ def test_step_figures_follow_the_kernel_layout() -> None:
     for i, name in enumerate(k.StepFigures._fields):
         assert getattr(k, f"O_{name.upper()}") == i
     assert len(k.StepFigures._fields) == k.N_OUT
+
+
+@pytest.mark.parametrize("rho", [0.05, 0.12, 0.3])
+def test_beta_binomial_beam_test_false_alarm_rate(rho: float) -> None:
+    """Monte Carlo of the beam test's null: the explained probability of a scan varies from place to
+    place (π ~ Beta with mean p, intra-scan correlation ρ), beams are Bernoulli(π). At α = 5 % the
+    beta-binomial threshold fails at most α of the scans (within 3 binomial σ; the count is discrete,
+    so the rate is at most α and near it), while the binomial at the same p fails several times α."""
+    p, alpha, n, trials = 0.8, 0.05, 90, 20000
+    rng = np.random.default_rng(7)
+    c = 1.0 / rho - 1.0
+    counts = rng.binomial(n, rng.beta(p * c, (1.0 - p) * c, trials))
+    tol = 3.0 * math.sqrt(alpha * (1 - alpha) / trials)
+    rate = float(np.mean(counts < explained_min(n, p, alpha, rho)))
+    assert alpha / 3 <= rate <= alpha + tol
+    assert np.mean(counts < explained_min(n, p, alpha)) > 2.0 * alpha  # beams as independent: over-confident
+    # independent beams (ρ = 0): the binomial's own rate
+    iid = rng.binomial(n, p, trials)
+    assert np.mean(iid < explained_min(n, p, alpha)) <= alpha + tol
+
+
+def test_explained_min_limits() -> None:
+    assert explained_min(0, 0.8, 1e-3, 0.1) == 0
+    # a larger ρ (more place-to-place spread) lowers the passing count; ρ → 0 is the binomial
+    ks = [explained_min(90, 0.8, 1e-3, r) for r in (0.0, 1e-6, 0.05, 0.12, 0.3)]
+    assert ks[0] == ks[1] == int(stats.binom.ppf(1e-3, 90, 0.8))
+    assert ks[1] >= ks[2] >= ks[3] >= ks[4]
+    with pytest.raises(InputError, match="explained_rho"):
+        IntegrityConfig(explained_rho=1.0)
+    with pytest.raises(InputError, match="alert_limit_m"):
+        IntegrityConfig(alert_limit_m=0.0)
+
+
+@pytest.mark.parametrize("offset", [0.3, 1.0])
+def test_beam_gate_holds_at_grazing_incidence(offset: float) -> None:
+    """Monte Carlo of the per-beam gate: a scanner ``offset`` m from a long wall sees it at every
+    incidence angle, up to grazing. With the position error drawn from the posterior covariance P,
+    range noise σd and the wall σ_map off, the share of beams within the 3σ gate is the Gaussian
+    0.997 (≥ 0.98 here: the gate is linearised), at the grazing beams too. A gate without the
+    incidence angle (``σ_map² + λmax(P)`` along every beam) drops most grazing beams."""
+    wall = np.array([[[-30.0, 0.0], [30.0, 0.0]], [[-30.0, 0.0], [-30.0, 8.0]]])
+    sigma_map, sigma_d = 0.03, 0.01
+    model = LineEkfModel.create(LineMap.from_segments(wall), sigma_d=sigma_d, max_range=8.0,
+                                config=LineEkfConfig(cov_at_prediction=False, sigma_map_r=sigma_map))  # fmt: skip
+    cfg = IntegrityConfig(beam_stride=1, beams_every=1)
+    mon = IntegrityMonitor(model, cfg, max_range=8.0)
+    cov = np.diag([0.04, 0.04, math.radians(0.3)]) ** 2
+    truth = np.array([0.0, offset, -math.pi / 2])  # facing the wall: beams from normal to grazing
+    angles = np.deg2rad(np.arange(-88.0, 88.5, 1.0))
+    rng = np.random.default_rng(3)
+    shares, grazing = [], []
+    graze = np.abs(angles) > np.deg2rad(75.0)
+    for i in range(200):
+        wall_off = sigma_map * rng.standard_normal()  # the real wall is σ_map from the map's
+        real = wall + np.array([0.0, wall_off])
+        scan = cast_ranges(_scanner(model), real, truth, angles=angles)
+        scan = scan + sigma_d * rng.standard_normal(scan.size)
+        est = truth + rng.multivariate_normal(np.zeros(3), cov)
+        rep = mon.update(_correction(None, Gaussian(est, cov), 2.0, 1), scan, angles, float(i))
+        shares.append(rep.explained)
+        cast = cast_ranges(_scanner(model), wall, est, angles=angles)
+        ok = np.isfinite(scan) & np.isfinite(cast)
+        old_gate = 9.0 * (sigma_d**2 + sigma_map**2 + cov[0, 0] + cast**2 * cov[2, 2])
+        with np.errstate(invalid="ignore"):
+            grazing.append(np.mean(((scan - cast) ** 2 <= old_gate)[ok & graze]))
+    assert np.mean(shares) >= 0.98
+    assert np.mean(grazing) < 0.8  # the isotropic gate: an unexplained share far beyond its 0.3 %

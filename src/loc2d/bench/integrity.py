@@ -3,7 +3,8 @@
 - The monitor's added cost per scan relative to the filter's step (prediction, extraction,
   correction), both timed in one run over the same scans: on the Intel Research Lab bag when the
   datasets are found (its real scans and built map), else on a simulated office run.
-- Integrity over the Intel bag (the filter of `loc2d.experiments.intel`, started at the reference pose):
+- Integrity over the Intel bag (the filter of `loc2d.experiments.intel`, started at the reference pose,
+  with the log pipeline's monitor, `loc2d.estimation.localizer_config.log_integrity_config`):
   share of scans per status, the fraction of scans whose error against the corrected poses exceeds
   the protection radius while ``tracking``, median σ and protection radius.
 """
@@ -43,7 +44,6 @@ class IntegrityLogRun:
 def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any = None) -> dict[str, Any]:
     """Run the Intel evaluation's filter over the bag with the monitor beside it; figures against the
     corrected poses (the Intel evaluation's stamp matching)."""
-    from loc2d.estimation.line_integrity import IntegrityConfig
     from loc2d.estimation.metrics import match_stamps
     from loc2d.experiments.intel import IntelConfig, initial_pose_from_reference
     from loc2d.experiments.logs import MapFromLogConfig, build_map
@@ -61,7 +61,7 @@ def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any =
         assert stream.stamps is not None
         assert stream.odometry is not None
         x0 = initial_pose_from_reference(stream.stamps, stream.odometry, ref_t, ref.scan_poses, ic.max_dt)
-        run = _monitored(iter(stream), mres.line_map, ic.localize, x0, config or IntegrityConfig())
+        run = _monitored(iter(stream), mres.line_map, ic.localize, x0, config or ic.localize.integrity)
     idx, found = match_stamps(ref_t, run.stamps, ic.max_dt)
     err = np.hypot(*(run.poses[idx[found], :2] - ref.scan_poses[found, :2]).T)
     st = run.status[idx[found]]

@@ -12,26 +12,32 @@ protection radius. Three tests, each with a stated false-alarm probability under
     EKF's own χ²₂ gate dropped do not enter (at the gate's 0.999 this truncation is negligible).
 (b) **Explained beams.** The map is ray cast from the posterior mean (every ``beam_stride``-th
     beam; the result of `loc2d.sensors.lrf.cast_ranges`, nearest wall first). A returned beam is
-    explained when ``|measured − cast| ≤ k_b · sqrt(σd² + σ_map² + λmax(P_xy) + cast² · (P_θθ + σθ²))``
-    (range and map noise, the position spread along the beam bounded by its largest eigenvalue, the
-    heading spread as a tangential shift). No-return beams (``inf``, beyond the range) carry no
-    evidence and are not counted; a return where the map has none is unexplained. Noise model:
-    under a correct pose each returned beam is explained independently with probability
-    ≥ ``explained_prob`` (the beams that hit mapped walls within the gate; clutter, people and map
-    gaps take the rest); the test fails when the explained count is below the binomial
-    ``α_explained`` quantile of ``Bin(n, p)``. Beams are not independent (a person hides a sector),
-    so the rate is a model figure: measure it on the data (the office simulation, the Intel log).
+    explained when ``|measured − cast| ≤ k_b · σ`` with the first-order spread of the residual at
+    a correct pose (`loc2d.estimation._line_integrity_kernel.beam_gate2`):
+    ``σ² = σd² + (σ_map² + a² σψ² + nᵀ P_xy n) / cos² φ + cast² tan² φ (P_θθ + σθ²)``, φ the
+    incidence angle on the wall hit (normal n; |cos φ| floored at `MIN_INCIDENCE_COS`), a the hit
+    point's distance from the segment's middle (σψ, the map's orientation error, turns a segment
+    about it). A wall offset δ moves the hit by δ / cos φ along the beam, so a gate without φ
+    rejects most beams that graze a wall near the robot at a correct pose. No-return beams (``inf``)
+    carry no evidence and are not counted; a return where the map has none is unexplained. Noise
+    model: at a correct pose a scan's beams are explained with probability π, which varies from
+    place to place (clutter, people, glass and gaps in the map hide or open whole sectors): π has
+    mean ``explained_prob`` and the beams of one scan are correlated by ``explained_rho``
+    (π ~ Beta, the count beta-binomial; ρ = 0: independent beams, binomial). The test fails when the
+    explained count is below the ``α_explained`` quantile of that null (`explained_min`).
 (c) **Geometry.** The position information the matched lines add, ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` (H of Teslić
     eq. (6), `loc2d.estimation.line_matching.map_lines_in_sensor`), equals ``P⁺⁻¹ − P⁻⁻¹`` of the
     EKF update; marginalised over heading and summed over the window it must have its smallest
     eigenvalue ≥ ``1 / geometry_sigma_m²``. When the largest passes and the smallest fails, the lines
     are (nearly) parallel: a corridor, whose along-track direction (the eigenvector of the smallest
-    eigenvalue, world frame) is reported as unobserved; when both fail too few lines matched.
+    eigenvalue, world frame) is reported as unobserved on every scan; when both fail too few lines
+    matched. A corridor alone is no failure: it is ``degraded`` once the protection radius, which
+    grows along the unobserved direction, passes the alert limit.
 
 Status: ``lost`` when the position σ exceeds ``lost_sigma_m`` or a failure of (a), (b) or "no lines"
-has lasted ``lost_after_s``; else ``degraded`` on any failure (a corridor counts once the robot has
-moved ``corridor_after_m`` with the direction unobserved), and for ``recover_after_s`` after the
-last one; else ``tracking``.
+has lasted ``lost_after_s``; else ``degraded`` on any failure or a protection radius above
+``alert_limit_m`` (the reason names the unobserved direction when there is one), and for
+``recover_after_s`` after the last one; else ``tracking``.
 
 **Protection radius** (a bound on ``‖x̂_xy − x_xy‖`` that holds with probability ``1 − risk``):
 with the posterior position covariance ``P`` (2×2), the window's NIS ratio ``q = NIS_W / D`` scales
@@ -40,10 +46,13 @@ map's own line uncertainty is common to every scan and never averages out, so it
 (``P'' = P' + σ_map² I``, σ_map from the config or the filter's ``sigma_map_r``). For a Gaussian error
 ``e ~ N(0, P'')``, ``‖e‖² ≤ λmax · eᵀ P''⁻¹ e`` and ``eᵀ P''⁻¹ e ~ χ²₂``, so
 ``P(‖e‖ > k·σmax) ≤ P(χ²₂ > k²) = exp(−k²/2)``: ``k = sqrt(−2 ln risk)`` (the Rayleigh quantile,
-3.72 for 10⁻³). Along a direction the lines leave unobserved the filter only dead-reckons, and
-odometry errors that the proportional noise model treats as independent per increment (a wheel
-scale error) add up linearly: a bias ``b = drift_per_m · s`` after s metres without the direction
-observed. The radius is ``k·σmax(P'') + b`` (a bound on a Gaussian plus a bounded bias).
+3.72 for 10⁻³). Odometry errors that the proportional noise model treats as independent per
+increment (a wheel scale error) add up linearly: a bias the filter does not know. Its bound b grows
+by ``drift_per_m`` per metre moved, and each EKF update passes ``x⁺ − x = (I − K H)(x⁻ − x) + K v``
+of it on, ``I − K H = P⁺ P⁻⁻¹``, so ``b ← ‖(P⁺ P⁻⁻¹)_xy‖₂ · b`` — along a corridor the lines leave
+it whole, where every direction is observed it decays. A scan that fails (a) or (b) does not shrink
+it (its matches may be wrong: a repeated feature one spacing off). The radius is ``k·σmax(P'') + b``
+(a bound on a Gaussian plus a bounded bias).
 """
 
 from __future__ import annotations
