@@ -415,8 +415,8 @@ def test_beam_gate_holds_at_grazing_incidence(offset: float) -> None:
     incidence angle (``σ_map² + λmax(P)`` along every beam) drops most grazing beams."""
     wall = np.array([[[-30.0, 0.0], [30.0, 0.0]], [[-30.0, 0.0], [-30.0, 8.0]]])
     sigma_map, sigma_d = 0.03, 0.01
-    model = LineEkfModel.create(LineMap.from_segments(wall), sigma_d=sigma_d, max_range=8.0,
-                                config=LineEkfConfig(cov_at_prediction=False, sigma_map_r=sigma_map))  # fmt: skip
+    ekf = LineEkfConfig(cov_at_prediction=False, sigma_map_r=sigma_map)
+    model = LineEkfModel.create(LineMap.from_segments(wall), sigma_d=sigma_d, max_range=8.0, config=ekf)
     cfg = IntegrityConfig(beam_stride=1, beams_every=1)
     mon = IntegrityMonitor(model, cfg, max_range=8.0)
     cov = np.diag([0.04, 0.04, math.radians(0.3)]) ** 2
