@@ -30,6 +30,7 @@ from loc2d.estimation.line_integrity import (
     explained_min,
     integrity_step,
     line_information,
+    nis_window_bound,
     protection_k,
 )
 from loc2d.estimation.line_matching import Correction, ObservedLines
@@ -440,3 +441,24 @@ def test_beam_gate_holds_at_grazing_incidence(offset: float) -> None:
             grazing.append(np.mean(((scan - cast) ** 2 <= old_gate)[ok & graze]))
     assert np.mean(shares) >= 0.98
     assert np.mean(grazing) < 0.8  # the isotropic gate: an unexplained share far beyond its 0.3 %
+
+
+@pytest.mark.parametrize(("share", "lines"), [(0.0, 3), (0.5, 2), (0.8, 6)])
+def test_windowed_nis_bound_with_a_common_map_error(share: float, lines: int) -> None:
+    """Monte Carlo of the window NIS when a share f of each line innovation's variance is the map
+    line's own error (the same draw in all W scans): `nis_window_bound` fails α = 5 % of the windows
+    (within 3 binomial σ, and a fifth of α for Satterthwaite's approximation), while χ²_D, which takes
+    the scans as independent, fails several times α once f > 0."""
+    w, trials, alpha = 10, 20000, 0.05
+    rng = np.random.default_rng(11)
+    common = rng.standard_normal((trials, 2 * lines, 1))
+    z = math.sqrt(share) * common + math.sqrt(1.0 - share) * rng.standard_normal((trials, 2 * lines, w))
+    nis = (z**2).sum(axis=(1, 2))
+    dof = 2 * lines * w
+    rate = float(np.mean(nis > nis_window_bound(dof, alpha, share, w)))
+    assert abs(rate - alpha) <= 3.0 * math.sqrt(alpha * (1 - alpha) / trials) + 0.2 * alpha
+    plain = float(np.mean(nis > nis_window_bound(dof, alpha)))
+    if share > 0:
+        assert plain > 2.5 * alpha
+    assert nis_window_bound(dof, alpha, share, 1) == pytest.approx(stats.chi2.ppf(1 - alpha, dof))
+    assert nis_window_bound(0, alpha, share, w) == math.inf

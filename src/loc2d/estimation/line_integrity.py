@@ -8,7 +8,10 @@ protection radius. Three tests, each with a stated false-alarm probability under
 
 (a) **Windowed NIS.** The innovations of a consistent EKF are white and Gaussian, so the sum of the
     last W scans' NIS (each ``νᵀ S⁻¹ ν`` with ``2·n_matched`` dof) is χ² with the summed dof D; the
-    test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). Lines the
+    test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). A built
+    map's line error is in every innovation of that line and does not change from scan to scan:
+    the window's terms are then correlated, and the bound is the scaled χ² of `nis_window_bound`
+    (share ``nis_map_share`` of the variance is the map's). Lines the
     EKF's own χ²₂ gate dropped do not enter (at the gate's 0.999 this truncation is negligible).
 (b) **Explained beams.** The map is ray cast from the posterior mean (every ``beam_stride``-th
     beam; the result of `loc2d.sensors.lrf.cast_ranges`, nearest wall first). A returned beam is
@@ -90,6 +93,7 @@ __all__ = [
     "LineMonitor",
     "explained_min",
     "integrity_step",
+    "nis_window_bound",
     "line_information",
     "protection_k",
 ]
@@ -130,6 +134,10 @@ class IntegrityConfig:
         W, the scans summed by the NIS and geometry tests.
     nis_false_alarm : float
         α of the windowed-NIS test (per scan).
+    nis_map_share : float
+        f, the share of each line innovation's variance that is the map line's own error: common to
+        every scan of the window that sees the line, so the window's terms are correlated
+        (`nis_window_bound`); 0: independent scans (χ²_D).
     explained_gate_sigma : float
         k_b of the per-beam gate.
     explained_prob : float
@@ -167,6 +175,7 @@ class IntegrityConfig:
 
     window: int = 10
     nis_false_alarm: float = 1e-3
+    nis_map_share: float = 0.0
     explained_gate_sigma: float = 3.0
     explained_prob: float = 0.6
     explained_false_alarm: float = 1e-3
@@ -194,6 +203,9 @@ class IntegrityConfig:
         for key in ("drift_per_m", "lost_after_s", "recover_after_s"):
             _nonneg(getattr(self, key), key)
         _nonneg(self.alert_limit_m, "alert_limit_m", positive=True)
+        f = self.nis_map_share
+        if not (isinstance(f, int | float) and 0.0 <= f < 1.0):
+            raise InputError(f"integrity.nis_map_share must be in [0, 1), got {f!r}")
         rho = self.explained_rho
         if not (isinstance(rho, int | float) and 0.0 <= rho < 1.0):
             raise InputError(f"integrity.explained_rho must be in [0, 1), got {rho!r}")
@@ -213,8 +225,23 @@ def protection_k(risk: float) -> float:
 
 
 @lru_cache(maxsize=4096)
-def _chi2_bound(dof: int, alpha: float) -> float:
-    return float(stats.chi2.ppf(1.0 - alpha, dof)) if dof > 0 else math.inf
+def nis_window_bound(dof: int, alpha: float, map_share: float = 0.0, scans: int = 1) -> float:
+    """The ``1 − alpha`` quantile of the window's NIS over ``dof`` (D) degrees of freedom from ``scans``
+    (W) scans when a share f = ``map_share`` of each innovation's variance is the map line's own error,
+    the same in every scan that sees the line. Each line's W normalized innovations then have
+    correlation f, their summed squares the covariance Σ = (1 − f) I + f 11ᵀ per dof: mean tr Σ = W,
+    variance 2 tr Σ² = 2 W (1 + f² (W − 1)). Satterthwaite's scaled χ² with those moments,
+    ``c · χ²_{D/c}`` with ``c = 1 + f² (W − 1)``, is the bound (f = 0 or W = 1: χ²_D). It takes every
+    line as seen in every scan of the window, the largest correlation."""
+    if dof <= 0:
+        return math.inf
+    c = 1.0 + map_share * map_share * max(scans - 1, 0)
+    return _scaled_chi2(dof, alpha, c)
+
+
+@lru_cache(maxsize=4096)
+def _scaled_chi2(dof: int, alpha: float, c: float) -> float:
+    return c * float(stats.chi2.ppf(1.0 - alpha, dof / c))
 
 
 @lru_cache(maxsize=4096)
@@ -379,7 +406,8 @@ def _decide(
     """The tests' verdicts, the status with its hold times, the radius, the new state."""
     dof = int(o.dof_sum)
     nis_w = o.nis_sum
-    bound = _chi2_bound(dof, config.nis_false_alarm)
+    bound = nis_window_bound(dof, config.nis_false_alarm, config.nis_map_share,
+                             min(state.n_scans + 1, config.window))  # fmt: skip
     n_beams = int(o.counted)
     n_expl = int(o.explained)
     k_min = explained_min(n_beams, config.explained_prob, config.explained_false_alarm, config.explained_rho)

@@ -75,13 +75,19 @@ class StampPolicy(StrEnum):
     ERROR = "error"
 
 
+#: The built map's line offset uncertainty [m] (`log_filter_config`).
+_MAP_R = 0.04
+
+
 def log_filter_config() -> LineEkfConfig:
     """The line EKF for real logs: the refined extraction with segments of 5 points after dropping 1 at
     each end, and a built map's line uncertainty of 4 cm / 0.03 rad added to each line's covariance (a
     built map is only good to a few cm / a degree; without this the filter reads the map's small
     inconsistencies, two corridor walls a degree off parallel, as information along a corridor)."""
     return LineEkfConfig(
-        extraction=ExtractionConfig.refined(min_points=5, trim_points=1), sigma_map_r=0.04, sigma_map_psi=0.03
+        extraction=ExtractionConfig.refined(min_points=5, trim_points=1),
+        sigma_map_r=_MAP_R,
+        sigma_map_psi=0.03,
     )
 
 
@@ -93,8 +99,13 @@ def log_integrity_config() -> IntegrityConfig:
     figures are the moments of the explained share over the Intel Research Lab scans at their
     reference poses (mean 0.83, ρ 0.12, with the incidence-aware gate of
     `loc2d.estimation.line_integrity`); a binomial at p = 0.6 (the exact-map default) fails 5 % of
-    those scans instead of its stated 0.1 %."""
-    return IntegrityConfig(explained_prob=0.8, explained_rho=0.12)
+    those scans instead of its stated 0.1 %.
+
+    The windowed NIS test takes the map's line error as common to the window's scans: its share of a
+    line innovation's variance is taken as ``σ_map_r² / (σ_map_r² + σd²)`` = 0.8 (4 cm of the built map,
+    `log_filter_config`, against a beam's σd = 2 cm; the prior's spread and the fit's error are the rest)."""
+    f = _MAP_R**2 / (_MAP_R**2 + LOG_EXTRACTION.sigma_d**2)  # type: ignore[operator]
+    return IntegrityConfig(explained_prob=0.8, explained_rho=0.12, nis_map_share=f)
 
 
 def log_odometry_noise() -> IncrementNoise:
