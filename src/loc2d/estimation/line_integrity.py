@@ -93,8 +93,8 @@ __all__ = [
     "LineMonitor",
     "explained_min",
     "integrity_step",
-    "nis_window_bound",
     "line_information",
+    "nis_window_bound",
     "protection_k",
 ]
 
