@@ -3,6 +3,9 @@
 - The monitor's added cost per scan relative to the filter's step (prediction, extraction,
   correction), both timed in one run over the same scans: on the Intel Research Lab bag when the
   datasets are found (its real scans and built map), else on a simulated office run.
+- The whole Intel bag from a global start (`loc2d.experiments.logs.localize` without a pose, as
+  ``loc2d localize --bag`` runs it): share of scans ``tracking``, error above the protection radius
+  while ``tracking`` at the corrected poses (paired by identical scans), accuracy, run time.
 - Integrity over the Intel bag (the filter of `loc2d.experiments.intel`, started at the reference pose,
   with the log pipeline's monitor, `loc2d.estimation.localizer_config.log_integrity_config`):
   share of scans per status, the fraction of scans whose error against the corrected poses exceeds
@@ -92,6 +95,45 @@ def monitor_intel(datasets: Path, *, max_scans: int | None = None, config: Any =
         "reasons": run.reasons,
     }  # fmt: skip
     return out
+
+
+def global_start_intel(datasets: Path, *, max_scans: int | None = None) -> dict[str, Any]:
+    """The whole bag from a global start with the log pipeline's defaults; figures at the corrected
+    poses paired by identical scans (`_same_scan`)."""
+    from loc2d.experiments.global_reference import pose_error
+    from loc2d.experiments.intel import IntelConfig
+    from loc2d.experiments.logs import MapFromLogConfig, build_map, localize
+    from loc2d.io.carmen import read_carmen
+    from loc2d.io.scanlog import LogSource
+
+    ic = IntelConfig(str(datasets), max_scans=max_scans)
+    d = ic.folder
+    mres = build_map(MapFromLogConfig(LogSource(str(d / ic.corrected_log)), build=ic.map_build,
+                                      extraction=ic.localize.extraction))  # fmt: skip
+    ref = read_carmen(d / ic.corrected_log, odometry=False)
+    ref_t = ref.scan_stamps + ic.time_offset
+    with LogSource(str(d / ic.bag), beam_angles=ic.beam_angles, max_scans=max_scans).open() as stream:
+        records = list(stream)
+    run = localize(records, mres.line_map, config=ic.localize)
+    status = run.statuses
+    kept = [np.asarray(r.ranges, dtype=np.float32) for r in records]
+    got = IntegrityLogRun(run.stamps, run.poses, status, np.asarray(run.protection), np.zeros(0),
+                          np.zeros(0), run.seconds, 0.0, {}, kept)  # fmt: skip
+    same = _same_scan(ref.scans, ref_t, got)
+    ok = same >= 0
+    dist, head = pose_error(run.poses[same[ok]], ref.scan_poses[ok])
+    trk = status[same[ok]] == "tracking"
+    prot = np.asarray(run.protection)[same[ok]]
+    return {
+        "n_scans": len(run),
+        "n_reference": int(ok.sum()),
+        "share": {s: float(np.mean(status == s)) for s in ("tracking", "initializing", "degraded", "lost")},
+        "exceed_while_tracking": float(np.mean((dist > prot) & trk)) if ok.any() else math.nan,
+        "error_median_m": float(np.median(dist)) if ok.any() else math.nan,
+        "error_p95_m": float(np.percentile(dist, 95)) if ok.any() else math.nan,
+        "heading_median_deg": float(np.degrees(np.median(head))) if ok.any() else math.nan,
+        "seconds": float(run.seconds),
+    }
 
 
 def _same_scan(ref_scans: Any, ref_t: np.ndarray, run: IntegrityLogRun, window_s: float = 3.0) -> np.ndarray:
@@ -203,12 +245,70 @@ def run(quick: bool) -> list[BenchRow]:
             BenchRow(GROUP, "intel integrity", float("nan"), "", note="datasets not found"),
         ]  # fmt: skip
     monitor_intel(d, max_scans=50)  # warm the kernels
+    global_start_intel(d, max_scans=300)
+    g = global_start_intel(d, max_scans=3000 if quick else None)
     s = monitor_intel(d, max_scans=3000 if quick else None)
     full = s["n_scans"] == 13631
     ratio = s["monitor_ms_per_scan"] / s["filter_ms_per_scan"]
     fr = s["fractions"]
     same_scan = s["exceed_while_tracking_same_scan"]
+    gs = g["share"]
+    gfull = g["n_scans"] == 13631
+    rows = [
+        BenchRow(
+            GROUP,
+            f"intel global start: scans tracking ({g['n_scans']} scans)",
+            gs["tracking"],
+            "fraction",
+            ">= 0.95",
+            gs["tracking"] >= 0.95 if gfull else None,
+            f"initializing {gs['initializing']:.3f}, degraded {gs['degraded']:.3f}, lost {gs['lost']:.3f}",
+        ),
+        BenchRow(
+            GROUP,
+            "intel global start: error > protection while tracking (same scan)",
+            g["exceed_while_tracking"],
+            "fraction",
+            "<= 0.005",
+            g["exceed_while_tracking"] <= 0.005 if gfull else None,
+            f"{g['n_reference']} corrected poses paired by identical ranges",
+        ),
+        BenchRow(
+            GROUP,
+            "intel global start: error median (same scan)",
+            g["error_median_m"],
+            "m",
+            "<= 0.05",
+            g["error_median_m"] <= 0.05 if gfull else None,
+        ),
+        BenchRow(
+            GROUP,
+            "intel global start: error p95 (same scan)",
+            g["error_p95_m"],
+            "m",
+            "<= 0.15",
+            g["error_p95_m"] <= 0.15 if gfull else None,
+        ),
+        BenchRow(
+            GROUP,
+            "intel global start: heading error median (same scan)",
+            g["heading_median_deg"],
+            "deg",
+            "<= 1",
+            g["heading_median_deg"] <= 1.0 if gfull else None,
+        ),
+        BenchRow(
+            GROUP,
+            "intel global start: whole-log run",
+            g["seconds"],
+            "s",
+            "<= 15",
+            g["seconds"] <= 15 if gfull else None,
+            "the localizer's time, as loc2d localize reports it",
+        ),
+    ]
     return [
+        *rows,
         BenchRow(GROUP, "monitor cost / filter cost per scan (intel bag)", ratio, "ratio", "<= 0.2",
                  ratio <= 0.2,
                  f"filter {s['filter_ms_per_scan']:.3f} ms, monitor {s['monitor_ms_per_scan']:.3f} ms"),
