@@ -161,7 +161,7 @@ def test_nearest_first_cast_equals_cast_ranges(x: float, y: float, heading: floa
     got = np.empty(angles.size)
     hit = np.empty(angles.size, dtype=np.int64)
     no_cull = (np.zeros(0), 1.0, 0.0, 1.0)  # k2 · var_turn ≥ 1: nothing left out
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got, hit)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got, hit, 0.0)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
     # the segment index hit: -1 exactly where nothing is hit, else a segment through the hit point
     assert np.array_equal(hit < 0, ~np.isfinite(got))
@@ -172,13 +172,13 @@ def test_nearest_first_cast_equals_cast_ranges(x: float, y: float, heading: floa
         )
         d = b - a
         assert abs(d[0] * (p - a)[1] - d[1] * (p - a)[0]) / np.linalg.norm(d) < 1e-6
-    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got, hit)
+    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got, hit, 0.0)
     # leaving out the walls beyond the farthest return changes no beam the gate could explain
     rng = np.random.default_rng(int(1e3 * (x + y)) % 2**31)
     measured = np.where(rng.random(angles.size) < 0.7, want + rng.normal(0, 0.02, angles.size), np.inf)
     measured[rng.random(angles.size) < 0.2] *= 0.5
     k2, base, var_turn = 9.0, 0.02**2 + 0.01**2, 1e-4
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got, hit)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got, hit, 0.0)
 
     def explained(c: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):

@@ -261,13 +261,6 @@ def integrity_kernel(
     k2 = params[P_GATE_SIGMA] ** 2
     var_turn = max(post_cov[2, 2], 0.0) + params[P_VAR_THETA]
     min_cos = params[P_MIN_COS]
-    half_max = 0.0  # the longest half segment (a map line's orientation error turns it about its middle)
-    for j in range(segments.shape[0]):
-        half_max = max(
-            half_max,
-            0.5 * math.hypot(segments[j, 1, 0] - segments[j, 0, 0], segments[j, 1, 1] - segments[j, 0, 1]),
-        )
-    var_perp_max = params[P_VAR_MAP] + pmax + half_max * half_max * params[P_VAR_MAP_PSI]
     inv_c2 = 1.0 / (min_cos * min_cos)
     measured = np.ascontiguousarray(ranges[::stride])
     a = np.ascontiguousarray(angles[::stride])
@@ -278,10 +271,12 @@ def integrity_kernel(
     sx = post_mean[0] + c0 * mount[0] - s0 * mount[1]
     sy = post_mean[1] + s0 * mount[0] + c0 * mount[1]
     sth = post_mean[2] + mount[2]
-    # the cull bound: the largest gate any beam can have (eq. of `beam_gate2` at the floor |cos| = min_cos)
-    base_cull = params[P_VAR_D] + var_perp_max * inv_c2
+    # the cull bound: the largest gate a beam on a segment can have (`beam_gate2` at |cos| = min_cos,
+    # the hit at most half the segment's length from its middle)
+    base_cull = params[P_VAR_D] + (params[P_VAR_MAP] + pmax) * inv_c2
+    var_half = params[P_VAR_MAP_PSI] * inv_c2
     if not cast_sorted(sx, sy, sth, a, segments, max_range, measured, k2, base_cull,
-                       var_turn * (inv_c2 - 1.0), cast, hit):  # fmt: skip
+                       var_turn * (inv_c2 - 1.0), cast, hit, var_half):  # fmt: skip
         return STATUS_UNEVEN_BEAMS
     explained = 0
     counted = 0
@@ -353,6 +348,7 @@ def cast_sorted(
     var_turn: float,
     out: FloatArray,
     hit: IntArray,
+    var_half: float,
 ) -> bool:  # pragma: no cover - compiled
     """Ranges along beams ``angles`` (n,) (sensor frame, evenly spaced, increasing) from the sensor at
     (sx, sy, heading sth) to the segments (M, 2, 2) into ``out`` (n,); ``inf`` without a hit within
@@ -361,8 +357,9 @@ def cast_sorted(
     the beam test could call explained. Segments are taken nearest first, and a beam already hit
     closer than a segment's nearest point skips its intersection test; a segment whose nearest point
     d is beyond the farthest ``measured`` return m by more than the gate,
-    ``(d − m)² > k2 · (base + d² · var_turn)``, is left out (it could only explain a return farther
-    than m; exact while ``k2 · var_turn < 1``, else nothing is left out). False when the beams are
+    ``(d − m)² > k2 · (base + h² · var_half + d² · var_turn)`` (h its half length), is left out (it
+    could only explain a return farther than m; exact while ``k2 · var_turn < 1``, else nothing is
+    left out). False when the beams are
     not evenly spaced and increasing. One loop: numba inlines nothing across closures.
     """
     n = angles.shape[0]
@@ -400,7 +397,8 @@ def cast_sorted(
         u = 0.0 if ll == 0.0 else min(max(-(ax * ex + ay * ey) / ll, 0.0), 1.0)
         d = math.hypot(ax + u * ex, ay + u * ey)
         dmin[j] = d
-        if d > max_range or (cull and d > m_max and (d - m_max) ** 2 > k2 * (base + d * d * var_turn)):
+        gate = k2 * (base + 0.25 * ll * var_half + d * d * var_turn)
+        if d > max_range or (cull and d > m_max and (d - m_max) ** 2 > gate):
             continue
         keep[n_keep] = j
         n_keep += 1
