@@ -63,11 +63,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy import stats
 
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
@@ -82,6 +80,7 @@ from loc2d.estimation._line_integrity_kernel import (
     pack_params,
 )
 from loc2d.estimation.line_ekf import LineEkfModel
+from loc2d.estimation.line_integrity_stats import explained_min, nis_window_bound, protection_k
 from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
 
 __all__ = [
@@ -216,46 +215,6 @@ class IntegrityConfig:
     def protection_k(self) -> float:
         """k of the protection radius, ``sqrt(−2 ln risk)``."""
         return protection_k(self.integrity_risk)
-
-
-def protection_k(risk: float) -> float:
-    """``k`` with ``P(χ²₂ > k²) = exp(−k²/2) = risk``: the Rayleigh quantile of a 2-D Gaussian error."""
-    _prob(risk, "integrity_risk")
-    return math.sqrt(-2.0 * math.log(risk))
-
-
-@lru_cache(maxsize=4096)
-def nis_window_bound(dof: int, alpha: float, map_share: float = 0.0, scans: int = 1) -> float:
-    """The ``1 − alpha`` quantile of the window's NIS over ``dof`` (D) degrees of freedom from ``scans``
-    (W) scans when a share f = ``map_share`` of each innovation's variance is the map line's own error,
-    the same in every scan that sees the line. Each line's W normalized innovations then have
-    correlation f, their summed squares the covariance Σ = (1 − f) I + f 11ᵀ per dof: mean tr Σ = W,
-    variance 2 tr Σ² = 2 W (1 + f² (W − 1)). Satterthwaite's scaled χ² with those moments,
-    ``c · χ²_{D/c}`` with ``c = 1 + f² (W − 1)``, is the bound (f = 0 or W = 1: χ²_D). It takes every
-    line as seen in every scan of the window, the largest correlation."""
-    if dof <= 0:
-        return math.inf
-    c = 1.0 + map_share * map_share * max(scans - 1, 0)
-    return _scaled_chi2(dof, alpha, c)
-
-
-@lru_cache(maxsize=4096)
-def _scaled_chi2(dof: int, alpha: float, c: float) -> float:
-    return c * float(stats.chi2.ppf(1.0 - alpha, dof / c))
-
-
-@lru_cache(maxsize=4096)
-def explained_min(n: int, p: float, alpha: float, rho: float = 0.0) -> int:
-    """The smallest explained count of ``n`` beams that passes the beam test at level ``alpha``: the
-    ``alpha`` quantile k of the null ``Bin(n, p)`` (``rho`` = 0) or of the beta-binomial with mean
-    ``p`` and intra-scan correlation ``rho`` (``π ~ Beta(p (1/ρ − 1), (1 − p)(1/ρ − 1))``, then
-    ``Bin(n, π)``; variance ``n p (1 − p) (1 + (n − 1) ρ)``), so that ``P(count < k) ≤ alpha``."""
-    if n == 0:
-        return 0
-    if rho <= 0.0:
-        return int(stats.binom.ppf(alpha, n, p))
-    c = 1.0 / rho - 1.0
-    return int(stats.betabinom.ppf(alpha, n, p * c, (1.0 - p) * c))
 
 
 class IntegrityReport(NamedTuple):
