@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import math
 import os
 import signal
 import subprocess
@@ -69,10 +70,14 @@ def test_outputs_sorted_with_status(
     assert len(rows) == 17
     cells = [r.split(",") for r in rows[1:]]
     np.testing.assert_allclose([float(c[0]) for c in cells], t, rtol=0, atol=1e-6)
-    assert {c[1] for c in cells} == {"tracking"}
+    assert cells[0][1] == "tracking"
+    assert {c[1] for c in cells} <= {"tracking", "degraded"}
     for c in cells:
         sigma, protection = float(c[5]), float(c[7])
-        assert 3 * sigma < protection < 2.0  # the monitor's radius: beyond 3σ, inflated by the map
+        if c[1] == "tracking":  # the monitor's radius: beyond 3σ, inflated by the map, within the alert limit
+            assert 3 * sigma < protection <= 1.0
+        else:  # degraded: the radius passed the alert limit (16 scans: the lines thin out at the end)
+            assert protection == math.inf
         matched = int(c[8])
         assert c[9] == "" or 0.0 <= float(c[9]) <= 1.0
         assert matched >= 0
