@@ -92,13 +92,13 @@ def log_filter_config() -> LineEkfConfig:
 
 
 def log_integrity_config() -> IntegrityConfig:
-    """The integrity monitor for a map built from a log: the explained-beam test's null is a
-    beta-binomial with mean 0.8 (the fit below, rounded down) and intra-scan correlation ρ = 0.12 (at
-    a correct pose the share of beams a built line map explains varies from place to place:
-    unmapped clutter, people, glass, open doors and short walls that the line fit left out hide or
-    open whole sectors). The two figures are the moments of the explained share over the Intel
-    Research Lab scans tracked within 15 cm of the reference (mean 0.83, ρ 0.12, with the
-    incidence-aware gate of `loc2d.estimation.line_integrity`). At the stated 0.1 % those scans fail the binomial at p = 0.6
+    """The integrity monitor for a map built from a log: the explained-beam test's null is a beta-
+    binomial with mean 0.8 (the fit below, rounded down) and intra-scan correlation ρ = 0.12 (at a
+    correct pose the share of beams a built line map explains varies from place to place: unmapped
+    clutter, people, glass, open doors and short walls that the line fit left out hide or open whole
+    sectors). The two figures are the moments of the explained share over the Intel Research Lab scans
+    tracked within 15 cm of the reference (mean 0.83, ρ 0.12, with the incidence-aware gate of
+    `loc2d.estimation.line_integrity`). At the stated 0.1 % those scans fail the binomial at p = 0.6
     (the exact-map default) 1.5 % of the time (4.3 % with a gate blind to the incidence angle), this
     beta-binomial 0.4 % (the share's lower tail is heavier than a beta's).
 
