@@ -27,8 +27,10 @@ from loc2d.estimation.line_integrity import (
     IntegrityState,
     IntegrityStatus,
     LineMonitor,
+    explained_min,
     integrity_step,
     line_information,
+    nis_window_bound,
     protection_k,
 )
 from loc2d.estimation.line_matching import Correction, ObservedLines
@@ -157,16 +159,26 @@ def test_nearest_first_cast_equals_cast_ranges(x: float, y: float, heading: floa
     c, s = math.cos(heading), math.sin(heading)
     sensor = (x + c * mount[0] - s * mount[1], y + s * mount[0] + c * mount[1], heading + mount[2])
     got = np.empty(angles.size)
+    hit = np.empty(angles.size, dtype=np.int64)
     no_cull = (np.zeros(0), 1.0, 0.0, 1.0)  # k2 · var_turn ≥ 1: nothing left out
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, *no_cull, got, hit, 0.0)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
-    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got)
+    # the segment index hit: -1 exactly where nothing is hit, else a segment through the hit point
+    assert np.array_equal(hit < 0, ~np.isfinite(got))
+    for i in np.flatnonzero(hit >= 0):
+        a, b = line_map.segments[hit[i]]
+        p = np.array(sensor[:2]) + got[i] * np.array(
+            [math.cos(sensor[2] + angles[i]), math.sin(sensor[2] + angles[i])]
+        )
+        d = b - a
+        assert abs(d[0] * (p - a)[1] - d[1] * (p - a)[0]) / np.linalg.norm(d) < 1e-6
+    assert not cast_sorted(*sensor, angles[::-1].copy(), line_map.segments, 8.0, *no_cull, got, hit, 0.0)
     # leaving out the walls beyond the farthest return changes no beam the gate could explain
     rng = np.random.default_rng(int(1e3 * (x + y)) % 2**31)
     measured = np.where(rng.random(angles.size) < 0.7, want + rng.normal(0, 0.02, angles.size), np.inf)
     measured[rng.random(angles.size) < 0.2] *= 0.5
     k2, base, var_turn = 9.0, 0.02**2 + 0.01**2, 1e-4
-    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got)
+    assert cast_sorted(*sensor, angles, line_map.segments, 8.0, measured, k2, base, var_turn, got, hit, 0.0)
 
     def explained(c: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
@@ -214,19 +226,27 @@ def _corridor_run(cfg: IntegrityConfig, n: int = 60) -> list:
 
 
 def test_corridor_is_degraded_with_the_along_track_direction() -> None:
-    cfg = IntegrityConfig(corridor_after_m=1.0, drift_per_m=0.05)
+    """A corridor says which direction is unobserved at once; it keeps ``tracking`` while the radius
+    (with the bias bound grown by the drift) is within the alert limit, then is ``degraded``."""
+    cfg = IntegrityConfig(alert_limit_m=0.3, drift_per_m=0.05)
     reps = _corridor_run(cfg)
     early, late = reps[5], reps[-1]
     assert early.status is IntegrityStatus.TRACKING
     assert early.unobserved is not None
+    assert early.protection_m <= cfg.alert_limit_m
     assert late.status is IntegrityStatus.DEGRADED
     assert any(r.startswith(CORRIDOR_REASON) for r in late.reasons)
     assert late.unobserved is not None
     assert abs(late.unobserved[0]) == pytest.approx(1.0, abs=1e-6)
-    # the drift bound grows with the distance moved unobserved (5.9 m after 60 scans)
+    assert late.protection_m > cfg.alert_limit_m
+    # the bias bound grows with the distance moved (5.9 m after 60 scans); the updates leave the
+    # along-track bias whole (they carry no information along the corridor), so it is drift · s
     assert late.unobserved_m == pytest.approx(5.9)
-    assert late.drift_m == pytest.approx(0.05 * 5.9)
+    assert late.drift_m == pytest.approx(0.05 * 5.9, rel=0.02)
     assert late.protection_m > late.drift_m
+    # the status is the alert limit's verdict (the radius only grows here)
+    for r in reps:
+        assert (r.status is IntegrityStatus.TRACKING) == (r.protection_m <= cfg.alert_limit_m)
 
 
 def test_lost_after_the_hold_and_recovery_hold() -> None:
@@ -256,7 +276,7 @@ def test_diverged_is_lost_at_once() -> None:
     g = Gaussian(np.array([2.0, 1.5, 0.3]), np.diag([2.0, 2.0, 0.1]) ** 2)
     rep = IntegrityMonitor(model, max_range=8.0).update(_correction(None, g, 2.0, 2), [1.0], [0.0], 0.0)
     assert rep.status is IntegrityStatus.LOST
-    assert rep.reasons[-1].startswith("diverged")
+    assert any(r.startswith("diverged") for r in rep.reasons)
 
 
 def test_step_is_pure() -> None:
@@ -354,3 +374,91 @@ def test_step_figures_follow_the_kernel_layout() -> None:
     for i, name in enumerate(k.StepFigures._fields):
         assert getattr(k, f"O_{name.upper()}") == i
     assert len(k.StepFigures._fields) == k.N_OUT
+
+
+@pytest.mark.parametrize("rho", [0.05, 0.12, 0.3])
+def test_beta_binomial_beam_test_false_alarm_rate(rho: float) -> None:
+    """Monte Carlo of the beam test's null: the explained probability of a scan varies from place to
+    place (π ~ Beta with mean p, intra-scan correlation ρ), beams are Bernoulli(π). At α = 5 % the
+    beta-binomial threshold fails at most α of the scans (within 3 binomial σ; the count is discrete,
+    so the rate is at most α and near it), while the binomial at the same p fails several times α."""
+    p, alpha, n, trials = 0.8, 0.05, 90, 20000
+    rng = np.random.default_rng(7)
+    c = 1.0 / rho - 1.0
+    counts = rng.binomial(n, rng.beta(p * c, (1.0 - p) * c, trials))
+    tol = 3.0 * math.sqrt(alpha * (1 - alpha) / trials)
+    rate = float(np.mean(counts < explained_min(n, p, alpha, rho)))
+    assert alpha / 3 <= rate <= alpha + tol
+    assert np.mean(counts < explained_min(n, p, alpha)) > 2.0 * alpha  # beams as independent: over-confident
+    # independent beams (ρ = 0): the binomial's own rate
+    iid = rng.binomial(n, p, trials)
+    assert np.mean(iid < explained_min(n, p, alpha)) <= alpha + tol
+
+
+def test_explained_min_limits() -> None:
+    assert explained_min(0, 0.8, 1e-3, 0.1) == 0
+    # a larger ρ (more place-to-place spread) lowers the passing count; ρ → 0 is the binomial
+    ks = [explained_min(90, 0.8, 1e-3, r) for r in (0.0, 1e-6, 0.05, 0.12, 0.3)]
+    assert ks[0] == ks[1] == int(stats.binom.ppf(1e-3, 90, 0.8))
+    assert ks[1] >= ks[2] >= ks[3] >= ks[4]
+    with pytest.raises(InputError, match="explained_rho"):
+        IntegrityConfig(explained_rho=1.0)
+    with pytest.raises(InputError, match="alert_limit_m"):
+        IntegrityConfig(alert_limit_m=0.0)
+
+
+@pytest.mark.parametrize("offset", [0.3, 1.0])
+def test_beam_gate_holds_at_grazing_incidence(offset: float) -> None:
+    """Monte Carlo of the per-beam gate: a scanner ``offset`` m from a long wall sees it at every
+    incidence angle, up to grazing. With the position error drawn from the posterior covariance P,
+    range noise σd and the wall σ_map off, the share of beams within the 3σ gate is the Gaussian
+    0.997 (≥ 0.98 here: the gate is linearised), at the grazing beams too. A gate without the
+    incidence angle (``σ_map² + λmax(P)`` along every beam) drops most grazing beams."""
+    wall = np.array([[[-30.0, 0.0], [30.0, 0.0]], [[-30.0, 0.0], [-30.0, 8.0]]])
+    sigma_map, sigma_d = 0.03, 0.01
+    ekf = LineEkfConfig(cov_at_prediction=False, sigma_map_r=sigma_map)
+    model = LineEkfModel.create(LineMap.from_segments(wall), sigma_d=sigma_d, max_range=8.0, config=ekf)
+    cfg = IntegrityConfig(beam_stride=1, beams_every=1)
+    mon = IntegrityMonitor(model, cfg, max_range=8.0)
+    cov = np.diag([0.04, 0.04, math.radians(0.3)]) ** 2
+    truth = np.array([0.0, offset, -math.pi / 2])  # facing the wall: beams from normal to grazing
+    angles = np.deg2rad(np.arange(-88.0, 88.5, 1.0))
+    rng = np.random.default_rng(3)
+    shares, grazing = [], []
+    graze = np.abs(angles) > np.deg2rad(75.0)
+    for i in range(200):
+        wall_off = sigma_map * rng.standard_normal()  # the real wall is σ_map from the map's
+        real = wall + np.array([0.0, wall_off])
+        scan = cast_ranges(_scanner(model), real, truth, angles=angles)
+        scan = scan + sigma_d * rng.standard_normal(scan.size)
+        est = truth + rng.multivariate_normal(np.zeros(3), cov)
+        rep = mon.update(_correction(None, Gaussian(est, cov), 2.0, 1), scan, angles, float(i))
+        shares.append(rep.explained)
+        cast = cast_ranges(_scanner(model), wall, est, angles=angles)
+        ok = np.isfinite(scan) & np.isfinite(cast)
+        old_gate = 9.0 * (sigma_d**2 + sigma_map**2 + cov[0, 0] + cast**2 * cov[2, 2])
+        with np.errstate(invalid="ignore"):
+            grazing.append(np.mean(((scan - cast) ** 2 <= old_gate)[ok & graze]))
+    assert np.mean(shares) >= 0.98
+    assert np.mean(grazing) < 0.8  # the isotropic gate: an unexplained share far beyond its 0.3 %
+
+
+@pytest.mark.parametrize(("share", "lines"), [(0.0, 3), (0.5, 2), (0.8, 6)])
+def test_windowed_nis_bound_with_a_common_map_error(share: float, lines: int) -> None:
+    """Monte Carlo of the window NIS when a share f of each line innovation's variance is the map
+    line's own error (the same draw in all W scans): `nis_window_bound` fails α = 5 % of the windows
+    (within 3 binomial σ, and a fifth of α for Satterthwaite's approximation), while χ²_D, which takes
+    the scans as independent, fails several times α once f > 0."""
+    w, trials, alpha = 10, 20000, 0.05
+    rng = np.random.default_rng(11)
+    common = rng.standard_normal((trials, 2 * lines, 1))
+    z = math.sqrt(share) * common + math.sqrt(1.0 - share) * rng.standard_normal((trials, 2 * lines, w))
+    nis = (z**2).sum(axis=(1, 2))
+    dof = 2 * lines * w
+    rate = float(np.mean(nis > nis_window_bound(dof, alpha, share, w)))
+    assert abs(rate - alpha) <= 3.0 * math.sqrt(alpha * (1 - alpha) / trials) + 0.2 * alpha
+    plain = float(np.mean(nis > nis_window_bound(dof, alpha)))
+    if share > 0:
+        assert plain > 2.5 * alpha
+    assert nis_window_bound(dof, alpha, share, 1) == pytest.approx(stats.chi2.ppf(1 - alpha, dof))
+    assert nis_window_bound(0, alpha, share, w) == math.inf

@@ -8,30 +8,39 @@ protection radius. Three tests, each with a stated false-alarm probability under
 
 (a) **Windowed NIS.** The innovations of a consistent EKF are white and Gaussian, so the sum of the
     last W scans' NIS (each ``νᵀ S⁻¹ ν`` with ``2·n_matched`` dof) is χ² with the summed dof D; the
-    test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). Lines the
+    test fails when it exceeds ``χ²_D(1 − α_nis)`` (false alarms at rate α_nis per scan). A built
+    map's line error is in every innovation of that line and does not change from scan to scan:
+    the window's terms are then correlated, and the bound is the scaled χ² of `nis_window_bound`
+    (share ``nis_map_share`` of the variance is the map's). Lines the
     EKF's own χ²₂ gate dropped do not enter (at the gate's 0.999 this truncation is negligible).
 (b) **Explained beams.** The map is ray cast from the posterior mean (every ``beam_stride``-th
     beam; the result of `loc2d.sensors.lrf.cast_ranges`, nearest wall first). A returned beam is
-    explained when ``|measured − cast| ≤ k_b · sqrt(σd² + σ_map² + λmax(P_xy) + cast² · (P_θθ + σθ²))``
-    (range and map noise, the position spread along the beam bounded by its largest eigenvalue, the
-    heading spread as a tangential shift). No-return beams (``inf``, beyond the range) carry no
-    evidence and are not counted; a return where the map has none is unexplained. Noise model:
-    under a correct pose each returned beam is explained independently with probability
-    ≥ ``explained_prob`` (the beams that hit mapped walls within the gate; clutter, people and map
-    gaps take the rest); the test fails when the explained count is below the binomial
-    ``α_explained`` quantile of ``Bin(n, p)``. Beams are not independent (a person hides a sector),
-    so the rate is a model figure: measure it on the data (the office simulation, the Intel log).
+    explained when ``|measured − cast| ≤ k_b · σ`` with the first-order spread of the residual at
+    a correct pose (`loc2d.estimation._line_integrity_kernel.beam_gate2`):
+    ``σ² = σd² + (σ_map² + a² σψ² + nᵀ P_xy n) / cos² φ + cast² tan² φ (P_θθ + σθ²)``, φ the
+    incidence angle on the wall hit (normal n; |cos φ| floored at `MIN_INCIDENCE_COS`), a the hit
+    point's distance from the segment's middle (σψ, the map's orientation error, turns a segment
+    about it). A wall offset δ moves the hit by δ / cos φ along the beam, so a gate without φ
+    rejects most beams that graze a wall near the robot at a correct pose. No-return beams (``inf``)
+    carry no evidence and are not counted; a return where the map has none is unexplained. Noise
+    model: at a correct pose a scan's beams are explained with probability π, which varies from
+    place to place (clutter, people, glass and gaps in the map hide or open whole sectors): π has
+    mean ``explained_prob`` and the beams of one scan are correlated by ``explained_rho``
+    (π ~ Beta, the count beta-binomial; ρ = 0: independent beams, binomial). The test fails when the
+    explained count is below the ``α_explained`` quantile of that null (`explained_min`).
 (c) **Geometry.** The position information the matched lines add, ``Σ Hᵢᵀ Rᵢ⁻¹ Hᵢ`` (H of Teslić
     eq. (6), `loc2d.estimation.line_matching.map_lines_in_sensor`), equals ``P⁺⁻¹ − P⁻⁻¹`` of the
     EKF update; marginalised over heading and summed over the window it must have its smallest
     eigenvalue ≥ ``1 / geometry_sigma_m²``. When the largest passes and the smallest fails, the lines
     are (nearly) parallel: a corridor, whose along-track direction (the eigenvector of the smallest
-    eigenvalue, world frame) is reported as unobserved; when both fail too few lines matched.
+    eigenvalue, world frame) is reported as unobserved on every scan; when both fail too few lines
+    matched. A corridor alone is no failure: it is ``degraded`` once the protection radius, which
+    grows along the unobserved direction, passes the alert limit.
 
 Status: ``lost`` when the position σ exceeds ``lost_sigma_m`` or a failure of (a), (b) or "no lines"
-has lasted ``lost_after_s``; else ``degraded`` on any failure (a corridor counts once the robot has
-moved ``corridor_after_m`` with the direction unobserved), and for ``recover_after_s`` after the
-last one; else ``tracking``.
+has lasted ``lost_after_s``; else ``degraded`` on any failure or a protection radius above
+``alert_limit_m`` (the reason names the unobserved direction when there is one), and for
+``recover_after_s`` after the last one; else ``tracking``.
 
 **Protection radius** (a bound on ``‖x̂_xy − x_xy‖`` that holds with probability ``1 − risk``):
 with the posterior position covariance ``P`` (2×2), the window's NIS ratio ``q = NIS_W / D`` scales
@@ -40,10 +49,13 @@ map's own line uncertainty is common to every scan and never averages out, so it
 (``P'' = P' + σ_map² I``, σ_map from the config or the filter's ``sigma_map_r``). For a Gaussian error
 ``e ~ N(0, P'')``, ``‖e‖² ≤ λmax · eᵀ P''⁻¹ e`` and ``eᵀ P''⁻¹ e ~ χ²₂``, so
 ``P(‖e‖ > k·σmax) ≤ P(χ²₂ > k²) = exp(−k²/2)``: ``k = sqrt(−2 ln risk)`` (the Rayleigh quantile,
-3.72 for 10⁻³). Along a direction the lines leave unobserved the filter only dead-reckons, and
-odometry errors that the proportional noise model treats as independent per increment (a wheel
-scale error) add up linearly: a bias ``b = drift_per_m · s`` after s metres without the direction
-observed. The radius is ``k·σmax(P'') + b`` (a bound on a Gaussian plus a bounded bias).
+3.72 for 10⁻³). Odometry errors that the proportional noise model treats as independent per
+increment (a wheel scale error) add up linearly: a bias the filter does not know. Its bound b grows
+by ``drift_per_m`` per metre moved, and each EKF update passes ``x⁺ − x = (I − K H)(x⁻ − x) + K v``
+of it on, ``I − K H = P⁺ P⁻⁻¹``, so ``b ← ‖(P⁺ P⁻⁻¹)_xy‖₂ · b`` — along a corridor the lines leave
+it whole, where every direction is observed it decays. A scan that fails (a) or (b) does not shrink
+it (its matches may be wrong: a repeated feature one spacing off). The radius is ``k·σmax(P'') + b``
+(a bound on a Gaussian plus a bounded bias).
 """
 
 from __future__ import annotations
@@ -51,11 +63,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy import stats
 
 from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
@@ -70,6 +80,7 @@ from loc2d.estimation._line_integrity_kernel import (
     pack_params,
 )
 from loc2d.estimation.line_ekf import LineEkfModel
+from loc2d.estimation.line_integrity_stats import explained_min, nis_window_bound, protection_k
 from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
 
 __all__ = [
@@ -79,8 +90,10 @@ __all__ = [
     "IntegrityState",
     "IntegrityStatus",
     "LineMonitor",
+    "explained_min",
     "integrity_step",
     "line_information",
+    "nis_window_bound",
     "protection_k",
 ]
 
@@ -120,6 +133,10 @@ class IntegrityConfig:
         W, the scans summed by the NIS and geometry tests.
     nis_false_alarm : float
         α of the windowed-NIS test (per scan).
+    nis_map_share : float
+        f, the share of each line innovation's variance that is the map line's own error: common to
+        every scan of the window that sees the line, so the window's terms are correlated
+        (`nis_window_bound`); 0: independent scans (χ²_D).
     explained_gate_sigma : float
         k_b of the per-beam gate.
     explained_prob : float
@@ -137,9 +154,14 @@ class IntegrityConfig:
         Probability that the error exceeds the protection radius while tracking.
     drift_per_m : float
         Dead-reckoning bias per metre travelled along an unobserved direction [m/m].
-    corridor_after_m : float
-        A direction unobserved over less than this distance travelled keeps ``tracking`` (the
-        radius holds its drift); from there on the corridor degrades the status.
+    explained_rho : float
+        ρ of the beam test's noise model: the correlation between two beams' being explained in one
+        scan (a person, glass, a gap in the map hide or open a sector, and how complete the map is
+        varies from place to place); 0: independent beams (binomial), > 0: beta-binomial.
+    alert_limit_m : float
+        The largest protection radius [m] that ``tracking`` allows (the error the application must
+        be warned of). A corridor (a direction unobserved) keeps ``tracking`` while its radius, with
+        the dead-reckoning bias, stays within it; beyond it the status is ``degraded``.
     sigma_map_m : float or None
         Position uncertainty of the map [m]; None: the filter's ``sigma_map_r``.
     lost_after_s : float
@@ -152,6 +174,7 @@ class IntegrityConfig:
 
     window: int = 10
     nis_false_alarm: float = 1e-3
+    nis_map_share: float = 0.0
     explained_gate_sigma: float = 3.0
     explained_prob: float = 0.6
     explained_false_alarm: float = 1e-3
@@ -160,7 +183,8 @@ class IntegrityConfig:
     geometry_sigma_m: float = 0.1
     integrity_risk: float = 1e-3
     drift_per_m: float = 0.05
-    corridor_after_m: float = 1.0
+    explained_rho: float = 0.0
+    alert_limit_m: float = 1.0
     sigma_map_m: float | None = None
     lost_after_s: float = 5.0
     recover_after_s: float = 1.0
@@ -175,8 +199,15 @@ class IntegrityConfig:
             _prob(getattr(self, key), key)
         for key in ("explained_gate_sigma", "geometry_sigma_m", "lost_sigma_m"):
             _nonneg(getattr(self, key), key, positive=True)
-        for key in ("drift_per_m", "corridor_after_m", "lost_after_s", "recover_after_s"):
+        for key in ("drift_per_m", "lost_after_s", "recover_after_s"):
             _nonneg(getattr(self, key), key)
+        _nonneg(self.alert_limit_m, "alert_limit_m", positive=True)
+        f = self.nis_map_share
+        if not (isinstance(f, int | float) and 0.0 <= f < 1.0):
+            raise InputError(f"integrity.nis_map_share must be in [0, 1), got {f!r}")
+        rho = self.explained_rho
+        if not (isinstance(rho, int | float) and 0.0 <= rho < 1.0):
+            raise InputError(f"integrity.explained_rho must be in [0, 1), got {rho!r}")
         if self.sigma_map_m is not None:
             _nonneg(self.sigma_map_m, "sigma_map_m")
 
@@ -184,25 +215,6 @@ class IntegrityConfig:
     def protection_k(self) -> float:
         """k of the protection radius, ``sqrt(−2 ln risk)``."""
         return protection_k(self.integrity_risk)
-
-
-def protection_k(risk: float) -> float:
-    """``k`` with ``P(χ²₂ > k²) = exp(−k²/2) = risk``: the Rayleigh quantile of a 2-D Gaussian error."""
-    _prob(risk, "integrity_risk")
-    return math.sqrt(-2.0 * math.log(risk))
-
-
-@lru_cache(maxsize=4096)
-def _chi2_bound(dof: int, alpha: float) -> float:
-    return float(stats.chi2.ppf(1.0 - alpha, dof)) if dof > 0 else math.inf
-
-
-@lru_cache(maxsize=4096)
-def _explained_min(n: int, p: float, alpha: float) -> int:
-    """The smallest explained count that passes: k with ``P(Bin(n, p) < k) ≤ α`` (largest such k)."""
-    if n == 0:
-        return 0
-    return int(stats.binom.ppf(alpha, n, p))
 
 
 class IntegrityReport(NamedTuple):
@@ -249,7 +261,7 @@ class IntegrityState(NamedTuple):
     ``n_scans`` seen; ``last_mean`` (3,) the previous posterior mean (None
     before the first scan); ``unobserved_m``; ``stamp`` of the last scan; ``hard_fail_since`` and
     ``last_fail`` stamps (NaN: none); ``status`` of the last scan; ``beams`` (explained, counted,
-    no-return) of the last beam test.
+    no-return) of the last beam test; ``drift_m`` the bound on the dead-reckoning bias.
     """
 
     ring: FloatArray
@@ -261,6 +273,7 @@ class IntegrityState(NamedTuple):
     last_fail: float
     status: IntegrityStatus
     beams: tuple[int, int, int]
+    drift_m: float = 0.0
 
     @classmethod
     def initial(cls, config: IntegrityConfig) -> IntegrityState:
@@ -270,13 +283,18 @@ class IntegrityState(NamedTuple):
                    nan, nan, IntegrityStatus.TRACKING, (0, 0, 0))  # fmt: skip
 
 
+#: Floor of |cos| of a beam's incidence angle on a wall in the per-beam gate (84°: grazing beams).
+MIN_INCIDENCE_COS = 0.1
+
+
 def _params(config: IntegrityConfig, model: LineEkfModel) -> FloatArray:
     ext = model.extraction
     sig_map = model.config.sigma_map_r if config.sigma_map_m is None else config.sigma_map_m
     return pack_params(gate_sigma=config.explained_gate_sigma, var_d=(ext.sigma_d or 0.0) ** 2,
                        var_theta=(ext.sigma_theta or 0.0) ** 2, k_protect=config.protection_k,
                        var_map=sig_map**2, drift_per_m=config.drift_per_m,
-                       info_min=1.0 / config.geometry_sigma_m**2)  # fmt: skip
+                       info_min=1.0 / config.geometry_sigma_m**2,
+                       var_map_psi=model.config.sigma_map_psi**2, min_cos=MIN_INCIDENCE_COS)  # fmt: skip
 
 
 _NO_MEAN = np.full(3, np.nan)
@@ -323,7 +341,7 @@ def integrity_step(
         prior_cov, mean, post_cov, _NO_MEAN if state.last_mean is None else state.last_mean,
         float(correction.nis), int(correction.n_matched), r, a, config.beam_stride, beams_now,
         model.segments, model.mounting_pose, float(max_range), ring, slot,
-        state.unobserved_m, _params(config, model) if params is None else params, out,
+        state.unobserved_m, state.drift_m, _params(config, model) if params is None else params, out,
     )  # fmt: skip
     if code == STATUS_NON_FINITE:
         raise InputError("integrity: the correction's belief is not finite")
@@ -347,10 +365,11 @@ def _decide(
     """The tests' verdicts, the status with its hold times, the radius, the new state."""
     dof = int(o.dof_sum)
     nis_w = o.nis_sum
-    bound = _chi2_bound(dof, config.nis_false_alarm)
+    bound = nis_window_bound(dof, config.nis_false_alarm, config.nis_map_share,
+                             min(state.n_scans + 1, config.window))  # fmt: skip
     n_beams = int(o.counted)
     n_expl = int(o.explained)
-    k_min = _explained_min(n_beams, config.explained_prob, config.explained_false_alarm)
+    k_min = explained_min(n_beams, config.explained_prob, config.explained_false_alarm, config.explained_rho)
     info_lo, info_hi = o.info_min, o.info_max
     info_min = 1.0 / config.geometry_sigma_m**2
     sigma_xy = o.sigma_xy
@@ -364,17 +383,28 @@ def _decide(
     if n_beams == 0:
         hard.append("explained: no beam returned")
     elif n_expl < k_min:
-        hard.append(f"explained: {n_expl}/{n_beams} beams < {k_min} (p={config.explained_prob:g})")
+        hard.append(
+            f"explained: {n_expl}/{n_beams} beams < {k_min} "
+            f"(p={config.explained_prob:g}, rho={config.explained_rho:g})"
+        )
     unobserved = None
     unobs_m = o.unobserved_m
     if info_hi < info_min:
         hard.append("geometry: no matched lines" if dof == 0 else "geometry: too few matched lines")
     elif info_lo < info_min:
         unobserved = np.array([o.dir_x, o.dir_y])
-        if unobs_m >= config.corridor_after_m:
+    # the update's information reduces the dead-reckoning bias only when the scan passes the tests
+    # (a wrong association, e.g. a repeated feature one spacing off, must not clear it)
+    drift = o.drift * o.shrink if not hard else o.drift
+    protection = config.protection_k * o.sigma_protect + drift
+    if protection > config.alert_limit_m:
+        if unobserved is not None:
             soft.append(
-                f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; {unobs_m:.1f} m)"
+                f"{CORRIDOR_REASON} (direction {unobserved[0]:+.2f}, {unobserved[1]:+.2f}; "
+                f"{unobs_m:.1f} m; protection {protection:.2f} m > {config.alert_limit_m:g} m)"
             )
+        else:
+            soft.append(f"protection: {protection:.2f} m > alert limit {config.alert_limit_m:g} m")
     since = state.hard_fail_since
     since = (stamp if math.isnan(since) else since) if hard else math.nan
     failed = bool(hard or soft)
@@ -391,11 +421,9 @@ def _decide(
         soft.append(f"recovering: tests passed for {stamp - last_fail:.2f} s < {config.recover_after_s:g} s")
     else:
         status = IntegrityStatus.TRACKING
-    drift = o.drift
-    protection = o.protection
     beams = (n_expl, n_beams, int(o.no_return))
     new_state = IntegrityState(ring, state.n_scans + 1, mean.copy(), unobs_m, stamp,
-                               since, last_fail, status, beams)  # fmt: skip
+                               since, last_fail, status, beams, drift)  # fmt: skip
     report = IntegrityReport(
         status, tuple(hard + soft), protection, sigma_xy, o.sigma_heading, nis_w, dof, bound,
         n_expl / n_beams if n_beams else math.nan, n_beams, int(o.no_return),

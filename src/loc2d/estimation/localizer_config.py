@@ -26,6 +26,7 @@ __all__ = [
     "StampPolicy",
     "StartMode",
     "log_filter_config",
+    "log_integrity_config",
     "log_odometry_noise",
 ]
 
@@ -74,14 +75,38 @@ class StampPolicy(StrEnum):
     ERROR = "error"
 
 
+#: The built map's line offset uncertainty [m] (`log_filter_config`).
+_MAP_R = 0.04
+
+
 def log_filter_config() -> LineEkfConfig:
     """The line EKF for real logs: the refined extraction with segments of 5 points after dropping 1 at
     each end, and a built map's line uncertainty of 4 cm / 0.03 rad added to each line's covariance (a
     built map is only good to a few cm / a degree; without this the filter reads the map's small
     inconsistencies, two corridor walls a degree off parallel, as information along a corridor)."""
     return LineEkfConfig(
-        extraction=ExtractionConfig.refined(min_points=5, trim_points=1), sigma_map_r=0.04, sigma_map_psi=0.03
+        extraction=ExtractionConfig.refined(min_points=5, trim_points=1),
+        sigma_map_r=_MAP_R,
+        sigma_map_psi=0.03,
     )
+
+
+def log_integrity_config() -> IntegrityConfig:
+    """The integrity monitor for a map built from a log: the explained-beam test's null is a beta-
+    binomial with mean 0.8 (the fit below, rounded down) and intra-scan correlation ρ = 0.12 (at a
+    correct pose the share of beams a built line map explains varies from place to place: unmapped
+    clutter, people, glass, open doors and short walls that the line fit left out hide or open whole
+    sectors). The two figures are the moments of the explained share over the Intel Research Lab scans
+    tracked within 15 cm of the reference (mean 0.83, ρ 0.12, with the incidence-aware gate of
+    `loc2d.estimation.line_integrity`). At the stated 0.1 % those scans fail the binomial at p = 0.6
+    (the exact-map default) 1.5 % of the time (4.3 % with a gate blind to the incidence angle), this
+    beta-binomial 0.4 % (the share's lower tail is heavier than a beta's).
+
+    The windowed NIS test takes the map's line error as common to the window's scans: its share of a
+    line innovation's variance is taken as ``σ_map_r² / (σ_map_r² + σd²)`` = 0.8 (4 cm of the built map,
+    `log_filter_config`, against a beam's σd = 2 cm; the prior's spread and the fit's error are the rest)."""
+    f = _MAP_R**2 / (_MAP_R**2 + LOG_EXTRACTION.sigma_d**2)  # type: ignore[operator]
+    return IntegrityConfig(explained_prob=0.8, explained_rho=0.12, nis_map_share=f)
 
 
 def log_odometry_noise() -> IncrementNoise:
@@ -127,7 +152,7 @@ class LocalizeConfig:
     start: StartMode = StartMode.GLOBAL
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     global_search: GlobalConfig = field(default_factory=GlobalConfig)
-    integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
+    integrity: IntegrityConfig = field(default_factory=log_integrity_config)
 
     def __post_init__(self) -> None:
         if not isinstance(self.extraction, ExtractionConfig):
