@@ -462,3 +462,34 @@ def test_windowed_nis_bound_with_a_common_map_error(share: float, lines: int) ->
         assert plain > 2.5 * alpha
     assert nis_window_bound(dof, alpha, share, 1) == pytest.approx(stats.chi2.ppf(1 - alpha, dof))
     assert nis_window_bound(0, alpha, share, w) == math.inf
+
+
+def _lines_matched(post: Gaussian, n_lines: int, n_matched: int) -> Correction:
+    m = np.full(n_lines, -1, dtype=np.intp)
+    m[:n_matched] = np.arange(n_matched)
+    k = n_lines
+    prior = Gaussian(post.mean, 100.0 * post.cov)
+    return Correction(post, prior, m, np.zeros((k, 2)), np.zeros(k), np.ones(k), 2.0, n_matched, "ok")
+
+
+@pytest.mark.parametrize(("n_lines", "n_matched", "fails"), [(6, 1, True), (4, 1, True), (6, 2, False),
+                                                            (3, 0, False), (8, 2, True)])  # fmt: skip
+def test_few_lines_matched_fails_the_scan(n_lines: int, n_matched: int, fails: bool) -> None:
+    """A jump of the robot leaves most of a scan's lines unmatched: ≤ 25 % of ≥ 4 lines fails."""
+    model = _model()
+    pose = np.array([2.0, 1.5, 0.3])
+    ranges = cast_ranges(_scanner(model), model.segments, pose, angles=ANGLES)
+    g = Gaussian(pose, np.diag([1e-2, 1e-2, 1e-3]) ** 2)
+    cfg = IntegrityConfig(beams_every=1)
+    rep = IntegrityMonitor(model, cfg, max_range=8.0).update(_lines_matched(g, n_lines, n_matched),
+                                                             ranges, ANGLES, 0.0)  # fmt: skip
+    hit = [r for r in rep.reasons if r.startswith("matched:")]
+    assert bool(hit) is fails
+    if fails:
+        assert rep.status is not IntegrityStatus.TRACKING
+    off = IntegrityConfig(beams_every=1, matched_min_share=0.0)
+    rep = IntegrityMonitor(model, off, max_range=8.0).update(_lines_matched(g, n_lines, n_matched),
+                                                             ranges, ANGLES, 0.0)  # fmt: skip
+    assert not [r for r in rep.reasons if r.startswith("matched:")] or n_matched == 0
+    with pytest.raises(InputError, match=r"integrity\.matched_min_share"):
+        IntegrityConfig(matched_min_share=1.0)

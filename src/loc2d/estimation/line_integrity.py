@@ -80,8 +80,13 @@ from loc2d.estimation._line_integrity_kernel import (
     pack_params,
 )
 from loc2d.estimation.line_ekf import LineEkfModel
-from loc2d.estimation.line_integrity_stats import explained_min, nis_window_bound, protection_k
-from loc2d.estimation.line_matching import Correction, map_lines_in_sensor
+from loc2d.estimation.line_integrity_stats import (
+    explained_min,
+    line_information,
+    nis_window_bound,
+    protection_k,
+)
+from loc2d.estimation.line_matching import Correction
 
 __all__ = [
     "IntegrityConfig",
@@ -170,6 +175,9 @@ class IntegrityConfig:
         Scans after a failure stay ``degraded`` this long [s].
     lost_sigma_m : float
         Position σ [m] above which the status is ``lost`` at once.
+    matched_min_share : float
+        A scan of ≥ ``matched_min_lines`` lines with at most this share matched fails (a jump of the
+        robot: the map explains its lines nowhere near the prediction); 0: only none matched fails.
     """
 
     window: int = 10
@@ -189,9 +197,11 @@ class IntegrityConfig:
     lost_after_s: float = 5.0
     recover_after_s: float = 1.0
     lost_sigma_m: float = 1.0
+    matched_min_share: float = 0.25
+    matched_min_lines: int = 4
 
     def __post_init__(self) -> None:
-        for key in ("window", "beam_stride", "beams_every"):
+        for key in ("window", "beam_stride", "beams_every", "matched_min_lines"):
             v = getattr(self, key)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise InputError(f"integrity.{key} must be an integer >= 1, got {v!r}")
@@ -205,9 +215,10 @@ class IntegrityConfig:
         f = self.nis_map_share
         if not (isinstance(f, int | float) and 0.0 <= f < 1.0):
             raise InputError(f"integrity.nis_map_share must be in [0, 1), got {f!r}")
-        rho = self.explained_rho
-        if not (isinstance(rho, int | float) and 0.0 <= rho < 1.0):
-            raise InputError(f"integrity.explained_rho must be in [0, 1), got {rho!r}")
+        for key in ("explained_rho", "matched_min_share"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and 0.0 <= v < 1.0):
+                raise InputError(f"integrity.{key} must be in [0, 1), got {v!r}")
         if self.sigma_map_m is not None:
             _nonneg(self.sigma_map_m, "sigma_map_m")
 
@@ -350,7 +361,8 @@ def integrity_step(
     f = figures(out)
     if not beams_now:
         f = f._replace(explained=state.beams[0], counted=state.beams[1], no_return=state.beams[2])
-    return _decide(config, state, f, ring, mean, stamp, int(correction.n_matched))
+    n_lines = int(np.asarray(correction.matches).shape[0])
+    return _decide(config, state, f, ring, mean, stamp, int(correction.n_matched), n_lines)
 
 
 def _decide(
@@ -361,6 +373,7 @@ def _decide(
     mean: FloatArray,
     stamp: float,
     n_matched: int,
+    n_lines: int,
 ) -> tuple[IntegrityState, IntegrityReport]:
     """The tests' verdicts, the status with its hold times, the radius, the new state."""
     dof = int(o.dof_sum)
@@ -387,6 +400,8 @@ def _decide(
             f"explained: {n_expl}/{n_beams} beams < {k_min} "
             f"(p={config.explained_prob:g}, rho={config.explained_rho:g})"
         )
+    if n_lines >= config.matched_min_lines and n_matched <= config.matched_min_share * n_lines:
+        hard.append(f"matched: {n_matched}/{n_lines} lines <= {config.matched_min_share:g}")
     unobserved = None
     unobs_m = o.unobserved_m
     if info_hi < info_min:
@@ -498,19 +513,3 @@ class LineMonitor:
         if self._monitor is None or self._monitor.model is not model:
             self._monitor = IntegrityMonitor(model, self.config, max_range=self.max_range)
         return self._monitor.update(correction, ranges, angles, stamp)
-
-
-def line_information(
-    model: LineEkfModel, pose_robot_in_world: ArrayLike, segments: ArrayLike, cov_lines: ArrayLike
-) -> FloatArray:
-    """``Σ Hᵢᵀ Cᵢ⁻¹ Hᵢ`` (3, 3): the pose information of lines matched to map ``segments`` (K,) with
-    (r, ψ) covariances ``cov_lines`` (K, 2, 2), H of Teslić eq. (6) at the pose (3,)
-    (`map_lines_in_sensor`). The numpy reference of the information the kernel reads off the
-    EKF update."""
-    seg = np.asarray(segments, dtype=np.intp).reshape(-1)
-    cov = np.asarray(cov_lines, dtype=np.float64).reshape(seg.shape[0], 2, 2)
-    if seg.size and (seg.min() < 0 or seg.max() >= len(model)):
-        raise InputError(f"line_information: segment index out of range 0..{len(model) - 1}")
-    _, _, h = map_lines_in_sensor(model, pose_robot_in_world)
-    hs = h[seg]  # (K, 2, 3)
-    return np.asarray(np.einsum("kji,kjl,klm->im", hs, np.linalg.inv(cov), hs))

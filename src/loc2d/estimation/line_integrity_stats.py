@@ -4,6 +4,7 @@ its tests compare against, each the quantile of a stated noise model.
 - `protection_k`: the Rayleigh quantile of a 2-D Gaussian error, the protection radius' k.
 - `nis_window_bound`: the window's NIS under a map error common to the window's scans
   (Satterthwaite's scaled χ²).
+- `line_information`: the pose information of matched lines (the numpy reference of the kernel's).
 - `explained_min`: the passing count of the explained-beam test under a binomial or, with beams
   correlated within a scan, a beta-binomial null.
 """
@@ -13,11 +14,15 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+import numpy as np
 from scipy import stats
 
+from loc2d._typing import ArrayLike, FloatArray
 from loc2d.errors import InputError
+from loc2d.estimation.line_ekf import LineEkfModel
+from loc2d.estimation.line_matching import map_lines_in_sensor
 
-__all__ = ["explained_min", "nis_window_bound", "protection_k"]
+__all__ = ["explained_min", "line_information", "nis_window_bound", "protection_k"]
 
 
 def protection_k(risk: float) -> float:
@@ -59,3 +64,19 @@ def explained_min(n: int, p: float, alpha: float, rho: float = 0.0) -> int:
         return int(stats.binom.ppf(alpha, n, p))
     c = 1.0 / rho - 1.0
     return int(stats.betabinom.ppf(alpha, n, p * c, (1.0 - p) * c))
+
+
+def line_information(
+    model: LineEkfModel, pose_robot_in_world: ArrayLike, segments: ArrayLike, cov_lines: ArrayLike
+) -> FloatArray:
+    """``Σ Hᵢᵀ Cᵢ⁻¹ Hᵢ`` (3, 3): the pose information of lines matched to map ``segments`` (K,) with
+    (r, ψ) covariances ``cov_lines`` (K, 2, 2), H of Teslić eq. (6) at the pose (3,)
+    (`map_lines_in_sensor`). The numpy reference of the information the kernel reads off the
+    EKF update."""
+    seg = np.asarray(segments, dtype=np.intp).reshape(-1)
+    cov = np.asarray(cov_lines, dtype=np.float64).reshape(seg.shape[0], 2, 2)
+    if seg.size and (seg.min() < 0 or seg.max() >= len(model)):
+        raise InputError(f"line_information: segment index out of range 0..{len(model) - 1}")
+    _, _, h = map_lines_in_sensor(model, pose_robot_in_world)
+    hs = h[seg]  # (K, 2, 3)
+    return np.asarray(np.einsum("kji,kjl,klm->im", hs, np.linalg.inv(cov), hs))
