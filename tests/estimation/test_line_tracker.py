@@ -212,3 +212,33 @@ def test_heading_rescue_recovers_from_a_wrong_odometry_turn() -> None:
             assert min(matched) >= 3
         else:
             assert matched[6] < 3
+
+
+class _Refuse(_Monitor):
+    """An entry monitor that refuses every candidate."""
+
+    def update(self, model: LineEkfModel, correction: Correction, ranges: np.ndarray, angles: np.ndarray,
+               stamp: float) -> _Report:  # fmt: skip
+        self.n += 1
+        return _Report("degraded", math.inf, 0.0)
+
+
+def test_entry_monitor_decides_the_hand_over_and_tracking_monitor_takes_over() -> None:
+    lm = builtin_line_map("office")
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    truth = _straight(np.array([6.0, 6.5, 0.0]), 12, step=0.1)
+    for entry, handed in ((_Refuse(), False), (_Monitor(), True)):
+        oracle = _Oracle()
+        oracle.poses = [np.array([10.0, 3.0, math.pi / 2]), truth[0], np.array([20.0, 6.5, math.pi])]
+        oracle.follow = 1
+        tracking = _Monitor()
+        tr = LineTracker(model, oracle, tracking, TrackerConfig(search_every=1), entry_monitor=entry)
+        steps = _drive(tr, lm, truth)
+        assert (tr.mode is Mode.TRACK) is handed
+        assert entry.n > 0  # the candidate was shown to the entry monitor
+        if handed:
+            k = next(i for i, s in enumerate(steps) if s.status == "tracking")
+            assert tracking.n == len(steps) - k  # from the hand-over on, the tracking monitor reports
+        else:
+            assert all(s.status != "tracking" for s in steps)
+            assert tracking.n == 0

@@ -123,3 +123,17 @@ def test_windows_keep_the_logs_order_when_a_stamp_jumps_back() -> None:
     for seqs in seen:
         assert seqs == sorted(seqs)  # the log's order
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # contiguous: no scan dropped
+
+
+def test_repaired_clock_runs_forward_and_keeps_good_stamps() -> None:
+    from loc2d.experiments.global_runs import repaired_clock
+
+    recs, t, _ = _log(50)
+    bad = [replace(r, stamp=r.stamp - 3.0) if i in (10, 30) else r for i, r in enumerate(recs)]
+    fixed = repaired_clock(bad)
+    st = np.array([r.stamp for r in fixed])
+    assert np.all(np.diff(st) >= 0)
+    np.testing.assert_array_equal(np.delete(st, [10, 30]), np.delete(t, [10, 30]))
+    np.testing.assert_allclose(st[[10, 30]], t[[10, 30]])  # interpolated between its neighbours
+    assert [r.seq for r in fixed] == list(range(50))
+    assert repaired_clock(recs) == recs

@@ -11,7 +11,9 @@ The three modes (`Mode`) and what moves between them:
             when one wins and the integrity monitor, reset, passes it on that scan (a look-alike
             place 90° or 180° round can fit the bank's line likelihood for a few scans while the
             beams or the NIS already say no), its EKF is kept and the mode is ``track``; else the
-            bank weighs on; a bank that matches nothing for a while goes back to ``search``.
+            bank weighs on; a bank that matches nothing for a while goes back to ``search``. The
+            hand-over may use a stricter monitor than tracking does (``entry_monitor``: hysteresis,
+            strict tests to enter ``tracking``, the calibrated ones to stay in it).
             While searching or weighing, a new global attempt every ``search_every`` scans adds
             the poses not already in the bank.
 ``track``   one line EKF (`loc2d.estimation.line_ekf`); each scan's status and protection radius come
@@ -222,12 +224,14 @@ class LineTracker:
         *,
         prior: Gaussian | None = None,
         clock: Callable[[], float] | None = None,
+        entry_monitor: Monitor | None = None,
     ) -> None:
         import time
 
         self.model = model
         self.hypothesize = hypothesize
         self.monitor = monitor
+        self.entry_monitor = entry_monitor or monitor
         self.config = config or TrackerConfig()
         self.clock = clock or time.process_time
         self.window: deque[WindowScan] = deque(maxlen=self.config.window)
@@ -251,6 +255,7 @@ class LineTracker:
         self.last_status = "tracking" if prior is not None else "initializing"
         self.window.clear()
         self.monitor.reset()
+        self.entry_monitor.reset()
 
     # ------------------------------------------------------------------------------ global attempts
     def _attempt(self, ranges: FloatArray, angles: FloatArray) -> tuple[list[Gaussian], float]:
@@ -331,10 +336,10 @@ class LineTracker:
             cpu += c
         leader = int(out.state.lead[0])
         if confirmed and leader != self.trial:  # a new candidate: the monitor starts afresh on it
-            self.monitor.reset()
+            self.entry_monitor.reset()
             self.trial, self.trial_passes, self.trial_failed = leader, 0, False
         if leader == self.trial:  # the candidate must pass the monitor, its window kept across scans
-            rep = self.monitor.update(self.model, out.correction, ranges, angles, stamp)
+            rep = self.entry_monitor.update(self.model, out.correction, ranges, angles, stamp)
             passed = str(rep.status) == "tracking"
             self.trial_passes = self.trial_passes + 1 if passed else 0
             self.trial_failed |= not passed
@@ -344,6 +349,9 @@ class LineTracker:
         if rep is not None:
             self.mode, self.bank, self.recovering, self.bad_since = Mode.TRACK, None, False, None
             self.trial = -1
+            if self.entry_monitor is not self.monitor:  # tracking's monitor starts on the handed-over EKF
+                self.monitor.reset()
+                self.monitor.update(self.model, out.correction, ranges, angles, stamp)
             status = "tracking"
         elif out.status is BankStatus.LOST:
             self.mode, self.bank = Mode.SEARCH, None

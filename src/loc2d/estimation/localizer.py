@@ -366,8 +366,9 @@ class Localizer:
         tr = self._tracker
         cfg = self.config
         if tr is None:
+            entry = None if cfg.integrity_entry is None else LineMonitor(cfg.integrity_entry)
             tr = LineTracker(model, hypothesizer(model, cfg.global_search), LineMonitor(cfg.integrity),
-                             cfg.tracker)  # fmt: skip
+                             cfg.tracker, entry_monitor=entry)  # fmt: skip
             tr.reset(self._belief)
             self._tracker = tr
             self._started = self._belief is not None or cfg.start is StartMode.GLOBAL

@@ -139,6 +139,10 @@ class LocalizeConfig:
     tracker : the self-starting tracker's search, bank and relocalization rules (`TrackerConfig`)
     global_search : the global search on the line map (`GlobalConfig`)
     integrity : the integrity monitor's tests and protection radius (`IntegrityConfig`)
+    integrity_entry : the monitor a global start's winner must pass before it is ``tracking``
+        (hysteresis: the exact-map nulls, binomial beams at p = 0.6 and independent NIS terms, which
+        fail a correct pose more often, 1.5 % of Intel scans, but pass fewer look-alikes); None: the
+        tracking monitor's
     """
 
     extraction: ExtractionConfig = LOG_EXTRACTION
@@ -153,12 +157,17 @@ class LocalizeConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     global_search: GlobalConfig = field(default_factory=GlobalConfig)
     integrity: IntegrityConfig = field(default_factory=log_integrity_config)
+    integrity_entry: IntegrityConfig | None = field(default_factory=IntegrityConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.extraction, ExtractionConfig):
             raise InputError("localize.extraction must be an ExtractionConfig")
         if not isinstance(self.filter, LineEkfConfig):
             raise InputError("localize.filter must be a LineEkfConfig")
+        if not isinstance(self.integrity, IntegrityConfig) or not isinstance(
+            self.integrity_entry, IntegrityConfig | None
+        ):
+            raise InputError("localize.integrity and localize.integrity_entry must be IntegrityConfigs")
         if self.extraction.sigma_d is None and self.extraction.sigma_theta is None:
             raise InputError("localize.extraction needs sigma_d or sigma_theta (--sigma-d)")
         mount = tuple(self.mounting_pose)

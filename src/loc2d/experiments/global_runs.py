@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +34,7 @@ from loc2d.experiments.global_reference_fit import RegistrationConfig
 from loc2d.experiments.global_scoring import LockCriteria, Trace
 from loc2d.io.carmen import read_carmen
 from loc2d.io.linemaps import load_line_map
-from loc2d.io.records import LaserRecord
+from loc2d.io.records import LaserRecord, monotone_stamps
 from loc2d.io.scanlog import LogSource
 from loc2d.io.streaming import track_records
 from loc2d.io.tum import read_tum
@@ -128,6 +128,17 @@ def _runners(config: GlobalRunConfig, line_map: LineMap, seed: int) -> dict[str,
     return out
 
 
+def repaired_clock(records: Sequence[LaserRecord]) -> list[LaserRecord]:
+    """The records in the log's order with stamps that jump back replaced by `monotone_stamps` (the
+    clock the streaming reader interpolates a bag's odometry on): a method sees time run forward, and
+    windows, hold times and the reference are cut on one clock. Stamps already in order are kept."""
+    t = np.array([r.stamp for r in records], dtype=np.float64)
+    fixed, glitch = monotone_stamps(t)
+    if not glitch.any():
+        return list(records)
+    return [replace(r, stamp=float(s)) if g else r for r, s, g in zip(records, fixed, glitch, strict=True)]
+
+
 def run(config: GlobalRunConfig, *, rng: Any = None, progress: Progress | None = None) -> GlobalEvalResult:
     """Read the log once, draw the windows from ``rng`` (an int seed; default 0), run and score every
     method (`evaluate_methods`)."""
@@ -136,7 +147,7 @@ def run(config: GlobalRunConfig, *, rng: Any = None, progress: Progress | None =
     if len(line_map) == 0:
         raise InputError(f"{config.map_path}: the map has no segments")
     with config.source.open(progress) as stream:
-        records = list(track_records(stream, progress, total=stream.n_scans, desc="read log"))
+        records = repaired_clock(list(track_records(stream, progress, total=stream.n_scans, desc="read log")))
     if not records:
         raise InputError(f"{config.source.path}: the log has no laser scans")
     ref_t, ref_p, ref_r = _reference(config.reference, config.time_offset)
