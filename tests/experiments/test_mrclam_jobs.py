@@ -74,11 +74,12 @@ def test_parallel_robots_give_the_same_result(short_dataset: Path) -> None:
             np.testing.assert_array_equal(ea.poses, eb.poses)
             np.testing.assert_array_equal(ea.position_error, eb.position_error)
             np.testing.assert_array_equal(ea.association, eb.association)
-    # every frame of each robot's bank reported in the parent, under the robot's label
+    # every frame of each robot's bank and set tracker reported in the parent, under the robot's label
     for r in (1, 2):
-        desc = f"robot {r}: EKF bank"
-        assert seen.totals[desc] is not None
-        assert seen.steps[desc] == seen.totals[desc] > 30
+        for est in ("EKF bank", "set-membership"):
+            desc = f"robot {r}: {est}"
+            assert seen.totals[desc] is not None
+            assert seen.steps[desc] == seen.totals[desc] > 30
 
 
 def test_a_worker_error_is_raised(short_dataset: Path, tmp_path: Path) -> None:

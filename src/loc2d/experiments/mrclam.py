@@ -161,8 +161,9 @@ def run_robot(
 ) -> RobotResult:
     """Localize one MRCLAM robot with the configured estimators; see the module docstring.
 
-    ``progress`` reports the EKF bank's frames; ``on_error`` is the corrupt-row policy of the reader;
-    ``team`` gives the teammates as moving objects to the bank (`loc2d.experiments.mrclam_team`).
+    ``progress`` reports the EKF bank's and the set-membership tracker's frames; ``on_error`` is the
+    corrupt-row policy of the reader; ``team`` gives the teammates as moving objects to the bank
+    (`loc2d.experiments.mrclam_team`).
     """
     cfg = config or MrclamConfig()
     ds = load_dataset(folder, on_error=on_error)
@@ -178,7 +179,7 @@ def run_robot(
         if est not in cfg.estimators:
             continue
         if est == Estimator.SET_MEMBERSHIP:
-            results.append(set_membership_result(data, s0, track, scorer, cfg))
+            results.append(set_membership_result(data, s0, track, scorer, cfg, progress))
         elif est == Estimator.EKF_BANK:
             results.append(bank_result(data, track, scorer, cfg, sec_ekf))
         elif est == Estimator.SMOOTHER:

@@ -19,6 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
+from loc2d._progress import Progress
+from loc2d._progress import track as progress_over
 from loc2d._typing import BoolArray, FloatArray, IntArray
 from loc2d.estimation.bearing_integrity import (
     STATUS_CODES,
@@ -47,6 +49,8 @@ class _Bearings(Protocol):
 class RobotData(Protocol):
     """What the monitors read of `loc2d.experiments.mrclam_trackers.RobotData`."""
 
+    @property
+    def robot(self) -> int: ...
     @property
     def events(self) -> _Bearings: ...
     @property
@@ -158,15 +162,16 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
 
 
 def track_set(
-    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig, bank: IntegrityTrace
-) -> tuple[FloatArray, FloatArray, int, IntegrityTrace]:
+    data: RobotData, s0: int, track: MhtTrack, cfg: MrclamConfig, bank: IntegrityTrace,
+    progress: Progress | None = None,
+) -> tuple[FloatArray, FloatArray, int, IntegrityTrace]:  # fmt: skip
     """Set-membership tracker over events s0.., fusing the bearings the bank associated, seeded from
     the bank's covariance and re-seeded from it whenever its monitor says ``lost`` (a run of
     inconsistent intersections, too few bearings fused, the bank's estimate outside the set, or a set
     grown beyond ``max_trace``). ``bank`` is the bank's integrity (K,) (the association source: while
     it is ambiguous the set is too, while it is lost or initialising the set is initialising). Returns
     centres (K, 3), shapes (K, 3, 3), the number of re-seeds and the
-    integrity of events s0.. ."""
+    integrity of events s0.. ; ``progress`` reports the events."""
     from loc2d.estimation.set_membership import fuse_bearing, fuse_range, propagate
     from loc2d.sets.ellipsoid import Ellipsoid
 
@@ -189,7 +194,8 @@ def track_set(
 
     state = seed(s0)
     n_seed = 0
-    for k in range(s0, k_all):
+    desc = f"robot {data.robot}: set-membership"
+    for k in progress_over(range(s0, k_all), progress, total=k_all - s0, desc=desc):
         if k > s0 and np.any(bounds[k] > 0):
             state = propagate(
                 state, inc[k], BOX_TO_ELLIPSOID * np.diag(bounds[k] ** 2),

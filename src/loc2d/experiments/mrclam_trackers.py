@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from loc2d._progress import Progress
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_integrity import BankMonitor, IntegrityTrace
@@ -320,13 +321,14 @@ class Scorer:
 
 
 def set_membership_result(
-    data: RobotData, s0: int, track: MhtTrack, scorer: Scorer, cfg: MrclamConfig
-) -> EstimatorResult:
+    data: RobotData, s0: int, track: MhtTrack, scorer: Scorer, cfg: MrclamConfig,
+    progress: Progress | None = None,
+) -> EstimatorResult:  # fmt: skip
     """The set-membership tracker with its integrity (`loc2d.experiments.mrclam_integrity.track_set`);
     "inside": the Vicon pose (of the camera) in the set."""
     t1 = time.perf_counter()
     bank = bank_integrity(data, track, cfg)
-    c_sm, s_sm, n_seed, trace = track_set(data, s0, track, cfg, bank)
+    c_sm, s_sm, n_seed, trace = track_set(data, s0, track, cfg, bank, progress)
     sec = time.perf_counter() - t1
     sl = scorer.sl
     inside = (scorer.mahalanobis2(c_sm[sl], s_sm[sl]) <= 1.0).astype(float)
