@@ -78,8 +78,9 @@ class BankConfig:
     ambiguous_scans : scans after which ≥ 2 surviving hypotheses make the bank ``ambiguous`` (30)
     lost_scans : scans without any matched line, in any hypothesis, after which it is ``lost`` (20)
     max_hypotheses : the heaviest this many are kept (64)
-    min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.75:
-        on the Intel log right winners matched a median 93 %, 5 % of them under 74 %; wrong ones 59–77 %)
+    min_match_share : share of its usable lines the winner must have matched over the bank's scans (0.6;
+        on the Intel log right winners matched a median 93 %, 5 % of them under 74 %, wrong ones 59–88 %:
+        a higher bar delays right locks before it stops wrong ones)
     weigh_step_m, weigh_step_rad : motion between two weight updates (0.25 m, 0.2 rad)
     min_travel_m, min_turn_rad : travel or turning the bank must have seen before a winner (0.5 m, π/4)
     min_lead : weight updates a winner must have been the best hypothesis through (3): a newcomer
