@@ -14,7 +14,7 @@ from loc2d._typing import FloatArray
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
-__all__ = ["OBJECT_BASE", "Node", "branch", "branch_objects", "merged", "prune"]
+__all__ = ["OBJECT_BASE", "Node", "branch", "branch_objects", "confirmation", "merged", "prune"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,6 +51,20 @@ def branch_objects(node: Node, bearing: float, objects: tuple[FloatArray, FloatA
     return out
 
 
+def confirmation(node: Node, cand: np.ndarray, stamp: float, n_landmarks: int,
+                 cfg: MhtConfig) -> tuple[FloatArray | None, np.ndarray]:  # fmt: skip
+    """The node's last-seen stamps with the gated landmarks ``cand`` seen now, and which landmarks
+    (M,) may be associated: all, or with ``cfg.confirm_window`` those seen within it."""
+    near = node.near
+    if cfg.confirm_window > 0 and near is not None:
+        confirmed = stamp - near <= cfg.confirm_window
+        if cand.size:
+            near = near.copy()
+            near[cand] = stamp
+        return near, confirmed
+    return near, np.ones(n_landmarks, dtype=bool)
+
+
 def branch(node: Node, bearing: float, stamp: float, landmarks: FloatArray, cfg: MhtConfig,
               log_clutter: float, log_detect: float, only: int | None = None) -> list[Node]:  # fmt: skip
     """Clutter child plus one updated child per gated landmark (``only``: that landmark alone, −1 none)."""
@@ -64,14 +78,7 @@ def branch(node: Node, bearing: float, stamp: float, landmarks: FloatArray, cfg:
     if only is not None:  # identified landmark: the association is given, the gate still applies
         gated &= np.arange(landmarks.shape[0]) == only
     cand = np.flatnonzero(gated)
-    near = node.near
-    if cfg.confirm_window > 0 and near is not None:
-        confirmed = stamp - near <= cfg.confirm_window
-        if cand.size:
-            near = near.copy()
-            near[cand] = stamp
-    else:
-        confirmed = np.ones(landmarks.shape[0], dtype=bool)
+    near, confirmed = confirmation(node, cand, stamp, landmarks.shape[0], cfg)
     out = [Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
     for j in cand:
         bit = 1 << int(j)

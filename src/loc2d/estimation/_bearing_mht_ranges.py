@@ -17,7 +17,7 @@ import numpy as np
 
 from loc2d._kernels.core import wrap
 from loc2d._typing import FloatArray
-from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node
+from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, confirmation
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
@@ -66,14 +66,7 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
     if only is not None:
         gated &= np.arange(landmarks.shape[0]) == only
     cand = np.flatnonzero(gated)
-    near = node.near
-    if cfg.confirm_window > 0 and near is not None:
-        confirmed = stamp - near <= cfg.confirm_window
-        if cand.size:
-            near = near.copy()
-            near[cand] = stamp
-    else:
-        confirmed = np.ones(landmarks.shape[0], dtype=bool)
+    near, confirmed = confirmation(node, cand, stamp, landmarks.shape[0], cfg)
     out = [Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
     for j in cand:
         bit = 1 << int(j)

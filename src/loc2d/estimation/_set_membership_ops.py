@@ -157,6 +157,18 @@ def bearing_strip(
 
 
 @jit
+def normalised_strip(
+    d0: float, d1: float, d2: float, r: float, e_max: float
+) -> tuple[FloatArray, float, float]:
+    """A strip |dᵀz − r| ≤ e_max as (A (3,), b, e_max) of |Aᵀz − b| ≤ 1 (eq. (23))."""
+    a = np.empty(3)
+    a[0] = d0 / e_max
+    a[1] = d1 / e_max
+    a[2] = d2 / e_max
+    return a, r / e_max, e_max
+
+
+@jit
 def strip_arrays(
     lin: FloatArray,
     center: FloatArray,
@@ -170,11 +182,7 @@ def strip_arrays(
 ) -> tuple[FloatArray, float, float]:
     """`bearing_strip` as (A (3,), b, e_max) of the strip |Aᵀz − b| ≤ 1 (eq. (23))."""
     d0, d1, d2, r, e_max = bearing_strip(lin, center, shape, alpha, lx, ly, shape_lm, bound_alpha, margin)
-    a = np.empty(3)
-    a[0] = d0 / e_max
-    a[1] = d1 / e_max
-    a[2] = d2 / e_max
-    return a, r / e_max, e_max
+    return normalised_strip(d0, d1, d2, r, e_max)
 
 
 @jit
@@ -365,11 +373,7 @@ def range_strip_arrays(
 ) -> tuple[FloatArray, float, float]:
     """`range_strip` as (A (3,), b, e_max) of the strip |Aᵀz − b| ≤ 1 (eq. (23)'s form)."""
     d0, d1, d2, r, e_max = range_strip(lin, center, shape, rho, lx, ly, shape_lm, bound_range, margin)
-    a = np.empty(3)
-    a[0] = d0 / e_max
-    a[1] = d1 / e_max
-    a[2] = d2 / e_max
-    return a, r / e_max, e_max
+    return normalised_strip(d0, d1, d2, r, e_max)
 
 
 @jit
