@@ -24,11 +24,11 @@ from loc2d.estimation._global_lines_terms import (
     mahalanobis_line,
     normal_equations,
     oriented_r,
-    overlap_world,
+    overlap_below,
     refine_pose,
     robot_of_sensor,
     sensor_of,
-    two_line_sensor_pose,
+    two_line_sensor_pose_cs,
 )
 from loc2d.estimation._line_ekf_kernel import LEN, P_COV_SCALE, P_VAR_MAP_PSI
 
@@ -146,8 +146,9 @@ def _prior_ok(pose: FloatArray, prior_mean: FloatArray, prior_cov: FloatArray, c
 
 @jit
 def search_kernel(
-    mapd: FloatArray, orient_phi: FloatArray, orient_seg: IntArray, orient_side: IntArray,
-    grid: FloatArray, cell_start: IntArray, cell_items: IntArray, mount: FloatArray,
+    mapd: FloatArray, orient_phi: FloatArray, orient_cos: FloatArray, orient_sin: FloatArray,
+    orient_seg: IntArray, orient_side: IntArray, grid: FloatArray, cell_start: IntArray, cell_items: IntArray,
+    mount: FloatArray,
     z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, z_len: FloatArray,
     use: IntArray, seeds: IntArray, prior_mean: FloatArray, prior_cov: FloatArray,
     params: FloatArray, ekf_params: FloatArray,
@@ -156,7 +157,8 @@ def search_kernel(
     """Search the tree; fill the hypothesis table; return ``(n_hyp, nodes, SearchStatus)``.
 
     ``orient_phi`` (2M,) sorted oriented normal angles of the map lines (each segment once per
-    side: `orient_seg`, `orient_side`); the grid (`G_X0` … `G_NY`) lists in ``cell_items``
+    side: `orient_seg`, `orient_side`), ``orient_cos``, ``orient_sin`` (2M,) their cos and sin
+    (`cos_sin_into`); the grid (`G_X0` … `G_NY`) lists in ``cell_items``
     ``[cell_start[c], cell_start[c+1])`` the segments near cell c. ``use`` (n,) the scan lines
     to interpret, best first; ``seeds`` (P, 2) the seed line pairs, in order. A node is one
     tested pairing of a scan line with a map segment (level 1: oriented map line; level 2: seed
@@ -230,17 +232,20 @@ def search_kernel(
                     nodes += 1
                     if z_len[b] > mapd[j, LEN] + len_tol:
                         continue
-                    xs, ys, ths, ok = two_line_sensor_pose(
+                    xs, ys, ths, ok = two_line_sensor_pose_cs(
                         z_r[a], z_psi[a], var_a, z_r[b], z_psi[b], var_b,
                         oriented_r(mapd, i, orient_side[ea]), orient_phi[ea],
                         oriented_r(mapd, j, orient_side[eb]), orient_phi[eb],
+                        orient_cos[ea], orient_sin[ea], orient_cos[eb], orient_sin[eb],
                     )  # fmt: skip
                     if not ok:
                         continue
                     # the intersection's position: both observed segments lie on their map segments
-                    if overlap_world(mapd, i, a, xs, ys, ths, z_end, end_tol) < ov_min:
+                    ct = math.cos(ths)
+                    st = math.sin(ths)
+                    if overlap_below(mapd, i, a, xs, ys, ct, st, z_end, end_tol, ov_min, z_len[a]):
                         continue
-                    if overlap_world(mapd, j, b, xs, ys, ths, z_end, end_tol) < ov_min:
+                    if overlap_below(mapd, j, b, xs, ys, ct, st, z_end, end_tol, ov_min, z_len[b]):
                         continue
                     if p > 0 and _seen(hyp_match, n_hyp, a, i, b, j):
                         continue
@@ -274,7 +279,7 @@ def search_kernel(
                             jj = cell_items[q]
                             if z_len[c] > mapd[jj, LEN] + len_tol:
                                 continue
-                            if overlap_world(mapd, jj, c, xs, ys, ths, z_end, end_tol) < ov_min:
+                            if overlap_below(mapd, jj, c, xs, ys, cs, ss, z_end, end_tol, ov_min, z_len[c]):
                                 continue
                             nr, npsi, h0, h1, h2, rr, rp, pp = line_terms(
                                 mapd, jj, c, xs, ys, ths, dxs, dys, z_r, z_psi, z_cov, z_end, ekf_params

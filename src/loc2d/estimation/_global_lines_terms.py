@@ -76,15 +76,20 @@ def two_line_sensor_pose(
     noise-free lines; symmetric in a and b). ``r_i``, ``r_j`` are the signed ``s r_map``.
     Returns ``(xs, ys, θs, ok)``; ok is False for (nearly) parallel map lines.
     """
+    return two_line_sensor_pose_cs(r_a, psi_a, var_a, r_b, psi_b, var_b, r_i, phi_i, r_j, phi_j,
+                                   math.cos(phi_i), math.sin(phi_i), math.cos(phi_j), math.sin(phi_j))
+
+
+@jit
+def two_line_sensor_pose_cs(
+    r_a: float, psi_a: float, var_a: float, r_b: float, psi_b: float, var_b: float,
+    r_i: float, phi_i: float, r_j: float, phi_j: float, ci: float, si: float, cj: float, sj: float,
+) -> tuple[float, float, float, bool]:  # pragma: no cover - compiled
+    """`two_line_sensor_pose` with ``ci, si, cj, sj`` = cos, sin of ``phi_i``, ``phi_j`` given (a
+    search over a map computes them once per oriented map line; the same operations, bit for bit)."""
     th_a = phi_i - psi_a
     d = wrap_any(phi_j - psi_b - th_a)
     th = wrap_any(th_a + d * var_a / (var_a + var_b))
-    # n_φ = (cos φ, sin φ) = s n_map, so eq. (4) becomes n_φ · p = s r_map − r: callers pass r_i, r_j
-    # already signed (`oriented_r`)
-    ci = math.cos(phi_i)
-    si = math.sin(phi_i)
-    cj = math.cos(phi_j)
-    sj = math.sin(phi_j)
     bi = r_i - r_a
     bj = r_j - r_b
     det = ci * sj - si * cj
@@ -93,6 +98,15 @@ def two_line_sensor_pose(
     xs = (bi * sj - si * bj) / det
     ys = (ci * bj - bi * cj) / det
     return xs, ys, th, True
+
+
+@jit
+def cos_sin_into(phi: FloatArray, out_cos: FloatArray, out_sin: FloatArray) -> None:  # pragma: no cover
+    """``out_cos[i] = cos(phi[i])``, ``out_sin[i] = sin(phi[i])`` with the scalar ``math`` functions the
+    search kernels call (so a table of them is bit-equal to computing them in place)."""
+    for i in range(phi.shape[0]):
+        out_cos[i] = math.cos(phi[i])
+        out_sin[i] = math.sin(phi[i])
 
 
 @jit
@@ -151,8 +165,16 @@ def overlap_world(
 ) -> float:  # pragma: no cover - compiled
     """Fraction of line k's segment (sensor frame, placed at the sensor pose) whose projection on
     map segment j, lengthened by ``tol`` at both ends, falls inside it (the EKF's overlapping rate)."""
-    cs = math.cos(ths)
-    ss = math.sin(ths)
+    return overlap_rotated(mapd, j, k, xs, ys, math.cos(ths), math.sin(ths), z_end, tol)
+
+
+@jit
+def overlap_rotated(
+    mapd: FloatArray, j: int, k: int, xs: float, ys: float, cs: float, ss: float, z_end: FloatArray,
+    tol: float,
+) -> float:  # pragma: no cover - compiled
+    """`overlap_world` with the sensor heading given by ``cs = cos θs``, ``ss = sin θs`` (a search
+    that tests many segments at one pose computes them once; the same operations, bit for bit)."""
     w0x = xs + cs * z_end[k, 0, 0] - ss * z_end[k, 0, 1]
     w0y = ys + ss * z_end[k, 0, 0] + cs * z_end[k, 0, 1]
     w1x = xs + cs * z_end[k, 1, 0] - ss * z_end[k, 1, 1]
@@ -167,6 +189,46 @@ def overlap_world(
     lo = max(min(t0, t1), -tol)
     hi = min(max(t0, t1), mapd[j, LEN] + tol)
     return float(max(hi - lo, 0.0) / le)
+
+
+@jit
+def overlap_below(
+    mapd: FloatArray, j: int, k: int, xs: float, ys: float, cs: float, ss: float, z_end: FloatArray,
+    tol: float, ov_min: float, len_k: float,
+) -> bool:  # pragma: no cover - compiled
+    """``overlap_rotated(...) < ov_min``, the same answer without the segment's length (a ``hypot``)
+    when the answer is clear: ``len_k`` is line k's length in its own frame, which the rotated
+    length matches to ~1e-9 m for the poses and end points of a map (|xs|, |ys| < 1e6 m, end points
+    within 1e4 m); the length is computed as `overlap_rotated` does whenever the covered span lies
+    within a relative 1e-4 of ``ov_min · len_k``, or those bounds do not hold."""
+    w0x = xs + cs * z_end[k, 0, 0] - ss * z_end[k, 0, 1]
+    w0y = ys + ss * z_end[k, 0, 0] + cs * z_end[k, 0, 1]
+    w1x = xs + cs * z_end[k, 1, 0] - ss * z_end[k, 1, 1]
+    w1y = ys + ss * z_end[k, 1, 0] + cs * z_end[k, 1, 1]
+    ux = mapd[j, UX]
+    uy = mapd[j, UY]
+    t0 = (w0x - mapd[j, AX]) * ux + (w0y - mapd[j, AY]) * uy
+    t1 = (w1x - mapd[j, AX]) * ux + (w1y - mapd[j, AY]) * uy
+    lo = max(min(t0, t1), -tol)
+    hi = min(max(t0, t1), mapd[j, LEN] + tol)
+    span = hi - lo
+    if span <= 0.0:  # overlap_rotated returns 0.0, whatever the length
+        return ov_min > 0.0
+    sane = len_k >= 1e-2 and abs(xs) < 1e6 and abs(ys) < 1e6
+    if sane:
+        for u in range(2):
+            for v in range(2):
+                if not abs(z_end[k, u, v]) < 1e4:
+                    sane = False
+    if sane:
+        if span < ov_min * len_k * (1.0 - 1e-4):
+            return True
+        if span > ov_min * len_k * (1.0 + 1e-4):
+            return False
+    le = math.hypot(w1x - w0x, w1y - w0y)
+    if not le > 0.0:
+        return ov_min > 0.0
+    return float(max(span, 0.0) / le) < ov_min
 
 
 @jit

@@ -69,6 +69,7 @@ from loc2d.estimation._global_lines_kernel import (
     search_kernel,
 )
 from loc2d.estimation._global_lines_terms import (
+    cos_sin_into,
     normal_equations,
     robot_of_sensor,
     sensor_of,
@@ -106,6 +107,8 @@ class _MapIndex:
     """The map prepared for the search: oriented lines sorted by angle, a grid of nearby segments."""
 
     orient_phi: FloatArray
+    orient_cos: FloatArray
+    orient_sin: FloatArray
     orient_seg: IntArray
     orient_side: IntArray
     grid: FloatArray
@@ -152,8 +155,11 @@ def _build_index(model: LineEkfModel, cell: float, margin: float) -> _MapIndex:
     items = np.array([j for c in cells for j in c], dtype=np.int64)
     grid = np.zeros(5)
     grid[G_X0], grid[G_Y0], grid[G_CELL], grid[G_NX], grid[G_NY] = x0, y0, cell, nx, ny
-    arrays = [np.ascontiguousarray(a) for a in (phi[order], seg[order].astype(np.int64), side[order], grid,
-                                                start, items)]  # fmt: skip
+    phi_sorted = np.ascontiguousarray(phi[order])
+    cos_phi, sin_phi = np.empty_like(phi_sorted), np.empty_like(phi_sorted)
+    cos_sin_into(phi_sorted, cos_phi, sin_phi)  # the kernel's own cos and sin, bit for bit
+    arrays = [np.ascontiguousarray(a) for a in (phi_sorted, cos_phi, sin_phi, seg[order].astype(np.int64),
+                                                side[order], grid, start, items)]  # fmt: skip
     for a in arrays:
         a.setflags(write=False)
     return _MapIndex(*arrays)
@@ -326,8 +332,9 @@ def global_localize(
         prior_cov = np.asarray(prior.cov, dtype=np.float64)
     table = _empty_table(cfg.max_hypotheses, k)
     n_hyp, nodes, status = search_kernel(
-        model.map_table, idx.orient_phi, idx.orient_seg, idx.orient_side, idx.grid, idx.cell_start,
-        idx.cell_items, model.mounting_pose, z_r, z_psi, z_cov, z_end, readonly(lengths), use, seeds,
+        model.map_table, idx.orient_phi, idx.orient_cos, idx.orient_sin, idx.orient_seg, idx.orient_side,
+        idx.grid, idx.cell_start, idx.cell_items, model.mounting_pose, z_r, z_psi, z_cov, z_end,
+        readonly(lengths), use, seeds,
         readonly(np.ascontiguousarray(prior_mean)), readonly(np.ascontiguousarray(prior_cov)),
         readonly(_params(cfg, prior is not None)), model.params, *table,
     )  # fmt: skip

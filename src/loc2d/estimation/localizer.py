@@ -37,7 +37,6 @@ from loc2d.estimation.line_integrity import LineMonitor
 from loc2d.estimation.line_matching import Correction
 from loc2d.estimation.line_tracker import LineTracker, TrackerStep
 from loc2d.estimation.localizer_config import LocalizeConfig, LocalizerStatus, StampPolicy, StartMode
-from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.linemap import LineMap
 from loc2d.sensors.odometry import IncrementNoise, PoseIncrement
 
@@ -104,6 +103,40 @@ def _sigma_position(cov: FloatArray) -> float:
     return math.sqrt(max(lam, 0.0))
 
 
+def _wrap(a: float) -> float:
+    """`wrap_angle` of one float, bit for bit: Python's float ``%`` is numpy's ``np.mod`` (fmod, then
+    the divisor's sign), and the rest is the same two operations (no array round trip)."""
+    w = (float(a) + math.pi) % _TWO_PI - math.pi
+    return w - _TWO_PI if w >= math.pi else w
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _increment_terms(
+    odom_a: FloatArray, odom_b: FloatArray, noise: IncrementNoise
+) -> tuple[float, float, float, FloatArray]:
+    """``(dx, dy, dθ, cov)``: the increment ``Δ = (⊖a) ⊕ b`` from odometry pose ``odom_a`` (3,) to
+    ``odom_b`` (3,) and its covariance (3, 3) under ``noise``, with the floating-point operations of
+    `PoseIncrement.from_odometry_poses` (`increment_from_poses`, `increment_covariance`) in their
+    order, on scalars (bit-equal, tested)."""
+    ca, sa = np.cos(odom_a[2]), np.sin(odom_a[2])  # Δ = (⊖a) ⊕ b
+    ix = -ca * odom_a[0] - sa * odom_a[1]
+    iy = sa * odom_a[0] - ca * odom_a[1]
+    ith = _wrap(-odom_a[2])
+    cb, sb = np.cos(ith), np.sin(ith)
+    dx = ix + cb * odom_b[0] - sb * odom_b[1]
+    dy = iy + sb * odom_b[0] + cb * odom_b[1]
+    dth = _wrap(ith + odom_b[2])
+    dist = np.hypot(dx, dy)  # the increment's covariance (proportional model)
+    st = noise.sigma_trans_per_m * dist + noise.sigma_trans_floor
+    sr = noise.sigma_rot_per_rad * np.abs(dth) + noise.sigma_rot_per_m * dist + noise.sigma_rot_floor
+    cov_inc = np.zeros((3, 3))
+    cov_inc[0, 0] = cov_inc[1, 1] = st**2  # pow, as the model squares (x * x can differ by 1 ulp)
+    cov_inc[2, 2] = sr**2
+    return dx, dy, dth, cov_inc
+
+
 def _predict_increment(
     belief: Gaussian, odom_a: FloatArray, odom_b: FloatArray, noise: IncrementNoise
 ) -> Gaussian:
@@ -116,21 +149,13 @@ def _predict_increment(
     the per-call shape and positive-definiteness checks (``add_odometry`` validated the poses; the
     correction kernel checks the belief): 5× faster per scan.
     """
+    return _predict_terms(belief, *_increment_terms(odom_a, odom_b, noise))
+
+
+def _predict_terms(belief: Gaussian, dx: float, dy: float, dth: float, cov_inc: FloatArray) -> Gaussian:
+    """``belief ⊕ Δ`` for the increment ``Δ = (dx, dy, dθ)`` with covariance ``cov_inc`` (3, 3)
+    (`_increment_terms`): `predict_increment` and `ekf.predict`, operation for operation."""
     x, p0 = belief.mean, belief.cov
-    ca, sa = np.cos(odom_a[2]), np.sin(odom_a[2])  # Δ = (⊖a) ⊕ b
-    ix = -ca * odom_a[0] - sa * odom_a[1]
-    iy = sa * odom_a[0] - ca * odom_a[1]
-    ith = wrap_angle(-odom_a[2])
-    cb, sb = np.cos(ith), np.sin(ith)
-    dx = ix + cb * odom_b[0] - sb * odom_b[1]
-    dy = iy + sb * odom_b[0] + cb * odom_b[1]
-    dth = wrap_angle(ith + odom_b[2])
-    dist = np.hypot(dx, dy)  # the increment's covariance (proportional model)
-    st = noise.sigma_trans_per_m * dist + noise.sigma_trans_floor
-    sr = noise.sigma_rot_per_rad * np.abs(dth) + noise.sigma_rot_per_m * dist + noise.sigma_rot_floor
-    cov_inc = np.zeros((3, 3))
-    cov_inc[0, 0] = cov_inc[1, 1] = st**2  # pow, as the model squares (x * x can differ by 1 ulp)
-    cov_inc[2, 2] = sr**2
     c, s = np.cos(x[2]), np.sin(x[2])  # x ⊕ Δ and its Jacobians
     jac_x = np.eye(3)
     jac_x[0, 2] = -s * dx - c * dy
@@ -140,7 +165,7 @@ def _predict_increment(
     jac_d[0, 1] = -s
     jac_d[1, 0] = s
     jac_d[2, 2] = 1.0
-    mean = np.array([x[0] + c * dx - s * dy, x[1] + s * dx + c * dy, wrap_angle(x[2] + dth)])
+    mean = np.array([x[0] + c * dx - s * dy, x[1] + s * dx + c * dy, _wrap(x[2] + dth)])
     p = jac_x @ p0 @ jac_x.T + jac_d @ cov_inc @ jac_d.T
     return Gaussian(mean, 0.5 * (p + p.T))
 
@@ -386,6 +411,11 @@ class Localizer:
             self._anchor = pending[-1]
             self._pending = []
 
+        if anchor is not None and len(pending) == 1:  # one odometry pose since the last scan
+            terms = _increment_terms(anchor, pending[0], noise)
+            inc = PoseIncrement(np.array(terms[:3]), terms[3])
+            return (lambda g: _predict_terms(g, *terms)), inc
+
         def predict(g: Gaussian) -> Gaussian:
             a = anchor
             for p in pending:
@@ -394,10 +424,10 @@ class Localizer:
                 a = p
             return g
 
-        inc = None
+        whole = None
         if anchor is not None and pending:
-            inc = PoseIncrement.from_odometry_poses(anchor, pending[-1], noise)
-        return predict, inc
+            whole = PoseIncrement.from_odometry_poses(anchor, pending[-1], noise)
+        return predict, whole
 
     def _status(self, belief: Gaussian, status: str) -> str:
         """The scan's status word: the tracker's (integrity monitor, bank), and ``lost`` whenever the
