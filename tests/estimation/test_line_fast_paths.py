@@ -16,8 +16,10 @@ from hypothesis import strategies as st
 
 from loc2d.estimation._global_lines_terms import (
     cos_sin_into,
+    end_reach,
     overlap_below,
     overlap_rotated,
+    overlap_surely_below,
     overlap_world,
     two_line_sensor_pose,
     two_line_sensor_pose_cs,
@@ -128,3 +130,29 @@ def test_localizer_increment_is_the_odometry_model_bit_for_bit() -> None:
         np.testing.assert_array_equal(got.mean, ref.mean)
         np.testing.assert_array_equal(got.cov, ref.cov)
         g = ref
+
+
+def test_overlap_pre_test_never_rejects_what_the_exact_test_keeps() -> None:
+    """`overlap_surely_below` with a rotation off by up to ``turn`` says True only where the exact
+    test at the true heading rejects; and it rejects most far-off placements (it is worth its cost)."""
+    rng = np.random.default_rng(5)
+    sure = 0
+    for _ in range(20_000):
+        th = rng.uniform(-math.pi, math.pi)
+        turn = rng.uniform(-0.2, 0.2)
+        xs, ys = rng.uniform(-20, 20, 2)
+        z0 = rng.uniform(-8, 8, 2)
+        d = rng.normal(size=2)
+        d *= rng.uniform(0.3, 4.0) / np.hypot(*d)
+        z_end = np.array([[z0, z0 + d]])
+        len_k = float(np.hypot(*d))
+        mapd = _map_row(*rng.uniform(-20, 20, 2), rng.uniform(-math.pi, math.pi), rng.uniform(0.3, 6.0))
+        ov_min = rng.uniform(0.2, 0.8)
+        cs, ss = math.cos(th), math.sin(th)
+        exact = overlap_below(mapd, 0, 0, xs, ys, cs, ss, z_end, 0.2, ov_min, len_k)
+        ca, sa = math.cos(th - turn), math.sin(th - turn)
+        reach = end_reach(z_end, 0)
+        got = overlap_surely_below(mapd, 0, 0, xs, ys, ca, sa, turn, z_end, 0.2, ov_min, len_k, reach)
+        assert exact or not got
+        sure += got
+    assert sure > 10_000

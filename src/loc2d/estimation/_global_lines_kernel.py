@@ -19,12 +19,14 @@ from loc2d._kernels.angles import wrap_any
 from loc2d._kernels.core import jit
 from loc2d._typing import FloatArray, IntArray
 from loc2d.estimation._global_lines_terms import (
+    end_reach,
     invert3,
     line_terms,
     mahalanobis_line,
     normal_equations,
     oriented_r,
     overlap_below,
+    overlap_surely_below,
     refine_pose,
     robot_of_sensor,
     sensor_of,
@@ -163,7 +165,7 @@ def search_kernel(
     to interpret, best first; ``seeds`` (P, 2) the seed line pairs, in order. A node is one
     tested pairing of a scan line with a map segment (level 1: oriented map line; level 2: seed
     pair with its closed-form pose; deeper: a gated candidate of a further line); the search stops
-    before node ``budget + 1``. One function on purpose (~150 lines): the levels share the seed
+    before node ``budget + 1``. One function on purpose (~170 lines): the levels share the seed
     pose, its covariance and the node count, which numba cannot close over.
     """
     budget = int(params[P_BUDGET])
@@ -196,6 +198,10 @@ def search_kernel(
         var_a = scale * (z_cov[a, 1, 1] + var_map_psi)
         var_b = scale * (z_cov[b, 1, 1] + var_map_psi)
         half = math.sqrt(gate1 * (var_a + var_b))
+        cpa = math.cos(z_psi[a])  # for the cheap rotation of the pre-test (any accuracy will do)
+        spa = math.sin(z_psi[a])
+        reach_a = end_reach(z_end, a)
+        reach_b = end_reach(z_end, b)
         for ea in range(n_or):
             if nodes >= budget:
                 return n_hyp, nodes, STATUS_BUDGET
@@ -240,7 +246,17 @@ def search_kernel(
                     )  # fmt: skip
                     if not ok:
                         continue
-                    # the intersection's position: both observed segments lie on their map segments
+                    # the intersection's position: both observed segments lie on their map segments;
+                    # first without cos θs, sin θs (rotated by θa = φi − ψa instead, within the turn)
+                    ca = orient_cos[ea] * cpa + orient_sin[ea] * spa
+                    sa = orient_sin[ea] * cpa - orient_cos[ea] * spa
+                    turn = wrap_any(ths - (orient_phi[ea] - z_psi[a]))
+                    if overlap_surely_below(mapd, i, a, xs, ys, ca, sa, turn, z_end, end_tol, ov_min,
+                                            z_len[a], reach_a):  # fmt: skip
+                        continue
+                    if overlap_surely_below(mapd, j, b, xs, ys, ca, sa, turn, z_end, end_tol, ov_min,
+                                            z_len[b], reach_b):  # fmt: skip
+                        continue
                     ct = math.cos(ths)
                     st = math.sin(ths)
                     if overlap_below(mapd, i, a, xs, ys, ct, st, z_end, end_tol, ov_min, z_len[a]):

@@ -232,6 +232,44 @@ def overlap_below(
 
 
 @jit
+def overlap_surely_below(
+    mapd: FloatArray, j: int, k: int, xs: float, ys: float, ca: float, sa: float, turn: float,
+    z_end: FloatArray, tol: float, ov_min: float, len_k: float, emax: float,
+) -> bool:  # pragma: no cover - compiled
+    """True only where ``overlap_below`` at the sensor pose (xs, ys, θs) surely answers True, tested
+    without cos θs, sin θs: ``ca``, ``sa`` are cos, sin of an angle within ``turn`` [rad] of θs
+    (rounding aside). A rotation by θs and one by that angle differ by at most ``turn`` in norm, so
+    each end point lies within ``turn · |end point|`` (plus a rounding allowance) of where the
+    approximate rotation puts it, and the covered span is at most the span with the ends moved out
+    by that much. ``emax``: the larger distance of line k's end points from the sensor
+    (`end_reach`). False means: test exactly."""
+    if not (emax < 1e4 and abs(xs) < 1e6 and abs(ys) < 1e6 and len_k >= 1e-2):
+        return False
+    slack = abs(mapd[j, AX]) + abs(mapd[j, AY]) + abs(xs) + abs(ys) + emax + 1.0
+    err = (abs(turn) + 1e-12) * emax + 1e-9 * slack
+    w0x = xs + ca * z_end[k, 0, 0] - sa * z_end[k, 0, 1]
+    w0y = ys + sa * z_end[k, 0, 0] + ca * z_end[k, 0, 1]
+    w1x = xs + ca * z_end[k, 1, 0] - sa * z_end[k, 1, 1]
+    w1y = ys + sa * z_end[k, 1, 0] + ca * z_end[k, 1, 1]
+    ux = mapd[j, UX]
+    uy = mapd[j, UY]
+    t0 = (w0x - mapd[j, AX]) * ux + (w0y - mapd[j, AY]) * uy
+    t1 = (w1x - mapd[j, AX]) * ux + (w1y - mapd[j, AY]) * uy
+    lo = max(min(t0, t1) - err, -tol)
+    hi = min(max(t0, t1) + err, mapd[j, LEN] + tol)
+    span = hi - lo
+    if span <= 0.0:
+        return ov_min > 0.0
+    return bool(span < ov_min * len_k * (1.0 - 1e-4))
+
+
+@jit
+def end_reach(z_end: FloatArray, k: int) -> float:  # pragma: no cover - compiled
+    """The larger distance of line k's two end points (sensor frame) from the sensor."""
+    return max(math.hypot(z_end[k, 0, 0], z_end[k, 0, 1]), math.hypot(z_end[k, 1, 0], z_end[k, 1, 1]))
+
+
+@jit
 def normal_equations(
     mapd: FloatArray, mount: FloatArray, pose: FloatArray, match: np.ndarray,
     z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, ekf_params: FloatArray,
