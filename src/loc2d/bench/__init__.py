@@ -28,6 +28,7 @@ BENCH_MODULES = (
     "integrity",
     "rosbag2",
     "mcl",
+    "line_cpu",
     "initialisation",
     "mrclam",
     "warehouse",
