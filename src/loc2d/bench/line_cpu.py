@@ -90,7 +90,8 @@ def run(quick: bool) -> list[BenchRow]:
     note = f"{where}; process time of each runner call, interleaved window by window"
     attempts_note = f"global attempts {100 * share:.0f} % of it ({att.size}, median {att_ms:.2f} ms)"
     return [
-        BenchRow(GROUP, "lines / MCL CPU per scan, same run (Intel)", ratio, "", f"<= {GOAL_RATIO:g}", met, note),
+        BenchRow(GROUP, "lines / MCL CPU per scan, same run (Intel)", ratio, "", f"<= {GOAL_RATIO:g}", met,
+                 note),  # fmt: skip
         BenchRow(GROUP, "lines CPU per scan", lines_ms, "ms", note=attempts_note),
         BenchRow(GROUP, "MCL CPU per scan", mcl_ms, "ms", note="AMCL's defaults, global start"),
     ]
