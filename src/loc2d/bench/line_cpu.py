@@ -87,11 +87,11 @@ def run(quick: bool) -> list[BenchRow]:
     share = 1e3 * float(att.sum()) / max(n, 1) / lines_ms if lines_ms > 0 else float("nan")
     where = f"{len(windows)} global-start windows of 60 s, {n} scans, seed 1"
     met = bool(ratio <= GOAL_RATIO) if not quick else None
+    goal = f"<= {GOAL_RATIO:g}"
     note = f"{where}; process time of each runner call, interleaved window by window"
     attempts_note = f"global attempts {100 * share:.0f} % of it ({att.size}, median {att_ms:.2f} ms)"
     return [
-        BenchRow(GROUP, "lines / MCL CPU per scan, same run (Intel)", ratio, "", f"<= {GOAL_RATIO:g}", met,
-                 note),  # fmt: skip
+        BenchRow(GROUP, "lines / MCL CPU per scan, same run (Intel)", ratio, "", goal, met, note),
         BenchRow(GROUP, "lines CPU per scan", lines_ms, "ms", note=attempts_note),
         BenchRow(GROUP, "MCL CPU per scan", mcl_ms, "ms", note="AMCL's defaults, global start"),
     ]
