@@ -30,6 +30,8 @@ to its numpy specification `loc2d.estimation.line_matching.correct_reference`.
 
 from __future__ import annotations
 
+import functools
+
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -94,6 +96,13 @@ def _positive(value: float, key: str) -> None:
         raise InputError(f"{key} must be positive, got {value}")
 
 
+
+@functools.lru_cache(maxsize=64)
+def _chi2_2(prob: float) -> float:
+    """``χ²₂(prob)``."""
+    return float(stats.chi2.ppf(prob, 2))
+
+
 @dataclass(frozen=True)
 class LineEkfConfig:
     """Configuration of the line-map EKF.
@@ -146,8 +155,9 @@ class LineEkfConfig:
 
     @property
     def gate_d2(self) -> float:
-        """The χ²₂ gate on a line's Mahalanobis distance squared."""
-        return float(stats.chi2.ppf(self.gate_prob, 2))
+        """The χ²₂ gate on a line's Mahalanobis distance squared (cached per probability: scipy's
+        quantile costs ~0.3 ms, and the tracker and the bank ask on every scan)."""
+        return _chi2_2(self.gate_prob)
 
     def kernel_params(self) -> FloatArray:
         """The correction kernel's packed parameters."""
