@@ -17,14 +17,16 @@ from hypothesis import strategies as st
 from loc2d.estimation._global_lines_terms import (
     cos_sin_into,
     end_reach,
+    foot_shift_sc,
     overlap_below,
     overlap_rotated,
     overlap_surely_below,
     overlap_world,
+    psi_sin_cos,
     two_line_sensor_pose,
     two_line_sensor_pose_cs,
 )
-from loc2d.estimation._line_ekf_kernel import AX, AY, LEN, UX, UY
+from loc2d.estimation._line_ekf_kernel import AX, AY, LEN, UX, UY, foot_shift
 from loc2d.estimation.ekf import Gaussian
 from loc2d.estimation.line_ekf import predict_odometry
 from loc2d.estimation.localizer import _increment_terms, _predict_terms, _wrap
@@ -156,3 +158,17 @@ def test_overlap_pre_test_never_rejects_what_the_exact_test_keeps() -> None:
         assert exact or not got
         sure += got
     assert sure > 10_000
+
+
+def test_foot_shift_with_precomputed_sin_cos() -> None:
+    """`foot_shift_sc` on `psi_sin_cos` gives `foot_shift` bit for bit, either orientation."""
+    rng = np.random.default_rng(9)
+    z_psi = np.concatenate([rng.uniform(-math.pi, math.pi, 500), [0.0, -0.0, math.pi, -math.pi]])
+    z_end = rng.uniform(-10, 10, (z_psi.size, 2, 2))
+    sc = psi_sin_cos(z_psi)
+    for k in range(z_psi.size):
+        pred = float(rng.uniform(-math.pi, math.pi))
+        for fl in (False, True):
+            ref = foot_shift(z_end, k, z_psi[k] + (math.pi if fl else 0.0), pred)
+            q = 2 if fl else 0
+            assert foot_shift_sc(z_end, k, sc[k, q], sc[k, q + 1], pred) == ref

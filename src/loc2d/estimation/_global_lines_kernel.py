@@ -27,6 +27,7 @@ from loc2d.estimation._global_lines_terms import (
     oriented_r,
     overlap_below,
     overlap_surely_below,
+    psi_sin_cos,
     refine_pose,
     robot_of_sensor,
     sensor_of,
@@ -70,7 +71,8 @@ def _cell_range(
 @jit
 def _line_score(
     mapd: FloatArray, mount: FloatArray, pose: FloatArray, match: IntArray, z_r: FloatArray,
-    z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, ekf_params: FloatArray, gate2: float,
+    z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, z_sc: FloatArray, ekf_params: FloatArray,
+    gate2: float,
     clutter: float, drop: bool,
 ) -> tuple[float, int, int]:  # pragma: no cover - compiled
     """Σ over matched lines of ``−½ νᵀR⁻¹ν − ½ ln det(2πR) + ln(clutter)`` (the log-likelihood ratio
@@ -84,8 +86,8 @@ def _line_score(
         j = match[k]
         if j < 0:
             continue
-        nr, npsi, _h0, _h1, _h2, rr, rp, pp = line_terms(mapd, j, k, xs, ys, ths, dxs, dys,
-                                                         z_r, z_psi, z_cov, z_end, ekf_params)  # fmt: skip
+        nr, npsi, _h0, _h1, _h2, rr, rp, pp = line_terms(mapd, j, k, xs, ys, ths, dxs, dys, z_r, z_psi,
+                                                         z_cov, z_end, z_sc, ekf_params)  # fmt: skip
         det = rr * pp - rp * rp
         d2 = (pp * nr * nr - 2.0 * rp * nr * npsi + rr * npsi * npsi) / det if det > 0.0 else math.inf
         if drop and not d2 <= gate2:
@@ -187,6 +189,7 @@ def search_kernel(
     n_hyp = 0
     status = STATUS_COMPLETE
     match = np.full(k_lines, -1, dtype=np.int64)
+    z_sc = psi_sin_cos(z_psi)
     pose = np.empty(3)
     p2 = np.empty((3, 3))
     cov = np.empty((3, 3))
@@ -269,7 +272,7 @@ def search_kernel(
                     match[:] = -1
                     match[a] = i
                     match[b] = j
-                    normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, ekf_params,
+                    normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, z_sc, ekf_params,
                                      a_mat, g_vec)  # fmt: skip
                     if not invert3(a_mat, p2):
                         continue
@@ -298,7 +301,7 @@ def search_kernel(
                             if overlap_below(mapd, jj, c, xs, ys, cs, ss, z_end, end_tol, ov_min, z_len[c]):
                                 continue
                             nr, npsi, h0, h1, h2, rr, rp, pp = line_terms(
-                                mapd, jj, c, xs, ys, ths, dxs, dys, z_r, z_psi, z_cov, z_end, ekf_params
+                                mapd, jj, c, xs, ys, ths, dxs, dys, z_r, z_psi, z_cov, z_end, z_sc, ekf_params
                             )
                             d2, _det = mahalanobis_line(nr, npsi, h0, h1, h2, rr, rp, pp, p2)
                             if d2 <= best:
@@ -306,17 +309,17 @@ def search_kernel(
                                 match[c] = jj
                     # weighted least squares over all assignments; drop lines it leaves outside the gate
                     for _rep in range(2):
-                        refine_pose(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, ekf_params,
+                        refine_pose(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, z_sc, ekf_params,
                                     n_iter, cov)  # fmt: skip
                         score, n_m, dropped = _line_score(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end,
-                                                          ekf_params, gate2, clutter, True)  # fmt: skip
+                                                          z_sc, ekf_params, gate2, clutter, True)  # fmt: skip
                         if dropped == 0:
                             break
-                    _c, ok = refine_pose(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, ekf_params,
+                    _c, ok = refine_pose(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, z_sc, ekf_params,
                                          1, cov)  # fmt: skip
                     if ok and n_m >= min_matched:
                         score, n_m, _d = _line_score(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end,
-                                                     ekf_params, gate2, clutter, False)  # fmt: skip
+                                                     z_sc, ekf_params, gate2, clutter, False)  # fmt: skip
                         n_hyp = _store(pose, cov, score, n_m, match, n_hyp,
                                        hyp_pose, hyp_cov, hyp_score, hyp_nm, hyp_match)  # fmt: skip
                     if status != STATUS_COMPLETE:

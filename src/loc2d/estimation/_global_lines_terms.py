@@ -4,10 +4,11 @@ Private module; used by `loc2d.estimation._global_lines_kernel` and the front en
 `loc2d.estimation.global_lines`. The measurement model is the line EKF's (Teslić et al. 2010
 eq. (4) with the scanner's mounting pose, its Jacobian eq. (6): `_line_ekf_kernel.line_model`),
 with the line covariance treated as the EKF treats it (scale, map uncertainty, moved to the
-predicted line's foot point: `_line_ekf_kernel.foot_shift`).
+predicted line's foot point: `_line_ekf_kernel.foot_shift`, here `foot_shift_sc`).
 
 Map table columns: `loc2d.estimation._line_ekf_kernel.AX` … `PSI`. Line inputs in the sensor
-frame: ``z_r``, ``z_psi`` (K,), ``z_cov`` (K, 2, 2), ``z_end`` (K, 2, 2).
+frame: ``z_r``, ``z_psi`` (K,), ``z_cov`` (K, 2, 2), ``z_end`` (K, 2, 2), ``z_sc`` (K, 4) =
+`psi_sin_cos` of ``z_psi``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from loc2d.estimation._line_ekf_kernel import (
     UX,
     UY,
     R,
-    foot_shift,
     line_model,
 )
 
@@ -112,7 +112,8 @@ def cos_sin_into(phi: FloatArray, out_cos: FloatArray, out_sin: FloatArray) -> N
 @jit
 def line_terms(
     mapd: FloatArray, j: int, k: int, xs: float, ys: float, ths: float, dxs: float, dys: float,
-    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, ekf_params: FloatArray,
+    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, z_sc: FloatArray,
+    ekf_params: FloatArray,
 ) -> tuple[float, float, float, float, float, float, float, float]:  # pragma: no cover - compiled
     """Innovation, Jacobian row 0 and covariance of line k against map line j at a sensor pose.
 
@@ -136,10 +137,38 @@ def line_terms(
     if fl:
         rp = -rp
     if ekf_params[P_AT_PREDICTION] > 0.0:
-        dl = foot_shift(z_end, k, z_psi[k] + (math.pi if fl else 0.0), psi_hat)
+        q = 2 if fl else 0  # sin, cos of the measured ψ in the predicted line's orientation
+        dl = foot_shift_sc(z_end, k, z_sc[k, q], z_sc[k, q + 1], psi_hat)
         rr = rr + 2.0 * dl * rp + dl * dl * pp
         rp = rp + dl * pp
     return nr, npsi, h0, h1, h2, rr, rp, pp
+
+
+@jit
+def psi_sin_cos(z_psi: FloatArray) -> FloatArray:  # pragma: no cover - compiled
+    """(K, 4): sin, cos of ``z_psi[k] + 0.0`` and of ``z_psi[k] + π``, the measured angles `foot_shift`
+    takes (a line seen with its normal flipped: + π), computed once per scan instead of per term."""
+    out = np.empty((z_psi.shape[0], 4))
+    for k in range(z_psi.shape[0]):
+        a = z_psi[k] + 0.0
+        b = z_psi[k] + math.pi
+        out[k, 0] = math.sin(a)
+        out[k, 1] = math.cos(a)
+        out[k, 2] = math.sin(b)
+        out[k, 3] = math.cos(b)
+    return out
+
+
+@jit
+def foot_shift_sc(
+    z_end: FloatArray, k: int, sin_meas: float, cos_meas: float, psi_pred: float
+) -> float:  # pragma: no cover - compiled
+    """`foot_shift` with sin, cos of the measured angle given (`psi_sin_cos`; the same operations)."""
+    mx = 0.5 * float(z_end[k, 0, 0] + z_end[k, 1, 0])
+    my = 0.5 * float(z_end[k, 0, 1] + z_end[k, 1, 1])
+    s_meas = -mx * sin_meas + my * cos_meas
+    s_pred = -mx * math.sin(psi_pred) + my * math.cos(psi_pred)
+    return s_pred - s_meas
 
 
 @jit
@@ -272,7 +301,8 @@ def end_reach(z_end: FloatArray, k: int) -> float:  # pragma: no cover - compile
 @jit
 def normal_equations(
     mapd: FloatArray, mount: FloatArray, pose: FloatArray, match: np.ndarray,
-    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, ekf_params: FloatArray,
+    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, z_sc: FloatArray,
+    ekf_params: FloatArray,
     a: FloatArray, g: FloatArray,
 ) -> float:  # pragma: no cover - compiled
     """Fill ``a = Σ HᵀR⁻¹H`` (3, 3) and ``g = Σ HᵀR⁻¹ν`` (3,) over the matched lines (``match[k] ≥ 0``)
@@ -289,7 +319,7 @@ def normal_equations(
         if j < 0:
             continue
         nr, npsi, h0, h1, h2, rr, rp, pp = line_terms(mapd, j, k, xs, ys, ths, dxs, dys,
-                                                      z_r, z_psi, z_cov, z_end, ekf_params)  # fmt: skip
+                                                      z_r, z_psi, z_cov, z_end, z_sc, ekf_params)  # fmt: skip
         det = rr * pp - rp * rp
         if not det > 0.0:
             return math.inf
@@ -344,7 +374,8 @@ def invert3(a: FloatArray, out: FloatArray) -> bool:  # pragma: no cover - compi
 @jit
 def refine_pose(
     mapd: FloatArray, mount: FloatArray, pose: FloatArray, match: np.ndarray,
-    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, ekf_params: FloatArray,
+    z_r: FloatArray, z_psi: FloatArray, z_cov: FloatArray, z_end: FloatArray, z_sc: FloatArray,
+    ekf_params: FloatArray,
     iterations: int, cov_out: FloatArray,
 ) -> tuple[float, bool]:  # pragma: no cover - compiled
     """Gauss–Newton on the weighted least squares ``Σ νᵀR⁻¹ν`` over the matched lines, in place on
@@ -354,7 +385,7 @@ def refine_pose(
     g = np.empty(3)
     cost = math.inf
     for _ in range(iterations):
-        cost = normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, ekf_params, a, g)
+        cost = normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, z_sc, ekf_params, a, g)
         if not (math.isfinite(cost) and invert3(a, cov_out)):
             return cost, False
         step0 = cov_out[0, 0] * g[0] + cov_out[0, 1] * g[1] + cov_out[0, 2] * g[2]
@@ -365,7 +396,7 @@ def refine_pose(
         pose[2] = wrap_any(pose[2] + step2)
         if abs(step0) + abs(step1) < 1e-7 and abs(step2) < 1e-8:
             break
-    cost = normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, ekf_params, a, g)
+    cost = normal_equations(mapd, mount, pose, match, z_r, z_psi, z_cov, z_end, z_sc, ekf_params, a, g)
     if not (math.isfinite(cost) and invert3(a, cov_out)):
         return cost, False
     return cost, True

@@ -445,7 +445,7 @@ def line_residuals(
     """The weighted least squares terms at a robot pose (3,): the stacked innovations ν (2n,),
     the Jacobian ∂h/∂pose (2n, 3) (ν = z − h) and the information Σ HᵀR⁻¹H (3, 3) over the lines with
     ``matches[k] ≥ 0`` (the map segment of line k), as the search's Gauss–Newton sees them."""
-    from loc2d.estimation._global_lines_terms import line_terms
+    from loc2d.estimation._global_lines_terms import line_terms, psi_sin_cos
 
     model = as_model(line_map)
     x = np.asarray(pose, dtype=np.float64).reshape(3)
@@ -454,13 +454,16 @@ def line_residuals(
     if np.any(m >= len(model)):
         raise InputError("matches: a map segment index is out of range")
     xs, ys, ths, dxs, dys = sensor_of(x, model.mounting_pose)
+    z_sc = psi_sin_cos(z_psi)
     nu, jac = [], []
     for k in np.flatnonzero(m >= 0).tolist():
-        nr, npsi, h0, h1, h2, _rr, _rp, _pp = line_terms(model.map_table, int(m[k]), k, xs, ys, ths, dxs, dys,
-                                                       z_r, z_psi, z_cov, z_end, model.params)  # fmt: skip
+        nr, npsi, h0, h1, h2, _rr, _rp, _pp = line_terms(model.map_table, int(m[k]), k, xs, ys, ths, dxs,
+                                                       dys, z_r, z_psi, z_cov, z_end, z_sc,
+                                                       model.params)  # fmt: skip
         nu += [nr, npsi]
         jac += [[h0, h1, h2], [0.0, 0.0, -1.0]]
     a = np.empty((3, 3))
     g = np.empty(3)
-    normal_equations(model.map_table, model.mounting_pose, x, m, z_r, z_psi, z_cov, z_end, model.params, a, g)
+    normal_equations(model.map_table, model.mounting_pose, x, m, z_r, z_psi, z_cov, z_end, z_sc, model.params,
+                     a, g)  # fmt: skip
     return np.array(nu), np.array(jac).reshape(-1, 3), a

@@ -31,7 +31,6 @@ to its numpy specification `loc2d.estimation.line_matching.correct_reference`.
 from __future__ import annotations
 
 import functools
-
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
