@@ -46,6 +46,22 @@ def test_map_build(
         assert json.loads(out.read_text())["extraction"]["method"] == "olsq"
 
 
+def test_map_build_carves_unless_told_not_to(test_data_dir: Path, tmp_path: Path) -> None:
+    maps = {}
+    for carve in (True, False):
+        out, js = tmp_path / f"c{carve}.json", tmp_path / f"c{carve}.summary.json"
+        args = ["map", "build", "--log", str(test_data_dir / HEAD), "--out", str(out), "--json", str(js)]
+        assert main(args + ([] if carve else ["--no-carve"])) == 0
+        maps[carve] = (json.loads(out.read_text()), json.loads(js.read_text()))
+    carved, plain = maps[True], maps[False]
+    assert plain[1]["carved_m"] == 0.0
+    assert "carved_m" not in plain[0]["meta"]
+    assert carved[1]["carved_m"] == carved[0]["meta"]["carved_m"]
+    assert carved[0]["meta"]["carve_beams"] > 16 * 100  # every returned beam of the 16 scans replayed
+    expected = plain[1]["total_length_m"] - carved[1]["carved_m"]
+    assert carved[1]["total_length_m"] == pytest.approx(expected, abs=1e-2)
+
+
 def _corrupt(test_data_dir: Path, tmp_path: Path) -> Path:
     with gzip.open(test_data_dir / HEAD, "rt") as fh:
         lines = fh.read().splitlines()

@@ -61,6 +61,10 @@ def register(sub: Any) -> None:
     b.add_argument(
         "--max-range", type=positive_float, default=None, help="readings at/above are no return [m]"
     )
+    b.add_argument(
+        "--no-carve", dest="carve", action="store_false",
+        help="keep the parts of segments that the scans' beams went through (default: cut them out)",
+    )  # fmt: skip
     b.add_argument("--strict", action="store_true", help="stop at the first corrupt record")
     add_progress_arg(b)
     add_json_arg(b)
@@ -75,6 +79,7 @@ def run_build(args: argparse.Namespace) -> int:
     from loc2d.io.linemaps import save_line_map
     from loc2d.io.scanlog import LogKind, LogSource
     from loc2d.maps.build import MapBuildConfig
+    from loc2d.maps.carving import CarveConfig
 
     if not args.max_angle_deg < 90:
         raise InputError(f"--max-angle-deg must be in [0, 90), got {args.max_angle_deg}")
@@ -84,6 +89,7 @@ def run_build(args: argparse.Namespace) -> int:
         max_gap=args.max_gap,
         min_support=args.min_support,
         min_length=args.min_length,
+        carve=CarveConfig(enabled=args.carve, min_length_m=args.min_length),
     )
     source = LogSource(
         args.log,

@@ -45,6 +45,7 @@ from loc2d.io.records import LaserRecord, ReadReport
 from loc2d.io.scanlog import LogSource
 from loc2d.io.streaming import interruptible, track_records
 from loc2d.maps.build import MapBuildConfig, merge_segments, merged_to_map
+from loc2d.maps.carving import beams_from_scans, carve_map
 from loc2d.maps.linemap import LineMap
 
 __all__ = [
@@ -95,6 +96,7 @@ class MapBuildResult:
             "n_segments": len(lm),
             "total_length_m": float(lm.lengths.sum()) if len(lm) else 0.0,
             "median_support": float(sorted(lm.support.tolist())[len(lm) // 2]) if len(lm) else 0.0,
+            "carved_m": float(lm.meta.get("carved_m", 0.0)),
             "read_report": self.report.to_dict(),
             "seconds": self.seconds,
         }
@@ -107,6 +109,7 @@ class MapBuildResult:
             ("map segments", s["n_segments"]),
             ("total length [m]", s["total_length_m"]),
             ("median support", s["median_support"]),
+            ("carved out [m]", s["carved_m"]),
             ("corrupt records skipped", self.report.total_skipped),
             ("seconds", s["seconds"]),
         ]
@@ -142,6 +145,7 @@ def build_map(
     wts: list[FloatArray] = []
     poses: list[FloatArray] = []
     pts: list[FloatArray] = []
+    beams: tuple[list[FloatArray], list[FloatArray]] = ([], [])
     with config.source.open() as stream:
         scans = track_records(stream, progress, total=stream.n_scans, desc="map build")
         for i, rec in enumerate(interruptible(scans)):
@@ -149,6 +153,8 @@ def build_map(
                 raise LogFormatError(path, rec.line, None, "laser records carry no pose: cannot build a map")
             seg, w = _scan_segments(rec, rec.pose_sensor, config.extraction)
             poses.append(rec.pose_sensor)
+            beams[0].append(rec.ranges_inf())
+            beams[1].append(rec.angles)
             segs.append(seg)
             wts.append(w)
             if config.point_stride > 0 and i % config.point_stride == 0:
@@ -169,6 +175,8 @@ def build_map(
         meta={"source": str(path), "n_scans": len(poses), "n_raw_segments": int(all_segs.shape[0])},
         extraction=config.extraction.to_dict(),
     )
+    if config.build.carve.enabled:
+        lm = carve_map(lm, *beams_from_scans(np.array(poses), *beams), config.build.carve).line_map
     points = np.concatenate(pts) if pts else np.zeros((0, 2))
     return MapBuildResult(
         lm, np.array(poses), points, int(all_segs.shape[0]), stream.report, time.perf_counter() - t0

@@ -16,7 +16,7 @@ The extraction of the segments from scans (features layer) lives in the pipeline
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -25,6 +25,7 @@ from numba import njit
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.geometry.angles import wrap_angle
+from loc2d.maps.carving import CarveConfig
 from loc2d.maps.linemap import LineMap
 
 __all__ = ["MapBuildConfig", "MergedSegments", "merge_segments", "merged_to_map"]
@@ -48,6 +49,9 @@ class MapBuildConfig:
         Merged segments shorter than this [m] are dropped.
     max_passes : int
         Merge passes over the merged segments.
+    carve : CarveConfig
+        Free-space carving after the merge (`loc2d.maps.carving`: the parts of segments the mapping
+        scans' beams went through are cut out); applied by the log pipeline, which has the beams.
     """
 
     max_angle: float = math.radians(4.0)
@@ -56,6 +60,7 @@ class MapBuildConfig:
     min_support: int = 3
     min_length: float = 0.3
     max_passes: int = 6
+    carve: CarveConfig = field(default_factory=CarveConfig)
 
     def __post_init__(self) -> None:
         for name in ("max_angle", "max_distance", "max_gap", "min_length"):
