@@ -104,10 +104,11 @@ def _check_against_batch(records: list, line_map: LineMap, map_path: Path, datas
 def test_intel_head_call_by_call_equals_batch(datasets_dir: Path, test_data_dir: Path) -> None:
     """The first 300 scans of the Intel bag (raw odometry, start at the odometry pose): every pose and
     covariance of the call-by-call loop equals the batch command's (``loc2d localize --bag``) and the
-    batch run recorded before the pipeline was rebuilt on the streaming API (tests/data/intel)."""
+    batch run recorded before the pipeline was rebuilt on the streaming API (tests/data/intel), on
+    the map of that time (``intel-map-nocarve.json``: `loc2d map build --no-carve`)."""
     from loc2d.io.linemaps import load_line_map
 
-    map_path = test_data_dir / "intel" / "intel-map.json"
+    map_path = test_data_dir / "intel" / "intel-map-nocarve.json"
     line_map = load_line_map(map_path)
     records = _intel_records(datasets_dir, 300)
     _check_against_batch(records, line_map, map_path, datasets_dir)
