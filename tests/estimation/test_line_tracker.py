@@ -242,3 +242,41 @@ def test_entry_monitor_decides_the_hand_over_and_tracking_monitor_takes_over() -
         else:
             assert all(s.status != "tracking" for s in steps)
             assert tracking.n == 0
+
+
+class _Blink(_Monitor):
+    """Stand-in monitor that fails scans 5–7 (a passing crowd, a kidnapping) and passes the rest."""
+
+    def update(self, model: LineEkfModel, correction: Correction, ranges: np.ndarray, angles: np.ndarray,
+               stamp: float) -> _Report:  # fmt: skip
+        rep = super().update(model, correction, ranges, angles, stamp)
+        return _Report("degraded", math.inf, rep.explained) if 5 <= self.n - 1 <= 7 else rep
+
+
+@pytest.mark.parametrize(("proposed", "reconfirm"), [("truth", True), ("decoy", True), ("decoy", False)])
+def test_a_failed_track_returns_to_tracking_only_when_a_global_attempt_proposes_it(
+    proposed: str, reconfirm: bool
+) -> None:
+    """After the monitor failed a track, its passing again is not enough: a global attempt on that scan
+    must propose the track's pose (else it stays degraded and the attempt's poses start a bank)."""
+    lm = builtin_line_map("office")
+    model = LineEkfModel.create(lm, sigma_d=0.01, max_range=15.0)
+    truth = _straight(np.array([6.0, 6.5, 0.0]), 14, step=0.05)
+    oracle = _Oracle()
+    oracle.poses = [np.array([20.0, 6.5, math.pi])]
+    oracle.follow = 0 if proposed == "truth" else None
+    cfg = TrackerConfig(reconfirm=reconfirm, relocalize_after_s=10.0)
+    tr = LineTracker(model, oracle, _Blink(), cfg, prior=Gaussian(truth[0], COV0))
+    status = [s.status for s in _drive(tr, lm, truth)]
+    assert status[:5] == ["tracking"] * 5
+    assert status[5:8] == ["degraded"] * 3
+    if not reconfirm:
+        assert status[8] == "tracking"
+        assert oracle.calls == 0
+    elif proposed == "truth":
+        assert status[8:] == ["tracking"] * (len(truth) - 8)
+        assert oracle.calls == 1  # one attempt confirmed it; none after
+    else:
+        assert status[8] != "tracking"
+        assert tr.mode is Mode.BANK  # the decoy and the track are weighed against each other
+        assert oracle.calls >= 1

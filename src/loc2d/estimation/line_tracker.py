@@ -142,6 +142,10 @@ class TrackerConfig:
         on the Intel log, but they also re-propose (confirm) and replace the bank's poses: at 1 s
         the CPU per scan fell from 1.45 to 0.89 ms on 45 start windows, and 2 of them locked wrong
         (0 without the limit)
+    reconfirm : a track that the monitor failed goes back to ``tracking`` only when a global attempt
+        on a later scan proposes it again (``confirm_m``, ``confirm_deg``); until then it is
+        ``degraded``. After a kidnapping the EKF can settle on a wrong pose that the monitor then
+        passes: on the Intel log that re-locked wrong after 8 % of 88 kidnappings
     """
 
     bank: BankConfig = field(default_factory=BankConfig)
@@ -159,6 +163,7 @@ class TrackerConfig:
     confirm_deg: float = 10.0
     probation_scans: int = 25
     bank_search_every_s: float = 0.0
+    reconfirm: bool = True
 
     def __post_init__(self) -> None:
         if self.search_every < 1 or self.window < 1 or self.min_search_lines < 0:
@@ -413,6 +418,33 @@ class LineTracker:
             return best
         return corr
 
+    def _recover(self, found: list[Gaussian]) -> bool:
+        """Start a bank of the current belief and the ``found`` poses away from it (recovering)."""
+        far = [] if self.belief is None else _far_from(found, [self.belief], self.config.bank.merge_d2)
+        if not far or self.belief is None:
+            return False
+        self.bank = bank_init([self.belief, *far])
+        self.confirmed, self.trial = set(), -1
+        self.mode, self.recovering = Mode.BANK, True
+        self.since_attempt = 0
+        return True
+
+    def _reconfirm(
+        self, stamp: float, ranges: FloatArray, angles: FloatArray, n_lines: int
+    ) -> tuple[bool, float]:
+        """A track the monitor failed passes again: whether a global attempt on this scan proposes
+        it again (within ``confirm_m``, ``confirm_deg``), and the attempt's CPU time. An attempt
+        that proposes only other poses starts a bank with the belief (`_recover`); a scan with
+        fewer than ``min_search_lines`` lines waits for a later one."""
+        if self.belief is None or n_lines < self.config.min_search_lines:
+            return False, 0.0
+        self.last_attempt = stamp
+        found, cpu = self._attempt(ranges, angles)
+        if any(self._near(g, self.belief) for g in found):
+            return True, cpu
+        self._recover(found)
+        return False, cpu
+
     @staticmethod
     def _mover(increment: PoseIncrement | None) -> Callable[[Gaussian], Gaussian]:
         if increment is None:
@@ -432,9 +464,14 @@ class LineTracker:
         status = str(rep.status)
         cpu = 0.0
         cands = np.zeros((0, 3))
+        again = self.config.reconfirm and self.config.confirm_m > 0
+        if status == "tracking" and self.bad_since is not None and again:
+            ok, cpu = self._reconfirm(stamp, ranges, angles, n_lines)
+            status = "tracking" if ok else "degraded"
+            cands = self.bank.means if self.bank is not None else cands
         if status == "tracking":
             self.bad_since = None
-        else:
+        elif self.mode is Mode.TRACK:
             if self.bad_since is None:
                 self.bad_since = stamp
             held = stamp - self.bad_since >= self.config.relocalize_after_s
@@ -443,12 +480,7 @@ class LineTracker:
             if held and due:
                 self.last_attempt = stamp
                 found, cpu = self._attempt(ranges, angles)
-                far = _far_from(found, [self.belief], self.config.bank.merge_d2)
-                if far:
-                    self.bank = bank_init([self.belief, *far])
-                    self.confirmed, self.trial = set(), -1
-                    self.mode, self.recovering = Mode.BANK, True
-                    self.since_attempt = 0
+                if self._recover(found) and self.bank is not None:
                     cands = self.bank.means
         prot = float(rep.protection_m) if status == "tracking" else math.inf
         self.last_status = status
