@@ -7,8 +7,10 @@ initialisation (`initialize_pose(method="index")`, global prior) on that first s
 set-membership tracker of Hanebeck & Schmidt §4 (`loc2d.estimation.set_membership.track`) then
 fuses every bearing; at ``kidnap_time`` the robot is carried ``kidnap_shift`` seconds along the
 course, unseen by the dead reckoning. When the tracker declares itself lost it re-initialises
-with the indexed search on the next complete scan (its bearings rotated to the scan's last instant
-by the dead-reckoning heading, the scan's motion added to the bounds), like the office run.
+on the next ``reinit_sweeps`` complete sweeps with the motion-aware search
+(`loc2d.estimation.moving_init.initialize_moving`): each bearing comes with its dead-reckoning
+offset to the window's last instant and that offset's error bound, so the gates hold the
+odometry's error over the window, not the 10 cm the robot drives during one sweep.
 
 Figures (as in the office run, `loc2d.experiments.hanebeck`): maximum position / heading error and
 containment of the true pose in the set over the scored events (all but those from the kidnapping
@@ -20,8 +22,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,10 +36,10 @@ from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation.association import InitConfig, InitFailure, Initialization, initialize_pose
+from loc2d.estimation.association import InitConfig, Initialization, initialize_pose
+from loc2d.estimation.moving_init import MovingInitConfig, initialize_moving, offsets_from_increments
 from loc2d.estimation.set_membership import TrackerConfig, TrackResult, track
 from loc2d.experiments._hanebeck_run import recovery_time, score
-from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
 from loc2d.sim.omni import DeadReckoning, DeadReckoningModel, OmniCourse, simulate_dead_reckoning
@@ -78,8 +81,11 @@ class WarehouseRunConfig:
     start_offset : float
         Where on the course the robot stands for the first scan, s of driving (10 s: in the first
         aisle, not in the end cross aisle where few reflectors are in view).
-    reinit_max_nodes : int
-        Node budget of one re-initialisation attempt (the tracker tries again after the next scan).
+    reinit : MovingInitConfig
+        The motion-aware re-initialisation.
+    reinit_sweeps : int
+        Sweeps joined by dead reckoning for one re-initialisation attempt (the tracker tries again
+        after the next sweep).
     """
 
     warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
@@ -90,7 +96,8 @@ class WarehouseRunConfig:
     tracker: TrackerConfig | None = None
     init: InitConfig = field(default_factory=InitConfig)
     dead_reckoning: DeadReckoningModel = field(default_factory=DeadReckoningModel)
-    reinit_max_nodes: int = 3_000_000
+    reinit: MovingInitConfig = field(default_factory=MovingInitConfig)
+    reinit_sweeps: int = 2
     start_offset: float = 10.0
 
     def __post_init__(self) -> None:
@@ -100,6 +107,8 @@ class WarehouseRunConfig:
             raise InputError("warehouse kidnap_time must lie inside the run")
         if not (math.isfinite(self.kidnap_shift) and self.kidnap_shift > 0):
             raise InputError("warehouse kidnap_shift must be positive")
+        if not 1 <= self.reinit_sweeps <= 10:
+            raise InputError("warehouse reinit_sweeps must lie in [1, 10]")
 
     def tracker_config(self) -> TrackerConfig:
         """The tracker's settings (default: `TrackerConfig` with the sensor's range)."""
@@ -119,6 +128,7 @@ class WarehouseResult:
     recovery_s: float | None
     reinit_times_s: tuple[float, ...]
     reinit_events: tuple[int, ...]
+    reinit_reasons: tuple[str, ...]
     step_us: float
     counts: dict[str, int]
     track: TrackResult = field(repr=False)
@@ -137,6 +147,7 @@ class WarehouseResult:
             "reinitialisations": {
                 "events": list(self.reinit_events),
                 "times_ms": [1e3 * t for t in self.reinit_times_s],
+                "outcomes": dict(Counter(r.split(":")[0] for r in self.reinit_reasons)),
             },
             "tracker_step_us": self.step_us,
             "counts": dict(self.counts),
@@ -248,10 +259,10 @@ def global_prior(landmark_map: LandmarkMap) -> Ellipsoid:
     return Ellipsoid(np.r_[0.5 * (lo + hi), 0.0], shape)
 
 
-class IndexReinitializer:
-    """After the tracker is lost: the next complete scan through the indexed initialisation, its
-    bearings rotated to the scan's last instant by the dead-reckoning heading and the scan's motion
-    (speed × scan period) added to the position bound."""
+class MovingReinitializer:
+    """After the tracker is lost: the next ``reinit_sweeps`` complete sweeps through
+    `initialize_moving`, each bearing with its dead-reckoning offset (and bound) to the window's
+    last event (`offsets_from_increments`); the set it returns is valid after that event."""
 
     def __init__(self, cfg: WarehouseRunConfig, run_: _Run) -> None:
         w = cfg.warehouse
@@ -259,26 +270,24 @@ class IndexReinitializer:
         self.prior = global_prior(run_.nominal)
         self.max_range = w.max_range
         self.bound_alpha = warehouse_gonio(w).bound_alpha
-        period = warehouse_gonio(w).period
-        self.config = replace(
-            cfg.init, bound_position_extra=1.05 * w.speed * period, bound_heading_extra=math.radians(0.05),
-            index=replace(cfg.init.index, max_nodes=cfg.reinit_max_nodes),
-        )
-        self.cum_psi = np.concatenate([[0.0], np.cumsum(run_.dr.increments[:, 2])])
+        self.config = cfg.reinit
+        self.sweeps = cfg.reinit_sweeps
         self.times: list[float] = []
         self.reasons: list[str] = []
 
     def __call__(self, k_lost: int) -> tuple[Ellipsoid, int] | None:
         r = self.run
-        ev = np.flatnonzero(r.scan_index == int(r.scan_index[k_lost]) + 1)
-        if ev.size < 3:
+        s0 = int(r.scan_index[k_lost]) + 1
+        ev = np.flatnonzero((r.scan_index >= s0) & (r.scan_index < s0 + self.sweeps))
+        if ev.size < self.config.min_pairings or int(r.scan_index[-1]) < s0 + self.sweeps - 1:
             return None
-        last = int(ev[-1])
-        al = wrap_angle(r.bearings[ev] - (self.cum_psi[last + 1] - self.cum_psi[ev + 1]))
+        first, last = int(ev[0]), int(ev[-1])
+        offsets, bounds = offsets_from_increments(r.dr.increments[first : last + 1],
+                                                  r.dr.shape_bounds[first : last + 1])  # fmt: skip
         t0 = time.perf_counter()
-        res: Initialization | InitFailure = initialize_pose(
-            al, r.nominal, self.prior, self.bound_alpha, max_range=self.max_range, config=self.config,
-            method="index",
+        res = initialize_moving(
+            r.bearings[ev], offsets, r.nominal, self.prior, self.bound_alpha, max_range=self.max_range,
+            offset_bounds=bounds, sweeps=r.scan_index[ev], config=self.config,
         )
         self.times.append(time.perf_counter() - t0)
         self.reasons.append(res.reason)
@@ -300,7 +309,7 @@ def run(
     )
     init_time = time.perf_counter() - t0
     start = init.pose_set if isinstance(init, Initialization) else global_prior(r.nominal)
-    reinit = IndexReinitializer(cfg, r)
+    reinit = MovingReinitializer(cfg, r)
     tcfg = cfg.tracker_config()
     with Stopwatch() as sw:
         sm = track(
@@ -325,6 +334,6 @@ def run(
     counts["scored_events"] = int(np.count_nonzero(scored))
     return WarehouseResult(
         cfg, len(r.nominal), int(r.stamps.size), init.reason, init_time, metrics, recovery,
-        tuple(reinit.times), sm.reinit_events, step_us, counts, sm,
+        tuple(reinit.times), sm.reinit_events, tuple(reinit.reasons), step_us, counts, sm,
         truth, r.stamps,
     )  # fmt: skip
