@@ -53,6 +53,22 @@ def bound_at(
 
 
 @jit
+def offset_bearing(
+    px: float, py: float, psi: float, lx: float, ly: float, ox: float, oy: float
+) -> tuple[float, float, float, float]:  # pragma: no cover - jitted
+    """Predicted β (direction in the reference frame) of landmark L from the sensor at offset
+    (ox, oy) of the reference posture (px, py, ψ), and its gradient in (px, py, ψ)."""
+    co = math.cos(psi)
+    si = math.sin(psi)
+    dx = lx - (px + co * ox - si * oy)
+    dy = ly - (py + si * ox + co * oy)
+    r2 = max(dx * dx + dy * dy, 1e-300)
+    g0 = dy / r2
+    g1 = -dx / r2
+    return math.atan2(dy, dx) - psi, g0, g1, g0 * (-si * ox - co * oy) + g1 * (co * ox - si * oy) - 1.0
+
+
+@jit
 def fit(
     lm: FloatArray, radii: FloatArray, al: FloatArray, off: FloatArray, off_err: FloatArray,
     head_err: FloatArray, assoc: IntArray, bound_alpha: float, pose: FloatArray, cov: FloatArray,
@@ -81,13 +97,9 @@ def fit(
             ei = bound_at(lm[j, 0], lm[j, 1], sx, sy, radii[j], off_err[i], head_err[i], bound_alpha)
             e[i] = ei
             w = 1.0 / (ei * ei)
-            # predicted β = atan2(L − s) − ψ; its gradient in (x, y, ψ)
-            j0 = dy / r2
-            j1 = -dx / r2
-            dsx = -si * off[i, 0] - co * off[i, 1]
-            dsy = co * off[i, 0] - si * off[i, 1]
-            j2 = j0 * dsx + j1 * dsy - 1.0
-            r = wrap(al[i] - (math.atan2(dy, dx) - pose[2]))
+            pred, j0, j1, j2 = offset_bearing(pose[0], pose[1], pose[2], lm[j, 0], lm[j, 1], off[i, 0],
+                                              off[i, 1])  # fmt: skip
+            r = wrap(al[i] - pred)
             a00 += w * j0 * j0
             a01 += w * j0 * j1
             a02 += w * j0 * j2

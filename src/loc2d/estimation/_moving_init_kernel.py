@@ -61,6 +61,29 @@ def heading_key(u: float, v: float) -> float:  # pragma: no cover - jitted
 
 
 @jit
+def anchor_family(
+    exa: float, eya: float, ca: float, exb: float, eyb: float, cb: float, jx: float, jy: float, lx: float,
+    ly: float,
+) -> tuple[float, float, float, float, float, float, bool]:  # pragma: no cover - jitted
+    """The postures in which anchor ray a (direction e_a, ``ca`` = d_a × e_a) sees landmark j and ray
+    b sees l: t = t0 + T (u, v) (offset-ray equations of a and b solved for t). Returns
+    (t0x, t0y, T00, T01, T10, T11, ok); not ok when the two rays are parallel."""
+    det = -eya * exb + exa * eyb
+    if abs(det) < 1e-9:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+    i00 = -exb / det
+    i01 = exa / det
+    i10 = -eyb / det
+    i11 = eya / det
+    gax = jx * eya - jy * exa
+    gay = jy * eya + jx * exa
+    gbx = lx * eyb - ly * exb
+    gby = ly * eyb + lx * exb
+    return (i00 * ca + i01 * cb, i10 * ca + i11 * cb, -(i00 * gax + i01 * gbx), -(i00 * gay + i01 * gby),
+            -(i10 * gax + i11 * gbx), -(i10 * gay + i11 * gby), True)  # fmt: skip
+
+
+@jit
 def solve3(
     t0x: float, t0y: float, t00: float, t01: float, t10: float, t11: float, gx: float, gy: float,
     fx: float, fy: float, c: float, sign: float,
@@ -108,15 +131,6 @@ def search_anchor(
     ey = np.sin(al)
     cc = off[:, 0] * ey - off[:, 1] * ex  # d_i × e_i
     de = off[:, 0] * ex + off[:, 1] * ey  # d_i · e_i
-    fdet = ey[a] * (-ex[b]) - (-ex[a]) * ey[b]
-    if abs(fdet) < 1e-9:
-        return
-    i00 = -ex[b] / fdet
-    i01 = ex[a] / fdet
-    i10 = -ey[b] / fdet
-    i11 = ey[a] / fdet
-    t0x = i00 * cc[a] + i01 * cc[b]
-    t0y = i10 * cc[a] + i11 * cc[b]
     gam_ab = wrap(al[b] - al[a])
     d_ab = max(big_r, 2.0 * big_r * abs(math.sin(0.5 * gam_ab))) + 2.0 * mg
     dmax_v = np.empty(h)
@@ -153,8 +167,6 @@ def search_anchor(
             continue
         p0 = nb_ptr[j]
         deg = nb_ptr[j + 1] - p0
-        gax = jx * ey[a] - jy * ex[a]
-        gay = jy * ey[a] + jx * ex[a]
         for ql in range(deg):
             if nb_dist[p0 + ql] > d_ab:
                 break
@@ -163,12 +175,10 @@ def search_anchor(
                 counters[K_ABORTED] = 1
                 return
             l_ = nb_idx[p0 + ql]
-            gbx = lm[l_, 0] * ey[b] - lm[l_, 1] * ex[b]
-            gby = lm[l_, 1] * ey[b] + lm[l_, 0] * ex[b]
-            t00 = -(i00 * gax + i01 * gbx)
-            t01 = -(i00 * gay + i01 * gby)
-            t10 = -(i10 * gax + i11 * gbx)
-            t11 = -(i10 * gay + i11 * gby)
+            t0x, t0y, t00, t01, t10, t11, ok = anchor_family(ex[a], ey[a], cc[a], ex[b], ey[b], cc[b], jx, jy,
+                                                             lm[l_, 0], lm[l_, 1])  # fmt: skip
+            if not ok:
+                return
             pair_id += 1
             n_items = 0
             n_touch = 0
