@@ -106,7 +106,8 @@ def test_offsets_from_increments_match_the_course_and_bound_the_error() -> None:
     dr = simulate_dead_reckoning(run.course.pose_at, np.r_[t[0] - 1e-3, t], DeadReckoningModel(),
                                  np.random.default_rng(4))
     off, bounds = offsets_from_increments(dr.increments, dr.shape_bounds)
-    assert off.shape == (t.size, 3) and bounds.shape == (t.size, 2)
+    assert off.shape == (t.size, 3)
+    assert bounds.shape == (t.size, 2)
     np.testing.assert_allclose(off[-1], 0.0, atol=1e-12)
     err = np.hypot(*(off[:, :2] - exact[:, :2]).T)
     assert np.all(err <= bounds[:, 0] + 1e-12)
@@ -169,7 +170,8 @@ def test_too_few_bearings_and_bad_input() -> None:
     run = simulate_warehouse(SMALL, 0.1, np.random.default_rng(7), t0=12.0)
     prior = _global_prior(run.nominal_map)
     res = initialize_moving(np.zeros(3), np.zeros((3, 3)), run.nominal_map, prior, 1e-4, max_range=4.0)
-    assert not res and "at least" in res.reason
+    assert not res
+    assert "at least" in res.reason
     with pytest.raises(InputError):
         initialize_moving(np.zeros(6), np.zeros((5, 3)), run.nominal_map, prior, 1e-4, max_range=4.0)
     with pytest.raises(InputError):
