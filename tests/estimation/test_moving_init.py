@@ -27,7 +27,7 @@ def _offset_bearings(pose: np.ndarray, lm: np.ndarray, off: np.ndarray) -> np.nd
     c, s = math.cos(pose[2]), math.sin(pose[2])
     sx = pose[0] + c * off[:, 0] - s * off[:, 1]
     sy = pose[1] + s * off[:, 0] + c * off[:, 1]
-    return np.arctan2(lm[:, 1] - sy, lm[:, 0] - sx) - pose[2]
+    return np.asarray(np.arctan2(lm[:, 1] - sy, lm[:, 0] - sx) - pose[2], dtype=np.float64)
 
 
 def test_three_bearing_solve_with_offsets_is_exact() -> None:

@@ -34,12 +34,13 @@ from loc2d._progress import Progress
 from loc2d._progress import track as progress_track
 from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
-from loc2d._typing import FloatArray, IntArray
+from loc2d._typing import BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.association import InitConfig, Initialization, initialize_pose
 from loc2d.estimation.moving_init import MovingInitConfig, initialize_moving, offsets_from_increments
-from loc2d.estimation.set_membership import TrackerConfig, TrackResult, track
-from loc2d.experiments._hanebeck_run import recovery_time, score
+from loc2d.estimation.set_membership import EventStatus, TrackerConfig, TrackResult, track
+from loc2d.experiments._hanebeck_run import score
+from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
 from loc2d.sim.omni import DeadReckoning, DeadReckoningModel, OmniCourse, simulate_dead_reckoning
@@ -71,7 +72,11 @@ class WarehouseRunConfig:
     kidnap_time : float or None
         Instant of the kidnapping, s (None: none).
     kidnap_shift : float
-        How far along the course the robot is carried, s of driving.
+        How far along the course the robot is carried, s of driving (30 s: from the 300 s kidnapping
+        of the 10-minute run into an aisle; 60 s would land on the reflector-less return leg).
+    recovery_hold : float
+        Recovered: the error is back within 2 cm / 0.5° and stays there for this long, s (or to the
+        end of the run).
     seed : int
     tracker : TrackerConfig
         The set-membership tracker (its ``max_range`` defaults to the sensor's range here).
@@ -91,7 +96,8 @@ class WarehouseRunConfig:
     warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
     duration: float = 600.0
     kidnap_time: float | None = 300.0
-    kidnap_shift: float = 60.0
+    kidnap_shift: float = 30.0
+    recovery_hold: float = 5.0
     seed: int = 0
     tracker: TrackerConfig | None = None
     init: InitConfig = field(default_factory=InitConfig)
@@ -107,6 +113,8 @@ class WarehouseRunConfig:
             raise InputError("warehouse kidnap_time must lie inside the run")
         if not (math.isfinite(self.kidnap_shift) and self.kidnap_shift > 0):
             raise InputError("warehouse kidnap_shift must be positive")
+        if not (math.isfinite(self.recovery_hold) and self.recovery_hold >= 0):
+            raise InputError("warehouse recovery_hold must be ≥ 0")
         if not 1 <= self.reinit_sweeps <= 10:
             raise InputError("warehouse reinit_sweeps must lie in [1, 10]")
 
@@ -294,6 +302,36 @@ class MovingReinitializer:
         return (res.pose_set, last) if isinstance(res, Initialization) else None
 
 
+def recovery_after(
+    stamps: FloatArray, est: FloatArray, truth: FloatArray, t_kid: float, hold: float
+) -> float | None:
+    """Time from ``t_kid`` to the first event from which the error stays within 2 cm / 0.5° for
+    ``hold`` seconds (or to the end of the run); None when it never does."""
+    err = np.hypot(est[:, 0] - truth[:, 0], est[:, 1] - truth[:, 1])
+    herr = np.abs(wrap_angle(est[:, 2] - truth[:, 2]))
+    good = (err <= RECOVERY_POS) & (herr <= RECOVERY_HEAD) & (stamps >= t_kid)
+    idx = np.flatnonzero(good)
+    if idx.size == 0:
+        return None
+    for run_ in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+        k0, k1 = int(run_[0]), int(run_[-1])
+        if k1 == stamps.size - 1 or stamps[k1 + 1] - stamps[k0] >= hold:
+            return float(stamps[k0] - t_kid)
+    return None
+
+
+def _unestimated(sm: TrackResult) -> BoolArray:
+    """Events after a loss up to (not including) the re-initialisation's event: they carry the new
+    set, which is valid only at the re-initialisation's own (later) instant."""
+    out = np.zeros(sm.status.shape[0], dtype=bool)
+    for k in sm.reinit_events:
+        j = k - 1
+        while j >= 0 and sm.status[j] == EventStatus.SKIPPED:
+            out[j] = True
+            j -= 1
+    return out
+
+
 def run(
     config: WarehouseRunConfig | None = None, *, rng: RngLike = None, progress: Progress | None = None
 ) -> WarehouseResult:
@@ -319,12 +357,11 @@ def run(
     # the tracker's own time per event (the re-initialisations it called are timed apart)
     step_us = 1e6 * max(sw.seconds - sum(reinit.times), 0.0) / max(r.stamps.size, 1)
     truth = r.true_poses
-    scored = np.ones(r.stamps.size, dtype=bool)
+    # no estimate between a loss and the re-initialisation's own instant (those events carry the new set)
+    scored = ~_unestimated(sm)
     recovery: float | None = None
     if cfg.kidnap_time is not None:
-        recovery = recovery_time(
-            r.stamps, sm.centers, truth, cfg.kidnap_time, bound_pos=RECOVERY_POS, bound_head=RECOVERY_HEAD
-        )
+        recovery = recovery_after(r.stamps, sm.centers, truth, cfg.kidnap_time, cfg.recovery_hold)
         t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
         scored &= ~((r.stamps >= cfg.kidnap_time) & (r.stamps < t_back))
     metrics = score(sm.centers[scored], truth[scored], sm.shapes[scored])
@@ -332,6 +369,7 @@ def run(
     wrong = (sm.landmarks >= 0) & (sm.landmarks != r.landmark_ids)
     counts["wrong_associations"] = int(np.count_nonzero(wrong))
     counts["scored_events"] = int(np.count_nonzero(scored))
+    counts["unestimated_events"] = int(np.count_nonzero(_unestimated(sm)))
     return WarehouseResult(
         cfg, len(r.nominal), int(r.stamps.size), init.reason, init_time, metrics, recovery,
         tuple(reinit.times), sm.reinit_events, tuple(reinit.reasons), step_us, counts, sm,
