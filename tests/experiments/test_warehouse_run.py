@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError
-from loc2d.experiments.warehouse import WarehouseRunConfig, global_prior, run
+from loc2d.experiments.warehouse import WarehouseRunConfig, global_prior, recovery_after, run
 from loc2d.sim.warehouse import WarehouseConfig, warehouse_map
 
 SMALL = WarehouseConfig(n_landmarks=240, n_aisles=4)
@@ -47,6 +47,29 @@ def test_kidnapping_excludes_the_unrecovered_events_from_the_score() -> None:
     assert np.linalg.norm(res.true_poses[k, :2] - res.true_poses[k - 1, :2]) > 1.0
 
 
+def test_kidnapped_robot_recovers_within_two_seconds_by_the_moving_reinitialisation() -> None:
+    res = run(WarehouseRunConfig(warehouse=SMALL, duration=6.0, kidnap_time=2.0, kidnap_shift=3.0, seed=2))
+    assert res.recovery_s is not None
+    assert res.recovery_s <= 2.0
+    assert len(res.reinit_events) >= 1
+    assert res.summary()["reinitialisations"]["outcomes"].get("ok", 0) >= 1
+    assert res.metrics["inside"] == 1.0
+    k = res.reinit_events[-1]
+    assert np.hypot(*(res.track.centers[k, :2] - res.true_poses[k, :2])) < 0.02
+
+
+def test_recovery_needs_the_error_to_stay_within_the_bounds_for_the_hold() -> None:
+    t = np.arange(0.0, 10.0, 0.1)
+    truth = np.zeros((t.size, 3))
+    est = truth.copy()
+    est[(t >= 2.0) & (t < 3.0), 0] = 1.0  # lost after the kidnapping at 2 s
+    est[(t >= 4.0) & (t < 4.5), 0] = 0.05  # a short excursion after a brief re-lock
+    assert recovery_after(t, est, truth, 2.0, 0.5) == pytest.approx(1.0)
+    assert recovery_after(t, est, truth, 2.0, 2.0) == pytest.approx(2.5)
+    est[t >= 2.0, 0] = 1.0
+    assert recovery_after(t, est, truth, 2.0, 2.0) is None
+
+
 def test_global_prior_contains_the_map() -> None:
     m = warehouse_map(SMALL, np.random.default_rng(0))
     prior = global_prior(m)
@@ -63,3 +86,5 @@ def test_bad_settings() -> None:
         WarehouseRunConfig(duration=10.0, kidnap_time=12.0)
     with pytest.raises(InputError):
         WarehouseRunConfig(kidnap_shift=-1.0)
+    with pytest.raises(InputError):
+        WarehouseRunConfig(reinit_sweeps=0)
