@@ -98,11 +98,29 @@ def test_initialisation_in_the_warehouse_never_returns_a_wrong_pose() -> None:
     assert right >= 3
 
 
+def test_end_reflectors_face_the_cross_aisles() -> None:
+    cfg = WarehouseConfig(n_landmarks=200, n_aisles=4, end_reflectors=2)
+    m = warehouse_map(cfg, np.random.default_rng(3))
+    blocks = len(np.arange(cfg.cross_aisle, cfg.cross_aisle + cfg.length, cfg.block_length + cfg.cross_aisle))
+    assert len(m) == 200 + 2 * 2 * blocks * (cfg.n_aisles - 1)
+    # from the end cross aisle, beside rack 0's end face, its two end reflectors are in view
+    x_end = cfg.cross_aisle + cfg.length
+    here = np.array([x_end + 0.5 * cfg.cross_aisle, cfg.aisle_width + 0.5 * cfg.rack_depth])
+    vis = m.visible(here, max_range=cfg.max_range)
+    ends = np.abs(m.positions[:, 0] - (x_end + cfg.inset)) < 1e-9
+    assert np.count_nonzero(vis & ends) >= 2
+    none = warehouse_map(CFG, np.random.default_rng(3))
+    assert np.count_nonzero(none.visible(here, max_range=CFG.max_range)
+                            & (np.abs(none.positions[:, 0] - (x_end + CFG.inset)) < 1e-9)) == 0
+
+
 def test_bad_config() -> None:
     with pytest.raises(InputError):
         WarehouseConfig(jitter=1.0)
     with pytest.raises(InputError):
         WarehouseConfig(n_landmarks=3, n_aisles=4)
+    with pytest.raises(InputError):
+        WarehouseConfig(end_reflectors=-1)
     with pytest.raises(InputError):
         simulate_warehouse(CFG, 0.0)
 

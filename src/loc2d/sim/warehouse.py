@@ -41,9 +41,12 @@ __all__ = [
 class WarehouseConfig:
     """Geometry and sensor of the warehouse (lengths in m).
 
-    ``n_landmarks`` fixes the number of reflectors: the aisle length follows from it (two faces
-    per aisle, one reflector per ``pitch``). The default geometry gives 2 / (pitch · (aisle_width +
-    rack_depth)) ≈ 0.28 reflectors per m².
+    ``n_landmarks`` fixes the number of reflectors on the aisle faces: the aisle length follows
+    from it (two faces per aisle, one reflector per ``pitch``). The default geometry gives
+    2 / (pitch · (aisle_width + rack_depth)) ≈ 0.28 reflectors per m². ``end_reflectors`` adds that
+    many reflectors on each end face of every rack block (facing the cross aisles, spread over the
+    rack depth, jittered along it); 0 by default (none: the cross aisles see only what the aisle
+    openings show).
     """
 
     n_landmarks: int = 1000
@@ -60,6 +63,7 @@ class WarehouseConfig:
     max_range: float = 4.0
     p_miss: float = 0.1
     false_rate: float = 0.05
+    end_reflectors: int = 0
 
     def __post_init__(self) -> None:
         if self.n_landmarks < 2 * self.n_aisles or self.n_aisles < 1:
@@ -71,6 +75,8 @@ class WarehouseConfig:
                 raise InputError(f"warehouse {name} must be positive, got {v}")
         if not 0 <= self.jitter < 0.5 * self.pitch:
             raise InputError("warehouse jitter must lie in [0, pitch / 2)")
+        if not 0 <= self.end_reflectors <= 20:
+            raise InputError("warehouse end_reflectors must lie in [0, 20]")
         if not 0 < self.inset + self.jitter < 0.5 * self.aisle_width:
             raise InputError("warehouse inset + jitter must lie in (0, aisle_width / 2)")
 
@@ -134,9 +140,28 @@ def warehouse_map(cfg: WarehouseConfig, rng: RngLike = None) -> LandmarkMap:
         lim = 0.5 * cfg.aisle_width - 1e-3
         pos[band, 1] = np.clip(pos[band, 1], yc - lim, yc + lim)
     pos = pos[: cfg.n_landmarks] if pos.shape[0] > cfg.n_landmarks else pos
+    if cfg.end_reflectors:
+        pos = np.concatenate([pos, _end_reflectors(cfg, g)])
     return LandmarkMap.from_arrays(
         pos, bound_radius=cfg.bound_radius, walls=_rack_walls(cfg), name=f"warehouse_{pos.shape[0]}"
     )
+
+
+def _end_reflectors(cfg: WarehouseConfig, g: np.random.Generator) -> FloatArray:
+    """``end_reflectors`` per end face of every rack block, ``inset`` outside the face, evenly over
+    the rack depth with a jitter of ±min(jitter, a quarter of their spacing) along it, shape (E, 2)."""
+    x0, x1 = cfg.cross_aisle, cfg.cross_aisle + cfg.length
+    step = cfg.rack_depth / cfg.end_reflectors
+    amp = min(cfg.jitter, 0.25 * step)
+    out = []
+    for r in range(cfg.n_aisles - 1):
+        ylo = r * cfg.period_y + cfg.aisle_width
+        ys = ylo + (np.arange(cfg.end_reflectors) + 0.5) * step
+        for xs in np.arange(x0, x1, cfg.block_length + cfg.cross_aisle):
+            xe = min(xs + cfg.block_length, x1)
+            for x in (xs - cfg.inset, xe + cfg.inset):
+                out.append(np.stack([np.full_like(ys, x), ys + g.uniform(-amp, amp, ys.size)], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2))
 
 
 def warehouse_course(cfg: WarehouseConfig) -> OmniCourse:
