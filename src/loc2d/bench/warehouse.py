@@ -3,7 +3,9 @@
 One run of ``$LOC2D_BENCH_WAREHOUSE_S`` seconds (default 600, 60 with ``--quick``; the kidnapping
 at half time): the set-membership tracker's maximum position and heading errors and containment
 over the scored events, the recovery time after the kidnapping and the tracker's time per bearing
-event (re-initialisations and numba compilation excluded; a short run compiles first).
+event (re-initialisations and numba compilation excluded; a short run compiles first). The
+re-initialisation is the motion-aware search (`loc2d.estimation.moving_init`) on two sweeps; the
+recovery counts from the kidnapping until the error is back within 2 cm / 0.5° for 5 s.
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def duration(quick: bool) -> float:
 
 def run(quick: bool) -> list[BenchRow]:
     d = duration(quick)
-    run_warehouse(WarehouseRunConfig(duration=2.0, kidnap_time=None, seed=1))  # compile the kernels
+    # compile the kernels (the tracker's and, through a kidnapping, the re-initialisation's)
+    run_warehouse(WarehouseRunConfig(duration=3.0, kidnap_time=1.5, kidnap_shift=3.0, seed=1))
     res = run_warehouse(WarehouseRunConfig(duration=d, kidnap_time=0.5 * d))
     m = res.metrics
     note = (
