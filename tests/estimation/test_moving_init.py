@@ -145,7 +145,9 @@ def test_moving_scans_initialise_inside_the_bound_and_never_wrong() -> None:
         if res:
             assert res.method == "moving"
             assert np.hypot(*(res.pose[:2] - truth[:2])) < 0.02
-            assert res.pose_set.contains(truth)
+            d = truth - res.pose_set.center
+            d[2] = math.remainder(d[2], 2 * math.pi)
+            assert float(d @ np.linalg.solve(res.pose_set.shape, d)) <= 1.0
             right += 1
         else:
             assert res.reason
