@@ -234,6 +234,18 @@ def test_stopwatch_leaves_compilation_out(monkeypatch):
     assert sw.seconds < 0.5 * wall
 
 
+def test_cpu_stopwatch_does_not_count_sleeping() -> None:
+    import time
+
+    from loc2d._kernels import compile_watch
+
+    with compile_watch.Stopwatch(cpu=True) as cpu, compile_watch.Stopwatch() as wall:
+        time.sleep(0.2)
+        sum(i * i for i in range(200_000))  # some CPU work
+    assert wall.seconds >= 0.2
+    assert 0.0 < cpu.seconds < wall.seconds - 0.15
+
+
 def test_every_output_folder_defaults_to_loc2d_command_in_the_current_folder():
     from loc2d.cli import build_parser
 

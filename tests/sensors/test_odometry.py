@@ -178,3 +178,13 @@ def test_fused_prediction_equals_model_plus_ekf_predict(
     xf, pf = predict_wheels_fused(mean, cov, tick, DRIVE)
     np.testing.assert_allclose(xf, g.mean, atol=1e-12)
     np.testing.assert_allclose(pf, g.cov, rtol=1e-10, atol=1e-15)
+
+
+def test_a_step_of_a_subnormal_duration_is_predicted() -> None:
+    """The process noise of a 2.2e-313 s step is subnormal; the covariance check is scale-free."""
+    from loc2d.estimation.ekf import predict
+
+    m = predict_wheels(np.zeros(3), WheelTick(np.array([1.0, 2.0]), 2.2e-313), DRIVE)
+    assert 0.0 < float(np.abs(m.cov_process).max()) < 1e-300
+    g = predict(m.mean_pred, np.eye(3) * 1e-4, m.jac_state, m.cov_process)
+    np.testing.assert_allclose(g.cov, np.eye(3) * 1e-4, atol=1e-12)

@@ -94,20 +94,23 @@ class Stopwatch:
 
     ``with Stopwatch() as sw: ...`` then ``sw.seconds`` (run time) and ``sw.compile_seconds`` (the
     part spent compiling loc2d kernels, counted when `watch_compilation` is on, as under the CLI).
+    ``Stopwatch(cpu=True)`` measures the process's CPU time instead of wall time (for comparing two
+    methods on a shared machine: a busy machine stretches wall time, not CPU time).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, cpu: bool = False) -> None:
         self.seconds = 0.0
         self.compile_seconds = 0.0
         self._t0 = 0.0
         self._c0 = 0.0
+        self._clock = time.process_time if cpu else time.perf_counter
 
     def __enter__(self) -> Stopwatch:
         self._c0 = compile_seconds()
-        self._t0 = time.perf_counter()
+        self._t0 = self._clock()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        wall = time.perf_counter() - self._t0
+        wall = self._clock() - self._t0
         self.compile_seconds = compile_seconds() - self._c0
         self.seconds = max(wall - self.compile_seconds, 0.0)

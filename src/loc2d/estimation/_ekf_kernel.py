@@ -125,7 +125,8 @@ def all_finite(a: FloatArray) -> bool:  # pragma: no cover - compiled
 def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
     """`COV_OK` for a finite, symmetric, positive semi-definite (n, n) matrix, else the first failed
     test's code. Round-off is tolerated: asymmetry and negative eigenvalues down to 1e-9 of the
-    largest entry (the PSD test is a Cholesky factorisation of ``c + 1e-9·max|c|·I``)."""
+    largest entry (the PSD test is a Cholesky factorisation of ``c / max|c| + 1e-9·I``: scaled, so
+    that a tiny covariance, e.g. the process noise of a 1e-313 s step, is judged like a large one)."""
     n = c.shape[0]
     scale = 0.0
     for i in range(n):
@@ -136,14 +137,14 @@ def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
             scale = max(scale, abs(v))
     if scale == 0.0:
         return COV_OK
-    tol = 1e-9 * scale
+    tol = 1e-9
     for i in range(n):
         for j in range(i):
-            if abs(c[i, j] - c[j, i]) > tol:
+            if abs(c[i, j] / scale - c[j, i] / scale) > tol:
                 return COV_ASYMMETRIC
     low = np.zeros((n, n))
     for j in range(n):
-        acc = c[j, j] + tol
+        acc = c[j, j] / scale + tol
         for k in range(j):
             acc -= low[j, k] * low[j, k]
         if not acc > 0.0:
@@ -151,7 +152,7 @@ def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
         dj = np.sqrt(acc)
         low[j, j] = dj
         for i in range(j + 1, n):
-            acc_i = 0.5 * (c[i, j] + c[j, i])
+            acc_i = 0.5 * (c[i, j] / scale + c[j, i] / scale)
             for k in range(j):
                 acc_i -= low[i, k] * low[j, k]
             low[i, j] = acc_i / dj

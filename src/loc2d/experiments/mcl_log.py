@@ -12,7 +12,8 @@ free cells of the map's bounding box).
 - `run_intel`: the Intel Research Lab evaluation of `loc2d.experiments.intel` with MCL in place of
   the line EKF (same map, same initial pose, same corrected poses and relations).
 
-Times exclude numba compilation (`loc2d._kernels.compile_watch.Stopwatch`) and the reading.
+Times are CPU time (process time) without numba compilation (`loc2d._kernels.compile_watch.Stopwatch`)
+and without the reading.
 """
 
 from __future__ import annotations
@@ -76,8 +77,8 @@ class MclRun:
     injection : (N,) the recovery's injection probability
     n_beams : (N,) beams the last filter update used
     n_explained : (N,) of those, beams ending within 2 σ_hit of a wall at the estimate
-    seconds : time in the localizer (compilation and reading excluded)
-    update_seconds : (U,) time of each filter update
+    seconds : CPU time in the localizer (compilation and reading excluded)
+    update_seconds : (U,) CPU time of each filter update
     update_tracking : (U,) bool, the filter was ``tracking`` when that update began (else it was a
         global attempt: initializing or lost)
     """
@@ -245,7 +246,7 @@ def localize_mcl(
     for rec in interruptible(scans):
         odo = rec.pose_odometry if rec.pose_odometry is not None else np.zeros(3)
         tracking_before = loc.status is MclStatus.TRACKING
-        with Stopwatch() as sw:
+        with Stopwatch(cpu=True) as sw:  # CPU time, as the line method's runs are timed
             loc.add_odometry(rec.stamp, odo)
             est = loc.add_scan(rec.stamp, rec.ranges_inf(), rec.angles, max_range=rec.max_range)
         rows.seconds += sw.seconds
