@@ -19,7 +19,7 @@ pairings makes the scan ambiguous: a reported failure, never a pose. Front end:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import TYPE_CHECKING
 
@@ -27,7 +27,8 @@ import numpy as np
 
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation._association_evidence import coverage, global_chance
+from loc2d.estimation._association_evidence import anchor_set, coverage, global_chance, posterior_risk
+from loc2d.estimation._association_extend import extend
 from loc2d.estimation._association_kernel import (
     H_BOUND_ALPHA,
     H_EXTRA_HEADING,
@@ -46,6 +47,7 @@ from loc2d.estimation._landmark_index_checks import (
     C_HYPOTHESES,
     C_ITEMS,
     C_NODES,
+    C_OVERFLOW,
     C_STOPPED,
     N_COUNTERS,
     N_PARAMS,
@@ -72,10 +74,6 @@ from loc2d.sets.ellipsoid import Ellipsoid
 
 if TYPE_CHECKING:
     from loc2d.estimation._association_grid import InitConfig
-
-#: Anchor and voter bearings must subtend at least this angle with the anchor bearing a, rad.
-MIN_SUBTENDED = math.radians(4.0)
-
 
 class InitMethod(StrEnum):
     """Search of `initialize_pose` (`InitConfig.method`)."""
@@ -113,7 +111,18 @@ class IndexConfig:
         ``method="auto"`` uses the tree up to this many landmarks.
     evidence : float
         Largest accepted expected number of chance postures explaining as many bearings as the
-        best (`expected_coincidences`); above it the scan is reported ambiguous.
+        best (`expected_coincidences`); above it the scan is reported ambiguous unless the
+        posterior test below accepts it.
+    miss_rate, false_rate : float
+        The sensor model: probability that a visible landmark gives no bearing, and expected
+        false bearings per true one (`loc2d.sensors.goniometer.Goniometer.p_miss`, ``false_rate``).
+    risk : float
+        Largest accepted posterior probability that a distinct posture caused the scan
+        (`posterior_risk`, after an exhaustive search of the rivals within the margin).
+    widen : int
+        Times a scan that only chance postures explaining fewer bearings leave undecided is
+        searched again with the margin one larger (those rivals then enumerated, keeping
+        4 × ``max_hypotheses`` per anchor set).
     """
 
     voters: int = 4
@@ -135,6 +144,10 @@ class IndexConfig:
     evidence_min_landmarks: int = 50
     small_map_margin: int = 1
     stop_min_bearings: int = 8
+    miss_rate: float = 0.1
+    false_rate: float = 0.05
+    risk: float = 1e-3
+    widen: int = 1
 
     def __post_init__(self) -> None:
         if not 1 <= self.voters <= 30:
@@ -147,10 +160,12 @@ class IndexConfig:
             raise InputError("init index.max_nodes, max_anchor_sets and max_hypotheses must be ≥ 1")
         if not 0.0 <= self.min_explained <= 1.0:
             raise InputError("init index.min_explained must lie in [0, 1]")
-        if self.ambiguity_margin < 0 or self.auto_max_landmarks < 0:
-            raise InputError("init index.ambiguity_margin and auto_max_landmarks must be ≥ 0")
+        if self.ambiguity_margin < 0 or self.auto_max_landmarks < 0 or self.widen < 0:
+            raise InputError("init index.ambiguity_margin, auto_max_landmarks and widen must be ≥ 0")
         if not 0 < self.evidence <= 1:
             raise InputError("init index.evidence must lie in (0, 1]")
+        if not (0 <= self.miss_rate < 1 and self.false_rate > 0 and 0 < self.risk < 1):
+            raise InputError("init index.miss_rate must lie in [0, 1), false_rate > 0, risk in (0, 1)")
         if not (self.distinct_position > 0 and self.distinct_heading > 0):
             raise InputError("init index.distinct_position and distinct_heading must be positive")
 
@@ -187,6 +202,8 @@ class IndexSearch:
     margin: int = 0  # ambiguity margin used (pairings)
     by_evidence: bool = False  # uniqueness from `global_coincidences`, not from coverage
     stopped_early: bool = False
+    risk: float = math.inf  # `posterior_risk` of the best posture (inf: not certified)
+    dropped_k: int = -1  # most pairings a hypothesis dropped from a full buffer may have had (-1: none)
 
 
 def search_index(
@@ -222,7 +239,7 @@ def search_index(
     if by_chance and n >= icfg.stop_min_bearings:
         stop_k = max(k_req, n - round(icfg.stop_unexplained * n))
     while len(sets) < icfg.max_anchor_sets:
-        chosen = _anchor_set(al, uses, avoid, icfg.voters, v_floor)
+        chosen = anchor_set(al, uses, avoid, icfg.voters, v_floor)
         if chosen is None:
             break
         a, b, voters = chosen
@@ -247,6 +264,9 @@ def search_index(
             hyp = _check(out_pose[q], out_assoc[q], al, landmark_map, prior, hparams, max_range)
             if hyp is not None and not any(np.array_equal(hyp.assoc, o.assoc) for o in out.hypotheses):
                 out.hypotheses.append(hyp)
+        if counters[C_OVERFLOW]:  # the set dropped hypotheses with at most its weakest kept pairings
+            out.dropped_k = max(out.dropped_k, int(out_k.min()))
+            counters[C_OVERFLOW] = 0
         if counters[C_ABORTED]:
             out.aborted = True
             break
@@ -285,7 +305,49 @@ def search_index(
     out.stopped_early = out.by_evidence
     out.anchor_sets = len(sets)
     _decide(out, icfg, k_req, cfg.residual_slack, index)
+    if out.best is None and out.hypotheses and not out.aborted:
+        _extend_and_decide(out, al, landmark_map, prior, hparams, index, cfg, k_req, (sets, spares))
+    if out.best is None and out.rival is None and out.certified and icfg.widen > 0:
+        # only chance postures explaining fewer bearings stand against the best: enumerate the
+        # next level of them too (`posterior_risk` then weighs them one by one)
+        wider = replace(icfg, ambiguity_margin=icfg.ambiguity_margin + 1, widen=icfg.widen - 1,
+                        max_hypotheses=4 * icfg.max_hypotheses)
+        deeper = search_index(al, landmark_map, prior, bound_alpha, max_range, replace(cfg, index=wider))
+        if deeper.best is not None:
+            return deeper
     return out
+
+
+#: Hypotheses extended after an undecided search at most (`_association_extend.extend`).
+MAX_EXTENDED = 12
+
+
+def _extend_and_decide(
+    out: IndexSearch, al: FloatArray, landmark_map: LandmarkMap, prior: Ellipsoid, hparams: FloatArray,
+    index: LandmarkIndex, cfg: InitConfig, k_req: int,
+    cover: tuple[list[tuple[int, int, tuple[int, ...]]], list[int]],
+) -> None:
+    """Pair the bearings left unpaired by the compiled association (`extend`) in the leading
+    hypotheses, re-establish coverage for the larger pairing count and decide again."""
+    n = al.shape[0]
+    k_old = max(o.k for o in out.hypotheses)
+    lead = sorted(
+        (o for o in out.hypotheses if o.k >= k_old - out.margin - 2), key=lambda o: (-o.k, o.unseen)
+    )[:MAX_EXTENDED]
+
+    def check(pose: FloatArray, assoc: IntArray) -> Hypothesis | None:
+        return _check(pose, assoc, al, landmark_map, prior, hparams, index.max_range)
+
+    more = extend(lead, al, landmark_map, index.max_range + index.margin, float(hparams[H_BOUND_ALPHA]),
+                  cfg.residual_slack, check)
+    if not more:
+        return
+    out.hypotheses += more
+    k_new = max(o.k for o in out.hypotheses)
+    if not out.certified:
+        out.certified = coverage(cover[0], cover[1], n, n - (k_new - out.margin))[0]
+    out.rival = None
+    _decide(out, cfg.index, k_req, cfg.residual_slack, index)
 
 
 def _params(
@@ -316,41 +378,6 @@ def _hypothesis_params(index: LandmarkIndex, bound_alpha: float, cfg: InitConfig
     p[H_SLACK] = cfg.residual_slack
     p[H_MAX_RANGE] = index.max_range + index.margin
     return p
-
-
-def _anchor_set(
-    al: FloatArray, uses: IntArray, avoid: tuple[int, ...], h_max: int, h_min: int
-) -> tuple[int, int, tuple[int, ...]] | None:
-    """Anchor bearings (a, b) and up to ``h_max`` (≥ ``h_min``) voters outside ``avoid``,
-    least-used first, voters spread in angle.
-
-    b is the bearing after a (counter-clockwise) nearest to 30° away; every voter subtends at
-    least `MIN_SUBTENDED` with a (and none is a's opposite within it).
-    """
-    n = al.shape[0]
-    free = [i for i in range(n) if i not in avoid]
-    h = min(h_max, len(free) - 2)
-    if h < h_min:
-        return None
-    free.sort(key=lambda i: (int(uses[i]), i))
-    for a in free:
-        gam = np.abs(np.sin(al - al[a]))
-        ok = [i for i in free if i != a and gam[i] >= math.sin(MIN_SUBTENDED)]
-        h = min(h, len(ok) - 1)
-        if h < h_min:
-            continue
-        sep = np.abs(np.angle(np.exp(1j * (al[ok] - al[a]))))
-        b = ok[int(np.argmin(np.abs(sep - math.radians(30.0)) + 10.0 * uses[ok]))]
-        rest = [i for i in ok if i != b]
-        # least used first; then voters within ±60°, ±90° of a (their landmarks lie nearer to a's)
-        sep_a = np.abs(np.angle(np.exp(1j * (al - al[a]))))
-        tier = (sep_a > math.pi / 3).astype(int) + (sep_a > 0.5 * math.pi)  # neighbour radius R, √2 R, 2R
-        rest.sort(key=lambda i: (int(uses[i]), int(tier[i]), float(np.mod(al[i] - al[a], 2 * np.pi))))
-        pool = sorted(rest[:h], key=lambda i: float(np.mod(al[i] - al[a], 2 * np.pi)))
-        pick = [pool[int(q)] for q in np.linspace(0, len(pool) - 1, h).round().astype(int)]
-        if len(set(pick)) == h:
-            return a, b, tuple(pick)
-    return None
 
 
 def _add_swaps(
@@ -416,10 +443,11 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float, index
         return
     hyps.sort(key=lambda o: (-o.k, o.unseen))
     best = hyps[0]
+    lower: list[Hypothesis] = []  # distinct postures within the margin explaining fewer bearings
     for o in hyps[1:]:
         if o.k < best.k - out.margin:
             break
-        if o.unseen > best.unseen + icfg.unseen_margin:
+        if o.k == best.k and o.unseen > best.unseen + icfg.unseen_margin:
             continue  # explains as many bearings but leaves more landmarks unseen: dominated
         dp = float(np.linalg.norm(o.pose[:2] - best.pose[:2]))
         dh = abs(float(np.angle(np.exp(1j * (o.pose[2] - best.pose[2])))))
@@ -431,7 +459,9 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float, index
             best = Hypothesis(best.pose, np.where(common, best.assoc, -1), best.k, best.unseen, best.visible,
                               best.mean_bound)
             continue
-        if dp > icfg.distinct_position or dh > icfg.distinct_heading:
+        if (dp > icfg.distinct_position or dh > icfg.distinct_heading) and o.k < best.k:
+            lower.append(o)  # weighed by the likelihood ratio (`posterior_risk`)
+        elif dp > icfg.distinct_position or dh > icfg.distinct_heading:
             out.rival = o
             out.reason = (
                 f"ambiguous: distinct postures explain {best.k} and {o.k} bearings "
@@ -442,10 +472,19 @@ def _decide(out: IndexSearch, icfg: IndexConfig, k_req: int, slack: float, index
         out.reason = "search budget spent before uniqueness was established"
         return
     out.expected_false = global_chance(out, best, len(best.assoc), slack, index)
-    if out.expected_false > icfg.evidence:
+    rates = (icfg.miss_rate, icfg.false_rate)
+    out.risk = posterior_risk(out, best, lower, rates, slack, index) if out.certified else math.inf
+    if lower and out.risk > icfg.risk:
+        o = lower[0]
+        out.rival = o
+        out.reason = (f"ambiguous: distinct postures explain {best.k} and {o.k} bearings "
+                      f"(chance of the wrong one ≈ {out.risk:.2g})")
+        return
+    if out.expected_false > icfg.evidence and out.risk > icfg.risk:
         out.reason = (
             f"ambiguous: {best.k} explained bearings are too few for this map "
-            f"(≈ {out.expected_false:.2g} chance postures expected among {out.postures} tried)"
+            f"(≈ {out.expected_false:.2g} chance postures expected among {out.postures} tried, "
+            f"posterior risk {out.risk:.2g})"
         )
         return
     if not out.certified:
