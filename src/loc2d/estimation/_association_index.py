@@ -122,7 +122,8 @@ class IndexConfig:
     widen : int
         Times a scan that only chance postures explaining fewer bearings leave undecided is
         searched again with the margin one larger (those rivals then enumerated, keeping
-        4 × ``max_hypotheses`` per anchor set).
+        4 × ``max_hypotheses`` per anchor set), or with 3 × ``max_anchor_sets`` when the anchor
+        sets did not cover the rivals within the margin; both with 3 × ``heading_tol``.
     """
 
     voters: int = 4
@@ -228,6 +229,7 @@ def search_index(
     uses = np.zeros(n, dtype=np.int64)
     avoid: tuple[int, ...] = ()
     counters = np.zeros(N_COUNTERS, dtype=np.int64)
+    kept: set[bytes] = set()  # pairings of the hypotheses kept
     h_max = icfg.max_hypotheses
     # early exit: a hypothesis explaining all but a few bearings stops an anchor set's search; it
     # is kept when the evidence test rules out chance rivals anywhere in the map
@@ -262,7 +264,8 @@ def search_index(
         )  # fmt: skip
         for q in range(int(counters[C_HYPOTHESES])):
             hyp = _check(out_pose[q], out_assoc[q], al, landmark_map, prior, hparams, max_range)
-            if hyp is not None and not any(np.array_equal(hyp.assoc, o.assoc) for o in out.hypotheses):
+            if hyp is not None and hyp.assoc.tobytes() not in kept:
+                kept.add(hyp.assoc.tobytes())
                 out.hypotheses.append(hyp)
         if counters[C_OVERFLOW]:  # the set dropped hypotheses with at most its weakest kept pairings
             out.dropped_k = max(out.dropped_k, int(out_k.min()))
@@ -307,11 +310,16 @@ def search_index(
     _decide(out, icfg, k_req, cfg.residual_slack, index)
     if out.best is None and out.hypotheses and not out.aborted:
         _extend_and_decide(out, al, landmark_map, prior, hparams, index, cfg, k_req, (sets, spares))
-    if out.best is None and out.rival is None and out.certified and icfg.widen > 0:
-        # only chance postures explaining fewer bearings stand against the best: enumerate the
-        # next level of them too (`posterior_risk` then weighs them one by one)
-        wider = replace(icfg, ambiguity_margin=icfg.ambiguity_margin + 1, widen=icfg.widen - 1,
-                        max_hypotheses=4 * icfg.max_hypotheses)
+    if out.best is None and not out.aborted and out.hypotheses and icfg.widen > 0:
+        # when only chance postures explaining fewer bearings stand against the best: enumerate
+        # the next level of them too (`posterior_risk` then weighs them one by one); otherwise
+        # more anchor sets; both with a wider heading vote (a near landmark's wide bound scatters
+        # the three-bearing postures of the anchor sets that contain it beyond the vote's bin)
+        certified = out.certified and out.rival is None
+        wider = replace(icfg, ambiguity_margin=icfg.ambiguity_margin + int(certified),
+                        max_anchor_sets=icfg.max_anchor_sets * (1 if certified else 3),
+                        widen=icfg.widen - 1, max_hypotheses=4 * icfg.max_hypotheses,
+                        heading_tol=min(3.0 * icfg.heading_tol, 0.2))
         deeper = search_index(al, landmark_map, prior, bound_alpha, max_range, replace(cfg, index=wider))
         if deeper.best is not None:
             return deeper
