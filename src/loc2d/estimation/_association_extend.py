@@ -1,4 +1,5 @@
-"""Extension of the indexed initialisation's hypotheses: pair the bearings the search left unpaired.
+"""Extension of the indexed initialisation's hypotheses: pair the bearings the search left unpaired
+(`extend`), swap a paired bearing's landmark to an unpaired one (`swaps`).
 
 The compiled search associates every bearing once, at the posture of the pairings it started from
 (`loc2d.estimation._landmark_index_checks.associate`). Near landmarks (large angular bounds) and
@@ -91,3 +92,27 @@ def extend(
         found += level
         frontier = level[:BEAM]
     return found
+
+
+def swaps(
+    hyps: list[Hypothesis], al: FloatArray, landmark_map: LandmarkMap, check: Check
+) -> list[Hypothesis]:
+    """The consistent one-bearing swaps of the best of ``hyps``: each unpaired bearing takes the
+    landmark of the paired bearing predicted nearest to it. A consistent swap explains as many
+    bearings at nearly the same posture (a false bearing beside a near landmark's real one), and
+    the decision then keeps only the pairings both agree on."""
+    best = max(hyps, key=lambda o: (o.k, -o.unseen), default=None)
+    if best is None:
+        return []
+    paired = np.flatnonzero(best.assoc >= 0)
+    d = landmark_map.positions[best.assoc[paired]] - best.pose[:2]
+    pred = np.arctan2(d[:, 1], d[:, 0]) - best.pose[2]
+    out: list[Hypothesis] = []
+    for i in np.flatnonzero(best.assoc < 0):
+        q = paired[int(np.argmin(np.abs(np.angle(np.exp(1j * (al[i] - pred))))))]
+        swapped = best.assoc.copy()
+        swapped[i], swapped[q] = best.assoc[q], -1
+        hyp = check(best.pose, swapped)
+        if hyp is not None:
+            out.append(hyp)
+    return out

@@ -19,6 +19,7 @@ pairings makes the scan ambiguous: a reported failure, never a pose. Front end:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import TYPE_CHECKING
@@ -28,7 +29,7 @@ import numpy as np
 from loc2d._typing import FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation._association_evidence import anchor_set, coverage, global_chance, posterior_risk
-from loc2d.estimation._association_extend import extend
+from loc2d.estimation._association_extend import extend, swaps
 from loc2d.estimation._association_kernel import (
     H_BOUND_ALPHA,
     H_EXTRA_HEADING,
@@ -109,6 +110,9 @@ class IndexConfig:
         Two postures farther apart than this (m, rad) are distinct.
     auto_max_landmarks : int
         ``method="auto"`` uses the tree up to this many landmarks.
+    max_twin_share : float
+        The evidence test and the early stop are used only in maps with at most this share of
+        landmarks with a congruent twin (`LandmarkIndex.twin_share`; periodic maps fail it).
     evidence : float
         Largest accepted expected number of chance postures explaining as many bearings as the
         best (`expected_coincidences`); above it the scan is reported ambiguous unless the
@@ -149,6 +153,7 @@ class IndexConfig:
     false_rate: float = 0.05
     risk: float = 1e-3
     widen: int = 1
+    max_twin_share: float = 0.02
 
     def __post_init__(self) -> None:
         if not 1 <= self.voters <= 30:
@@ -165,8 +170,11 @@ class IndexConfig:
             raise InputError("init index.ambiguity_margin, auto_max_landmarks and widen must be ≥ 0")
         if not 0 < self.evidence <= 1:
             raise InputError("init index.evidence must lie in (0, 1]")
-        if not (0 <= self.miss_rate < 1 and self.false_rate > 0 and 0 < self.risk < 1):
-            raise InputError("init index.miss_rate must lie in [0, 1), false_rate > 0, risk in (0, 1)")
+        rates_ok = 0 <= self.miss_rate < 1 and self.false_rate > 0 and 0 < self.risk < 1
+        if not (rates_ok and self.max_twin_share >= 0):
+            raise InputError(
+                "init index.miss_rate must lie in [0, 1), false_rate > 0, risk in (0, 1), max_twin_share ≥ 0"
+            )
         if not (self.distinct_position > 0 and self.distinct_heading > 0):
             raise InputError("init index.distinct_position and distinct_heading must be positive")
 
@@ -233,8 +241,9 @@ def search_index(
     h_max = icfg.max_hypotheses
     # early exit: a hypothesis explaining all but a few bearings stops an anchor set's search; it
     # is kept when the evidence test rules out chance rivals anywhere in the map
-    # (only in maps large enough to be irregular: a small map may be symmetric, its rival exact)
-    by_chance = len(landmark_map) >= icfg.evidence_min_landmarks
+    # (only in maps large enough and found irregular: a small map may be symmetric, a periodic one
+    # is, its rival exact)
+    by_chance = len(landmark_map) >= icfg.evidence_min_landmarks and index.twin_share <= icfg.max_twin_share
     margin = icfg.ambiguity_margin + (0 if by_chance else icfg.small_map_margin)
     out.margin = margin
     stop_k = 0
@@ -301,7 +310,8 @@ def search_index(
         if avoid_next is None:
             break
         avoid = avoid_next
-    _add_swaps(out, al, landmark_map, prior, hparams, max_range)
+    check = leaf_check(al, landmark_map, prior, bound_alpha, max_range, cfg)
+    out.hypotheses += swaps(out.hypotheses, al, landmark_map, check)
     out.nodes = int(counters[C_NODES])
     out.candidates = int(counters[C_CANDIDATES])
     out.postures = int(counters[C_ITEMS])
@@ -343,9 +353,7 @@ def _extend_and_decide(
         (o for o in out.hypotheses if o.k >= k_old - out.margin - 2), key=lambda o: (-o.k, o.unseen)
     )[:MAX_EXTENDED]
 
-    def check(pose: FloatArray, assoc: IntArray) -> Hypothesis | None:
-        return _check(pose, assoc, al, landmark_map, prior, hparams, index.max_range)
-
+    check = leaf_check(al, landmark_map, prior, float(hparams[H_BOUND_ALPHA]), index.max_range, cfg)
     more = extend(lead, al, landmark_map, index.max_range + index.margin, float(hparams[H_BOUND_ALPHA]),
                   cfg.residual_slack, check)
     if not more:
@@ -356,6 +364,20 @@ def _extend_and_decide(
         out.certified = coverage(cover[0], cover[1], n, n - (k_new - out.margin))[0]
     out.rival = None
     _decide(out, cfg.index, k_req, cfg.residual_slack, index)
+
+
+def leaf_check(
+    al: FloatArray, landmark_map: LandmarkMap, prior: Ellipsoid, bound_alpha: float, max_range: float,
+    cfg: InitConfig,
+) -> Callable[[FloatArray, IntArray], Hypothesis | None]:
+    """The leaf test of the sorted bearings ``al`` (n,): ``check(pose, assoc (n,))`` → the checked
+    `Hypothesis` or None (bounds, prior, joint visibility; see `_check`)."""
+    hparams = _hypothesis_params(landmark_index(landmark_map, max_range), bound_alpha, cfg)
+
+    def check(pose: FloatArray, assoc: IntArray) -> Hypothesis | None:
+        return _check(pose, assoc, al, landmark_map, prior, hparams, max_range)
+
+    return check
 
 
 def _params(
@@ -386,29 +408,6 @@ def _hypothesis_params(index: LandmarkIndex, bound_alpha: float, cfg: InitConfig
     p[H_SLACK] = cfg.residual_slack
     p[H_MAX_RANGE] = index.max_range + index.margin
     return p
-
-
-def _add_swaps(
-    out: IndexSearch, al: FloatArray, landmark_map: LandmarkMap, prior: Ellipsoid, hparams: FloatArray,
-    max_range: float,
-) -> None:
-    """Add the consistent one-bearing swaps of the best hypothesis: each unpaired bearing takes the
-    landmark of the paired bearing predicted nearest to it. A consistent swap explains as many
-    bearings at nearly the same posture (a false bearing beside a near landmark's real one), and
-    `_decide` then keeps only the pairings both agree on."""
-    best = max(out.hypotheses, key=lambda o: (o.k, -o.unseen), default=None)
-    if best is None:
-        return
-    paired = np.flatnonzero(best.assoc >= 0)
-    d = landmark_map.positions[best.assoc[paired]] - best.pose[:2]
-    pred = np.arctan2(d[:, 1], d[:, 0]) - best.pose[2]
-    for i in np.flatnonzero(best.assoc < 0):
-        q = paired[int(np.argmin(np.abs(np.angle(np.exp(1j * (al[i] - pred))))))]
-        swapped = best.assoc.copy()
-        swapped[i], swapped[q] = best.assoc[q], -1
-        hyp = _check(best.pose, swapped, al, landmark_map, prior, hparams, max_range)
-        if hyp is not None:
-            out.hypotheses.append(hyp)
 
 
 def _check(

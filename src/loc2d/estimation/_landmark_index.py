@@ -51,6 +51,9 @@ class LandmarkIndex:
     visible_counts : ndarray of int64, shape (S,)
         Sorted numbers of landmarks within range and in line of sight from S sample positions near
         the landmarks (`visible_share`: how rare a posture that sees few landmarks is in this map).
+    twin_share : float
+        Share of sampled landmarks whose neighbourhood has a congruent copy elsewhere in the map
+        (`twin_share`): 0 in an irregular map, ≈ 1 in a periodic one.
     """
 
     max_range: float
@@ -62,6 +65,7 @@ class LandmarkIndex:
     cell_idx: IntArray
     grid: FloatArray
     visible_counts: IntArray
+    twin_share: float = 0.0
 
     def visible_share(self, v: int) -> float:
         """Share of the sample positions that see at most ``v`` landmarks (≥ 1 / (S + 1))."""
@@ -105,6 +109,7 @@ def build_index(landmark_map: LandmarkMap, max_range: float) -> LandmarkIndex:
     np.cumsum(np.bincount(src, minlength=m), out=nb_ptr[1:])
     grid, cell_ptr, cell_idx = _cells(pos, max_range + margin)
     counts = _visible_counts(landmark_map, max_range)
+    twins = twin_share(pos, TWIN_SLACK * margin)
     return LandmarkIndex(
         float(max_range),
         margin,
@@ -115,11 +120,42 @@ def build_index(landmark_map: LandmarkMap, max_range: float) -> LandmarkIndex:
         cell_idx,
         grid,
         counts,
+        twins,
     )
 
 
-#: Sample positions for `LandmarkIndex.visible_counts`.
+#: Sample positions for `LandmarkIndex.visible_counts` (and landmarks for `twin_share`).
 N_VISIBILITY_SAMPLES = 256
+#: Neighbours in the signature of `twin_share`.
+N_TWIN_NEIGHBOURS = 6
+#: Signature tolerance of `twin_share`: the range margin (largest bound + 1 cm) of both landmarks
+#: of a distance (a twin then fits within the landmarks' bounds).
+TWIN_SLACK = 2.0
+
+
+def twin_share(pos: FloatArray, tol: float) -> float:
+    """Share of (up to `N_VISIBILITY_SAMPLES`, fixed seed) sampled landmarks with a twin: another
+    landmark whose sorted distances to its `N_TWIN_NEIGHBOURS` nearest neighbours all agree
+    within ``tol`` m.
+
+    The signature is invariant to rotation and translation, so a landmark whose surroundings
+    repeat elsewhere (a lattice, a repeated rack) has a twin; in a map of independently placed
+    landmarks twins are vanishingly rare (six continuous distances agreeing at once). The chance
+    model of the search's evidence test (`loc2d.estimation._association_evidence`) assumes the
+    latter.
+    """
+    m = pos.shape[0]
+    k = min(N_TWIN_NEIGHBOURS, m - 1)
+    if k < 1:
+        return 0.0
+    tree = cKDTree(pos)
+    dist, _ = tree.query(pos, k=k + 1)
+    sig = np.ascontiguousarray(dist[:, 1:])
+    g = np.random.default_rng(1)
+    pick = g.choice(m, size=min(N_VISIBILITY_SAMPLES, m), replace=False)
+    sig_tree = cKDTree(sig)
+    near = sig_tree.query_ball_point(sig[pick], tol, p=np.inf)
+    return float(np.mean([len(q) > 1 for q in near]))
 
 
 def _visible_counts(landmark_map: LandmarkMap, max_range: float) -> IntArray:
