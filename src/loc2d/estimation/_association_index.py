@@ -320,7 +320,7 @@ def search_index(
     _decide(out, icfg, k_req, cfg.residual_slack, index)
     if out.best is None and out.hypotheses and not out.aborted:
         _extend_and_decide(out, al, landmark_map, prior, hparams, index, cfg, k_req, (sets, spares))
-    if out.best is None and not out.aborted and out.hypotheses and icfg.widen > 0:
+    if out.best is None and not out.aborted and icfg.widen > 0:
         # when only chance postures explaining fewer bearings stand against the best: enumerate
         # the next level of them too (`posterior_risk` then weighs them one by one); otherwise
         # more anchor sets; both with a wider heading vote (a near landmark's wide bound scatters
