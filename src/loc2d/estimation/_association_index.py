@@ -12,8 +12,13 @@ Uniqueness. A posture that explains all but a set F of the bearings is found by 
 best hypothesis, any rival with ≥ k* − margin pairings leaves |F| ≤ t = n − k* + margin bearings
 unexplained, so anchor sets are added until every such F is covered (checked exhaustively when
 C(n, t) is small, else by t + 1 disjoint anchor sets). A second distinct posture with ≥ k* − margin
-pairings makes the scan ambiguous: a reported failure, never a pose. Front end:
-`loc2d.estimation.association.initialize_pose` (``method="index"``).
+pairings makes the scan ambiguous: a reported failure, never a pose. A distinct posture explaining
+fewer bearings is weighed instead by its likelihood ratio under the sensor model (misses, false
+bearings: `posterior_risk`). An undecided scan has its hypotheses extended by the bearings the
+compiled association left unpaired (`loc2d.estimation._association_extend`), then is searched once
+more with a wider vote (and more anchor sets, or the next level of rivals enumerated). In maps with
+congruent neighbourhoods (`LandmarkIndex.twin_share`) uniqueness comes from coverage alone. Front
+end: `loc2d.estimation.association.initialize_pose` (``method="index"``).
 """
 
 from __future__ import annotations
@@ -332,6 +337,8 @@ def search_index(
                         heading_tol=min(3.0 * icfg.heading_tol, 0.2))
         deeper = search_index(al, landmark_map, prior, bound_alpha, max_range, replace(cfg, index=wider))
         if deeper.best is not None:
+            deeper.nodes += out.nodes
+            deeper.candidates += out.candidates
             return deeper
     return out
 
