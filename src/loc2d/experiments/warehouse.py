@@ -7,8 +7,10 @@ initialisation (`initialize_pose(method="index")`, global prior) on that first s
 set-membership tracker of Hanebeck & Schmidt §4 (`loc2d.estimation.set_membership.track`) then
 fuses every bearing; at ``kidnap_time`` the robot is carried ``kidnap_shift`` seconds along the
 course, unseen by the dead reckoning. When the tracker declares itself lost it re-initialises
-with the indexed search on the next complete scan (its bearings rotated to the scan's last instant
-by the dead-reckoning heading, the scan's motion added to the bounds), like the office run.
+on the next ``reinit_sweeps`` complete sweeps with the motion-aware search
+(`loc2d.estimation.moving_init.initialize_moving`): each bearing comes with its dead-reckoning
+offset to the window's last instant and that offset's error bound, so the gates hold the
+odometry's error over the window, not the 10 cm the robot drives during one sweep.
 
 Figures (as in the office run, `loc2d.experiments.hanebeck`): maximum position / heading error and
 containment of the true pose in the set over the scored events (all but those from the kidnapping
@@ -20,8 +22,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,11 +34,12 @@ from loc2d._progress import Progress
 from loc2d._progress import track as progress_track
 from loc2d._result import Table
 from loc2d._rng import RngLike, as_generator
-from loc2d._typing import FloatArray, IntArray
+from loc2d._typing import BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
-from loc2d.estimation.association import InitConfig, InitFailure, Initialization, initialize_pose
-from loc2d.estimation.set_membership import TrackerConfig, TrackResult, track
-from loc2d.experiments._hanebeck_run import recovery_time, score
+from loc2d.estimation.association import InitConfig, Initialization, initialize_pose
+from loc2d.estimation.moving_init import MovingInitConfig, initialize_moving, offsets_from_increments
+from loc2d.estimation.set_membership import EventStatus, TrackerConfig, TrackResult, track
+from loc2d.experiments._hanebeck_run import score
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
@@ -68,7 +72,11 @@ class WarehouseRunConfig:
     kidnap_time : float or None
         Instant of the kidnapping, s (None: none).
     kidnap_shift : float
-        How far along the course the robot is carried, s of driving.
+        How far along the course the robot is carried, s of driving (30 s: from the 300 s kidnapping
+        of the 10-minute run into an aisle; 60 s would land on the reflector-less return leg).
+    recovery_hold : float
+        Recovered: the error is back within 2 cm / 0.5° and stays there for this long, s (or to the
+        end of the run).
     seed : int
     tracker : TrackerConfig
         The set-membership tracker (its ``max_range`` defaults to the sensor's range here).
@@ -78,19 +86,24 @@ class WarehouseRunConfig:
     start_offset : float
         Where on the course the robot stands for the first scan, s of driving (10 s: in the first
         aisle, not in the end cross aisle where few reflectors are in view).
-    reinit_max_nodes : int
-        Node budget of one re-initialisation attempt (the tracker tries again after the next scan).
+    reinit : MovingInitConfig
+        The motion-aware re-initialisation.
+    reinit_sweeps : int
+        Sweeps joined by dead reckoning for one re-initialisation attempt (the tracker tries again
+        after the next sweep).
     """
 
     warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
     duration: float = 600.0
     kidnap_time: float | None = 300.0
-    kidnap_shift: float = 60.0
+    kidnap_shift: float = 30.0
+    recovery_hold: float = 5.0
     seed: int = 0
     tracker: TrackerConfig | None = None
     init: InitConfig = field(default_factory=InitConfig)
     dead_reckoning: DeadReckoningModel = field(default_factory=DeadReckoningModel)
-    reinit_max_nodes: int = 3_000_000
+    reinit: MovingInitConfig = field(default_factory=MovingInitConfig)
+    reinit_sweeps: int = 2
     start_offset: float = 10.0
 
     def __post_init__(self) -> None:
@@ -100,6 +113,10 @@ class WarehouseRunConfig:
             raise InputError("warehouse kidnap_time must lie inside the run")
         if not (math.isfinite(self.kidnap_shift) and self.kidnap_shift > 0):
             raise InputError("warehouse kidnap_shift must be positive")
+        if not (math.isfinite(self.recovery_hold) and self.recovery_hold >= 0):
+            raise InputError("warehouse recovery_hold must be ≥ 0")
+        if not 1 <= self.reinit_sweeps <= 10:
+            raise InputError("warehouse reinit_sweeps must lie in [1, 10]")
 
     def tracker_config(self) -> TrackerConfig:
         """The tracker's settings (default: `TrackerConfig` with the sensor's range)."""
@@ -119,6 +136,7 @@ class WarehouseResult:
     recovery_s: float | None
     reinit_times_s: tuple[float, ...]
     reinit_events: tuple[int, ...]
+    reinit_reasons: tuple[str, ...]
     step_us: float
     counts: dict[str, int]
     track: TrackResult = field(repr=False)
@@ -137,6 +155,7 @@ class WarehouseResult:
             "reinitialisations": {
                 "events": list(self.reinit_events),
                 "times_ms": [1e3 * t for t in self.reinit_times_s],
+                "outcomes": dict(Counter(r.split(":")[0] for r in self.reinit_reasons)),
             },
             "tracker_step_us": self.step_us,
             "counts": dict(self.counts),
@@ -248,10 +267,10 @@ def global_prior(landmark_map: LandmarkMap) -> Ellipsoid:
     return Ellipsoid(np.r_[0.5 * (lo + hi), 0.0], shape)
 
 
-class IndexReinitializer:
-    """After the tracker is lost: the next complete scan through the indexed initialisation, its
-    bearings rotated to the scan's last instant by the dead-reckoning heading and the scan's motion
-    (speed × scan period) added to the position bound."""
+class MovingReinitializer:
+    """After the tracker is lost: the next ``reinit_sweeps`` complete sweeps through
+    `initialize_moving`, each bearing with its dead-reckoning offset (and bound) to the window's
+    last event (`offsets_from_increments`); the set it returns is valid after that event."""
 
     def __init__(self, cfg: WarehouseRunConfig, run_: _Run) -> None:
         w = cfg.warehouse
@@ -259,30 +278,58 @@ class IndexReinitializer:
         self.prior = global_prior(run_.nominal)
         self.max_range = w.max_range
         self.bound_alpha = warehouse_gonio(w).bound_alpha
-        period = warehouse_gonio(w).period
-        self.config = replace(
-            cfg.init, bound_position_extra=1.05 * w.speed * period, bound_heading_extra=math.radians(0.05),
-            index=replace(cfg.init.index, max_nodes=cfg.reinit_max_nodes),
-        )
-        self.cum_psi = np.concatenate([[0.0], np.cumsum(run_.dr.increments[:, 2])])
+        self.config = cfg.reinit
+        self.sweeps = cfg.reinit_sweeps
         self.times: list[float] = []
         self.reasons: list[str] = []
 
     def __call__(self, k_lost: int) -> tuple[Ellipsoid, int] | None:
         r = self.run
-        ev = np.flatnonzero(r.scan_index == int(r.scan_index[k_lost]) + 1)
-        if ev.size < 3:
+        s0 = int(r.scan_index[k_lost]) + 1
+        ev = np.flatnonzero((r.scan_index >= s0) & (r.scan_index < s0 + self.sweeps))
+        if ev.size < self.config.min_pairings or int(r.scan_index[-1]) < s0 + self.sweeps - 1:
             return None
-        last = int(ev[-1])
-        al = wrap_angle(r.bearings[ev] - (self.cum_psi[last + 1] - self.cum_psi[ev + 1]))
+        first, last = int(ev[0]), int(ev[-1])
+        offsets, bounds = offsets_from_increments(r.dr.increments[first : last + 1],
+                                                  r.dr.shape_bounds[first : last + 1])  # fmt: skip
         t0 = time.perf_counter()
-        res: Initialization | InitFailure = initialize_pose(
-            al, r.nominal, self.prior, self.bound_alpha, max_range=self.max_range, config=self.config,
-            method="index",
+        res = initialize_moving(
+            r.bearings[ev], offsets, r.nominal, self.prior, self.bound_alpha, max_range=self.max_range,
+            offset_bounds=bounds, sweeps=r.scan_index[ev], config=self.config,
         )
         self.times.append(time.perf_counter() - t0)
         self.reasons.append(res.reason)
         return (res.pose_set, last) if isinstance(res, Initialization) else None
+
+
+def recovery_after(
+    stamps: FloatArray, est: FloatArray, truth: FloatArray, t_kid: float, hold: float
+) -> float | None:
+    """Time from ``t_kid`` to the first event from which the error stays within 2 cm / 0.5° for
+    ``hold`` seconds (or to the end of the run); None when it never does."""
+    err = np.hypot(est[:, 0] - truth[:, 0], est[:, 1] - truth[:, 1])
+    herr = np.abs(wrap_angle(est[:, 2] - truth[:, 2]))
+    good = (err <= RECOVERY_POS) & (herr <= RECOVERY_HEAD) & (stamps >= t_kid)
+    idx = np.flatnonzero(good)
+    if idx.size == 0:
+        return None
+    for run_ in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+        k0, k1 = int(run_[0]), int(run_[-1])
+        if k1 == stamps.size - 1 or stamps[k1 + 1] - stamps[k0] >= hold:
+            return float(stamps[k0] - t_kid)
+    return None
+
+
+def _unestimated(sm: TrackResult) -> BoolArray:
+    """Events after a loss up to (not including) the re-initialisation's event: they carry the new
+    set, which is valid only at the re-initialisation's own (later) instant."""
+    out = np.zeros(sm.status.shape[0], dtype=bool)
+    for k in sm.reinit_events:
+        j = k - 1
+        while j >= 0 and sm.status[j] == EventStatus.SKIPPED:
+            out[j] = True
+            j -= 1
+    return out
 
 
 def run(
@@ -300,7 +347,7 @@ def run(
     )
     init_time = time.perf_counter() - t0
     start = init.pose_set if isinstance(init, Initialization) else global_prior(r.nominal)
-    reinit = IndexReinitializer(cfg, r)
+    reinit = MovingReinitializer(cfg, r)
     tcfg = cfg.tracker_config()
     with Stopwatch() as sw:
         sm = track(
@@ -310,12 +357,11 @@ def run(
     # the tracker's own time per event (the re-initialisations it called are timed apart)
     step_us = 1e6 * max(sw.seconds - sum(reinit.times), 0.0) / max(r.stamps.size, 1)
     truth = r.true_poses
-    scored = np.ones(r.stamps.size, dtype=bool)
+    # no estimate between a loss and the re-initialisation's own instant (those events carry the new set)
+    scored = ~_unestimated(sm)
     recovery: float | None = None
     if cfg.kidnap_time is not None:
-        recovery = recovery_time(
-            r.stamps, sm.centers, truth, cfg.kidnap_time, bound_pos=RECOVERY_POS, bound_head=RECOVERY_HEAD
-        )
+        recovery = recovery_after(r.stamps, sm.centers, truth, cfg.kidnap_time, cfg.recovery_hold)
         t_back = cfg.kidnap_time + (recovery if recovery is not None else math.inf)
         scored &= ~((r.stamps >= cfg.kidnap_time) & (r.stamps < t_back))
     metrics = score(sm.centers[scored], truth[scored], sm.shapes[scored])
@@ -323,8 +369,9 @@ def run(
     wrong = (sm.landmarks >= 0) & (sm.landmarks != r.landmark_ids)
     counts["wrong_associations"] = int(np.count_nonzero(wrong))
     counts["scored_events"] = int(np.count_nonzero(scored))
+    counts["unestimated_events"] = int(np.count_nonzero(_unestimated(sm)))
     return WarehouseResult(
         cfg, len(r.nominal), int(r.stamps.size), init.reason, init_time, metrics, recovery,
-        tuple(reinit.times), sm.reinit_events, step_us, counts, sm,
+        tuple(reinit.times), sm.reinit_events, tuple(reinit.reasons), step_us, counts, sm,
         truth, r.stamps,
     )  # fmt: skip
