@@ -21,6 +21,7 @@ from loc2d._typing import BoolArray, FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation._association_index import IndexConfig, InitMethod
 from loc2d.estimation._interpretation_tree import Ordering
+from loc2d.estimation.bearing_bnb import BnbConfig
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap, line_of_sight
 from loc2d.sets.ellipsoid import Ellipsoid
@@ -53,13 +54,15 @@ class InitConfig:
         A leaf is consistent when every bearing residual is within ``residual_slack`` × its bound.
     angle_bin : float
         Bin width of the pairwise subtended-angle table, rad.
-    method : {"auto", "tree", "index"}
+    method : {"auto", "tree", "index", "bnb"}
         "tree": this module's grid and the interpretation tree (the paper; memory ∝ grid × M²,
         small maps). "index": the per-map pair index and the compiled arc search
-        (`loc2d.estimation._association_index`). "auto": "tree" up to
-        ``index.auto_max_landmarks`` landmarks, else "index".
+        (`loc2d.estimation._association_index`). "bnb": the branch-and-bound over the position
+        (`loc2d.estimation.bearing_bnb`). "auto": picks by the inputs (`initialize_pose`).
     index : IndexConfig
         Settings of the indexed search.
+    bnb : BnbConfig
+        Settings of the branch-and-bound search.
     """
 
     grid_spacing: float = 0.25
@@ -73,16 +76,19 @@ class InitConfig:
     angle_bin: float = float(np.deg2rad(0.5))
     method: InitMethod = InitMethod.AUTO
     index: IndexConfig = field(default_factory=IndexConfig)
+    bnb: BnbConfig = field(default_factory=BnbConfig)
 
     def __post_init__(self) -> None:
         try:
             object.__setattr__(self, "method", InitMethod(str(self.method)))
         except ValueError:
             raise InputError(
-                f"init method must be 'auto', 'tree' or 'index', got {self.method!r}"
+                f"init method must be 'auto', 'tree', 'index' or 'bnb', got {self.method!r}"
             ) from None
         if not isinstance(self.index, IndexConfig):
             raise InputError("init index must be an IndexConfig")
+        if not isinstance(self.bnb, BnbConfig):
+            raise InputError("init bnb must be a BnbConfig")
         if not (self.grid_spacing > 0 and np.isfinite(self.grid_spacing)):
             raise InputError("init grid_spacing must be positive")
         if self.max_grid_points < 1:

@@ -82,6 +82,7 @@ class InitMethod(StrEnum):
 
     TREE = "tree"  # visibility matrix + interpretation tree (Hanebeck & Schmidt §3), small maps
     INDEX = "index"  # per-map pair index + compiled arc search (any size)
+    BNB = "bnb"  # branch-and-bound over the position (`loc2d.estimation.bearing_bnb`)
     AUTO = "auto"  # "tree" up to `IndexConfig.auto_max_landmarks` landmarks, else "index"
 
 

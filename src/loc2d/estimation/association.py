@@ -59,6 +59,7 @@ from loc2d.estimation._association_kernel import (
 )
 from loc2d.estimation._interpretation_tree import Ordering, Search, bearing_bounds, complete, dfs
 from loc2d.estimation._interpretation_tree import pose_set as kernel_pose_set
+from loc2d.estimation.bearing_bnb import search_bnb
 from loc2d.estimation.bearings import solve_bearings
 from loc2d.geometry.angles import wrap_angle
 from loc2d.maps.landmarks import LandmarkMap
@@ -175,8 +176,8 @@ def initialize_pose(
     grid : VisibilityGrid, optional
         A grid from `prepare_grid` for this map, prior and config (saves step 1's geometry; implies
         the tree unless ``method`` says otherwise).
-    method : {"auto", "tree", "index"}, optional
-        Overrides ``config.method``.
+    method : {"auto", "tree", "index", "bnb"}, optional
+        Overrides ``config.method``. "auto": AUTO_RULE
     ranges : array_like, shape (N,), optional
         Range–bearing scans: the range of each bearing [m] (NaN: none). The tree prunes pairings whose
         measured point distances disagree with the landmarks' distances and leaves whose ranges do not
@@ -210,14 +211,14 @@ def initialize_pose(
     try:
         how = InitMethod(str(method)) if method is not None else cfg.method
     except ValueError:
-        raise InputError(f"method must be 'auto', 'tree' or 'index', got {method!r}") from None
+        raise InputError(f"method must be 'auto', 'tree', 'index' or 'bnb', got {method!r}") from None
     if how == InitMethod.AUTO:
         small = len(landmark_map) <= cfg.index.auto_max_landmarks
         how = InitMethod.TREE if (small or grid is not None) else InitMethod.INDEX
     if (n_in := al_in.shape[0]) < 3:
         return InitFailure(f"need at least 3 bearings to initialise, got {n_in}")
-    if how == InitMethod.INDEX:
-        return _initialize_index(al_in, landmark_map, prior, float(bound_alpha), float(max_range), cfg)
+    if how in (InitMethod.INDEX, InitMethod.BNB):
+        return _initialize_index(al_in, landmark_map, prior, float(bound_alpha), float(max_range), cfg, how)
     if grid is None:
         grid = prepare_grid(landmark_map, prior, bound_alpha, max_range=max_range, config=cfg)
     elif grid.visible.shape[1] != len(landmark_map):
@@ -266,8 +267,10 @@ def _initialize_index(
     bound_alpha: float,
     max_range: float,
     cfg: InitConfig,
+    how: InitMethod = InitMethod.INDEX,
 ) -> Initialization | InitFailure:
-    """``method="index"``: the indexed search (`loc2d.estimation._association_index`)."""
+    """``method="index"``: the indexed search (`loc2d.estimation._association_index`);
+    ``method="bnb"``: the branch-and-bound (`loc2d.estimation.bearing_bnb`)."""
     n_in = al_in.shape[0]
     no_vis = np.zeros((n_in, 0), dtype=bool)
     if n_in < cfg.min_pairings:
@@ -276,16 +279,22 @@ def _initialize_index(
         )
     al_w = wrap_angle(al_in)
     order = np.argsort(al_w, kind="stable")
-    s = search_index(np.ascontiguousarray(al_w[order]), landmark_map, prior, bound_alpha, max_range, cfg)
-    if s.best is None:
-        return InitFailure(s.reason, nodes_visited=s.nodes, leaves_checked=s.candidates, visibility=no_vis)
+    al_s = np.ascontiguousarray(al_w[order])
+    if how == InitMethod.BNB:
+        b = search_bnb(al_s, landmark_map, prior, bound_alpha, max_range, cfg)
+        reason, work = b.reason, (b.boxes, b.leaves)
+        found = None if b.best is None else (b.best.assoc, b.best.pose)
+    else:
+        s = search_index(al_s, landmark_map, prior, bound_alpha, max_range, cfg)
+        reason, work = s.reason, (s.nodes, s.candidates)
+        found = None if s.best is None else (s.best.assoc, s.best.pose)
+    if found is None:
+        return InitFailure(reason, nodes_visited=work[0], leaves_checked=work[1], visibility=no_vis)
     association = np.full(n_in, -1, dtype=np.intp)
-    association[order] = s.best.assoc
-    res = _bounded_result(
-        cfg, landmark_map, bound_alpha, (s.nodes, s.candidates), association, al_w, s.best.pose, False, no_vis
-    )
+    association[order] = found[0]
+    res = _bounded_result(cfg, landmark_map, bound_alpha, work, association, al_w, found[1], False, no_vis)
     if isinstance(res, Initialization):
-        res = replace(res, reason=s.reason, method=InitMethod.INDEX.value)
+        res = replace(res, reason=reason, method=how.value)
     return res
 
 
