@@ -157,7 +157,7 @@ def test_failures_are_falsy_with_a_reason(office: LandmarkMap) -> None:
     assert "at least 3" in res.reason
     # prior outside the building: no landmark can be seen from it
     outside = Ellipsoid([30.0, 30.0, 0.0], np.diag([1.0, 1.0, 1.0]))
-    res = initialize_pose(np.linspace(-3, 3, 6), office, outside, GONIO.bound_alpha)
+    res = initialize_pose(np.linspace(-3, 3, 6), office, outside, GONIO.bound_alpha, method="tree")
     assert not res
     assert "bearings can be caused" in res.reason
     # bearings of a pose that contradicts a tight prior

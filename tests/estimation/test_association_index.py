@@ -225,6 +225,10 @@ def test_auto_picks_by_map_size() -> None:
     al = predict_bearings(pose, m.positions)
     res = initialize_pose(al, m, _prior(m), 1e-4)
     assert res
+    assert res.method == "bnb"  # every landmark in range of the whole map: the branch-and-bound
+    seen = np.linalg.norm(m.positions - pose[:2], axis=1) <= 4.0
+    res = initialize_pose(al[seen], m, _prior(m), 1e-4, max_range=4.0)
+    assert res, res.reason
     assert res.method == "index"
 
 

@@ -1,4 +1,5 @@
-"""Bench rows for the scalable initialisation (`initialize_pose`, ``method="index"``).
+"""Bench rows for the scalable initialisation (`initialize_pose`, ``method="index"``; the
+all-visible rooms and the office also with ``method="bnb"``, the branch-and-bound).
 
 Trials: a map of N landmarks, a random pose, one static goniometer scan (the office run's sensor:
 δα = 0.02°, 10 % missed, 5 % false bearings) from the *true* map (the nominal one perturbed within
@@ -194,11 +195,13 @@ def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
     for n in (22, 50, 100):
         rng = np.random.default_rng(1000 + n)
         m = random_map(n, rng, size=(12.0, 6.5))
-        run_trials(m, room, 1, rng)
-        tally = run_trials(m, room, room_trials, rng)
-        room_goal = 100.0 if n == 100 else None
-        note = f"{room_trials} random poses, all visible"
-        rows += _rows(f"room 12 × 6.5 m, N = {n}", tally, room_goal, note)
+        # the index search explodes on all-visible rooms past N = 22: only there
+        for method in ("index", "bnb") if n == 22 else ("bnb",):
+            run_trials(m, room, 1, rng, method=method)
+            tally = run_trials(m, room, room_trials, rng, method=method)
+            room_goal = 100.0 if n == 100 else None
+            note = f"{room_trials} random poses, all visible"
+            rows += _rows(f"room 12 × 6.5 m, N = {n}, {method}", tally, room_goal, note)
     office = builtin_landmark_map()
     off_gonio = Goniometer(p_miss=0.1, false_rate=0.05)
     rng = np.random.default_rng(7)
@@ -207,7 +210,8 @@ def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
     u = rng.uniform(size=trials)
     xy = course[picks] + (course[(picks + 1) % len(course)] - course[picks]) * u[:, None]
     poses = np.c_[xy, rng.uniform(-np.pi, np.pi, trials)]
-    run_trials(office, off_gonio, 1, rng, poses=poses)
-    tally = run_trials(office, off_gonio, trials, rng, poses=poses)
-    rows += _rows("office, global prior", tally, 10.0, f"{trials} poses on the course")
+    for method in ("index", "bnb"):  # "auto" picks "bnb" on the office (every landmark in range)
+        run_trials(office, off_gonio, 1, rng, poses=poses, method=method)
+        tally = run_trials(office, off_gonio, trials, rng, poses=poses, method=method)
+        rows += _rows(f"office, global prior, {method}", tally, 10.0, f"{trials} poses on the course")
     return rows

@@ -102,9 +102,10 @@ def box_bound(
     ``al`` (N,) sorted ascending in [−π, π); ``abin``, ``gaps`` (2N,) the bearings in bin units over
     two turns and the gap after each. Per heading bin the bound is min(landmark count, bearing
     count) (module docstring); the bearing count is skipped (and the landmark count returned) when
-    the landmark count stays below ``thresh``. Fills ``counts`` (B,) with the per-bin bound; ``lo``,
-    ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. Compiled whole (one pass over the
-    landmarks, two difference arrays), hence longer than a plain function.
+    the landmark count stays below ``thresh``, and the landmark count stops halfway when the half
+    counted plus one for every landmark left stays below it. Fills ``counts`` (B,) with the per-bin
+    bound; ``lo``, ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. Compiled whole
+    (one pass over the landmarks, two difference arrays), hence longer than a plain function.
     """
     n = al.shape[0]
     nb = counts.shape[0]
@@ -173,7 +174,20 @@ def box_bound(
     # some bearing lies in I_j − ψ (runs of bearings closer than the interval merged, per landmark)
     for q in range(nb + 1):
         diff[q] = 0
+    check = k // 2 if k >= 16 else k  # one early check: half the landmarks + the rest, all explaining
     for t in range(k):
+        if t == check and thresh > k - t:
+            run = 0
+            part = 0
+            for q in range(nb):
+                run += diff[q]
+                lcount[q] = run
+                if allowed[q] and run > part:
+                    part = run
+            if part + (k - t) < thresh:
+                for q in range(nb):
+                    counts[q] = lcount[q] + (k - t)
+                return part + (k - t)
         w = (hi[t] - lo[t]) * inv_b
         l0 = lo[t] * inv_b
         i0 = -1

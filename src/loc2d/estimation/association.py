@@ -25,7 +25,9 @@ Step 1 lives in `loc2d.estimation._association_grid`, step 2 in `._interpretatio
 compiled inner loop (one hypothesis) in `._association_kernel`; this module is the typed front end.
 
 The tree's step 1 costs memory ∝ grid points × M² and its search runs in Python, so it serves small
-maps. ``method="index"`` (`InitConfig.method`; "auto" picks by map size) replaces both steps with a
+maps. ``method="bnb"`` is a branch-and-bound over the position maximising the bearings explained
+(`loc2d.estimation.bearing_bnb`; memory O(M + N), fastest where every landmark is in range).
+``method="index"`` (`InitConfig.method`; "auto": see `initialize_pose`) replaces both steps with a
 per-map pair index and a compiled search over inscribed-angle arcs
 (`loc2d.estimation._association_index`, `._landmark_index`, `._landmark_index_kernel`): memory
 O(M²) at most, a node budget, and a pose only when no distinct posture explains as many bearings
@@ -177,7 +179,11 @@ def initialize_pose(
         A grid from `prepare_grid` for this map, prior and config (saves step 1's geometry; implies
         the tree unless ``method`` says otherwise).
     method : {"auto", "tree", "index", "bnb"}, optional
-        Overrides ``config.method``. "auto": AUTO_RULE
+        Overrides ``config.method``. "auto": "tree" when a ``grid`` is given; else "bnb" when no
+        ``ranges`` are given and ``max_range`` reaches across the map's bounding box (its diagonal:
+        every landmark in range from anywhere in the map, where the branch-and-bound measured
+        fastest: the office, all-visible rooms); else "tree" up to ``index.auto_max_landmarks``
+        landmarks, "index" above.
     ranges : array_like, shape (N,), optional
         Range–bearing scans: the range of each bearing [m] (NaN: none). The tree prunes pairings whose
         measured point distances disagree with the landmarks' distances and leaves whose ranges do not
@@ -213,8 +219,13 @@ def initialize_pose(
     except ValueError:
         raise InputError(f"method must be 'auto', 'tree', 'index' or 'bnb', got {method!r}") from None
     if how == InitMethod.AUTO:
+        lo, hi = landmark_map.bounds
+        in_range = rng_in is None and max_range >= float(np.hypot(*(hi - lo)))
         small = len(landmark_map) <= cfg.index.auto_max_landmarks
-        how = InitMethod.TREE if (small or grid is not None) else InitMethod.INDEX
+        if grid is not None:
+            how = InitMethod.TREE
+        else:
+            how = InitMethod.BNB if in_range else (InitMethod.TREE if small else InitMethod.INDEX)
     if (n_in := al_in.shape[0]) < 3:
         return InitFailure(f"need at least 3 bearings to initialise, got {n_in}")
     if how in (InitMethod.INDEX, InitMethod.BNB):

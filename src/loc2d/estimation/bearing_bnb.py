@@ -95,9 +95,9 @@ class BnbConfig:
         association; the leaf check keeps ``InitConfig.residual_slack``).
     """
 
-    leaf_size: float = 0.05
+    leaf_size: float = 0.025
     heading_bins: int = 1024
-    max_boxes: int = 400_000
+    max_boxes: int = 50_000
     max_hypotheses: int = 64
     max_runs: int = 16
     min_explained: float = 0.6
