@@ -91,6 +91,57 @@ def _add_range(diff: IntArray, st: float, width: float, nb: int) -> None:  # pra
 
 
 @jit
+def _interval(
+    j: int, x0: float, y0: float, s: float, lm: FloatArray, radii: FloatArray, params: FloatArray
+) -> tuple[bool, float, float]:  # pragma: no cover - jitted
+    """Landmark j's world-direction interval [lo, hi] (lo in [0, 2π)) seen from the box, widened by
+    the score's tolerance at the box's least distance; False when out of range of the whole box."""
+    slack = params[P_SCORE_SLACK]
+    extra_p = params[P_EXTRA_POSITION]
+    px = lm[j, 0]
+    py = lm[j, 1]
+    # least distance from the landmark to the box
+    ddx = max(x0 - px, 0.0, px - (x0 + s))
+    ddy = max(y0 - py, 0.0, py - (y0 + s))
+    dmin = math.sqrt(ddx * ddx + ddy * ddy)
+    if dmin > params[P_MAX_RANGE] + radii[j] + extra_p:
+        return False, 0.0, 0.0
+    tol = slack * bound_one(dmin, 0.0, radii[j], params[P_BOUND_ALPHA], extra_p, params[P_EXTRA_HEADING])
+    if dmin <= radii[j] + extra_p or tol >= math.pi:
+        return True, 0.0, TWO_PI
+    vx = x0 + 0.5 * s - px
+    vy = y0 + 0.5 * s - py
+    c0 = math.atan2(vy, vx)
+    # corners' angles about the centre direction: atan(cross / dot) while every dot is positive
+    tlo = 0.0
+    thi = 0.0
+    behind = False
+    for corner in range(4):
+        qx = x0 + s * (corner & 1) - px
+        qy = y0 + s * (corner >> 1) - py
+        dt = vx * qx + vy * qy
+        if dt <= 0.0:
+            behind = True
+            break
+        tn = (vx * qy - vy * qx) / dt
+        tlo = min(tlo, tn)
+        thi = max(thi, tn)
+    if behind:
+        rlo = 0.0
+        rhi = 0.0
+        for corner in range(4):
+            r = wrap(math.atan2(y0 + s * (corner >> 1) - py, x0 + s * (corner & 1) - px) - c0)
+            rlo = min(rlo, r)
+            rhi = max(rhi, r)
+    else:
+        rlo = math.atan(tlo)
+        rhi = math.atan(thi)
+    # direction from the robot to the landmark = direction from the landmark to the robot + π
+    start = (c0 + math.pi + rlo - tol) % TWO_PI
+    return True, start, start + (rhi - rlo) + 2.0 * tol
+
+
+@jit
 def box_bound(
     x0: float, y0: float, s: float, lm: FloatArray, radii: FloatArray, al: FloatArray, abin: FloatArray,
     gaps: FloatArray,
@@ -102,81 +153,28 @@ def box_bound(
     ``al`` (N,) sorted ascending in [−π, π); ``abin``, ``gaps`` (2N,) the bearings in bin units over
     two turns and the gap after each. Per heading bin the bound is min(landmark count, bearing
     count) (module docstring); the bearing count is skipped (and the landmark count returned) when
-    the landmark count stays below ``thresh``, and the landmark count stops halfway when the half
-    counted plus one for every landmark left stays below it. Fills ``counts`` (B,) with the per-bin
-    bound; ``lo``, ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. Compiled whole
+    the landmark count stays below ``thresh``, and the landmark count stops early (checked every
+    sixth of the landmarks) when the count so far plus one for every landmark left stays below it.
+    Fills ``counts`` (B,) with the per-bin bound; ``lo``, ``hi`` (M,), ``diff`` (B+1,) and
+    ``lcount`` (B,) are scratch. Compiled whole
     (one pass over the landmarks, two difference arrays), hence longer than a plain function.
     """
     n = al.shape[0]
     nb = counts.shape[0]
     b = TWO_PI / nb
-    slack = params[P_SCORE_SLACK]
-    max_range = params[P_MAX_RANGE]
-    extra_p = params[P_EXTRA_POSITION]
-    cx = x0 + 0.5 * s
-    cy = y0 + 0.5 * s
-    k = 0
-    for j in range(lm.shape[0]):
-        px = lm[j, 0]
-        py = lm[j, 1]
-        # least distance from the landmark to the box
-        ddx = max(x0 - px, 0.0, px - (x0 + s))
-        ddy = max(y0 - py, 0.0, py - (y0 + s))
-        dmin = math.sqrt(ddx * ddx + ddy * ddy)
-        if dmin > max_range + radii[j] + extra_p:
-            continue
-        tol = slack * bound_one(dmin, 0.0, radii[j], params[P_BOUND_ALPHA], extra_p, params[P_EXTRA_HEADING])
-        if dmin <= radii[j] + extra_p or tol >= math.pi:
-            lo[k] = 0.0
-            hi[k] = TWO_PI
-            k += 1
-            continue
-        vx = cx - px
-        vy = cy - py
-        c0 = math.atan2(vy, vx)
-        # corners' angles about the centre direction: atan(cross / dot) while every dot is positive
-        tlo = 0.0
-        thi = 0.0
-        behind = False
-        for corner in range(4):
-            qx = x0 + s * (corner & 1) - px
-            qy = y0 + s * (corner >> 1) - py
-            dt = vx * qx + vy * qy
-            if dt <= 0.0:
-                behind = True
-                break
-            tn = (vx * qy - vy * qx) / dt
-            tlo = min(tlo, tn)
-            thi = max(thi, tn)
-        if behind:
-            rlo = 0.0
-            rhi = 0.0
-            for corner in range(4):
-                qx = x0 + s * (corner & 1)
-                qy = y0 + s * (corner >> 1)
-                r = wrap(math.atan2(qy - py, qx - px) - c0)
-                rlo = min(rlo, r)
-                rhi = max(rhi, r)
-        else:
-            rlo = math.atan(tlo)
-            rhi = math.atan(thi)
-        # direction from the robot to the landmark = direction from the landmark to the robot + π
-        start = (c0 + math.pi + rlo - tol) % TWO_PI
-        lo[k] = start
-        hi[k] = start + (rhi - rlo) + 2.0 * tol
-        k += 1
-    if k == 0:
-        for q in range(nb):
-            counts[q] = 0
-        return 0
     inv_b = 1.0 / b
+    m = lm.shape[0]
     # landmark count: landmark j explains at most one bearing; at heading ψ it can explain one when
     # some bearing lies in I_j − ψ (runs of bearings closer than the interval merged, per landmark)
     for q in range(nb + 1):
         diff[q] = 0
-    check = k // 2 if k >= 16 else k  # one early check: half the landmarks + the rest, all explaining
-    for t in range(k):
-        if t == check and thresh > k - t:
+    gap_min = np.inf
+    for i in range(n):
+        gap_min = min(gap_min, gaps[i])
+    step = max(m // 6, 4)  # early checks: the landmarks so far + one for each left, all explaining
+    k = 0
+    for j in range(m):
+        if j >= 2 * step and j % step == 0 and thresh > m - j:
             run = 0
             part = 0
             for q in range(nb):
@@ -184,12 +182,23 @@ def box_bound(
                 lcount[q] = run
                 if allowed[q] and run > part:
                     part = run
-            if part + (k - t) < thresh:
+            if part + (m - j) < thresh:
                 for q in range(nb):
-                    counts[q] = lcount[q] + (k - t)
-                return part + (k - t)
+                    counts[q] = lcount[q] + (m - j)
+                return int(part + (m - j))
+        ok, lo_j, hi_j = _interval(j, x0, y0, s, lm, radii, params)
+        if not ok:
+            continue
+        lo[k] = lo_j
+        hi[k] = hi_j
+        t = k
+        k += 1
         w = (hi[t] - lo[t]) * inv_b
         l0 = lo[t] * inv_b
+        if w + 1.0 <= gap_min:  # narrower than every gap: one run per bearing
+            for i in range(n):
+                _add_range(diff, l0 - abin[i], w, nb)
+            continue
         i0 = -1
         for i in range(n):
             if gaps[i + n - 1] >= w + 1.0:  # the gap before bearing i
@@ -206,6 +215,10 @@ def box_bound(
                 e += 1
             _add_range(diff, l0 - abin[e], (abin[e] - abin[i]) + w, nb)
             i = e + 1
+    if k == 0:
+        for q in range(nb):
+            counts[q] = 0
+        return 0
     run = 0
     best_l = 0
     for q in range(nb):
