@@ -260,3 +260,14 @@ def test_every_output_folder_defaults_to_loc2d_command_in_the_current_folder():
     }
     for default, args in argv.items():
         assert parser.parse_args(args).out == default, args
+
+
+def test_evaluate_global_watches_compilation_and_plain_evaluate_does_not() -> None:
+    from loc2d.cli import build_parser, times_kernels
+
+    p = build_parser()
+    glob = p.parse_args(["evaluate", "global", "--bag", "b.bag", "--map", "m.json", "--reference", "r.log"])
+    plain = p.parse_args(["evaluate", "--estimate", "a.tum", "--reference", "b.tum"])
+    assert times_kernels(glob)
+    assert not times_kernels(plain)
+    assert times_kernels(p.parse_args(["demo"]))

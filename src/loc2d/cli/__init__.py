@@ -84,6 +84,12 @@ def _interrupted(exc: BaseException) -> bool:
     return False
 
 
+def times_kernels(args: argparse.Namespace) -> bool:
+    """Whether a command runs (and times) loc2d's kernels, so that their compilation is watched and
+    left out of its timings: every command but the plain trajectory `evaluate` (no numba there)."""
+    return bool(args.command != "evaluate" or getattr(args, "evaluate_kind", None) == "global")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser()
@@ -92,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if func is None:
             parser.print_help()
             return 2
-        if args.command != "evaluate":
+        if times_kernels(args):
             from loc2d._kernels.compile_watch import watch_compilation
 
             watch_compilation()

@@ -211,7 +211,9 @@ def evaluate_methods(
     seed: int = 0,
     progress: Progress | None = None,
 ) -> GlobalEvalResult:
-    """Run every method on the same windows (drawn once from ``seed``) and score them."""
+    """Run every method on the same windows (drawn once from ``seed``) and score them (after one
+    unscored warm-up run of each method on the log's first 60 scans, so that no kernel compilation
+    or cache loading is timed)."""
     crit = criteria or LockCriteria()
     if not records:
         raise InputError("the log has no laser scans")
@@ -231,6 +233,8 @@ def evaluate_methods(
     scores: dict[str, tuple[list[WindowScore], list[WindowScore], list[FloatArray], list[float]]] = {
         name: ([], [], [], [0.0, 0.0]) for name in runners
     }
+    for runner in runners.values():  # warm-up, unscored: every kernel compiled or loaded before timing
+        runner(records[: min(len(records), 60)], None)
     for kind, job in track(jobs, progress, total=len(jobs), desc="global evaluation"):
         if kind == "start":
             win = _window(records, t, job, job + windows.window_s)
