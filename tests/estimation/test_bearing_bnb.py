@@ -12,9 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
+from loc2d._kernels.core import TWO_PI
 from loc2d.errors import InputError
 from loc2d.estimation._association_kernel import bound_one
-from loc2d.estimation._bearing_bnb_kernel import box_bound
+from loc2d.estimation._bearing_bnb_kernel import box_bound, mod_two_pi
 from loc2d.estimation._bearing_bnb_leaf_kernel import (
     N_PARAMS,
     P_BOUND_ALPHA,
@@ -93,6 +94,25 @@ def test_no_posture_in_a_box_scores_above_its_bound(seed: int, side: float, n_bi
         q = int((pose[2] % (2 * np.pi)) / b) % n_bins
         assert score <= counts[q], (pose, score, counts[q])
     assert _score(truth, al, m, 3.5e-4, 1.0) == len(m)  # the posture inside explains every landmark
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.floats(-TWO_PI, 2 * TWO_PI, exclude_min=True, exclude_max=True))
+def test_mod_two_pi_is_the_float_modulo_bit_for_bit(x: float) -> None:
+    got = mod_two_pi(x)
+    want = x % TWO_PI
+    assert got == want, (x, got, want)
+    assert math.copysign(1.0, got) == math.copysign(1.0, want), (x, got, want)
+    assert 0.0 <= got <= TWO_PI
+
+
+def test_mod_two_pi_edges() -> None:
+    edges = [-0.0, 0.0, TWO_PI, -1e-300, -5e-324, np.nextafter(TWO_PI, 0.0), np.nextafter(2 * TWO_PI, 0.0),
+             np.nextafter(-TWO_PI, 0.0), math.pi, -math.pi]  # fmt: skip
+    for x in edges:
+        got, want = mod_two_pi(x), x % TWO_PI
+        assert got == want, (x, got, want)
+        assert math.copysign(1.0, got) == math.copysign(1.0, want), (x, got, want)
 
 
 def test_heading_bins_follow_the_prior() -> None:

@@ -91,6 +91,19 @@ def _add_range(diff: IntArray, st: float, width: float, nb: int) -> None:  # pra
 
 
 @jit
+def mod_two_pi(x: float) -> float:  # pragma: no cover - jitted
+    """``x % TWO_PI`` (Python's float modulo, bit for bit) for x in (−2π, 4π), without the
+    library call: x − 2π is exact there (Sterbenz), as fmod, and a negative x gets 2π added."""
+    if x >= TWO_PI:
+        return x - TWO_PI
+    if x < 0.0:
+        return x + TWO_PI
+    if x == 0.0:
+        return 0.0  # −0.0 % 2π is +0.0
+    return x
+
+
+@jit
 def _interval(
     j: int, x0: float, y0: float, s: float, lm: FloatArray, radii: FloatArray, params: FloatArray
 ) -> tuple[bool, float, float]:  # pragma: no cover - jitted
@@ -137,7 +150,7 @@ def _interval(
         rlo = math.atan(tlo)
         rhi = math.atan(thi)
     # direction from the robot to the landmark = direction from the landmark to the robot + π
-    start = (c0 + math.pi + rlo - tol) % TWO_PI
+    start = mod_two_pi(c0 + math.pi + rlo - tol)
     return True, start, start + (rhi - rlo) + 2.0 * tol
 
 
@@ -153,11 +166,11 @@ def box_bound(
     ``al`` (N,) sorted ascending in [−π, π); ``abin``, ``gaps`` (2N,) the bearings in bin units over
     two turns and the gap after each. Per heading bin the bound is min(landmark count, bearing
     count) (module docstring); the bearing count is skipped (and the landmark count returned) when
-    the landmark count stays below ``thresh``, and the landmark count stops early (checked every
-    sixth of the landmarks) when the count so far plus one for every landmark left stays below it.
-    Fills ``counts`` (B,) with the per-bin bound; ``lo``, ``hi`` (M,), ``diff`` (B+1,) and
-    ``lcount`` (B,) are scratch. Compiled whole
-    (one pass over the landmarks, two difference arrays), hence longer than a plain function.
+    the landmark count stays below ``thresh``. (Stopping the landmark count early when the count so
+    far plus one per landmark left stays below ``thresh`` costs a pass over the bins per check and
+    seldom stops: it made the search slower.) Fills ``counts`` (B,) with the per-bin bound;
+    ``lo``, ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. Compiled whole (one pass
+    over the landmarks, two difference arrays), hence longer than a plain function.
     """
     n = al.shape[0]
     nb = counts.shape[0]
@@ -171,21 +184,8 @@ def box_bound(
     gap_min = np.inf
     for i in range(n):
         gap_min = min(gap_min, gaps[i])
-    step = max(m // 6, 4)  # early checks: the landmarks so far + one for each left, all explaining
     k = 0
     for j in range(m):
-        if j >= 2 * step and j % step == 0 and thresh > m - j:
-            run = 0
-            part = 0
-            for q in range(nb):
-                run += diff[q]
-                lcount[q] = run
-                if allowed[q] and run > part:
-                    part = run
-            if part + (m - j) < thresh:
-                for q in range(nb):
-                    counts[q] = lcount[q] + (m - j)
-                return int(part + (m - j))
         ok, lo_j, hi_j = _interval(j, x0, y0, s, lm, radii, params)
         if not ok:
             continue
