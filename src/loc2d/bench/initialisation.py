@@ -182,12 +182,14 @@ def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
         if n == 1000:
             peak = _traced_peak(m, gonio, rng)
             rows.append(BenchRow(GROUP, "init N = 1000: tracemalloc peak of one call", peak, "MB"))
+            first = _child_rss(n, 2)  # a cold numba cache compiles here (LLVM's memory is not the search's)
             child = _child_rss(n, min(trials, 20))
             rows.append(
                 BenchRow(
                     GROUP, "init N = 1000: peak RSS of a subprocess", child["rss_mb"], "MB", goal="<= 300 MB",
                     met=child["rss_mb"] <= 300.0,
-                    note="ru_maxrss of a fresh interpreter: imports, numba kernels, map, index, trials",
+                    note="ru_maxrss of a fresh interpreter: imports, cached kernels, map, index, trials "
+                    f"(the first child, which may compile: {first['rss_mb']:.0f} MB)",
                 )
             )
     room = Goniometer(p_miss=0.1, false_rate=0.05)
