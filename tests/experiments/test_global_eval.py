@@ -85,7 +85,7 @@ def test_kidnap_windows_give_the_method_a_prior_and_jump() -> None:
         return Trace(st, poses, np.array(["tracking"] * n), np.full(n, 0.1), np.zeros(0), 0.0)
 
     windows = EvalWindows(starts=0, kidnaps=5, min_jump_m=3.0)
-    res = evaluate_methods(recs, ref, {"stay": stay}, windows, seed=1)
+    res = evaluate_methods(recs, ref, {"stay": stay}, windows, seed=1, warm_up=False)
     s = res.summary()["methods"]["stay"]
     assert s["kidnaps"] == 5
     assert all(p and j == 1 for p, j in seen)  # one scan pair without odometry motion: the jump
@@ -119,6 +119,11 @@ def test_windows_keep_the_logs_order_when_a_stamp_jumps_back() -> None:
         return Trace(st, np.zeros((n, 3)), np.array(["lost"] * n), np.full(n, 1.0), np.zeros(0), 0.0)
 
     evaluate_methods(recs, ref, {"m": record}, EvalWindows(starts=5, window_s=20.0, kidnaps=0), seed=1)
+    assert len(seen) == 6  # the unscored warm-up on the first 60 scans, then the 5 windows
+    assert seen[0] == list(range(60))
+    seen.clear()
+    evaluate_methods(recs, ref, {"m": record}, EvalWindows(starts=5, window_s=20.0, kidnaps=0), seed=1,
+                     warm_up=False)  # fmt: skip
     assert len(seen) == 5
     for seqs in seen:
         assert seqs == sorted(seqs)  # the log's order

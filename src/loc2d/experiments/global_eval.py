@@ -210,10 +210,11 @@ def evaluate_methods(
     criteria: LockCriteria | None = None,
     seed: int = 0,
     progress: Progress | None = None,
+    warm_up: bool = True,
 ) -> GlobalEvalResult:
-    """Run every method on the same windows (drawn once from ``seed``) and score them (after one
-    unscored warm-up run of each method on the log's first 60 scans, so that no kernel compilation
-    or cache loading is timed)."""
+    """Run every method on the same windows (drawn once from ``seed``) and score them; with
+    ``warm_up``, after one unscored run of each method without a prior on the log's first 60 scans,
+    so that no kernel compilation or cache loading is timed."""
     crit = criteria or LockCriteria()
     if not records:
         raise InputError("the log has no laser scans")
@@ -233,7 +234,7 @@ def evaluate_methods(
     scores: dict[str, tuple[list[WindowScore], list[WindowScore], list[FloatArray], list[float]]] = {
         name: ([], [], [], [0.0, 0.0]) for name in runners
     }
-    for runner in runners.values():  # warm-up, unscored: every kernel compiled or loaded before timing
+    for runner in runners.values() if warm_up else ():  # unscored: kernels compiled or loaded first
         runner(records[: min(len(records), 60)], None)
     for kind, job in track(jobs, progress, total=len(jobs), desc="global evaluation"):
         if kind == "start":
