@@ -153,7 +153,7 @@ def build_map(
                 raise LogFormatError(path, rec.line, None, "laser records carry no pose: cannot build a map")
             seg, w = _scan_segments(rec, rec.pose_sensor, config.extraction)
             poses.append(rec.pose_sensor)
-            beams[0].append(rec.ranges_inf())
+            beams[0].append(rec.ranges_inf().astype(np.float32))  # 4 bytes a beam: a long log stays small
             beams[1].append(rec.angles)
             segs.append(seg)
             wts.append(w)
