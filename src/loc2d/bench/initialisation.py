@@ -182,7 +182,7 @@ def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
         if n == 1000:
             peak = _traced_peak(m, gonio, rng)
             rows.append(BenchRow(GROUP, "init N = 1000: tracemalloc peak of one call", peak, "MB"))
-            first = _child_rss(n, 2)  # a cold numba cache compiles here (LLVM's memory is not the search's)
+            first = _child_rss(n, min(trials, 20))  # a cold numba cache compiles here (LLVM, not the search)
             child = _child_rss(n, min(trials, 20))
             rows.append(
                 BenchRow(
