@@ -30,6 +30,7 @@ import numpy as np
 
 from loc2d._kernels.core import jit, wrap
 from loc2d._typing import FloatArray, IntArray
+from loc2d.estimation._landmark_index_kernel import BIN_CAP, pseudo_angle
 from loc2d.estimation._moving_fit_kernel import (
     K_ABORTED,
     K_CANDIDATES,
@@ -47,17 +48,6 @@ from loc2d.estimation._moving_fit_kernel import (
     fit_within,
     record,
 )
-
-#: Items per heading bin kept for the vote.
-BIN_CAP = 8
-
-
-@jit
-def heading_key(u: float, v: float) -> float:  # pragma: no cover - jitted
-    """A monotone stand-in for atan2(v, u) in [0, 4) (the "diamond angle")."""
-    if v >= 0.0:
-        return v / (u + v) if u >= 0.0 else 1.0 - u / (v - u)
-    return 2.0 - v / (-u - v) if u < 0.0 else 3.0 + u / (u - v)
 
 
 @jit
@@ -220,7 +210,7 @@ def search_anchor(
                         py = -(vv * t1 + u * t2)
                         if math.hypot(px - params[Q_PRIOR_X], py - params[Q_PRIOR_Y]) > pr:
                             continue
-                        key = heading_key(u, vv)
+                        key = pseudo_angle(u, vv)
                         bn = min(int(key / tol), n_bins - 1)
                         if stamp[bn] != pair_id:
                             stamp[bn] = pair_id

@@ -420,8 +420,10 @@ class LineTracker:
 
     def _recover(self, found: list[Gaussian]) -> bool:
         """Start a bank of the current belief and the ``found`` poses away from it (recovering)."""
-        far = [] if self.belief is None else _far_from(found, [self.belief], self.config.bank.merge_d2)
-        if not far or self.belief is None:
+        if self.belief is None:
+            return False
+        far = _far_from(found, [self.belief], self.config.bank.merge_d2)
+        if not far:
             return False
         self.bank = bank_init([self.belief, *far])
         self.confirmed, self.trial = set(), -1
