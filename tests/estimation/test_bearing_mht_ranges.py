@@ -101,7 +101,9 @@ def test_nees_with_ranges_is_consistent() -> None:
     99 % band [χ²₀.₀₀₅(60), χ²₀.₉₉₅(60)] / 20 = [1.78, 4.59]."""
     n = 20
     p0 = np.diag([0.05**2, 0.05**2, 0.03**2])
-    cfg = _config(max_hypotheses=1, per_root=1, p_clutter=0.01)
+    # one hypothesis (a plain EKF): no unmapped-object memory, whose re-sighting children would compete
+    # greedily with the landmark children here
+    cfg = _config(max_hypotheses=1, per_root=1, p_clutter=0.01, unmapped_forget=0.0)
     vals = []
     for seed in range(n):
         s = _stream(seed, duration=10.0)

@@ -24,6 +24,7 @@ class Node:
     landmark: int  # association of the last bearing (−1 clutter)
     near: FloatArray | None = None  # (M,) last time a bearing fell inside each landmark's gate
     root: int = 0  # index of the initial / seeded hypothesis this one descends from
+    unmapped: FloatArray | None = None  # (J, 7) unmapped points (`loc2d.estimation._bearing_mht_unmapped`)
 
 
 OBJECT_BASE = -2
@@ -114,7 +115,7 @@ def merged(group: list[Node]) -> Node:
     used = 0
     for n in group:  # the mixture already holds every member's update: none of their landmarks again
         used |= n.used
-    return Node(hyp, used, head.landmark, head.near, head.root)
+    return Node(hyp, used, head.landmark, head.near, head.root, head.unmapped)
 
 
 def prune(children: list[Node], cfg: MhtConfig) -> list[Node]:
@@ -144,7 +145,8 @@ def prune(children: list[Node], cfg: MhtConfig) -> list[Node]:
     best = max(n.hyp.log_weight for n in nodes)
     nodes.sort(key=lambda n: -n.hyp.log_weight)
     return [
-        Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight - best), n.used, n.landmark, n.near, n.root)
+        Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight - best), n.used, n.landmark, n.near, n.root,
+             n.unmapped)
         for n in nodes
         if n.hyp.log_weight - best > -cfg.prune_log_ratio
     ]

@@ -18,6 +18,7 @@ import numpy as np
 from loc2d._kernels.core import wrap
 from loc2d._typing import FloatArray
 from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, confirmation
+from loc2d.estimation._bearing_mht_unmapped import remember, resighting_children
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
@@ -67,7 +68,10 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
         gated &= np.arange(landmarks.shape[0]) == only
     cand = np.flatnonzero(gated)
     near, confirmed = confirmation(node, cand, stamp, landmarks.shape[0], cfg)
-    out = [Node(Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter), node.used, -1, near, node.root)]
+    mem = remember(node, bearing, rng, stamp, cfg, float(range_sigma(rng, cfg)))
+    clutter = Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter)
+    out = [Node(clutter, node.used, -1, near, node.root, mem)]
+    out.extend(resighting_children(node, bearing, rng, stamp, cfg, log_detect, lambda r: range_sigma(r, cfg)))
     for j in cand:
         bit = 1 << int(j)
         if node.used & bit or not confirmed[j]:
@@ -78,7 +82,8 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
         cov = hyp.cov - gain @ ph[j]
         lw = hyp.log_weight + capped(log_detect - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j]),
                                      log_clutter, cfg)
-        out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root))
+        out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root,
+                        node.unmapped))  # fmt: skip
     return out
 
 
@@ -97,7 +102,7 @@ def missed_detections(nodes: list[Node], landmarks: FloatArray, cfg: MhtConfig) 
         unused = (np.int64(n.used & ((1 << 62) - 1)) & bits) == 0
         missed = int(np.count_nonzero((np.abs(h[:, 0]) <= cfg.fov) & (rng <= cfg.max_range) & unused))
         out.append(Node(Hypothesis(n.hyp.mean, n.hyp.cov, n.hyp.log_weight + missed * log_miss), n.used,
-                        n.landmark, n.near, n.root))  # fmt: skip
+                        n.landmark, n.near, n.root, n.unmapped))  # fmt: skip
     return out
 
 
@@ -127,5 +132,5 @@ def branch_objects_range(node: Node, bearing: float, rng: float, objects: tuple[
             log_detect - 0.5 * float(d2[j]) - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j]), log_clutter, cfg
         )
         out.append(Node(Hypothesis(hyp.mean, hyp.cov, lw), node.used | bit, OBJECT_BASE - int(j), node.near,
-                        node.root))  # fmt: skip
+                        node.root, node.unmapped))  # fmt: skip
     return out

@@ -307,10 +307,10 @@ def _start_frame(
     add the hypotheses the ``seed`` callback asks for."""
     dt = float(t[k] - t[k - 1]) if k > 0 else 0.0
     if dt > 0.0 or np.any(inc[k] != 0.0) or np.any(qinc[k] != 0.0):
-        nodes = [Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root)
+        nodes = [Node(predict_hypothesis(n.hyp, inc[k], qinc[k], dt, cfg), 0, -1, n.near, n.root, n.unmapped)
                  for n in nodes]  # fmt: skip
     else:
-        nodes = [Node(n.hyp, 0, -1, n.near, n.root) for n in nodes]
+        nodes = [Node(n.hyp, 0, -1, n.near, n.root, n.unmapped) for n in nodes]
     if seed is not None:
         extra = seed(k, nodes[0].hyp, out.assoc[:k])
         if extra:

@@ -70,6 +70,10 @@ class MhtConfig:
     range_score_cap : > 0: with ranges, a child's log-likelihood counts at most this many nats above the
         clutter child's (`loc2d.estimation._bearing_mht_ranges.capped`); 0 disables it.
     range_gate : χ²(2) gate on the squared normalised (bearing, range) innovation (13.8: p = 0.999).
+    unmapped_speed, unmapped_forget : with ranges, each hypothesis remembers the points it explained as
+        clutter and may explain a later measurement as the same unmapped object, which moves at most
+        ``unmapped_speed`` [m/s] and is forgotten ``unmapped_forget`` [s] after its last sighting
+        (`loc2d.estimation._bearing_mht_unmapped`); ``unmapped_forget`` 0 disables it.
     confirm_window : > 0: a landmark is fused only if the same hypothesis had a bearing inside that
         landmark's gate within this many seconds before (temporal confirmation: a landmark is static
         and seen again, a false bearing that happens to fall inside a gate usually is not; the first
@@ -95,9 +99,13 @@ class MhtConfig:
     sigma_range_relative: float = 0.05
     range_gate: float = 13.8
     p_detect: float = 0.0
-    range_score_cap: float = 5.0
+    range_score_cap: float = 0.0
+    unmapped_speed: float = 0.3
+    unmapped_forget: float = 5.0
 
     def __post_init__(self) -> None:
+        if not (self.unmapped_speed >= 0 and self.unmapped_forget >= 0):
+            raise InputError("unmapped_speed and unmapped_forget must be ≥ 0")
         if not 0.0 <= self.p_detect < 1.0:
             raise InputError(f"p_detect must be in [0, 1), got {self.p_detect}")
         if not (self.sigma_range > 0 and self.sigma_range_relative >= 0 and self.range_gate > 0):

@@ -40,6 +40,9 @@ class RangeVoteConfig:
     gate_sigmas : a measurement is explained when its bearing and range both lie within this many σ of
         a landmark's prediction (the bearing σ widened by the drift seen at that range).
     min_explained : a mode explains at least this many measurements.
+    min_landmarks : ... and at least this many distinct landmarks (repeated sightings of one unmapped
+        object — a parked robot — explained as one landmark do not make a pose: a range–bearing pose
+        needs two points, and a third checks it).
     min_fraction : modes down to this fraction of the best score are returned.
     separation, separation_heading : modes closer than this in position [m] and heading [rad] are one.
     """
@@ -53,6 +56,7 @@ class RangeVoteConfig:
     max_pairs: int = 400
     gate_sigmas: float = 3.0
     min_explained: int = 4
+    min_landmarks: int = 3
     min_fraction: float = 0.6
     separation: float = 0.5
     separation_heading: float = 0.3
@@ -64,8 +68,8 @@ class RangeVoteConfig:
             raise InputError("range vote sigmas, min_separation, gate_sigmas and separations must be > 0")
         if not (self.sigma_range_relative >= 0 and self.drift >= 0 and 0 < self.min_fraction <= 1):
             raise InputError("range vote sigma_range_relative and drift must be ≥ 0, min_fraction in (0, 1]")
-        if self.max_pairs < 1 or self.min_explained < 2:
-            raise InputError("range vote max_pairs must be ≥ 1 and min_explained ≥ 2")
+        if self.max_pairs < 1 or self.min_explained < 2 or self.min_landmarks < 1:
+            raise InputError("range vote max_pairs and min_landmarks must be ≥ 1 and min_explained ≥ 2")
 
 
 def _points(bearings: FloatArray, ranges: FloatArray, rel: FloatArray) -> FloatArray:
@@ -199,6 +203,9 @@ def range_window_modes(
         if score[i] < cfg.min_fraction * best:
             break
         a = assoc[i]
+        alive[i] = False
+        if np.unique(a[a >= 0]).size < cfg.min_landmarks:
+            continue
         p = _refit(q[a >= 0], w[a >= 0], lm[a[a >= 0]]) if np.count_nonzero(a >= 0) >= 2 else cand[i]
         sc, _ = _explained(p[None], b, r, rel, lm, cfg)
         if sc[0] < score[i]:  # the re-fit followed a wrong association: keep the candidate

@@ -40,6 +40,7 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ from loc2d._kernels.compile_watch import Stopwatch
 from loc2d._progress import Progress
 from loc2d._rng import RngLike
 from loc2d.errors import InputError
-from loc2d.estimation.bearing_mht import MhtTrack, track_mht
+from loc2d.estimation.bearing_mht import MhtConfig, MhtTrack, track_mht
 from loc2d.experiments.mrclam_config import (
     Association,
     BankConfig,
@@ -114,6 +115,14 @@ def _padded(tr: MhtTrack, pad: int) -> MhtTrack:
     )
 
 
+def ranges_mht(mht: MhtConfig, modes: int) -> MhtConfig:
+    """The bank's settings with range-bearing measurements: at least two hypotheses per initial mode
+    (``2 · init.modes``). With ranges each measurement also spawns re-sightings of the hypotheses'
+    unmapped objects (`loc2d.estimation._bearing_mht_unmapped`), and a true pose that saw only a
+    teammate for a while must outlast the re-seeded modes until landmarks come back into view."""
+    return replace(mht, max_hypotheses=max(mht.max_hypotheses, 2 * modes))
+
+
 def _run_bank(
     data: RobotData, cfg: MrclamConfig, progress: Progress | None, team: TeamFn | None = None
 ) -> tuple[int, int, MhtTrack, float]:
@@ -131,6 +140,9 @@ def _run_bank(
         hyps = hypotheses(modes, cfg, gains=gains)
     reseed = Reseeder(data, cfg, start, float(ev.stamps[s0]))
     known = data.known
+    mht = cfg.bank.mht
+    if ev.ranges is not None:  # range-bearing: room for two hypotheses per initial mode (see ranges_mht)
+        mht = ranges_mht(mht, cfg.init.modes)
     with Stopwatch() as sw:  # run time without a first run's kernel compilation
         tr = track_mht(
             hyps,
@@ -139,7 +151,7 @@ def _run_bank(
             data.increments[start:],
             data.covariances[start:],
             data.landmarks,
-            cfg.bank.mht,
+            mht,
             seed=lambda k, best, a: reseed(k + start, best, a),
             known=None if known is None else known[start:],
             ranges=None if ev.ranges is None else ev.ranges[start:],

@@ -1,0 +1,128 @@
+"""Unmapped objects remembered by the bank's hypotheses with ranges
+(`loc2d.estimation._bearing_mht_unmapped`): the measured point and its covariance (finite differences,
+Monte Carlo), the fused re-sighting (information-form reference), and a parked unmapped object that
+no longer lets a wrong pose which calls it a landmark overturn the true one."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from loc2d._typing import FloatArray
+from loc2d.estimation._bearing_mht_nodes import Node
+from loc2d.estimation._bearing_mht_ranges import branch_range, log_clutter_range, range_sigma
+from loc2d.estimation._bearing_mht_unmapped import (
+    MAX_UNMAPPED,
+    MOVING,
+    STATIC,
+    measured_point,
+    remember,
+    resighting_children,
+)
+from loc2d.estimation.bearing_mht import Hypothesis, MhtConfig, track_mht
+from loc2d.testing import assert_jacobian
+
+
+def _cfg(**kw: object) -> MhtConfig:
+    return MhtConfig(sigma_bearing=0.01, sigma_range=0.05, sigma_range_relative=0.0, estimate_gain=False,
+                     fov=0.7, max_range=8.0, **kw)  # type: ignore[arg-type]  # fmt: skip
+
+
+def test_measured_point_covariance_is_the_linearised_noise() -> None:
+    pose = np.array([0.4, -0.3, 0.7])
+    beta, rho, sb, sr = 0.2, 3.0, 0.01, 0.05
+
+    def f(z: FloatArray) -> FloatArray:
+        return measured_point(pose, float(z[0]), float(z[1]), sb, sr)[0]
+
+    th = pose[2] + beta
+    g = np.array([[-rho * math.sin(th), math.cos(th)], [rho * math.cos(th), math.sin(th)]])
+    assert_jacobian(f, g, np.array([beta, rho]))
+    pt, cov = measured_point(pose, beta, rho, sb, sr)
+    np.testing.assert_allclose(pt, pose[:2] + rho * np.array([math.cos(th), math.sin(th)]))
+    rng = np.random.default_rng(3)
+    z = np.column_stack([beta + rng.normal(0, sb, 20000), rho + rng.normal(0, sr, 20000)])
+    pts = np.array([f(zi) for zi in z])
+    np.testing.assert_allclose(np.cov(pts.T), cov, rtol=0.05, atol=1e-6)
+
+
+def test_resighting_fuses_the_point_and_skips_the_same_frame() -> None:
+    cfg = _cfg()
+    hyp = Hypothesis.from_pose(np.zeros(3), np.eye(3) * 1e-8, sigma_gain=0.0)
+    node = Node(hyp, 0, -1, None, 0)
+    mem = remember(node, 0.1, 3.0, 0.0, cfg, 0.05)
+    assert mem is not None
+    assert mem.shape == (1, 7)
+    same = Node(hyp, 0, -1, None, 0, mem)
+    assert resighting_children(same, 0.1, 3.0, 0.0, cfg, math.log(0.8), lambda r: range_sigma(r, cfg)) == []
+    kids = resighting_children(same, 0.1, 3.02, 0.5, cfg, math.log(0.8), lambda r: range_sigma(r, cfg))
+    # the first re-sighting branches into a static and a moving object, each paying its prior once
+    assert [k.landmark for k in kids] == [-1, -1]
+    modes = [float(k.unmapped[0, 6]) for k in kids if k.unmapped is not None]
+    assert modes == [STATIC, MOVING]
+    pt, cz = measured_point(np.zeros(3), 0.1, 3.02, cfg.sigma_bearing, 0.05)
+    for kid, grow in zip(kids, (0.0, (cfg.unmapped_speed * 0.5) ** 2), strict=True):
+        # reference: information-form fusion of the (grown) prior point with the new measurement's point
+        c0 = np.array([[mem[0, 2], mem[0, 3]], [mem[0, 3], mem[0, 4]]]) + grow * np.eye(2)
+        info = np.linalg.inv(c0) + np.linalg.inv(cz)
+        want = np.linalg.solve(info, np.linalg.inv(c0) @ mem[0, :2] + np.linalg.inv(cz) @ pt)
+        assert kid.unmapped is not None
+        row = kid.unmapped[0]
+        np.testing.assert_allclose(row[:2], want, atol=1e-9)
+        np.testing.assert_allclose([[row[2], row[3]], [row[3], row[4]]], np.linalg.inv(info), atol=1e-12)
+        assert row[5] == 0.5
+    # a static object's next re-sighting stays static at no further prior cost
+    again = resighting_children(kids[0], 0.1, 3.0, 0.75, cfg, 0.0, lambda r: range_sigma(r, cfg))
+    assert len(again) == 1
+    assert again[0].unmapped is not None
+    assert again[0].unmapped[0, 6] == STATIC
+    # a measurement far from the point is not a re-sighting; the point is forgotten after unmapped_forget
+    assert resighting_children(same, -0.5, 1.0, 0.5, cfg, 0.0, lambda r: range_sigma(r, cfg)) == []
+    late = cfg.unmapped_forget + 0.1
+    assert resighting_children(same, 0.1, 3.0, late, cfg, 0.0, lambda r: range_sigma(r, cfg)) == []
+
+
+def test_memory_is_bounded_and_off_when_forget_is_zero() -> None:
+    cfg = _cfg()
+    hyp = Hypothesis.from_pose(np.zeros(3), np.eye(3) * 1e-6, sigma_gain=0.0)
+    node = Node(hyp, 0, -1, None, 0)
+    for i in range(MAX_UNMAPPED + 3):
+        node = Node(hyp, 0, -1, None, 0, remember(node, 0.05 * i, 2.0, 0.1 * i, cfg, 0.05))
+    assert node.unmapped is not None
+    assert node.unmapped.shape[0] == MAX_UNMAPPED
+    assert node.unmapped[-1, 5] == pytest.approx(0.1 * (MAX_UNMAPPED + 2))
+    off = _cfg(unmapped_forget=0.0)
+    assert remember(Node(hyp, 0, -1, None, 0), 0.0, 2.0, 0.0, off, 0.05) is None
+    lc = log_clutter_range(off)
+    kids = branch_range(Node(hyp, 0, -1, None, 0), 0.0, 2.0, 0.0, np.array([[5.0, 5.0]]), off, lc, 0.0)
+    assert [k.unmapped for k in kids] == [None]
+
+
+def _parked_object_run(forget: float) -> tuple[FloatArray, FloatArray]:
+    """A robot standing at the origin sees only an unmapped object 2 m ahead for 5 s (4 frames/s),
+    then a landmark at (3, 2); the bank holds the truth and a pose 1 m to the left that explains the
+    object as the map landmark at (2, 1). Returns the best hypothesis' pose after each event."""
+    lm = np.array([[2.0, 1.0], [3.0, 2.0]])
+    stamps = np.r_[np.arange(20) * 0.25, 5.0 + np.arange(8) * 0.25]
+    bearings = np.r_[np.zeros(20), np.full(8, math.atan2(2.0, 3.0))]
+    ranges = np.r_[np.full(20, 2.0), np.full(8, math.hypot(3.0, 2.0))]
+    k = stamps.size
+    cov0 = np.diag([0.05**2, 0.05**2, 0.01**2])
+    wrong = np.array([0.0, 1.0, 0.0])
+    hyps = [Hypothesis.from_pose(np.zeros(3), cov0, sigma_gain=0.0),
+            Hypothesis.from_pose(wrong, cov0, sigma_gain=0.0, log_weight=-3.0)]  # fmt: skip
+    tr = track_mht(hyps, stamps, bearings, np.zeros((k, 3)), np.zeros((k, 3, 3)), lm,
+                   _cfg(unmapped_forget=forget), ranges=ranges)  # fmt: skip
+    return tr.centers, tr.runner_up
+
+
+def test_parked_object_does_not_overturn_the_true_pose() -> None:
+    """Without the memory the wrong pose gains ~7 nats per frame and the truth is pruned before the
+    landmark comes into view; with it the truth pays the object's birth once and is best again as
+    soon as the landmark is seen."""
+    off, _ = _parked_object_run(0.0)
+    on, _ = _parked_object_run(5.0)
+    assert np.hypot(*off[-1, :2]) > 0.5  # the wrong pose won for good
+    assert np.hypot(*on[-1, :2]) < 0.05
