@@ -186,3 +186,34 @@ def test_score_cap_and_negative_information() -> None:
         for a, b in zip(kids, out, strict=True):
             extra = 2 if a.landmark == -1 else 1
             assert b.hyp.log_weight - a.hyp.log_weight == pytest.approx(extra * math.log(0.6))
+
+
+def test_range_outlier_keeps_the_bearing_update() -> None:
+    """With ``range_outlier`` ε: an inlier range gives the joint update (weight + log(1 − ε)); a range
+    1 m off keeps the landmark with the bearing's EKF update alone (reference: the scalar update),
+    where ε = 0 gates the landmark out."""
+    from loc2d.estimation._bearing_mht_nodes import Node
+    from loc2d.estimation._bearing_mht_ranges import branch_range, log_clutter_range
+    from loc2d.estimation.bearing_mht_model import bearing_jacobians
+
+    pose = np.array([0.0, 0.0, 0.0])
+    lm = np.array([[3.0, 0.4]])
+    hyp = Hypothesis.from_pose(pose, np.diag([0.02, 0.02, 0.001]), sigma_gain=0.0)
+    beta, rho = math.atan2(0.4, 3.0) + 0.01, math.hypot(3.0, 0.4)
+    node = Node(hyp, 0, -1, None, 0)
+    plain, robust = _config(unmapped_forget=0.0), _config(unmapped_forget=0.0, range_outlier=0.05)
+    a = branch_range(node, beta, rho + 0.02, 0.0, lm, plain, log_clutter_range(plain), math.log(0.8))
+    b = branch_range(node, beta, rho + 0.02, 0.0, lm, robust, log_clutter_range(robust), math.log(0.8))
+    assert [k.landmark for k in a] == [-1, 0] == [k.landmark for k in b]
+    np.testing.assert_allclose(b[1].hyp.mean, a[1].hyp.mean)
+    assert b[1].hyp.log_weight - a[1].hyp.log_weight == pytest.approx(math.log(0.95))
+    far = rho + 1.0
+    assert [k.landmark for k in branch_range(node, beta, far, 0.0, lm, plain, 0.0, 0.0)] == [-1]
+    kids = branch_range(node, beta, far, 0.0, lm, robust, log_clutter_range(robust), math.log(0.8))
+    assert [k.landmark for k in kids] == [-1, 0]
+    h, jac, _ = bearing_jacobians(hyp.mean, lm)
+    s = float(jac[0] @ hyp.cov @ jac[0]) + SIGMA_B**2
+    g = hyp.cov @ jac[0] / s
+    want_mean = hyp.mean + g * float(wrap_angle(beta - h[0]))
+    np.testing.assert_allclose(kids[1].hyp.mean, want_mean, atol=1e-12)
+    np.testing.assert_allclose(kids[1].hyp.cov, hyp.cov - np.outer(g, jac[0] @ hyp.cov), atol=1e-12)

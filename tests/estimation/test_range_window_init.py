@@ -63,3 +63,20 @@ def test_too_few_measurements_give_no_mode_and_bad_input_raises() -> None:
         range_window_modes(b, r[:-1], rel, LANDMARKS, 4)
     with pytest.raises(InputError, match="min_explained"):
         RangeVoteConfig(min_explained=1)
+
+
+def test_a_pose_needs_three_distinct_landmarks() -> None:
+    """Repeated sightings of two points (a parked teammate and one landmark) explain many measurements
+    but fix no checked pose: no mode with the default ``min_landmarks`` = 3; with 2 there are modes."""
+    rng = np.random.default_rng(4)
+    pose = np.array([0.0, 0.0, 0.0])
+    pts = np.array([LANDMARKS[0], [2.0, 1.2]])  # a landmark, and an object 2.3 m ahead
+    d = pts - pose[:2]
+    beta0, rho0 = np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1])
+    b = np.tile(beta0, 12) + rng.normal(0, 0.01, 24)
+    r = np.tile(rho0, 12) + rng.normal(0, 0.03, 24)
+    rel = np.zeros((24, 3))
+    modes, _ = range_window_modes(b, r, rel, LANDMARKS, 4)
+    assert modes.shape == (0, 3)
+    modes2, _ = range_window_modes(b, r, rel, LANDMARKS, 4, RangeVoteConfig(min_landmarks=2))
+    assert modes2.shape[0] >= 1

@@ -6,7 +6,9 @@ Each landmark child is the joint EKF update on ``z = (β, ρ)`` (the model of
 `loc2d.estimation.bearing_mht_model.range_bearing_jacobians`), gated by χ²(2) ``range_gate`` and
 weighted ``+ log(1 − p_clutter) + log N(ν; 0, S)`` with the 2 × 2 innovation covariance S; the
 clutter child is uniform over the field of view and ``[0, max_range]``:
-``+ log(p_clutter / (2·fov·max_range))``.
+``+ log(p_clutter / (2·fov·max_range))``. With ``range_outlier`` > 0 a landmark child may instead keep
+the bearing's update alone and call the range an outlier (a mixture range likelihood, heavy tails);
+each hypothesis also re-sights its unmapped objects (`loc2d.estimation._bearing_mht_unmapped`).
 """
 
 from __future__ import annotations
@@ -49,7 +51,11 @@ def capped(log_lik: float, log_clutter: float, cfg: MhtConfig) -> float:
 def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks: FloatArray,
                  cfg: MhtConfig, log_clutter: float, log_detect: float,
                  only: int | None = None) -> list[Node]:  # fmt: skip
-    """Clutter child plus one jointly updated child per gated landmark (``only``: that landmark alone).
+    """Clutter child, the re-sightings of the node's unmapped objects, and one child per gated landmark
+    (``only``: that landmark alone): the joint (β, ρ) update, or with ``range_outlier`` ε > 0 the
+    likelier of it (weight ``log(1 − ε) + log N₂``) and the bearing's update alone with the range an
+    outlier uniform over ``[0, max_range]`` (weight ``log(ε / max_range) + log N₁``, the bearing gated by
+    χ²(1) ``gate``): a bounded-influence range likelihood for heavy-tailed ranges.
 
     ``log_clutter`` is `log_clutter_range` of ``cfg``; shapes as in `branch` (landmarks (M, 2))."""
     hyp = node.hyp
@@ -63,7 +69,10 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
     inv = np.stack([np.stack([s[:, 1, 1], -s[:, 0, 1]], -1), np.stack([-s[:, 1, 0], s[:, 0, 0]], -1)], -2)
     inv /= det[:, None, None]
     d2 = np.einsum("ma,mab,mb->m", nu, inv, nu)
-    gated = (d2 < cfg.range_gate) & (np.abs(h[:, 0]) <= cfg.fov) & (pred <= cfg.max_range)
+    d2_b = nu[:, 0] ** 2 / s[:, 0, 0]  # the bearing alone (a range outlier)
+    view = (np.abs(h[:, 0]) <= cfg.fov) & (pred <= cfg.max_range)
+    eps = cfg.range_outlier
+    gated = view & ((d2 < cfg.range_gate) | ((d2_b < cfg.gate) if eps > 0.0 else False))
     if only is not None:
         gated &= np.arange(landmarks.shape[0]) == only
     cand = np.flatnonzero(gated)
@@ -72,16 +81,26 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
     clutter = Hypothesis(hyp.mean, hyp.cov, hyp.log_weight + log_clutter)
     out = [Node(clutter, node.used, -1, near, node.root, mem)]
     out.extend(resighting_children(node, bearing, rng, stamp, cfg, log_detect, lambda r: range_sigma(r, cfg)))
+    log_in = math.log1p(-eps) if eps > 0.0 else 0.0
+    log_out = math.log(eps / cfg.max_range) if eps > 0.0 else -math.inf
     for j in cand:
         bit = 1 << int(j)
         if node.used & bit or not confirmed[j]:
             continue
-        gain = ph[j].T @ inv[j]  # (5, 2)
-        mean = hyp.mean + gain @ nu[j]
+        joint = -math.inf
+        if d2[j] < cfg.range_gate:
+            joint = log_in - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j])
+        alone = log_out - 0.5 * d2_b[j] - 0.5 * math.log(2.0 * math.pi * s[j, 0, 0])
+        if joint >= alone:  # the range is an inlier: the joint update
+            gain = ph[j].T @ inv[j]  # (5, 2)
+            mean = hyp.mean + gain @ nu[j]
+            cov = hyp.cov - gain @ ph[j]
+        else:  # the range is an outlier (density eps / max_range): the bearing's update alone
+            g1 = ph[j, 0] / s[j, 0, 0]  # (5,)
+            mean = hyp.mean + g1 * nu[j, 0]
+            cov = hyp.cov - np.outer(g1, ph[j, 0])
         mean[2] = wrap(float(mean[2]))
-        cov = hyp.cov - gain @ ph[j]
-        lw = hyp.log_weight + capped(log_detect - 0.5 * d2[j] - 0.5 * math.log((2.0 * math.pi) ** 2 * det[j]),
-                                     log_clutter, cfg)
+        lw = hyp.log_weight + capped(log_detect + max(joint, alone), log_clutter, cfg)
         out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root,
                         node.unmapped))  # fmt: skip
     return out

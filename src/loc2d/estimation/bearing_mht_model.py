@@ -70,6 +70,8 @@ class MhtConfig:
     range_score_cap : > 0: with ranges, a child's log-likelihood counts at most this many nats above the
         clutter child's (`loc2d.estimation._bearing_mht_ranges.capped`); 0 disables it.
     range_gate : χ²(2) gate on the squared normalised (bearing, range) innovation (13.8: p = 0.999).
+    range_outlier : with ranges, prior probability ε that a landmark's range is an outlier (uniform over
+        ``[0, max_range]``; its bearing still counts); 0: every range is Gaussian.
     unmapped_speed, unmapped_forget : with ranges, each hypothesis remembers the points it explained as
         clutter and may explain a later measurement as the same unmapped object, which moves at most
         ``unmapped_speed`` [m/s] and is forgotten ``unmapped_forget`` [s] after its last sighting
@@ -100,10 +102,13 @@ class MhtConfig:
     range_gate: float = 13.8
     p_detect: float = 0.0
     range_score_cap: float = 0.0
+    range_outlier: float = 0.0
     unmapped_speed: float = 0.3
     unmapped_forget: float = 5.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.range_outlier < 1.0:
+            raise InputError(f"range_outlier must be in [0, 1), got {self.range_outlier}")
         if not (self.unmapped_speed >= 0 and self.unmapped_forget >= 0):
             raise InputError("unmapped_speed and unmapped_forget must be ≥ 0")
         if not 0.0 <= self.p_detect < 1.0:
