@@ -17,7 +17,9 @@ from loc2d.estimation._bearing_mht_unmapped import (
     MAX_UNMAPPED,
     MOVING,
     STATIC,
+    WIDTH,
     measured_point,
+    object_covariance,
     remember,
     resighting_children,
 )
@@ -54,34 +56,62 @@ def test_resighting_fuses_the_point_and_skips_the_same_frame() -> None:
     node = Node(hyp, 0, -1, None, 0)
     mem = remember(node, 0.1, 3.0, 0.0, cfg, 0.05)
     assert mem is not None
-    assert mem.shape == (1, 7)
+    assert mem.shape == (1, WIDTH)
     same = Node(hyp, 0, -1, None, 0, mem)
     assert resighting_children(same, 0.1, 3.0, 0.0, cfg, math.log(0.8), lambda r: range_sigma(r, cfg)) == []
     kids = resighting_children(same, 0.1, 3.02, 0.5, cfg, math.log(0.8), lambda r: range_sigma(r, cfg))
     # the first re-sighting branches into a static and a moving object, each paying its prior once
     assert [k.landmark for k in kids] == [-1, -1]
-    modes = [float(k.unmapped[0, 6]) for k in kids if k.unmapped is not None]
-    assert modes == [STATIC, MOVING]
+    assert [float(k.unmapped[0, 5]) for k in kids if k.unmapped is not None] == [STATIC, MOVING]
     pt, cz = measured_point(np.zeros(3), 0.1, 3.02, cfg.sigma_bearing, 0.05)
-    for kid, grow in zip(kids, (0.0, (cfg.unmapped_speed * 0.5) ** 2), strict=True):
-        # reference: information-form fusion of the (grown) prior point with the new measurement's point
-        c0 = np.array([[mem[0, 2], mem[0, 3]], [mem[0, 3], mem[0, 4]]]) + grow * np.eye(2)
+    q, dt = cfg.unmapped_speed**2, 0.5
+    c_pp = object_covariance(mem[0])[:2, :2]
+    # the moving object's predicted position: v = 0 ± sqrt(q), white-noise acceleration q
+    grown = (q * dt**2 + q * dt**3 / 3.0) * np.eye(2)
+    for kid, c0 in zip(kids, (c_pp, c_pp + grown), strict=True):
+        # reference: with H = [I 0] the position marginal is the information-form fusion of the
+        # predicted position with the measurement's point
         info = np.linalg.inv(c0) + np.linalg.inv(cz)
         want = np.linalg.solve(info, np.linalg.inv(c0) @ mem[0, :2] + np.linalg.inv(cz) @ pt)
         assert kid.unmapped is not None
         row = kid.unmapped[0]
         np.testing.assert_allclose(row[:2], want, atol=1e-9)
-        np.testing.assert_allclose([[row[2], row[3]], [row[3], row[4]]], np.linalg.inv(info), atol=1e-12)
-        assert row[5] == 0.5
+        np.testing.assert_allclose(object_covariance(row)[:2, :2], np.linalg.inv(info), atol=1e-12)
+        assert row[4] == 0.5
+    assert kids[0].unmapped is not None
+    np.testing.assert_array_equal(kids[0].unmapped[0, 2:4], 0.0)  # static: no velocity
     # a static object's next re-sighting stays static at no further prior cost
     again = resighting_children(kids[0], 0.1, 3.0, 0.75, cfg, 0.0, lambda r: range_sigma(r, cfg))
     assert len(again) == 1
     assert again[0].unmapped is not None
-    assert again[0].unmapped[0, 6] == STATIC
+    assert again[0].unmapped[0, 5] == STATIC
     # a measurement far from the point is not a re-sighting; the point is forgotten after unmapped_forget
     assert resighting_children(same, -0.5, 1.0, 0.5, cfg, 0.0, lambda r: range_sigma(r, cfg)) == []
     late = cfg.unmapped_forget + 0.1
     assert resighting_children(same, 0.1, 3.0, late, cfg, 0.0, lambda r: range_sigma(r, cfg)) == []
+
+
+def test_a_moving_object_is_followed_by_its_velocity() -> None:
+    """An object crossing 2 m ahead at 0.2 m/s, sighted at 4 frames/s without noise: the moving mode's
+    velocity converges to the truth and its re-sightings score above the static mode's."""
+    cfg = _cfg()
+    hyp = Hypothesis.from_pose(np.zeros(3), np.eye(3) * 1e-8, sigma_gain=0.0)
+    node = Node(hyp, 0, -1, None, 0)
+    node = Node(hyp, 0, -1, None, 0, remember(node, 0.0, 2.0, 0.0, cfg, 0.05))
+    moving = static = node
+    for i in range(1, 17):
+        t = 0.25 * i
+        y = 0.2 * t
+        b, r = math.atan2(y, 2.0), math.hypot(2.0, y)
+        kids_m = resighting_children(moving, b, r, t, cfg, 0.0, lambda z: range_sigma(z, cfg))
+        kids_s = resighting_children(static, b, r, t, cfg, 0.0, lambda z: range_sigma(z, cfg))
+        moving = next(k for k in kids_m if k.unmapped is not None and k.unmapped[0, 5] == MOVING)
+        stat = [k for k in kids_s if k.unmapped is not None and k.unmapped[0, 5] == STATIC]
+        if stat:
+            static = stat[0]
+    assert moving.unmapped is not None
+    np.testing.assert_allclose(moving.unmapped[0, 2:4], [0.0, 0.2], atol=0.03)
+    assert moving.hyp.log_weight > static.hyp.log_weight
 
 
 def test_memory_is_bounded_and_off_when_forget_is_zero() -> None:
@@ -92,7 +122,7 @@ def test_memory_is_bounded_and_off_when_forget_is_zero() -> None:
         node = Node(hyp, 0, -1, None, 0, remember(node, 0.05 * i, 2.0, 0.1 * i, cfg, 0.05))
     assert node.unmapped is not None
     assert node.unmapped.shape[0] == MAX_UNMAPPED
-    assert node.unmapped[-1, 5] == pytest.approx(0.1 * (MAX_UNMAPPED + 2))
+    assert node.unmapped[-1, 4] == pytest.approx(0.1 * (MAX_UNMAPPED + 2))
     off = _cfg(unmapped_forget=0.0)
     assert remember(Node(hyp, 0, -1, None, 0), 0.0, 2.0, 0.0, off, 0.05) is None
     lc = log_clutter_range(off)

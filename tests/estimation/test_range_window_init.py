@@ -65,9 +65,9 @@ def test_too_few_measurements_give_no_mode_and_bad_input_raises() -> None:
         RangeVoteConfig(min_explained=1)
 
 
-def test_a_pose_needs_three_distinct_landmarks() -> None:
+def test_min_landmarks_counts_distinct_landmarks() -> None:
     """Repeated sightings of two points (a parked teammate and one landmark) explain many measurements
-    but fix no checked pose: no mode with the default ``min_landmarks`` = 3; with 2 there are modes."""
+    but only two distinct landmarks: modes with the default ``min_landmarks`` = 2, none with 3."""
     rng = np.random.default_rng(4)
     pose = np.array([0.0, 0.0, 0.0])
     pts = np.array([LANDMARKS[0], [2.0, 1.2]])  # a landmark, and an object 2.3 m ahead
@@ -77,6 +77,6 @@ def test_a_pose_needs_three_distinct_landmarks() -> None:
     r = np.tile(rho0, 12) + rng.normal(0, 0.03, 24)
     rel = np.zeros((24, 3))
     modes, _ = range_window_modes(b, r, rel, LANDMARKS, 4)
-    assert modes.shape == (0, 3)
-    modes2, _ = range_window_modes(b, r, rel, LANDMARKS, 4, RangeVoteConfig(min_landmarks=2))
-    assert modes2.shape[0] >= 1
+    assert modes.shape[0] >= 1
+    modes3, _ = range_window_modes(b, r, rel, LANDMARKS, 4, RangeVoteConfig(min_landmarks=3))
+    assert modes3.shape == (0, 3)

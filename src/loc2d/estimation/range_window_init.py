@@ -40,9 +40,10 @@ class RangeVoteConfig:
     gate_sigmas : a measurement is explained when its bearing and range both lie within this many σ of
         a landmark's prediction (the bearing σ widened by the drift seen at that range).
     min_explained : a mode explains at least this many measurements.
-    min_landmarks : ... and at least this many distinct landmarks (repeated sightings of one unmapped
-        object — a parked robot — explained as one landmark do not make a pose: a range–bearing pose
-        needs two points, and a third checks it).
+    min_landmarks : ... and at least this many distinct landmarks (repeated sightings of one point —
+        a parked robot explained as a landmark — do not make a pose: a range–bearing pose needs two
+        distinct points; 3 would also check it, but rejects the true pose of a window that saw only two
+        landmark groups).
     min_fraction : modes down to this fraction of the best score are returned.
     separation, separation_heading : modes closer than this in position [m] and heading [rad] are one.
     """
@@ -56,7 +57,7 @@ class RangeVoteConfig:
     max_pairs: int = 400
     gate_sigmas: float = 3.0
     min_explained: int = 4
-    min_landmarks: int = 3
+    min_landmarks: int = 2
     min_fraction: float = 0.6
     separation: float = 0.5
     separation_heading: float = 0.3
