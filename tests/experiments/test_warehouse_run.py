@@ -88,3 +88,17 @@ def test_bad_settings() -> None:
         WarehouseRunConfig(kidnap_shift=-1.0)
     with pytest.raises(InputError):
         WarehouseRunConfig(reinit_sweeps=0)
+
+
+def test_heading_calibration_keeps_the_run_within_the_bounds() -> None:
+    cfg = WarehouseRunConfig(warehouse=SMALL, duration=6.0, kidnap_time=None, seed=1, calibration="heading")
+    res = run(cfg)
+    assert res.init_reason == "ok"
+    assert res.metrics["inside"] == 1.0
+    assert res.metrics["pos_max_m"] <= 0.02
+    assert res.metrics["head_max_deg"] <= 0.5
+    assert res.counts["fused"] > 0.5 * res.n_events
+    with pytest.raises(InputError, match="calibration"):
+        WarehouseRunConfig(calibration="all")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="calibration_chunk"):
+        WarehouseRunConfig(calibration_chunk=0.0)

@@ -25,6 +25,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,9 @@ from loc2d._rng import RngLike, as_generator
 from loc2d._typing import BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.association import InitConfig, Initialization, initialize_pose
+from loc2d.estimation.calibrated_tracking import CalibrationConfig, track_calibrated
 from loc2d.estimation.moving_init import MovingInitConfig, initialize_moving, offsets_from_increments
+from loc2d.estimation.odometry_calibration import HeadingBiasBounds
 from loc2d.estimation.set_membership import EventStatus, TrackerConfig, TrackResult, track
 from loc2d.experiments._hanebeck_run import score
 from loc2d.geometry.angles import wrap_angle
@@ -57,6 +60,20 @@ __all__ = ["WarehouseResult", "WarehouseRunConfig", "run"]
 #: Recovery bounds after the kidnapping (the office run's): 2 cm, 0.5°.
 RECOVERY_POS = 0.02
 RECOVERY_HEAD = math.radians(0.5)
+
+
+class CalibrationMode(StrEnum):
+    """Online self-calibration of the dead reckoning (`WarehouseRunConfig.calibration`)."""
+
+    OFF = "off"
+    HEADING = "heading"  # heading scale bias and drift per metre (loc2d.estimation.odometry_calibration)
+
+
+def calibration_config(model: DeadReckoningModel, chunk: float) -> CalibrationConfig:
+    """The heading calibration for a run with ``model``'s bounds (rates 2π B / ``bias_period``)."""
+    bounds = HeadingBiasBounds.periodic(model.bound_scale_turn, model.bound_drift, model.bound_noise_turn,
+                                        model.bias_period)  # fmt: skip
+    return CalibrationConfig(bounds, chunk=chunk)
 
 
 @dataclass(frozen=True)
@@ -91,6 +108,14 @@ class WarehouseRunConfig:
     reinit_sweeps : int
         Sweeps joined by dead reckoning for one re-initialisation attempt (the tracker tries again
         after the next sweep).
+    calibration : {"off", "heading"}
+        Online self-calibration of the dead reckoning's heading biases from the tracker's sets
+        (`loc2d.estimation.calibrated_tracking`), with the prior bounds and rates of
+        ``dead_reckoning``. Off by default: the bounds it can back calibrate the drift per metre
+        in the aisles, never the turn scale (the biases decorrelate between the aisle ends'
+        U-turns), and the 600 s run's maximum errors do not improve.
+    calibration_chunk : float
+        Tracker chunk between calibration updates [s].
     """
 
     warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
@@ -105,8 +130,14 @@ class WarehouseRunConfig:
     reinit: MovingInitConfig = field(default_factory=MovingInitConfig)
     reinit_sweeps: int = 2
     start_offset: float = 10.0
+    calibration: CalibrationMode = CalibrationMode.OFF
+    calibration_chunk: float = 1.0
 
     def __post_init__(self) -> None:
+        if self.calibration not in tuple(CalibrationMode):
+            raise InputError(f"warehouse calibration must be 'off' or 'heading', got {self.calibration!r}")
+        if not (math.isfinite(self.calibration_chunk) and self.calibration_chunk > 0):
+            raise InputError("warehouse calibration_chunk must be positive")
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise InputError(f"warehouse duration must be positive, got {self.duration}")
         if self.kidnap_time is not None and not 0 < self.kidnap_time < self.duration:
@@ -350,10 +381,17 @@ def run(
     reinit = MovingReinitializer(cfg, r)
     tcfg = cfg.tracker_config()
     with Stopwatch() as sw:
-        sm = track(
-            start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
-            stamps=r.stamps, config=tcfg, reinitialize=reinit,
-        )
+        if cfg.calibration == CalibrationMode.HEADING:
+            sm = track_calibrated(
+                start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
+                stamps=r.stamps, calibration=calibration_config(cfg.dead_reckoning, cfg.calibration_chunk),
+                config=tcfg, reinitialize=reinit,
+            ).track
+        else:
+            sm = track(
+                start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
+                stamps=r.stamps, config=tcfg, reinitialize=reinit,
+            )
     # the tracker's own time per event (the re-initialisations it called are timed apart)
     step_us = 1e6 * max(sw.seconds - sum(reinit.times), 0.0) / max(r.stamps.size, 1)
     truth = r.true_poses
