@@ -6,6 +6,8 @@ over the scored events, the recovery time after the kidnapping and the tracker's
 event (re-initialisations and numba compilation excluded; a short run compiles first). The
 re-initialisation is the motion-aware search (`loc2d.estimation.moving_init`) on two sweeps; the
 recovery counts from the kidnapping until the error is back within 2 cm / 0.5° for 5 s.
+``$LOC2D_BENCH_WAREHOUSE_CALIBRATION`` (``off`` or ``heading``) sets the run's online dead-reckoning
+calibration (`WarehouseRunConfig.calibration`; default: the run's default).
 """
 
 from __future__ import annotations
@@ -15,12 +17,24 @@ import os
 
 from loc2d.bench import BenchRow
 from loc2d.errors import InputError
-from loc2d.experiments.warehouse import WarehouseRunConfig
+from loc2d.experiments.warehouse import CalibrationMode, WarehouseRunConfig
 from loc2d.experiments.warehouse import run as run_warehouse
 
 GROUP = "warehouse"
 #: Environment variable that sets the run's duration, s.
 DURATION_ENV = "LOC2D_BENCH_WAREHOUSE_S"
+#: Environment variable that sets the dead-reckoning calibration ("off" or "heading").
+CALIBRATION_ENV = "LOC2D_BENCH_WAREHOUSE_CALIBRATION"
+
+
+def calibration() -> CalibrationMode:
+    """The run's calibration: ``$LOC2D_BENCH_WAREHOUSE_CALIBRATION``, else the run's default."""
+    env = os.environ.get(CALIBRATION_ENV, "").strip().lower()
+    if not env:
+        return WarehouseRunConfig().calibration
+    if env not in tuple(CalibrationMode):
+        raise InputError(f"{CALIBRATION_ENV}: expected 'off' or 'heading', got {env!r}")
+    return CalibrationMode(env)
 
 
 def duration(quick: bool) -> float:
@@ -37,13 +51,14 @@ def duration(quick: bool) -> float:
 
 def run(quick: bool) -> list[BenchRow]:
     d = duration(quick)
+    cal = calibration()
     # compile the kernels (the tracker's and, through a kidnapping, the re-initialisation's)
     run_warehouse(WarehouseRunConfig(duration=3.0, kidnap_time=1.5, kidnap_shift=3.0, seed=1))
-    res = run_warehouse(WarehouseRunConfig(duration=d, kidnap_time=0.5 * d))
+    res = run_warehouse(WarehouseRunConfig(duration=d, kidnap_time=0.5 * d, calibration=cal))
     m = res.metrics
     note = (
         f"{res.n_landmarks} reflectors, {d:.0f} s at 2 m/s, {res.n_events} bearing events, "
-        f"kidnapped at {0.5 * d:.0f} s"
+        f"kidnapped at {0.5 * d:.0f} s, dead-reckoning calibration {cal.value}"
     )
     rec = math.nan if res.recovery_s is None else res.recovery_s
     return [

@@ -55,7 +55,7 @@ from loc2d.sim.warehouse import (
     warehouse_map,
 )
 
-__all__ = ["WarehouseResult", "WarehouseRunConfig", "run"]
+__all__ = ["CalibrationMode", "WarehouseResult", "WarehouseRunConfig", "calibration_config", "run"]
 
 #: Recovery bounds after the kidnapping (the office run's): 2 cm, 0.5°.
 RECOVERY_POS = 0.02
