@@ -98,6 +98,7 @@ def test_heading_calibration_keeps_the_run_within_the_bounds() -> None:
     assert res.metrics["pos_max_m"] <= 0.02
     assert res.metrics["head_max_deg"] <= 0.5
     assert res.counts["fused"] > 0.5 * res.n_events
+    assert res.summary()["calibration"] == "heading"
     with pytest.raises(InputError, match="calibration"):
         WarehouseRunConfig(calibration="all")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="calibration_chunk"):

@@ -16,6 +16,10 @@ Figures (as in the office run, `loc2d.experiments.hanebeck`): maximum position /
 containment of the true pose in the set over the scored events (all but those from the kidnapping
 until recovery), the recovery time (from the kidnapping until the error stays within 2 cm / 0.5°),
 and the tracker's time per bearing event (numba compilation excluded).
+
+With ``calibration="heading"`` the tracker runs on self-calibrated dead reckoning
+(`loc2d.estimation.calibrated_tracking`): the heading drift per metre and turn scale consistent
+with the sets' heading bounds, rate-bounded by the model's ``bias_period``.
 """
 
 from __future__ import annotations
@@ -189,6 +193,7 @@ class WarehouseResult:
                 "outcomes": dict(Counter(r.split(":")[0] for r in self.reinit_reasons)),
             },
             "tracker_step_us": self.step_us,
+            "calibration": self.config.calibration.value,
             "counts": dict(self.counts),
         }
 
@@ -205,7 +210,8 @@ class WarehouseResult:
         notes = (
             f"{self.n_landmarks} reflectors, {self.n_events} bearing events over "
             f"{self.config.duration:.0f} s",
-            f"global start: {self.init_reason} ({1e3 * self.init_time_s:.0f} ms)",
+            f"global start: {self.init_reason} ({1e3 * self.init_time_s:.0f} ms); dead-reckoning "
+            f"calibration: {self.config.calibration.value}",
             f"re-initialisations after events {list(self.reinit_events)} "
             f"({', '.join(f'{1e3 * t:.0f} ms' for t in self.reinit_times_s) or 'none'})",
         )
