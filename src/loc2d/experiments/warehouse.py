@@ -140,6 +140,7 @@ class WarehouseRunConfig:
     def __post_init__(self) -> None:
         if self.calibration not in tuple(CalibrationMode):
             raise InputError(f"warehouse calibration must be 'off' or 'heading', got {self.calibration!r}")
+        object.__setattr__(self, "calibration", CalibrationMode(self.calibration))
         if not (math.isfinite(self.calibration_chunk) and self.calibration_chunk > 0):
             raise InputError("warehouse calibration_chunk must be positive")
         if not (math.isfinite(self.duration) and self.duration > 0):
