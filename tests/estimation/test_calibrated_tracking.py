@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from loc2d.errors import InputError
-from loc2d.estimation.calibrated_tracking import CalibrationConfig, track_calibrated
+from loc2d.estimation.calibrated_tracking import CalibrationConfig, CalibrationSource, track_calibrated
 from loc2d.estimation.odometry_calibration import HeadingBiasBounds, calibrate_increments
 from loc2d.estimation.set_membership import EventStatus, track
 from loc2d.maps.landmarks import LandmarkMap
@@ -47,9 +47,10 @@ def _inside(centers: np.ndarray, shapes: np.ndarray, truth: np.ndarray) -> np.nd
     return np.einsum("ki,ki->k", d, np.linalg.solve(shapes, d[..., None])[..., 0]) <= 1 + 1e-9
 
 
-def test_one_chunk_is_track_on_the_prior_calibrated_increments() -> None:
+@pytest.mark.parametrize("source", list(CalibrationSource))
+def test_one_chunk_is_track_on_the_prior_calibrated_increments(source: CalibrationSource) -> None:
     initial, bearings, dr, lmap, t, _ = _scenario(1, seconds=3.0)
-    cal = CalibrationConfig(BOUNDS, chunk=100.0)
+    cal = CalibrationConfig(BOUNDS, chunk=100.0, source=source)
     got = track_calibrated(
         initial, bearings, dr.increments, dr.shape_bounds, lmap, ALPHA, stamps=t, calibration=cal
     )
@@ -63,10 +64,11 @@ def test_one_chunk_is_track_on_the_prior_calibrated_increments() -> None:
     assert got.resets == 0
 
 
-def test_calibrated_sets_contain_the_true_pose_and_the_drift_box_shrinks() -> None:
+@pytest.mark.parametrize("source", list(CalibrationSource))
+def test_calibrated_sets_contain_the_true_pose_and_the_drift_box_shrinks(source: CalibrationSource) -> None:
     for seed in (2, 3):
         initial, bearings, dr, lmap, t, truth = _scenario(seed)
-        cal = CalibrationConfig(BOUNDS, chunk=0.5, baselines=(0.5, 1.0, 2.0))
+        cal = CalibrationConfig(BOUNDS, chunk=0.5, baselines=(0.5, 1.0, 2.0), source=source)
         got = track_calibrated(initial, bearings, dr.increments, dr.shape_bounds, lmap, ALPHA, stamps=t,
                                calibration=cal)  # fmt: skip
         assert np.all(_inside(got.track.centers, got.track.shapes, truth))
@@ -77,7 +79,8 @@ def test_calibrated_sets_contain_the_true_pose_and_the_drift_box_shrinks() -> No
         assert half[-1, 1] < BOUNDS.drift  # the drift is calibrated
 
 
-def test_reinitialisation_beyond_the_chunk_is_carried_over() -> None:
+@pytest.mark.parametrize("source", list(CalibrationSource))
+def test_reinitialisation_beyond_the_chunk_is_carried_over(source: CalibrationSource) -> None:
     _initial, bearings, dr, lmap, t, truth = _scenario(4, seconds=3.0)
     calls: list[int] = []
     far = int(np.searchsorted(t, 2.0))
@@ -87,20 +90,25 @@ def test_reinitialisation_beyond_the_chunk_is_carried_over() -> None:
         return Ellipsoid(truth[far], np.diag([0.02**2, 0.02**2, math.radians(0.5) ** 2])), far
 
     wrong = Ellipsoid(truth[0] + [1.0, 0.5, 0.3], np.diag([1e-4, 1e-4, 1e-4]))  # lost soon
-    cal = CalibrationConfig(BOUNDS, chunk=0.5)
+    cal = CalibrationConfig(BOUNDS, chunk=0.5, source=source)
     got = track_calibrated(wrong, bearings, dr.increments, dr.shape_bounds, lmap, ALPHA, stamps=t,
                            calibration=cal, reinitialize=reinit)  # fmt: skip
-    assert len(calls) == 1
+    assert len(calls) == (2 if source == CalibrationSource.REFERENCE else 1)  # the reference's, the output's
     assert calls[0] < int(np.searchsorted(t, 0.5))
     assert got.track.reinit_events == (far,)
     assert got.track.status[far] == EventStatus.REINITIALIZED
     assert np.all(got.track.status[calls[0] + 1 : far] == EventStatus.SKIPPED)
     assert np.all(_inside(got.track.centers[far:], got.track.shapes[far:], truth[far:]))
+    first = int(np.searchsorted(got.stamps, t[far]))  # the box went back to the prior at the loss
+    assert np.allclose(got.hi[first], [BOUNDS.scale_turn, BOUNDS.drift])
+    assert np.allclose(got.lo[first], [-BOUNDS.scale_turn, -BOUNDS.drift])
 
 
 def test_bad_settings_are_refused() -> None:
     with pytest.raises(InputError, match="chunk"):
         CalibrationConfig(BOUNDS, chunk=0.0)
+    with pytest.raises(InputError, match="source"):
+        CalibrationConfig(BOUNDS, source="both")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="baselines"):
         CalibrationConfig(BOUNDS, baselines=())
     initial, bearings, dr, lmap, t, _ = _scenario(5, seconds=0.5)

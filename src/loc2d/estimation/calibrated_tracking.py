@@ -1,20 +1,27 @@
 """The set-membership tracker fed with self-calibrated dead reckoning.
 
-`track_calibrated` runs `loc2d.estimation.set_membership.track` in chunks of ``chunk`` seconds,
-carrying the set across chunks. Before a chunk its increments are corrected by the heading-bias
-box (`loc2d.estimation.odometry_calibration.HeadingBiasBox`, valid over the whole chunk) and their
-heading bounds replaced by what the box backs (eq. (C3) there). After the chunk, the set at its last
-event is an anchor; with the anchors ``baselines`` seconds earlier it gives the strips (C2) that
-contract the box. A re-initialisation (or a loss) resets the box and forgets the anchors: the sets
-before it may not have contained the truth. The tracker's temporal test keeps its reference bearings
-within one `track` call, so the first sweep of a chunk is not confirmed by the last of the previous
-one (a few per cent of the events at ``chunk`` = 1 s).
+The events are cut into chunks of ``chunk`` seconds. Before a chunk its increments are corrected by
+the heading-bias box (`loc2d.estimation.odometry_calibration.HeadingBiasBox`, valid over the whole
+chunk) and their heading bounds replaced by what the box backs (eq. (C3) there). After the chunk, a
+set at its last event is an anchor; with the anchors ``baselines`` seconds earlier it gives the
+strips (C2) that contract the box. A re-initialisation (or a loss) resets the box and forgets the
+anchors: the sets before it may not have contained the truth. Where the sets come from
+(`CalibrationSource`):
+
+- ``reference``: a second tracker on the raw dead reckoning (valid sets too, and causal: the box
+  before a chunk uses only its sets before the chunk); the output tracker then runs once over the
+  calibrated increments. Twice the tracker's work, nothing else changes.
+- ``chunked``: the output tracker's own sets, `track` run chunk by chunk carrying the set. Its
+  temporal test keeps reference bearings within one `track` call, so the first sweep of a chunk is
+  not confirmed by the last of the previous one (a few per cent of the events at ``chunk`` = 1 s).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -31,7 +38,14 @@ from loc2d.estimation.set_membership import EventStatus, Reinitializer, TrackerC
 from loc2d.maps.landmarks import LandmarkMap
 from loc2d.sets.ellipsoid import Ellipsoid
 
-__all__ = ["CalibratedTrack", "CalibrationConfig", "track_calibrated"]
+__all__ = ["CalibratedTrack", "CalibrationConfig", "CalibrationSource", "track_calibrated"]
+
+
+class CalibrationSource(StrEnum):
+    """Whose sets calibrate the dead reckoning (`CalibrationConfig.source`)."""
+
+    REFERENCE = "reference"  # a second tracker on the raw dead reckoning
+    CHUNKED = "chunked"  # the output tracker's own, run chunk by chunk
 
 
 @dataclass(frozen=True)
@@ -49,14 +63,19 @@ class CalibrationConfig:
     max_heading_width : float
         Anchors only from sets whose heading half-width is at most this [rad] (wider ones give
         strips that contract nothing).
+    source : {"reference", "chunked"}
+        Whose sets calibrate (see the module docstring).
     """
 
     bounds: HeadingBiasBounds
     chunk: float = 1.0
     baselines: tuple[float, ...] = (1.0, 2.0, 4.0)
     max_heading_width: float = math.radians(1.0)
+    source: CalibrationSource = CalibrationSource.REFERENCE
 
     def __post_init__(self) -> None:
+        if self.source not in tuple(CalibrationSource):
+            raise InputError(f"calibration.source must be 'reference' or 'chunked', got {self.source!r}")
         if not (math.isfinite(self.chunk) and self.chunk > 0):
             raise InputError(f"calibration.chunk must be positive, got {self.chunk}")
         if not self.baselines or not all(math.isfinite(b) and b > 0 for b in self.baselines):
@@ -129,6 +148,9 @@ def track_calibrated(
         raise InputError("track_calibrated: needs events with non-decreasing stamps")
     sums = IncrementSums.build(dz, cd, t)
     cal = calibration
+    if cal.source == CalibrationSource.REFERENCE:
+        return _from_reference(initial, alphas, dz, cd, t, sums, landmark_map, bound_alpha, cal, config,
+                               reinitialize)  # fmt: skip
     box = HeadingBiasBox(cal.bounds, float(t[0]))
     out_c, out_p = np.zeros((k_all, 3)), np.zeros((k_all, 3, 3))
     out_s, out_l, out_cm = np.zeros(k_all, dtype=np.intp), np.full(k_all, -1, dtype=np.intp), np.zeros(k_all)
@@ -193,6 +215,55 @@ def track_calibrated(
     res = TrackResult(out_c, out_p, out_s, out_l, out_cm, tuple(reinits))
     shape2 = (len(hist_t), 2)
     return CalibratedTrack(res, np.asarray(hist_t), np.asarray(hist_lo).reshape(shape2),
+                           np.asarray(hist_hi).reshape(shape2), box.resets, n_strips)  # fmt: skip
+
+
+def _from_reference(
+    initial: Ellipsoid,
+    alphas: FloatArray,
+    dz: FloatArray,
+    cd: FloatArray,
+    t: FloatArray,
+    sums: IncrementSums,
+    landmark_map: LandmarkMap,
+    bound_alpha: float,
+    cal: CalibrationConfig,
+    config: TrackerConfig | None,
+    reinitialize: Reinitializer | None,
+) -> CalibratedTrack:
+    """``source="reference"``: the box from a tracker on the raw increments, then one output run."""
+    ref = track(initial, alphas, dz, cd, landmark_map, bound_alpha, stamps=t, config=config,
+                reinitialize=reinitialize)  # fmt: skip
+    bad = np.isin(ref.status, (EventStatus.LOST, EventStatus.REINITIALIZED))
+    for k in ref.reinit_events:  # the events before a re-initialisation carry its (later) set
+        j = k - 1
+        while j >= 0 and ref.status[j] == EventStatus.SKIPPED:
+            bad[j] = True
+            j -= 1
+    n_bad = np.concatenate([[0], np.cumsum(bad)])
+    box = HeadingBiasBox(cal.bounds, float(t[0]))
+    anchors = _Anchors()
+    dz_c, cd_c = dz.copy(), cd.copy()
+    starts = [*_chunks(t, cal.chunk), t.size]
+    hist_t: list[float] = []
+    hist_lo: list[FloatArray] = []
+    hist_hi: list[FloatArray] = []
+    n_strips = 0
+    for a, b in itertools.pairwise(starts):
+        est, eps = box.estimate(float(t[b - 1]))
+        dz_c[a:b], cd_c[a:b] = calibrate_increments(dz[a:b], cd[a:b], est, eps, cal.bounds.noise_turn)
+        if n_bad[b] > n_bad[a]:  # the reference was lost here: its sets may not hold the truth
+            box.reset(float(t[b - 1]))
+            anchors.clear()
+        else:
+            n_strips += _update(box, anchors, sums, b - 1, _set_after(ref, b - 1), cal)
+        hist_t.append(float(t[b - 1]))
+        hist_lo.append(box.lo.copy())
+        hist_hi.append(box.hi.copy())
+    out = track(initial, alphas, dz_c, cd_c, landmark_map, bound_alpha, stamps=t, config=config,
+                reinitialize=reinitialize)  # fmt: skip
+    shape2 = (len(hist_t), 2)
+    return CalibratedTrack(out, np.asarray(hist_t), np.asarray(hist_lo).reshape(shape2),
                            np.asarray(hist_hi).reshape(shape2), box.resets, n_strips)  # fmt: skip
 
 
