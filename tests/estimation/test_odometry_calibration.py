@@ -194,3 +194,17 @@ def test_exact_biases_leave_the_noise_bound_and_the_prior_box_the_model_bound() 
     assert np.all(ratio <= 1.2)
     with pytest.raises(InputError):
         calibrate_increments(meas, shapes, [0.0, 0.0], [-1.0, 0.0], 0.0)
+
+
+def test_per_increment_estimates_equal_calls_per_stretch() -> None:
+    rng = np.random.default_rng(9)
+    _, meas, shapes, _, _, _ = _dead_reckoning(rng, n=300)
+    e1, w1 = np.array([0.004, 0.001]), np.array([0.003, 0.002])
+    e2, w2 = np.array([-0.002, -0.0005]), np.array([0.006, 0.0035])
+    est = np.r_[np.tile(e1, (120, 1)), np.tile(e2, (180, 1))]
+    eps = np.r_[np.tile(w1, (120, 1)), np.tile(w2, (180, 1))]
+    dz, cd = calibrate_increments(meas, shapes, est, eps, MODEL.bound_noise_turn)
+    dz1, cd1 = calibrate_increments(meas[:120], shapes[:120], e1, w1, MODEL.bound_noise_turn)
+    dz2, cd2 = calibrate_increments(meas[120:], shapes[120:], e2, w2, MODEL.bound_noise_turn)
+    assert np.array_equal(dz, np.r_[dz1, dz2])
+    assert np.array_equal(cd, np.r_[cd1, cd2])

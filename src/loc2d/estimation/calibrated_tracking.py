@@ -243,15 +243,15 @@ def _from_reference(
     n_bad = np.concatenate([[0], np.cumsum(bad)])
     box = HeadingBiasBox(cal.bounds, float(t[0]))
     anchors = _Anchors()
-    dz_c, cd_c = dz.copy(), cd.copy()
+    est = np.zeros((t.size, 2))
+    eps = np.zeros((t.size, 2))
     starts = [*_chunks(t, cal.chunk), t.size]
     hist_t: list[float] = []
     hist_lo: list[FloatArray] = []
     hist_hi: list[FloatArray] = []
     n_strips = 0
     for a, b in itertools.pairwise(starts):
-        est, eps = box.estimate(float(t[b - 1]))
-        dz_c[a:b], cd_c[a:b] = calibrate_increments(dz[a:b], cd[a:b], est, eps, cal.bounds.noise_turn)
+        est[a:b], eps[a:b] = box.estimate(float(t[b - 1]))
         if n_bad[b] > n_bad[a]:  # the reference was lost here: its sets may not hold the truth
             box.reset(float(t[b - 1]))
             anchors.clear()
@@ -260,6 +260,7 @@ def _from_reference(
         hist_t.append(float(t[b - 1]))
         hist_lo.append(box.lo.copy())
         hist_hi.append(box.hi.copy())
+    dz_c, cd_c = calibrate_increments(dz, cd, est, eps, cal.bounds.noise_turn)
     out = track(initial, alphas, dz_c, cd_c, landmark_map, bound_alpha, stamps=t, config=config,
                 reinitialize=reinitialize)  # fmt: skip
     shape2 = (len(hist_t), 2)

@@ -249,22 +249,24 @@ def calibrate_increments(
 ) -> tuple[FloatArray, FloatArray]:
     """Increments (K, 3) corrected by (β̂, δ̂) = ``estimate`` and shapes (K, 3, 3) bounded by (C3).
 
-    ``half_width`` (ε_β, ε_δ) must bound |β − β̂|, |δ − δ̂| over the increments, ``noise_turn`` is ν_ψ.
+    ``half_width`` (ε_β, ε_δ) must bound |β − β̂|, |δ − δ̂| over the increments, ``noise_turn`` is ν_ψ;
+    both (2,) for all increments or (K, 2) one per increment.
     The heading axis of every shape is scaled by a'_ψ / a_box where a_box = √(C_ψψ / ``box_inflation``)
     is the box half-width the shape was built from (eq. (8): 3); x and y stay as they are.
     """
     dz = np.array(increments, dtype=np.float64).reshape(-1, 3)
     cd = np.array(shape_increments, dtype=np.float64).reshape(-1, 3, 3)
-    est = np.asarray(estimate, dtype=np.float64).reshape(2)
-    eps = np.asarray(half_width, dtype=np.float64).reshape(2)
+    est = np.broadcast_to(np.asarray(estimate, dtype=np.float64), (dz.shape[0], 2))
+    eps = np.broadcast_to(np.asarray(half_width, dtype=np.float64), (dz.shape[0], 2))
     if not (np.all(np.isfinite(est)) and np.all(eps >= 0) and noise_turn >= 0 and box_inflation >= 1):
         raise InputError("calibrate_increments: finite estimate, half-widths ≥ 0, noise ≥ 0, inflation ≥ 1")
     d_hat, e_d, d_up, u, a_psi = increment_bounds(dz, cd)
-    a_new = eps[0] * u + abs(est[0]) * a_psi + eps[1] * d_up + abs(est[1]) * e_d + noise_turn * d_up
+    b_hat, d_est = est[:, 0], est[:, 1]
+    a_new = eps[:, 0] * u + np.abs(b_hat) * a_psi + eps[:, 1] * d_up + np.abs(d_est) * e_d + noise_turn * d_up
     a_new = a_new * (1.0 + 1e-9) + 1e-12
     a_box = np.sqrt(cd[:, 2, 2] / box_inflation)
     f = np.where(a_box > 0, a_new / np.where(a_box > 0, a_box, 1.0), 1.0)
-    dz[:, 2] = dz[:, 2] - est[0] * dz[:, 2] - est[1] * d_hat
+    dz[:, 2] = dz[:, 2] - b_hat * dz[:, 2] - d_est * d_hat
     cd[:, 2, :] *= f[:, None]
     cd[:, :, 2] *= f[:, None]
     return dz, cd
