@@ -156,3 +156,63 @@ def test_parked_object_does_not_overturn_the_true_pose() -> None:
     on, _ = _parked_object_run(5.0)
     assert np.hypot(*off[-1, :2]) > 0.5  # the wrong pose won for good
     assert np.hypot(*on[-1, :2]) < 0.05
+
+
+def test_carried_objects_keep_their_place_relative_to_the_pose() -> None:
+    """`carried` moves the objects rigidly with a pose correction: each object's position and velocity
+    in the robot frame are unchanged, the covariance keeps its eigenvalues, and no correction is the
+    identity."""
+    from loc2d.estimation._bearing_mht_unmapped import carried
+    from loc2d.geometry.poses import relative_pose
+
+    cfg = _cfg()
+    hyp = Hypothesis.from_pose(np.zeros(3), np.eye(3) * 1e-6, sigma_gain=0.0)
+    node = Node(hyp, 0, -1, None, 0)
+    for i in range(3):
+        node = Node(hyp, 0, -1, None, 0, remember(node, 0.2 * i - 0.2, 2.0 + i, 0.1 * i, cfg, 0.05))
+    mem = node.unmapped
+    assert mem is not None
+    mem = mem.copy()
+    mem[:, 2:4] = [[0.1, -0.2], [0.0, 0.3], [0.2, 0.2]]
+    old, new = np.array([0.3, -0.2, 0.4]), np.array([0.45, -0.1, 0.55])
+    out = carried(mem, old, new)
+    assert out is not None
+    for a, b in zip(mem, out, strict=True):
+        ra = relative_pose(old, np.r_[a[:2], 0.0])
+        rb = relative_pose(new, np.r_[b[:2], 0.0])
+        np.testing.assert_allclose(ra[:2], rb[:2], atol=1e-12)
+        c, s = math.cos(0.15), math.sin(0.15)
+        np.testing.assert_allclose(b[2:4], np.array([[c, -s], [s, c]]) @ a[2:4], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.eigvalsh(object_covariance(b)),
+                                   np.linalg.eigvalsh(object_covariance(a)), atol=1e-12)  # fmt: skip
+    same = carried(mem, old, old)
+    assert same is not None
+    np.testing.assert_allclose(same, mem, atol=1e-12)
+    assert carried(None, old, new) is None
+
+
+def test_static_object_covariance_is_consistent() -> None:
+    """Monte Carlo NEES of a static object's fused position after 8 noisy sightings (σ_β = 0.01,
+    σ_ρ = 0.05) from a known pose: N = 300 trials, N·NEES̄ ~ χ²(2N): 99 % band [1.79, 2.22]."""
+    from scipy.stats import chi2
+
+    cfg = _cfg(range_gate=60.0)  # no sighting gated out: the test is about the covariance
+    hyp = Hypothesis.from_pose(np.zeros(3), np.eye(3) * 1e-12, sigma_gain=0.0)
+    truth = np.array([2.5, 0.8])
+    b0, r0 = math.atan2(truth[1], truth[0]), float(np.hypot(*truth))
+    rng = np.random.default_rng(11)
+    vals = []
+    n = 300
+    for _ in range(n):
+        first = remember(Node(hyp, 0, -1, None, 0), b0 + rng.normal(0, 0.01), r0 + rng.normal(0, 0.05), 0.0,
+                         cfg, 0.05)  # fmt: skip
+        node = Node(hyp, 0, -1, None, 0, first)
+        for i in range(1, 8):
+            b, r = b0 + rng.normal(0, 0.01), r0 + rng.normal(0, 0.05)
+            kids = resighting_children(node, b, r, 0.25 * i, cfg, 0.0, lambda z: 0.05 + 0.0 * z)
+            node = next(k for k in kids if k.unmapped is not None and k.unmapped[0, 5] == STATIC)
+        assert node.unmapped is not None
+        e = node.unmapped[0, :2] - truth
+        vals.append(float(e @ np.linalg.solve(object_covariance(node.unmapped[0])[:2, :2], e)))
+    lo, hi = chi2.ppf(0.005, 2 * n) / n, chi2.ppf(0.995, 2 * n) / n
+    assert lo < float(np.mean(vals)) < hi

@@ -20,7 +20,7 @@ import numpy as np
 from loc2d._kernels.core import wrap
 from loc2d._typing import FloatArray
 from loc2d.estimation._bearing_mht_nodes import OBJECT_BASE, Node, confirmation
-from loc2d.estimation._bearing_mht_unmapped import remember, resighting_children
+from loc2d.estimation._bearing_mht_unmapped import carried, remember, resighting_children
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
@@ -101,8 +101,9 @@ def branch_range(node: Node, bearing: float, rng: float, stamp: float, landmarks
             cov = hyp.cov - np.outer(g1, ph[j, 0])
         mean[2] = wrap(float(mean[2]))
         lw = hyp.log_weight + capped(log_detect + max(joint, alone), log_clutter, cfg)
+        mem_j = carried(node.unmapped, hyp.mean, mean)
         out.append(Node(Hypothesis(mean, 0.5 * (cov + cov.T), lw), node.used | bit, int(j), near, node.root,
-                        node.unmapped))  # fmt: skip
+                        mem_j))  # fmt: skip
     return out
 
 

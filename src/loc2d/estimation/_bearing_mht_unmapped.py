@@ -17,7 +17,8 @@ landmark) — with the object predicted by the constant-velocity model (Bar-Shal
 *Estimation with Applications to Tracking and Navigation*, §6.3.2: white-noise acceleration of
 spectral density ``unmapped_speed²`` [m²/s³] per axis; a static object keeps v = 0 and no noise) and
 ``S = H_o C_pp H_oᵀ + diag(σ_β², σ_ρ²)``, H_o = −H's position columns (no pose term: the point was
-placed from this hypothesis' own pose, whose error it shares). The child's object is then updated by
+placed from this hypothesis' own pose, whose error it shares, and a landmark update that corrects the
+pose carries the objects along, `carried`). The child's object is then updated by
 the Kalman filter with the measurement's point and covariance ``G diag(σ_β², σ_ρ²) Gᵀ``, G =
 ∂point/∂(β, ρ). An object's first re-sighting branches into both modes, with the prior `P_MOVING` paid
 once (a moving one starts at v = 0 with σ_v = ``unmapped_speed`` per axis); later re-sightings keep
@@ -39,7 +40,7 @@ from loc2d.estimation._bearing_mht_nodes import Node
 from loc2d.estimation.bearing_mht_model import Hypothesis, MhtConfig, range_bearing_jacobians
 from loc2d.geometry.angles import wrap_angle
 
-__all__ = ["MAX_UNMAPPED", "MOVING", "P_MOVING", "STATIC", "UNDECIDED", "WIDTH", "measured_point",
+__all__ = ["MAX_UNMAPPED", "MOVING", "P_MOVING", "STATIC", "UNDECIDED", "WIDTH", "carried", "measured_point",
            "object_covariance", "remember", "resighting_children"]  # fmt: skip
 
 #: Unmapped objects kept per hypothesis.
@@ -92,6 +93,25 @@ def _predicted(row: FloatArray, mode: float, dt: float, q: float) -> tuple[Float
     qd = q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
     c = f @ c @ f.T + np.kron(qd, np.eye(2))  # state order (x, y, vx, vy)
     return x, c
+
+
+def carried(mem: FloatArray | None, old: FloatArray, new: FloatArray) -> FloatArray | None:
+    """The unmapped objects (J, WIDTH) moved rigidly with a pose correction from ``old`` to ``new``
+    (3,): an object was measured relative to this hypothesis' pose, so a landmark update that moves the
+    pose moves it too (the correlated part of its error; positions, velocities and covariances
+    rotated by the heading change)."""
+    if mem is None or mem.shape[0] == 0:
+        return mem
+    dpsi = float(new[2] - old[2])
+    c, s = math.cos(dpsi), math.sin(dpsi)
+    rot = np.array([[c, -s], [s, c]])
+    out = mem.copy()
+    out[:, 0:2] = (mem[:, 0:2] - old[:2]) @ rot.T + new[:2]
+    out[:, 2:4] = mem[:, 2:4] @ rot.T
+    r4 = np.kron(np.eye(2), rot)  # (x, y, vx, vy): the same rotation on both blocks
+    cov = mem[:, COV:WIDTH].reshape(-1, 4, 4)
+    out[:, COV:WIDTH] = np.einsum("ij,njk,lk->nil", r4, cov, r4).reshape(-1, 16)
+    return out
 
 
 def _alive(mem: FloatArray | None, stamp: float, cfg: MhtConfig) -> FloatArray:
