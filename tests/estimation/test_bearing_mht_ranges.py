@@ -201,7 +201,8 @@ def test_range_outlier_keeps_the_bearing_update() -> None:
     hyp = Hypothesis.from_pose(pose, np.diag([0.02, 0.02, 0.001]), sigma_gain=0.0)
     beta, rho = math.atan2(0.4, 3.0) + 0.01, math.hypot(3.0, 0.4)
     node = Node(hyp, 0, -1, None, 0)
-    plain, robust = _config(unmapped_forget=0.0), _config(unmapped_forget=0.0, range_outlier=0.05)
+    plain = _config(unmapped_forget=0.0, range_outlier=0.0)
+    robust = _config(unmapped_forget=0.0, range_outlier=0.05)
     a = branch_range(node, beta, rho + 0.02, 0.0, lm, plain, log_clutter_range(plain), math.log(0.8))
     b = branch_range(node, beta, rho + 0.02, 0.0, lm, robust, log_clutter_range(robust), math.log(0.8))
     assert [k.landmark for k in a] == [-1, 0] == [k.landmark for k in b]

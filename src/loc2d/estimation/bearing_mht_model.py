@@ -71,7 +71,9 @@ class MhtConfig:
         clutter child's (`loc2d.estimation._bearing_mht_ranges.capped`); 0 disables it.
     range_gate : χ²(2) gate on the squared normalised (bearing, range) innovation (13.8: p = 0.999).
     range_outlier : with ranges, prior probability ε that a landmark's range is an outlier (uniform over
-        ``[0, max_range]``; its bearing still counts); 0: every range is Gaussian.
+        ``[0, max_range]``; its bearing still counts); 0: every range is Gaussian. 0.05 is a prior (the
+        "random measurement" share of the beam mixture model, Thrun, Burgard & Fox, *Probabilistic
+        Robotics* §6.3), not fitted to a log.
     unmapped_speed, unmapped_forget : with ranges, each hypothesis remembers the points it explained as
         clutter and may explain a later measurement as the same unmapped object, which moves at most
         ``unmapped_speed`` [m/s] and is forgotten ``unmapped_forget`` [s] after its last sighting
@@ -102,7 +104,7 @@ class MhtConfig:
     range_gate: float = 13.8
     p_detect: float = 0.0
     range_score_cap: float = 0.0
-    range_outlier: float = 0.0
+    range_outlier: float = 0.05
     unmapped_speed: float = 0.3
     unmapped_forget: float = 5.0
 
