@@ -62,6 +62,7 @@ def test_mrclam_barcode_ceiling_robot4_camera_offset(datasets_dir: Path) -> None
         reseed=ReseedConfig(enabled=False),
         association=Association.BARCODES,
         estimators=(Estimator.EKF_BANK, Estimator.SMOOTHER),
+        calibrate_camera=False,  # the bank with the barcodes (the self-calibrating EKF: see below)
     )
     res = run_robot(folder, 4, cfg)
     by = {e.name: e for e in res.estimators}
@@ -126,6 +127,7 @@ def test_mrclam_identified_relocalization_robot5(datasets_dir: Path) -> None:
         init=InitConfig(start=Start.GROUNDTRUTH),
         association=Association.BARCODES,
         estimators=(Estimator.EKF_BANK,),
+        calibrate_camera=False,  # the bank itself with the barcodes
     )
     off = (
         run_robot(datasets_dir / "mrclam_dataset7", 5, replace(base, reseed=ReseedConfig(enabled=False)))
@@ -147,12 +149,28 @@ def test_mrclam_known_camera_offset_robot4(datasets_dir: Path) -> None:
         init=InitConfig(start=Start.GROUNDTRUTH),
         association=Association.BARCODES,
         estimators=(Estimator.EKF_BANK,),
+        calibrate_camera=False,  # the bank itself with the barcodes
     )
     plain = run_robot(datasets_dir / "mrclam_dataset7", 4, base).estimators[0].summary()
     off = run_robot(datasets_dir / "mrclam_dataset7", 4, replace(base, camera_offset=(0.08, 0.035)))
     s = off.estimators[0].summary()
     assert s["position_median_m"] < plain["position_median_m"] - 0.02
     assert s["inside_fraction"] > plain["inside_fraction"]
+
+
+def test_mrclam_self_calibrating_ekf_robot4(datasets_dir: Path) -> None:
+    """With the barcodes and the Vicon start the EKF self-calibrates the camera online: on robot 4 it
+    finds the camera ahead of the tracked point (the smoother's offline estimate is (+0.079, +0.035) m)
+    and beats the bank's median (measured: 0.149 → 0.114 m) with no offset given."""
+    base = MrclamConfig(
+        init=InitConfig(start=Start.GROUNDTRUTH),
+        association=Association.BARCODES,
+        estimators=(Estimator.EKF_BANK,),
+    )
+    cal = run_robot(datasets_dir / "mrclam_dataset7", 4, base).estimators[0].summary()
+    bank = run_robot(datasets_dir / "mrclam_dataset7", 4, replace(base, calibrate_camera=False))
+    assert cal["position_median_m"] < bank.estimators[0].summary()["position_median_m"] - 0.02
+    assert cal["association_agreement"] == 1.0
 
 
 def test_config_rejects_bad_modes_and_values() -> None:

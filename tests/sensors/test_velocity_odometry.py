@@ -90,7 +90,10 @@ def test_velocity_increments_chain_to_the_dead_reckoning() -> None:
         VelocityNoise(delay=0.0, sigma_rot_spin_per_sqrt_s=0.1),
     )
     plain = velocity_increments(
-        t, np.column_stack([np.zeros_like(t), vel[:, 1]]), ev, VelocityNoise(delay=0.0)
+        t,
+        np.column_stack([np.zeros_like(t), vel[:, 1]]),
+        ev,
+        VelocityNoise(delay=0.0, sigma_rot_spin_per_sqrt_s=0.0),
     )
     dspin = np.diff(ev, prepend=ev[0])
     np.testing.assert_allclose(

@@ -30,7 +30,10 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
   ``smoother.estimate_camera_offset`` it also self-calibrates the camera's position in the robot frame
   (robot 4's camera sits ~0.1 m ahead of the point Vicon tracks; bearings locate the camera).
 - ``association="barcodes"`` (labelled ``[barcodes]``; not the result): every estimator is given the
-  barcode identities: the ceiling a bearing tracker reaches when association is solved.
+  barcode identities: the ceiling a bearing tracker reaches when association is solved. With the
+  Vicon start and ``calibrate_camera`` the "EKF bank" row is one EKF that also self-calibrates the
+  camera's position and yaw, the turn gain and the speed scale online
+  (`loc2d.estimation.camera_calibration`; one start and known identities leave no hypotheses to keep).
 - Scoring at every bearing event after the initialisation window: the estimate against Vicon
   interpolated at the event time; the association against the barcodes, per landmark and per group
   of landmarks closer than ``cluster_radius``; the fraction of Vicon poses inside the bounding set
@@ -39,7 +42,9 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +52,10 @@ import numpy as np
 from loc2d._kernels.compile_watch import Stopwatch
 from loc2d._progress import Progress
 from loc2d._rng import RngLike
+from loc2d._typing import FloatArray
 from loc2d.errors import InputError
 from loc2d.estimation.bearing_mht import MhtTrack, track_mht
+from loc2d.estimation.camera_calibration import CalibrationConfig, track_calibrated
 from loc2d.experiments.mrclam_config import (
     Association,
     BankConfig,
@@ -114,17 +121,60 @@ def _padded(tr: MhtTrack, pad: int) -> MhtTrack:
     )
 
 
+def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
+    """The self-calibrating EKF's settings: the bank's bearing noise, gate, priors and walks."""
+    m, bank = cfg.bank.mht, cfg.bank
+    return CalibrationConfig(
+        sigma_bearing=m.sigma_bearing, gate=m.gate,
+        sigma_gain=bank.sigma_gain, sigma_scale=bank.sigma_scale,
+        gain_walk=m.gain_walk if m.estimate_gain else 0.0,
+        scale_walk=m.scale_walk if m.estimate_scale else 0.0,
+        sigma_offset=cfg.sigma_camera_offset, sigma_yaw=cfg.sigma_camera_yaw,
+    )  # fmt: skip
+
+
+def _run_calibrating(
+    data: RobotData, cfg: MrclamConfig, gt0: FloatArray
+) -> tuple[MhtTrack, float, FloatArray]:
+    """The self-calibrating EKF (`loc2d.estimation.camera_calibration`) from the robot's Vicon pose
+    ``gt0`` (3,) over the identified bearings, as a one-hypothesis track (of the robot's pose moved
+    by the fixed ``camera_offset``, what the other pieces read), the seconds, and the bearings (K,)
+    re-expressed from that point and heading by the online calibration (`CalibratedTrack.corrections`)."""
+    ev, ini = data.events, cfg.init
+    if data.known is None:
+        raise InputError("the self-calibrating EKF needs the barcode identities")
+    cov0 = np.diag([ini.sigma_xy**2, ini.sigma_xy**2, ini.sigma_heading**2])
+    t0 = time.perf_counter()
+    out = track_calibrated(
+        gt0, cov0, ev.stamps, ev.bearings, data.known, data.robot_increments, data.robot_covariances,
+        data.landmarks, _calibration_config(cfg), offset=data.offset,
+    )  # fmt: skip
+    sec = time.perf_counter() - t0
+    k = ev.stamps.shape[0]
+    tr = MhtTrack(
+        to_sensor(out.poses, data.offset), out.conditional_covs,
+        out.states[:, 3].copy(), out.states[:, 4].copy(), out.landmarks,
+        np.ones(k, dtype=np.intp), np.full(k, -np.inf), np.zeros(0, dtype=np.intp),
+    )  # fmt: skip
+    return tr, sec, data.events.bearings + out.corrections
+
+
 def _run_bank(
     data: RobotData, cfg: MrclamConfig, progress: Progress | None, team: TeamFn | None = None
-) -> tuple[int, int, MhtTrack, float]:
+) -> tuple[int, int, MhtTrack, float, FloatArray | None]:
     """Start the bank (vote modes or Vicon) and run it: (first event fed, first event scored, the track
-    in full event indexing, seconds)."""
+    in full event indexing, seconds, and the calibrated bearings (K,) of the self-calibrating EKF or
+    None)."""
     ev = data.events
     if cfg.init.start == Start.GROUNDTRUTH:
         # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
         gt0 = to_sensor(
             interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1]), data.offset
         )
+        if cfg.calibrate_camera and data.known is not None:  # one known start, identities given
+            robot0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1])[0]
+            tr, sec, calibrated = _run_calibrating(data, cfg, robot0)
+            return 0, 0, tr, sec, calibrated
         start, s0, hyps = 0, 0, hypotheses(gt0, cfg)
     else:
         start, s0, modes, gains = first_modes(data, cfg)
@@ -147,7 +197,7 @@ def _run_bank(
             progress=progress,
             desc=f"robot {data.robot}: EKF bank",
         )
-    return start, s0, _padded(tr, start), sw.seconds
+    return start, s0, _padded(tr, start), sw.seconds, None
 
 
 def run_robot(
@@ -172,7 +222,10 @@ def run_robot(
     k_all = data.events.stamps.shape[0]
     if k_all < cfg.init.vote.min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
-    start, s0, track, sec_ekf = _run_bank(data, cfg, progress, team)
+    start, s0, track, sec_ekf, calibrated = _run_bank(data, cfg, progress, team)
+    raw = data  # the smoother (offline, its own calibration) reads the bearings as measured
+    if calibrated is not None:  # the trackers read the bearings the online calibration re-expressed
+        data = replace(data, events=replace(data.events, bearings=calibrated))
     scorer = Scorer(data, s0, cfg.labels)
     results: list[EstimatorResult] = []
     for est in Estimator:
@@ -183,7 +236,7 @@ def run_robot(
         elif est == Estimator.EKF_BANK:
             results.append(bank_result(data, track, scorer, cfg, sec_ekf))
         elif est == Estimator.SMOOTHER:
-            results.append(smoother_result(data, start, track, scorer, cfg))
+            results.append(smoother_result(raw, start, track, scorer, cfg))
         else:
             results.append(snapshot_result(data, s0, cfg))
     ev = data.events

@@ -230,6 +230,12 @@ class MrclamConfig:
         Off by default: the bearing-only run is the result.
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
+    calibrate_camera : with the barcodes and the Vicon start (one known start, identities given), the
+        EKF is the self-calibrating EKF of `loc2d.estimation.camera_calibration` (pose, turn gain, speed
+        scale and the camera's position and yaw in the robot frame, online) instead of the bank; its
+        bearing noise, gate, gain and scale priors and walks are the bank's (``bank``).
+    sigma_camera_offset, sigma_camera_yaw : its prior σ of the camera's position [m] (around
+        ``camera_offset``) and yaw [rad]: mounting tolerances (a camera on a ~0.35 m robot, ~1°).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
     team : run every robot twice; in the second pass each robot's EKF bank is given the other robots'
         EKF-bank poses of the first pass (their own estimates, as a team sharing its poses) as moving
@@ -243,6 +249,9 @@ class MrclamConfig:
     use_robot_bearings: bool = True
     use_ranges: bool = False
     camera_offset: tuple[float, float] = (0.0, 0.0)
+    calibrate_camera: bool = True
+    sigma_camera_offset: float = 0.1
+    sigma_camera_yaw: float = 0.02
     cluster_radius: float = 0.3
     team: bool = False
     odometry: VelocityNoise = field(default_factory=VelocityNoise)
@@ -263,6 +272,8 @@ class MrclamConfig:
         off = self.camera_offset
         if not (len(off) == 2 and all(isinstance(v, int | float) and math.isfinite(v) for v in off)):
             raise InputError(f"camera_offset must be two finite numbers (x, y) [m], got {off}")
+        sig = {"sigma_camera_offset": self.sigma_camera_offset, "sigma_camera_yaw": self.sigma_camera_yaw}
+        _positive(sig, "camera calibration")
         if tuple(self.smoother.camera_offset) != (0.0, 0.0):
             raise InputError("give the camera offset once, as camera_offset (it applies to every estimator)")
         if self.team and Estimator.EKF_BANK not in est:

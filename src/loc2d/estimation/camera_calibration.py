@@ -1,0 +1,266 @@
+"""Bearing EKF with known landmark identities that self-calibrates the camera online.
+
+A camera bolted to a robot sits at some position ``o = (o_x, o_y)`` in the robot frame and looks along
+``β`` from the robot's heading; neither is usually measured to the centimetre or the tenth of a degree,
+and commanded-velocity odometry misstates the turn rate (gain ``g``) and the speed (scale ``k``). This
+filter estimates all of them with the pose, causally, from the bearings of identified (tagged)
+landmarks. State ``s = (x, y, ψ, g, k, o_x, o_y, β)``, (x, y, ψ) the robot's pose (the point the
+odometry refers to).
+
+- Propagation with the robot-frame odometry increment Δ = (Δx, Δy, Δψ) and its covariance C_Δ:
+  ``u = (k·Δx, k·Δy, g·Δψ)``, ``(x, y, ψ)' = (x, y, ψ) ⊕ u``; ``Q = G C_Δ Gᵀ`` with
+  ``G = ∂u'/∂Δ``, plus random walks ``σ_g²·dt`` and ``σ_k²·dt`` on g and k (eqs. P1–P3 of
+  `predict_calibrated`). The camera parameters are constant.
+- Bearing to landmark L from the camera at ``c = (x, y) + R(ψ) o`` (R the rotation by ψ):
+  ``h(s) = atan2(L_y − c_y, L_x − c_x) − ψ − β`` (eq. M1 of `bearing_model_calibrated`), noise σ_β.
+- A bearing whose normalised innovation squared exceeds ``gate`` (χ²(1)) is rejected as an outlier
+  (a wrong barcode reading, a partly occluded landmark).
+
+Observability: o and β are observable only through motion — the camera's position relative to the
+rotation centre shows when the robot turns, the yaw offset when the direction of travel (odometry)
+and the direction of sight (bearings) disagree. Their priors (``sigma_offset``, ``sigma_yaw``) are
+mounting tolerances, not values fitted to a log.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from loc2d._typing import ArrayLike, FloatArray, IntArray
+from loc2d.errors import InputError
+
+__all__ = [
+    "STATE_SIZE",
+    "CalibratedTrack",
+    "CalibrationConfig",
+    "bearing_model_calibrated",
+    "initial_state",
+    "predict_calibrated",
+    "robot_bearing_correction",
+    "track_calibrated",
+    "update_bearing",
+]
+
+#: (x, y, ψ, g, k, o_x, o_y, β)
+STATE_SIZE = 8
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Settings of `track_calibrated` (SI units, radians).
+
+    sigma_bearing : bearing noise σ_β [rad].
+    gate : χ²(1) gate on a bearing's normalised innovation squared (10.83: p = 0.999).
+    sigma_gain, sigma_scale : prior σ of the turn gain g and translation scale k (both start at 1).
+    gain_walk, scale_walk : their random walks [1/√s].
+    sigma_offset : prior σ of each camera coordinate o_x, o_y [m] (start 0: a camera mounted on a
+        robot of ~0.35 m diameter lies within a few decimetres of its centre).
+    sigma_yaw : prior σ of the camera's yaw offset β [rad] (start 0: ~1° mounting tolerance).
+    estimate_camera : estimate o and β (else they stay at 0 with zero variance: a plain EKF).
+    """
+
+    sigma_bearing: float = 0.02
+    gate: float = 10.83
+    sigma_gain: float = 0.1
+    sigma_scale: float = 0.1
+    gain_walk: float = 0.002
+    scale_walk: float = 0.002
+    sigma_offset: float = 0.1
+    sigma_yaw: float = 0.02
+    estimate_camera: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_bearing", "gate", "sigma_gain", "sigma_scale", "sigma_offset", "sigma_yaw"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InputError(f"camera calibration {name} must be a finite number > 0, got {v}")
+        for name in ("gain_walk", "scale_walk"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InputError(f"camera calibration {name} must be a finite number >= 0, got {v}")
+
+
+def initial_state(
+    pose: ArrayLike, pose_cov: ArrayLike, config: CalibrationConfig, offset: ArrayLike = (0.0, 0.0)
+) -> tuple[FloatArray, FloatArray]:
+    """Mean (8,) and covariance (8, 8) at the start: the pose (3,) with its covariance (3, 3), g = k = 1,
+    the camera at the prior ``offset`` (2,) [m] with β = 0, with the configured prior σ."""
+    mean = np.zeros(STATE_SIZE)
+    mean[:3] = np.asarray(pose, dtype=np.float64)
+    mean[3] = mean[4] = 1.0
+    mean[5:7] = np.asarray(offset, dtype=np.float64)
+    cov = np.zeros((STATE_SIZE, STATE_SIZE))
+    cov[:3, :3] = np.asarray(pose_cov, dtype=np.float64)
+    cov[3, 3] = config.sigma_gain**2
+    cov[4, 4] = config.sigma_scale**2
+    if config.estimate_camera:
+        cov[5, 5] = cov[6, 6] = config.sigma_offset**2
+        cov[7, 7] = config.sigma_yaw**2
+    return mean, cov
+
+
+def predict_calibrated(
+    mean: FloatArray, cov: FloatArray, increment: ArrayLike, cov_increment: ArrayLike, dt: float,
+    config: CalibrationConfig,
+) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+    """One propagation: the mean (8,), covariance (8, 8) and the Jacobian F = ∂s'/∂s (8, 8).
+
+    (P1) ``u = (k·Δx, k·Δy, g·Δψ)``; (P2) ``x' = x + cos ψ·u_x − sin ψ·u_y``,
+    ``y' = y + sin ψ·u_x + cos ψ·u_y``, ``ψ' = ψ + u_ψ``; (P3) ``P' = F P Fᵀ + G C_Δ Gᵀ + W dt``,
+    ``G = ∂s'/∂Δ`` (8, 3), W the random walks of g and k.
+    """
+    d = np.asarray(increment, dtype=np.float64)
+    x, y, psi, g, k = mean[:5]
+    c, s = math.cos(psi), math.sin(psi)
+    ux, uy, uth = k * d[0], k * d[1], g * d[2]
+    out = mean.copy()
+    out[0] = x + c * ux - s * uy
+    out[1] = y + s * ux + c * uy
+    out[2] = psi + uth
+    f = np.eye(STATE_SIZE)
+    f[0, 2] = -s * ux - c * uy
+    f[1, 2] = c * ux - s * uy
+    f[0, 4] = c * d[0] - s * d[1]
+    f[1, 4] = s * d[0] + c * d[1]
+    f[2, 3] = d[2]
+    gm = np.zeros((STATE_SIZE, 3))
+    gm[0, 0], gm[0, 1] = k * c, -k * s
+    gm[1, 0], gm[1, 1] = k * s, k * c
+    gm[2, 2] = g
+    p = f @ cov @ f.T + gm @ np.asarray(cov_increment, dtype=np.float64) @ gm.T
+    p[3, 3] += config.gain_walk**2 * dt
+    p[4, 4] += config.scale_walk**2 * dt
+    return out, 0.5 * (p + p.T), f
+
+
+def bearing_model_calibrated(mean: FloatArray, landmark: ArrayLike) -> tuple[float, FloatArray]:
+    """(M1) predicted bearing ``h = atan2(L − c) − ψ − β`` (wrapped), ``c = (x, y) + R(ψ)·o``, and its
+    Jacobian H = ∂h/∂s (8,)."""
+    lm = np.asarray(landmark, dtype=np.float64)
+    x, y, psi = mean[:3]
+    ox, oy, beta = mean[5:8]
+    c, s = math.cos(psi), math.sin(psi)
+    cx = x + c * ox - s * oy
+    cy = y + s * ox + c * oy
+    dx, dy = lm[0] - cx, lm[1] - cy
+    rho2 = dx * dx + dy * dy
+    if rho2 <= 0.0:
+        raise InputError("the landmark coincides with the camera position")
+    h = math.atan2(dy, dx) - psi - beta
+    h = (h + math.pi) % (2.0 * math.pi) - math.pi
+    hcx, hcy = dy / rho2, -dx / rho2  # ∂h/∂c
+    jac = np.zeros(STATE_SIZE)
+    jac[0], jac[1] = hcx, hcy
+    jac[2] = hcx * (-s * ox - c * oy) + hcy * (c * ox - s * oy) - 1.0
+    jac[5] = hcx * c + hcy * s
+    jac[6] = -hcx * s + hcy * c
+    jac[7] = -1.0
+    return h, jac
+
+
+def update_bearing(
+    mean: FloatArray, cov: FloatArray, bearing: float, landmark: ArrayLike, config: CalibrationConfig
+) -> tuple[FloatArray, FloatArray, float] | None:
+    """EKF update with one identified bearing (Joseph form): (mean, covariance, NIS), or None when
+    the NIS exceeds ``config.gate`` (the bearing is rejected; the state is unchanged)."""
+    h, jac = bearing_model_calibrated(mean, landmark)
+    nu = (bearing - h + math.pi) % (2.0 * math.pi) - math.pi
+    ph = cov @ jac
+    s = float(jac @ ph) + config.sigma_bearing**2
+    nis = nu * nu / s
+    if not nis <= config.gate:
+        return None
+    gain = ph / s
+    out = mean + gain * nu
+    ikh = np.eye(STATE_SIZE) - np.outer(gain, jac)
+    p = ikh @ cov @ ikh.T + config.sigma_bearing**2 * np.outer(gain, gain)
+    return out, 0.5 * (p + p.T), nis
+
+
+@dataclass(frozen=True, eq=False)
+class CalibratedTrack:
+    """`track_calibrated` over K events: robot poses (K, 3) and their covariances (K, 3, 3) after each
+    event, the pose covariances given the other five states (K, 3, 3) (the Schur complement
+    ``P_pp − P_pc P_cc⁻¹ P_cp``: the pose's uncertainty for a model that treats the calibration as
+    known, as the re-expressed bearings of ``corrections`` do), the full states (K, 8) and their
+    standard deviations (K, 8), and the landmark each bearing was fused as (K,) (−1: no identity, or
+    rejected by the gate); ``corrections`` (K,) [rad]: what the calibration adds to each
+    identified bearing to make it a bearing from the robot's point along its heading
+    (`robot_bearing_correction` at the state before the bearing; 0 without an identity)."""
+
+    poses: FloatArray
+    covs: FloatArray
+    conditional_covs: FloatArray
+    states: FloatArray
+    sigmas: FloatArray
+    landmarks: IntArray
+    corrections: FloatArray
+
+
+def robot_bearing_correction(mean: FloatArray, landmark: ArrayLike) -> float:
+    """(M2) ``δ = [atan2(L − p) − ψ] − h(s)``: the bearing from the robot's point p = (x, y) along ψ
+    minus the camera's (M1), both at the state ``mean`` (8,); ``z + δ`` is the bearing z re-expressed
+    for a tracker that models the camera at the robot's pose."""
+    lm = np.asarray(landmark, dtype=np.float64)
+    h_cam, _ = bearing_model_calibrated(mean, lm)
+    h_robot = math.atan2(lm[1] - mean[1], lm[0] - mean[0]) - mean[2]
+    return float((h_robot - h_cam + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+def track_calibrated(
+    pose: ArrayLike,
+    pose_cov: ArrayLike,
+    stamps: ArrayLike,
+    bearings: ArrayLike,
+    known: ArrayLike,
+    increments: ArrayLike,
+    cov_increments: ArrayLike,
+    landmarks: ArrayLike,
+    config: CalibrationConfig | None = None,
+    *,
+    offset: ArrayLike = (0.0, 0.0),
+) -> CalibratedTrack:
+    """Run the filter from ``pose`` (3,) with ``pose_cov`` (3, 3) over K bearing events: ``stamps``
+    (K,), ``bearings`` (K,) [rad], their landmark identities ``known`` (K,) (−1: not a landmark), the
+    robot-frame odometry increments from the previous event (K, 3) with covariances (K, 3, 3) and the
+    landmark positions (N, 2); ``offset`` (2,) the prior mean of the camera's position [m]. Each event
+    is propagated, then fused; causal (no future data)."""
+    cfg = config or CalibrationConfig()
+    t = np.asarray(stamps, dtype=np.float64)
+    z = np.asarray(bearings, dtype=np.float64)
+    ids = np.asarray(known, dtype=np.intp)
+    inc = np.asarray(increments, dtype=np.float64)
+    cinc = np.asarray(cov_increments, dtype=np.float64)
+    lm = np.asarray(landmarks, dtype=np.float64)
+    k_all = t.shape[0]
+    if z.shape != (k_all,) or ids.shape != (k_all,) or inc.shape != (k_all, 3) or cinc.shape != (k_all, 3, 3):
+        raise InputError(
+            "stamps, bearings, known (K,), increments (K, 3) and covariances (K, 3, 3) must agree"
+        )
+    if np.any(ids >= lm.shape[0]):
+        raise InputError(f"known identities must be < {lm.shape[0]} (the landmarks) or -1")
+    mean, cov = initial_state(pose, pose_cov, cfg, offset)
+    states = np.zeros((k_all, STATE_SIZE))
+    sig = np.zeros((k_all, STATE_SIZE))
+    covs = np.zeros((k_all, 3, 3))
+    cond = np.zeros((k_all, 3, 3))
+    used = np.full(k_all, -1, dtype=np.intp)
+    corr = np.zeros(k_all)
+    for i in range(k_all):
+        dt = float(t[i] - t[i - 1]) if i else 0.0
+        if i and (dt > 0.0 or np.any(inc[i] != 0.0)):
+            mean, cov, _ = predict_calibrated(mean, cov, inc[i], cinc[i], dt, cfg)
+        j = int(ids[i])
+        if j >= 0:
+            corr[i] = robot_bearing_correction(mean, lm[j])
+            out = update_bearing(mean, cov, float(z[i]), lm[j], cfg)
+            if out is not None:
+                mean, cov, _ = out
+                used[i] = j
+        states[i], covs[i] = mean, cov[:3, :3]
+        cond[i] = cov[:3, :3] - cov[:3, 3:] @ np.linalg.pinv(cov[3:, 3:], hermitian=True) @ cov[3:, :3]
+        sig[i] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return CalibratedTrack(states[:, :3].copy(), covs, cond, states, sig, used, corr)
