@@ -121,14 +121,21 @@ def _padded(tr: MhtTrack, pad: int) -> MhtTrack:
     )
 
 
+def _calibrating(cfg: MrclamConfig) -> bool:
+    """The self-calibrating EKF replaces the bank: identities given, one known (Vicon) start."""
+    identified = cfg.association == Association.BARCODES
+    return cfg.calibrate_camera and identified and cfg.init.start == Start.GROUNDTRUTH
+
+
 def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
-    """The self-calibrating EKF's settings: the bank's bearing noise, gate, priors and walks."""
+    """The self-calibrating EKF's settings: the bank's bearing noise, gate, priors and walks. It always
+    estimates the speed scale (commanded speeds overstate the distance by 9–13 % against Vicon on all
+    five robots of Dataset 7, 1-s increments; the bank leaves it off by default)."""
     m, bank = cfg.bank.mht, cfg.bank
     return CalibrationConfig(
         sigma_bearing=m.sigma_bearing, gate=m.gate,
         sigma_gain=bank.sigma_gain, sigma_scale=bank.sigma_scale,
-        gain_walk=m.gain_walk if m.estimate_gain else 0.0,
-        scale_walk=m.scale_walk if m.estimate_scale else 0.0,
+        gain_walk=m.gain_walk, scale_walk=m.scale_walk,  # both always estimated (the bank's flags aside)
         sigma_offset=cfg.sigma_camera_offset, sigma_yaw=cfg.sigma_camera_yaw,
     )  # fmt: skip
 
@@ -171,7 +178,7 @@ def _run_bank(
         gt0 = to_sensor(
             interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1]), data.offset
         )
-        if cfg.calibrate_camera and data.known is not None:  # one known start, identities given
+        if _calibrating(cfg):  # one known start, identities given
             robot0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1])[0]
             tr, sec, calibrated = _run_calibrating(data, cfg, robot0)
             return 0, 0, tr, sec, calibrated
@@ -218,12 +225,16 @@ def run_robot(
     cfg = config or MrclamConfig()
     ds = load_dataset(folder, on_error=on_error)
     rob = load_robot(folder, robot, ds.barcodes, on_error=on_error)
-    data = prepare_robot(rob, robot, ds.landmarks.positions, ds.landmarks.subjects, cfg)
+    raw = data = prepare_robot(rob, robot, ds.landmarks.positions, ds.landmarks.subjects, cfg)
+    if _calibrating(cfg):  # its odometry model adds the on-the-spot heading noise (`MrclamConfig`)
+        odo = replace(cfg.odometry, sigma_rot_spin_per_sqrt_s=cfg.calibration_spin_noise)
+        lm = ds.landmarks
+        data = prepare_robot(rob, robot, lm.positions, lm.subjects, replace(cfg, odometry=odo))
     k_all = data.events.stamps.shape[0]
     if k_all < cfg.init.vote.min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
     start, s0, track, sec_ekf, calibrated = _run_bank(data, cfg, progress, team)
-    raw = data  # the smoother (offline, its own calibration) reads the bearings as measured
+    # the smoother (offline, its own calibration) reads the bearings as measured and the plain odometry
     if calibrated is not None:  # the trackers read the bearings the online calibration re-expressed
         data = replace(data, events=replace(data.events, bearings=calibrated))
     scorer = Scorer(data, s0, cfg.labels)

@@ -234,6 +234,13 @@ class MrclamConfig:
         EKF is the self-calibrating EKF of `loc2d.estimation.camera_calibration` (pose, turn gain, speed
         scale and the camera's position and yaw in the robot frame, online) instead of the bank; its
         bearing noise, gate, gain and scale priors and walks are the bank's (``bank``).
+    calibration_spin_noise : its odometry's extra heading noise while turning on the spot
+        (``odometry.sigma_rot_spin_per_sqrt_s`` for that EKF and the set it feeds) [rad/√s]. Rule: the
+        smallest value in steps of 0.01 for which the 1-s heading NEES of the commanded increments
+        against Vicon, turning on the spot, is ≤ 1.2 on every robot of Dataset 7 (robots 2–5: 2.6–4.7
+        without, 0.63–1.19 with 0.08; driving 0.21–0.56 either way). The association paths keep
+        ``odometry``'s 0: the wider heading gates cost the bearing-only association more than the honest
+        covariance gains (measured on Dataset 7, Vicon start: medians move both ways by metres).
     sigma_camera_offset, sigma_camera_yaw : its prior σ of the camera's position [m] (around
         ``camera_offset``) and yaw [rad]: mounting tolerances (a camera on a ~0.35 m robot, ~1°).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
@@ -250,6 +257,7 @@ class MrclamConfig:
     use_ranges: bool = False
     camera_offset: tuple[float, float] = (0.0, 0.0)
     calibrate_camera: bool = True
+    calibration_spin_noise: float = 0.08
     sigma_camera_offset: float = 0.1
     sigma_camera_yaw: float = 0.02
     cluster_radius: float = 0.3
@@ -272,7 +280,11 @@ class MrclamConfig:
         off = self.camera_offset
         if not (len(off) == 2 and all(isinstance(v, int | float) and math.isfinite(v) for v in off)):
             raise InputError(f"camera_offset must be two finite numbers (x, y) [m], got {off}")
-        sig = {"sigma_camera_offset": self.sigma_camera_offset, "sigma_camera_yaw": self.sigma_camera_yaw}
+        sig = {
+            "sigma_camera_offset": self.sigma_camera_offset,
+            "sigma_camera_yaw": self.sigma_camera_yaw,
+            "calibration_spin_noise": self.calibration_spin_noise,
+        }
         _positive(sig, "camera calibration")
         if tuple(self.smoother.camera_offset) != (0.0, 0.0):
             raise InputError("give the camera offset once, as camera_offset (it applies to every estimator)")
