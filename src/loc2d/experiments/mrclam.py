@@ -142,11 +142,13 @@ def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
 
 def _run_calibrating(
     data: RobotData, cfg: MrclamConfig, gt0: FloatArray
-) -> tuple[MhtTrack, float, FloatArray]:
+) -> tuple[MhtTrack, float, RobotData]:
     """The self-calibrating EKF (`loc2d.estimation.camera_calibration`) from the robot's Vicon pose
-    ``gt0`` (3,) over the identified bearings, as a one-hypothesis track (of the robot's pose moved
-    by the fixed ``camera_offset``, what the other pieces read), the seconds, and the bearings (K,)
-    re-expressed from that point and heading by the online calibration (`CalibratedTrack.corrections`)."""
+    ``gt0`` (3,) over the identified bearings: a one-hypothesis track of the robot's pose, the seconds,
+    and what the other pieces then read — the bearings re-expressed at the robot's point and heading
+    by the online calibration (`CalibratedTrack.corrections`), the odometry with its online turn gain
+    and speed scale (``corrected_increments``; the boxes unchanged), and no camera offset (the
+    calibration took it up; ``camera_offset`` was the EKF's prior)."""
     ev, ini = data.events, cfg.init
     if data.known is None:
         raise InputError("the self-calibrating EKF needs the barcode identities")
@@ -159,19 +161,20 @@ def _run_calibrating(
     sec = time.perf_counter() - t0
     k = ev.stamps.shape[0]
     tr = MhtTrack(
-        to_sensor(out.poses, data.offset), out.conditional_covs,
-        out.states[:, 3].copy(), out.states[:, 4].copy(), out.landmarks,
+        out.poses, out.conditional_covs, out.states[:, 3].copy(), out.states[:, 4].copy(), out.landmarks,
         np.ones(k, dtype=np.intp), np.full(k, -np.inf), np.zeros(0, dtype=np.intp),
     )  # fmt: skip
-    return tr, sec, data.events.bearings + out.corrections
+    events = replace(ev, bearings=ev.bearings + out.corrections)
+    fed = replace(data, events=events, increments=out.corrected_increments, offset=np.zeros(2))
+    return tr, sec, fed
 
 
 def _run_bank(
     data: RobotData, cfg: MrclamConfig, progress: Progress | None, team: TeamFn | None = None
-) -> tuple[int, int, MhtTrack, float, FloatArray | None]:
+) -> tuple[int, int, MhtTrack, float, RobotData]:
     """Start the bank (vote modes or Vicon) and run it: (first event fed, first event scored, the track
-    in full event indexing, seconds, and the calibrated bearings (K,) of the self-calibrating EKF or
-    None)."""
+    in full event indexing, seconds, and the data the other trackers read: ``data``, or for the
+    self-calibrating EKF, the calibrated data of `_run_calibrating`)."""
     ev = data.events
     if cfg.init.start == Start.GROUNDTRUTH:
         # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
@@ -180,8 +183,8 @@ def _run_bank(
         )
         if _calibrating(cfg):  # one known start, identities given
             robot0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1])[0]
-            tr, sec, calibrated = _run_calibrating(data, cfg, robot0)
-            return 0, 0, tr, sec, calibrated
+            tr, sec, fed = _run_calibrating(data, cfg, robot0)
+            return 0, 0, tr, sec, fed
         start, s0, hyps = 0, 0, hypotheses(gt0, cfg)
     else:
         start, s0, modes, gains = first_modes(data, cfg)
@@ -204,7 +207,7 @@ def _run_bank(
             progress=progress,
             desc=f"robot {data.robot}: EKF bank",
         )
-    return start, s0, _padded(tr, start), sw.seconds, None
+    return start, s0, _padded(tr, start), sw.seconds, data
 
 
 def run_robot(
@@ -233,10 +236,8 @@ def run_robot(
     k_all = data.events.stamps.shape[0]
     if k_all < cfg.init.vote.min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
-    start, s0, track, sec_ekf, calibrated = _run_bank(data, cfg, progress, team)
+    start, s0, track, sec_ekf, data = _run_bank(data, cfg, progress, team)
     # the smoother (offline, its own calibration) reads the bearings as measured and the plain odometry
-    if calibrated is not None:  # the trackers read the bearings the online calibration re-expressed
-        data = replace(data, events=replace(data.events, bearings=calibrated))
     scorer = Scorer(data, s0, cfg.labels)
     results: list[EstimatorResult] = []
     for est in Estimator:
