@@ -248,7 +248,9 @@ def run_robot(
         elif est == Estimator.EKF_BANK:
             results.append(bank_result(data, track, scorer, cfg, sec_ekf))
         elif est == Estimator.SMOOTHER:
-            results.append(smoother_result(raw, start, track, scorer, cfg))
+            # it reads camera poses under raw.offset (the calibrating EKF tracks the robot)
+            cam = replace(track, centers=to_sensor(track.centers, raw.offset)) if data is not raw else track
+            results.append(smoother_result(raw, start, cam, scorer, cfg))
         else:
             results.append(snapshot_result(data, s0, cfg))
     ev = data.events
