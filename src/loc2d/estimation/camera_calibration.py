@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from loc2d._progress import Progress, track
 from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 
@@ -263,12 +264,14 @@ def track_calibrated(
     config: CalibrationConfig | None = None,
     *,
     offset: ArrayLike = (0.0, 0.0),
+    progress: Progress | None = None,
+    desc: str = "",
 ) -> CalibratedTrack:
     """Run the filter from ``pose`` (3,) with ``pose_cov`` (3, 3) over K bearing events: ``stamps``
     (K,), ``bearings`` (K,) [rad], their landmark identities ``known`` (K,) (−1: not a landmark), the
     robot-frame odometry increments from the previous event (K, 3) with covariances (K, 3, 3) and the
     landmark positions (N, 2); ``offset`` (2,) the prior mean of the camera's position [m]. Each event
-    is propagated, then fused; causal (no future data)."""
+    is propagated, then fused; causal (no future data). ``progress`` reports the events under ``desc``."""
     cfg = config or CalibrationConfig()
     t = np.asarray(stamps, dtype=np.float64)
     z = np.asarray(bearings, dtype=np.float64)
@@ -292,7 +295,7 @@ def track_calibrated(
     corr = np.zeros(k_all)
     fixed = np.zeros((k_all, 3))
     last_inc, last_dt = np.zeros(3), 0.0  # the last increment with a duration: the pose's rate
-    for i in range(k_all):
+    for i in track(range(k_all), progress, total=k_all, desc=desc):
         dt = float(t[i] - t[i - 1]) if i else 0.0
         if i and (dt > 0.0 or np.any(inc[i] != 0.0)):
             fixed[i] = (mean[4] * inc[i, 0], mean[4] * inc[i, 1], mean[3] * inc[i, 2])

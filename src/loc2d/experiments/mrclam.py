@@ -141,7 +141,7 @@ def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
 
 
 def _run_calibrating(
-    data: RobotData, cfg: MrclamConfig, gt0: FloatArray
+    data: RobotData, cfg: MrclamConfig, gt0: FloatArray, progress: Progress | None
 ) -> tuple[MhtTrack, float, RobotData]:
     """The self-calibrating EKF (`loc2d.estimation.camera_calibration`) from the robot's Vicon pose
     ``gt0`` (3,) over the identified bearings: a one-hypothesis track of the robot's pose, the seconds,
@@ -156,7 +156,8 @@ def _run_calibrating(
     t0 = time.perf_counter()
     out = track_calibrated(
         gt0, cov0, ev.stamps, ev.bearings, data.known, data.robot_increments, data.robot_covariances,
-        data.landmarks, _calibration_config(cfg), offset=data.offset,
+        data.landmarks, _calibration_config(cfg), offset=data.offset, progress=progress,
+        desc=f"robot {data.robot}: EKF bank",
     )  # fmt: skip
     sec = time.perf_counter() - t0
     k = ev.stamps.shape[0]
@@ -183,7 +184,7 @@ def _run_bank(
         )
         if _calibrating(cfg):  # one known start, identities given
             robot0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1])[0]
-            tr, sec, fed = _run_calibrating(data, cfg, robot0)
+            tr, sec, fed = _run_calibrating(data, cfg, robot0, progress)
             return 0, 0, tr, sec, fed
         start, s0, hyps = 0, 0, hypotheses(gt0, cfg)
     else:
