@@ -16,6 +16,10 @@ Figures (as in the office run, `loc2d.experiments.hanebeck`): maximum position /
 containment of the true pose in the set over the scored events (all but those from the kidnapping
 until recovery), the recovery time (from the kidnapping until the error stays within 2 cm / 0.5°),
 and the tracker's time per bearing event (numba compilation excluded).
+
+With ``calibration="heading"`` the tracker runs on self-calibrated dead reckoning
+(`loc2d.estimation.calibrated_tracking`): the heading drift per metre and turn scale consistent
+with the sets' heading bounds, rate-bounded by the model's ``bias_period``.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -37,7 +42,9 @@ from loc2d._rng import RngLike, as_generator
 from loc2d._typing import BoolArray, FloatArray, IntArray
 from loc2d.errors import InputError
 from loc2d.estimation.association import InitConfig, Initialization, initialize_pose
+from loc2d.estimation.calibrated_tracking import CalibrationConfig, track_calibrated
 from loc2d.estimation.moving_init import MovingInitConfig, initialize_moving, offsets_from_increments
+from loc2d.estimation.odometry_calibration import HeadingBiasBounds
 from loc2d.estimation.set_membership import EventStatus, TrackerConfig, TrackResult, track
 from loc2d.experiments._hanebeck_run import score
 from loc2d.geometry.angles import wrap_angle
@@ -52,11 +59,25 @@ from loc2d.sim.warehouse import (
     warehouse_map,
 )
 
-__all__ = ["WarehouseResult", "WarehouseRunConfig", "run"]
+__all__ = ["CalibrationMode", "WarehouseResult", "WarehouseRunConfig", "calibration_config", "run"]
 
 #: Recovery bounds after the kidnapping (the office run's): 2 cm, 0.5°.
 RECOVERY_POS = 0.02
 RECOVERY_HEAD = math.radians(0.5)
+
+
+class CalibrationMode(StrEnum):
+    """Online self-calibration of the dead reckoning (`WarehouseRunConfig.calibration`)."""
+
+    OFF = "off"
+    HEADING = "heading"  # heading scale bias and drift per metre (loc2d.estimation.odometry_calibration)
+
+
+def calibration_config(model: DeadReckoningModel, chunk: float) -> CalibrationConfig:
+    """The heading calibration for a run with ``model``'s bounds (rates 2π B / ``bias_period``)."""
+    bounds = HeadingBiasBounds.periodic(model.bound_scale_turn, model.bound_drift, model.bound_noise_turn,
+                                        model.bias_period)  # fmt: skip
+    return CalibrationConfig(bounds, chunk=chunk)
 
 
 @dataclass(frozen=True)
@@ -91,6 +112,14 @@ class WarehouseRunConfig:
     reinit_sweeps : int
         Sweeps joined by dead reckoning for one re-initialisation attempt (the tracker tries again
         after the next sweep).
+    calibration : {"off", "heading"}
+        Online self-calibration of the dead reckoning's heading biases from the tracker's sets
+        (`loc2d.estimation.calibrated_tracking`), with the prior bounds and rates of
+        ``dead_reckoning``. Off by default: the bounds it can back calibrate the drift per metre
+        in the aisles, never the turn scale (the biases decorrelate between the aisle ends'
+        U-turns), and the 600 s run's maximum errors do not improve.
+    calibration_chunk : float
+        Tracker chunk between calibration updates [s].
     """
 
     warehouse: WarehouseConfig = field(default_factory=WarehouseConfig)
@@ -105,8 +134,15 @@ class WarehouseRunConfig:
     reinit: MovingInitConfig = field(default_factory=MovingInitConfig)
     reinit_sweeps: int = 2
     start_offset: float = 10.0
+    calibration: CalibrationMode = CalibrationMode.OFF
+    calibration_chunk: float = 1.0
 
     def __post_init__(self) -> None:
+        if self.calibration not in tuple(CalibrationMode):
+            raise InputError(f"warehouse calibration must be 'off' or 'heading', got {self.calibration!r}")
+        object.__setattr__(self, "calibration", CalibrationMode(self.calibration))
+        if not (math.isfinite(self.calibration_chunk) and self.calibration_chunk > 0):
+            raise InputError("warehouse calibration_chunk must be positive")
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise InputError(f"warehouse duration must be positive, got {self.duration}")
         if self.kidnap_time is not None and not 0 < self.kidnap_time < self.duration:
@@ -158,6 +194,7 @@ class WarehouseResult:
                 "outcomes": dict(Counter(r.split(":")[0] for r in self.reinit_reasons)),
             },
             "tracker_step_us": self.step_us,
+            "calibration": self.config.calibration.value,
             "counts": dict(self.counts),
         }
 
@@ -174,7 +211,8 @@ class WarehouseResult:
         notes = (
             f"{self.n_landmarks} reflectors, {self.n_events} bearing events over "
             f"{self.config.duration:.0f} s",
-            f"global start: {self.init_reason} ({1e3 * self.init_time_s:.0f} ms)",
+            f"global start: {self.init_reason} ({1e3 * self.init_time_s:.0f} ms); dead-reckoning "
+            f"calibration: {self.config.calibration.value}",
             f"re-initialisations after events {list(self.reinit_events)} "
             f"({', '.join(f'{1e3 * t:.0f} ms' for t in self.reinit_times_s) or 'none'})",
         )
@@ -350,10 +388,17 @@ def run(
     reinit = MovingReinitializer(cfg, r)
     tcfg = cfg.tracker_config()
     with Stopwatch() as sw:
-        sm = track(
-            start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
-            stamps=r.stamps, config=tcfg, reinitialize=reinit,
-        )
+        if cfg.calibration == CalibrationMode.HEADING:
+            sm = track_calibrated(
+                start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
+                stamps=r.stamps, calibration=calibration_config(cfg.dead_reckoning, cfg.calibration_chunk),
+                config=tcfg, reinitialize=reinit,
+            ).track
+        else:
+            sm = track(
+                start, r.bearings, r.dr.increments, r.dr.shape_bounds, r.nominal, gonio.bound_alpha,
+                stamps=r.stamps, config=tcfg, reinitialize=reinit,
+            )
     # the tracker's own time per event (the re-initialisations it called are timed apart)
     step_us = 1e6 * max(sw.seconds - sum(reinit.times), 0.0) / max(r.stamps.size, 1)
     truth = r.true_poses
