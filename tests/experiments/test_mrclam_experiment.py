@@ -161,7 +161,7 @@ def test_mrclam_known_camera_offset_robot4(datasets_dir: Path) -> None:
 def test_mrclam_self_calibrating_ekf_robot4(datasets_dir: Path) -> None:
     """With the barcodes and the Vicon start the EKF self-calibrates the camera online: on robot 4 it
     finds the camera ahead of the tracked point (the smoother's offline estimate is (+0.079, +0.035) m)
-    and beats the bank's median (measured: 0.149 → 0.108 m, p90 0.270 → 0.234 m) with no offset given."""
+    and beats the bank's median (measured: 0.149 → 0.108 m, p90 0.270 → 0.199 m) with no offset given."""
     base = MrclamConfig(
         init=InitConfig(start=Start.GROUNDTRUTH),
         association=Association.BARCODES,

@@ -128,14 +128,15 @@ def _calibrating(cfg: MrclamConfig) -> bool:
 
 
 def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
-    """The self-calibrating EKF's settings: the bank's bearing noise, gate, priors and walks. It always
-    estimates the speed scale (commanded speeds overstate the distance by 9–13 % against Vicon on all
-    five robots of Dataset 7, 1-s increments; the bank leaves it off by default)."""
+    """The self-calibrating EKF's settings: the bank's bearing noise, gate, priors and gain walk, the
+    scale walk and camera priors of `MrclamConfig`. It always estimates the speed scale (commanded
+    speeds overstate the distance by 9–13 % against Vicon on all five robots of Dataset 7, 1-s
+    increments; the bank leaves it off by default)."""
     m, bank = cfg.bank.mht, cfg.bank
     return CalibrationConfig(
         sigma_bearing=m.sigma_bearing, gate=m.gate,
         sigma_gain=bank.sigma_gain, sigma_scale=bank.sigma_scale,
-        gain_walk=m.gain_walk, scale_walk=m.scale_walk,  # both always estimated (the bank's flags aside)
+        gain_walk=m.gain_walk, scale_walk=cfg.calibration_scale_walk,
         sigma_offset=cfg.sigma_camera_offset, sigma_yaw=cfg.sigma_camera_yaw,
     )  # fmt: skip
 

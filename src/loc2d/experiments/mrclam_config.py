@@ -241,6 +241,10 @@ class MrclamConfig:
         without, 0.63–1.19 with 0.08; driving 0.21–0.56 either way). The association paths keep
         ``odometry``'s 0: the wider heading gates cost the bearing-only association more than the honest
         covariance gains (measured on Dataset 7, Vicon start: medians move both ways by metres).
+    calibration_scale_walk : its speed scale's random walk [1/√s]. Rule: the rms change of the speed
+        scale fitted (Vicon against commanded distance) over consecutive 60-s windows, / √(2·60 s),
+        median over the five robots of Dataset 7 (0.004–0.009 per robot; the per-minute scale spans
+        0.74–1.05). Its gain walk is the bank's (the measured gain drift, 0.004–0.011, gave no gain).
     sigma_camera_offset, sigma_camera_yaw : its prior σ of the camera's position [m] (around
         ``camera_offset``) and yaw [rad]: mounting tolerances (a camera on a ~0.35 m robot, ~1°).
     cluster_radius : landmarks closer than this form one group for the group-level association score.
@@ -258,6 +262,7 @@ class MrclamConfig:
     camera_offset: tuple[float, float] = (0.0, 0.0)
     calibrate_camera: bool = True
     calibration_spin_noise: float = 0.08
+    calibration_scale_walk: float = 0.007
     sigma_camera_offset: float = 0.1
     sigma_camera_yaw: float = 0.02
     cluster_radius: float = 0.3
@@ -284,6 +289,7 @@ class MrclamConfig:
             "sigma_camera_offset": self.sigma_camera_offset,
             "sigma_camera_yaw": self.sigma_camera_yaw,
             "calibration_spin_noise": self.calibration_spin_noise,
+            "calibration_scale_walk": self.calibration_scale_walk,
         }
         _positive(sig, "camera calibration")
         if tuple(self.smoother.camera_offset) != (0.0, 0.0):
