@@ -100,6 +100,23 @@ class CalibrationConfig:
                 raise InputError(f"camera calibration {name} must be a finite number >= 0, got {v}")
 
 
+def _mm(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Matrix product without BLAS (its threaded kernels may sum in another order from one process to
+    the next; the runs must be bit-reproducible)."""
+    out: FloatArray = np.einsum("ij,jk->ik", a, b)
+    return out
+
+
+def _conditional(cov: FloatArray) -> FloatArray:
+    """Pose block (3, 3) of ``cov`` (9, 9) given the other states with positive variance (Schur
+    complement; states held fixed, variance 0, are left out)."""
+    free = 3 + np.flatnonzero(np.diag(cov)[3:] > 0.0)
+    pc = cov[:3][:, free]
+    gain: FloatArray = np.asarray(np.linalg.solve(cov[np.ix_(free, free)], pc.T), dtype=np.float64)
+    out: FloatArray = np.asarray(cov[:3, :3] - _mm(pc, gain), dtype=np.float64)
+    return out
+
+
 def initial_state(
     pose: ArrayLike, pose_cov: ArrayLike, config: CalibrationConfig, offset: ArrayLike = (0.0, 0.0)
 ) -> tuple[FloatArray, FloatArray]:
@@ -148,7 +165,8 @@ def predict_calibrated(
     gm[0, 0], gm[0, 1] = k * c, -k * s
     gm[1, 0], gm[1, 1] = k * s, k * c
     gm[2, 2] = g
-    p = f @ cov @ f.T + gm @ np.asarray(cov_increment, dtype=np.float64) @ gm.T
+    ci = np.asarray(cov_increment, dtype=np.float64)
+    p = _mm(_mm(f, cov), f.T) + _mm(_mm(gm, ci), gm.T)
     p[3, 3] += config.gain_walk**2 * dt
     p[4, 4] += config.scale_walk**2 * dt
     return out, 0.5 * (p + p.T), f
@@ -205,15 +223,15 @@ def update_bearing(
     the state is unchanged)."""
     h, jac = bearing_model_calibrated(mean, landmark, rate)
     nu = (bearing - h + math.pi) % (2.0 * math.pi) - math.pi
-    ph = cov @ jac
-    s = float(jac @ ph) + config.sigma_bearing**2
+    ph = np.einsum("ij,j->i", cov, jac)
+    s = float(np.einsum("i,i->", jac, ph)) + config.sigma_bearing**2
     nis = nu * nu / s
     if not nis <= config.gate:
         return None
     gain = ph / s
     out = mean + gain * nu
     ikh = np.eye(STATE_SIZE) - np.outer(gain, jac)
-    p = ikh @ cov @ ikh.T + config.sigma_bearing**2 * np.outer(gain, gain)
+    p = _mm(_mm(ikh, cov), ikh.T) + config.sigma_bearing**2 * np.outer(gain, gain)
     return out, 0.5 * (p + p.T), nis
 
 
@@ -311,6 +329,6 @@ def track_calibrated(
                 mean, cov, _ = out
                 used[i] = j
         states[i], covs[i] = mean, cov[:3, :3]
-        cond[i] = cov[:3, :3] - cov[:3, 3:] @ np.linalg.pinv(cov[3:, 3:], hermitian=True) @ cov[3:, :3]
+        cond[i] = _conditional(cov)
         sig[i] = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return CalibratedTrack(states[:, :3].copy(), covs, cond, states, sig, used, corr, fixed)
