@@ -82,9 +82,12 @@ def test_no_posture_in_a_box_scores_above_its_bound(seed: int, side: float, n_bi
     gaps = np.r_[np.diff(abin), abin[0] + n_bins - abin[-1]]
     counts = np.zeros(n_bins, dtype=np.int64)
     allowed = np.ones(n_bins, dtype=bool)
-    bd = box_bound(x0, y0, side, m.positions, m.bound_radii, al, abin, gaps, allowed, p, 0, np.empty(len(m)),
-                   np.empty(len(m)), np.zeros(n_bins + 1, dtype=np.int64), np.zeros(n_bins, dtype=np.int64),
-                   counts)  # fmt: skip
+    mm = len(m)
+    ms = (np.empty(2 * mm), np.empty(2 * mm), np.empty(n), np.empty(2 * mm),
+          np.zeros((4 * n_bins, 4), dtype=np.int64))  # fmt: skip
+    bd = box_bound(x0, y0, side, m.positions, m.bound_radii, al, abin, gaps, allowed, p, 0, np.empty(mm),
+                   np.empty(mm), np.zeros(n_bins + 1, dtype=np.int64), np.zeros(n_bins, dtype=np.int64),
+                   counts, ms, False)  # fmt: skip
     assert bd == counts.max() <= n
     u = rng.uniform(size=(40, 2))
     poses = np.c_[x0 + side * u[:, 0], y0 + side * u[:, 1], rng.uniform(-np.pi, np.pi, 40)]
@@ -204,7 +207,7 @@ def test_random_rooms_right_pose_or_reported_failure(n: int) -> None:
 def test_bad_settings() -> None:
     for bad in (
         {"leaf_size": 0.0}, {"heading_bins": 8}, {"max_boxes": 0}, {"min_explained": 1.5},
-        {"ambiguity_margin": -1}, {"distinct_position": 0.0}, {"score_slack": 0.5},
+        {"ambiguity_margin": -1}, {"distinct_position": 0.0}, {"score_slack": 0.5}, {"match_bearings": -1},
     ):  # fmt: skip
         with pytest.raises(InputError, match="init bnb"):
             BnbConfig(**bad)  # type: ignore[arg-type]

@@ -11,7 +11,11 @@ for every (x, y) ∈ Q
     score(x, y, ψ) ≤ min( #{i : ψ + α_i ∈ ∪_j I_j},  #{j : ∃ i, ψ + α_i ∈ I_j} )
 
 (bearing count: each bearing once; landmark count: each landmark once — a landmark next to Q has a
-wide interval but explains one bearing). Walls are ignored (visibility only removes
+wide interval but explains one bearing). Tighter where bearings and landmarks are many: the
+score pairs them one-to-one, so it is at most the largest matching of bearings into intervals
+within the heading bin (`._bearing_bnb_match_kernel`), used to bound the boxes that are split
+when the scan has at least ``P_MATCH_MIN`` bearings (below, the sweeps cost more than they save).
+Walls are ignored (visibility only removes
 explanations), landmarks out of range of all of Q are left out. The heading axis is binned (B bins
 over [0, 2π)); each interval shifted by a bearing (bearing count) or each run of bearings closer
 than a landmark's interval (landmark count) adds to a difference array, with gaps narrower than a
@@ -23,7 +27,8 @@ Best-first search (a binary max-heap of boxes keyed by bound, deeper first at ti
 associated with the nearest predicted landmark bearing (tolerance: the box's and the run's extent),
 the posture solved (closed form + weighted Gauss-Newton, `._bearings_kernel.weighted_solve`),
 re-associated at the solved posture among the landmarks in range and in sight with the leaf's
-extent halved, solved again (four times, the last association without the extent), and checked
+extent halved, solved again (four times, the last association without the extent and completed,
+`._bearing_bnb_leaf_kernel.complete_pairs`), and checked
 like a tree leaf (`._association_kernel.hypothesis`: bounds, prior, joint visibility). The search
 stops when the best remaining bound is below the threshold max(k_req, k_best − margin), so every
 posture within the margin of the best has had its box evaluated (up to the leaf evaluation finding
@@ -51,6 +56,7 @@ from loc2d.estimation._bearing_bnb_leaf_kernel import (
     P_K_REQ,
     P_LEAF,
     P_MARGIN,
+    P_MATCH_MIN,
     P_MAX_BOXES,
     P_MAX_RANGE,
     P_MAX_RUNS,
@@ -62,6 +68,7 @@ from loc2d.estimation._bearing_bnb_leaf_kernel import (
     store,
     unseen_count,
 )
+from loc2d.estimation._bearing_bnb_match_kernel import match_bound
 
 
 class BnbStatus(IntEnum):
@@ -159,7 +166,8 @@ def box_bound(
     x0: float, y0: float, s: float, lm: FloatArray, radii: FloatArray, al: FloatArray, abin: FloatArray,
     gaps: FloatArray,
     allowed: BoolArray, params: FloatArray, thresh: int, lo: FloatArray, hi: FloatArray, diff: IntArray,
-    lcount: IntArray, counts: IntArray,
+    lcount: IntArray, counts: IntArray, ms: tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray],
+    tight: bool,
 ) -> int:  # pragma: no cover - jitted
     """Upper bound of the score over the box [x0, x0+s] × [y0, y0+s] × the allowed headings.
 
@@ -169,7 +177,9 @@ def box_bound(
     the landmark count stays below ``thresh``. (Stopping the landmark count early when the count so
     far plus one per landmark left stays below ``thresh`` costs a pass over the bins per check and
     seldom stops: it made the search slower.) Fills ``counts`` (B,) with the per-bin bound;
-    ``lo``, ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. Compiled whole (one pass
+    ``lo``, ``hi`` (M,), ``diff`` (B+1,) and ``lcount`` (B,) are scratch. ``tight``: when the count
+    bound reaches ``thresh``, return the matching bound instead (`match_bound`, never above the
+    count bound; ``ms`` its scratch); ``counts`` stays the count bound. Compiled whole (one pass
     over the landmarks, two difference arrays), hence longer than a plain function.
     """
     n = al.shape[0]
@@ -265,6 +275,8 @@ def box_bound(
         counts[q] = min(run, lcount[q])
         if allowed[q] and counts[q] > best:
             best = counts[q]
+    if tight and best >= thresh and thresh > 0:
+        best = match_bound(lo, hi, k, al, allowed, counts, thresh, ms[0], ms[1], ms[2], ms[3], ms[4])
     return best
 
 
@@ -354,8 +366,12 @@ def bnb_search(
     pose = np.empty(3)
     root = params[P_SIDE]
     size = 0
+    # scratch of the matching bound (`._bearing_bnb_match_kernel.match_bound`)
+    ms = (np.empty(2 * m), np.empty(2 * m), np.empty(n), np.empty(2 * m),
+          np.zeros((4 * nb, 4), dtype=np.int64))  # fmt: skip
+    tight = n >= params[P_MATCH_MIN]
     bd = box_bound(params[P_X0], params[P_Y0], root, lm, radii, al, abin, gaps, allowed, params, k_req, lo,
-                   hi, diff, lcount, counts)  # fmt: skip
+                   hi, diff, lcount, counts, ms, tight)  # fmt: skip
     counters[C_BOXES] += 1
     if bd >= k_req:
         size = _heap_push(key, box, size, bd, params[P_X0], params[P_Y0], root)
@@ -380,14 +396,14 @@ def bnb_search(
                 cx0 = x0 + h * (c & 1)
                 cy0 = y0 + h * (c >> 1)
                 bd = box_bound(cx0, cy0, h, lm, radii, al, abin, gaps, allowed, params, thresh, lo, hi, diff,
-                               lcount, counts)  # fmt: skip
+                               lcount, counts, ms, tight)  # fmt: skip
                 counters[C_BOXES] += 1
                 if bd >= thresh:
                     size = _heap_push(key, box, size, bd + 1e-3 * depth, cx0, cy0, h)
             continue
         # leaf: evaluate each run of heading bins at or above the threshold
         box_bound(x0, y0, s, lm, radii, al, abin, gaps, allowed, params, thresh, lo, hi, diff, lcount,
-                  counts)  # fmt: skip
+                  counts, ms, False)  # fmt: skip
         start = 0
         while start < nb and counts[start] >= thresh and allowed[start]:
             start += 1  # begin after a bin below (runs may wrap)

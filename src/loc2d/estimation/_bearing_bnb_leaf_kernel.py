@@ -4,8 +4,10 @@ heading run, its pairings and the store of distinct hypotheses; the settings and
 `evaluate` pairs each bearing with the landmark predicted nearest from the leaf's centre and
 heading (tolerance: the leaf's extent), solves the posture (closed form + weighted Gauss-Newton,
 `._bearings_kernel.weighted_solve`), re-pairs at the solved posture among the landmarks in range
-and in sight with the extent halved per solve, and checks the result like a leaf of the
-interpretation tree (`._association_kernel.hypothesis`). `store` keeps distinct postures.
+and in sight with the extent halved per solve, completes the last pairing (a landmark that lost
+its nearest bearing to another takes its nearest bearing left unpaired, `complete_pairs`) and
+checks the result like a leaf of the interpretation tree (`._association_kernel.hypothesis`).
+`store` keeps distinct postures.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ P_Y0 = 12
 P_SIDE = 13
 P_MAX_RUNS = 14  # heading runs evaluated per leaf
 P_SCORE_SLACK = 15  # the score's tolerance in units of the bearing bound e_j
-N_PARAMS = 16
+P_MATCH_MIN = 16  # bearings from which the matching bound is used
+N_PARAMS = 17
 
 # layout of the counters
 C_BOXES = 0  # boxes whose bound was computed
@@ -46,7 +49,6 @@ C_HYPS = 2  # hypotheses stored
 C_STATUS = 3
 C_POPPED = 4
 N_COUNTERS = 5
-
 
 
 @jit
@@ -102,6 +104,51 @@ def associate(
 
 
 @jit
+def complete_pairs(
+    pose: FloatArray, lm: FloatArray, radii: FloatArray, al: FloatArray, params: FloatArray, assoc: IntArray,
+    owner: IntArray, ores: FloatArray,
+) -> int:  # pragma: no cover - jitted
+    """After `associate` (no extent): a landmark whose nearest bearing went to another landmark
+    takes its nearest bearing still unpaired within its tolerance (augmenting paths of length
+    one). Returns the pairings added."""
+    n = al.shape[0]
+    m = lm.shape[0]
+    slack = params[P_SCORE_SLACK]
+    paired = np.zeros(m, dtype=np.bool_)
+    free = 0
+    for i in range(n):
+        if assoc[i] >= 0:
+            paired[assoc[i]] = True
+        else:
+            free += 1
+    added = 0
+    for j in range(m):
+        if free == 0:
+            break
+        if paired[j] or owner[j] < 0 or ores[j] < 0.0:
+            continue  # paired, or no bearing within its tolerance, or out of play
+        dx = lm[j, 0] - pose[0]
+        dy = lm[j, 1] - pose[1]
+        tol = slack * bound_one(dx, dy, radii[j], params[P_BOUND_ALPHA], params[P_EXTRA_POSITION],
+                                params[P_EXTRA_HEADING])  # fmt: skip
+        pred = math.atan2(dy, dx) - pose[2]
+        best_i = -1
+        best_r = tol
+        for i in range(n):
+            if assoc[i] < 0:
+                r = abs(wrap(al[i] - pred))
+                if r <= best_r:
+                    best_r = r
+                    best_i = i
+        if best_i >= 0:
+            assoc[best_i] = j
+            paired[j] = True
+            free -= 1
+            added += 1
+    return added
+
+
+@jit
 def evaluate(
     cx: float, cy: float, th: float, ext: float, hw: float, lm: FloatArray, radii: FloatArray,
     walls: FloatArray, al: FloatArray, prior_c: FloatArray, prior_p: FloatArray, params: FloatArray,
@@ -128,6 +175,8 @@ def evaluate(
         shrink = 0.5 ** (it + 1) if it < 3 else 0.0  # the leaf's extent, halved per solve, then none
         k = associate(pose[0], pose[1], pose[2], ext * shrink, hw * shrink, True, lm, radii, walls, al,
                       params, assoc, owner, ores)  # fmt: skip
+        if it == 3:
+            k += complete_pairs(pose, lm, radii, al, params, assoc, owner, ores)
     if k < 3:
         return 0
     sel = np.flatnonzero(assoc >= 0)

@@ -2,7 +2,9 @@
 
 Maximises the number of measured bearings explained by a landmark over the position (square
 boxes, best-first) with the heading handled by a binned count (`._bearing_bnb_kernel`: the bound,
-its derivation and the leaf evaluation). Memory O(M + N + B + boxes), no per-map index.
+its derivation and the leaf evaluation) and, for large scans, a one-to-one matching of bearings
+into the landmarks' direction intervals (`._bearing_bnb_match_kernel`). Memory O(M + N + B + boxes),
+no per-map index.
 
 Decision (the "least bad data" rule of the tree): the hypotheses are ranked by pairings, then by
 fewer landmarks in sight left unseen. A distinct posture (farther than ``distinct_position`` or
@@ -48,6 +50,7 @@ from loc2d.estimation._bearing_bnb_leaf_kernel import (
     P_K_REQ,
     P_LEAF,
     P_MARGIN,
+    P_MATCH_MIN,
     P_MAX_BOXES,
     P_MAX_RANGE,
     P_MAX_RUNS,
@@ -93,6 +96,10 @@ class BnbConfig:
     score_slack : float
         A bearing counts as explained within ``score_slack`` × its bound e_j (bound and
         association; the leaf check keeps ``InitConfig.residual_slack``).
+    match_bearings : int
+        From this many bearings on, boxes are bounded by the one-to-one matching of bearings into
+        the landmarks' direction intervals (tighter than the counts; below, its sweeps cost more
+        than the boxes they prune).
     """
 
     leaf_size: float = 0.025
@@ -106,6 +113,7 @@ class BnbConfig:
     distinct_position: float = 0.05
     distinct_heading: float = math.radians(1.0)
     score_slack: float = 1.0
+    match_bearings: int = 32
 
     def __post_init__(self) -> None:
         if not (self.leaf_size > 0 and math.isfinite(self.leaf_size)):
@@ -122,6 +130,8 @@ class BnbConfig:
             raise InputError("init bnb.distinct_position and distinct_heading must be positive")
         if not self.score_slack >= 1.0:
             raise InputError("init bnb.score_slack must be ≥ 1")
+        if self.match_bearings < 0:
+            raise InputError("init bnb.match_bearings must be ≥ 0")
 
 
 @dataclass
@@ -191,6 +201,7 @@ def search_bnb(
     p[P_SIDE] = side
     p[P_MAX_RUNS] = bcfg.max_runs
     p[P_SCORE_SLACK] = bcfg.score_slack
+    p[P_MATCH_MIN] = bcfg.match_bearings
     hp = np.zeros(H_N_PARAMS)
     hp[H_BOUND_ALPHA] = bound_alpha
     hp[H_EXTRA_POSITION] = cfg.bound_position_extra
