@@ -11,7 +11,14 @@ from scipy.optimize import linear_sum_assignment
 
 from loc2d.estimation._association_kernel import bound_one
 from loc2d.estimation._bearing_bnb_kernel import box_bound
-from loc2d.estimation._bearing_bnb_leaf_kernel import N_PARAMS, P_BOUND_ALPHA, P_MAX_RANGE, P_SCORE_SLACK
+from loc2d.estimation._bearing_bnb_leaf_kernel import (
+    N_PARAMS,
+    P_BOUND_ALPHA,
+    P_MAX_RANGE,
+    P_SCORE_SLACK,
+    associate,
+    complete_pairs,
+)
 from loc2d.estimation._bearing_bnb_match_kernel import match_count, prepare_intervals
 from loc2d.estimation.association import InitConfig
 from loc2d.estimation.bearing_bnb import BnbConfig, search_bnb
@@ -157,3 +164,39 @@ def test_the_matching_bound_keeps_the_answer_with_fewer_boxes() -> None:
         assert b.best.k >= a.best.k - 1
         fewer += b.boxes < a.boxes / 2
     assert fewer == 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_completed_pairings_stay_one_to_one_within_tolerance(seed: int) -> None:
+    """`complete_pairs` keeps every pairing of `associate`, adds only pairs within the score's
+    tolerance, stays one-to-one and never exceeds the largest assignment."""
+    rng = np.random.default_rng(seed)
+    # landmarks in close pairs (seen from the posture within a few tolerances of each other)
+    base = rng.uniform(1, 9, (int(rng.integers(2, 8)), 2))
+    lm = np.r_[base, base + rng.normal(0, 0.002, base.shape)]
+    m = LandmarkMap.from_arrays(lm)
+    pose = np.r_[rng.uniform(0, 10, 2), rng.uniform(-np.pi, np.pi)]
+    al = predict_bearings(pose, m.positions) + rng.uniform(-2e-4, 2e-4, len(m))
+    al = np.angle(np.exp(1j * np.r_[al, rng.uniform(-np.pi, np.pi, int(rng.integers(0, 3)))]))
+    p = np.zeros(N_PARAMS)
+    p[P_BOUND_ALPHA] = 3.5e-4
+    p[P_SCORE_SLACK] = 1.0
+    p[P_MAX_RANGE] = np.inf
+    n, mm = len(al), len(m)
+    assoc, owner, ores = np.empty(n, dtype=np.int64), np.empty(mm, dtype=np.int64), np.empty(mm)
+    walls = np.ascontiguousarray(m.walls)
+    k = associate(pose[0], pose[1], pose[2], 0.0, 0.0, True, m.positions, m.bound_radii, walls, al, p, assoc,
+                  owner, ores)  # fmt: skip
+    before = assoc.copy()
+    added = complete_pairs(pose, m.positions, m.bound_radii, al, p, assoc, owner, ores)
+    paired = assoc >= 0
+    assert np.count_nonzero(paired) == k + added
+    np.testing.assert_array_equal(assoc[before >= 0], before[before >= 0])
+    assert len(set(assoc[paired].tolist())) == int(paired.sum())  # one landmark per bearing
+    d = m.positions[assoc[paired]] - pose[:2]
+    pred = np.arctan2(d[:, 1], d[:, 0]) - pose[2]
+    e = np.array([bound_one(v[0], v[1], r, 3.5e-4, 0.0, 0.0) for v, r in zip(d, m.bound_radii[assoc[paired]],
+                                                                            strict=True)])  # fmt: skip
+    assert np.all(np.abs(np.angle(np.exp(1j * (al[paired] - pred)))) <= e + 1e-12)
+    assert k + added <= _score(pose, al, m, 3.5e-4)
