@@ -368,7 +368,7 @@ def bnb_search(
     size = 0
     # scratch of the matching bound (`._bearing_bnb_match_kernel.match_bound`)
     ms = (np.empty(2 * m), np.empty(2 * m), np.empty(n), np.empty(2 * m),
-          np.zeros((4 * nb, 4), dtype=np.int64))  # fmt: skip
+          np.empty((4 * nb, 4), dtype=np.int64))  # fmt: skip
     tight = n >= params[P_MATCH_MIN]
     bd = box_bound(params[P_X0], params[P_Y0], root, lm, radii, al, abin, gaps, allowed, params, k_req, lo,
                    hi, diff, lcount, counts, ms, tight)  # fmt: skip
