@@ -188,3 +188,18 @@ def test_a_step_of_a_subnormal_duration_is_predicted() -> None:
     assert 0.0 < float(np.abs(m.cov_process).max()) < 1e-300
     g = predict(m.mean_pred, np.eye(3) * 1e-4, m.jac_state, m.cov_process)
     np.testing.assert_allclose(g.cov, np.eye(3) * 1e-4, atol=1e-12)
+
+
+def test_a_rank_deficient_subnormal_process_noise_is_accepted() -> None:
+    """No turn, a 2.2e-313 s step: the (rank-deficient) process noise is subnormal, where round-off
+    is absolute (5e-324), not relative; the covariance check tolerates it and still refuses a
+    clearly indefinite subnormal matrix."""
+    from loc2d.estimation.ekf import FilterInputError, predict
+
+    m = predict_wheels(np.array([0.0, 0.0, 1.0]), WheelTick(np.array([0.0, 0.0]), 2.2250738585e-313), DRIVE)
+    assert 0.0 < float(np.abs(m.cov_process).max()) < 1e-300
+    g = predict(m.mean_pred, np.eye(3) * 1e-4, m.jac_state, m.cov_process)
+    np.testing.assert_allclose(g.cov, np.eye(3) * 1e-4, atol=1e-12)
+    bad = np.diag([1e-318, -1e-318, 1e-318])
+    with pytest.raises(FilterInputError, match="positive semi-definite"):
+        predict(m.mean_pred, np.eye(3) * 1e-4, m.jac_state, bad)

@@ -126,7 +126,9 @@ def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
     """`COV_OK` for a finite, symmetric, positive semi-definite (n, n) matrix, else the first failed
     test's code. Round-off is tolerated: asymmetry and negative eigenvalues down to 1e-9 of the
     largest entry (the PSD test is a Cholesky factorisation of ``c / max|c| + 1e-9·I``: scaled, so
-    that a tiny covariance, e.g. the process noise of a 1e-313 s step, is judged like a large one)."""
+    that a tiny covariance, e.g. the process noise of a 1e-313 s step, is judged like a large one; a
+    subnormal matrix's entries carry only absolute precision 5e-324, so the tolerance also grows by
+    n² such steps relative to the scale)."""
     n = c.shape[0]
     scale = 0.0
     for i in range(n):
@@ -137,7 +139,7 @@ def covariance_status(c: FloatArray) -> int:  # pragma: no cover - compiled
             scale = max(scale, abs(v))
     if scale == 0.0:
         return COV_OK
-    tol = 1e-9
+    tol = 1e-9 + n * n * 5e-324 / scale
     for i in range(n):
         for j in range(i):
             if abs(c[i, j] / scale - c[j, i] / scale) > tol:
