@@ -130,9 +130,12 @@ def ranges_mht(mht: MhtConfig, modes: int) -> MhtConfig:
 
 
 def _calibrating(cfg: MrclamConfig) -> bool:
-    """The self-calibrating EKF replaces the bank: identities given, one known (Vicon) start."""
+    """The self-calibrating EKF replaces the bank: identities given, one known (Vicon) start, and
+    bearings only (it has no range model: with ``use_ranges`` the bank's range–bearing update runs,
+    so that ``--ranges --association barcodes`` is the ceiling of the range tracker itself)."""
     identified = cfg.association == Association.BARCODES
-    return cfg.calibrate_camera and identified and cfg.init.start == Start.GROUNDTRUTH
+    one_start = cfg.init.start == Start.GROUNDTRUTH
+    return cfg.calibrate_camera and identified and one_start and not cfg.use_ranges
 
 
 def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:

@@ -230,9 +230,10 @@ class MrclamConfig:
         Off by default: the bearing-only run is the result.
     camera_offset : (x, y) [m] of the camera in the robot frame (every estimator; the smoother's own
         ``camera_offset`` must be left at its default, this one is used).
-    calibrate_camera : with the barcodes and the Vicon start (one known start, identities given), the
-        EKF is the self-calibrating EKF of `loc2d.estimation.camera_calibration` (pose, turn gain, speed
-        scale and the camera's position and yaw in the robot frame, online) instead of the bank; its
+    calibrate_camera : with the barcodes, the Vicon start and no ranges (one known start, identities
+        given, bearings only), the EKF is the self-calibrating EKF of
+        `loc2d.estimation.camera_calibration` (pose, turn gain, speed scale and the camera's position
+        and yaw in the robot frame, online) instead of the bank; its
         bearing noise, gate, gain and scale priors and walks are the bank's (``bank``).
     calibration_spin_noise : its odometry's extra heading noise while turning on the spot
         (``odometry.sigma_rot_spin_per_sqrt_s`` for that EKF and the set it feeds) [rad/√s]. Rule: the
