@@ -189,3 +189,16 @@ def test_trace_collects_steps() -> None:
     assert part.status.shape == (3,)
     assert part.reasons == tr.reasons[2:5]
     np.testing.assert_allclose(part.protection, tr.protection[2:5])
+
+
+def test_bank_twin_evidence_missing_is_ambiguous() -> None:
+    from loc2d.estimation.bearing_integrity import BankMonitor, BearingIntegrityConfig
+
+    mon = BankMonitor(BearingIntegrityConfig(settle=0))
+    cov = np.diag([1e-4, 1e-4, 1e-5])
+    for k in range(12):
+        step = mon.update(cov, candidate=True, associated=True, nis=1.0, stamp=0.1 * k)
+    assert step.status == LocalizerStatus.TRACKING
+    step = mon.update(cov, candidate=True, associated=True, nis=1.0, stamp=1.3, twin=True)
+    assert step.status == LocalizerStatus.AMBIGUOUS
+    assert "twin" in step.reasons

@@ -110,3 +110,22 @@ def test_the_bank_reseeds_when_its_monitor_says_lost() -> None:
     assert new
     best = min(new, key=lambda h: float(np.hypot(*(h.mean[:2] - truth[:2]))))
     assert float(np.hypot(*(best.mean[:2] - truth[:2]))) < 0.5
+
+
+def test_integrity_scores_time_the_first_correct_lock() -> None:
+    from loc2d.estimation.bearing_integrity import STATUS_CODES, IntegrityTrace
+    from loc2d.estimation.localizer_config import LocalizerStatus
+
+    t = np.arange(10.0)
+    err = np.array([2.0, 2.0, 0.3, 0.3, 0.3, 0.2, 0.2, 0.2, 0.2, 0.2])
+    head = np.array([0.0, 0.0, 0.5, 0.5, 0.05, 0.05, 0.0, 0.0, 0.0, 0.0])  # rad: 0.5 is > 10°
+    trk, ini = STATUS_CODES.index(LocalizerStatus.TRACKING), STATUS_CODES.index(LocalizerStatus.INITIALIZING)
+    status = np.array([trk, trk, trk, trk, ini, trk, trk, trk, trk, trk], dtype=np.int8)
+    z = np.zeros(10)
+    tr = IntegrityTrace(status, np.full(10, 1.0), z, z, np.ones(10, dtype=bool), z, ("",) * 10)
+    s = integrity_scores(t, err, tr, np.arange(10), heading_error=head)
+    assert s["correct_lock_s"] == 5.0  # row 4 is right but initializing; rows 2-3 have the heading wrong
+    assert s["longest_wrong_lock_s"] == 2.0
+    never = integrity_scores(t, err + 1.0, tr, np.arange(10), heading_error=head)
+    assert never["correct_lock_s"] == float("inf")
+    assert "correct_lock_s" not in integrity_scores(t, err, tr, np.arange(10))

@@ -36,6 +36,10 @@ and ``margin``.
   hypothesis switched to a distinct one (its position moved beyond its odometry prediction by more
   than ``switch_distance`` and k σ of the previous event): on MRCLAM a wrong hypothesis often wins a
   close contest and is then as consistent with the bearings as the right one would be;
+- *look-alike poses*: the caller's ``twin`` flag, set while the bearings of the last ``twin_window``
+  seconds do not separate the bank's trajectory from a twin trajectory of the map's near symmetries
+  (`loc2d.estimation.bearing_twins`; the rival the weights cannot show once it was pruned):
+  ``ambiguous``;
 - *share associated* over the window (``lost_explained``, ``degraded_explained`` as above) and the
   position spread ``√tr P_xy`` above ``lost_sigma``: ``lost``.
 
@@ -101,6 +105,10 @@ class BearingIntegrityConfig:
     protection_probability : probability of the EKF protection disc (k = √χ²₂(p)).
     margin : added to both protection radii [m].
     alert_limit : protection radius [m] above which the status is ``degraded``.
+    twin_window : the bank is ``ambiguous`` while the bearings of this many seconds do not separate its
+        trajectory from a twin trajectory (`loc2d.estimation.bearing_twins`) by the likelihood ratio
+        1 / ``nis_risk`` (the monitor's one risk); 0 disables the test.
+    twin_share : a rigid motion mapping this share of the landmarks onto landmarks makes twins.
     """
 
     window: int = 12
@@ -118,6 +126,8 @@ class BearingIntegrityConfig:
     protection_probability: float = 0.999
     margin: float = 0.0
     alert_limit: float = 1.0
+    twin_window: float = 10.0
+    twin_share: float = 0.5
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.settle < 0 or self.lost_inconsistent < 1:
@@ -149,6 +159,8 @@ class BearingIntegrityConfig:
         for name, v in pos.items():
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"integrity {name} must be a finite number > 0, got {v}")
+        if not (math.isfinite(self.twin_window) and self.twin_window >= 0 and 0.0 < self.twin_share <= 1.0):
+            raise InputError("integrity twin_window must be >= 0 and twin_share in (0, 1]")
         if not (math.isfinite(self.margin) and self.margin >= 0):
             raise InputError(f"integrity margin must be a finite number >= 0, got {self.margin}")
 
@@ -165,7 +177,7 @@ class IntegrityStep:
     window's candidate bearings fused / associated, and the names of the failed tests (set:
     ``contradicted``, ``inconsistent``, ``explained_lost``, ``settling``, ``relocking``,
     ``source_settling``, ``ambiguous``, ``explained``, ``consistency``, ``protection``; bank: ``spread``,
-    ``explained_lost``, ``settling``, ``relocking``, ``ambiguous``, ``explained``, ``nis``,
+    ``explained_lost``, ``settling``, ``relocking``, ``ambiguous``, ``twin``, ``explained``, ``nis``,
     ``protection``)."""
 
     status: LocalizerStatus
@@ -286,7 +298,7 @@ def _verdict(reasons: tuple[str, ...]) -> LocalizerStatus:
         return LocalizerStatus.LOST
     if SETTLING_REASONS.intersection(reasons):
         return LocalizerStatus.INITIALIZING
-    if "ambiguous" in reasons:
+    if "ambiguous" in reasons or "twin" in reasons:
         return LocalizerStatus.AMBIGUOUS
     return LocalizerStatus.DEGRADED if reasons else LocalizerStatus.TRACKING
 
@@ -408,12 +420,14 @@ class BankMonitor:
         runner_up: float = -math.inf,
         stamp: float = 0.0,
         jump: float = 0.0,
+        twin: bool = False,
     ) -> IntegrityStep:
         """The status after one event: the reported hypothesis' pose covariance (3, 3); whether the
         bearing counts (``candidate``) and was associated, with its NIS (`posterior_nis`); the
         runner-up's log-weight relative to the best (−inf: none); the event's ``stamp`` [s] and how far
         [m] the reported position moved beyond its odometry prediction from the previous event
-        (``jump``: a switch of hypothesis starts ``ambiguous_hold``)."""
+        (``jump``: a switch of hypothesis starts ``ambiguous_hold``); ``twin``: the bearings do not
+        separate the pose from a look-alike pose of the map (`loc2d.estimation.bearing_twins`)."""
         cfg = self.cfg
         self.observe(candidate, associated, nis)
         n = self.win.n_used()
@@ -434,6 +448,7 @@ class BankMonitor:
             ("settling", self.associated_since < cfg.settle),
             ("relocking", stamp - self.last_lost <= cfg.relock_hold),
             ("ambiguous", share_best < cfg.dominance or stamp - self.last_switch <= cfg.ambiguous_hold),
+            ("twin", twin),
             ("explained", by_share is not None),
             ("nis", n > 0 and nis_sum > self.nis_limit(n)),
             ("protection", radius > cfg.alert_limit),

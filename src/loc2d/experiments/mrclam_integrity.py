@@ -32,6 +32,7 @@ from loc2d.estimation.bearing_integrity import (
     posterior_nis,
 )
 from loc2d.estimation.bearing_mht import MhtTrack
+from loc2d.estimation.bearing_twins import map_twins, twin_evidence
 from loc2d.estimation.localizer_config import LocalizerStatus
 from loc2d.experiments.mrclam_config import MrclamConfig
 from loc2d.geometry.angles import wrap_angle
@@ -67,12 +68,15 @@ class RobotData(Protocol):
 
 __all__ = [
     "BOX_TO_ELLIPSOID",
+    "LOCK_HEADING",
+    "LOCK_POSITION",
     "bank_integrity",
     "bank_monitor_config",
     "candidates",
     "integrity_scores",
     "set_monitor_config",
     "track_set",
+    "twin_flags",
 ]
 
 #: A box of half-widths b in 3-D lies inside the ellipsoid of shape ``3·diag(b²)`` (its corners on it).
@@ -138,6 +142,7 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
     idle = IntegrityStep(LocalizerStatus.INITIALIZING, np.inf, np.inf, np.inf, 0.0)
     steps = [idle] * min(first, k_all)
     used = np.zeros(k_all, dtype=bool)
+    twin = twin_flags(data, track, cfg, first)
     for k in range(first, k_all):
         j = int(track.landmarks[k])
         assoc = j >= 0
@@ -156,9 +161,32 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
         used[k] = assoc
         step = mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
                           runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k]),
-                          jump=jump)  # fmt: skip
+                          jump=jump, twin=bool(twin[k]))  # fmt: skip
         steps.append(step)
     return IntegrityTrace.collect(steps, used)
+
+
+def twin_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """Events (K,) after which the bearings of the last ``integrity.twin_window`` seconds do not
+    separate the bank's trajectory from one of the map's twin trajectories (`map_twins` with the
+    landmark groups' ``cluster_radius`` as the tolerance: landmarks closer than it are one group) by the
+    log-likelihood ratio log(1 / ``nis_risk``). With identities given there are no twins."""
+    ev, icfg, mht = data.events, cfg.integrity, cfg.bank.mht
+    k_all = ev.stamps.shape[0]
+    out = np.zeros(k_all, dtype=bool)
+    if icfg.twin_window <= 0 or data.known is not None:
+        return out
+    twins = map_twins(data.landmarks, max(cfg.cluster_radius, 1e-3), icfg.twin_share)
+    if twins.shape[0] == 0:
+        return out
+    log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
+    limit = math.log(1.0 / icfg.nis_risk)
+    for k in range(first, k_all):
+        i = max(first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+        llr = twin_evidence(track.centers[i : k + 1], ev.bearings[i : k + 1], data.landmarks, twins,
+                            mht.sigma_bearing, log_clutter, mht.fov, mht.max_range)  # fmt: skip
+        out[k] = bool(np.min(llr) < limit)
+    return out
 
 
 def track_set(
@@ -244,13 +272,25 @@ def _runs_longest(mask: np.ndarray, dt: FloatArray) -> float:
     return best
 
 
+#: A correct lock: ``tracking`` within this position error [m] and heading error [rad].
+LOCK_POSITION, LOCK_HEADING = 0.5, math.radians(10.0)
+
+
+def _first_lock(t: FloatArray, tracking: np.ndarray, err: FloatArray, head: FloatArray) -> float:
+    ok = np.flatnonzero(tracking & (err <= LOCK_POSITION) & (np.abs(head) <= LOCK_HEADING))
+    return float(t[ok[0]] - t[0]) if ok.size else math.inf
+
+
 def integrity_scores(
-    stamps: FloatArray, error: FloatArray, trace: IntegrityTrace, rows: IntArray, far: float = 1.0
-) -> dict[str, float | dict[str, float]]:
+    stamps: FloatArray, error: FloatArray, trace: IntegrityTrace, rows: IntArray, far: float = 1.0,
+    heading_error: FloatArray | None = None,
+) -> dict[str, float | dict[str, float]]:  # fmt: skip
     """Time-weighted integrity figures over the trajectory ``rows`` (one per frame; each row holds
     until the next frame): the share of time in each status; while the position ``error`` exceeds
     ``far`` [m], the share not ``tracking``; while ``tracking``, the share with the error inside the
-    protection radius; the longest ``tracking`` stretch more than ``far`` off [s] (a wrong lock)."""
+    protection radius; the longest ``tracking`` stretch more than ``far`` off [s] (a wrong lock); with
+    the ``heading_error`` (K,) [rad], the first correct lock (``tracking`` within `LOCK_POSITION` and
+    `LOCK_HEADING`) in seconds after the first row (inf: never)."""
     nan = float("nan")
     t = stamps[rows]
     dt = np.r_[np.diff(t), 0.0] if t.size else np.zeros(0)
@@ -271,6 +311,8 @@ def integrity_scores(
         "not_tracking_while_over": float(dt[over & ~tracking].sum() / t_over) if t_over > 0 else nan,
         "inside_protection_while_tracking": float(dt[tracking & inside].sum() / t_trk) if t_trk > 0 else nan,
         "longest_wrong_lock_s": _runs_longest(tracking & over, dt),
+        **({} if heading_error is None else {"correct_lock_s": _first_lock(t, tracking, err,
+                                                                             heading_error[rows])}),
         "n_lost_rows": int(np.count_nonzero(st == _LOST)),
         "n_ambiguous_rows": int(np.count_nonzero(st == _AMBIGUOUS)),
     }

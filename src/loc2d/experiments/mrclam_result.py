@@ -136,7 +136,8 @@ class EstimatorResult:
         """`loc2d.experiments.mrclam_integrity.integrity_scores` over the trajectory rows."""
         if self.integrity is None:
             return {}
-        return integrity_scores(self.stamps, self.position_error, self.integrity, self.frame_rows())
+        return integrity_scores(self.stamps, self.position_error, self.integrity, self.frame_rows(),
+                                heading_error=self.heading_error)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
