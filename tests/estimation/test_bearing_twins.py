@@ -107,3 +107,20 @@ def test_map_twins_rejects_bad_input() -> None:
         map_twins(np.zeros((4, 2)), 0.0)
     with pytest.raises(InputError, match="landmarks"):
         map_twins(np.zeros((4, 3)), 0.1)
+
+
+def test_refine_window_pose_recovers_the_pose_from_noise_free_bearings() -> None:
+    from loc2d.estimation.window_init import predicted_bearings, refine_window_pose
+
+    rng = np.random.default_rng(2)
+    lm = rng.uniform(-5.0, 5.0, (10, 2))
+    start = np.array([0.3, -0.2, 0.4])
+    rel = np.c_[np.linspace(0, 1.0, 12), np.zeros(12), np.linspace(0, 0.6, 12)]
+    pred, _ = predicted_bearings(start, rel, lm)
+    # each pose sees the three landmarks nearest its optical axis
+    seen = [(k, int(j)) for k, p in enumerate(pred) for j in np.argsort(np.abs(p))[:3]]
+    rows = np.array([k for k, _ in seen])
+    b = np.array([pred[k, j] for k, j in seen])
+    out = refine_window_pose(start + np.array([0.05, -0.04, 0.02]), b, rel[rows], lm, 0.1)
+    assert out is not None
+    np.testing.assert_allclose(out, start, atol=1e-6)

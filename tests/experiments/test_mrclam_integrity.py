@@ -129,3 +129,31 @@ def test_integrity_scores_time_the_first_correct_lock() -> None:
     never = integrity_scores(t, err + 1.0, tr, np.arange(10), heading_error=head)
     assert never["correct_lock_s"] == float("inf")
     assert "correct_lock_s" not in integrity_scores(t, err, tr, np.arange(10))
+
+
+def test_a_rival_that_explains_the_bearings_as_well_makes_the_bank_ambiguous() -> None:
+    from dataclasses import replace
+
+    from loc2d.estimation.bearing_twins import apply_twin
+    from loc2d.experiments.mrclam_integrity import rival_flags, twin_flags
+    from loc2d.maps.landmark_groups import cluster_landmarks
+
+    data = simulate(np.random.default_rng(5), duration=40.0)
+    cfg = config(reseed=False)
+    track = run_bank(data, cfg)
+    late = data.events.stamps >= data.events.stamps[0] + 2 * cfg.integrity.twin_window
+    # the office is not symmetric (without its walls it has look-alikes: the likelihood ignores them)
+    plain = rival_flags(data, track, cfg)[late].mean()
+    assert plain < 0.5
+    assert not twin_flags(data, track, cfg)[late].any()
+    # the map with its half-turn image added: the twin trajectory sees the same bearings
+    c = data.landmarks.mean(axis=0) + np.array([4.0, 0.0])
+    half = np.array([np.pi, 2.0 * c[0], 2.0 * c[1]])
+    image = apply_twin(half, np.c_[data.landmarks, np.zeros(len(data.landmarks))])[:, :2]
+    lm = np.vstack([data.landmarks, image])
+    sym = replace(data, landmarks=lm, member=cluster_landmarks(lm, 0.3).member,
+                  area=np.stack([lm.min(axis=0) - 1.0, lm.max(axis=0) + 1.0]))  # fmt: skip
+    assert twin_flags(sym, track, cfg)[late].all()
+    # a bank gone wrong (its trajectory moved off): the vote's modes out-explain it
+    off = replace(track, centers=track.centers + np.array([1.5, -1.0, 0.6]))
+    assert rival_flags(data, off, cfg)[late].mean() > max(0.8, plain + 0.4)

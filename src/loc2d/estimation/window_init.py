@@ -33,6 +33,7 @@ __all__ = [
     "distinct_pose",
     "initialize_window",
     "predicted_bearings",
+    "refine_window_pose",
     "vote_grid",
     "window_modes",
 ]
@@ -202,6 +203,15 @@ def _refine(
         return None
     pose[2] = float(wrap_angle(pose[2]))
     return pose
+
+
+def refine_window_pose(
+    pose: FloatArray, bearings: FloatArray, rel: FloatArray, landmarks: FloatArray, tol: float
+) -> FloatArray | None:
+    """The window-start pose (3,) refined by Gauss–Newton on the nearest associations (within 2·tol)
+    of the bearings (K,) taken at odometry offsets rel (K, 3); None when fewer than 3 distinct
+    landmarks explain them."""
+    return _refine(np.asarray(pose, dtype=np.float64).copy(), bearings, rel, landmarks, tol)
 
 
 def initialize_window(

@@ -32,8 +32,9 @@ from loc2d.estimation.bearing_integrity import (
     posterior_nis,
 )
 from loc2d.estimation.bearing_mht import MhtTrack
-from loc2d.estimation.bearing_twins import map_twins, twin_evidence
+from loc2d.estimation.bearing_twins import bearing_log_likelihood, map_twins, twin_evidence
 from loc2d.estimation.localizer_config import LocalizerStatus
+from loc2d.estimation.window_init import distinct_pose, refine_window_pose, window_modes
 from loc2d.experiments.mrclam_config import MrclamConfig
 from loc2d.geometry.angles import wrap_angle
 
@@ -57,6 +58,8 @@ class RobotData(Protocol):
     @property
     def landmarks(self) -> FloatArray: ...
     @property
+    def area(self) -> FloatArray: ...
+    @property
     def increments(self) -> FloatArray: ...
     @property
     def bounds(self) -> FloatArray: ...
@@ -74,6 +77,7 @@ __all__ = [
     "bank_monitor_config",
     "candidates",
     "integrity_scores",
+    "rival_flags",
     "set_monitor_config",
     "track_set",
     "twin_flags",
@@ -142,7 +146,7 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
     idle = IntegrityStep(LocalizerStatus.INITIALIZING, np.inf, np.inf, np.inf, 0.0)
     steps = [idle] * min(first, k_all)
     used = np.zeros(k_all, dtype=bool)
-    twin = twin_flags(data, track, cfg, first)
+    twin = twin_flags(data, track, cfg, first) | rival_flags(data, track, cfg, first)
     for k in range(first, k_all):
         j = int(track.landmarks[k])
         assoc = j >= 0
@@ -187,6 +191,55 @@ def twin_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int =
                             mht.sigma_bearing, log_clutter, mht.fov, mht.max_range)  # fmt: skip
         out[k] = bool(np.min(llr) < limit)
     return out
+
+
+def rival_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """Events (K,) at which a distinct pose explains the last ``integrity.twin_window`` seconds of
+    bearings about as well as the bank: every half window, the window's vote modes
+    (`loc2d.estimation.window_init.window_modes`, the initialiser's vote) and the bank's own pose at
+    the window start are refined (`refine_window_pose`) and carried by the odometry (at the bank's turn
+    gain) through the window; a mode distinct from the bank's (`distinct_pose`) whose bearings'
+    log-likelihood (`bearing_log_likelihood`) comes within log(1 / ``nis_risk``) of the bank's flags
+    the events until the next evaluation. With identities given there are no rivals."""
+    from loc2d.sensors.velocity_odometry import accumulate
+
+    ev, icfg, mht, ini = data.events, cfg.integrity, cfg.bank.mht, cfg.init
+    k_all = ev.stamps.shape[0]
+    out = np.zeros(k_all, dtype=bool)
+    if icfg.twin_window <= 0 or data.known is not None or first >= k_all:
+        return out
+    log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
+    limit = math.log(1.0 / icfg.nis_risk)
+    args = (data.landmarks, mht.sigma_bearing, log_clutter, mht.fov, mht.max_range)
+    flag, due = False, float(ev.stamps[first]) + icfg.twin_window
+    for k in range(first, k_all):
+        if ev.stamps[k] >= due:
+            due = float(ev.stamps[k]) + 0.5 * icfg.twin_window
+            i = max(first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+            b = ev.bearings[i : k + 1]
+            if b.shape[0] >= ini.vote.min_bearings:
+                rel = accumulate(data.increments[i + 1 : k + 1], float(track.gains[k]))
+                modes, _ = window_modes(b, ev.stamps[i : k + 1], rel, data.landmarks, data.area, ini.modes,
+                                        ini.vote)  # fmt: skip
+                own = refine_window_pose(track.centers[i], b, rel, data.landmarks, ini.vote.tolerance)
+                own = track.centers[i] if own is None else own
+                ll_own = _path_log_likelihood(own, rel, b, args)
+                flag = False
+                for m in modes:
+                    r = refine_window_pose(m, b, rel, data.landmarks, ini.vote.tolerance)
+                    if r is not None and distinct_pose(r, [own]):
+                        flag = flag or ll_own - _path_log_likelihood(r, rel, b, args) < limit
+        out[k] = flag
+    return out
+
+
+def _path_log_likelihood(start: FloatArray, rel: FloatArray, bearings: FloatArray,
+                         args: tuple[FloatArray, float, float, float, float]) -> float:  # fmt: skip
+    """Sum of `bearing_log_likelihood` over a window seen from ``start`` ⊕ rel (K, 3)."""
+    from loc2d.geometry.poses import compose_poses
+
+    poses = compose_poses(np.broadcast_to(start, rel.shape), rel)
+    return float(bearing_log_likelihood(poses, bearings, *args).sum())
 
 
 def track_set(
