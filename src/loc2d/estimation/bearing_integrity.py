@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -420,14 +421,16 @@ class BankMonitor:
         runner_up: float = -math.inf,
         stamp: float = 0.0,
         jump: float = 0.0,
-        twin: bool = False,
+        twin: bool | Callable[[], bool] = False,
     ) -> IntegrityStep:
         """The status after one event: the reported hypothesis' pose covariance (3, 3); whether the
         bearing counts (``candidate``) and was associated, with its NIS (`posterior_nis`); the
         runner-up's log-weight relative to the best (−inf: none); the event's ``stamp`` [s] and how far
         [m] the reported position moved beyond its odometry prediction from the previous event
         (``jump``: a switch of hypothesis starts ``ambiguous_hold``); ``twin``: the bearings do not
-        separate the pose from a look-alike pose of the map (`loc2d.estimation.bearing_twins`)."""
+        separate the pose from a look-alike pose of the map (`loc2d.estimation.bearing_twins`), or a
+        callable giving it, asked only when every other test passes (a costly test run only where it
+        decides between ``tracking`` and ``ambiguous``)."""
         cfg = self.cfg
         self.observe(candidate, associated, nis)
         n = self.win.n_used()
@@ -448,12 +451,13 @@ class BankMonitor:
             ("settling", self.associated_since < cfg.settle),
             ("relocking", stamp - self.last_lost <= cfg.relock_hold),
             ("ambiguous", share_best < cfg.dominance or stamp - self.last_switch <= cfg.ambiguous_hold),
-            ("twin", twin),
             ("explained", by_share is not None),
             ("nis", n > 0 and nis_sum > self.nis_limit(n)),
             ("protection", radius > cfg.alert_limit),
         )
         reasons = tuple(name for name, failed in fails if failed)
+        if not reasons and (twin() if callable(twin) else twin):
+            reasons = ("twin",)
         verdict = _verdict(reasons)
         if verdict == LocalizerStatus.LOST:
             self.last_lost = stamp

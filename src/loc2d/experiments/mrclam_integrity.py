@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import replace
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -73,6 +74,8 @@ __all__ = [
     "BOX_TO_ELLIPSOID",
     "LOCK_HEADING",
     "LOCK_POSITION",
+    "RivalCheck",
+    "TwinCheck",
     "bank_integrity",
     "bank_monitor_config",
     "candidates",
@@ -146,7 +149,7 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
     idle = IntegrityStep(LocalizerStatus.INITIALIZING, np.inf, np.inf, np.inf, 0.0)
     steps = [idle] * min(first, k_all)
     used = np.zeros(k_all, dtype=bool)
-    twin = twin_flags(data, track, cfg, first) | rival_flags(data, track, cfg, first)
+    twin, rival = TwinCheck(data, track, cfg, first), RivalCheck(data, track, cfg, first)
     for k in range(first, k_all):
         j = int(track.landmarks[k])
         assoc = j >= 0
@@ -165,72 +168,100 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
         used[k] = assoc
         step = mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
                           runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k]),
-                          jump=jump, twin=bool(twin[k]))  # fmt: skip
+                          jump=jump, twin=partial(_either, twin, rival, k))  # fmt: skip
         steps.append(step)
     return IntegrityTrace.collect(steps, used)
 
 
-def twin_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
-    """Events (K,) after which the bearings of the last ``integrity.twin_window`` seconds do not
+class TwinCheck:
+    """Whether, after event k, the bearings of the last ``integrity.twin_window`` seconds fail to
     separate the bank's trajectory from one of the map's twin trajectories (`map_twins` with the
     landmark groups' ``cluster_radius`` as the tolerance: landmarks closer than it are one group) by the
     log-likelihood ratio log(1 / ``nis_risk``). With identities given there are no twins."""
-    ev, icfg, mht = data.events, cfg.integrity, cfg.bank.mht
-    k_all = ev.stamps.shape[0]
-    out = np.zeros(k_all, dtype=bool)
-    if icfg.twin_window <= 0 or data.known is not None:
-        return out
-    twins = map_twins(data.landmarks, max(cfg.cluster_radius, 1e-3), icfg.twin_share)
-    if twins.shape[0] == 0:
-        return out
-    log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
-    limit = math.log(1.0 / icfg.nis_risk)
-    for k in range(first, k_all):
-        i = max(first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
-        llr = twin_evidence(track.centers[i : k + 1], ev.bearings[i : k + 1], data.landmarks, twins,
-                            mht.sigma_bearing, log_clutter, mht.fov, mht.max_range)  # fmt: skip
-        out[k] = bool(np.min(llr) < limit)
-    return out
+
+    def __init__(self, data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> None:
+        self.data, self.track, self.cfg, self.first = data, track, cfg, first
+        icfg, mht = cfg.integrity, cfg.bank.mht
+        off = icfg.twin_window <= 0 or data.known is not None
+        tol = max(cfg.cluster_radius, 1e-3)
+        self.twins = np.zeros((0, 3)) if off else map_twins(data.landmarks, tol, icfg.twin_share)
+        self.limit = math.log(1.0 / icfg.nis_risk)
+        self.log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
+
+    def __call__(self, k: int) -> bool:
+        if self.twins.shape[0] == 0:
+            return False
+        ev, icfg, mht = self.data.events, self.cfg.integrity, self.cfg.bank.mht
+        i = max(self.first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+        llr = twin_evidence(self.track.centers[i : k + 1], ev.bearings[i : k + 1], self.data.landmarks,
+                            self.twins, mht.sigma_bearing, self.log_clutter, mht.fov,
+                            mht.max_range)  # fmt: skip
+        return bool(np.min(llr) < self.limit)
 
 
-def rival_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
-    """Events (K,) at which a distinct pose explains the last ``integrity.twin_window`` seconds of
-    bearings about as well as the bank: every half window, the window's vote modes
+def twin_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """`TwinCheck` after every event (K,) from ``first`` on."""
+    check = TwinCheck(data, track, cfg, first)
+    k_all = data.events.stamps.shape[0]
+    return np.array([k >= first and check(k) for k in range(k_all)], dtype=bool)
+
+
+class RivalCheck:
+    """Whether a distinct pose explains the last ``integrity.twin_window`` seconds of bearings about as
+    well as the bank: evaluated when asked at event k, at most every half window (the verdict holds
+    in between; False before the first full window): the window's vote modes
     (`loc2d.estimation.window_init.window_modes`, the initialiser's vote) and the bank's own pose at
     the window start are refined (`refine_window_pose`) and carried by the odometry (at the bank's turn
     gain) through the window; a mode distinct from the bank's (`distinct_pose`) whose bearings'
-    log-likelihood (`bearing_log_likelihood`) comes within log(1 / ``nis_risk``) of the bank's flags
-    the events until the next evaluation. With identities given there are no rivals."""
-    from loc2d.sensors.velocity_odometry import accumulate
+    log-likelihood (`bearing_log_likelihood`) comes within log(1 / ``nis_risk``) of the bank's is a
+    rival. With identities given there are no rivals."""
 
-    ev, icfg, mht, ini = data.events, cfg.integrity, cfg.bank.mht, cfg.init
-    k_all = ev.stamps.shape[0]
-    out = np.zeros(k_all, dtype=bool)
-    if icfg.twin_window <= 0 or data.known is not None or first >= k_all:
-        return out
-    log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
-    limit = math.log(1.0 / icfg.nis_risk)
-    args = (data.landmarks, mht.sigma_bearing, log_clutter, mht.fov, mht.max_range)
-    flag, due = False, float(ev.stamps[first]) + icfg.twin_window
-    for k in range(first, k_all):
-        if ev.stamps[k] >= due:
-            due = float(ev.stamps[k]) + 0.5 * icfg.twin_window
-            i = max(first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
-            b = ev.bearings[i : k + 1]
-            if b.shape[0] >= ini.vote.min_bearings:
-                rel = accumulate(data.increments[i + 1 : k + 1], float(track.gains[k]))
-                modes, _ = window_modes(b, ev.stamps[i : k + 1], rel, data.landmarks, data.area, ini.modes,
-                                        ini.vote)  # fmt: skip
-                own = refine_window_pose(track.centers[i], b, rel, data.landmarks, ini.vote.tolerance)
-                own = track.centers[i] if own is None else own
-                ll_own = _path_log_likelihood(own, rel, b, args)
-                flag = False
-                for m in modes:
-                    r = refine_window_pose(m, b, rel, data.landmarks, ini.vote.tolerance)
-                    if r is not None and distinct_pose(r, [own]):
-                        flag = flag or ll_own - _path_log_likelihood(r, rel, b, args) < limit
-        out[k] = flag
-    return out
+    def __init__(self, data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> None:
+        self.data, self.track, self.cfg, self.first = data, track, cfg, first
+        ev, icfg, mht = data.events, cfg.integrity, cfg.bank.mht
+        self.off = icfg.twin_window <= 0 or data.known is not None or first >= ev.stamps.shape[0]
+        self.limit = math.log(1.0 / icfg.nis_risk)
+        self.args = (data.landmarks, mht.sigma_bearing, math.log(mht.p_clutter / (2.0 * mht.fov)), mht.fov,
+                     mht.max_range)  # fmt: skip
+        self.flag = False
+        self.due = math.inf if self.off else float(ev.stamps[first]) + icfg.twin_window
+
+    def __call__(self, k: int) -> bool:
+        ev, icfg = self.data.events, self.cfg.integrity
+        if self.off or ev.stamps[k] < self.due:
+            return self.flag
+        self.due = float(ev.stamps[k]) + 0.5 * icfg.twin_window
+        i = max(self.first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+        self.flag = self._rivalled(i, k)
+        return self.flag
+
+    def _rivalled(self, i: int, k: int) -> bool:
+        from loc2d.sensors.velocity_odometry import accumulate
+
+        data, ini, ev = self.data, self.cfg.init, self.data.events
+        b = ev.bearings[i : k + 1]
+        if b.shape[0] < ini.vote.min_bearings:
+            return False
+        rel = accumulate(data.increments[i + 1 : k + 1], float(self.track.gains[k]))
+        modes, _ = window_modes(b, ev.stamps[i : k + 1], rel, data.landmarks, data.area, ini.modes, ini.vote)
+        start = self.track.centers[i]
+        own = refine_window_pose(start, b, rel, data.landmarks, ini.vote.tolerance)
+        own = start if own is None else own
+        ll_own = _path_log_likelihood(own, rel, b, self.args)
+        for m in modes:
+            r = refine_window_pose(m, b, rel, data.landmarks, ini.vote.tolerance)
+            if r is None or not distinct_pose(r, [own]):
+                continue
+            if ll_own - _path_log_likelihood(r, rel, b, self.args) < self.limit:
+                return True
+        return False
+
+
+def rival_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """`RivalCheck` asked after every event (K,) from ``first`` on."""
+    check = RivalCheck(data, track, cfg, first)
+    k_all = data.events.stamps.shape[0]
+    return np.array([k >= first and check(k) for k in range(k_all)], dtype=bool)
 
 
 def _path_log_likelihood(start: FloatArray, rel: FloatArray, bearings: FloatArray,
@@ -314,6 +345,10 @@ def track_set(
         centers[k] = state.center
         shapes[k] = state.shape
     return centers, shapes, n_seed, IntegrityTrace.collect(steps, used)
+
+
+def _either(twin: TwinCheck, rival: RivalCheck, k: int) -> bool:
+    return twin(k) or rival(k)
 
 
 def _runs_longest(mask: np.ndarray, dt: FloatArray) -> float:
