@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import replace
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -32,7 +33,9 @@ from loc2d.estimation.bearing_integrity import (
     posterior_nis,
 )
 from loc2d.estimation.bearing_mht import MhtTrack
+from loc2d.estimation.bearing_twins import bearing_log_likelihood, map_twins, twin_evidence
 from loc2d.estimation.localizer_config import LocalizerStatus
+from loc2d.estimation.window_init import distinct_pose, refine_window_pose, window_modes
 from loc2d.experiments.mrclam_config import MrclamConfig
 from loc2d.geometry.angles import wrap_angle
 
@@ -56,6 +59,8 @@ class RobotData(Protocol):
     @property
     def landmarks(self) -> FloatArray: ...
     @property
+    def area(self) -> FloatArray: ...
+    @property
     def increments(self) -> FloatArray: ...
     @property
     def bounds(self) -> FloatArray: ...
@@ -67,12 +72,18 @@ class RobotData(Protocol):
 
 __all__ = [
     "BOX_TO_ELLIPSOID",
+    "LOCK_HEADING",
+    "LOCK_POSITION",
+    "RivalCheck",
+    "TwinCheck",
     "bank_integrity",
     "bank_monitor_config",
     "candidates",
     "integrity_scores",
+    "rival_flags",
     "set_monitor_config",
     "track_set",
+    "twin_flags",
 ]
 
 #: A box of half-widths b in 3-D lies inside the ellipsoid of shape ``3·diag(b²)`` (its corners on it).
@@ -138,6 +149,7 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
     idle = IntegrityStep(LocalizerStatus.INITIALIZING, np.inf, np.inf, np.inf, 0.0)
     steps = [idle] * min(first, k_all)
     used = np.zeros(k_all, dtype=bool)
+    twin, rival = TwinCheck(data, track, cfg, first), RivalCheck(data, track, cfg, first)
     for k in range(first, k_all):
         j = int(track.landmarks[k])
         assoc = j >= 0
@@ -156,9 +168,109 @@ def _bank_integrity(data: RobotData, track: MhtTrack, cfg: MrclamConfig) -> Inte
         used[k] = assoc
         step = mon.update(track.covs[k], candidate=bool(cand[k]), associated=assoc, nis=nis,
                           runner_up=float(track.runner_up[k]), stamp=float(ev.stamps[k]),
-                          jump=jump)  # fmt: skip
+                          jump=jump, twin=partial(_either, twin, rival, k))  # fmt: skip
         steps.append(step)
     return IntegrityTrace.collect(steps, used)
+
+
+class TwinCheck:
+    """Whether, after event k, the bearings of the last ``integrity.twin_window`` seconds fail to
+    separate the bank's trajectory from one of the map's twin trajectories (`map_twins` with the
+    landmark groups' ``cluster_radius`` as the tolerance: landmarks closer than it are one group) by the
+    log-likelihood ratio log(1 / ``nis_risk``). With identities given there are no twins."""
+
+    def __init__(self, data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> None:
+        self.data, self.track, self.cfg, self.first = data, track, cfg, first
+        icfg, mht = cfg.integrity, cfg.bank.mht
+        off = icfg.twin_window <= 0 or data.known is not None
+        tol = max(cfg.cluster_radius, 1e-3)
+        self.twins = np.zeros((0, 3)) if off else map_twins(data.landmarks, tol, icfg.twin_share)
+        self.limit = math.log(1.0 / icfg.nis_risk)
+        self.log_clutter = math.log(mht.p_clutter / (2.0 * mht.fov))
+
+    def __call__(self, k: int) -> bool:
+        if self.twins.shape[0] == 0:
+            return False
+        ev, icfg, mht = self.data.events, self.cfg.integrity, self.cfg.bank.mht
+        i = max(self.first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+        llr = twin_evidence(self.track.centers[i : k + 1], ev.bearings[i : k + 1], self.data.landmarks,
+                            self.twins, mht.sigma_bearing, self.log_clutter, mht.fov,
+                            mht.max_range)  # fmt: skip
+        return bool(np.min(llr) < self.limit)
+
+
+def twin_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """`TwinCheck` after every event (K,) from ``first`` on."""
+    check = TwinCheck(data, track, cfg, first)
+    k_all = data.events.stamps.shape[0]
+    return np.array([k >= first and check(k) for k in range(k_all)], dtype=bool)
+
+
+class RivalCheck:
+    """Whether a distinct pose explains the last ``integrity.twin_window`` seconds of bearings about as
+    well as the bank: evaluated when asked at event k, at most every half window (the verdict holds
+    in between; False before the first full window): the window's vote modes
+    (`loc2d.estimation.window_init.window_modes`, the initialiser's vote) and the bank's own pose at
+    the window start are refined (`refine_window_pose`) and carried by the odometry (at the bank's turn
+    gain) through the window; a mode distinct from the bank's (`distinct_pose`) whose bearings'
+    log-likelihood (`bearing_log_likelihood`) comes within log(1 / ``nis_risk``) of the bank's is a
+    rival. With identities given there are no rivals."""
+
+    def __init__(self, data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> None:
+        self.data, self.track, self.cfg, self.first = data, track, cfg, first
+        ev, icfg, mht = data.events, cfg.integrity, cfg.bank.mht
+        self.off = icfg.twin_window <= 0 or data.known is not None or first >= ev.stamps.shape[0]
+        self.limit = math.log(1.0 / icfg.nis_risk)
+        self.args = (data.landmarks, mht.sigma_bearing, math.log(mht.p_clutter / (2.0 * mht.fov)), mht.fov,
+                     mht.max_range)  # fmt: skip
+        self.flag = False
+        self.due = math.inf if self.off else float(ev.stamps[first]) + icfg.twin_window
+
+    def __call__(self, k: int) -> bool:
+        ev, icfg = self.data.events, self.cfg.integrity
+        if self.off or ev.stamps[k] < self.due:
+            return self.flag
+        self.due = float(ev.stamps[k]) + 0.5 * icfg.twin_window
+        i = max(self.first, int(np.searchsorted(ev.stamps, ev.stamps[k] - icfg.twin_window, side="left")))
+        self.flag = self._rivalled(i, k)
+        return self.flag
+
+    def _rivalled(self, i: int, k: int) -> bool:
+        from loc2d.sensors.velocity_odometry import accumulate
+
+        data, ini, ev = self.data, self.cfg.init, self.data.events
+        b = ev.bearings[i : k + 1]
+        if b.shape[0] < ini.vote.min_bearings:
+            return False
+        rel = accumulate(data.increments[i + 1 : k + 1], float(self.track.gains[k]))
+        modes, _ = window_modes(b, ev.stamps[i : k + 1], rel, data.landmarks, data.area, ini.modes, ini.vote)
+        start = self.track.centers[i]
+        own = refine_window_pose(start, b, rel, data.landmarks, ini.vote.tolerance)
+        own = start if own is None else own
+        ll_own = _path_log_likelihood(own, rel, b, self.args)
+        for m in modes:
+            r = refine_window_pose(m, b, rel, data.landmarks, ini.vote.tolerance)
+            if r is None or not distinct_pose(r, [own]):
+                continue
+            if ll_own - _path_log_likelihood(r, rel, b, self.args) < self.limit:
+                return True
+        return False
+
+
+def rival_flags(data: RobotData, track: MhtTrack, cfg: MrclamConfig, first: int = 0) -> np.ndarray:
+    """`RivalCheck` asked after every event (K,) from ``first`` on."""
+    check = RivalCheck(data, track, cfg, first)
+    k_all = data.events.stamps.shape[0]
+    return np.array([k >= first and check(k) for k in range(k_all)], dtype=bool)
+
+
+def _path_log_likelihood(start: FloatArray, rel: FloatArray, bearings: FloatArray,
+                         args: tuple[FloatArray, float, float, float, float]) -> float:  # fmt: skip
+    """Sum of `bearing_log_likelihood` over a window seen from ``start`` ⊕ rel (K, 3)."""
+    from loc2d.geometry.poses import compose_poses
+
+    poses = compose_poses(np.broadcast_to(start, rel.shape), rel)
+    return float(bearing_log_likelihood(poses, bearings, *args).sum())
 
 
 def track_set(
@@ -235,6 +347,10 @@ def track_set(
     return centers, shapes, n_seed, IntegrityTrace.collect(steps, used)
 
 
+def _either(twin: TwinCheck, rival: RivalCheck, k: int) -> bool:
+    return twin(k) or rival(k)
+
+
 def _runs_longest(mask: np.ndarray, dt: FloatArray) -> float:
     """The longest total duration of a run of consecutive True rows."""
     best = cur = 0.0
@@ -244,13 +360,25 @@ def _runs_longest(mask: np.ndarray, dt: FloatArray) -> float:
     return best
 
 
+#: A correct lock: ``tracking`` within this position error [m] and heading error [rad].
+LOCK_POSITION, LOCK_HEADING = 0.5, math.radians(10.0)
+
+
+def _first_lock(t: FloatArray, tracking: np.ndarray, err: FloatArray, head: FloatArray) -> float:
+    ok = np.flatnonzero(tracking & (err <= LOCK_POSITION) & (np.abs(head) <= LOCK_HEADING))
+    return float(t[ok[0]] - t[0]) if ok.size else math.inf
+
+
 def integrity_scores(
-    stamps: FloatArray, error: FloatArray, trace: IntegrityTrace, rows: IntArray, far: float = 1.0
-) -> dict[str, float | dict[str, float]]:
+    stamps: FloatArray, error: FloatArray, trace: IntegrityTrace, rows: IntArray, far: float = 1.0,
+    heading_error: FloatArray | None = None,
+) -> dict[str, float | dict[str, float]]:  # fmt: skip
     """Time-weighted integrity figures over the trajectory ``rows`` (one per frame; each row holds
     until the next frame): the share of time in each status; while the position ``error`` exceeds
     ``far`` [m], the share not ``tracking``; while ``tracking``, the share with the error inside the
-    protection radius; the longest ``tracking`` stretch more than ``far`` off [s] (a wrong lock)."""
+    protection radius; the longest ``tracking`` stretch more than ``far`` off [s] (a wrong lock); with
+    the ``heading_error`` (K,) [rad], the first correct lock (``tracking`` within `LOCK_POSITION` and
+    `LOCK_HEADING`) in seconds after the first row (inf: never)."""
     nan = float("nan")
     t = stamps[rows]
     dt = np.r_[np.diff(t), 0.0] if t.size else np.zeros(0)
@@ -271,6 +399,8 @@ def integrity_scores(
         "not_tracking_while_over": float(dt[over & ~tracking].sum() / t_over) if t_over > 0 else nan,
         "inside_protection_while_tracking": float(dt[tracking & inside].sum() / t_trk) if t_trk > 0 else nan,
         "longest_wrong_lock_s": _runs_longest(tracking & over, dt),
+        **({} if heading_error is None else {"correct_lock_s": _first_lock(t, tracking, err,
+                                                                             heading_error[rows])}),
         "n_lost_rows": int(np.count_nonzero(st == _LOST)),
         "n_ambiguous_rows": int(np.count_nonzero(st == _AMBIGUOUS)),
     }
