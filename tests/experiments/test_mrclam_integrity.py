@@ -157,3 +157,31 @@ def test_a_rival_that_explains_the_bearings_as_well_makes_the_bank_ambiguous() -
     # a bank gone wrong (its trajectory moved off): the vote's modes out-explain it
     off = replace(track, centers=track.centers + np.array([1.5, -1.0, 0.6]))
     assert rival_flags(data, off, cfg)[late].mean() > max(0.8, plain + 0.4)
+
+
+def test_the_set_is_not_tracking_while_its_association_source_is_ambiguous() -> None:
+    """The set fuses the bank's associations: while the bank is ambiguous for any reason (here its
+    twin test on a map with a half-turn image, whose bearings the twin trajectory sees alike), the
+    set is not `tracking` either."""
+    from dataclasses import replace
+
+    from loc2d.estimation.bearing_twins import apply_twin
+    from loc2d.maps.landmark_groups import cluster_landmarks
+
+    data = simulate(np.random.default_rng(5), duration=40.0)
+    cfg = config(reseed=False)
+    track = run_bank(data, cfg)
+    c = data.landmarks.mean(axis=0) + np.array([4.0, 0.0])
+    half = np.array([np.pi, 2.0 * c[0], 2.0 * c[1]])
+    image = apply_twin(half, np.c_[data.landmarks, np.zeros(len(data.landmarks))])
+    lm = np.vstack([data.landmarks, image[:, :2]])
+    sym = replace(data, landmarks=lm, member=cluster_landmarks(lm, 0.3).member,
+                  area=np.stack([lm.min(axis=0) - 1.0, lm.max(axis=0) + 1.0]))  # fmt: skip
+    scorer = Scorer(sym, 0, "")
+    rows_b, bank, _ = _rows(bank_result(sym, track, scorer, cfg, 0.0))
+    rows_s, sm, _ = _rows(set_membership_result(sym, 0, track, scorer, cfg))
+    np.testing.assert_array_equal(rows_b, rows_s)
+    ambiguous = bank == "ambiguous"
+    assert ambiguous.mean() > 0.5
+    assert not np.any(ambiguous & (sm == "tracking"))
+    assert np.any(sm == "ambiguous")

@@ -60,7 +60,8 @@ def register(sub: Any) -> None:
         choices=("bearings", "barcodes"),
         default="bearings",
         help="associate by bearing (default, the result) or, labelled [barcodes], use the barcode "
-        "identities to measure the ceiling a bearing tracker reaches when association is solved",
+        "identities (tagged landmarks; the ceiling of a bearing tracker once association is solved; with "
+        "--init groundtruth and no --ranges the EKF also self-calibrates the camera and the odometry)",
     )
     p.add_argument(
         "--ranges",

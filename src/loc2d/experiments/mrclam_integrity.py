@@ -298,7 +298,8 @@ def track_set(
     cand = candidates(data)
     used = np.zeros(k_all - s0, dtype=bool)
     steps: list[IntegrityStep] = []
-    ambiguous = np.array(["ambiguous" in r.split() for r in bank.reasons], dtype=bool)
+    # the bank's verdict, not one reason: its twin and rival tests also make it ambiguous
+    ambiguous = bank.status == _AMBIGUOUS
     settling = np.isin(bank.status, [_LOST, _INITIALIZING])
 
     def seed(k: int) -> Ellipsoid:
