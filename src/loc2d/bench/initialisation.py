@@ -8,8 +8,10 @@ set contains the true pose, *wrong* when a pose is returned outside it, a *failu
 initialiser reports one. Trials per N: 100 (20 with ``--quick``), or ``$LOC2D_BENCH_INIT_TRIALS``
 (`trial_count`; CI sets a few). Times are medians over the trials of one wall-clock call each (numba
 compiled beforehand); the machine is shared, so medians. Peak memory: the peak RSS of a fresh
-subprocess that builds the N = 1,000 map and runs the trials (``resource.getrusage`` of the child:
-includes the interpreter, numpy, numba and the compiled kernels), and the tracemalloc peak of
+subprocess that builds the N = 1,000 map and runs the trials (the child's own high-water mark,
+``VmHWM`` of ``/proc/self/status``: includes the interpreter, numpy, numba and the compiled kernels;
+not ``getrusage``'s ``ru_maxrss``, which Linux keeps across the fork and exec and so reports at least
+the parent's size at the fork), and the tracemalloc peak of
 Python/numpy allocations during one call.
 """
 
@@ -129,13 +131,19 @@ def _child_rss(n: int, trials: int) -> dict[str, float]:
     """Peak RSS (MB) of a subprocess that builds an N-landmark map and runs ``trials`` trials."""
     code = (
         "import json, resource, numpy as np\n"
+        "def peak():\n"
+        "    try:\n"
+        "        with open('/proc/self/status') as f:\n"
+        "            return next(int(x.split()[1]) / 1024.0 for x in f if x.startswith('VmHWM:'))\n"
+        "    except (OSError, StopIteration):\n"
+        "        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0\n"
         "from loc2d.bench.initialisation import random_map, run_trials, RANGE\n"
         "from loc2d.sensors.goniometer import Goniometer\n"
         f"rng = np.random.default_rng({n})\n"
         f"m = random_map({n}, rng)\n"
         "g = Goniometer(max_range=RANGE, p_miss=0.1, false_rate=0.05)\n"
         f"t = run_trials(m, g, {trials}, rng)\n"
-        "print(json.dumps({'rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,"
+        "print(json.dumps({'rss_mb': peak(),"
         " 'median_ms': float(np.median(t.times)) * 1e3}))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -188,7 +196,7 @@ def run(quick: bool, *, trials: int | None = None) -> list[BenchRow]:
                 BenchRow(
                     GROUP, "init N = 1000: peak RSS of a subprocess", child["rss_mb"], "MB", goal="<= 300 MB",
                     met=child["rss_mb"] <= 300.0,
-                    note="ru_maxrss of a fresh interpreter: imports, cached kernels, map, index, trials "
+                    note="VmHWM of a fresh interpreter: imports, cached kernels, map, index, trials "
                     f"(the first child, which may compile: {first['rss_mb']:.0f} MB)",
                 )
             )
