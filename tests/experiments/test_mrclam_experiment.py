@@ -171,6 +171,15 @@ def test_mrclam_self_calibrating_ekf_robot4(datasets_dir: Path) -> None:
     bank = run_robot(datasets_dir / "mrclam_dataset7", 4, replace(base, calibrate_camera=False))
     assert cal["position_median_m"] < bank.estimators[0].summary()["position_median_m"] - 0.02
     assert cal["association_agreement"] == 1.0
+    # the calibration is reported: the camera ahead, as the smoother finds it offline; the bank has none
+    c = cal["calibration"]
+    assert abs(c["camera_x_m"] - 0.079) < 0.03
+    assert abs(c["camera_y_m"] - 0.035) < 0.03
+    assert 0.0 < c["camera_x_m_sigma"] < 0.05
+    assert 0.0 <= c["latency_s"] < 0.1
+    assert 0.8 < c["turn_gain"] < 1.1
+    assert 0.8 < c["speed_scale"] < 1.1
+    assert "calibration" not in bank.estimators[0].summary()
 
 
 def test_config_rejects_bad_modes_and_values() -> None:

@@ -42,6 +42,7 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -154,13 +155,14 @@ def _calibration_config(cfg: MrclamConfig) -> CalibrationConfig:
 
 def _run_calibrating(
     data: RobotData, cfg: MrclamConfig, gt0: FloatArray, progress: Progress | None
-) -> tuple[MhtTrack, float, RobotData]:
+) -> tuple[MhtTrack, float, RobotData, dict[str, float]]:
     """The self-calibrating EKF (`loc2d.estimation.camera_calibration`) from the robot's Vicon pose
     ``gt0`` (3,) over the identified bearings: a one-hypothesis track of the robot's pose, the seconds,
     and what the other pieces then read — the bearings re-expressed at the robot's point and heading
     by the online calibration (`CalibratedTrack.corrections`), the odometry with its online turn gain
     and speed scale (``corrected_increments``; the boxes unchanged), and no camera offset (the
-    calibration took it up; ``camera_offset`` was the EKF's prior)."""
+    calibration took it up; ``camera_offset`` was the EKF's prior); and the calibration at the last
+    event (`calibration_summary`)."""
     ev, ini = data.events, cfg.init
     if data.known is None:
         raise InputError("the self-calibrating EKF needs the barcode identities")
@@ -179,15 +181,28 @@ def _run_calibrating(
     )  # fmt: skip
     events = replace(ev, bearings=ev.bearings + out.corrections)
     fed = replace(data, events=events, increments=out.corrected_increments, offset=np.zeros(2))
-    return tr, sec, fed
+    return tr, sec, fed, calibration_summary(out.states[-1], out.sigmas[-1])
+
+
+def calibration_summary(state: FloatArray, sigma: FloatArray) -> dict[str, float]:
+    """The self-calibration's estimates and standard deviations from a state (9,) of
+    `loc2d.estimation.camera_calibration` and its σ (9,): turn gain, speed scale, the camera's
+    position [m] and yaw [deg] in the robot frame, its latency [s]."""
+    names = ("turn_gain", "speed_scale", "camera_x_m", "camera_y_m", "camera_yaw_deg", "latency_s")
+    out: dict[str, float] = {}
+    for i, name in enumerate(names, start=3):
+        f = math.degrees(1.0) if name == "camera_yaw_deg" else 1.0
+        out[name] = float(state[i]) * f
+        out[name + "_sigma"] = float(sigma[i]) * f
+    return out
 
 
 def _run_bank(
     data: RobotData, cfg: MrclamConfig, progress: Progress | None, team: TeamFn | None = None
-) -> tuple[int, int, MhtTrack, float, RobotData]:
+) -> tuple[int, int, MhtTrack, float, RobotData, dict[str, float] | None]:
     """Start the bank (vote modes or Vicon) and run it: (first event fed, first event scored, the track
     in full event indexing, seconds, and the data the other trackers read: ``data``, or for the
-    self-calibrating EKF, the calibrated data of `_run_calibrating`)."""
+    self-calibrating EKF, the calibrated data of `_run_calibrating`; its calibration, else None)."""
     ev = data.events
     if cfg.init.start == Start.GROUNDTRUTH:
         # labelled fallback that isolates the trackers: the Vicon pose at the first bearing event
@@ -196,8 +211,8 @@ def _run_bank(
         )
         if _calibrating(cfg):  # one known start, identities given
             robot0 = interpolate_poses(data.groundtruth_stamps, data.groundtruth, ev.stamps[:1])[0]
-            tr, sec, fed = _run_calibrating(data, cfg, robot0, progress)
-            return 0, 0, tr, sec, fed
+            tr, sec, fed, calib = _run_calibrating(data, cfg, robot0, progress)
+            return 0, 0, tr, sec, fed, calib
         start, s0, hyps = 0, 0, hypotheses(gt0, cfg)
     else:
         start, s0, modes, gains = first_modes(data, cfg)
@@ -223,7 +238,7 @@ def _run_bank(
             progress=progress,
             desc=f"robot {data.robot}: EKF bank",
         )
-    return start, s0, _padded(tr, start), sw.seconds, data
+    return start, s0, _padded(tr, start), sw.seconds, data, None
 
 
 def run_robot(
@@ -252,7 +267,7 @@ def run_robot(
     k_all = data.events.stamps.shape[0]
     if k_all < cfg.init.vote.min_bearings:
         raise InputError(f"robot {robot}: only {k_all} bearings")
-    start, s0, track, sec_ekf, data = _run_bank(data, cfg, progress, team)
+    start, s0, track, sec_ekf, data, calib = _run_bank(data, cfg, progress, team)
     # the smoother (offline, its own calibration) reads the bearings as measured and the plain odometry
     scorer = Scorer(data, s0, cfg.labels)
     results: list[EstimatorResult] = []
@@ -262,7 +277,7 @@ def run_robot(
         if est == Estimator.SET_MEMBERSHIP:
             results.append(set_membership_result(data, s0, track, scorer, cfg, progress))
         elif est == Estimator.EKF_BANK:
-            results.append(bank_result(data, track, scorer, cfg, sec_ekf))
+            results.append(replace(bank_result(data, track, scorer, cfg, sec_ekf), calibration=calib))
         elif est == Estimator.SMOOTHER:
             # it reads camera poses under raw.offset (the calibrating EKF tracks the robot)
             cam = replace(track, centers=to_sensor(track.centers, raw.offset)) if data is not raw else track

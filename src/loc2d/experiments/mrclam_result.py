@@ -63,6 +63,7 @@ class EstimatorResult:
     n_reinit: int
     seconds: float
     camera_offset: tuple[float, float] | None = None  # the smoother's camera position in the robot frame
+    calibration: dict[str, float] | None = None  # the self-calibrating EKF's estimates at the last event
     covs: FloatArray | None = None  # (K, 3, 3) the EKF bank's covariance after each event
     set_shapes: FloatArray | None = None  # (K, 3, 3) the set-membership bounding set's shape matrix
     integrity: IntegrityTrace | None = None  # the trackers' status and protection radius per event
@@ -129,6 +130,7 @@ class EstimatorResult:
             "n_reinit": self.n_reinit,
             "seconds": self.seconds,
             **({} if self.camera_offset is None else {"camera_offset_m": list(self.camera_offset)}),
+            **({} if self.calibration is None else {"calibration": dict(self.calibration)}),
             **({} if self.integrity is None else {"integrity": self.integrity_scores()}),
         }
 
@@ -203,4 +205,15 @@ class MrclamResult:
                     notes.append(
                         f"robot {r.robot}: {e.name} camera offset in the robot frame ({x:+.3f}, {y:+.3f}) m"
                     )
+                if e.calibration is not None:
+                    notes.append(f"robot {r.robot}: {e.name} {calibration_note(e.calibration)}")
         return (Table.of("", TABLE_HEADERS, rows, notes),)
+
+
+def calibration_note(c: dict[str, float]) -> str:
+    """One line of a self-calibration (`loc2d.experiments.mrclam.calibration_summary`'s keys)."""
+    return (
+        f"self-calibration: camera ({c['camera_x_m']:+.3f}, {c['camera_y_m']:+.3f}) m, "
+        f"yaw {c['camera_yaw_deg']:+.2f}°, latency {1e3 * c['latency_s']:.0f} ms, "
+        f"turn gain {c['turn_gain']:.3f}, speed scale {c['speed_scale']:.3f}"
+    )
