@@ -38,6 +38,7 @@ from loc2d._typing import ArrayLike, FloatArray, IntArray
 from loc2d.errors import InputError
 
 __all__ = [
+    "CALIBRATION_NAMES",
     "STATE_SIZE",
     "CalibratedTrack",
     "CalibrationConfig",
@@ -52,6 +53,8 @@ __all__ = [
 
 #: (x, y, ψ, g, k, o_x, o_y, β, τ)
 STATE_SIZE = 9
+#: `CalibratedTrack.calibration`'s names of states 3–8 (β in degrees there).
+CALIBRATION_NAMES = ("turn_gain", "speed_scale", "camera_x_m", "camera_y_m", "camera_yaw_deg", "latency_s")
 
 
 @dataclass(frozen=True)
@@ -256,6 +259,17 @@ class CalibratedTrack:
     landmarks: IntArray
     corrections: FloatArray
     corrected_increments: FloatArray
+
+    def calibration(self, k: int = -1) -> dict[str, float]:
+        """The calibration after event ``k`` (default: the last): turn gain, speed scale, the camera's
+        position [m] and yaw [deg] in the robot frame and its latency [s], each with its σ
+        (``<name>_sigma``)."""
+        out: dict[str, float] = {}
+        for i, name in enumerate(CALIBRATION_NAMES, start=3):
+            f = math.degrees(1.0) if name == "camera_yaw_deg" else 1.0
+            out[name] = float(self.states[k, i]) * f
+            out[name + "_sigma"] = float(self.sigmas[k, i]) * f
+        return out
 
 
 def robot_bearing_correction(

@@ -42,7 +42,6 @@ stretch of bearings from a ±34° camera is often explained about as well by a w
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -162,7 +161,7 @@ def _run_calibrating(
     by the online calibration (`CalibratedTrack.corrections`), the odometry with its online turn gain
     and speed scale (``corrected_increments``; the boxes unchanged), and no camera offset (the
     calibration took it up; ``camera_offset`` was the EKF's prior); and the calibration at the last
-    event (`calibration_summary`)."""
+    event (`CalibratedTrack.calibration`)."""
     ev, ini = data.events, cfg.init
     if data.known is None:
         raise InputError("the self-calibrating EKF needs the barcode identities")
@@ -181,20 +180,7 @@ def _run_calibrating(
     )  # fmt: skip
     events = replace(ev, bearings=ev.bearings + out.corrections)
     fed = replace(data, events=events, increments=out.corrected_increments, offset=np.zeros(2))
-    return tr, sec, fed, calibration_summary(out.states[-1], out.sigmas[-1])
-
-
-def calibration_summary(state: FloatArray, sigma: FloatArray) -> dict[str, float]:
-    """The self-calibration's estimates and standard deviations from a state (9,) of
-    `loc2d.estimation.camera_calibration` and its σ (9,): turn gain, speed scale, the camera's
-    position [m] and yaw [deg] in the robot frame, its latency [s]."""
-    names = ("turn_gain", "speed_scale", "camera_x_m", "camera_y_m", "camera_yaw_deg", "latency_s")
-    out: dict[str, float] = {}
-    for i, name in enumerate(names, start=3):
-        f = math.degrees(1.0) if name == "camera_yaw_deg" else 1.0
-        out[name] = float(state[i]) * f
-        out[name + "_sigma"] = float(sigma[i]) * f
-    return out
+    return tr, sec, fed, out.calibration()
 
 
 def _run_bank(

@@ -211,7 +211,8 @@ class MrclamResult:
 
 
 def calibration_note(c: dict[str, float]) -> str:
-    """One line of a self-calibration (`loc2d.experiments.mrclam.calibration_summary`'s keys)."""
+    """One line of a self-calibration (the keys of
+    `loc2d.estimation.camera_calibration.CalibratedTrack.calibration`)."""
     return (
         f"self-calibration: camera ({c['camera_x_m']:+.3f}, {c['camera_y_m']:+.3f}) m, "
         f"yaw {c['camera_yaw_deg']:+.2f}°, latency {1e3 * c['latency_s']:.0f} ms, "
